@@ -1,0 +1,13 @@
+"""The simulated stage: DC motor, LuGre friction, encoder and the firmware, fast."""
+
+from .params import PARAMS_VERSION, TS, StageParams
+from .stage import (
+    AXIS_NAMES, AxisState, AxisStatus, CommandRejected, Controller, Event, Fault, FaultRaised,
+    MoveDone, Pushed, RejectCode, Stage, StageError,
+)
+
+__all__ = [
+    "AXIS_NAMES", "AxisState", "AxisStatus", "CommandRejected", "Controller", "Event", "Fault",
+    "FaultRaised", "MoveDone", "PARAMS_VERSION", "Pushed", "RejectCode", "Stage", "StageError",
+    "StageParams", "TS",
+]

@@ -1,0 +1,205 @@
+"""What the stage's MCU runs every Ts for one axis: profile, controller, settle
+detection, fine tuning (Fig. 10), manual-push handling and faults.
+
+The firmware sees only what the real one sees: the encoder count, the limit
+switch and its commands; it returns the drive voltage. Positions here are raw
+encoder coordinates in metres (count * resolution); set-zero is applied at the
+command interface, as the real firmware would apply an offset.
+"""
+
+from __future__ import annotations
+
+from numba import njit
+
+from .axis_state import AxisState, Controller, EventKind, Fault
+from .params import TS
+from .profile import evaluate, plan_move, plan_stop
+
+IDLE, MOVING, SETTLING, MANUAL, FAULTED, ESTOP, OPEN_LOOP = (
+    int(AxisState.IDLE), int(AxisState.MOVING), int(AxisState.SETTLING),
+    int(AxisState.MANUAL), int(AxisState.FAULT), int(AxisState.ESTOP), int(AxisState.OPEN_LOOP),
+)
+PID, SMC, SMC_FT = int(Controller.PID), int(Controller.SMC), int(Controller.SMC_FT)
+MOVE_DONE, FAULT_EVENT, PUSHED = int(EventKind.MOVE_DONE), int(EventKind.FAULT), int(EventKind.PUSHED)
+INTEGRAL_AFTER_STILL = 49  # samples (5 ms) within one count before the PID integrates
+TRAVEL_LIMIT, STALL, FOLLOWING = int(Fault.TRAVEL_LIMIT), int(Fault.STALL), int(Fault.FOLLOWING_ERROR)
+
+
+@njit(cache=True)
+def emit(ev, n_ev, kind, axis, tick, a, b, c, d):
+    if n_ev < ev.shape[0]:
+        ev[n_ev, 0], ev[n_ev, 1], ev[n_ev, 2] = kind, axis, tick
+        ev[n_ev, 3], ev[n_ev, 4], ev[n_ev, 5], ev[n_ev, 6] = a, b, c, d
+    return n_ev + 1
+
+
+@njit(cache=True)
+def setpoint_counts(rec):
+    return round((rec.yr + rec.shift) / rec.resolution)
+
+
+@njit(cache=True)
+def smc_voltage(rec, e1):
+    """Eq. (4) with the boundary layer sat(sigma/d), in its discrete reading (see SmcParams)."""
+    e2 = (e1 - rec.e_prev) / TS
+    sigma = rec.p1 * e1 + rec.p2 * rec.lam * e2
+    rec.sigma = sigma
+    s = max(-1.0, min(1.0, sigma / rec.d))
+    return (rec.ar + rec.a_emf * rec.vr + (rec.p1 / rec.p2 - rec.a_emf) * e2 + rec.mu / rec.p2 * s) / rec.b
+
+
+@njit(cache=True)
+def pid_voltage(rec, e1):
+    """The original firmware's PID, error in um: PD while moving; the integral trims
+    only once the axis has come to rest after its profile, and only inside the
+    integral window (integral separation)."""
+    e_um = e1 * 1e6
+    if rec.state != MOVING and rec.still >= INTEGRAL_AFTER_STILL and abs(e1) <= rec.iwin:
+        rec.integ += e_um
+        limit = rec.u_max / rec.ki
+        rec.integ = max(-limit, min(limit, rec.integ))
+    rec.sigma = 0.0
+    return rec.kp * e_um + rec.ki * rec.integ + rec.kd * (e_um - rec.e_prev * 1e6)
+
+
+@njit(cache=True)
+def start_move(rec, target, tick):
+    """Begin a profiled move from where the encoder is now (the caller has checked travel).
+
+    The target is taken to the nearest encoder count: the firmware knows only counts.
+    """
+    start = rec.enc * rec.resolution
+    rec.target = round(target / rec.resolution) * rec.resolution
+    rec.shift = 0.0
+    rec.integ = 0.0
+    rec.ft_loops = 0
+    rec.stopped = 0
+    rec.move_tick = tick
+    plan_move(rec, start, target)
+    evaluate(rec, 0.0)
+    rec.e_prev = rec.yr - start
+    rec.state = MOVING
+
+
+@njit(cache=True)
+def stop_move(rec):
+    if rec.state == MOVING:
+        plan_stop(rec)
+        rec.stopped = 1
+
+
+@njit(cache=True)
+def drive_off(rec, state):
+    rec.state = state
+    rec.u = 0.0
+
+
+@njit(cache=True)
+def hold_here(rec):
+    """Make the current encoder position the setpoint and hold it (after a clear or a push)."""
+    here = rec.enc * rec.resolution
+    rec.yr, rec.vr, rec.ar = here, 0.0, 0.0
+    rec.target = here
+    rec.shift = 0.0
+    rec.integ = 0.0
+    rec.e_prev = 0.0
+    rec.hold_error = 0
+    rec.still = 0
+    rec.state = IDLE
+
+
+@njit(cache=True)
+def firmware_step(rec, axis, tick, limit_switch, ev, n_ev):
+    """One control period. The encoder has been sampled into rec.enc. Returns n_ev."""
+    rec.enc_prev = rec.enc
+    state = rec.state
+    if limit_switch and state != FAULTED and state != ESTOP:
+        rec.faults |= TRAVEL_LIMIT
+        drive_off(rec, FAULTED)
+        return emit(ev, n_ev, FAULT_EVENT, axis, tick, rec.faults, rec.enc, 0.0, 0.0)
+    if state == FAULTED or state == ESTOP:
+        rec.u = 0.0
+        return n_ev
+    if state == OPEN_LOOP:
+        rec.u = rec.ol_volts if rec.ol_ticks > 0 else 0.0
+        rec.ol_ticks -= 1
+        return n_ev
+    if abs(rec.enc - rec.still_at) > rec.still_counts:  # still: within this many counts
+        rec.still_at = rec.enc
+        rec.still = 0
+    else:
+        rec.still += 1
+    if state == MANUAL:
+        rec.u = 0.0
+        if rec.still >= (rec.settle_ticks if rec.ft_loops == 0 else rec.ft_settle_ticks):
+            hold_here(rec)
+            n_ev = emit(ev, n_ev, PUSHED, axis, tick, rec.enc, 0.0, 0.0, 0.0)
+        return n_ev
+    if state == IDLE and abs(setpoint_counts(rec) - rec.enc) > rec.hold_error + rec.push_counts:
+        # the axis was pushed away from where it holds (by more than it had settled off)
+        drive_off(rec, MANUAL)
+        rec.still = 0
+        return n_ev
+
+    if state == MOVING:
+        rec.p_ticks += 1
+        if evaluate(rec, rec.p_ticks * TS):
+            if rec.stopped == 0:
+                rec.yr = rec.target
+            else:
+                rec.target = rec.yr
+            rec.state = SETTLING
+            rec.settle_tick = tick
+            rec.still = 0
+    elif state == SETTLING:
+        if rec.still >= (rec.settle_ticks if rec.ft_loops == 0 else rec.ft_settle_ticks):
+            error_counts = round(rec.target / rec.resolution) - rec.enc
+            if (rec.ctrl == SMC_FT and rec.stopped == 0 and abs(error_counts) > rec.ft_counts
+                    and rec.ft_loops < rec.ft_max):
+                # Fig. 10: y_r* = y_r - e, i.e. shift the setpoint by the remaining error
+                rec.shift += rec.target - rec.enc * rec.resolution
+                rec.ft_loops += 1
+                rec.still = 0
+            else:
+                rec.state = IDLE
+                rec.hold_error = abs(setpoint_counts(rec) - rec.enc)
+                n_ev = emit(ev, n_ev, MOVE_DONE, axis, tick, rec.enc, tick - rec.move_tick,
+                            rec.ft_loops, rec.stopped)
+        elif tick - rec.settle_tick > rec.timeout_ticks:
+            rec.faults |= STALL
+            drive_off(rec, FAULTED)
+            return emit(ev, n_ev, FAULT_EVENT, axis, tick, rec.faults, rec.enc, 0.0, 0.0)
+
+    e1 = rec.yr + rec.shift - rec.enc * rec.resolution
+    if rec.state != IDLE and abs(e1) > rec.follow_limit:
+        rec.faults |= FOLLOWING
+        drive_off(rec, FAULTED)
+        return emit(ev, n_ev, FAULT_EVENT, axis, tick, rec.faults, rec.enc, 0.0, 0.0)
+    if rec.ctrl == PID:
+        u = pid_voltage(rec, e1)
+    else:
+        u = smc_voltage(rec, e1)
+    rec.e_prev = e1
+    rec.u = max(-rec.u_max, min(rec.u_max, u))
+    return n_ev
+
+
+@njit(cache=True)
+def open_loop(rec, volts, ticks):
+    """Drive test (Fig. 9): `volts` for `ticks` samples, then 0 V, no feedback, until cleared."""
+    rec.ol_volts = volts
+    rec.ol_ticks = ticks
+    rec.state = OPEN_LOOP
+
+
+@njit(cache=True)
+def estop(rec):
+    drive_off(rec, ESTOP)
+    rec.stopped = 1
+
+
+@njit(cache=True)
+def clear(rec):
+    """Leave FAULT/ESTOP: faults cleared, hold where the axis is."""
+    rec.faults = 0
+    hold_here(rec)

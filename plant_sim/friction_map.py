@@ -1,0 +1,55 @@
+"""The Coulomb friction level along each rod: the "uneven contact surface".
+
+Fc(x) = Fc * (1 + smooth harmonics + waviness), Fs(x) - Fc(x) = (Fs - Fc) * (1 +
+micro-roughness + rough patches): waviness and roughness are Gaussian random fields
+of 150 um and 2 um correlation, rough patches rare Poisson bumps ~0.2 mm wide, drawn from
+(seed, axis) so the same seed always gives the same rod. Tabulated on a fine grid
+and interpolated linearly by the kernel.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .params import FrictionParams, TravelParams
+
+
+def coulomb_map(friction: FrictionParams, travel: TravelParams, seed: int, axis: int):
+    """Return (grid start x0 in m, grid step in m, [Fc(x), Fs(x) - Fc(x)] in N) for one axis."""
+    rng = np.random.default_rng([seed, axis, 0xF1C])
+    half = travel.hard_limit + 5e-3
+    x = np.arange(-half, half + friction.map_step, friction.map_step)
+    shape = np.ones_like(x)
+    for wavelength in friction.harmonic_wavelengths[: friction.n_harmonics]:
+        phase = rng.uniform(0.0, 2.0 * np.pi)
+        shape += friction.harmonic_amplitude * np.sin(2.0 * np.pi * x / wavelength + phase)
+    shape += friction.waviness_amplitude * _correlated_noise(rng, x.size, friction.waviness_correlation / friction.map_step)
+    rough = _correlated_noise(rng, x.size, friction.roughness_correlation / friction.map_step)
+    shape += friction.coulomb_roughness * rough
+    shape += _rough_patches(rng, x, friction)
+    coulomb = friction.Fc * np.clip(shape, 0.2, None)
+    stiction_excess = (friction.Fs_over_Fc - 1.0) * friction.Fc * np.clip(1.0 + friction.stiction_roughness * rough, 0.0, None)
+    return float(x[0]), friction.map_step, np.stack([coulomb, stiction_excess])
+
+
+def _rough_patches(rng, x: np.ndarray, friction: FrictionParams) -> np.ndarray:
+    """Rare rough patches: Poisson places, uniform heights, Gaussian shape."""
+    out = np.zeros_like(x)
+    count = rng.poisson(friction.patch_density * (x[-1] - x[0]))
+    centres = rng.uniform(x[0], x[-1], count)
+    heights = rng.uniform(*friction.patch_height, count)
+    half = int(4 * friction.patch_width / friction.map_step)
+    for centre, height in zip(centres, heights):
+        i = int((centre - x[0]) / friction.map_step)
+        lo, hi = max(0, i - half), min(x.size, i + half + 1)
+        out[lo:hi] += height * np.exp(-(((x[lo:hi] - centre) / friction.patch_width) ** 2))
+    return out
+
+
+def _correlated_noise(rng, n: int, correlation_samples: float) -> np.ndarray:
+    """Unit-variance Gaussian noise with a Gaussian autocorrelation of the given length."""
+    width = max(1, int(4 * correlation_samples))
+    taps = np.exp(-0.5 * (np.arange(-width, width + 1) / correlation_samples) ** 2)
+    white = rng.standard_normal(n + 2 * width)
+    field = np.convolve(white, taps, mode="valid")
+    return (field - field.mean()) / field.std()

@@ -1,0 +1,162 @@
+"""Every number of the simulated stage, in one versioned place.
+
+Motor and wheel are Table I of Lim & Yang; friction is the LuGre model of their
+Appendix (Eq. 12-14), calibrated so that the open-loop impulse of Fig. 9 comes out
+as published (about 6 um final, 12 um peak); controller gains are Section IV's.
+Bump PARAMS_VERSION whenever a default changes: results quote it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+
+PARAMS_VERSION = "2026.12-1"
+
+TS = 102e-6  # firmware sample period, s (the MC56F8335's fastest loop)
+
+
+@dataclass(frozen=True)
+class MotorParams:
+    """Namiki coreless DC motor driving the track through a friction wheel (Table I)."""
+
+    R: float = 11.0  # armature resistance, ohm
+    Kt: float = 12.7e-3  # torque constant, N*m/A
+    Ke: float = 1.3e-3 * 60.0 / (2.0 * math.pi)  # back-EMF, 1.3 mV/rpm in V*s/rad
+    J: float = 1.1e-7  # rotor inertia, 1.1 g*cm^2 in kg*m^2
+    r: float = 1.542e-3  # wheel radius to the contact on the track, m
+    u_max: float = 12.0  # supply, V (the drive saturates here)
+
+    @property
+    def accel_per_volt(self) -> float:
+        """b = r*Kt/(J*R): track acceleration per volt, m/s^2/V."""
+        return self.r * self.Kt / (self.J * self.R)
+
+    @property
+    def emf_rate(self) -> float:
+        """a = Ke*Kt/(J*R): back-EMF damping rate, 1/s (1/tau)."""
+        return self.Ke * self.Kt / (self.J * self.R)
+
+    @property
+    def mass(self) -> float:
+        """Equivalent mass at the track, J/r^2, kg."""
+        return self.J / self.r**2
+
+
+@dataclass(frozen=True)
+class FrictionParams:
+    """LuGre friction at the track (force in N), Eq. (12)-(14).
+
+    The contact varies along the rod ("uneven contact surface"), drawn per axis from
+    the seed: the Coulomb level by a few smooth harmonics, a waviness field, a
+    micro-roughness of a few um (which decides where a slow stage finally sticks) and
+    rare rough patches (where it may stick far from its target).
+    """
+
+    Fc: float = 1.34  # mean Coulomb force, N
+    Fs_over_Fc: float = 1.25  # stiction / Coulomb
+    vs: float = 1.0e-3  # Stribeck velocity, m/s
+    sigma0: float = 1.6e5  # bristle stiffness, N/m
+    sigma1: float = 5.0  # bristle damping, N*s/m
+    sigma2: float = 0.4  # viscous, N*s/m
+    harmonic_amplitude: float = 0.06  # each of n_harmonics, fraction of Fc
+    n_harmonics: int = 3
+    harmonic_wavelengths: tuple[float, ...] = (61e-3, 23e-3, 7.3e-3)  # m
+    waviness_amplitude: float = 0.10  # std of a random field along the rod, fraction of Fc
+    waviness_correlation: float = 150e-6  # its correlation length, m
+    coulomb_roughness: float = 0.4  # std of the micro-roughness on Fc, fraction of Fc
+    stiction_roughness: float = 0.5  # std of the micro-roughness on Fs - Fc, fraction of it
+    roughness_correlation: float = 2e-6  # correlation length of the micro-roughness, m
+    patch_density: float = 500.0  # rough patches per m of rod (Poisson)
+    patch_width: float = 100e-6  # their half-width, m
+    patch_height: tuple[float, float] = (0.3, 1.5)  # their extra Coulomb level (uniform), fraction of Fc
+    map_step: float = 0.5e-6  # grid of the tabulated Coulomb map, m
+
+
+@dataclass(frozen=True)
+class EncoderParams:
+    resolution: float = 0.2e-6  # Renishaw scale + interpolator, m/count
+    reference_noise: float = 2e-9  # interferometer noise (std), m
+
+
+@dataclass(frozen=True)
+class TravelParams:
+    hard_limit: float = 40e-3  # limit switch, m from centre: fault when reached
+    soft_limit: float = 39.5e-3  # targets beyond this are refused, m from centre
+
+
+@dataclass(frozen=True)
+class ProfileParams:
+    """Fig. 7 speed profile: trapezoid, triangle for short moves."""
+
+    accel: float = 0.5  # m/s^2
+    vmax: float = 24e-3  # m/s
+
+
+@dataclass(frozen=True)
+class SmcParams:
+    """Eq. (4) with boundary layer (Section IV values) and its discrete-time reading.
+
+    Literally, inside the boundary layer the velocity term of sigma gives a loop
+    gain mu*Ts/d ~ 5.4 per sample: unstable at Ts = 102 us. We keep p1, p2, mu and d
+    (so the static stiffness and the accuracy loss of Eq. (8) are the paper's) and
+    weight the differenced velocity in sigma by lambda = kappa*d/(mu*Ts), which
+    makes the per-sample reaching gain kappa (stable below 2); kappa = 0.6 damps
+    the boundary-layer loop just past critical (zeta ~ 1.1). See docs/firmware.md.
+    """
+
+    p1: float = 1.0
+    p2: float = 0.0077  # s
+    mu: float = 1.068  # m/s^2... per Eq. (4): mu/p2 is an acceleration
+    d: float = 20e-6  # boundary layer, m
+    kappa: float = 0.6  # reaching gain per sample of the discrete reading
+
+    @property
+    def velocity_weight(self) -> float:
+        return self.kappa * self.d / (self.mu * TS)
+
+
+@dataclass(frozen=True)
+class PidParams:
+    """The original firmware's PID, gains read in volts per micrometre per sample.
+
+    u = Kp*e + Ki*sum(e) + Kd*(e[k]-e[k-1]), e in um. The integral is separated
+    (a cheap anti-windup): it accumulates only after the profile has ended and only
+    while |e| <= integral_window. A stage that the PD part leaves stuck outside the
+    window (a rough patch of rod) stays there: the ~1 % of targets missed by ~9-17 um.
+    """
+
+    kp: float = 0.28  # V/um
+    ki: float = 0.001  # V/(um*sample)
+    kd: float = 0.7  # V/(um/sample)
+    integral_window: float = 12e-6  # m
+
+
+@dataclass(frozen=True)
+class FirmwareParams:
+    settle_ticks: int = 294  # encoder still this long (30 ms) after the profile = settled
+    still_counts: int = 1  # "still" tolerates a dithering count
+    fine_tune_settle_ticks: int = 980  # still this long (100 ms) after a fine-tune shift: creep dies out
+    fine_tune_threshold_counts: int = 9  # beyond 9 counts (1.8 um): see docs/firmware.md
+    fine_tune_max_loops: int = 3
+    following_error_limit: float = 2e-3  # m, fault beyond
+    move_timeout: float = 3.0  # s after the profile ends without settling: stall fault
+    push_threshold_counts: int = 25  # idle axis moved by hand more than 5 um: reported
+    estop_brake_volts: float = 12.0  # dynamic braking: u = -k*v clamped to this
+
+
+@dataclass(frozen=True)
+class StageParams:
+    motor: MotorParams = field(default_factory=MotorParams)
+    friction: FrictionParams = field(default_factory=FrictionParams)
+    encoder: EncoderParams = field(default_factory=EncoderParams)
+    travel: TravelParams = field(default_factory=TravelParams)
+    profile: ProfileParams = field(default_factory=ProfileParams)
+    smc: SmcParams = field(default_factory=SmcParams)
+    pid: PidParams = field(default_factory=PidParams)
+    firmware: FirmwareParams = field(default_factory=FirmwareParams)
+    substeps: int = 2  # RK4 sub-steps per Ts for the physics
+    friction_enabled: bool = True
+
+    def with_(self, **changes) -> "StageParams":
+        return replace(self, **changes)

@@ -1,0 +1,323 @@
+"""`Stage`: the simulated XY stage as a Python object, with no bus in between.
+
+    stage = Stage(seed=1)
+    stage.set_controller("X", "smc-ft")
+    stage.move("X", 5e-3)
+    done = stage.run_until_done("X")
+    stage.run_for(0.5)
+    error = stage.reference_m("X") - 5e-3
+
+Positions are metres from the zero set by `set_zero` (the centre of travel at
+start); time is the stage clock, in ticks of Ts. Same seed, same results.
+Commands that the firmware would refuse raise `CommandRejected` and change nothing.
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import firmware
+from .axis_state import (
+    CONTROLLER_NAMES, EVENT_COLUMNS, AxisState, Controller, EventKind, Fault, new_axes,
+)
+from .friction_map import coulomb_map
+from .kernel import TRACE_FIELDS, TRACE_PER_AXIS, run_ticks
+from .params import TS, StageParams
+
+AXIS_NAMES = ("X", "Y")
+
+
+class RejectCode(enum.IntEnum):
+    """Why the firmware refused a command (sent back in a nack)."""
+
+    UNKNOWN_AXIS = 1
+    BEYOND_TRAVEL = 2
+    BUSY = 3
+    BAD_PARAMETER = 4
+    FAULTED = 5
+    BAD_LENGTH = 6
+    UNKNOWN_COMMAND = 7
+
+
+class CommandRejected(ValueError):
+    def __init__(self, code: RejectCode, message: str):
+        super().__init__(f"{code.name}: {message}")
+        self.code = code
+
+
+@dataclass(frozen=True)
+class MoveDone:
+    axis: str
+    tick: int
+    position_counts: int
+    settle_ticks: int  # from the command to done, in Ts
+    fine_tune_loops: int
+    stopped: bool  # ended by a stop command rather than at its target
+
+    @property
+    def settle_time_s(self) -> float:
+        return self.settle_ticks * TS
+
+
+@dataclass(frozen=True)
+class FaultRaised:
+    axis: str
+    tick: int
+    faults: Fault
+    position_counts: int
+
+
+@dataclass(frozen=True)
+class Pushed:
+    axis: str
+    tick: int
+    position_counts: int  # where the hand left it: the new setpoint
+
+
+Event = MoveDone | FaultRaised | Pushed
+
+
+@dataclass(frozen=True)
+class AxisStatus:
+    axis: str
+    tick: int
+    state: AxisState
+    faults: Fault
+    controller: Controller
+    position_counts: int
+    target_counts: int
+
+
+class StageError(RuntimeError):
+    """A wait ended badly: the axis faulted or the stage clock ran out."""
+
+
+class Stage:
+    def __init__(self, seed: int = 0, params: StageParams | None = None, axes: tuple[str, ...] = AXIS_NAMES):
+        self.params = params or StageParams()
+        self.seed = int(seed)
+        self.axis_names = tuple(axes)
+        self.tick = 0
+        self._axes = new_axes(self.params, len(axes))
+        maps = [coulomb_map(self.params.friction, self.params.travel, self.seed, i) for i in range(len(axes))]
+        self._map_x0, step = maps[0][0], maps[0][1]
+        self._map_inv_dx = 1.0 / step
+        self._maps = np.ascontiguousarray(np.stack([m[2] for m in maps]))
+        self._events = np.zeros((64, EVENT_COLUMNS))
+        self._trace_buf = np.zeros((1, 1 + TRACE_PER_AXIS * len(axes)))
+        self._trace_decimation = 0
+        self._trace_chunks: list[np.ndarray] = []
+
+    # ---- commands -------------------------------------------------------------
+    def _index(self, axis: str) -> int:
+        try:
+            return self.axis_names.index(axis)
+        except ValueError:
+            raise CommandRejected(RejectCode.UNKNOWN_AXIS, f"no axis {axis!r}") from None
+
+    def _rec(self, axis: str):
+        return self._axes[self._index(axis)]
+
+    def _ready(self, axis: str):
+        rec = self._rec(axis)
+        if rec["state"] in (AxisState.FAULT, AxisState.ESTOP):
+            raise CommandRejected(RejectCode.FAULTED, f"axis {axis} is in {AxisState(rec['state']).name}")
+        return rec
+
+    def move(self, axis: str, target_m: float) -> None:
+        rec = self._ready(axis)
+        if rec["state"] in (AxisState.MOVING, AxisState.SETTLING):
+            raise CommandRejected(RejectCode.BUSY, f"axis {axis} is still moving")
+        physical = float(target_m) + rec["zero"] * rec["resolution"]
+        limit = self.params.travel.soft_limit
+        if not np.isfinite(physical) or abs(physical) > limit:
+            raise CommandRejected(RejectCode.BEYOND_TRAVEL, f"target {target_m * 1e3:.4f} mm is beyond travel (+-{limit * 1e3:g} mm)")
+        i = self._index(axis)
+        firmware.start_move(self._axes[i], physical, self.tick)
+
+    def stop(self, axis: str | None = None) -> None:
+        for name in [axis] if axis else self.axis_names:
+            i = self._index(name)
+            firmware.stop_move(self._axes[i])
+
+    def estop(self) -> None:
+        for i in range(len(self.axis_names)):
+            firmware.estop(self._axes[i])
+
+    def clear(self, axis: str) -> None:
+        i = self._index(axis)
+        firmware.clear(self._axes[i])
+
+    def set_zero(self, axis: str) -> None:
+        rec = self._ready(axis)
+        if rec["state"] != AxisState.IDLE:
+            raise CommandRejected(RejectCode.BUSY, f"axis {axis} is not idle")
+        rec["zero"] = rec["enc"]
+        rec["ref_zero"] = rec["x"]
+
+    def set_profile(self, axis: str, accel: float, vmax: float) -> None:
+        rec = self._rec(axis)
+        if not (1e-3 <= accel <= 5.0 and 1e-5 <= vmax <= 0.1):
+            raise CommandRejected(RejectCode.BAD_PARAMETER, f"profile accel {accel} m/s^2, vmax {vmax} m/s out of range")
+        if rec["state"] in (AxisState.MOVING, AxisState.SETTLING):
+            raise CommandRejected(RejectCode.BUSY, f"axis {axis} is moving")
+        rec["accel"], rec["vmax"] = accel, vmax
+
+    def set_controller(self, axis: str, name: str) -> None:
+        rec = self._rec(axis)
+        if name not in CONTROLLER_NAMES:
+            raise CommandRejected(RejectCode.BAD_PARAMETER, f"controller {name!r} is not one of {sorted(CONTROLLER_NAMES)}")
+        if rec["state"] in (AxisState.MOVING, AxisState.SETTLING):
+            raise CommandRejected(RejectCode.BUSY, f"axis {axis} is moving")
+        rec["ctrl"] = CONTROLLER_NAMES[name]
+        rec["integ"] = 0.0
+
+    def set_smc(self, axis: str, p1: float, p2: float, mu: float, d: float) -> None:
+        rec = self._rec(axis)
+        if not all(np.isfinite(v) and v > 0 for v in (p1, p2, mu, d)):
+            raise CommandRejected(RejectCode.BAD_PARAMETER, "SMC parameters must be positive")
+        kappa = self.params.smc.kappa
+        rec["p1"], rec["p2"], rec["mu"], rec["d"] = p1, p2, mu, d
+        rec["lam"] = kappa * d / (mu * TS)
+
+    def set_pid(self, axis: str, kp: float, ki: float, kd: float) -> None:
+        rec = self._rec(axis)
+        if not all(np.isfinite(v) and v >= 0 for v in (kp, ki, kd)) or ki == 0:
+            raise CommandRejected(RejectCode.BAD_PARAMETER, "PID gains must be >= 0 (ki > 0)")
+        rec["kp"], rec["ki"], rec["kd"] = kp, ki, kd
+
+    def open_loop(self, axis: str, volts: float, ticks: int) -> None:
+        """Drive test: `volts` for `ticks` samples with no feedback, then 0 V until clear()."""
+        rec = self._ready(axis)
+        if rec["state"] != AxisState.IDLE or not abs(volts) <= rec["u_max"] or not 0 < ticks < 1_000_000:
+            raise CommandRejected(RejectCode.BAD_PARAMETER, "open loop needs an idle axis, |volts| <= supply, 0 < ticks")
+        firmware.open_loop(self._axes[self._index(axis)], float(volts), int(ticks))
+
+    def push(self, axis: str, force_n: float, duration_s: float) -> None:
+        """A hand pushing the stage with force_n newtons for duration_s."""
+        rec = self._rec(axis)
+        rec["f_ext"] = float(force_n)
+        rec["push_ticks"] = max(1, int(round(duration_s / TS)))
+
+    # ---- time -----------------------------------------------------------------
+    def enable_trace(self, decimation: int, buffer_rows: int = 65536) -> None:
+        """Record a trace row every `decimation` ticks (0 = off); read with take_trace()."""
+        self._trace_decimation = int(decimation)
+        self._trace_buf = np.zeros((buffer_rows if decimation else 1, 1 + TRACE_PER_AXIS * len(self.axis_names)))
+
+    def run(self, n_ticks: int, stop_on_event: bool = False) -> list[Event]:
+        """Advance the stage clock by up to n_ticks; returns the events, in order."""
+        events: list[Event] = []
+        remaining = int(n_ticks)
+        noise = self.params.encoder.reference_noise
+        while remaining > 0:
+            ran, n_ev, rows = run_ticks(
+                self._axes, self.tick, remaining, self._maps, self._map_x0, self._map_inv_dx, noise,
+                self.seed, self._events, self._trace_buf, self._trace_decimation, stop_on_event)
+            self.tick += ran
+            remaining -= ran
+            if rows:
+                self._trace_chunks.append(self._trace_buf[:rows].copy())
+            events.extend(self._decode(self._events[:n_ev]))
+            if stop_on_event and n_ev:
+                break
+        return events
+
+    def run_for(self, seconds: float, stop_on_event: bool = False) -> list[Event]:
+        return self.run(int(round(seconds / TS)), stop_on_event)
+
+    def run_until_done(self, axis: str, timeout_s: float = 30.0) -> MoveDone:
+        """Run until `axis` reports its move done; StageError on a fault or timeout."""
+        deadline = self.tick + int(timeout_s / TS)
+        while self.tick < deadline:
+            for event in self.run(deadline - self.tick, stop_on_event=True):
+                if event.axis != axis:
+                    continue
+                if isinstance(event, MoveDone):
+                    return event
+                if isinstance(event, FaultRaised):
+                    raise StageError(f"axis {axis} faulted: {event.faults!r} at tick {event.tick}")
+        raise StageError(f"axis {axis} not done within {timeout_s} s of stage time")
+
+    def move_and_wait(self, axis: str, target_m: float, timeout_s: float = 30.0) -> MoveDone:
+        self.move(axis, target_m)
+        return self.run_until_done(axis, timeout_s)
+
+    def _decode(self, rows: np.ndarray) -> list[Event]:
+        out: list[Event] = []
+        for kind, axis_i, tick, a, b, c, d in rows:
+            axis = self.axis_names[int(axis_i)]
+            zero = int(self._axes[int(axis_i)]["zero"])
+            if kind == EventKind.MOVE_DONE:
+                out.append(MoveDone(axis, int(tick), int(a) - zero, int(b), int(c), bool(d)))
+            elif kind == EventKind.FAULT:
+                out.append(FaultRaised(axis, int(tick), Fault(int(a)), int(b) - zero))
+            elif kind == EventKind.PUSHED:
+                out.append(Pushed(axis, int(tick), int(a) - zero))
+        return out
+
+    # ---- readings -------------------------------------------------------------
+    @property
+    def time_s(self) -> float:
+        return self.tick * TS
+
+    def encoder_counts(self, axis: str) -> int:
+        rec = self._rec(axis)
+        return int(np.floor(rec["x"] / rec["resolution"] + 0.5)) - int(rec["zero"])
+
+    def position_m(self, axis: str) -> float:
+        """The encoder reading, in metres."""
+        return self.encoder_counts(axis) * self.params.encoder.resolution
+
+    def reference_m(self, axis: str) -> float:
+        """The reference sensor (interferometer): true position with nm noise, at this tick."""
+        from .kernel import reference_noise
+
+        i = self._index(axis)
+        rec = self._axes[i]
+        noise = self.params.encoder.reference_noise * reference_noise(self.seed, i, self.tick)
+        return float(rec["x"] - rec["ref_zero"] + noise)
+
+    def true_position_m(self, axis: str) -> float:
+        rec = self._rec(axis)
+        return float(rec["x"] - rec["ref_zero"])
+
+    def status(self, axis: str) -> AxisStatus:
+        rec = self._rec(axis)
+        return AxisStatus(axis, self.tick, AxisState(int(rec["state"])), Fault(int(rec["faults"])),
+                          Controller(int(rec["ctrl"])), self.encoder_counts(axis),
+                          int(round(rec["target"] / rec["resolution"])) - int(rec["zero"]))
+
+    def voltage(self, axis: str) -> float:
+        return float(self._rec(axis)["u"])
+
+    def take_trace(self) -> dict[str, np.ndarray]:
+        """The trace recorded since the last call: {'tick': ..., 'X.encoder': ..., ...}.
+
+        Positions in metres from zero (encoder in counts), voltage in V, state as AxisState.
+        """
+        width = self._trace_buf.shape[1]
+        data = np.concatenate(self._trace_chunks) if self._trace_chunks else np.zeros((0, width))
+        self._trace_chunks = []
+        out = {"tick": data[:, 0].astype(np.int64)}
+        res = self.params.encoder.resolution
+        for i, axis in enumerate(self.axis_names):
+            rec = self._axes[i]
+            cols = data[:, 1 + i * TRACE_PER_AXIS: 1 + (i + 1) * TRACE_PER_AXIS]
+            for j, name in enumerate(TRACE_FIELDS):
+                out[f"{axis}.{name}"] = cols[:, j]
+            out[f"{axis}.target"] = cols[:, 0] - rec["zero"] * res
+            out[f"{axis}.profile"] = cols[:, 1] - rec["zero"] * res
+            out[f"{axis}.reference"] = cols[:, 2] - rec["ref_zero"]
+            out[f"{axis}.encoder"] = cols[:, 3].astype(np.int64) - int(rec["zero"])
+            out[f"{axis}.state"] = cols[:, 6].astype(np.int64)
+        return out
+
+
+__all__ = [
+    "AXIS_NAMES", "AxisState", "AxisStatus", "CommandRejected", "Controller", "Event", "Fault",
+    "FaultRaised", "MoveDone", "Pushed", "RejectCode", "Stage", "StageError",
+]
