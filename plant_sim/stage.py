@@ -291,6 +291,15 @@ class Stage:
                           Controller(int(rec["ctrl"])), self.encoder_counts(axis),
                           int(round(rec["target"] / rec["resolution"])) - int(rec["zero"]))
 
+    def is_quiescent(self) -> bool:
+        """True when no axis is busy (moving, settling, pushed) and all are at rest:
+        then time can pass without anything changing but the clock and sensor noise."""
+        busy = (AxisState.MOVING, AxisState.SETTLING, AxisState.MANUAL)
+        a = self._axes
+        return bool(np.all(a["resting"] == 1) and not np.isin(a["state"], busy).any()
+                    and np.all(a["push_ticks"] == 0)
+                    and not np.any((a["state"] == AxisState.OPEN_LOOP) & (a["ol_ticks"] > 0)))
+
     def voltage(self, axis: str) -> float:
         return float(self._rec(axis)["u"])
 
