@@ -1,5 +1,9 @@
 """The simulated stage: DC motor, LuGre friction, encoder and the firmware, fast."""
 
+from ._numba_cache import use_source_keyed_cache
+
+use_source_keyed_cache()  # before any kernel is compiled
+
 from .params import PARAMS_VERSION, TS, StageParams
 from .stage import (
     AXIS_NAMES, AxisState, AxisStatus, CommandRejected, Controller, Event, Fault, FaultRaised,

@@ -5,8 +5,9 @@
     z' = v - sigma0*|v|/g(v)*z              g(v) = Fc(x) + (Fs(x) - Fc(x))*exp(-|v/vs|)
     F  = sigma0*z + sigma1*z' + sigma2*v
 
-integrated with classical RK4, `substeps` per sample, the voltage held over the
-sample (zero-order hold of the PWM drive). An axis that has come to rest under a
+integrated with classical RK4, `substeps` per sample (more when the stage moves so
+fast that the bristle equation gets stiff), the voltage held over the sample
+(zero-order hold of the PWM drive). An axis that has come to rest under a
 constant voltage and force is at an exact equilibrium of these equations, so the
 integration is skipped until the voltage or the force changes.
 """
@@ -21,6 +22,7 @@ from .params import TS
 
 REST_SPEED = 1e-9  # m/s: below this, and with no net acceleration, the axis is at rest
 REST_ACCEL = 1e-6  # m/s^2
+MAX_SUBSTEPS = 256
 
 
 @njit(cache=True, inline="always")
@@ -38,9 +40,16 @@ def physics_step(rec, u, fc, fs_excess):
     """Advance one sample Ts under voltage u, with the local Coulomb level and stiction excess (N)."""
     if rec.resting == 1 and u == rec.u_rest and rec.f_ext == rec.f_rest:
         return
-    h = TS / rec.substeps
     x, v, z = rec.x, rec.v, rec.z
-    for _ in range(rec.substeps):
+    n = rec.substeps
+    if rec.friction_on == 1:
+        # the bristle equation stiffens with speed (rate sigma0*|v|/g): keep RK4 well inside
+        # its stability region when the stage is pushed fast, e.g. by hand
+        stiff = 4.0 * TS * rec.sigma0 * abs(v) / fc
+        if stiff > n:
+            n = min(MAX_SUBSTEPS, int(stiff) + 1)
+    h = TS / n
+    for _ in range(n):
         k1x, k1v, k1z = _derivatives(rec, x, v, z, u, fc, fs_excess)
         k2x, k2v, k2z = _derivatives(rec, x + 0.5 * h * k1x, v + 0.5 * h * k1v, z + 0.5 * h * k1z, u, fc, fs_excess)
         k3x, k3v, k3z = _derivatives(rec, x + 0.5 * h * k2x, v + 0.5 * h * k2v, z + 0.5 * h * k2z, u, fc, fs_excess)

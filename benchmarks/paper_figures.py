@@ -1,0 +1,106 @@
+"""The paper's experiments on the simulated stage through its direct API (no bus):
+Fig. 9 impulse, Table II (Fig. 11 sweep), Table III (1000 random targets),
+Fig. 13 (profile following) and the integration step check. Prints what the
+simulated stage issue asks to be shown.
+
+    python benchmarks/paper_figures.py [--max-multiple 250] [--count 1000] [--only fig9,table2,...]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from concurrent.futures import ProcessPoolExecutor
+
+import numpy as np
+
+from plant_sim import StageParams
+from plant_sim.calibration import fig9, fig13, scored_moves
+from test_plans.scoring import error_stats, failures
+from test_plans.targets import fig11_targets, random_targets
+
+
+def _table2_cell(args):
+    axis, controller, k, substeps = args
+    return axis, controller, substeps, error_stats(scored_moves(axis, controller, fig11_targets(k), StageParams(substeps=substeps)))
+
+
+def _table3_cell(args):
+    controller, count = args
+    targets = random_targets(count, seed=0)
+    errors = scored_moves("X", controller, targets)
+    stats = error_stats(errors)
+    stats["failures"] = failures(targets, errors)
+    return controller, stats
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--max-multiple", type=int, default=250)
+    parser.add_argument("--count", type=int, default=1000)
+    parser.add_argument("--only", default="fig9,table2,table3,fig13,step")
+    parser.add_argument("--json", action="store_true", help="print the raw numbers as JSON")
+    args = parser.parse_args()
+    parts = args.only.split(",")
+    out = {}
+    with ProcessPoolExecutor(2) as pool:
+        if "fig9" in parts:
+            out["fig9"] = fig9()
+        if "table2" in parts or "step" in parts:
+            cells = [(a, c, args.max_multiple, 2) for a in "XY" for c in ("smc", "smc-ft")] if "table2" in parts else []
+            if "step" in parts:
+                cells += [("X", c, args.max_multiple, n) for c in ("smc", "smc-ft") for n in (2, 4)
+                          if (("X", c, args.max_multiple, n) not in cells)]
+            results = {(a, c, n): s for a, c, n, s in pool.map(_table2_cell, cells)}
+            if "table2" in parts:
+                out["table2"] = {f"{c} {a}": results[(a, c, 2)] for a in "XY" for c in ("smc", "smc-ft")}
+            if "step" in parts:
+                out["step_halving"] = {
+                    c: {key: abs(results[("X", c, 4)][key] - results[("X", c, 2)][key]) for key in ("mean_um", "std_um")}
+                    for c in ("smc", "smc-ft")}
+        if "table3" in parts:
+            out["table3"] = dict(pool.map(_table3_cell, [("pid", args.count), ("smc-ft", args.count)]))
+        if "fig13" in parts:
+            out["fig13"] = [fig13(c) for c in ("pid", "smc-ft")]
+    if args.json:
+        print(json.dumps(out, indent=1))
+    else:
+        report(out)
+
+
+def _check(ok: bool) -> str:
+    return "ok " if ok else "OFF"
+
+
+def report(out: dict) -> None:
+    if "fig9" in out:
+        f = out["fig9"]
+        print(f"Fig. 9  [{_check(abs(f['frictionless_final_um'] - 150) <= 5)}] frictionless final {f['frictionless_final_um']:.1f} um (goal 150 +- 5)")
+        print(f"        [{_check(abs(f['friction_final_um'] - 6) <= 1.5)}] with friction final {f['friction_final_um']:.2f} um (goal 6 +- 1.5), "
+              f"median of {f['places']} places, range {f['friction_final_range_um'][0]:.1f}..{f['friction_final_range_um'][1]:.1f}")
+        print(f"        [{_check(abs(f['friction_peak_um'] - 12) <= 2)}] with friction peak {f['friction_peak_um']:.2f} um (goal 12 +- 2)")
+    for key, s in out.get("table2", {}).items():
+        ft = key.startswith("smc-ft")
+        ok = (s["pct_within_2um"] == 100 and s["std_um"] <= 1.3) if ft else (70 <= s["pct_within_2um"] <= 90 and 1.2 <= s["std_um"] <= 2.2)
+        goal = "100 %, std <= 1.3" if ft else "70-90 %, std 1.2-2.2"
+        print(f"Table II [{_check(ok)}] {key:9s} n {s['n']}  mean {s['mean_um']:+.3f}  std {s['std_um']:.3f} um  "
+              f"within +-2 um {s['within_2um']} ({s['pct_within_2um']:.2f} %)   goal {goal}")
+    for c, d in out.get("step_halving", {}).items():
+        print(f"Step     [{_check(max(d.values()) < 0.1)}] {c:6s} substeps 2 -> 4 changes mean by {d['mean_um']:.3f} um, std by {d['std_um']:.3f} um (goal < 0.1)")
+    for c, s in out.get("table3", {}).items():
+        fails = s["failures"]
+        pct = 100.0 * len(fails) / s["n"]
+        if c == "pid":
+            misses = sorted(abs(f["error_um"]) for f in fails)
+            ok = 0.5 <= pct <= 3 and all(7 <= m <= 17 for m in misses)
+            span = f", misses {misses[0]:.1f}..{misses[-1]:.1f} um" if misses else ""
+            print(f"Table III [{_check(ok)}] pid    {len(fails)} of {s['n']} fail ({pct:.1f} %){span}   goal 0.5-3 %, 7-17 um")
+        else:
+            print(f"Table III [{_check(not fails)}] {c} {len(fails)} of {s['n']} fail   goal 0")
+    for r in out.get("fig13", []):
+        print(f"Fig. 13  {r['controller']:6s} peak tracking error {r['peak_tracking_error_um']:.1f} um, rms {r['rms_tracking_error_um']:.1f} um, "
+              f"speed ripple at cruise {r['speed_ripple_mm_s']:.2f} mm/s, settled after {r['settle_time_s']:.3f} s")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,261 @@
+"""The simulated stage against the paper, on fast subsets (full figures: benchmarks/paper_figures.py)."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from plant_sim.calibration import fig9, fig13, impulse, scored_moves
+from plant_sim import (
+    AxisState, CommandRejected, Fault, FaultRaised, MoveDone, Pushed, RejectCode, Stage,
+    StageParams, TS,
+)
+from test_plans.scoring import error_stats
+from test_plans.targets import fig11_targets, random_targets
+
+
+def test_fig9_impulse_frictionless_and_with_friction():
+    result = fig9()
+    assert result["frictionless_final_um"] == pytest.approx(150, abs=5)
+    assert result["friction_final_um"] == pytest.approx(6, abs=1.5)
+    assert result["friction_peak_um"] == pytest.approx(12, abs=2)
+
+
+def test_frictionless_impulse_is_v0_times_tau():
+    stage = Stage(params=StageParams(friction_enabled=False))
+    final, peak = impulse(stage)
+    motor = stage.params.motor
+    a, v_inf = motor.emf_rate, 12.0 * motor.accel_per_volt / motor.emf_rate
+    v_end = v_inf * (1 - np.exp(-a * TS))  # speed when the pulse ends
+    x_end = v_inf * TS - v_end / a  # distance covered during the pulse
+    assert final == pytest.approx((x_end + v_end / a) * 1e6, rel=1e-4)
+    assert peak == pytest.approx(final, rel=1e-3)
+
+
+SWEEP_SUBSET = fig11_targets(250)[::6]  # every 6th Fig. 11 target: 948 moves, the same mix of step sizes
+
+
+@pytest.mark.parametrize("axis", ["X", "Y"])
+def test_table2_smc_without_fine_tuning_spreads_like_the_paper(axis):
+    stats = error_stats(scored_moves(axis, "smc", SWEEP_SUBSET))
+    assert 70 <= stats["pct_within_2um"] <= 90
+    assert 1.2 <= stats["std_um"] <= 2.2
+    assert abs(stats["mean_um"]) < 0.3
+
+
+@pytest.mark.parametrize("axis", ["X", "Y"])
+def test_table2_fine_tuning_holds_every_target_within_2um(axis):
+    stats = error_stats(scored_moves(axis, "smc-ft", SWEEP_SUBSET))
+    assert stats["pct_within_2um"] == 100
+    assert stats["std_um"] <= 1.3
+
+
+def test_table3_pid_misses_a_few_targets_by_7_to_17um_and_smc_ft_none():
+    targets = random_targets(400, seed=0)
+    pid = scored_moves("X", "pid", targets)
+    misses = np.abs(pid[np.abs(pid) > 2])
+    assert 1 <= misses.size <= 16  # 0.25-4 % of 400: the paper's 1.2 % with room for chance
+    assert np.all((misses >= 7) & (misses <= 17))
+    assert np.all(np.abs(scored_moves("X", "smc-ft", targets)) <= 2)
+
+
+def test_pid_misses_come_from_integral_separation():
+    """The PID's misses are targets where the PD part left the stage stuck outside the
+    integral window: widen the window past the misses and they are gone."""
+    targets = random_targets(400, seed=0)
+    pid = scored_moves("X", "pid", targets)
+    missed = targets[np.abs(pid) > 2]
+    assert missed.size
+    base = StageParams()
+    wide = base.with_(pid=replace(base.pid, integral_window=40e-6))
+    stage = Stage(params=wide)
+    stage.set_controller("X", "pid")
+    for target in missed:
+        stage.move_and_wait("X", float(target) - 1e-3)
+        stage.move_and_wait("X", float(target))
+        stage.run_for(0.5)
+        assert abs(stage.reference_m("X") - target) <= 2e-6
+
+
+def test_fig13_smc_follows_the_profile_better_than_pid():
+    pid, smc = fig13("pid"), fig13("smc-ft")
+    assert smc["peak_tracking_error_um"] < pid["peak_tracking_error_um"]
+    assert smc["speed_ripple_mm_s"] < pid["speed_ripple_mm_s"]
+
+
+def test_literal_smc_is_unstable_at_this_sample_rate():
+    """Velocity weight p2 taken literally (kappa = mu*Ts/d ~ 5.4): the boundary layer loop
+    limit-cycles at Nyquist with nearly the full switching voltage."""
+    base = StageParams()
+    literal = base.with_(smc=replace(base.smc, kappa=base.smc.mu * TS / base.smc.d))
+    stage = Stage(params=literal)
+    stage.set_controller("X", "smc")
+    stage.enable_trace(1, 4096)
+    stage.move("X", 1e-3)
+    stage.run_for(0.2)
+    u = stage.take_trace()["X.voltage"][-500:]
+    assert np.mean(np.sign(u[1:]) != np.sign(u[:-1])) > 0.4
+    assert np.abs(u).max() > 8
+
+
+def test_same_seed_same_results_other_seed_other_rod():
+    targets = random_targets(30, seed=3)
+    a = scored_moves("X", "smc", targets, seed=5)
+    b = scored_moves("X", "smc", targets, seed=5)
+    c = scored_moves("X", "smc", targets, seed=6)
+    assert np.array_equal(a, b)
+    assert not np.array_equal(a, c)
+
+
+def test_move_done_reports_position_time_and_fine_tune_loops():
+    stage = Stage()
+    stage.set_controller("X", "smc-ft")
+    done = stage.move_and_wait("X", 3e-3)
+    assert isinstance(done, MoveDone) and done.axis == "X" and not done.stopped
+    assert abs(done.position_counts - 15000) <= 9
+    assert done.position_counts == stage.encoder_counts("X")
+    assert 0 <= done.fine_tune_loops <= 3
+    profile_time = 3e-3 / 24e-3 + 24e-3 / 0.5
+    assert profile_time < done.settle_time_s < profile_time + 0.5
+    assert stage.status("X").state == AxisState.IDLE
+
+
+def test_profile_is_triangle_for_short_moves_and_settable():
+    stage = Stage()
+    stage.set_profile("X", accel=0.5, vmax=24e-3)
+    short = stage.move_and_wait("X", 200e-6)  # 2*sqrt(d/a) = 40 ms of profile
+    assert 0.04 < short.settle_time_s < 0.04 + 0.3
+    stage.set_profile("X", accel=2.0, vmax=48e-3)
+    fast = stage.move_and_wait("X", 10.2e-3)
+    assert fast.settle_time_s < 10e-3 / 48e-3 + 48e-3 / 2.0 + 0.3
+    with pytest.raises(CommandRejected) as err:
+        stage.set_profile("X", accel=-1, vmax=1e-3)
+    assert err.value.code == RejectCode.BAD_PARAMETER
+
+
+def test_target_beyond_travel_is_refused_and_changes_nothing():
+    stage = Stage()
+    stage.move_and_wait("X", 1e-3)
+    before = stage.status("X")
+    for bad in (39.6e-3, -45e-3, float("nan")):
+        with pytest.raises(CommandRejected) as err:
+            stage.move("X", bad)
+        assert err.value.code == RejectCode.BEYOND_TRAVEL
+    stage.run_for(0.1)
+    after = stage.status("X")
+    assert (after.state, after.position_counts, after.target_counts) == (before.state, before.position_counts, before.target_counts)
+    with pytest.raises(CommandRejected) as err:
+        stage.move("Z", 0.0)
+    assert err.value.code == RejectCode.UNKNOWN_AXIS
+
+
+def test_busy_axis_refuses_a_second_move():
+    stage = Stage()
+    stage.move("X", 5e-3)
+    stage.run_for(0.01)
+    with pytest.raises(CommandRejected) as err:
+        stage.move("X", 1e-3)
+    assert err.value.code == RejectCode.BUSY
+
+
+def test_stop_decelerates_on_the_profile_and_reports_a_stopped_move():
+    stage = Stage()
+    stage.move("X", 20e-3)
+    stage.run_for(0.2)  # cruising at 24 mm/s
+    stage.stop("X")
+    done = stage.run_until_done("X")
+    assert done.stopped
+    travelled = done.position_counts * 0.2e-6
+    assert 3e-3 < travelled < 6e-3  # well short of 20 mm: ~0.2 s at speed + 0.58 mm ramp
+
+
+def test_emergency_stop_halts_within_a_few_micrometres_and_latches():
+    stage = Stage()
+    stage.move("X", 20e-3)
+    stage.run_for(0.3)
+    stage.estop()
+    at_stop = stage.true_position_m("X")
+    stage.run_for(0.05)
+    assert abs(stage.true_position_m("X") - at_stop) < 50e-6
+    assert stage.status("X").state == AxisState.ESTOP
+    with pytest.raises(CommandRejected) as err:
+        stage.move("X", 0.0)
+    assert err.value.code == RejectCode.FAULTED
+    stage.clear("X")
+    stage.move_and_wait("X", 0.0)
+    stage.run_for(0.5)
+    assert abs(stage.reference_m("X")) <= 2e-6
+
+
+def test_push_by_hand_is_reported_and_the_next_move_still_lands():
+    stage = Stage()
+    stage.move_and_wait("X", 2e-3)
+    stage.run_for(0.1)
+    stage.push("X", force_n=8.0, duration_s=0.03)
+    events = stage.run_for(0.5)
+    pushed = [e for e in events if isinstance(e, Pushed)]
+    assert pushed and pushed[0].position_counts > 10000 + 25
+    assert stage.status("X").state == AxisState.IDLE
+    stage.move_and_wait("X", 2e-3)
+    stage.run_for(0.5)
+    assert abs(stage.reference_m("X") - 2e-3) <= 2e-6
+
+
+def test_running_into_the_travel_limit_faults_the_axis():
+    stage = Stage()
+    stage.move_and_wait("X", 39e-3)
+    stage.push("X", force_n=20.0, duration_s=0.3)
+    events = stage.run_for(0.5)
+    faults = [e for e in events if isinstance(e, FaultRaised)]
+    assert faults and faults[0].faults & Fault.TRAVEL_LIMIT
+    assert stage.status("X").state == AxisState.FAULT
+
+
+def test_set_zero_moves_the_origin_of_encoder_and_reference():
+    stage = Stage()
+    stage.move_and_wait("Y", 5e-3)
+    stage.run_for(0.2)
+    stage.set_zero("Y")
+    assert stage.encoder_counts("Y") == 0
+    assert abs(stage.reference_m("Y")) < 1e-8
+    stage.move_and_wait("Y", 1e-3)
+    stage.run_for(0.5)
+    assert abs(stage.reference_m("Y") - 1e-3) <= 2e-6
+    assert abs(stage.true_position_m("Y") - 1e-3) <= 2e-6
+
+
+def test_trace_records_every_decimated_tick():
+    stage = Stage()
+    stage.enable_trace(10)
+    stage.move("X", 1e-3)
+    stage.run(1000)
+    tr = stage.take_trace()
+    assert np.array_equal(tr["tick"], np.arange(0, 1000, 10))
+    assert tr["X.target"][-1] == pytest.approx(1e-3)
+    assert np.all(np.diff(tr["X.profile"]) >= 0)
+    assert set(np.unique(tr["X.state"])) <= {AxisState.MOVING, AxisState.SETTLING}
+    assert np.all(tr["Y.encoder"] == 0)
+    assert stage.take_trace()["tick"].size == 0
+
+
+def test_reference_sensor_has_nanometre_noise_around_the_true_position():
+    stage = Stage()
+    stage.move_and_wait("X", 1e-3)
+    stage.run_for(0.2)
+    stage.enable_trace(1)
+    stage.run(2000)
+    tr = stage.take_trace()
+    noise = tr["X.reference"] - stage.true_position_m("X")
+    assert 1e-9 < noise.std() < 4e-9
+    assert abs(noise.mean()) < 0.5e-9
+
+
+def test_quiescent_once_everything_is_at_rest():
+    stage = Stage()
+    stage.move("X", 1e-3)
+    assert not stage.is_quiescent()
+    stage.run_until_done("X")
+    stage.run_for(0.2)
+    assert stage.is_quiescent()
