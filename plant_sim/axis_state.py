@@ -74,7 +74,8 @@ AXIS_DTYPE = np.dtype(
         ("accel", "f8"), ("vmax", "f8"),
         ("kp", "f8"), ("ki", "f8"), ("kd", "f8"), ("iwin", "f8"),
         ("p1", "f8"), ("p2", "f8"), ("mu", "f8"), ("d", "f8"), ("lam", "f8"),
-        ("settle_ticks", "i8"), ("ft_settle_ticks", "i8"), ("still_counts", "i8"), ("ft_counts", "i8"), ("ft_max", "i8"),
+        ("settle_ticks", "i8"), ("ft_settle_ticks", "i8"), ("still_counts", "i8"),
+        ("in_position", "i8"), ("inpos_counts", "i8"), ("inpos_ticks", "i8"), ("pid_settle_timeout", "i8"), ("ft_counts", "i8"), ("ft_max", "i8"),
         ("follow_limit", "f8"), ("timeout_ticks", "i8"), ("push_counts", "i8"),
     ]
 )
@@ -106,6 +107,9 @@ def _init_axis(rec, params: StageParams) -> None:
     rec["accel"], rec["vmax"] = params.profile.accel, params.profile.vmax
     p = params.pid
     rec["kp"], rec["ki"], rec["kd"], rec["iwin"] = p.kp, p.ki, p.kd, p.integral_window
+    rec["inpos_counts"] = p.in_position_counts
+    rec["inpos_ticks"] = p.in_position_ticks
+    rec["pid_settle_timeout"] = p.settle_timeout_ticks
     s = params.smc
     rec["p1"], rec["p2"], rec["mu"], rec["d"] = s.p1, s.p2, s.mu, s.d
     rec["lam"] = s.velocity_weight

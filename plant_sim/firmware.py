@@ -109,6 +109,17 @@ def hold_here(rec):
 
 
 @njit(cache=True)
+def settled(rec, tick):
+    """When a move counts as done. SMC: still for the settle time (longer after a
+    fine-tune shift). The original PID firmware: in position (within the tolerance) for
+    its in-position time, or, failing that, still when its settle timeout runs out."""
+    if rec.ctrl == PID:
+        return rec.in_position >= rec.inpos_ticks or (
+            tick - rec.settle_tick >= rec.pid_settle_timeout and rec.still >= rec.settle_ticks)
+    return rec.still >= (rec.settle_ticks if rec.ft_loops == 0 else rec.ft_settle_ticks)
+
+
+@njit(cache=True)
 def firmware_step(rec, axis, tick, limit_switch, ev, n_ev):
     """One control period. The encoder has been sampled into rec.enc. Returns n_ev."""
     rec.enc_prev = rec.enc
@@ -151,9 +162,11 @@ def firmware_step(rec, axis, tick, limit_switch, ev, n_ev):
             rec.state = SETTLING
             rec.settle_tick = tick
             rec.still = 0
+            rec.in_position = 0
     elif state == SETTLING:
-        if rec.still >= (rec.settle_ticks if rec.ft_loops == 0 else rec.ft_settle_ticks):
-            error_counts = round(rec.target / rec.resolution) - rec.enc
+        error_counts = round(rec.target / rec.resolution) - rec.enc
+        rec.in_position = rec.in_position + 1 if abs(error_counts) <= rec.inpos_counts else 0
+        if settled(rec, tick):
             if (rec.ctrl == SMC_FT and rec.stopped == 0 and abs(error_counts) > rec.ft_counts
                     and rec.ft_loops < rec.ft_max):
                 # Fig. 10: y_r* = y_r - e, i.e. shift the setpoint by the remaining error

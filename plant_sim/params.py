@@ -130,6 +130,11 @@ class PidParams:
     ki: float = 0.001  # V/(um*sample)
     kd: float = 0.7  # V/(um/sample)
     integral_window: float = 12e-6  # m
+    # its settle logic: done once within the tolerance for 250 ms; else once still
+    # when 0.5 s have passed since the profile ended
+    in_position_counts: int = 10
+    in_position_ticks: int = 2451
+    settle_timeout_ticks: int = 4902
 
 
 @dataclass(frozen=True)

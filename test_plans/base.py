@@ -1,0 +1,120 @@
+"""What every plan is built from: limits, measurements, the plugs it is handed, and
+the few stage steps all plans share (move and wait, read the reference after a dwell).
+
+A plan never reaches past its context: it talks to the stage through `ctx.client`
+(drivers.StageClient), reads the reference sensor through `ctx.reference`, and
+writes what it measures through `ctx.record_target` / its returned measurements.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Callable, Protocol
+
+TS = 102e-6  # the stage clock's tick, s
+DWELL_S = 0.5  # the paper reads the steady state 500 ms after the move stops
+TOLERANCE_UM = 2.0
+
+
+@dataclass(frozen=True)
+class Limit:
+    low: float | None = None
+    high: float | None = None
+
+    def holds(self, value: float) -> bool:
+        if value is None or (isinstance(value, float) and math.isnan(value)):
+            return False
+        return (self.low is None or value >= self.low) and (self.high is None or value <= self.high)
+
+    def __str__(self) -> str:
+        if self.low is not None and self.high is not None:
+            return f"{self.low:g}..{self.high:g}"
+        return f">= {self.low:g}" if self.low is not None else f"<= {self.high:g}"
+
+
+@dataclass(frozen=True)
+class Measurement:
+    name: str
+    value: float
+    unit: str
+    limit: Limit | None = None
+
+    @property
+    def passed(self) -> bool:
+        return self.limit is None or self.limit.holds(self.value)
+
+    def as_dict(self) -> dict:
+        out = {"name": self.name, "value": self.value, "unit": self.unit, "passed": self.passed}
+        if self.limit is not None:
+            out["limit"] = str(self.limit)
+        return out
+
+
+class ReferenceSensor(Protocol):
+    """Where the true position comes from (the paper's laser interferometer)."""
+
+    def read(self, axis: str, at_tick: int) -> float:
+        """Position in metres of `axis` at stage tick `at_tick` or the first sample after it."""
+
+
+@dataclass
+class PlanContext:
+    """The plugs and settings one plan run (one controller) is given."""
+
+    client: object  # drivers.StageClient
+    reference: ReferenceSensor
+    controller: str
+    seed: int
+    options: dict
+    record_target: Callable[[dict], None]  # one finished target -> results (written at once)
+    advance: Callable[[int], None] = lambda n: None  # progress
+    done: set = field(default_factory=set)  # (axis, index) already in the results (resume)
+    trace: Callable[[int, int], dict] | None = None  # telemetry between two ticks: {"tick", "X.reference", ...}
+
+
+class Plan(Protocol):
+    """A plan: what to do for one controller, and how to score what it recorded."""
+
+    name: str
+    defaults: dict  # its options and their default values
+
+    def total_steps(self, options: dict) -> int:
+        """Progress units of one controller's run."""
+
+    def run(self, ctx: PlanContext) -> dict:
+        """Drive the stage; every scored target goes to ctx.record_target as it finishes.
+        Returns what is not in the rows (e.g. stage time, trace figures)."""
+
+    def summarize(self, rows, extra: dict) -> dict:
+        """One controller's summary from its rows (a pandas DataFrame) and run() output."""
+
+    def measurements(self, summary: dict, options: dict) -> list[Measurement]:
+        """The measurements with limits that decide the controller's verdict."""
+
+
+def move_and_wait(ctx: PlanContext, targets: dict[str, float], timeout_s: float = 30.0) -> dict:
+    """Start every axis toward its target, then wait for each to report done."""
+    for axis, target in targets.items():
+        ctx.client.move(axis, target)
+    return {axis: ctx.client.wait_done(axis, timeout_s) for axis in targets}
+
+
+def reference_after_dwell(ctx: PlanContext, results: dict, dwell_s: float = DWELL_S) -> tuple[int, dict]:
+    """Read the reference of each axis `dwell_s` of stage time after the last one stopped.
+    Returns the stage ticks the step took (longest move + dwell) and the readings."""
+    dwell = int(round(dwell_s / TS))
+    at_tick = max(r.tick for r in results.values()) + dwell
+    return max(r.settle_ticks for r in results.values()) + dwell, {axis: ctx.reference.read(axis, at_tick) for axis in results}
+
+
+def target_row(ctx: PlanContext, plan: str, axis: str, index: int, target_m: float, result, reference_m: float) -> dict:
+    """One row of results.* for a scored target."""
+    error_um = (reference_m - target_m) * 1e6
+    return {
+        "plan": plan, "controller": ctx.controller, "axis": axis, "index": index,
+        "target_mm": target_m * 1e3, "encoder_mm": result.position_m * 1e3,
+        "reference_mm": reference_m * 1e3, "error_um": error_um,
+        "settle_time_s": result.settle_time_s, "fine_tune_loops": result.fine_tune_loops,
+        "pass": abs(error_um) <= ctx.options.get("tolerance_um", TOLERANCE_UM), "tick": result.tick,
+    }

@@ -1,0 +1,73 @@
+"""impulse: the open-loop impulse of Fig. 9 (12 V for one Ts, then 0 V), with friction as
+measured, and without friction as Eq. (7) predicts from the motor's constants."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .base import TS, Limit, Measurement, PlanContext
+
+# Table I: what Eq. (7)'s frictionless response is computed from
+R, KT, KE, J, WHEEL_R = 11.0, 12.7e-3, 1.3e-3 * 60 / (2 * math.pi), 1.1e-7, 1.542e-3
+PULSE_V = 12.0
+
+
+def frictionless_final_m(volts: float = PULSE_V, ticks: int = 1) -> float:
+    """Eq. (7) with b = 0: where a frictionless stage ends after `volts` for `ticks` samples."""
+    accel_per_volt, rate = WHEEL_R * KT / (J * R), KE * KT / (J * R)
+    duration = ticks * TS
+    v_end = volts * accel_per_volt / rate * (1 - math.exp(-rate * duration))
+    x_end = volts * accel_per_volt / rate * duration - v_end / rate
+    return x_end + v_end / rate
+
+
+class Impulse:
+    name = "impulse"
+    defaults = {"places": 21, "span_mm": 10.0, "record_s": 0.15}
+
+    def places(self, options: dict) -> np.ndarray:
+        """One shot samples one spot of the rod; the figure is the median over several."""
+        n = int(options["places"])
+        span = float(options["span_mm"]) * 1e-3
+        return np.linspace(-span, span, n) if n > 1 else np.zeros(1)
+
+    def total_steps(self, options: dict) -> int:
+        return int(options["places"])
+
+    def run(self, ctx: PlanContext) -> dict:
+        client, record = ctx.client, int(round(float(ctx.options["record_s"]) / TS))
+        finals, peaks = [], []
+        for place in self.places(ctx.options):
+            client.move_and_wait("X", float(place))
+            client.open_loop("X", 0.0, 1)  # drive off: let the bristles relax first
+            rest_tick = client.ping() + int(0.2 / TS)
+            start = ctx.reference.read("X", rest_tick)
+            client.clear("X")
+            client.set_telemetry_rate(1)
+            try:
+                pulse_tick = client.ping()
+                client.open_loop("X", PULSE_V, 1)
+                ctx.reference.read("X", pulse_tick + 2 * record)
+            finally:
+                client.set_telemetry_rate(ctx.options.get("telemetry_divider", 0))
+            trace = ctx.trace(pulse_tick, pulse_tick + 2 * record)
+            moved = trace["X.state"] == 6  # OPEN_LOOP: from the pulse on
+            x = (trace["X.reference"][moved][:record] - start) * 1e6
+            finals.append(float(x[-1]))
+            peaks.append(float(x.max()))
+            client.clear("X")
+            ctx.advance(1)
+        return {"stage_ticks": 0, "friction_final_um": float(np.median(finals)),
+                "friction_peak_um": float(np.median(peaks)), "finals_um": finals, "peaks_um": peaks,
+                "frictionless_final_um": frictionless_final_m() * 1e6}
+
+    def summarize(self, rows, extra: dict) -> dict:
+        keys = ("frictionless_final_um", "friction_final_um", "friction_peak_um", "finals_um", "peaks_um")
+        return {k: extra[k] for k in keys if k in extra}
+
+    def measurements(self, summary: dict, options: dict) -> list[Measurement]:
+        return [Measurement("frictionless final (Eq. 7)", summary["frictionless_final_um"], "um", Limit(145, 155)),
+                Measurement("final with friction (median)", summary["friction_final_um"], "um", Limit(4.5, 7.5)),
+                Measurement("peak with friction (median)", summary["friction_peak_um"], "um", Limit(10, 14))]

@@ -1,0 +1,54 @@
+"""profile: X from 0 to 20 mm on the trapezoid profile, tracking error against the profile (Fig. 13)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .base import TS, Limit, Measurement, PlanContext, reference_after_dwell, target_row
+from .scoring import error_stats
+
+MOVING = 1  # the stage's state while it follows the profile
+
+
+class ProfileFollowing:
+    name = "profile"
+    defaults = {"distance_mm": 20.0, "max_tracking_error_um": 15.0, "tolerance_um": 2.0}
+
+    def total_steps(self, options: dict) -> int:
+        return 1
+
+    def run(self, ctx: PlanContext) -> dict:
+        target = float(ctx.options["distance_mm"]) * 1e-3
+        ctx.client.move_and_wait("X", 0.0)
+        ctx.client.set_telemetry_rate(1)  # every sample while it moves
+        try:
+            ctx.client.move("X", target)
+            done = ctx.client.wait_done("X")
+        finally:
+            ctx.client.set_telemetry_rate(ctx.options.get("telemetry_divider", 0))
+        start = done.tick - done.settle_ticks
+        trace = ctx.trace(start, done.tick)
+        ticks, reference = reference_after_dwell(ctx, {"X": done})
+        if ("X", 0) not in ctx.done:
+            ctx.record_target(target_row(ctx, self.name, "X", 0, target, done, reference["X"]))
+        ctx.advance(1)
+        moving = trace["X.state"] == MOVING
+        error = (trace["X.reference"] - trace["X.profile"])[moving] * 1e6
+        speed = np.diff(trace["X.reference"]) / (np.diff(trace["tick"]) * TS)
+        cruise = moving[1:] & (trace["X.profile"][1:] > 0.25 * target) & (trace["X.profile"][1:] < 0.75 * target)
+        return {
+            "stage_ticks": ticks,
+            "samples": int(moving.sum()),
+            "peak_tracking_error_um": float(np.abs(error).max()) if error.size else float("nan"),
+            "rms_tracking_error_um": float(np.sqrt(np.mean(error ** 2))) if error.size else float("nan"),
+            "speed_ripple_mm_s": float(np.std(speed[cruise]) * 1e3) if cruise.any() else float("nan"),
+        }
+
+    def summarize(self, rows, extra: dict) -> dict:
+        keys = ("samples", "peak_tracking_error_um", "rms_tracking_error_um", "speed_ripple_mm_s")
+        return {"X": error_stats(rows["error_um"])} | {k: extra[k] for k in keys if k in extra}
+
+    def measurements(self, summary: dict, options: dict) -> list[Measurement]:
+        return [Measurement("peak tracking error", summary.get("peak_tracking_error_um", float("nan")), "um",
+                            Limit(0.0, float(options["max_tracking_error_um"]))),
+                Measurement("final error", abs(summary["X"]["mean_um"]), "um", Limit(0.0, float(options["tolerance_um"])))]

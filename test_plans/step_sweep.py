@@ -1,0 +1,50 @@
+"""fig11: the step sweep of Fig. 11, X and Y together, scored like Table II."""
+
+from __future__ import annotations
+
+from .base import Limit, Measurement, PlanContext, move_and_wait, reference_after_dwell, target_row
+from .scoring import error_stats, failures
+from .targets import fig11_targets
+
+AXES = ("X", "Y")
+
+
+class StepSweep:
+    name = "fig11"
+    defaults = {"max_multiple": 250, "tolerance_um": 2.0}
+
+    def targets(self, options: dict):
+        return fig11_targets(int(options["max_multiple"]))
+
+    def total_steps(self, options: dict) -> int:
+        return len(self.targets(options))
+
+    def run(self, ctx: PlanContext) -> dict:
+        ctx.client.move_and_wait("X", 0.0)  # Step 1: zero, then sweep from there
+        ctx.client.move_and_wait("Y", 0.0)
+        stage_ticks = 0
+        for index, target in enumerate(self.targets(ctx.options)):
+            results = move_and_wait(ctx, {axis: float(target) for axis in AXES})
+            ticks, reference = reference_after_dwell(ctx, results)
+            stage_ticks += ticks
+            for axis in AXES:
+                if (axis, index) not in ctx.done:  # on resume, replayed but already recorded
+                    ctx.record_target(target_row(ctx, self.name, axis, index, float(target), results[axis], reference[axis]))
+            ctx.advance(1)
+        return {"stage_ticks": stage_ticks}
+
+    def summarize(self, rows, extra: dict) -> dict:
+        out = {}
+        for axis in AXES:
+            mine = rows[rows["axis"] == axis]
+            out[axis] = error_stats(mine["error_um"]) | {"failures": failures(mine["target_mm"] / 1e3, mine["error_um"])}
+        return out
+
+    def measurements(self, summary: dict, options: dict) -> list[Measurement]:
+        n = self.total_steps(options)
+        out = []
+        for axis in AXES:
+            s = summary[axis]
+            out.append(Measurement(f"{axis} targets scored", s["n"], "", Limit(n, n)))
+            out.append(Measurement(f"{axis} within +-{options['tolerance_um']:g} um", s["pct_within_2um"], "%", Limit(100.0, 100.0)))
+        return out

@@ -1,0 +1,71 @@
+"""tile-scan: the tile scans of Table IV, cases I-III: FOV steps over the scan area, settle,
+5 ms exposure per tile; total scan time per controller in stage time."""
+
+from __future__ import annotations
+
+from .base import TS, Limit, Measurement, PlanContext, move_and_wait, target_row
+
+# case: (FOV x, FOV y, scan area x, scan area y) in mm, and the paper's times (PID, SMC) in s
+CASES = {
+    "I": ((1.0, 0.75, 10.0, 7.5), (98.0, 51.0)),
+    "II": ((2.0, 1.5, 20.0, 15.0), (96.0, 58.0)),
+    "III": ((5.0, 3.75, 50.0, 37.5), (100.0, 67.0)),
+}
+
+
+def tiles(case: str):
+    """Tile centres (x, y) in metres, serpentine, centred on the origin."""
+    (fx, fy, ax, ay), _ = CASES[case]
+    nx, ny = round(ax / fx), round(ay / fy)
+    out = []
+    for j in range(ny):
+        row = range(nx) if j % 2 == 0 else range(nx - 1, -1, -1)
+        out += [((-ax / 2 + fx * (i + 0.5)) * 1e-3, (-ay / 2 + fy * (j + 0.5)) * 1e-3) for i in row]
+    return out
+
+
+class TileScan:
+    name = "tile-scan"
+    defaults = {"cases": "I,II,III", "exposure_ms": 5.0, "tolerance_um": 2.0}
+
+    def cases(self, options: dict) -> list[str]:
+        return [c.strip() for c in str(options["cases"]).split(",") if c.strip()]
+
+    def total_steps(self, options: dict) -> int:
+        return sum(len(tiles(c)) for c in self.cases(options))
+
+    def run(self, ctx: PlanContext) -> dict:
+        exposure = int(round(float(ctx.options["exposure_ms"]) * 1e-3 / TS))
+        times, index = {}, 0
+        for case in self.cases(ctx.options):
+            scan = tiles(case)
+            move_and_wait(ctx, {"X": scan[0][0], "Y": scan[0][1]})
+            here = scan[0]
+            ticks = 0
+            for x, y in scan:
+                wanted = {axis: t for axis, t, now in (("X", x, here[0]), ("Y", y, here[1])) if t != now}
+                results = move_and_wait(ctx, wanted) if wanted else {}
+                # the scan's time is the stage's: each move from command to done, then the exposure
+                ticks += max((r.settle_ticks for r in results.values()), default=0) + exposure
+                if results:
+                    at_tick = max(r.tick for r in results.values()) + exposure
+                    for axis, result in results.items():
+                        if (axis, index) not in ctx.done:
+                            reference = ctx.reference.read(axis, at_tick)
+                            row = target_row(ctx, self.name, axis, index, wanted[axis], result, reference)
+                            ctx.record_target(row | {"case": case})
+                here = (x, y)
+                index += 1
+                ctx.advance(1)
+            times[case] = ticks * TS
+        return {"stage_ticks": int(round(sum(times.values()) / TS)), "case_times_s": times}
+
+    def summarize(self, rows, extra: dict) -> dict:
+        within = rows["error_um"].abs() <= 2.0
+        return {"case_times_s": extra.get("case_times_s", {}), "tiles_scored": int(len(rows)),
+                "pct_within_2um": float(100.0 * within.mean()) if len(rows) else float("nan")}
+
+    def measurements(self, summary: dict, options: dict) -> list[Measurement]:
+        out = [Measurement(f"case {c} scan time", t, "s") for c, t in summary["case_times_s"].items()]
+        out.append(Measurement("tiles within tolerance", summary["pct_within_2um"], "%", Limit(100.0, 100.0)))
+        return out
