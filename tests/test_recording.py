@@ -1,0 +1,196 @@
+"""rig.recording: what lands in run.rrd, read back with the SDK's own reader (no viewer, no network)."""
+
+from __future__ import annotations
+
+from collections import defaultdict
+
+import numpy as np
+import pyarrow as pa
+import pytest
+from rerun.chunk import RrdReader
+
+from rig.recording import RunRecording, view
+
+TS_NS = 102_000
+
+
+def read_rrd(path) -> dict[tuple[str, bool], pa.Table]:
+    """The recording's chunks, concatenated per (entity path, static)."""
+    tables = defaultdict(list)
+    for chunk in RrdReader(path).store().stream():
+        tables[chunk.entity_path, chunk.is_static].append(pa.table(chunk.to_record_batch()))
+    return {key: pa.concat_tables(t, promote_options="default") for key, t in tables.items()}
+
+
+def scalars(table: pa.Table) -> np.ndarray:
+    return np.concatenate(table.column("Scalars:scalars").to_pylist())
+
+
+def stage_time_ns(table: pa.Table) -> np.ndarray:
+    return table.column("stage_time").cast(pa.int64()).to_numpy()
+
+
+def telemetry(n: int, start_tick: int = 0):
+    ticks = np.arange(start_tick, start_tick + n)
+    profile = np.linspace(0.0, 1e-3, n)
+    return ticks, dict(
+        position_m=profile - 0.5e-6,
+        target_m=np.full(n, 1e-3),
+        profile_m=profile,
+        voltage_v=np.linspace(-12.0, 12.0, n),
+    )
+
+
+def test_save_writes_a_complete_readable_rrd(tmp_path):
+    directory = tmp_path / "20250101-120000-fig11"
+    ticks, signals = telemetry(1000, start_tick=7)
+    errors = np.array([-9.0, -5.1, -4.9, -0.1, 0.0, 0.1, 2.0, 4.99, 5.0, 30.0])
+    with RunRecording("save", directory, plan="fig11") as recording:
+        recording.log_telemetry("X", ticks, **signals, controller="smc-ft")
+        recording.log_telemetry("Y", ticks[:100], **{k: v[:100] for k, v in signals.items()}, controller="pid")
+        for i in range(300):  # one flush at 256, the rest on close
+            recording.log_target(controller="smc-ft", axis="X", index=i, target_m=i * 1e-4, error_um=0.01 * i, tick=1000 * i)
+        recording.log_histogram("smc-ft", "X", errors)
+        recording.log_summary("| controller | max error |\n|---|---|\n| smc-ft | 2.99 um |")
+
+    reader = RrdReader(directory / "run.rrd")
+    (store,) = reader.recordings()
+    assert (store.application_id, store.recording_id) == ("stagerig", directory.name)
+    data = read_rrd(directory / "run.rrd")
+
+    for signal in ("position", "target", "profile", "error", "voltage"):
+        table = data[f"/telemetry/smc-ft/X/{signal}", False]
+        assert table.num_rows == 1000
+        np.testing.assert_array_equal(stage_time_ns(table), ticks * TS_NS)
+        assert data[f"/telemetry/pid/Y/{signal}", False].num_rows == 100
+    np.testing.assert_allclose(scalars(data["/telemetry/smc-ft/X/position", False]), signals["position_m"] * 1e3)
+    np.testing.assert_allclose(scalars(data["/telemetry/smc-ft/X/target", False]), 1.0)
+    np.testing.assert_allclose(scalars(data["/telemetry/smc-ft/X/error", False]), 0.5, rtol=1e-6)
+    np.testing.assert_allclose(scalars(data["/telemetry/smc-ft/X/voltage", False]), signals["voltage_v"])
+    names = data["/telemetry/smc-ft/X/position", True].column("SeriesLines:names").to_pylist()
+    assert names == [["smc-ft position (mm)"]]
+
+    targets = data["/targets/smc-ft/X/error", False].sort_by("target_index")
+    assert targets.num_rows == 300
+    np.testing.assert_array_equal(targets.column("target_index").to_numpy(), np.arange(300))
+    np.testing.assert_array_equal(stage_time_ns(targets), np.arange(300) * 1000 * TS_NS)
+    np.testing.assert_allclose(scalars(targets), 0.01 * np.arange(300))
+    target_mm = scalars(data["/targets/smc-ft/X/target", False].sort_by("target_index"))
+    np.testing.assert_allclose(target_mm, 0.1 * np.arange(300))
+
+    histogram = data["/histogram/smc-ft/X", True]
+    # One row holding one tensor: [{"shape": [n], "buffer": [...], ...}]
+    (counts,) = histogram.column("BarChart:values").to_pylist()[0]
+    (centers,) = histogram.column("BarChart:abscissa").to_pylist()[0]
+    counts, centers = np.array(counts["buffer"]), np.array(centers["buffer"])
+    assert len(counts) == len(centers) == 40 + 2  # 0.25 um bins over -5..5, one overflow bin each side
+    assert counts.sum() == len(errors)
+    assert (counts[0], counts[-1]) == (2, 2)  # below: -9, -5.1; above: 5.0 (inner bins are [-5, 5)), 30
+    assert centers[0] == pytest.approx(-5.125) and centers[-1] == pytest.approx(5.125)
+
+    summary = data["/summary", True]
+    assert summary.column("TextDocument:media_type").to_pylist() == [["text/markdown"]]
+    assert "| smc-ft | 2.99 um |" in summary.column("TextDocument:text").to_pylist()[0][0]
+
+
+def test_blueprint_lays_out_every_controller_and_axis_seen(tmp_path):
+    ticks, signals = telemetry(10)
+    with RunRecording("save", tmp_path / "run", plan="p") as recording:
+        recording.log_telemetry("X", ticks, **signals, controller="pid")
+        recording.log_telemetry("Y", ticks, **signals, controller="smc")
+
+    reader = RrdReader(tmp_path / "run" / "run.rrd")
+    # One blueprint per layout change; the viewer activates them in the order sent.
+    blueprints = []
+    for entry in reader.blueprints():
+        assert entry.application_id == "stagerig"
+        values = defaultdict(list)
+        for chunk in reader.store(store=entry).stream():
+            for name, column in chunk.to_record_batch().to_pydict().items():
+                values[name] += column
+        blueprints.append(values)
+    assert len(blueprints) == 3  # on creation, then on first pid/X, then on first smc/Y
+    values = max(blueprints, key=lambda v: max(v["log_time"]))
+    queries = {q for rows in values["ViewContents:query"] for q in rows}
+    assert {"telemetry/pid/X/position", "telemetry/pid/X/profile", "telemetry/smc/Y/voltage"} <= queries
+    assert {"targets/pid/X/error", "targets/smc/Y/error"} <= queries
+    assert values["TimePanelBlueprint:timeline"] == [["stage_time"]]
+    kinds = [k for rows in values["ViewBlueprint:class_identifier"] for k in rows]
+    assert kinds.count("TimeSeries") == 2 * 3 + 1
+    assert kinds.count("BarChart") == 2
+    assert kinds.count("TextDocument") == 1
+
+
+def test_off_mode_writes_nothing(tmp_path):
+    ticks, signals = telemetry(100)
+    with RunRecording("off", tmp_path / "run", plan="p") as recording:
+        recording.log_telemetry("X", ticks, **signals, controller="pid")
+        recording.log_target(controller="pid", axis="X", index=0, target_m=1e-3, error_um=1.0, tick=5)
+        recording.log_histogram("pid", "X", np.zeros(3))
+        recording.log_summary("nothing")
+    assert list(tmp_path.iterdir()) == []
+    with pytest.raises(FileNotFoundError, match="run.rrd"):
+        view(tmp_path / "run")
+
+
+def test_two_recordings_in_one_process_stay_separate(tmp_path):
+    ticks, signals = telemetry(50)
+    first = RunRecording("save", tmp_path / "a", plan="p")
+    second = RunRecording("save", tmp_path / "b", plan="p")
+    first.log_telemetry("X", ticks, **signals, controller="pid")
+    second.log_telemetry("Y", ticks[:20], **{k: v[:20] for k, v in signals.items()}, controller="smc")
+    second.close()
+    first.close()
+
+    a, b = read_rrd(tmp_path / "a" / "run.rrd"), read_rrd(tmp_path / "b" / "run.rrd")
+    assert {path for path, _ in a if path.startswith("/telemetry")} == {
+        f"/telemetry/pid/X/{s}" for s in ("position", "target", "profile", "error", "voltage")
+    }
+    assert {path for path, _ in b if path.startswith("/telemetry")} == {
+        f"/telemetry/smc/Y/{s}" for s in ("position", "target", "profile", "error", "voltage")
+    }
+    assert b["/telemetry/smc/Y/position", False].num_rows == 20
+    assert [r.recording_id for r in RrdReader(tmp_path / "b" / "run.rrd").recordings()] == ["b"]
+
+
+def test_close_is_idempotent_and_later_calls_are_ignored(tmp_path):
+    recording = RunRecording("save", tmp_path / "run", plan="p")
+    recording.log_target(controller="pid", axis="X", index=0, target_m=1e-3, error_um=1.0, tick=5)
+    recording.close()
+    size = (tmp_path / "run" / "run.rrd").stat().st_size
+    recording.close()
+    recording.log_summary("too late")
+    recording.close()
+    assert (tmp_path / "run" / "run.rrd").stat().st_size == size
+    data = read_rrd(tmp_path / "run" / "run.rrd")
+    assert data["/targets/pid/X/error", False].num_rows == 1
+    assert ("/summary", True) not in data
+
+
+def test_a_large_batch_is_sent_whole(tmp_path):
+    n = 100_000
+    ticks, signals = telemetry(n, start_tick=2**31)  # past a 32-bit tick counter
+    with RunRecording("save", tmp_path / "run", plan="p") as recording:
+        recording.log_telemetry("X", ticks, **signals, controller="smc-ft")
+    data = read_rrd(tmp_path / "run" / "run.rrd")
+    for signal in ("position", "target", "profile", "error", "voltage"):
+        table = data[f"/telemetry/smc-ft/X/{signal}", False]
+        assert table.num_rows == n
+    times = np.sort(stage_time_ns(data["/telemetry/smc-ft/X/error", False]))
+    assert times[0] == 2**31 * TS_NS and times[-1] == (2**31 + n - 1) * TS_NS
+
+
+def test_mismatched_lengths_raise(tmp_path):
+    ticks, signals = telemetry(10)
+    signals["voltage_v"] = signals["voltage_v"][:9]
+    with RunRecording("save", tmp_path / "run", plan="p") as recording:
+        with pytest.raises(ValueError, match="same length"):
+            recording.log_telemetry("X", ticks, **signals, controller="pid")
+    # Nothing of the bad batch was sent.
+    assert not any(path.startswith("/telemetry") for path, _ in read_rrd(tmp_path / "run" / "run.rrd"))
+
+
+def test_unknown_mode_is_refused(tmp_path):
+    with pytest.raises(ValueError, match="save, spawn, serve, connect, off"):
+        RunRecording("record", tmp_path / "run", plan="p")
+    assert list(tmp_path.iterdir()) == []
