@@ -1,0 +1,107 @@
+"""One connection to a stage for one controller's run: the CAN client, the telemetry
+tap, the reference sensor, the CAN trace file, and (when simulated) the plant-sim
+process with a watchdog that stops the run within a second if the process dies."""
+
+from __future__ import annotations
+
+import signal
+import threading
+from pathlib import Path
+
+import can
+
+from drivers import StageClient, TelemetryReader
+
+from .simulator import SimulatedStage
+from .station import Station
+from .telemetry_tap import EncoderReference, TelemetryReference, TelemetryTap
+
+
+class StageDied(RuntimeError):
+    """The stage (the plant-sim process) went away in the middle of a run."""
+
+
+class Connection:
+    def __init__(self, station: Station, seed: int, directory: Path, controller: str, recording=None,
+                 can_log: bool = True):
+        self.station, self.seed, self.directory = station, seed, Path(directory)
+        self.controller, self.recording, self.can_log = controller, recording, can_log
+        self.simulator: SimulatedStage | None = None
+        self.client = self.telemetry = self.tap = self.reference = self._logger = None
+        self._stop_watch = threading.Event()
+        self._died: str | None = None
+
+    def __enter__(self) -> "Connection":
+        try:
+            self._open()
+        except BaseException:
+            self.close()
+            raise
+        return self
+
+    def _open(self) -> None:
+        if self.station.simulated:
+            self.simulator = SimulatedStage(self.seed, extra_args=self.station.simulator_args,
+                                            log_path=self.directory / "plant-sim.log").start()
+            can_config, telemetry_port = self.simulator.can_config(), self.simulator.telemetry_port
+            self._watch()
+        else:
+            can_config, telemetry_port = self.station.can, self.station.telemetry_port
+        self.client = StageClient.open(**can_config)
+        if self.can_log:
+            self._logger = can.Logger(str(self.directory / f"can-{self.controller}.asc"))
+            self.client.add_listener(self._logger)
+        self.telemetry = TelemetryReader(telemetry_port, self.station.telemetry_baudrate) if telemetry_port else None
+        self.tap = TelemetryTap(self.telemetry, self.recording, self.controller) if self.telemetry else None
+        if self.station.reference == "telemetry":
+            self.reference = TelemetryReference(self.tap)
+        else:
+            self.reference = EncoderReference(self.tap)
+
+    def _watch(self) -> None:
+        """Turn the death of plant-sim into StageDied in the main thread, whatever it waits on."""
+        main = threading.main_thread()
+        if threading.current_thread() is not main:
+            return
+        previous = signal.getsignal(signal.SIGUSR1)
+
+        def on_signal(signum, frame):
+            if self._died:
+                raise StageDied(self._died)
+            if callable(previous):
+                previous(signum, frame)
+
+        signal.signal(signal.SIGUSR1, on_signal)
+        self._restore_signal = lambda: signal.signal(signal.SIGUSR1, previous)
+
+        def watch():
+            while not self._stop_watch.wait(0.2):
+                if not self.simulator.alive():
+                    self._died = self.simulator.death_note()
+                    signal.pthread_kill(main.ident, signal.SIGUSR1)
+                    return
+
+        threading.Thread(target=watch, name="plant-sim watchdog", daemon=True).start()
+
+    def check(self) -> None:
+        if self._died:
+            raise StageDied(self._died)
+
+    def close(self) -> None:
+        self._stop_watch.set()
+        for closer in (self.client, self.telemetry):
+            if closer is not None:
+                try:
+                    closer.close()
+                except Exception:
+                    pass
+        if self._logger is not None:
+            self._logger.stop()
+        if self.simulator is not None:
+            self.simulator.stop()
+        restore = getattr(self, "_restore_signal", None)
+        if restore:
+            restore()
+
+    def __exit__(self, *exc):
+        self.close()

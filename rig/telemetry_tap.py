@@ -1,0 +1,94 @@
+"""The one consumer of a stage's telemetry: every batch goes to the recording, and is
+kept for a while so the plans can ask for a sample at a stage tick (the reference
+sensor) or a stretch of trace (tracking error)."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from drivers.protocol.telemetry import frame_columns
+
+TS = 102e-6
+
+
+class TelemetryTimeout(TimeoutError):
+    pass
+
+
+class TelemetryTap:
+    def __init__(self, reader, recording=None, controller: str = "", axes=("X", "Y"), keep_ticks: int = 200_000):
+        self.reader, self.recording, self.controller, self.axes = reader, recording, controller, axes
+        self.keep_ticks = keep_ticks
+        self._chunks: list[dict] = []
+        self.latest = -1
+
+    def poll(self, timeout_s: float = 0.05) -> None:
+        batch = self.reader.read_batch(timeout_s)
+        if batch is None or len(batch) == 0:
+            return
+        cols = frame_columns(batch)
+        self._chunks.append(cols)
+        self.latest = int(cols["tick"][-1])
+        if self.recording is not None:
+            for axis in self.axes:
+                self.recording.log_telemetry(axis, cols["tick"], position_m=cols[f"{axis}.reference"],
+                                             target_m=cols[f"{axis}.target"], profile_m=cols[f"{axis}.profile"],
+                                             voltage_v=cols[f"{axis}.voltage"], controller=self.controller)
+        self._prune()
+
+    def _prune(self) -> None:
+        horizon = self.latest - self.keep_ticks
+        while len(self._chunks) > 1 and self._chunks[0]["tick"][-1] < horizon:
+            self._chunks.pop(0)
+
+    def wait_for(self, tick: int, timeout_s: float) -> None:
+        deadline = time.monotonic() + timeout_s
+        while self.latest < tick:
+            if time.monotonic() > deadline:
+                raise TelemetryTimeout(f"no telemetry up to stage tick {tick} within {timeout_s:.1f} s "
+                                       f"(last frame at tick {self.latest})")
+            self.poll()
+
+    def _timeout(self, tick: int) -> float:
+        return 5.0 + max(0, tick - self.latest) * TS  # a real stage runs in real time
+
+    def sample(self, tick: int) -> dict:
+        """The first frame at or after stage tick `tick`, as {column: value}."""
+        self.wait_for(tick, self._timeout(tick))
+        for cols in self._chunks:
+            if cols["tick"][-1] >= tick:
+                i = int(np.searchsorted(cols["tick"], tick))
+                return {k: v[i] for k, v in cols.items()}
+        raise TelemetryTimeout(f"telemetry for stage tick {tick} is no longer kept")
+
+    def trace(self, start_tick: int, end_tick: int) -> dict:
+        """All frames from start_tick to end_tick, as {column: array}."""
+        self.wait_for(end_tick, self._timeout(end_tick))
+        parts = [c for c in self._chunks if c["tick"][-1] >= start_tick and c["tick"][0] <= end_tick]
+        if not parts:
+            raise TelemetryTimeout(f"no telemetry kept between ticks {start_tick} and {end_tick}")
+        joined = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+        keep = (joined["tick"] >= start_tick) & (joined["tick"] <= end_tick)
+        return {k: v[keep] for k, v in joined.items()}
+
+
+class TelemetryReference:
+    """The reference sensor as carried in the telemetry (the simulator's interferometer)."""
+
+    def __init__(self, tap: TelemetryTap):
+        self.tap = tap
+
+    def read(self, axis: str, at_tick: int) -> float:
+        return float(self.tap.sample(at_tick)[f"{axis}.reference"])
+
+
+class EncoderReference:
+    """No interferometer on this bench: score against the stage's own encoder."""
+
+    def __init__(self, tap: TelemetryTap, resolution_m: float = 0.2e-6):
+        self.tap, self.resolution = tap, resolution_m
+
+    def read(self, axis: str, at_tick: int) -> float:
+        return float(self.tap.sample(at_tick)[f"{axis}.encoder"]) * self.resolution
