@@ -1,0 +1,256 @@
+"""StageClient: the stage over any python-can bus, as blocking calls with timeouts.
+
+    with StageClient.open(interface="slcan", channel="/dev/ttyACM0", bitrate=1_000_000) as stage:
+        stage.set_controller("X", "smc-ft")
+        done = stage.move_and_wait("X", 5e-3)
+
+Every command waits for its ACK (`timeout` s) and is sent again with the same seq when
+none comes (`retries` times): the stage re-acks a repeated frame without doing it twice.
+A NACK raises CommandRejected. Timeouts are wall-clock seconds; the stage's own times
+(ticks, settle times) are stage clock.
+"""
+
+from __future__ import annotations
+
+import math
+import random
+import threading
+import time
+
+import can
+from cantools.database.errors import EncodeError
+
+from . import protocol
+from .errors import CommandRejected, StageError, StageFault, StageTimeout, TargetOutOfRange
+from .protocol import AXES, CONTROLLERS, NO_AXIS, PID_PARAMS, SMC_PARAMS, AxisState, ErrorCode
+from .results import AxisStatus, MoveResult
+from .router import FrameRouter
+
+SOFT_LIMIT_M = 39.5e-3
+CLOCK_STALE_S = 30.0  # 2**31 ticks pass in ~3.6 min of an idle simulator at 1000x: re-read the clock well before
+_BUSY = (AxisState.MOVING, AxisState.SETTLING)
+
+
+class _Move:
+    def __init__(self, frame: can.Message, seq: int, target_m: float, arrival: int):
+        self.frame, self.seq, self.target_m, self.arrival = frame, seq, target_m, arrival
+
+
+class StageClient:
+    def __init__(self, bus: can.BusABC, *, timeout: float = 1.0, retries: int = 3):
+        self.bus = bus
+        self.timeout = timeout  # s to wait for each answer
+        self.retries = retries  # sends after the first when no answer comes
+        self.travel_limits_m = (-SOFT_LIMIT_M, SOFT_LIMIT_M)  # targets outside are refused before sending
+        self._router = FrameRouter()
+        self._notifier = can.Notifier(bus, [self._router], timeout=0.1)
+        self._seq = random.randrange(1 << 16)  # a fresh client should not repeat the last one's seq
+        self._last_seq: dict[int, int] = {}  # per command ID: never send the same seq twice in a row
+        self._moves: dict[str, _Move] = {}
+        self._lock = threading.RLock()  # one exchange at a time
+        self._owns_bus = False
+        self._closed = False
+
+    @classmethod
+    def open(cls, interface: str | None = None, channel=None, bitrate: int | None = None, **kwargs) -> "StageClient":
+        """can.Bus(...) with these arguments; what is None comes from python-can's own
+        configuration (CAN_INTERFACE, CAN_CHANNEL, CAN_BITRATE, ~/.can). The client
+        shuts that bus down on close()."""
+        given = {"interface": interface, "channel": channel, "bitrate": bitrate}
+        bus = can.Bus(**{k: v for k, v in given.items() if v is not None}, **kwargs)
+        client = cls(bus)
+        client._owns_bus = True
+        return client
+
+    def add_listener(self, listener: can.Listener) -> None:
+        """Another listener of this bus (a can.Logger, say), on the same Notifier."""
+        self._notifier.add_listener(listener)
+
+    def remove_listener(self, listener: can.Listener) -> None:
+        self._notifier.remove_listener(listener)
+
+    def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        self._notifier.stop()
+        if self._owns_bus:
+            self.bus.shutdown()
+
+    def __enter__(self) -> "StageClient":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    # ---- exchanges --------------------------------------------------------------
+    def _frame(self, name: str, **fields) -> tuple[can.Message, int]:
+        frame_id = protocol.message(name).frame_id
+        self._seq = (self._seq + 1) & 0xFFFF
+        if self._seq == self._last_seq.get(frame_id):
+            self._seq = (self._seq + 1) & 0xFFFF
+        self._last_seq[frame_id] = self._seq
+        try:
+            return protocol.encode(name, seq=self._seq, **fields), self._seq
+        except (EncodeError, OverflowError, ValueError) as err:
+            raise ValueError(f"{name} {fields} does not fit the protocol: {err}") from None
+
+    def _exchange(self, frame: can.Message, key: tuple, what: str):
+        """Send until the reply `key` comes; returns it."""
+        self._router.expect(key)
+        try:
+            for _ in range(1 + self.retries):
+                try:
+                    self.bus.send(frame)
+                except can.CanError:
+                    pass  # like a frame lost on the bus: the retry sends it again
+                value = self._router.wait(lambda: self._router.reply(key), self.timeout)
+                if value is not None:
+                    return value
+        finally:
+            self._router.forget(key)
+        raise StageTimeout(f"no answer from the stage to {what} after {1 + self.retries} tries of {self.timeout:g} s")
+
+    def _command(self, name: str, axis_name: str | None = None, frame: tuple[can.Message, int] | None = None,
+                 **fields) -> int:
+        """Send a command and wait for its ACK; CommandRejected on a NACK. Returns its seq."""
+        with self._lock:
+            if axis_name is not None:
+                fields["axis"] = self._axis_number(axis_name)
+            message, seq = frame or self._frame(name, **fields)
+            what = f"{name}{' ' + axis_name if axis_name else ''} (seq {seq})"
+            code = self._exchange(message, ("ACK", message.arbitration_id, seq), what)
+            if code != ErrorCode.OK:
+                code = ErrorCode(code) if code in ErrorCode._value2member_map_ else code
+                raise CommandRejected(code, f"the stage refused {what} {_describe(fields)}")
+            return seq
+
+    @staticmethod
+    def _axis_number(axis: str) -> int:
+        if axis not in AXES:
+            raise ValueError(f"no axis {axis!r}: the stage has {', '.join(AXES)}")
+        return AXES.index(axis)
+
+    # ---- the API ----------------------------------------------------------------
+    def ping(self) -> int:
+        """The stage clock, in ticks."""
+        with self._lock:
+            frame, seq = self._frame("PING")
+            return self._exchange(frame, ("PONG", seq), f"PING (seq {seq})")
+
+    def move(self, axis: str, target_m: float) -> int:
+        """Start a move to an absolute target; returns its seq once the stage has taken it."""
+        low, high = self.travel_limits_m
+        if not low <= target_m <= high:  # NaN too
+            raise TargetOutOfRange(f"target {target_m * 1e3:.4f} mm of axis {axis} is beyond travel "
+                                   f"({low * 1e3:g} .. {high * 1e3:g} mm)")
+        number = self._axis_number(axis)
+        with self._lock:
+            if time.monotonic() - self._router.clock_heard > CLOCK_STALE_S:
+                self.ping()  # so the done event's 32-bit clock extends correctly
+            frame, seq = self._frame("MOVE", axis=number, target=target_m)
+            self._router.done.pop(axis, None)
+            self._moves[axis] = _Move(frame, seq, target_m, self._router.arrivals)
+            return self._command("MOVE", axis, frame=(frame, seq), target=target_m)
+
+    def wait_done(self, axis: str, timeout_s: float = 30.0) -> MoveResult:
+        """Wait (wall-clock timeout_s) for the last move of `axis` to end. StageFault if the
+        axis faults or is emergency-stopped meanwhile."""
+        move = self._moves.get(axis)
+        if move is None:
+            raise StageError(f"no move of axis {axis} to wait for")
+        deadline = time.monotonic() + timeout_s
+        router = self._router
+
+        def ended():
+            done = router.done.get(axis)
+            if done is not None and done.seq == move.seq:
+                return done
+            fault = router.faults.get(axis)
+            if fault is not None and fault[0] > move.arrival:
+                return fault
+            return None
+
+        while True:
+            left = deadline - time.monotonic()
+            outcome = router.wait(ended, max(0.0, min(left, self.timeout)))
+            if isinstance(outcome, MoveResult):
+                return outcome
+            if outcome is not None:
+                _, faults, state = outcome
+                raise StageFault(axis, faults, state)
+            if left <= 0:
+                raise StageTimeout(f"axis {axis}: move (seq {move.seq}) to {move.target_m * 1e3:.4f} mm "
+                                   f"not done within {timeout_s:g} s")
+            # nothing for a while: ask the stage, and if the move has ended, have it replay the done
+            status = self.status(axis)
+            if status.state in (AxisState.FAULT, AxisState.ESTOP):
+                raise StageFault(axis, status.faults, status.state)
+            if status.state not in _BUSY:
+                self._command("MOVE", axis, frame=(move.frame, move.seq))
+
+    def move_and_wait(self, axis: str, target_m: float, timeout_s: float = 30.0) -> MoveResult:
+        self.move(axis, target_m)
+        return self.wait_done(axis, timeout_s)
+
+    def status(self, axis: str) -> AxisStatus:
+        """Asks the stage (STATUS_REQUEST): its answer comes before the ACK."""
+        for _ in range(1 + self.retries):
+            before = self._router.status_count[axis] if axis in AXES else 0
+            self._command("STATUS_REQUEST", axis)
+            if self._router.status_count[axis] > before:
+                return self._router.status[axis]
+        raise StageTimeout(f"no STATUS of axis {axis} from the stage after {1 + self.retries} requests")
+
+    def set_profile(self, axis: str, accel_m_s2: float, vmax_m_s: float) -> None:
+        self._command("PROFILE", axis, accel=accel_m_s2, vmax=vmax_m_s)
+
+    def set_controller(self, axis: str, name: str) -> None:
+        if name not in CONTROLLERS:
+            raise ValueError(f"controller {name!r} is not one of {', '.join(CONTROLLERS)}")
+        self._command("CONTROLLER", axis, controller=name)
+
+    def set_smc_params(self, axis: str, p1: float, p2: float, mu: float, d: float) -> None:
+        for param, value in zip(SMC_PARAMS, (p1, p2, mu, d)):
+            self._command("SMC_PARAM", axis, param=param, value=float(value))
+
+    def set_pid_params(self, axis: str, kp: float, ki: float, kd: float) -> None:
+        for param, value in zip(PID_PARAMS, (kp, ki, kd)):
+            self._command("PID_PARAM", axis, param=param, value=float(value))
+
+    def stop(self, axis: str | None = None) -> None:
+        """Stop the move of one axis, or of every axis, on its deceleration ramp."""
+        if axis is None:
+            self._command("STOP", axis=NO_AXIS)
+        else:
+            self._command("STOP", axis)
+
+    def estop(self) -> None:
+        self._command("ESTOP")
+
+    def clear(self, axis: str) -> None:
+        self._command("CLEAR", axis)
+
+    def set_zero(self, axis: str) -> None:
+        self._command("SET_ZERO", axis)
+
+    def open_loop(self, axis: str, volts: float, ticks: int) -> None:
+        """Drive test: `volts` for `ticks` samples with no feedback, then 0 V until clear()."""
+        self._command("OPEN_LOOP", axis, volts=volts, ticks=int(ticks))
+
+    def set_telemetry_rate(self, divider_ticks: int) -> None:
+        """A telemetry frame every divider_ticks of stage clock; 0 = off."""
+        self._command("TELEMETRY_RATE", divider=int(divider_ticks))
+
+    def set_status_rate(self, divider_ticks: int) -> None:
+        """Periodic STATUS of every axis every divider_ticks of stage clock; 0 = off."""
+        self._command("STATUS_RATE", divider=int(divider_ticks))
+
+
+def _describe(fields: dict) -> str:
+    shown = {k: v for k, v in fields.items() if k != "axis"}
+    return "(" + ", ".join(f"{k}={v:g}" if isinstance(v, float) and math.isfinite(v) else f"{k}={v}"
+                           for k, v in shown.items()) + ")" if shown else ""
+
+
+__all__ = ["SOFT_LIMIT_M", "StageClient"]
