@@ -1,0 +1,212 @@
+"""The firmware's CAN interface: command frames in, applied to a Stage; ACK/NACK, events
+and status frames out. The frames are those of drivers/protocol/stage.dbc.
+
+No I/O here: the server feeds frames in at batch boundaries and sends what comes back.
+A refused command (wrong length, unknown axis, beyond travel, bad parameter, NaN, ...)
+is answered by a NACK, changes nothing and is counted. A command frame equal to the last
+accepted one with its ID is a retry: re-acked, not done again (a MOVE's retry also
+replays its MOVE_DONE if the move has ended).
+"""
+
+from __future__ import annotations
+
+import logging
+
+import can
+
+from drivers import protocol
+from drivers.protocol import CLOCK_MASK, CONTROLLERS, COUNT_M, NO_AXIS, PID_PARAMS, QUERIES, SMC_PARAMS, ErrorCode
+
+from .stage import CommandRejected, FaultRaised, MoveDone, Pushed, RejectCode, Stage
+
+log = logging.getLogger(__name__)
+_CONTROLLER_NAMES = {number: name for name, number in CONTROLLERS.items()}
+_SETTLE_MAX = (1 << 24) - 1
+_AXIS_COMMANDS = {i for i, m in protocol.COMMANDS.items() if any(s.name == "axis" for s in m.signals)}
+
+
+class StageNode:
+    def __init__(self, stage: Stage, telemetry: bool = True):
+        if abs(stage.params.encoder.resolution - COUNT_M) > 1e-15:
+            raise ValueError("the protocol's positions are counts of 0.2 um: the stage's encoder must match")
+        self.stage = stage
+        self.telemetry = telemetry  # whether a telemetry port is there to trace for
+        self.telemetry_divider = 0
+        self.status_divider = 0
+        self.rejected = 0  # command frames refused with a NACK
+        self.ignored = 0  # frames with IDs that are not ours
+        self._cycle = 0
+        self._accepted: dict[int, bytes] = {}  # command ID -> data of the last frame done
+        self._move_seq: dict[str, int] = {}  # axis -> seq of its last accepted MOVE
+        self._done: dict[str, tuple[int, list[can.Message]]] = {}  # axis -> (seq, its MOVE_DONE frames)
+        self._smc = {a: [stage.params.smc.p1, stage.params.smc.p2, stage.params.smc.mu, stage.params.smc.d]
+                     for a in stage.axis_names}
+        self._pid = {a: [stage.params.pid.kp, stage.params.pid.ki, stage.params.pid.kd] for a in stage.axis_names}
+        self._handlers = {protocol.message(name).frame_id: handler for name, handler in (
+            ("ESTOP", self._estop), ("STOP", self._stop), ("CLEAR", self._clear), ("MOVE", self._move),
+            ("OPEN_LOOP", self._open_loop), ("SET_ZERO", self._set_zero), ("PROFILE", self._profile),
+            ("CONTROLLER", self._controller), ("SMC_PARAM", self._smc_param), ("PID_PARAM", self._pid_param),
+            ("TELEMETRY_RATE", self._telemetry_rate), ("STATUS_RATE", self._status_rate),
+            ("STATUS_REQUEST", self._status_request), ("PING", self._ping))}
+
+    # ---- commands ---------------------------------------------------------------
+    def handle(self, frame: can.Message) -> list[can.Message]:
+        """The frames answering one received frame."""
+        handler = self._handlers.get(frame.arbitration_id)
+        if frame.is_extended_id or frame.is_error_frame or frame.is_remote_frame or (
+                handler is None and frame.arbitration_id not in protocol.COMMAND_RANGE):
+            self.ignored += 1
+            return []
+        data = bytes(frame.data)
+        if handler is None:
+            return self._nack(frame.arbitration_id, data, ErrorCode.UNKNOWN_COMMAND)
+        if len(data) != 8:
+            return self._nack(frame.arbitration_id, data, ErrorCode.BAD_LENGTH)
+        message, fields = protocol.decode(frame, scaling=True)
+        query = message.name in QUERIES
+        if not query and self._accepted.get(frame.arbitration_id) == data:
+            return self._ack(frame.arbitration_id, data) + self._replay(message.name, fields)
+        try:
+            out = handler(fields)
+        except CommandRejected as err:
+            return self._nack(frame.arbitration_id, data, ErrorCode(err.code))
+        except Exception:  # a bug of ours must not take the firmware down; say so and refuse
+            log.exception("command %s %s failed", message.name, data.hex())
+            return self._nack(frame.arbitration_id, data, ErrorCode.BAD_PARAMETER)
+        if not query:
+            self._accepted[frame.arbitration_id] = data
+        return out if message.name == "PING" else out + self._ack(frame.arbitration_id, data)
+
+    def _answer(self, command: int, data: bytes, code: int) -> list[can.Message]:
+        """ACK (code 0) or NACK, with the seq and axis bytes of the command as far as it has them."""
+        seq = int.from_bytes(data[1:3], "little") if len(data) >= 3 else 0
+        axis = data[0] if data and command in _AXIS_COMMANDS else NO_AXIS
+        return [protocol.encode("ACK", scaling=False, command=command, seq=seq, code=int(code), axis=axis)]
+
+    def _ack(self, command: int, data: bytes) -> list[can.Message]:
+        return self._answer(command, data, ErrorCode.OK)
+
+    def _nack(self, command: int, data: bytes, code: ErrorCode) -> list[can.Message]:
+        self.rejected += 1
+        return self._answer(command, data, code)
+
+    def _axis(self, number: int, allow_all: bool = False) -> str | None:
+        if allow_all and number == NO_AXIS:
+            return None
+        if not 0 <= number < len(self.stage.axis_names):
+            raise CommandRejected(RejectCode.UNKNOWN_AXIS, f"no axis number {number}")
+        return self.stage.axis_names[number]
+
+    def _replay(self, name: str, fields: dict) -> list[can.Message]:
+        if name != "MOVE" or not 0 <= fields["axis"] < len(self.stage.axis_names):
+            return []
+        seq, frames = self._done.get(self.stage.axis_names[fields["axis"]], (None, []))
+        return frames if seq == fields["seq"] else []
+
+    def _estop(self, f):
+        self.stage.estop()
+        return []
+
+    def _stop(self, f):
+        self.stage.stop(self._axis(f["axis"], allow_all=True))
+        return []
+
+    def _clear(self, f):
+        self.stage.clear(self._axis(f["axis"]))
+        return []
+
+    def _move(self, f):
+        axis = self._axis(f["axis"])
+        self.stage.move(axis, f["target"])
+        self._move_seq[axis] = f["seq"]
+        self._done.pop(axis, None)
+        return []
+
+    def _open_loop(self, f):
+        self.stage.open_loop(self._axis(f["axis"]), f["volts"], f["ticks"])
+        return []
+
+    def _set_zero(self, f):
+        self.stage.set_zero(self._axis(f["axis"]))
+        return []
+
+    def _profile(self, f):
+        self.stage.set_profile(self._axis(f["axis"]), f["accel"], f["vmax"])
+        return []
+
+    def _controller(self, f):
+        axis = self._axis(f["axis"])
+        if f["controller"] not in _CONTROLLER_NAMES:
+            raise CommandRejected(RejectCode.BAD_PARAMETER, f"no controller number {f['controller']}")
+        self.stage.set_controller(axis, _CONTROLLER_NAMES[f["controller"]])
+        return []
+
+    def _set_one(self, f, names, values, apply):
+        axis = self._axis(f["axis"])
+        if not 0 <= f["param"] < len(names):
+            raise CommandRejected(RejectCode.BAD_PARAMETER, f"no parameter number {f['param']}")
+        wanted = list(values[axis])
+        wanted[f["param"]] = float(f["value"])
+        apply(axis, *wanted)  # refuses NaN and out-of-range values
+        values[axis] = wanted
+        return []
+
+    def _smc_param(self, f):
+        return self._set_one(f, SMC_PARAMS, self._smc, self.stage.set_smc)
+
+    def _pid_param(self, f):
+        return self._set_one(f, PID_PARAMS, self._pid, self.stage.set_pid)
+
+    def _telemetry_rate(self, f):
+        self.telemetry_divider = f["divider"]
+        if self.telemetry:
+            self.stage.enable_trace(self.telemetry_divider)
+        return []
+
+    def _status_rate(self, f):
+        self.status_divider = f["divider"]
+        return []
+
+    def _status_request(self, f):
+        return self.status_frames([self._axis(f["axis"])])
+
+    def _ping(self, f):
+        return [protocol.encode("PONG", scaling=False, seq=f["seq"], tick=self.stage.tick & ((1 << 48) - 1))]
+
+    # ---- what the stage says by itself ---------------------------------------------
+    def event_frames(self, events) -> list[can.Message]:
+        out = []
+        for event in events:
+            axis = self.stage.axis_names.index(event.axis)
+            if isinstance(event, MoveDone):
+                seq = self._move_seq.get(event.axis, 0)
+                frames = [
+                    protocol.encode("MOVE_DONE", scaling=False, axis=axis, seq=seq, fine_tune_loops=event.fine_tune_loops,
+                                    stopped=int(event.stopped), position=event.position_counts),
+                    protocol.encode("MOVE_DONE_TIME", scaling=False, seq_low=seq & 0xFF,
+                                    settle_ticks=min(event.settle_ticks, _SETTLE_MAX), tick=event.tick & CLOCK_MASK)]
+                self._done[event.axis] = (seq, frames)
+                out += frames
+            elif isinstance(event, FaultRaised):
+                state = self.stage.status(event.axis).state
+                out.append(protocol.encode("FAULT", scaling=False, axis=axis, faults=int(event.faults), state=int(state),
+                                           tick=event.tick & CLOCK_MASK))
+            elif isinstance(event, Pushed):
+                out.append(protocol.encode("PUSHED", scaling=False, axis=axis, position=event.position_counts))
+        return out
+
+    def status_frames(self, axes=None) -> list[can.Message]:
+        """STATUS + STATUS_CLOCK of each axis, one status cycle."""
+        self._cycle = (self._cycle + 1) & 0xFF
+        out = []
+        for name in axes or self.stage.axis_names:
+            st = self.stage.status(name)
+            axis = self.stage.axis_names.index(name)
+            out.append(protocol.encode("STATUS", scaling=False, axis=axis, state=int(st.state), faults=int(st.faults),
+                                       cycle=self._cycle, position=st.position_counts))
+            out.append(protocol.encode("STATUS_CLOCK", scaling=False, axis=axis, cycle=self._cycle,
+                                       rejected=self.rejected & 0xFFFF, tick=st.tick & CLOCK_MASK))
+        return out
+
+
+__all__ = ["StageNode"]

@@ -1,0 +1,84 @@
+"""`plant-sim`: the simulated stage as a process.
+
+    plant-sim --transport slcan --slcan-ports 2 --seed 0 --speed max
+    {"transport": "slcan", "can": ["/dev/pts/5", "/dev/pts/6"], "telemetry": "/dev/pts/7", ...}
+
+It prints its endpoints as one JSON line on stdout, then serves until SIGTERM or SIGINT.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import signal
+import sys
+import threading
+
+from .pacing import parse_speed
+from .server import Server
+from .stage import Stage
+from .telemetry_port import TelemetryPort
+from .transports import BusTransport, LossyTransport, SlcanTransport
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="plant-sim", description="The simulated XY stage behind CAN and a telemetry pty.")
+    p.add_argument("--transport", choices=("socketcan", "slcan", "virtual"), default="slcan")
+    p.add_argument("--channel", default=None, help="socketcan interface (default vcan0) or virtual channel")
+    p.add_argument("--slcan-ports", type=int, default=2, help="slcan adapters on pseudo-ttys, on one bus")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--speed", default="realtime", help="realtime, max, or a factor of real time")
+    p.add_argument("--idle-speed", type=float, default=1000.0,
+                   help="with --speed max: at most this factor of real time while the stage is quiescent")
+    p.add_argument("--drop-rate", type=float, default=0.0, help="fault injection: drop this fraction of CAN frames")
+    p.add_argument("--telemetry", action=argparse.BooleanOptionalAction, default=True,
+                   help="serve telemetry on a pseudo-tty")
+    return p
+
+
+def _transport(args):
+    if args.transport == "slcan":
+        if args.slcan_ports < 1:
+            raise SystemExit("plant-sim: --slcan-ports must be at least 1")
+        return SlcanTransport(args.slcan_ports)
+    import can
+
+    channel = args.channel or ("vcan0" if args.transport == "socketcan" else "plant-sim")
+    return BusTransport(can.Bus(interface=args.transport, channel=channel), channel)
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    try:
+        parse_speed(args.speed)
+    except ValueError as err:
+        raise SystemExit(f"plant-sim: {err}") from None
+    if not 0.0 <= args.drop_rate < 1.0:
+        raise SystemExit("plant-sim: --drop-rate must be in [0, 1)")
+    stop = threading.Event()
+    for sig in (signal.SIGTERM, signal.SIGINT):
+        signal.signal(sig, lambda *_: stop.set())
+
+    stage = Stage(seed=args.seed)
+    stage.run(1)  # compile (or load) the kernel before anyone talks to us
+    transport = _transport(args)
+    if args.drop_rate:
+        transport = LossyTransport(transport, args.drop_rate, args.seed)
+    telemetry = TelemetryPort(stage.axis_names) if args.telemetry else None
+    server = Server(stage, transport, speed=args.speed, idle_speed=args.idle_speed, telemetry=telemetry)
+    endpoints = {"transport": args.transport, "can": transport.endpoints,
+                 "telemetry": telemetry.path if telemetry else None, "seed": args.seed, "speed": args.speed,
+                 "drop_rate": args.drop_rate, "pid": os.getpid()}
+    print(json.dumps(endpoints), flush=True)
+    try:
+        server.serve(stop)
+    finally:
+        transport.close()
+        if telemetry is not None:
+            telemetry.close()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

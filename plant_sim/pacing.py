@@ -1,0 +1,53 @@
+"""How far the stage clock may run now.
+
+A speed factor (realtime = 1) paces stage time to wall time. `max` runs flat out while
+the stage is busy, and while it is quiescent (nothing but the clock changes) at no more
+than `idle_speed` times real time, so a host that waits does not send stage time and
+telemetry running away.
+"""
+
+from __future__ import annotations
+
+from .params import TS
+
+FLAT_OUT = 1 << 62
+MAX_LAG_S = 0.1  # further behind than this (a pause, a slow host), the debt is forgiven
+STEP_S = 1e-3  # paced time is let go in steps of this much wall time: batches worth running
+
+
+def parse_speed(text: str) -> float | None:
+    """'max' -> None, 'realtime' -> 1.0, '<factor>' -> factor."""
+    if text == "max":
+        return None
+    if text == "realtime":
+        return 1.0
+    factor = float(text)
+    if not factor > 0:
+        raise ValueError(f"speed must be max, realtime or a factor > 0, not {text!r}")
+    return factor
+
+
+class Pacer:
+    def __init__(self, speed: float | None, idle_speed: float = 1000.0):
+        self.speed, self.idle_speed = speed, idle_speed
+        self._anchor: tuple[float, int] | None = None  # (wall time, tick) pacing counts from
+
+    def budget(self, tick: int, busy: bool, now: float) -> tuple[int, float]:
+        """(ticks that may run now, seconds until the next one may if none)."""
+        if self.speed is None and busy:
+            self._anchor = None
+            return FLAT_OUT, 0.0
+        rate = (self.speed or self.idle_speed) / TS  # ticks per wall second
+        if self._anchor is None:
+            self._anchor = (now, tick)
+        wall0, tick0 = self._anchor
+        due = tick0 + int((now - wall0) * rate)
+        if due - tick > rate * MAX_LAG_S:
+            self._anchor, due = (now, tick), tick
+        step = max(1, int(rate * STEP_S))
+        if due - tick >= step:
+            return due - tick, 0.0
+        return 0, (tick + step - tick0) / rate - (now - wall0)
+
+
+__all__ = ["FLAT_OUT", "Pacer", "parse_speed"]

@@ -1,0 +1,88 @@
+"""The simulated stage as a server: runs the Stage in batches, applies the commands that
+came in at the batch boundaries, sends what the firmware says (acks, events as soon as
+they happen, periodic status) and streams the telemetry.
+
+Everything is stamped with the stage clock. Commands are applied between batches; a
+command that finds the stage quiescent (at rest, nothing but the clock changing) gives
+the same result whenever it arrives, so the same seed gives the same results over any
+transport and however busy the host is.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+
+from .can_node import StageNode
+from .pacing import Pacer, parse_speed
+from .stage import Stage
+from .telemetry_port import TelemetryPort
+
+BATCH_TICKS = 1024  # while busy: ~0.3 ms of wall time, the command latency then
+IDLE_BATCH_TICKS = 1024  # while quiescent
+BUSY_CHECK_S = 0.5e-3  # Stage.is_quiescent costs ~25 us: asked at most this often while busy
+TELEMETRY_EVERY_S = 1e-3  # trace rows go out at least this often
+STATUS_EVERY_S = 1e-3  # periodic status at most this often in wall time (a real bus could carry no more)
+MAX_WAIT_S = 0.02
+
+
+class Server:
+    def __init__(self, stage: Stage, transport, *, speed: str = "max", idle_speed: float = 1000.0,
+                 telemetry: TelemetryPort | None = None):
+        self.stage, self.transport, self.telemetry = stage, transport, telemetry
+        self.node = StageNode(stage, telemetry=telemetry is not None)
+        self.pacer = Pacer(parse_speed(speed), idle_speed)
+        self.flat_out = self.pacer.speed is None
+        self._busy = True
+        self._busy_checked = float("-inf")
+        self._status_tick: int | None = None  # when the next periodic status is due
+        self._status_sent = float("-inf")
+        self._telemetry_sent = float("-inf")
+
+    def serve(self, stop: threading.Event) -> None:
+        while not stop.is_set():
+            self.step()
+        self._send_telemetry(time.monotonic(), force=True)
+
+    def step(self) -> None:
+        now = time.monotonic()
+        if self._busy and now - self._busy_checked >= BUSY_CHECK_S:
+            self._busy = not self.stage.is_quiescent()
+            self._busy_checked = now
+        budget, wait = self.pacer.budget(self.stage.tick, self._busy, now)
+        if budget and self.flat_out and self.telemetry is not None and self.telemetry.holding(now):
+            budget, wait = 0, 0.2e-3  # let the telemetry reader catch up
+        frames = self.transport.receive(0.0 if budget else min(wait, MAX_WAIT_S))
+        if frames:
+            self.transport.send([reply for frame in frames for reply in self.node.handle(frame)])
+            self._busy, self._busy_checked = True, float("-inf")  # a command may have set something going
+        if budget:
+            self._run(budget, now)
+        self._send_telemetry(now, force=not budget)
+
+    def _run(self, budget: int, now: float) -> None:
+        n = min(budget, BATCH_TICKS if self._busy else IDLE_BATCH_TICKS)
+        divider = self.node.status_divider
+        if divider:
+            if self._status_tick is None or self._status_tick <= self.stage.tick:
+                self._status_tick = (self.stage.tick // divider + 1) * divider
+            n = min(n, self._status_tick - self.stage.tick)
+        events = self.stage.run(n, stop_on_event=True)
+        if events:
+            self.transport.send(self.node.event_frames(events))
+            self._busy_checked = float("-inf")
+        if divider and self.stage.tick >= self._status_tick:
+            self._status_tick = None
+            if now - self._status_sent >= STATUS_EVERY_S:
+                self._status_sent = now
+                self.transport.send(self.node.status_frames())
+
+    def _send_telemetry(self, now: float, force: bool) -> None:
+        if self.telemetry is None or not self.node.telemetry_divider:
+            return
+        if force or now - self._telemetry_sent >= TELEMETRY_EVERY_S:
+            self._telemetry_sent = now
+            self.telemetry.send(self.stage.take_trace(), now)
+
+
+__all__ = ["Server"]

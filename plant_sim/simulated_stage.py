@@ -1,0 +1,56 @@
+"""The simulated stage on python-can's virtual bus, served by a thread of this process:
+for tests and notebooks.
+
+    with SimulatedStage(channel="bench", seed=0) as sim:
+        client = StageClient(can.Bus(interface="virtual", channel="bench"))
+"""
+
+from __future__ import annotations
+
+import threading
+
+import can
+
+from .server import Server
+from .stage import Stage
+from .telemetry_port import TelemetryPort
+from .transports import BusTransport, LossyTransport
+
+
+class SimulatedStage:
+    def __init__(self, channel: str = "stagerig", seed: int = 0, *, speed: str = "max", idle_speed: float = 1000.0,
+                 drop_rate: float = 0.0, telemetry: bool = False, stage: Stage | None = None):
+        self.channel = channel
+        self.stage = stage or Stage(seed=seed)
+        transport = BusTransport(can.Bus(interface="virtual", channel=channel), channel)
+        self.transport = LossyTransport(transport, drop_rate, seed) if drop_rate else transport
+        self.telemetry = TelemetryPort(self.stage.axis_names) if telemetry else None
+        self.server = Server(self.stage, self.transport, speed=speed, idle_speed=idle_speed, telemetry=self.telemetry)
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self.server.serve, args=(self._stop,), name=f"plant-sim {channel}",
+                                        daemon=True)
+
+    @property
+    def node(self):
+        return self.server.node
+
+    def start(self) -> "SimulatedStage":
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread.is_alive():
+            self._thread.join(5)
+        self.transport.close()
+        if self.telemetry is not None:
+            self.telemetry.close()
+
+    def __enter__(self) -> "SimulatedStage":
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+
+
+__all__ = ["SimulatedStage"]

@@ -1,0 +1,52 @@
+"""The stage's UART debug port on a pseudo-tty: trace rows -> telemetry frames
+(drivers/protocol/telemetry.py) -> non-blocking writes.
+
+Frames the host does not take are dropped and counted (their sequence numbers show
+the gap). In `max` speed the server waits for a reader that is taking frames, but
+not for long: one that took nothing for `grace_s` is taken as gone.
+"""
+
+from __future__ import annotations
+
+from drivers.protocol import AXES
+from drivers.protocol.telemetry import encode_frames, wire_dtype
+
+from .pty_port import PtyPort
+
+
+class TelemetryPort:
+    def __init__(self, axes=AXES, grace_s: float = 0.1):
+        self.axes = tuple(axes)
+        self.port = PtyPort(backlog_limit=1 << 20)
+        self.frame_size = wire_dtype(self.axes).itemsize
+        self.grace_s = grace_s
+        self.seq = 0  # of the next frame
+        self._taken_at = float("-inf")  # when the reader last took bytes
+
+    @property
+    def path(self) -> str:
+        return self.port.path
+
+    @property
+    def dropped_frames(self) -> int:
+        return self.port.dropped_units
+
+    def send(self, columns: dict, now: float) -> None:
+        n = len(columns["tick"])
+        if n:
+            data = encode_frames(columns, self.seq, self.axes)
+            self.seq = (self.seq + n) & 0xFFFFFFFF
+            if self.port.write(data, self.frame_size):
+                self._taken_at = now
+
+    def holding(self, now: float) -> bool:
+        """True while frames wait for a reader that is taking them."""
+        if self.port.flush():
+            self._taken_at = now
+        return bool(self.port.backlog) and now - self._taken_at < self.grace_s
+
+    def close(self) -> None:
+        self.port.close()
+
+
+__all__ = ["TelemetryPort"]
