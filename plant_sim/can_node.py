@@ -104,8 +104,14 @@ class StageNode:
         return frames if seq == fields["seq"] else []
 
     def _estop(self, f):
+        """Every axis is told to have stopped, so that hosts waiting on a move hear of it at once."""
         self.stage.estop()
-        return []
+        return [self._fault_frame(name, self.stage.tick) for name in self.stage.axis_names]
+
+    def _fault_frame(self, axis: str, tick: int) -> can.Message:
+        st = self.stage.status(axis)
+        return protocol.encode("FAULT", scaling=False, axis=self.stage.axis_names.index(axis), faults=int(st.faults),
+                               state=int(st.state), tick=tick & CLOCK_MASK)
 
     def _stop(self, f):
         self.stage.stop(self._axis(f["axis"], allow_all=True))
@@ -188,9 +194,7 @@ class StageNode:
                 self._done[event.axis] = (seq, frames)
                 out += frames
             elif isinstance(event, FaultRaised):
-                state = self.stage.status(event.axis).state
-                out.append(protocol.encode("FAULT", scaling=False, axis=axis, faults=int(event.faults), state=int(state),
-                                           tick=event.tick & CLOCK_MASK))
+                out.append(self._fault_frame(event.axis, event.tick))
             elif isinstance(event, Pushed):
                 out.append(protocol.encode("PUSHED", scaling=False, axis=axis, position=event.position_counts))
         return out

@@ -1,0 +1,48 @@
+"""A plant-sim process for the end-to-end tests (started as `python -m plant_sim.cli`,
+so the tests need no installed entry point)."""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import select
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@contextlib.contextmanager
+def plant_sim(*args: str, timeout_s: float = 120.0):
+    """Start plant-sim with these options; yields its endpoints; stops it with SIGTERM."""
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(filter(None, [str(ROOT), os.environ.get("PYTHONPATH")])))
+    proc = subprocess.Popen([sys.executable, "-m", "plant_sim.cli", *args], stdout=subprocess.PIPE, text=True,
+                            env=env, cwd=ROOT)
+    try:
+        ready, _, _ = select.select([proc.stdout], [], [], timeout_s)
+        line = proc.stdout.readline() if ready else ""
+        if not line:
+            raise RuntimeError(f"plant-sim {' '.join(args)} did not report its endpoints (exit code {proc.poll()})")
+        endpoints = json.loads(line)
+        assert endpoints["pid"] == proc.pid
+        yield endpoints
+    finally:
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGTERM)
+            try:
+                proc.wait(10)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait(5)
+    assert proc.returncode == 0, f"plant-sim exited with {proc.returncode}"
+
+
+@pytest.fixture(scope="module")
+def slcan_sim():
+    with plant_sim("--transport", "slcan", "--slcan-ports", "2", "--speed", "max", "--seed", "0") as endpoints:
+        yield endpoints

@@ -1,0 +1,42 @@
+"""The drivers against plant-sim on real SocketCAN (vcan0). Skipped where the kernel has no
+vcan0, unless STAGERIG_REQUIRE_VCAN=1 (CI's qemu guest), where that is a failure."""
+
+from __future__ import annotations
+
+import os
+import socket
+from pathlib import Path
+
+import pytest
+
+from drivers import StageClient
+from tests.conftest import plant_sim
+
+
+def vcan0_up() -> bool:
+    if not hasattr(socket, "AF_CAN") or not Path("/sys/class/net/vcan0").exists():
+        return False
+    try:
+        with socket.socket(socket.AF_CAN, socket.SOCK_RAW, socket.CAN_RAW) as s:
+            s.bind(("vcan0",))
+    except OSError:
+        return False
+    return True
+
+
+@pytest.mark.vcan
+def test_move_both_axes_over_vcan0():
+    if not vcan0_up():
+        if os.environ.get("STAGERIG_REQUIRE_VCAN") == "1":
+            pytest.fail("STAGERIG_REQUIRE_VCAN=1 but vcan0 is not up")
+        pytest.skip("no vcan0 on this kernel")
+    with plant_sim("--transport", "socketcan", "--channel", "vcan0", "--speed", "max", timeout_s=600) as endpoints:
+        assert endpoints["can"] == ["vcan0"]
+        with StageClient.open(interface="socketcan", channel="vcan0") as client:
+            client.timeout = 10.0  # code in the CI's emulated guest runs 15-50x slower
+            assert client.ping() > 0
+            client.move("X", 3e-3)
+            client.move("Y", -2e-3)
+            x, y = client.wait_done("X", 300), client.wait_done("Y", 300)
+            assert abs(x.position_m - 3e-3) < 3e-6 and abs(y.position_m + 2e-3) < 3e-6
+            assert client.status("X").rejected_frames == 0

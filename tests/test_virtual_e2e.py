@@ -1,0 +1,169 @@
+"""Drivers and simulated stage end to end over python-can's virtual bus (one process)."""
+
+from __future__ import annotations
+
+import itertools
+import time
+
+import can
+import pytest
+
+from drivers import (
+    AxisState, CommandRejected, ErrorCode, StageClient, StageFault, StageTimeout, TargetOutOfRange, protocol,
+)
+from plant_sim import Stage
+from plant_sim.simulated_stage import SimulatedStage
+
+_channels = itertools.count()
+
+
+@pytest.fixture
+def rig():
+    """(simulated stage, client, a tap that records every frame on the bus)."""
+    channel = f"e2e-{next(_channels)}"
+    with SimulatedStage(channel=channel, seed=0) as sim:
+        tap_bus = can.Bus(interface="virtual", channel=channel)
+        tap = can.BufferedReader()
+        notifier = can.Notifier(tap_bus, [tap], timeout=0.05)
+        with StageClient(can.Bus(interface="virtual", channel=channel)) as client:
+            yield sim, client, tap, tap_bus
+            client.bus.shutdown()
+        notifier.stop()
+        tap_bus.shutdown()
+
+
+def frames(tap, name=None):
+    out = []
+    while (msg := tap.get_message(0.05)) is not None:
+        if name is None or msg.arbitration_id == protocol.message(name).frame_id:
+            out.append(protocol.decode(msg)[1])
+    return out
+
+
+def test_move_both_axes_and_wait_done_same_as_the_bare_stage(rig):
+    _, client, _, _ = rig
+    assert client.ping() >= 0
+    seq_x = client.move("X", 5e-3)
+    seq_y = client.move("Y", -3e-3)
+    x, y = client.wait_done("X"), client.wait_done("Y")
+    assert (x.axis, x.seq, y.axis, y.seq) == ("X", seq_x, "Y", seq_y)
+    bare = Stage(seed=0)
+    bare.move("X", 25000 * 0.2e-6)
+    bx = bare.run_until_done("X")
+    bare = Stage(seed=0)
+    bare.move("Y", -15000 * 0.2e-6)
+    by = bare.run_until_done("Y")
+    for got, want in ((x, bx), (y, by)):
+        assert (got.position_counts, got.settle_ticks, got.fine_tune_loops, got.stopped) == \
+               (want.position_counts, want.settle_ticks, want.fine_tune_loops, want.stopped)
+        assert got.position_m == pytest.approx(want.position_counts * 0.2e-6)
+        assert got.settle_time_s == pytest.approx(want.settle_ticks * 102e-6)
+    assert abs(x.position_m - 5e-3) < 2e-6 and abs(y.position_m + 3e-3) < 2e-6
+    assert x.tick < client.ping()
+    status = client.status("X")
+    assert status.state == AxisState.IDLE and status.position_counts == x.position_counts
+
+
+def test_a_target_beyond_travel_is_refused_before_sending_and_nacked_when_sent_raw(rig):
+    sim, client, tap, tap_bus = rig
+    with pytest.raises(TargetOutOfRange):
+        client.move("X", 40e-3)
+    with pytest.raises(TargetOutOfRange):
+        client.move("X", float("nan"))
+    time.sleep(0.1)
+    assert frames(tap, "MOVE") == []  # nothing went out
+    tap_bus.send(protocol.encode("MOVE", axis="X", seq=77, target=40e-3))
+    time.sleep(0.1)
+    (ack,) = frames(tap, "ACK")
+    assert (ack["command"], ack["seq"], ack["code"]) == (0x020, 77, ErrorCode.BEYOND_TRAVEL)
+    client.travel_limits_m = (-1.0, 1.0)  # the limit is the client's to set
+    with pytest.raises(CommandRejected) as err:
+        client.move("X", 40e-3)
+    assert err.value.code == ErrorCode.BEYOND_TRAVEL
+    assert client.status("X").state == AxisState.IDLE
+
+
+def test_a_malformed_frame_is_nacked_and_counted(rig):
+    _, client, tap, tap_bus = rig
+    assert client.status("Y").rejected_frames == 0
+    frames(tap)
+    tap_bus.send(can.Message(arbitration_id=0x020, data=b"\x01\x05\x00\x10", is_extended_id=False))
+    tap_bus.send(can.Message(arbitration_id=0x031, data=bytes([1, 6, 0, 99, 0, 0, 0, 0]), is_extended_id=False))
+    time.sleep(0.1)
+    acks = frames(tap, "ACK")
+    assert [(a["command"], a["seq"], a["code"]) for a in acks] == [
+        (0x020, 5, ErrorCode.BAD_LENGTH), (0x031, 6, ErrorCode.BAD_PARAMETER)]
+    status = client.status("Y")
+    assert status.rejected_frames == 2 and status.state == AxisState.IDLE and status.position_counts == 0
+
+
+def test_a_duplicate_seq_is_not_executed_again(rig):
+    sim, client, tap, tap_bus = rig
+    done = client.move_and_wait("X", 1e-3)
+    frame = client._moves["X"].frame  # what a retry would send
+    client.move_and_wait("Y", 1e-3)
+    frames(tap)
+    tap_bus.send(frame)
+    time.sleep(0.1)
+    seen = frames(tap)
+    assert [f.get("code") for f in seen if "code" in f] == [ErrorCode.OK]
+    assert [f["seq"] for f in seen if "fine_tune_loops" in f] == [done.seq]  # the done replayed
+    assert client.status("X").state == AxisState.IDLE
+    time.sleep(0.1)
+    assert frames(tap, "MOVE_DONE") == []
+    assert abs(client.status("X").position_counts - done.position_counts) <= 1  # it held there (a count of dither)
+
+
+def test_stop_estop_clear_zero_and_open_loop(rig):
+    _, client, _, _ = rig
+    client.set_profile("X", 0.5, 1e-3)  # 20 s of stage time: the stop comes well before the end
+    client.move("X", 20e-3)
+    client.stop("X")
+    stopped = client.wait_done("X")
+    assert stopped.stopped and stopped.position_m < 15e-3
+    client.set_profile("Y", 0.5, 1e-3)
+    client.move("Y", 10e-3)
+    client.estop()
+    with pytest.raises(StageFault) as err:
+        client.wait_done("Y")
+    assert err.value.axis == "Y" and err.value.state == AxisState.ESTOP
+    with pytest.raises(CommandRejected) as err:
+        client.move("Y", 0.0)
+    assert err.value.code == ErrorCode.FAULTED
+    client.clear("Y")
+    client.clear("X")
+    client.set_zero("X")
+    assert client.status("X").position_counts == 0
+    client.open_loop("X", 0.0, 1)
+    assert client.status("X").state == AxisState.OPEN_LOOP
+    client.clear("X")
+    with pytest.raises(ValueError):
+        client.set_controller("X", "lqr")
+    client.set_controller("X", "pid")
+    client.set_pid_params("X", 0.28, 0.001, 0.7)
+    client.set_smc_params("X", 1.0, 0.0077, 1.068, 20e-6)
+    with pytest.raises(CommandRejected):
+        client.set_smc_params("X", 1.0, 0.0077, -1.0, 20e-6)
+    client.set_status_rate(980)
+    client.set_telemetry_rate(0)
+    assert client.move_and_wait("X", -1e-3).position_m == pytest.approx(-1e-3, abs=20e-6)
+
+
+def test_retries_carry_moves_through_a_lossy_bus():
+    with SimulatedStage(channel="lossy", seed=1, drop_rate=0.15) as sim:
+        with StageClient(can.Bus(interface="virtual", channel="lossy"), timeout=0.1, retries=8) as client:
+            for target in (2e-3, -1e-3, 3e-3, 0.0, 1e-3, -2e-3):
+                done = client.move_and_wait("X", target, timeout_s=20)
+                assert abs(done.position_m - target) < 3e-6
+            client.bus.shutdown()
+        assert sim.transport.dropped > 0
+
+
+def test_no_stage_is_a_timeout_that_says_what_it_waited_for():
+    bus = can.Bus(interface="virtual", channel="nobody-home")
+    with StageClient(bus, timeout=0.05, retries=1) as client:
+        with pytest.raises(StageTimeout, match="PING"):
+            client.ping()
+        with pytest.raises(StageTimeout, match="no answer from the stage"):
+            client.move("X", 1e-3)
+    bus.shutdown()
