@@ -3,7 +3,8 @@
 A speed factor (realtime = 1) paces stage time to wall time. `max` runs flat out while
 the stage is busy, and while it is quiescent (nothing but the clock changes) at no more
 than `idle_speed` times real time, so a host that waits does not send stage time and
-telemetry running away.
+telemetry running away; once the host has said nothing for IDLE_HOLD_S, a quiescent
+stage goes at real time (an idle simulator at 1000x would keep a core busy).
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ from .params import TS
 FLAT_OUT = 1 << 62
 MAX_LAG_S = 0.1  # further behind than this (a pause, a slow host), the debt is forgiven
 STEP_S = 1e-3  # paced time is let go in steps of this much wall time: batches worth running
+IDLE_HOLD_S = 1.0
 
 
 def parse_speed(text: str) -> float | None:
@@ -31,13 +33,21 @@ class Pacer:
     def __init__(self, speed: float | None, idle_speed: float = 1000.0):
         self.speed, self.idle_speed = speed, idle_speed
         self._anchor: tuple[float, int] | None = None  # (wall time, tick) pacing counts from
+        self._heard = float("-inf")  # when the host last sent something
+        self._rate_now = 0.0
+
+    def heard(self, now: float) -> None:
+        self._heard = now
 
     def budget(self, tick: int, busy: bool, now: float) -> tuple[int, float]:
         """(ticks that may run now, seconds until the next one may if none)."""
         if self.speed is None and busy:
             self._anchor = None
             return FLAT_OUT, 0.0
-        rate = (self.speed or self.idle_speed) / TS  # ticks per wall second
+        speed = self.speed or (self.idle_speed if now - self._heard < IDLE_HOLD_S else 1.0)
+        rate = speed / TS  # ticks per wall second
+        if rate != self._rate_now:
+            self._anchor, self._rate_now = None, rate
         if self._anchor is None:
             self._anchor = (now, tick)
         wall0, tick0 = self._anchor

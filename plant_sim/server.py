@@ -52,8 +52,9 @@ class Server:
         budget, wait = self.pacer.budget(self.stage.tick, self._busy, now)
         if budget and self.flat_out and self.telemetry is not None and self.telemetry.holding(now):
             budget, wait = 0, 0.2e-3  # let the telemetry reader catch up
-        frames = self.transport.receive(0.0 if budget else min(wait, MAX_WAIT_S))
+        frames = self.transport.receive(0.0 if budget else min(max(wait, 0.0), MAX_WAIT_S))
         if frames:
+            self.pacer.heard(now)
             self.transport.send([reply for frame in frames for reply in self.node.handle(frame)])
             self._busy, self._busy_checked = True, float("-inf")  # a command may have set something going
         if budget:
