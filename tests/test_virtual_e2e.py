@@ -167,3 +167,23 @@ def test_no_stage_is_a_timeout_that_says_what_it_waited_for():
         with pytest.raises(StageTimeout, match="no answer from the stage"):
             client.move("X", 1e-3)
     bus.shutdown()
+
+
+def test_open_honours_python_cans_own_configuration(monkeypatch):
+    monkeypatch.setenv("CAN_INTERFACE", "virtual")
+    monkeypatch.setenv("CAN_CHANNEL", "from-the-environment")
+    with SimulatedStage(channel="from-the-environment", seed=0):
+        with StageClient.open() as client:
+            assert client.bus.channel_info.startswith("Virtual")
+            assert client.ping() >= 0
+
+
+def test_realtime_speed_paces_the_stage_clock_to_wall_time():
+    with SimulatedStage(channel="realtime", seed=0, speed="realtime"):
+        with StageClient(can.Bus(interface="virtual", channel="realtime")) as client:
+            first, start = client.ping(), time.monotonic()
+            time.sleep(0.3)
+            ticks = client.ping() - first
+            elapsed = time.monotonic() - start
+            assert ticks == pytest.approx(elapsed / 102e-6, rel=0.15)
+            client.bus.shutdown()
