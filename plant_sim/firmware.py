@@ -51,10 +51,11 @@ def smc_voltage(rec, e1):
 @njit(cache=True)
 def pid_voltage(rec, e1):
     """The original firmware's PID, error in um: PD while moving; the integral trims
-    only once the axis has come to rest after its profile, and only inside the
-    integral window (integral separation)."""
+    only once the axis has come to rest after its profile, only inside the integral
+    window (integral separation) and not within one count of the setpoint."""
     e_um = e1 * 1e6
-    if rec.state != MOVING and rec.still >= INTEGRAL_AFTER_STILL and abs(e1) <= rec.iwin:
+    if (rec.state != MOVING and rec.still >= INTEGRAL_AFTER_STILL and abs(e1) <= rec.iwin
+            and abs(e1) > 1.5 * rec.resolution):  # a dead band of one count: no hunting at rest
         rec.integ += e_um
         limit = rec.u_max / rec.ki
         rec.integ = max(-limit, min(limit, rec.integ))

@@ -13,7 +13,7 @@ import numpy as np
 from numba import njit
 
 from .firmware import firmware_step
-from .physics import physics_step
+from .physics import at_rest, physics_step
 
 TRACE_FIELDS = ("target", "profile", "reference", "encoder", "voltage", "sigma", "state")
 TRACE_PER_AXIS = len(TRACE_FIELDS)
@@ -87,8 +87,9 @@ def run_ticks(axes, tick0, n_ticks, fmaps, x0, inv_dx, ref_noise, seed,
                 trace[rows, c + 4] = rec.u
                 trace[rows, c + 5] = rec.sigma
                 trace[rows, c + 6] = rec.state
-            physics_step(rec, rec.u, interpolate(fmaps[i, 0], x0, inv_dx, rec.x),
-                         interpolate(fmaps[i, 1], x0, inv_dx, rec.x))
+            if not at_rest(rec, rec.u):
+                physics_step(rec, rec.u, interpolate(fmaps[i, 0], x0, inv_dx, rec.x),
+                             interpolate(fmaps[i, 1], x0, inv_dx, rec.x))
             if rec.push_ticks > 0:
                 rec.push_ticks -= 1
                 if rec.push_ticks == 0:

@@ -35,11 +35,16 @@ def _derivatives(rec, x, v, z, u, fc, fs_excess):
     return v, rec.b * u - rec.a_emf * v - (force - rec.f_ext) / rec.mass, zdot
 
 
+@njit(cache=True, inline="always")
+def at_rest(rec, u):
+    """At an equilibrium that voltage u and the present force leave unchanged."""
+    return rec.resting == 1 and u == rec.u_rest and rec.f_ext == rec.f_rest
+
+
 @njit(cache=True)
 def physics_step(rec, u, fc, fs_excess):
-    """Advance one sample Ts under voltage u, with the local Coulomb level and stiction excess (N)."""
-    if rec.resting == 1 and u == rec.u_rest and rec.f_ext == rec.f_rest:
-        return
+    """Advance one sample Ts under voltage u, with the local Coulomb level and stiction excess (N).
+    The caller skips it for an axis at_rest()."""
     x, v, z = rec.x, rec.v, rec.z
     n = rec.substeps
     if rec.friction_on == 1:

@@ -116,6 +116,9 @@ def run_command(
         raise typer.Exit(2)
     mode, url = _rerun_mode(rerun)
     directory = out or runner.new_run_directory(Path("runs"), plan)
+    if (directory / "run.json").exists():
+        console.print(f"[red]{directory} already holds a run: continue it with `rig resume {directory}` or choose another --out[/]")
+        raise typer.Exit(2)
     spec = runner.RunSpec(plan=plan, controllers=controllers, seed=seed, options=options,
                           station=where.describe() | {"simulator_args": list(where.simulator_args)})
     summary = _execute(lambda progress: runner.run(spec, where, directory, mode, url, progress), directory)

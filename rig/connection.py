@@ -89,6 +89,8 @@ class Connection:
 
     def close(self) -> None:
         self._stop_watch.set()
+        if self.tap is not None:
+            self.tap.flush()
         for closer in (self.client, self.telemetry):
             if closer is not None:
                 try:

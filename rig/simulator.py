@@ -89,7 +89,8 @@ class SimulatedStage:
         """Arguments for can.Bus(...) to reach the simulated stage."""
         if self.transport == "socketcan":
             return {"interface": "socketcan", "channel": "vcan0"}
-        return {"interface": "slcan", "channel": self.endpoints["can"][0], "bitrate": 1_000_000}
+        # a pty needs none of the 2 s python-can waits for a USB adapter to wake up
+        return {"interface": "slcan", "channel": self.endpoints["can"][0], "bitrate": 1_000_000, "sleep_after_open": 0}
 
     @property
     def telemetry_port(self) -> str:

@@ -8,9 +8,13 @@ import time
 
 import numpy as np
 
-from drivers.protocol.telemetry import frame_columns
-
 TS = 102e-6
+LOG_BATCH_ROWS = 20_000
+
+
+def frame_columns(batch: np.ndarray) -> dict:
+    """A batch of decoded telemetry frames (drivers.protocol.telemetry.frame_dtype) as columns."""
+    return {name: np.ascontiguousarray(batch[name]) for name in batch.dtype.names}
 
 
 class TelemetryTimeout(TimeoutError):
@@ -22,6 +26,8 @@ class TelemetryTap:
         self.reader, self.recording, self.controller, self.axes = reader, recording, controller, axes
         self.keep_ticks = keep_ticks
         self._chunks: list[dict] = []
+        self._unlogged: list[dict] = []
+        self._unlogged_rows = 0
         self.latest = -1
 
     def poll(self, timeout_s: float = 0.05) -> None:
@@ -32,11 +38,22 @@ class TelemetryTap:
         self._chunks.append(cols)
         self.latest = int(cols["tick"][-1])
         if self.recording is not None:
-            for axis in self.axes:
-                self.recording.log_telemetry(axis, cols["tick"], position_m=cols[f"{axis}.reference"],
-                                             target_m=cols[f"{axis}.target"], profile_m=cols[f"{axis}.profile"],
-                                             voltage_v=cols[f"{axis}.voltage"], controller=self.controller)
+            self._unlogged.append(cols)
+            self._unlogged_rows += len(cols["tick"])
+            if self._unlogged_rows >= LOG_BATCH_ROWS:
+                self.flush()
         self._prune()
+
+    def flush(self) -> None:
+        """Send what was read to the recording, as one batch (a send per poll would dominate)."""
+        if not self._unlogged:
+            return
+        cols = {k: np.concatenate([c[k] for c in self._unlogged]) for k in self._unlogged[0]}
+        self._unlogged, self._unlogged_rows = [], 0
+        for axis in self.axes:
+            self.recording.log_telemetry(axis, cols["tick"], position_m=cols[f"{axis}.reference"],
+                                         target_m=cols[f"{axis}.target"], profile_m=cols[f"{axis}.profile"],
+                                         voltage_v=cols[f"{axis}.voltage"], controller=self.controller)
 
     def _prune(self) -> None:
         horizon = self.latest - self.keep_ticks

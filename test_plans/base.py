@@ -12,6 +12,8 @@ import math
 from dataclasses import dataclass, field
 from typing import Callable, Protocol
 
+import numpy as np
+
 TS = 102e-6  # the stage clock's tick, s
 DWELL_S = 0.5  # the paper reads the steady state 500 ms after the move stops
 TOLERANCE_UM = 2.0
@@ -105,7 +107,25 @@ def reference_after_dwell(ctx: PlanContext, results: dict, dwell_s: float = DWEL
     Returns the stage ticks the step took (longest move + dwell) and the readings."""
     dwell = int(round(dwell_s / TS))
     at_tick = max(r.tick for r in results.values()) + dwell
-    return max(r.settle_ticks for r in results.values()) + dwell, {axis: ctx.reference.read(axis, at_tick) for axis in results}
+    reference = {axis: ctx.reference.read(axis, at_tick) for axis in results}
+    wait_until_quiet(ctx, results, at_tick)
+    return max(r.settle_ticks for r in results.values()) + dwell, reference
+
+
+def wait_until_quiet(ctx: PlanContext, axes, from_tick: int, frames: int = 3, limit_s: float = 5.0) -> None:
+    """Before the next command: wait (in stage time) until, for `frames` telemetry frames in a
+    row, no axis' encoder or drive voltage has changed, so every move starts from rest.
+    (The original PID can still be trimming 0.5 s after it reported done.)"""
+    if ctx.trace is None:
+        return
+    span = frames * max(1, int(ctx.options.get("telemetry_divider", 1)))
+    end, last = from_tick + span, from_tick + int(limit_s / TS)
+    while end <= last:
+        trace = ctx.trace(end - span, end)
+        if len(trace["tick"]) >= frames and all(
+                np.ptp(trace[f"{a}.encoder"]) == 0 and np.ptp(trace[f"{a}.voltage"]) == 0 for a in axes):
+            return
+        end += span
 
 
 def target_row(ctx: PlanContext, plan: str, axis: str, index: int, target_m: float, result, reference_m: float) -> dict:
