@@ -105,5 +105,14 @@ class Connection:
         if restore:
             restore()
 
-    def __exit__(self, *exc):
+    def __exit__(self, kind, error, tb):
         self.close()
+        if error is not None and not isinstance(error, (StageDied, KeyboardInterrupt)) and self._simulator_died():
+            raise StageDied(self.simulator.death_note()) from error
+
+    def _simulator_died(self) -> bool:
+        """Whether the simulated stage had gone before we stopped it (a broken bus is then
+        its death, not the cause). Called after close(), which stops a live one with SIGTERM."""
+        if self.simulator is None or self.simulator.process is None:
+            return False
+        return self._died is not None or self.simulator.process.returncode not in (0, -signal.SIGTERM)

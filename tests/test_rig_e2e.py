@@ -1,0 +1,181 @@
+"""The rig end to end: `rig` against a plant-sim process over slcan on a pty, through the
+real drivers; interruption, a dead stage, resume; the plans' figures; the pytest plugin."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import can
+import numpy as np
+import pandas as pd
+import pytest
+
+from drivers import protocol
+
+ROOT = Path(__file__).resolve().parents[1]
+ENV = dict(os.environ, PYTHONPATH=os.pathsep.join(filter(None, [str(ROOT), os.environ.get("PYTHONPATH")])))
+
+
+def rig(*args, **kwargs) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "rig.cli", *args], env=ENV, cwd=ROOT, text=True,
+                          capture_output=True, timeout=600, **kwargs)
+
+
+def same_results(a: pd.DataFrame, b: pd.DataFrame) -> None:
+    """Same stage behaviour; the reference sensor's readings agree within its nm noise."""
+    keys = ["controller", "axis", "index"]
+    a, b = a.sort_values(keys).reset_index(drop=True), b.sort_values(keys).reset_index(drop=True)
+    assert a[keys + ["target_mm", "encoder_mm", "settle_time_s", "fine_tune_loops", "pass"]].equals(
+        b[keys + ["target_mm", "encoder_mm", "settle_time_s", "fine_tune_loops", "pass"]])
+    assert np.abs(a["error_um"] - b["error_um"]).max() < 0.02
+
+
+@pytest.fixture(scope="module")
+def random_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("runs") / "random"
+    done = rig("run", "random", "--count", "12", "--controller", "pid,smc-ft", "--out", str(out))
+    return out, done
+
+
+def test_rig_run_writes_every_file_of_the_run(random_run):
+    out, done = random_run
+    assert done.returncode in (0, 1), done.stderr
+    rows = pd.read_csv(out / "results.csv")
+    assert len(rows) == 24 and set(rows["controller"]) == {"pid", "smc-ft"}
+    assert list(rows.columns[:4]) == ["plan", "controller", "axis", "index"]
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["plan"] == "random" and summary["verdict"] in ("pass", "fail")
+    assert summary["controllers"]["smc-ft"]["X"]["n"] == 12
+    assert summary["controllers"]["smc-ft"]["X"]["failures"] == []
+    assert summary["stage_time_s"] > 12 * 0.5 and summary["wall_time_s"] > 0
+    assert "Table III" in (out / "report.md").read_text()
+    assert (out / "run.rrd").stat().st_size > 1000
+
+
+def test_the_can_trace_is_a_standard_log_of_the_real_traffic(random_run):
+    out, _ = random_run
+    frames = list(can.LogReader(str(out / "can-smc-ft.asc")))
+    moves = [protocol.decode(f, scaling=True)[1] for f in frames if f.arbitration_id == protocol.message("MOVE").frame_id]
+    targets = pd.read_csv(out / "results.csv").query("controller == 'smc-ft'")["target_mm"]
+    assert [round(m["target"] * 1e3, 4) for m in moves] == [round(t, 4) for t in targets]
+    assert any(f.arbitration_id == protocol.message("MOVE_DONE").frame_id for f in frames)
+
+
+def test_report_rebuilds_the_same_summary(random_run):
+    out, _ = random_run
+    before = json.loads((out / "summary.json").read_text())
+    done = rig("report", str(out))
+    after = json.loads((out / "summary.json").read_text())
+    assert done.returncode in (0, 1) and "Table III" in done.stdout
+    assert before["controllers"] == after["controllers"]
+
+
+def test_run_refuses_an_existing_run_directory(random_run):
+    out, _ = random_run
+    done = rig("run", "random", "--count", "3", "--out", str(out))
+    assert done.returncode == 2 and "rig resume" in done.stderr
+
+
+def test_bad_usage_is_reported_clearly(tmp_path):
+    done = rig("run", "random", "--controller", "lqr", "--out", str(tmp_path / "x"))
+    assert done.returncode == 2 and "lqr" in done.stderr
+    done = rig("run", "fig11", "-o", "count=3", "--out", str(tmp_path / "y"))
+    assert done.returncode == 2 and "no option count" in done.stderr
+
+
+def _start_and_wait_for_rows(out: Path, rows: int, *args) -> subprocess.Popen:
+    proc = subprocess.Popen([sys.executable, "-m", "rig.cli", "run", *args, "--out", str(out), "--rerun", "off"],
+                            env=ENV, cwd=ROOT, text=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline:
+        path = out / "results.csv"
+        if path.exists() and len(path.read_text().splitlines()) > rows:
+            return proc
+        assert proc.poll() is None, proc.communicate()
+        time.sleep(0.05)
+    proc.kill()
+    raise AssertionError("the run did not get going")
+
+
+def test_ctrl_c_keeps_what_is_done_and_resume_finishes_like_an_uninterrupted_run(tmp_path):
+    plan = ("random", "--count", "30", "--controller", "smc-ft", "--seed", "4")
+    whole = tmp_path / "whole"
+    assert rig("run", *plan, "--out", str(whole), "--rerun", "off").returncode in (0, 1)
+    cut = tmp_path / "cut"
+    proc = _start_and_wait_for_rows(cut, 8, *plan)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=30)
+    assert proc.returncode == 130 and "rig resume" in err
+    kept = pd.read_csv(cut / "results.csv")
+    assert 8 <= len(kept) < 30
+    done = rig("resume", str(cut), "--rerun", "off")
+    assert done.returncode in (0, 1), done.stderr
+    resumed = pd.read_csv(cut / "results.csv")
+    assert resumed.iloc[: len(kept)].equals(kept)  # nothing finished was lost or rewritten
+    same_results(resumed, pd.read_csv(whole / "results.csv"))
+
+
+def test_a_dead_stage_stops_the_run_within_5s_and_resume_completes_it(tmp_path):
+    plan = ("random", "--count", "30", "--controller", "smc-ft", "--seed", "5")
+    whole = tmp_path / "whole"
+    assert rig("run", *plan, "--out", str(whole), "--rerun", "off").returncode in (0, 1)
+    cut = tmp_path / "cut"
+    proc = _start_and_wait_for_rows(cut, 10, *plan)
+    sim = [int(p) for p in subprocess.run(["pgrep", "-f", f"plant_sim.cli.*--seed 5"], capture_output=True,
+                                          text=True).stdout.split()]
+    assert sim
+    killed = time.monotonic()
+    for pid in sim:
+        os.kill(pid, signal.SIGKILL)
+    _, err = proc.communicate(timeout=30)
+    assert time.monotonic() - killed < 5.0
+    assert proc.returncode == 3 and "died" in err and "SIGKILL" in err
+    kept = pd.read_csv(cut / "results.csv")
+    assert len(kept) >= 10
+    assert rig("resume", str(cut), "--rerun", "off").returncode in (0, 1)
+    same_results(pd.read_csv(cut / "results.csv"), pd.read_csv(whole / "results.csv"))
+
+
+def test_profile_plan_smc_follows_better_than_pid(tmp_path):
+    out = tmp_path / "profile"
+    done = rig("run", "profile", "--controller", "pid,smc-ft", "--out", str(out), "--rerun", "off")
+    summary = json.loads((out / "summary.json").read_text())
+    pid, smc = summary["controllers"]["pid"], summary["controllers"]["smc-ft"]
+    assert pid["samples"] > 5000 and smc["samples"] > 5000  # traced at every sample of the move
+    assert smc["peak_tracking_error_um"] < pid["peak_tracking_error_um"]
+    assert summary["verdicts"] == {"pid": "fail", "smc-ft": "pass"} and done.returncode == 1
+
+
+def test_impulse_plan_reproduces_fig9(tmp_path):
+    out = tmp_path / "impulse"
+    done = rig("run", "impulse", "-o", "places=9", "--out", str(out), "--rerun", "off")
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["frictionless_final_um"] == pytest.approx(152.0, abs=0.5)
+    assert summary["friction_final_um"] == pytest.approx(6, abs=1.5)
+    assert summary["friction_peak_um"] == pytest.approx(12, abs=2)
+    assert done.returncode == 0, done.stderr
+
+
+def test_tile_scan_case_one_smc_ft_is_a_third_faster_than_pid(tmp_path):
+    out = tmp_path / "tiles"
+    rig("run", "tile-scan", "-o", "cases=I", "--controller", "pid,smc-ft", "--out", str(out), "--rerun", "off")
+    summary = json.loads((out / "summary.json").read_text())
+    (case,) = summary["cases"]
+    assert case["case"] == "I"
+    assert case["time_s"]["smc-ft"] <= 0.67 * case["time_s"]["pid"]
+
+
+def test_the_stage_fixture_of_the_pytest_plugin(pytester):
+    pytester.makepyfile("""
+        def test_move(stage):
+            done = stage.client.move_and_wait("X", 2e-3)
+            assert abs(stage.reference.read("X", done.tick + 4902) - 2e-3) <= 2e-6
+    """)
+    result = pytester.runpytest_subprocess()
+    result.assert_outcomes(passed=1)
