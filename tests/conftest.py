@@ -15,6 +15,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
+pytest_plugins = ["pytester"]  # for testing the stagerig pytest plugin
 
 
 @contextlib.contextmanager
