@@ -25,7 +25,6 @@ import time
 from pathlib import Path
 
 import can
-import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -34,6 +33,7 @@ from drivers import StageClient, TelemetryReader  # noqa: E402
 from drivers.protocol.telemetry import TelemetryDecoder, encode_frames  # noqa: E402
 from plant_sim import TS, Stage  # noqa: E402
 from plant_sim.simulated_stage import SimulatedStage  # noqa: E402
+from test_plans.targets import random_targets  # noqa: E402
 
 RIG_TELEMETRY_DIVIDER = 490  # rig/runner.py: 20 Hz of stage time while a plan runs
 
@@ -79,8 +79,8 @@ def decode_rate(frames: int = 200_000, chunk: int = 1 << 16) -> float:
 
 
 def targets(count: int = 40) -> list[float]:
-    rng = np.random.default_rng([7, 0xB37C])
-    return [round(t / 0.2e-6) * 0.2e-6 for t in np.round(rng.uniform(-35e-3, 35e-3, count), 6)]
+    """The first of Table III's random targets (+-38 mm), to the encoder count."""
+    return [round(t / 0.2e-6) * 0.2e-6 for t in random_targets(count)]
 
 
 def bare_rtf(moves: list[float]) -> float:
@@ -143,7 +143,7 @@ def main() -> None:
             rtf, counters = attached_rtf(moves, divider)
             attached.append(rtf)
         ratio = median(attached) / median(bare)
-        print(f"real-time factor, {len(moves)} moves of X (+-35 mm), telemetry every {divider} ticks read by "
+        print(f"real-time factor, {len(moves)} moves of X (Table III targets), telemetry every {divider} ticks read by "
               f"TelemetryReader: bare Stage {median(bare):.0f}x, plant-sim --speed max with the drivers "
               f"{median(attached):.0f}x = {ratio:.0%} (goal >= 80 %; last run's telemetry: "
               f"{counters.frames} frames, {counters.frames_lost} lost)")

@@ -21,7 +21,7 @@ from .telemetry_port import TelemetryPort
 BATCH_TICKS = 1024  # while busy: ~0.3 ms of wall time, the command latency then
 IDLE_BATCH_TICKS = 1024  # while quiescent
 BUSY_CHECK_S = 2e-3  # Stage.is_quiescent costs ~25 us: asked at most this often while busy
-TELEMETRY_EVERY_S = 1e-3  # trace rows go out at least this often
+TELEMETRY_EVERY_S = 5e-3  # trace rows go out at least this often (each write wakes the reader)
 STATUS_EVERY_S = 1e-3  # periodic status at most this often in wall time (a real bus could carry no more)
 MAX_WAIT_S = 0.02
 
