@@ -6,6 +6,7 @@ receive(timeout) -> frames for the stage, send(frames) and close().
 from __future__ import annotations
 
 import select
+import time
 
 import can
 import numpy as np
@@ -24,6 +25,8 @@ class BusTransport:
         self.send_errors = 0
 
     def receive(self, timeout: float) -> list[can.Message]:
+        if not timeout:
+            time.sleep(0)  # between batches, let this process' other threads (an in-process client) have the GIL
         msg = self.bus.recv(timeout)
         out = []
         while msg is not None:
