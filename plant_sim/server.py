@@ -22,6 +22,7 @@ BATCH_TICKS = 1024  # while busy: ~0.3 ms of wall time, the command latency then
 IDLE_BATCH_TICKS = 1024  # while quiescent
 BUSY_CHECK_S = 2e-3  # Stage.is_quiescent costs ~25 us: asked at most this often while busy
 TELEMETRY_EVERY_S = 5e-3  # trace rows go out at least this often (each write wakes the reader)
+TELEMETRY_FRAMES = 2048  # ... and as soon as this many are due, to stay well within the port's backlog
 STATUS_EVERY_S = 1e-3  # periodic status at most this often in wall time (a real bus could carry no more)
 MAX_WAIT_S = 0.02
 
@@ -38,6 +39,7 @@ class Server:
         self._status_tick: int | None = None  # when the next periodic status is due
         self._status_sent = float("-inf")
         self._telemetry_sent = float("-inf")
+        self._telemetry_tick = 0  # stage clock at the last telemetry sent
 
     def serve(self, stop: threading.Event) -> None:
         while not stop.is_set():
@@ -81,8 +83,9 @@ class Server:
     def _send_telemetry(self, now: float, force: bool) -> None:
         if self.telemetry is None or not self.node.telemetry_divider:
             return
-        if force or now - self._telemetry_sent >= TELEMETRY_EVERY_S:
-            self._telemetry_sent = now
+        due = (self.stage.tick - self._telemetry_tick) // self.node.telemetry_divider
+        if force or due >= TELEMETRY_FRAMES or now - self._telemetry_sent >= TELEMETRY_EVERY_S:
+            self._telemetry_sent, self._telemetry_tick = now, self.stage.tick
             self.telemetry.send(self.stage.take_trace(), now)
 
 

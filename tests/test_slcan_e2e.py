@@ -115,3 +115,17 @@ def test_telemetry_nobody_reads_is_dropped_and_never_blocks_the_stage():
             assert decoder.counters.frames > 0 and decoder.counters.frames_lost > 0  # the gap shows in the sequence
             assert decoder.counters.crc_errors == 0
             client.set_telemetry_rate(0)
+
+
+def test_a_trace_of_every_tick_arrives_whole_at_max_speed(slcan_sim):
+    with open_client(slcan_sim["can"][0]) as client, TelemetryReader(slcan_sim["telemetry"]) as reader:
+        client.set_telemetry_rate(1)
+        start = client.ping()
+        done = client.move_and_wait("X", -2e-3)
+        end = done.tick + 20 * DWELL  # 10 s of the idle stage, at up to 1000x: frames faster than any reader
+        reader.sample_at(end, timeout_s=30)
+        client.set_telemetry_rate(0)
+        frames = reader.read_batch(1.0)
+        ticks = frames["tick"][(frames["tick"] >= start) & (frames["tick"] <= end)]
+        assert len(ticks) == end - start + 1 and np.all(np.diff(ticks) == 1)
+        assert reader.counters.frames_lost == 0 and reader.counters.crc_errors == 0
