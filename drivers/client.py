@@ -50,6 +50,7 @@ class StageClient:
         self._lock = threading.RLock()  # one exchange at a time
         self._owns_bus = False
         self._closed = False
+        self._sent_listeners: list[can.Listener] = []
 
     @classmethod
     def open(cls, interface: str | None = None, channel=None, bitrate: int | None = None, **kwargs) -> "StageClient":
@@ -63,11 +64,26 @@ class StageClient:
         return client
 
     def add_listener(self, listener: can.Listener) -> None:
-        """Another listener of this bus (a can.Logger, say), on the same Notifier."""
+        """Another listener of this bus (a can.Logger, say), on the same Notifier. It also
+        gets the frames this client sends (is_rx False), so a log holds both directions."""
         self._notifier.add_listener(listener)
+        self._sent_listeners.append(listener)
 
     def remove_listener(self, listener: can.Listener) -> None:
         self._notifier.remove_listener(listener)
+        self._sent_listeners.remove(listener)
+
+    def _send(self, frame: can.Message) -> None:
+        self.bus.send(frame)
+        if self._sent_listeners:
+            sent = can.Message(timestamp=time.time(), arbitration_id=frame.arbitration_id, data=frame.data,
+                               is_extended_id=frame.is_extended_id, is_rx=False, channel=frame.channel)
+            for listener in self._sent_listeners:
+                listener(sent)
+
+    def last_push(self, axis: str) -> int | None:
+        """Where a hand last left `axis` (encoder counts, from its PUSHED event), or None."""
+        return self._router.pushed.get(axis)
 
     def close(self) -> None:
         if self._closed:
@@ -101,7 +117,7 @@ class StageClient:
         try:
             for _ in range(1 + self.retries):
                 try:
-                    self.bus.send(frame)
+                    self._send(frame)
                 except can.CanError:
                     pass  # like a frame lost on the bus: the retry sends it again
                 value = self._router.wait(lambda: self._router.reply(key), self.timeout)

@@ -10,8 +10,10 @@ transport and however busy the host is.
 
 from __future__ import annotations
 
+import queue
 import threading
 import time
+from concurrent.futures import Future
 
 from .can_node import StageNode
 from .pacing import Pacer, parse_speed
@@ -40,13 +42,28 @@ class Server:
         self._status_sent = float("-inf")
         self._telemetry_sent = float("-inf")
         self._telemetry_tick = 0  # stage clock at the last telemetry sent
+        self._calls: queue.SimpleQueue = queue.SimpleQueue()
 
     def serve(self, stop: threading.Event) -> None:
         while not stop.is_set():
             self.step()
         self._send_telemetry(time.monotonic(), force=True)
 
+    def call(self, fn) -> Future:
+        """Run fn(stage) in the server's thread between two batches (a hand pushing the
+        stage, say): the only safe way for another thread to touch the Stage."""
+        future: Future = Future()
+        self._calls.put((fn, future))
+        return future
+
     def step(self) -> None:
+        while not self._calls.empty():
+            fn, future = self._calls.get()
+            try:
+                future.set_result(fn(self.stage))
+            except Exception as err:  # handed back to the caller
+                future.set_exception(err)
+            self._busy, self._busy_checked = True, float("-inf")
         now = time.monotonic()
         if self._busy and now - self._busy_checked >= BUSY_CHECK_S:
             self._busy = not self.stage.is_quiescent()

@@ -34,6 +34,10 @@ class SimulatedStage:
     def node(self):
         return self.server.node
 
+    def call(self, fn, timeout_s: float = 10.0):
+        """fn(stage) run by the server thread between batches; returns its result."""
+        return self.server.call(fn).result(timeout_s)
+
     def start(self) -> "SimulatedStage":
         self._thread.start()
         return self

@@ -12,28 +12,12 @@ import time
 from pathlib import Path
 
 import can
-import numpy as np
 import pandas as pd
 import pytest
 
 from drivers import protocol
 
-ROOT = Path(__file__).resolve().parents[1]
-ENV = dict(os.environ, PYTHONPATH=os.pathsep.join(filter(None, [str(ROOT), os.environ.get("PYTHONPATH")])))
-
-
-def rig(*args, **kwargs) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "rig.cli", *args], env=ENV, cwd=ROOT, text=True,
-                          capture_output=True, timeout=600, **kwargs)
-
-
-def same_results(a: pd.DataFrame, b: pd.DataFrame) -> None:
-    """Same stage behaviour; the reference sensor's readings agree within its nm noise."""
-    keys = ["controller", "axis", "index"]
-    a, b = a.sort_values(keys).reset_index(drop=True), b.sort_values(keys).reset_index(drop=True)
-    assert a[keys + ["target_mm", "encoder_mm", "settle_time_s", "fine_tune_loops", "pass"]].equals(
-        b[keys + ["target_mm", "encoder_mm", "settle_time_s", "fine_tune_loops", "pass"]])
-    assert np.abs(a["error_um"] - b["error_um"]).max() < 0.02
+from tests.conftest import ENV, ROOT, rig, same_results
 
 
 @pytest.fixture(scope="module")
