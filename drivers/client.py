@@ -36,6 +36,20 @@ class _Move:
         self.frame, self.seq, self.target_m, self.arrival = frame, seq, target_m, arrival
 
 
+class _Serialised(can.Listener):
+    """A listener called from the Notifier's thread and the sender's, one at a time."""
+
+    def __init__(self, listener: can.Listener):
+        self.listener, self._lock = listener, threading.Lock()
+
+    def on_message_received(self, msg: can.Message) -> None:
+        with self._lock:
+            self.listener(msg)
+
+    def stop(self) -> None:
+        self.listener.stop()
+
+
 class StageClient:
     def __init__(self, bus: can.BusABC, *, timeout: float = 1.0, retries: int = 3):
         self.bus = bus
@@ -50,7 +64,7 @@ class StageClient:
         self._lock = threading.RLock()  # one exchange at a time
         self._owns_bus = False
         self._closed = False
-        self._sent_listeners: list[can.Listener] = []
+        self._sent_listeners: dict[can.Listener, _Serialised] = {}
 
     @classmethod
     def open(cls, interface: str | None = None, channel=None, bitrate: int | None = None, **kwargs) -> "StageClient":
@@ -65,21 +79,22 @@ class StageClient:
 
     def add_listener(self, listener: can.Listener) -> None:
         """Another listener of this bus (a can.Logger, say), on the same Notifier. It also
-        gets the frames this client sends (is_rx False), so a log holds both directions."""
-        self._notifier.add_listener(listener)
-        self._sent_listeners.append(listener)
+        gets the frames this client sends (is_rx False), so a log holds both directions;
+        the two threads that feed it take turns."""
+        locked = _Serialised(listener)
+        self._notifier.add_listener(locked)
+        self._sent_listeners[listener] = locked
 
     def remove_listener(self, listener: can.Listener) -> None:
-        self._notifier.remove_listener(listener)
-        self._sent_listeners.remove(listener)
+        self._notifier.remove_listener(self._sent_listeners.pop(listener))
 
     def _send(self, frame: can.Message) -> None:
         self.bus.send(frame)
         if self._sent_listeners:
             sent = can.Message(timestamp=time.time(), arbitration_id=frame.arbitration_id, data=frame.data,
                                is_extended_id=frame.is_extended_id, is_rx=False, channel=frame.channel)
-            for listener in self._sent_listeners:
-                listener(sent)
+            for locked in list(self._sent_listeners.values()):
+                locked(sent)
 
     def last_push(self, axis: str) -> int | None:
         """Where a hand last left `axis` (encoder counts, from its PUSHED event), or None."""

@@ -1,0 +1,103 @@
+"""The fault campaign of the CI/fault-suite issue, bigger than the tests run, as one table:
+inputs tried, faults injected, runs survived, results lost.
+
+    python benchmarks/faults.py [--fuzz-frames 50000] [--count 1000]
+
+(The fuzzers and checks are those of tests/test_faults.py and tests/test_rig_e2e.py.)
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import can
+import pandas as pd
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from drivers import StageClient  # noqa: E402
+from plant_sim.simulated_stage import SimulatedStage  # noqa: E402
+from tests.conftest import ENV, ROOT, rig  # noqa: E402
+from tests.test_faults import can_fuzz, estop_stopping_distance, telemetry_fuzz  # noqa: E402
+
+
+def compare(a: pd.DataFrame, b: pd.DataFrame) -> tuple[int, int]:
+    """(rows of b missing from a, rows whose stage behaviour differs)."""
+    keys = ["controller", "axis", "index"]
+    merged = b.merge(a, on=keys, how="left", suffixes=("", "_a"), indicator=True)
+    missing = int((merged["_merge"] == "left_only").sum())
+    both = merged[merged["_merge"] == "both"]
+    differ = int(((both["encoder_mm"] != both["encoder_mm_a"]) | (both["settle_time_s"] != both["settle_time_s_a"])
+                  | ((both["error_um"] - both["error_um_a"]).abs() >= 0.02)).sum())
+    return missing, differ
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--fuzz-frames", type=int, default=50_000)
+    parser.add_argument("--telemetry-frames", type=int, default=20_000)
+    parser.add_argument("--count", type=int, default=1000)
+    args = parser.parse_args()
+    rows = []
+    tmp = Path(tempfile.mkdtemp(prefix="faults-"))
+
+    r = can_fuzz(args.fuzz_frames)
+    ok = r["alive"] and r["rejected"] == r["malformed_commands"] == r["nacks"] and r["moved_counts"] == {"X": 0, "Y": 0}
+    rows.append(("CAN fuzz", f"{r['frames']} frames ({r['malformed_commands']} malformed commands, {r['foreign']} foreign)",
+                 f"{r['nacks']} nacked, {r['rejected']} counted; moved {r['moved_counts']}; next move {r['landed_um']:+.2f} um",
+                 "1/1" if ok else "0/1", 0))
+
+    t = telemetry_fuzz(args.telemetry_frames)
+    good = set(range(t["frames"])) - t["damaged"]
+    bad_in = len(set(t["decoded"]["seq"].tolist()) - good)
+    rows.append(("telemetry fuzz", f"{t['frames']} frames", f"{t['injected']}, {t['garbage_bytes']} garbage bytes; "
+                 f"{bad_in} corrupted accepted, lost counted {t['counters'].frames_lost} of {len(t['damaged'])}",
+                 "1/1" if bad_in == 0 and t["counters"].frames == len(good) else "0/1", 0))
+
+    plan = ("random", "--count", str(args.count), "--controller", "pid,smc-ft", "--seed", "0", "--rerun", "off")
+    rig("run", *plan, "--out", str(tmp / "clean"))
+    lossy = rig("run", *plan, "--out", str(tmp / "lossy"), "--plant-sim-arg=--drop-rate=0.01")
+    clean_rows = pd.read_csv(tmp / "clean" / "results.csv")
+    missing, differ = compare(pd.read_csv(tmp / "lossy" / "results.csv"), clean_rows)
+    rows.append(("lost CAN frames", f"full random plan, {len(clean_rows)} targets", "1 % of frames dropped both ways",
+                 "1/1" if lossy.returncode in (0, 1) else "0/1", missing + differ))
+
+    cut = tmp / "cut"
+    proc = subprocess.Popen([sys.executable, "-m", "rig.cli", "run", *plan, "--out", str(cut)], env=ENV, cwd=ROOT,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    while not (cut / "results.csv").exists() or len((cut / "results.csv").read_text().splitlines()) < args.count // 2:
+        time.sleep(0.05)
+    sims = subprocess.run(["pgrep", "-f", "plant_sim.cli.*--seed 0"], capture_output=True, text=True).stdout.split()
+    killed = time.monotonic()
+    for pid in sims:
+        os.kill(int(pid), signal.SIGKILL)
+    _, err = proc.communicate()
+    exit_s = time.monotonic() - killed
+    before = pd.read_csv(cut / "results.csv")
+    rig("resume", str(cut), "--rerun", "off")
+    missing, differ = compare(pd.read_csv(cut / "results.csv"), clean_rows)
+    rows.append(("dead stage", f"plant-sim SIGKILLed after {len(before)} targets",
+                 f"rig exited {proc.returncode} after {exit_s:.2f} s; resumed", "1/1" if proc.returncode == 3 and exit_s < 5 else "0/1",
+                 missing + differ))
+
+    with SimulatedStage(channel="estop-campaign", seed=0) as sim:
+        with StageClient(can.Bus(interface="virtual", channel="estop-campaign")) as client:
+            seconds, distance = estop_stopping_distance(sim, client)
+    rows.append(("e-stop at 24 mm/s", "1 e-stop", f"still within 0.5 um after {seconds * 1e3:.1f} ms of stage time, "
+                 f"{distance * 1e6:.1f} um past the e-stop", "1/1", 0))
+
+    print("| test | inputs tried | faults injected / outcome | runs survived | results lost |")
+    print("|---|---|---|---|---|")
+    for name, inputs, faults, survived, lost in rows:
+        print(f"| {name} | {inputs} | {faults} | {survived} | {lost} |")
+
+
+if __name__ == "__main__":
+    main()
