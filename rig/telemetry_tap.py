@@ -91,6 +91,22 @@ class TelemetryTap:
         return {k: v[keep] for k, v in joined.items()}
 
 
+    def at(self, tick: int, column: str) -> float:
+        """`column` at stage tick `tick`, interpolated between the frames either side of it
+        (frames come every `divider` ticks: which ones bracket a tick depends on when the
+        run started, the value between them should not)."""
+        after = self.sample(tick)
+        if after["tick"] == tick:
+            return float(after[column])
+        for cols in reversed(self._chunks):
+            i = int(np.searchsorted(cols["tick"], tick)) - 1
+            if i >= 0:
+                t0, t1 = float(cols["tick"][i]), float(after["tick"])
+                w = (tick - t0) / (t1 - t0)
+                return float(cols[column][i] * (1.0 - w) + after[column] * w)
+        return float(after[column])
+
+
 class TelemetryReference:
     """The reference sensor as carried in the telemetry (the simulator's interferometer)."""
 
@@ -98,7 +114,7 @@ class TelemetryReference:
         self.tap = tap
 
     def read(self, axis: str, at_tick: int) -> float:
-        return float(self.tap.sample(at_tick)[f"{axis}.reference"])
+        return self.tap.at(at_tick, f"{axis}.reference")
 
 
 class EncoderReference:
@@ -108,4 +124,4 @@ class EncoderReference:
         self.tap, self.resolution = tap, resolution_m
 
     def read(self, axis: str, at_tick: int) -> float:
-        return float(self.tap.sample(at_tick)[f"{axis}.encoder"]) * self.resolution
+        return self.tap.at(at_tick, f"{axis}.encoder") * self.resolution
