@@ -28,15 +28,15 @@ from tests.conftest import ENV, ROOT, rig  # noqa: E402
 from tests.test_faults import can_fuzz, estop_stopping_distance, telemetry_fuzz  # noqa: E402
 
 
-def compare(a: pd.DataFrame, b: pd.DataFrame) -> tuple[int, int]:
-    """(rows of b missing from a, rows whose stage behaviour differs)."""
+def compare(a: pd.DataFrame, b: pd.DataFrame) -> tuple[int, int, float]:
+    """Rows of b missing from a; rows whose stage behaviour differs (encoder position, settle
+    time, fine-tune loops, pass); the largest difference of the reference reading (um)."""
     keys = ["controller", "axis", "index"]
     merged = b.merge(a, on=keys, how="left", suffixes=("", "_a"), indicator=True)
     missing = int((merged["_merge"] == "left_only").sum())
     both = merged[merged["_merge"] == "both"]
-    differ = int(((both["encoder_mm"] != both["encoder_mm_a"]) | (both["settle_time_s"] != both["settle_time_s_a"])
-                  | ((both["error_um"] - both["error_um_a"]).abs() >= 0.02)).sum())
-    return missing, differ
+    differ = sum(int((both[c] != both[f"{c}_a"]).sum()) for c in ("encoder_mm", "settle_time_s", "fine_tune_loops", "pass"))
+    return missing, differ, float((both["error_um"] - both["error_um_a"]).abs().max())
 
 
 def main() -> None:
@@ -65,9 +65,10 @@ def main() -> None:
     rig("run", *plan, "--out", str(tmp / "clean"))
     lossy = rig("run", *plan, "--out", str(tmp / "lossy"), "--plant-sim-arg=--drop-rate=0.01")
     clean_rows = pd.read_csv(tmp / "clean" / "results.csv")
-    missing, differ = compare(pd.read_csv(tmp / "lossy" / "results.csv"), clean_rows)
-    rows.append(("lost CAN frames", f"full random plan, {len(clean_rows)} targets", "1 % of frames dropped both ways",
-                 "1/1" if lossy.returncode in (0, 1) else "0/1", missing + differ))
+    missing, differ, ref = compare(pd.read_csv(tmp / "lossy" / "results.csv"), clean_rows)
+    rows.append(("lost CAN frames", f"full random plan, {len(clean_rows)} targets", f"1 % of frames dropped both ways; "
+                 f"{differ} rows behave differently, reference within {ref:.3f} um of the run without loss",
+                 "1/1" if lossy.returncode in (0, 1) else "0/1", missing))
 
     cut = tmp / "cut"
     proc = subprocess.Popen([sys.executable, "-m", "rig.cli", "run", *plan, "--out", str(cut)], env=ENV, cwd=ROOT,
@@ -82,10 +83,12 @@ def main() -> None:
     exit_s = time.monotonic() - killed
     before = pd.read_csv(cut / "results.csv")
     rig("resume", str(cut), "--rerun", "off")
-    missing, differ = compare(pd.read_csv(cut / "results.csv"), clean_rows)
+    missing, differ, ref = compare(pd.read_csv(cut / "results.csv"), clean_rows)
+    kept = compare(pd.read_csv(cut / "results.csv"), before)[0]
     rows.append(("dead stage", f"plant-sim SIGKILLed after {len(before)} targets",
-                 f"rig exited {proc.returncode} after {exit_s:.2f} s; resumed", "1/1" if proc.returncode == 3 and exit_s < 5 else "0/1",
-                 missing + differ))
+                 f"rig exited {proc.returncode} after {exit_s:.2f} s ({'says the stage died' if 'died' in err else 'no reason given'}); resumed: "
+                 f"{differ} rows behave differently, reference within {ref:.3f} um of the uninterrupted run",
+                 "1/1" if proc.returncode == 3 and exit_s < 5 else "0/1", missing + kept))
 
     with SimulatedStage(channel="estop-campaign", seed=0) as sim:
         with StageClient(can.Bus(interface="virtual", channel="estop-campaign")) as client:

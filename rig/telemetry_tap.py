@@ -81,11 +81,11 @@ class TelemetryTap:
         raise TelemetryTimeout(f"telemetry for stage tick {tick} is no longer kept")
 
     def trace(self, start_tick: int, end_tick: int) -> dict:
-        """All frames from start_tick to end_tick, as {column: array}."""
+        """All frames from start_tick to end_tick, as {column: array} (empty over a gap)."""
         self.wait_for(end_tick, self._timeout(end_tick))
         parts = [c for c in self._chunks if c["tick"][-1] >= start_tick and c["tick"][0] <= end_tick]
-        if not parts:
-            raise TelemetryTimeout(f"no telemetry kept between ticks {start_tick} and {end_tick}")
+        if not parts:  # frames lost on the UART (the reader's counters say how many): a gap
+            return {k: v[:0] for k, v in self._chunks[-1].items()}
         joined = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
         keep = (joined["tick"] >= start_tick) & (joined["tick"] <= end_tick)
         return {k: v[keep] for k, v in joined.items()}

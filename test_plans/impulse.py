@@ -7,6 +7,8 @@ import math
 
 import numpy as np
 
+from drivers import AxisState
+
 from .base import TS, Limit, Measurement, PlanContext
 
 # Table I: what Eq. (7)'s frictionless response is computed from
@@ -53,7 +55,7 @@ class Impulse:
             finally:
                 client.set_telemetry_rate(ctx.options.get("telemetry_divider", 0))
             trace = ctx.trace(pulse_tick, pulse_tick + 2 * record)
-            moved = trace["X.state"] == 6  # OPEN_LOOP: from the pulse on
+            moved = trace["X.state"] == AxisState.OPEN_LOOP  # from the pulse on
             x = (trace["X.reference"][moved][:record] - start) * 1e6
             finals.append(float(x[-1]))
             peaks.append(float(x.max()))

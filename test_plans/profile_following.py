@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from drivers import AxisState
+
 from .base import TS, Limit, Measurement, PlanContext, reference_after_dwell, target_row
 from .scoring import error_stats
-
-MOVING = 1  # the stage's state while it follows the profile
 
 
 class ProfileFollowing:
@@ -32,7 +32,7 @@ class ProfileFollowing:
         if ("X", 0) not in ctx.done:
             ctx.record_target(target_row(ctx, self.name, "X", 0, target, done, reference["X"]))
         ctx.advance(1)
-        moving = trace["X.state"] == MOVING
+        moving = trace["X.state"] == AxisState.MOVING
         error = (trace["X.reference"] - trace["X.profile"])[moving] * 1e6
         speed = np.diff(trace["X.reference"]) / (np.diff(trace["tick"]) * TS)
         cruise = moving[1:] & (trace["X.profile"][1:] > 0.25 * target) & (trace["X.profile"][1:] < 0.75 * target)
