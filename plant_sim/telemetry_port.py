@@ -15,7 +15,7 @@ from .pty_port import PtyPort
 
 
 class TelemetryPort:
-    def __init__(self, axes=AXES, grace_s: float = 1.0):
+    def __init__(self, axes=AXES, grace_s: float = 0.1):
         self.axes = tuple(axes)
         self.port = PtyPort(backlog_limit=1 << 20)
         self.frame_size = wire_dtype(self.axes).itemsize
