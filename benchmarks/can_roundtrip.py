@@ -124,7 +124,7 @@ def main() -> None:
     print(f"slcan on a pty, plant-sim --speed max: {median(slcan):,.0f} command-to-ack round trips/s "
           f"(runs: {', '.join(f'{r:,.0f}' for r in slcan)}; goal >= 3,000)")
 
-    with SimulatedStage(channel="benchmark", seed=0) as stage:
+    with SimulatedStage(channel="benchmark", seed=0):
         with StageClient(can.Bus(interface="virtual", channel="benchmark")) as client:
             virtual = [round_trips(client, args.round_trips // 2) for _ in range(args.runs)]
             client.bus.shutdown()

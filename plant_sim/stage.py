@@ -24,7 +24,7 @@ from .axis_state import (
     CONTROLLER_NAMES, EVENT_COLUMNS, AxisState, Controller, EventKind, Fault, new_axes,
 )
 from .friction_map import coulomb_map
-from .kernel import TRACE_FIELDS, TRACE_PER_AXIS, run_ticks
+from .kernel import TRACE_FIELDS, TRACE_PER_AXIS, reference_noise, run_ticks
 from .params import TS, StageParams
 
 AXIS_NAMES = ("X", "Y")
@@ -274,8 +274,6 @@ class Stage:
 
     def reference_m(self, axis: str) -> float:
         """The reference sensor (interferometer): true position with nm noise, at this tick."""
-        from .kernel import reference_noise
-
         i = self._index(axis)
         rec = self._axes[i]
         noise = self.params.encoder.reference_noise * reference_noise(self.seed, i, self.tick)

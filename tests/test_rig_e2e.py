@@ -111,7 +111,7 @@ def test_a_dead_stage_stops_the_run_within_5s_and_resume_completes_it(tmp_path):
     assert rig("run", *plan, "--out", str(whole), "--rerun", "off").returncode in (0, 1)
     cut = tmp_path / "cut"
     proc = _start_and_wait_for_rows(cut, 10, *plan)
-    sim = [int(p) for p in subprocess.run(["pgrep", "-f", f"plant_sim.cli.*--seed 5"], capture_output=True,
+    sim = [int(p) for p in subprocess.run(["pgrep", "-f", "plant_sim.cli.*--seed 5"], capture_output=True,
                                           text=True).stdout.split()]
     assert sim
     killed = time.monotonic()
