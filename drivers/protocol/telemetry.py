@@ -20,6 +20,7 @@ The decoder works on whole buffers with numpy: about 2-5 million frames a second
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cache
 
 import numpy as np
 
@@ -36,13 +37,23 @@ _SCALE = {"target": COUNT_M, "profile": NM, "reference": NM}  # wire integer -> 
 
 
 def wire_dtype(axes=AXES) -> np.dtype:
+    return _wire_dtype(tuple(axes))
+
+
+def frame_dtype(axes=AXES) -> np.dtype:
+    return _frame_dtype(tuple(axes))
+
+
+@cache  # built once: the simulator asks for it with every batch of frames
+def _wire_dtype(axes: tuple) -> np.dtype:
     """One frame as it is on the wire (packed)."""
     fields = [("sync", "V2"), ("length", "u1"), ("seq", "<u4"), ("tick", "<u8")]
     fields += [(f"{axis}.{name}", kind) for axis in axes for name, kind in _AXIS_WIRE]
     return np.dtype(fields + [("crc", "<u2")])
 
 
-def frame_dtype(axes=AXES) -> np.dtype:
+@cache
+def _frame_dtype(axes: tuple) -> np.dtype:
     """One decoded frame: positions in metres (encoder in counts), like Stage.take_trace()."""
     fields = [("seq", "<u4"), ("tick", "<i8")]
     return np.dtype(fields + [(f"{axis}.{name}", kind) for axis in axes for name, kind in _AXIS_DECODED])
