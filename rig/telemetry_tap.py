@@ -8,7 +8,9 @@ import time
 
 import numpy as np
 
-TS = 102e-6
+from drivers.protocol import TICK_S
+
+TS = TICK_S
 LOG_BATCH_ROWS = 20_000
 
 

@@ -14,7 +14,9 @@ from typing import Callable, Protocol
 
 import numpy as np
 
-TS = 102e-6  # the stage clock's tick, s
+from drivers.protocol import TICK_S
+
+TS = TICK_S  # the stage clock's tick, s (from the protocol)
 DWELL_S = 0.5  # the paper reads the steady state 500 ms after the move stops
 TOLERANCE_UM = 2.0
 

@@ -14,15 +14,16 @@ import can
 import numpy as np
 import pytest
 
-from drivers import AxisState, CommandRejected, ErrorCode, StageClient, StageFault, TargetOutOfRange, protocol
+from drivers import (
+    SOFT_LIMIT_M, AxisState, CommandRejected, ErrorCode, StageClient, StageFault, TargetOutOfRange, protocol,
+)
 from drivers.protocol.telemetry import TelemetryDecoder, encode_frames, wire_dtype
 from plant_sim.simulated_stage import SimulatedStage
 
 from tests.conftest import rig, same_results
 
-TS = 102e-6
+TS = protocol.TICK_S
 _channels = itertools.count()
-SOFT_LIMIT_M = 39.5e-3
 
 
 def _surely_malformed(frame_id: int, data: bytes) -> bool:
