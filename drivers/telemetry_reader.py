@@ -46,8 +46,9 @@ class TelemetryReader:
     def _read_forever(self) -> None:
         try:
             while self._running:
-                data = self.serial.read(self.serial.in_waiting or 1)
+                data = self.serial.read(1)  # waits for something to come (up to the timeout)
                 if data:
+                    data += self.serial.read(self.serial.in_waiting)  # ... then takes all of it
                     frames = self._decoder.feed(data)
                     if len(frames):
                         self._keep(frames)

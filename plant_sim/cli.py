@@ -61,7 +61,6 @@ def main(argv: list[str] | None = None) -> int:
         signal.signal(sig, lambda *_: stop.set())
 
     stage = Stage(seed=args.seed)
-    stage.run(1)  # compile (or load) the kernel before anyone talks to us
     transport = _transport(args)
     if args.drop_rate:
         transport = LossyTransport(transport, args.drop_rate, args.seed)

@@ -12,7 +12,7 @@ import math
 import numpy as np
 from numba import njit
 
-from .firmware import firmware_step
+from .firmware import MANUAL, MOVING, OPEN_LOOP, SETTLING, firmware_step
 from .physics import at_rest, physics_step
 
 TRACE_FIELDS = ("target", "profile", "reference", "encoder", "voltage", "sigma", "state")
@@ -100,3 +100,15 @@ def run_ticks(axes, tick0, n_ticks, fmaps, x0, inv_dx, ref_noise, seed,
                 or rows >= trace.shape[0]:
             return k + 1, n_ev, rows
     return n_ticks, n_ev, rows
+
+
+@njit(cache=True)
+def quiescent(axes):
+    """True when no axis is busy (moving, settling, pushed, driven open loop) and all
+    are at rest: then time passes with nothing changing but the clock and sensor noise."""
+    for i in range(axes.shape[0]):
+        rec = axes[i]
+        if rec.resting != 1 or rec.push_ticks != 0 or rec.state in (MOVING, SETTLING, MANUAL) \
+                or (rec.state == OPEN_LOOP and rec.ol_ticks > 0):
+            return False
+    return True

@@ -19,7 +19,7 @@ class PtyPort:
         self.path = os.ttyname(self._slave)  # ours stays open: the path lives as long as we do
         os.set_blocking(self.master, False)
         self.backlog_limit = backlog_limit
-        self.backlog = b""  # bytes the pty has not taken yet
+        self.backlog = bytearray()  # bytes the pty has not taken yet (deleting from its front is cheap)
         self.dropped_units = 0
 
     def fileno(self) -> int:
@@ -44,7 +44,7 @@ class PtyPort:
         if not self.backlog:
             return 0
         n = self._write_some(self.backlog)
-        self.backlog = self.backlog[n:]
+        del self.backlog[:n]
         return n
 
     def write(self, data: bytes, unit: int | None = None) -> int:

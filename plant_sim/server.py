@@ -17,13 +17,14 @@ from concurrent.futures import Future
 
 from .can_node import StageNode
 from .pacing import Pacer, parse_speed
-from .stage import Stage
+from .stage import Stage, load_kernels
 from .telemetry_port import TelemetryPort
 
 BATCH_TICKS = 1024  # while busy: ~0.3 ms of wall time, the command latency then
 IDLE_BATCH_TICKS = 1024  # while quiescent
-BUSY_CHECK_S = 2e-3  # Stage.is_quiescent costs ~25 us: asked at most this often while busy
-TELEMETRY_EVERY_S = 5e-3  # trace rows go out at least this often (each write wakes the reader)
+REPLY_BATCH_TICKS = 128  # right after an event, while the host is likely to answer it: ~40 us
+REPLY_WINDOW_S = 1e-3  # ... for at most this long, or until a frame comes
+TELEMETRY_EVERY_S = 20e-3  # trace rows go out at least this often (each write wakes the reader)
 TELEMETRY_FRAMES = 2048  # ... and as soon as this many are due, to stay well within the port's backlog
 STATUS_EVERY_S = 1e-3  # periodic status at most this often in wall time (a real bus could carry no more)
 MAX_WAIT_S = 0.02
@@ -32,16 +33,16 @@ MAX_WAIT_S = 0.02
 class Server:
     def __init__(self, stage: Stage, transport, *, speed: str = "max", idle_speed: float = 1000.0,
                  telemetry: TelemetryPort | None = None):
+        load_kernels()  # before anyone talks to us: the first command would wait for them
         self.stage, self.transport, self.telemetry = stage, transport, telemetry
         self.node = StageNode(stage, telemetry=telemetry is not None)
         self.pacer = Pacer(parse_speed(speed), idle_speed)
         self.flat_out = self.pacer.speed is None
         self._busy = True
-        self._busy_checked = float("-inf")
+        self._reply_until = float("-inf")  # short batches until then: an answer is expected
         self._status_tick: int | None = None  # when the next periodic status is due
         self._status_sent = float("-inf")
         self._telemetry_sent = float("-inf")
-        self._telemetry_tick = 0  # stage clock at the last telemetry sent
         self._calls: queue.SimpleQueue = queue.SimpleQueue()
 
     def serve(self, stop: threading.Event) -> None:
@@ -63,25 +64,27 @@ class Server:
                 future.set_result(fn(self.stage))
             except Exception as err:  # handed back to the caller
                 future.set_exception(err)
-            self._busy, self._busy_checked = True, float("-inf")
         now = time.monotonic()
-        if self._busy and now - self._busy_checked >= BUSY_CHECK_S:
-            self._busy = not self.stage.is_quiescent()
-            self._busy_checked = now
+        # right after an event the host's answer is due: run on in short batches rather than
+        # wait for it (a server that sleeps wakes up later than one that runs)
+        self._busy = not self.stage.is_quiescent() or now < self._reply_until
         budget, wait = self.pacer.budget(self.stage.tick, self._busy, now)
         if budget and self.flat_out and self.telemetry is not None and self.telemetry.holding(now):
             budget, wait = 0, 0.2e-3  # let the telemetry reader catch up
+        if not budget:
+            self._send_telemetry(now, force=True)  # before waiting, not once a command has come
         frames = self.transport.receive(0.0 if budget else min(max(wait, 0.0), MAX_WAIT_S))
         if frames:
             self.pacer.heard(now)
+            self._reply_until = float("-inf")
             self.transport.send([reply for frame in frames for reply in self.node.handle(frame)])
-            self._busy, self._busy_checked = True, float("-inf")  # a command may have set something going
+            self._busy = True  # a command may have set something going
         if budget:
             self._run(budget, now)
-        self._send_telemetry(now, force=not budget)
+            self._send_telemetry(now, force=False)
 
     def _run(self, budget: int, now: float) -> None:
-        n = min(budget, BATCH_TICKS if self._busy else IDLE_BATCH_TICKS)
+        n = min(budget, REPLY_BATCH_TICKS if now < self._reply_until else BATCH_TICKS if self._busy else IDLE_BATCH_TICKS)
         divider = self.node.status_divider
         if divider:
             if self._status_tick is None or self._status_tick <= self.stage.tick:
@@ -90,7 +93,7 @@ class Server:
         events = self.stage.run(n, stop_on_event=True)
         if events:
             self.transport.send(self.node.event_frames(events))
-            self._busy_checked = float("-inf")
+            self._reply_until = time.monotonic() + REPLY_WINDOW_S
         if divider and self.stage.tick >= self._status_tick:
             self._status_tick = None
             if now - self._status_sent >= STATUS_EVERY_S:
@@ -98,12 +101,16 @@ class Server:
                 self.transport.send(self.node.status_frames())
 
     def _send_telemetry(self, now: float, force: bool) -> None:
-        if self.telemetry is None or not self.node.telemetry_divider:
+        """Trace rows to the port: at the end, when waiting (nothing else to do), when many
+        are due, and at least every TELEMETRY_EVERY_S; the port's backlog at every chance."""
+        if self.telemetry is None:
             return
-        due = (self.stage.tick - self._telemetry_tick) // self.node.telemetry_divider
-        if force or due >= TELEMETRY_FRAMES or now - self._telemetry_sent >= TELEMETRY_EVERY_S:
-            self._telemetry_sent, self._telemetry_tick = now, self.stage.tick
+        rows = self.stage.trace_rows
+        if rows and (force or rows >= TELEMETRY_FRAMES or now - self._telemetry_sent >= TELEMETRY_EVERY_S):
+            self._telemetry_sent = now
             self.telemetry.send(self.stage.take_trace(), now)
+        elif force:
+            self.telemetry.flush(now)
 
 
 __all__ = ["Server"]

@@ -24,7 +24,7 @@ from .axis_state import (
     CONTROLLER_NAMES, EVENT_COLUMNS, AxisState, Controller, EventKind, Fault, new_axes,
 )
 from .friction_map import coulomb_map
-from .kernel import TRACE_FIELDS, TRACE_PER_AXIS, reference_noise, run_ticks
+from .kernel import TRACE_FIELDS, TRACE_PER_AXIS, quiescent, reference_noise, run_ticks
 from .params import TS, StageParams
 
 AXIS_NAMES = ("X", "Y")
@@ -95,6 +95,10 @@ class StageError(RuntimeError):
     """A wait ended badly: the axis faulted or the stage clock ran out."""
 
 
+_STOPPED = (int(AxisState.FAULT), int(AxisState.ESTOP))  # plain ints: an enum member costs a lookup
+_BUSY = (int(AxisState.MOVING), int(AxisState.SETTLING))
+
+
 class Stage:
     def __init__(self, seed: int = 0, params: StageParams | None = None, axes: tuple[str, ...] = AXIS_NAMES):
         self.params = params or StageParams()
@@ -109,7 +113,8 @@ class Stage:
         self._events = np.zeros((64, EVENT_COLUMNS))
         self._trace_buf = np.zeros((1, 1 + TRACE_PER_AXIS * len(axes)))
         self._trace_decimation = 0
-        self._trace_chunks: list[np.ndarray] = []
+        self._trace_rows = 0  # rows of _trace_buf filled since they were last taken
+        self._trace_chunks: list[np.ndarray] = []  # full buffers set aside, oldest first
 
     # ---- commands -------------------------------------------------------------
     def _index(self, axis: str) -> int:
@@ -123,13 +128,13 @@ class Stage:
 
     def _ready(self, axis: str):
         rec = self._rec(axis)
-        if rec["state"] in (AxisState.FAULT, AxisState.ESTOP):
+        if rec["state"] in _STOPPED:
             raise CommandRejected(RejectCode.FAULTED, f"axis {axis} is in {AxisState(rec['state']).name}")
         return rec
 
     def move(self, axis: str, target_m: float) -> None:
         rec = self._ready(axis)
-        if rec["state"] in (AxisState.MOVING, AxisState.SETTLING):
+        if rec["state"] in _BUSY:
             raise CommandRejected(RejectCode.BUSY, f"axis {axis} is still moving")
         physical = float(target_m) + rec["zero"] * rec["resolution"]
         limit = self.params.travel.soft_limit
@@ -162,7 +167,7 @@ class Stage:
         rec = self._rec(axis)
         if not (1e-3 <= accel <= 5.0 and 1e-5 <= vmax <= 0.1):
             raise CommandRejected(RejectCode.BAD_PARAMETER, f"profile accel {accel} m/s^2, vmax {vmax} m/s out of range")
-        if rec["state"] in (AxisState.MOVING, AxisState.SETTLING):
+        if rec["state"] in _BUSY:
             raise CommandRejected(RejectCode.BUSY, f"axis {axis} is moving")
         rec["accel"], rec["vmax"] = accel, vmax
 
@@ -170,7 +175,7 @@ class Stage:
         rec = self._rec(axis)
         if name not in CONTROLLER_NAMES:
             raise CommandRejected(RejectCode.BAD_PARAMETER, f"controller {name!r} is not one of {sorted(CONTROLLER_NAMES)}")
-        if rec["state"] in (AxisState.MOVING, AxisState.SETTLING):
+        if rec["state"] in _BUSY:
             raise CommandRejected(RejectCode.BUSY, f"axis {axis} is moving")
         rec["ctrl"] = CONTROLLER_NAMES[name]
         rec["integ"] = 0.0
@@ -205,6 +210,7 @@ class Stage:
     # ---- time -----------------------------------------------------------------
     def enable_trace(self, decimation: int, buffer_rows: int = 65536) -> None:
         """Record a trace row every `decimation` ticks (0 = off); read with take_trace()."""
+        self._set_trace_aside()
         self._trace_decimation = int(decimation)
         self._trace_buf = np.zeros((buffer_rows if decimation else 1, 1 + TRACE_PER_AXIS * len(self.axis_names)))
 
@@ -216,11 +222,12 @@ class Stage:
         while remaining > 0:
             ran, n_ev, rows = run_ticks(
                 self._axes, self.tick, remaining, self._maps, self._map_x0, self._map_inv_dx, noise,
-                self.seed, self._events, self._trace_buf, self._trace_decimation, stop_on_event)
+                self.seed, self._events, self._trace_buf[self._trace_rows:], self._trace_decimation, stop_on_event)
             self.tick += ran
             remaining -= ran
-            if rows:
-                self._trace_chunks.append(self._trace_buf[:rows].copy())
+            self._trace_rows += rows
+            if self._trace_rows == len(self._trace_buf):  # full (the kernel must never get an empty one)
+                self._set_trace_aside()
             events.extend(self._decode(self._events[:n_ev]))
             if stop_on_event and n_ev:
                 break
@@ -292,23 +299,28 @@ class Stage:
     def is_quiescent(self) -> bool:
         """True when no axis is busy (moving, settling, pushed) and all are at rest:
         then time can pass without anything changing but the clock and sensor noise."""
-        busy = (AxisState.MOVING, AxisState.SETTLING, AxisState.MANUAL)
-        a = self._axes
-        return bool(np.all(a["resting"] == 1) and not np.isin(a["state"], busy).any()
-                    and np.all(a["push_ticks"] == 0)
-                    and not np.any((a["state"] == AxisState.OPEN_LOOP) & (a["ol_ticks"] > 0)))
+        return quiescent(self._axes)
 
     def voltage(self, axis: str) -> float:
         return float(self._rec(axis)["u"])
+
+    def _set_trace_aside(self) -> None:
+        if self._trace_rows:
+            self._trace_chunks.append(self._trace_buf[:self._trace_rows].copy())
+            self._trace_rows = 0
+
+    @property
+    def trace_rows(self) -> int:
+        """Trace rows recorded since the last take_trace()."""
+        return self._trace_rows + sum(len(chunk) for chunk in self._trace_chunks)
 
     def take_trace(self) -> dict[str, np.ndarray]:
         """The trace recorded since the last call: {'tick': ..., 'X.encoder': ..., ...}.
 
         Positions in metres from zero (encoder in counts), voltage in V, state as AxisState.
         """
-        width = self._trace_buf.shape[1]
-        data = np.concatenate(self._trace_chunks) if self._trace_chunks else np.zeros((0, width))
-        self._trace_chunks = []
+        data = np.concatenate(self._trace_chunks + [self._trace_buf[:self._trace_rows]])
+        self._trace_chunks, self._trace_rows = [], 0
         out = {"tick": data[:, 0].astype(np.int64)}
         res = self.params.encoder.resolution
         for i, axis in enumerate(self.axis_names):
@@ -324,7 +336,23 @@ class Stage:
         return out
 
 
+def load_kernels() -> None:
+    """Load (or compile) every numba kernel now: each one is loaded on its first call,
+    which takes milliseconds, so a server does this before the first command comes."""
+    stage = Stage(seed=0)
+    axis = stage.axis_names[0]
+    stage.open_loop(axis, 0.0, 1)
+    stage.run(2)
+    stage.is_quiescent()
+    stage.clear(axis)
+    stage.move(axis, 1e-6)
+    stage.run(2)
+    stage.stop(axis)
+    stage.estop()
+    stage.clear(axis)
+
+
 __all__ = [
     "AXIS_NAMES", "AxisState", "AxisStatus", "CommandRejected", "Controller", "Event", "Fault",
-    "FaultRaised", "MoveDone", "Pushed", "RejectCode", "Stage", "StageError",
+    "FaultRaised", "MoveDone", "Pushed", "RejectCode", "Stage", "StageError", "load_kernels",
 ]

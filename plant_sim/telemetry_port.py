@@ -2,8 +2,9 @@
 (drivers/protocol/telemetry.py) -> non-blocking writes.
 
 Frames the host does not take are dropped and counted (their sequence numbers show
-the gap). In `max` speed the server waits for a reader that is taking frames, but
-not for long: one that took nothing for `grace_s` is taken as gone.
+the gap). In `max` speed the server waits for a reader that is taking frames once the
+backlog passes a high-water mark (a pty takes only ~4 KiB at a time, so a backlog is
+normal), but not for long: one that took nothing for `grace_s` is taken as gone.
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ class TelemetryPort:
     def __init__(self, axes=AXES, grace_s: float = 0.1):
         self.axes = tuple(axes)
         self.port = PtyPort(backlog_limit=1 << 20)
+        self.high_water = self.port.backlog_limit // 4
         self.frame_size = wire_dtype(self.axes).itemsize
         self.grace_s = grace_s
         self.seq = 0  # of the next frame
@@ -32,18 +34,25 @@ class TelemetryPort:
         return self.port.dropped_units
 
     def send(self, columns: dict, now: float) -> None:
+        """Frames for these trace rows to the pty, after what waits in the backlog."""
         n = len(columns["tick"])
         if n:
             data = encode_frames(columns, self.seq, self.axes)
             self.seq = (self.seq + n) & 0xFFFFFFFF
             if self.port.write(data, self.frame_size):
                 self._taken_at = now
+        else:
+            self.flush(now)
 
-    def holding(self, now: float) -> bool:
-        """True while frames wait for a reader that is taking them."""
+    def flush(self, now: float) -> None:
+        """Hand the backlog to the pty, as far as it takes it."""
         if self.port.flush():
             self._taken_at = now
-        return bool(self.port.backlog) and now - self._taken_at < self.grace_s
+
+    def holding(self, now: float) -> bool:
+        """True while the backlog is past its high-water mark and the reader is taking it."""
+        self.flush(now)
+        return len(self.port.backlog) > self.high_water and now - self._taken_at < self.grace_s
 
     def close(self) -> None:
         self.port.close()

@@ -49,12 +49,13 @@ class Impulse:
             client.clear("X")
             client.set_telemetry_rate(1)
             try:
-                pulse_tick = client.ping()
+                before = client.ping()
                 client.open_loop("X", PULSE_V, 1)
-                ctx.reference.read("X", pulse_tick + 2 * record)
+                after = client.ping()  # the pulse went out in between: an idle stage's clock runs on
+                ctx.reference.read("X", after + 2 * record)
             finally:
                 client.set_telemetry_rate(ctx.options.get("telemetry_divider", 0))
-            trace = ctx.trace(pulse_tick, pulse_tick + 2 * record)
+            trace = ctx.trace(before, after + 2 * record)
             moved = trace["X.state"] == AxisState.OPEN_LOOP  # from the pulse on
             x = (trace["X.reference"][moved][:record] - start) * 1e6
             finals.append(float(x[-1]))
