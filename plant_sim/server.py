@@ -23,7 +23,7 @@ from .telemetry_port import TelemetryPort
 BATCH_TICKS = 1024  # while busy: ~0.3 ms of wall time, the command latency then
 IDLE_BATCH_TICKS = 1024  # while quiescent
 REPLY_BATCH_TICKS = 128  # right after an event, while the host is likely to answer it: ~40 us
-REPLY_WINDOW_S = 1e-3  # ... for at most this long, or until a frame comes
+REPLY_WINDOW_S = 1e-3  # ... for at most this long, or until a frame comes (polling meanwhile if idle)
 TELEMETRY_EVERY_S = 20e-3  # trace rows go out at least this often (each write wakes the reader)
 TELEMETRY_FRAMES = 2048  # ... and as soon as this many are due, to stay well within the port's backlog
 STATUS_EVERY_S = 1e-3  # periodic status at most this often in wall time (a real bus could carry no more)
@@ -65,13 +65,13 @@ class Server:
             except Exception as err:  # handed back to the caller
                 future.set_exception(err)
         now = time.monotonic()
-        # right after an event the host's answer is due: run on in short batches rather than
-        # wait for it (a server that sleeps wakes up later than one that runs)
-        self._busy = not self.stage.is_quiescent() or now < self._reply_until
+        self._busy = not self.stage.is_quiescent()
         budget, wait = self.pacer.budget(self.stage.tick, self._busy, now)
         if budget and self.flat_out and self.telemetry is not None and self.telemetry.holding(now):
             budget, wait = 0, 0.2e-3  # let the telemetry reader catch up
-        if not budget:
+        if not budget and now < self._reply_until:
+            wait = 0.0  # the host's answer to an event is due: poll for it (a sleeping server wakes late)
+        elif not budget:
             self._send_telemetry(now, force=True)  # before waiting, not once a command has come
         frames = self.transport.receive(0.0 if budget else min(max(wait, 0.0), MAX_WAIT_S))
         if frames:
@@ -101,8 +101,9 @@ class Server:
                 self.transport.send(self.node.status_frames())
 
     def _send_telemetry(self, now: float, force: bool) -> None:
-        """Trace rows to the port: at the end, when waiting (nothing else to do), when many
-        are due, and at least every TELEMETRY_EVERY_S; the port's backlog at every chance."""
+        """The stage's trace rows to the port (with a port, the trace is the port's): when
+        forced (before waiting, at the end), when many are due, and at least every
+        TELEMETRY_EVERY_S. A forced call also hands on the port's backlog."""
         if self.telemetry is None:
             return
         rows = self.stage.trace_rows

@@ -15,6 +15,7 @@ Commands that the firmware would refuse raise `CommandRejected` and change nothi
 from __future__ import annotations
 
 import enum
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -297,7 +298,7 @@ class Stage:
                           int(round(rec["target"] / rec["resolution"])) - int(rec["zero"]))
 
     def is_quiescent(self) -> bool:
-        """True when no axis is busy (moving, settling, pushed) and all are at rest:
+        """True when no axis is busy (moving, settling, pushed, driven open loop) and all are at rest:
         then time can pass without anything changing but the clock and sensor noise."""
         return quiescent(self._axes)
 
@@ -336,6 +337,7 @@ class Stage:
         return out
 
 
+@functools.cache  # once per process
 def load_kernels() -> None:
     """Load (or compile) every numba kernel now: each one is loaded on its first call,
     which takes milliseconds, so a server does this before the first command comes."""

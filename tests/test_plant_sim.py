@@ -240,6 +240,23 @@ def test_trace_records_every_decimated_tick():
     assert stage.take_trace()["tick"].size == 0
 
 
+def test_trace_is_whole_across_full_buffers_takes_and_rate_changes():
+    stage = Stage()
+    stage.enable_trace(1, buffer_rows=7)  # fills (and is set aside) every 7 ticks
+    stage.move("X", 1e-3)
+    ticks = []
+    for n in (5, 9, 3, 14, 1):
+        stage.run(n)
+        assert stage.trace_rows == stage.tick - (ticks[-1] + 1 if ticks else 0)
+        if n == 3:
+            ticks += stage.take_trace()["tick"].tolist()
+    stage.enable_trace(4, buffer_rows=2)  # rows pending at the change are kept
+    stage.run(20)
+    ticks += stage.take_trace()["tick"].tolist()
+    assert ticks == list(range(0, 32)) + list(range(32, 52, 4))
+    assert stage.trace_rows == 0
+
+
 def test_reference_sensor_has_nanometre_noise_around_the_true_position():
     stage = Stage()
     stage.move_and_wait("X", 1e-3)
@@ -258,4 +275,20 @@ def test_quiescent_once_everything_is_at_rest():
     assert not stage.is_quiescent()
     stage.run_until_done("X")
     stage.run_for(0.2)
+    assert stage.is_quiescent()
+
+
+def test_not_quiescent_while_driven_open_loop_or_pushed():
+    stage = Stage()
+    stage.run_for(0.1)
+    assert stage.is_quiescent()
+    stage.open_loop("Y", 0.0, 50)  # 0 V, but the drive test is still running
+    assert not stage.is_quiescent()
+    stage.run(60)
+    stage.clear("Y")
+    stage.run_for(0.1)
+    assert stage.is_quiescent()
+    stage.push("X", 0.01, 0.01)
+    assert not stage.is_quiescent()
+    stage.run_for(1.0)
     assert stage.is_quiescent()

@@ -14,6 +14,7 @@ from drivers import AxisState, StageClient, TelemetryReader
 from drivers.protocol import message
 from drivers.protocol.telemetry import TelemetryDecoder
 from plant_sim import Stage
+from plant_sim.telemetry_port import TelemetryPort
 from tests.conftest import plant_sim
 
 DWELL = 4902  # 500 ms of stage time
@@ -129,3 +130,38 @@ def test_a_trace_of_every_tick_arrives_whole_at_max_speed(slcan_sim):
         ticks = frames["tick"][(frames["tick"] >= start) & (frames["tick"] <= end)]
         assert len(ticks) == end - start + 1 and np.all(np.diff(ticks) == 1)
         assert reader.counters.frames_lost == 0 and reader.counters.crc_errors == 0
+
+
+def test_the_telemetry_port_holds_the_stage_only_past_its_high_water_mark():
+    stage = Stage()
+    stage.enable_trace(1, buffer_rows=1000)
+    stage.run(1000)
+    rows = stage.take_trace()
+    port = TelemetryPort(stage.axis_names)
+    sent = 0
+
+    def send(now):
+        nonlocal sent
+        port.send(rows, now)
+        sent += len(rows["tick"])
+
+    try:
+        with serial.Serial(port.path, timeout=0.01) as reader:  # a reader that does not read yet
+            send(0.0)  # the pty takes a few KiB, the rest waits
+            assert 0 < len(port.port.backlog) < port.high_water and not port.holding(0.05)
+            while len(port.port.backlog) <= port.high_water:
+                send(0.0)
+            assert port.holding(0.05)  # a reader that took something 50 ms ago is waited for
+            assert not port.holding(0.2)  # one that took nothing for longer than the grace is gone
+            assert port.dropped_frames == 0
+            while port.dropped_frames == 0:
+                send(0.3)
+            assert len(port.port.backlog) <= port.port.backlog_limit
+            decoder = TelemetryDecoder(stage.axis_names)  # what was kept is whole frames
+            while port.port.backlog or reader.in_waiting:
+                port.flush(1.0)
+                decoder.feed(reader.read(1 << 16))
+        assert decoder.counters.crc_errors == 0 and decoder.counters.bytes_discarded == 0
+        assert decoder.counters.frames + port.dropped_frames == sent
+    finally:
+        port.close()
