@@ -82,12 +82,14 @@ class SlcanAdapter:
         if len(self._pending) > 64:  # no command is this long: garbage without CR
             self._pending = b""
             self.port.write(ERROR)
-        sent = []
+        sent, replies = [], []
         for raw in lines:
             reply, frame = self._command(raw.decode("ascii", "replace").lstrip("\n"))
-            self.port.write(reply)
+            replies.append(reply)
             if frame is not None:
                 sent.append(frame)
+        if replies:
+            self.port.write(b"".join(replies))  # one write: each costs a system call
         return sent
 
     def _command(self, line: str) -> tuple[bytes, can.Message | None]:
@@ -124,9 +126,8 @@ class SlcanAdapter:
 
     def deliver(self, frames: list[can.Message]) -> None:
         """Frames seen on the bus, to the host while the channel is open."""
-        if self.is_open:
-            for msg in frames:
-                self.port.write(frame_line(msg, self.timestamps))
+        if self.is_open and frames:
+            self.port.write(b"".join(frame_line(msg, self.timestamps) for msg in frames))
 
     def close(self) -> None:
         self.port.close()
