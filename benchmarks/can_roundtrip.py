@@ -24,7 +24,6 @@ import sys
 import time
 from pathlib import Path
 
-import can
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -125,9 +124,8 @@ def main() -> None:
           f"(runs: {', '.join(f'{r:,.0f}' for r in slcan)}; goal >= 3,000)")
 
     with SimulatedStage(channel="benchmark", seed=0):
-        with StageClient(can.Bus(interface="virtual", channel="benchmark")) as client:
+        with StageClient.open(interface="virtual", channel="benchmark") as client:
             virtual = [round_trips(client, args.round_trips // 2) for _ in range(args.runs)]
-            client.bus.shutdown()
     print(f"virtual bus, simulated stage in this process: {median(virtual):,.0f} round trips/s "
           f"(runs: {', '.join(f'{r:,.0f}' for r in virtual)})")
 

@@ -17,7 +17,6 @@ import tempfile
 import time
 from pathlib import Path
 
-import can
 import pandas as pd
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
@@ -91,7 +90,7 @@ def main() -> None:
                  "1/1" if proc.returncode == 3 and exit_s < 5 else "0/1", missing + kept))
 
     with SimulatedStage(channel="estop-campaign", seed=0) as sim:
-        with StageClient(can.Bus(interface="virtual", channel="estop-campaign")) as client:
+        with StageClient.open(interface="virtual", channel="estop-campaign") as client:
             seconds, distance = estop_stopping_distance(sim, client)
     rows.append(("e-stop at 24 mm/s", "1 e-stop", f"still within 0.5 um after {seconds * 1e3:.1f} ms of stage time, "
                  f"{distance * 1e6:.1f} um past the e-stop", "1/1", 0))
