@@ -8,7 +8,9 @@
 - telemetry frames decoded per second (TelemetryDecoder, 64 KiB reads of a stage trace);
 - real-time factor (stage time of the moves / wall time) of the same move sequence:
   plant-sim --speed max driven over slcan with the telemetry read at the rig's rate, vs
-  the bare Stage. Goals: >= 3000 round trips/s over slcan, >= 500,000 frames/s, >= 80 %.
+  the bare Stage, and the wall time per move that the drivers add (the host's answer to
+  each MOVE_DONE, the transport, the server). Goals: >= 3000 round trips/s over slcan,
+  >= 500,000 frames/s, >= 80 %.
 Medians of --runs runs (the machine is shared and noisy).
 """
 
@@ -82,16 +84,19 @@ def targets(count: int = 40) -> list[float]:
     return [round(t / 0.2e-6) * 0.2e-6 for t in random_targets(count)]
 
 
-def bare_rtf(moves: list[float]) -> float:
+def bare_rtf(moves: list[float]) -> tuple[float, float]:
+    """(real-time factor, wall seconds) of the moves on the Stage itself."""
     stage = Stage(seed=0)
     stage.run(1)
     ticks, start = 0, time.perf_counter()
     for target in moves:
         ticks += stage.move_and_wait("X", target).settle_ticks
-    return ticks * TS / (time.perf_counter() - start)
+    wall = time.perf_counter() - start
+    return ticks * TS / wall, wall
 
 
-def attached_rtf(moves: list[float], divider: int) -> tuple[float, object]:
+def attached_rtf(moves: list[float], divider: int) -> tuple[float, float, object]:
+    """(real-time factor, wall seconds, telemetry counters) of the moves through plant-sim."""
     sim = PlantSim("--transport", "slcan", "--slcan-ports", "1", "--speed", "max")
     try:
         with sim.client() as client, TelemetryReader(sim.endpoints["telemetry"]) as reader:
@@ -100,9 +105,9 @@ def attached_rtf(moves: list[float], divider: int) -> tuple[float, object]:
             ticks, start = 0, time.perf_counter()
             for target in moves:
                 ticks += client.move_and_wait("X", target).settle_ticks
-            rtf = ticks * TS / (time.perf_counter() - start)
+            wall = time.perf_counter() - start
             client.set_telemetry_rate(0)
-            return rtf, reader.counters
+            return ticks * TS / wall, wall, reader.counters
     finally:
         sim.stop()
 
@@ -138,14 +143,15 @@ def main() -> None:
         bare, attached, counters = [], [], None
         for _ in range(args.runs):
             bare.append(bare_rtf(moves))
-            rtf, counters = attached_rtf(moves, divider)
-            attached.append(rtf)
-        ratio = median(attached) / median(bare)
+            *run, counters = attached_rtf(moves, divider)
+            attached.append(run)
+        rtf_bare, rtf_attached = median(r for r, _ in bare), median(r for r, _ in attached)
+        per_move = (median(w for _, w in attached) - median(w for _, w in bare)) / len(moves)
         print(f"real-time factor, {len(moves)} moves of X (Table III targets), telemetry every {divider} ticks read by "
-              f"TelemetryReader: bare Stage {median(bare):.0f}x, plant-sim --speed max with the drivers "
-              f"{median(attached):.0f}x = {ratio:.0%} (goal >= 80 %; last run's telemetry: "
-              f"{counters.frames} frames, {counters.frames_lost} lost)")
-
+              f"TelemetryReader: bare Stage {rtf_bare:.0f}x, plant-sim --speed max with the drivers "
+              f"{rtf_attached:.0f}x = {rtf_attached / rtf_bare:.0%} (goal >= 80 %; {per_move * 1e6:.0f} us of wall time "
+              f"per move beyond the bare Stage's; last run's telemetry: {counters.frames} frames, "
+              f"{counters.frames_lost} lost)")
 
 if __name__ == "__main__":
     main()
