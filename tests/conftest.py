@@ -4,6 +4,7 @@ so the tests need no installed entry point)."""
 from __future__ import annotations
 
 import contextlib
+import itertools
 import json
 import os
 import select
@@ -12,9 +13,13 @@ import subprocess
 import sys
 from pathlib import Path
 
+import can
 import numpy as np
 import pandas as pd
 import pytest
+
+from drivers import StageClient
+from plant_sim.simulated_stage import SimulatedStage
 
 ROOT = Path(__file__).resolve().parents[1]
 pytest_plugins = ["pytester"]  # for testing the stagerig pytest plugin
@@ -43,6 +48,26 @@ def plant_sim(*args: str, timeout_s: float = 120.0):
                 proc.kill()
                 proc.wait(5)
     assert proc.returncode == 0, f"plant-sim exited with {proc.returncode}"
+
+
+_virtual_channels = itertools.count()
+
+
+@contextlib.contextmanager
+def virtual_stage(name: str, seed: int = 0):
+    """A simulated stage on a virtual channel of its own, a StageClient on it, and a second
+    bus on the channel whose every frame a reader records: (sim, client, reader, bus)."""
+    channel = f"{name}-{next(_virtual_channels)}"
+    with SimulatedStage(channel=channel, seed=seed) as sim:
+        bus = can.Bus(interface="virtual", channel=channel)
+        reader = can.BufferedReader()
+        notifier = can.Notifier(bus, [reader], timeout=0.05)
+        try:
+            with StageClient.open(interface="virtual", channel=channel) as client:
+                yield sim, client, reader, bus
+        finally:
+            notifier.stop()
+            bus.shutdown()
 
 
 @pytest.fixture(scope="module")

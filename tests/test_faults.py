@@ -20,7 +20,7 @@ from drivers import (
 from drivers.protocol.telemetry import TelemetryDecoder, encode_frames, wire_dtype
 from plant_sim.simulated_stage import SimulatedStage
 
-from tests.conftest import rig, same_results
+from tests.conftest import rig, same_results, virtual_stage
 
 TS = protocol.TICK_S
 _channels = itertools.count()
@@ -68,33 +68,26 @@ def _settle(sim: SimulatedStage, client: StageClient, seconds: float) -> None:
 
 def can_fuzz(n_frames: int = 10_000, seed: int = 1) -> dict:
     """Fuzz a simulated stage at full speed; returns the counts (and raises if it misbehaves)."""
-    channel = f"fuzz-{next(_channels)}"
-    with SimulatedStage(channel=channel, seed=0) as sim:
-        fuzz_bus = can.Bus(interface="virtual", channel=channel)
-        answers = can.BufferedReader()
-        notifier = can.Notifier(fuzz_bus, [answers], timeout=0.05)
-        with StageClient(can.Bus(interface="virtual", channel=channel)) as client:
-            client.move_and_wait("X", 1e-3)
-            _settle(sim, client, 0.5)
-            before = {a: client.status(a) for a in ("X", "Y")}
-            rejected_before = sim.node.rejected
-            frames, commands, foreign = random_frames(np.random.default_rng(seed), n_frames)
-            for frame in frames:
-                fuzz_bus.send(frame)
-            deadline = time.monotonic() + 60
-            while sim.node.rejected - rejected_before < commands and time.monotonic() < deadline:
-                time.sleep(0.01)
-            nacks = 0
-            while (msg := answers.get_message(0.2)) is not None:
-                if msg.arbitration_id == protocol.message("ACK").frame_id:
-                    nacks += protocol.decode(msg)[1]["code"] != ErrorCode.OK
-            after = {a: client.status(a) for a in ("X", "Y")}
-            done = client.move_and_wait("Y", -2e-3)
-            _settle(sim, client, 0.5)
-            landed_um = (sim.stage.reference_m("Y") + 2e-3) * 1e6
-            alive = sim._thread.is_alive()
-        notifier.stop()
-        fuzz_bus.shutdown()
+    with virtual_stage("fuzz") as (sim, client, answers, fuzz_bus):
+        client.move_and_wait("X", 1e-3)
+        _settle(sim, client, 0.5)
+        before = {a: client.status(a) for a in ("X", "Y")}
+        rejected_before = sim.node.rejected
+        frames, commands, foreign = random_frames(np.random.default_rng(seed), n_frames)
+        for frame in frames:
+            fuzz_bus.send(frame)
+        deadline = time.monotonic() + 60
+        while sim.node.rejected - rejected_before < commands and time.monotonic() < deadline:
+            time.sleep(0.01)
+        nacks = 0
+        while (msg := answers.get_message(0.2)) is not None:
+            if msg.arbitration_id == protocol.message("ACK").frame_id:
+                nacks += protocol.decode(msg)[1]["code"] != ErrorCode.OK
+        after = {a: client.status(a) for a in ("X", "Y")}
+        done = client.move_and_wait("Y", -2e-3)
+        _settle(sim, client, 0.5)
+        landed_um = (sim.stage.reference_m("Y") + 2e-3) * 1e6
+        alive = sim._thread.is_alive()
     return {"frames": n_frames, "malformed_commands": commands, "foreign": foreign, "nacks": nacks,
             "rejected": sim.node.rejected - rejected_before, "ignored": sim.node.ignored, "alive": alive,
             "moved_counts": {a: after[a].position_counts - before[a].position_counts for a in after},

@@ -87,12 +87,18 @@ def _start_and_wait_for_rows(out: Path, rows: int, *args) -> subprocess.Popen:
     raise AssertionError("the run did not get going")
 
 
-def test_ctrl_c_keeps_what_is_done_and_resume_finishes_like_an_uninterrupted_run(tmp_path):
-    plan = ("random", "--count", "30", "--controller", "smc-ft", "--seed", "4")
+def _whole_run_and_one_under_way(tmp_path: Path, seed: int, rows: int) -> tuple[Path, Path, subprocess.Popen]:
+    """A random plan run whole, and the same plan started again and at least `rows` rows
+    into its results: (the whole run's folder, the second's, the second's process)."""
+    plan = ("random", "--count", "30", "--controller", "smc-ft", "--seed", str(seed))
     whole = tmp_path / "whole"
     assert rig("run", *plan, "--out", str(whole), "--rerun", "off").returncode in (0, 1)
     cut = tmp_path / "cut"
-    proc = _start_and_wait_for_rows(cut, 8, *plan)
+    return whole, cut, _start_and_wait_for_rows(cut, rows, *plan)
+
+
+def test_ctrl_c_keeps_what_is_done_and_resume_finishes_like_an_uninterrupted_run(tmp_path):
+    whole, cut, proc = _whole_run_and_one_under_way(tmp_path, seed=4, rows=8)
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=30)
     assert proc.returncode == 130 and "rig resume" in err
@@ -106,11 +112,7 @@ def test_ctrl_c_keeps_what_is_done_and_resume_finishes_like_an_uninterrupted_run
 
 
 def test_a_dead_stage_stops_the_run_within_5s_and_resume_completes_it(tmp_path):
-    plan = ("random", "--count", "30", "--controller", "smc-ft", "--seed", "5")
-    whole = tmp_path / "whole"
-    assert rig("run", *plan, "--out", str(whole), "--rerun", "off").returncode in (0, 1)
-    cut = tmp_path / "cut"
-    proc = _start_and_wait_for_rows(cut, 10, *plan)
+    whole, cut, proc = _whole_run_and_one_under_way(tmp_path, seed=5, rows=10)
     sim = [int(p) for p in subprocess.run(["pgrep", "-f", "plant_sim.cli.*--seed 5"], capture_output=True,
                                           text=True).stdout.split()]
     assert sim

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import itertools
 import time
 
 import can
@@ -13,23 +12,14 @@ from drivers import (
 )
 from plant_sim import Stage
 from plant_sim.simulated_stage import SimulatedStage
-
-_channels = itertools.count()
+from tests.conftest import virtual_stage
 
 
 @pytest.fixture
 def rig():
-    """(simulated stage, client, a tap that records every frame on the bus)."""
-    channel = f"e2e-{next(_channels)}"
-    with SimulatedStage(channel=channel, seed=0) as sim:
-        tap_bus = can.Bus(interface="virtual", channel=channel)
-        tap = can.BufferedReader()
-        notifier = can.Notifier(tap_bus, [tap], timeout=0.05)
-        with StageClient(can.Bus(interface="virtual", channel=channel)) as client:
-            yield sim, client, tap, tap_bus
-            client.bus.shutdown()
-        notifier.stop()
-        tap_bus.shutdown()
+    """(simulated stage, client, a tap that records every frame on the bus, the tap's bus)."""
+    with virtual_stage("e2e") as parts:
+        yield parts
 
 
 def frames(tap, name=None):
