@@ -36,13 +36,12 @@ class TelemetryPort:
     def send(self, columns: dict, now: float) -> None:
         """Frames for these trace rows to the pty, after what waits in the backlog."""
         n = len(columns["tick"])
-        if n:
-            data = encode_frames(columns, self.seq, self.axes)
-            self.seq = (self.seq + n) & 0xFFFFFFFF
-            if self.port.write(data, self.frame_size):
-                self._taken_at = now
-        else:
-            self.flush(now)
+        if not n:
+            return
+        data = encode_frames(columns, self.seq, self.axes)
+        self.seq = (self.seq + n) & 0xFFFFFFFF
+        if self.port.write(data, self.frame_size):
+            self._taken_at = now
 
     def flush(self, now: float) -> None:
         """Hand the backlog to the pty, as far as it takes it."""
