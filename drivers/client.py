@@ -7,7 +7,8 @@
 Every command waits for its ACK (`timeout` s) and is sent again with the same seq when
 none comes (`retries` times): the stage re-acks a repeated frame without doing it twice.
 A NACK raises CommandRejected. Timeouts are wall-clock seconds; the stage's own times
-(ticks, settle times) are stage clock.
+(ticks, settle times) are stage clock. Answers one stage could not have sent (see
+drivers.router) raise ForeignNode from then on: no result is returned past them.
 """
 
 from __future__ import annotations
@@ -89,6 +90,7 @@ class StageClient:
         self._notifier.remove_listener(self._sent_listeners.pop(listener))
 
     def _send(self, frame: can.Message) -> None:
+        self._router.sent(frame)  # before: its answer may come at once
         self.bus.send(frame)
         if self._sent_listeners:
             sent = can.Message(timestamp=time.time(), arbitration_id=frame.arbitration_id, data=frame.data,
@@ -163,6 +165,12 @@ class StageClient:
         return AXES.index(axis)
 
     # ---- the API ----------------------------------------------------------------
+    def _know_the_clock(self) -> None:
+        """Ping when the stage clock was not heard for a while, so that the 32-bit clocks
+        of the next answers extend correctly."""
+        if time.monotonic() - self._router.clock_heard > CLOCK_STALE_S:
+            self.ping()
+
     def ping(self) -> int:
         """The stage clock, in ticks."""
         with self._lock:
@@ -177,8 +185,7 @@ class StageClient:
                                    f"({low * 1e3:g} .. {high * 1e3:g} mm)")
         number = self._axis_number(axis)
         with self._lock:
-            if time.monotonic() - self._router.clock_heard > CLOCK_STALE_S:
-                self.ping()  # so the done event's 32-bit clock extends correctly
+            self._know_the_clock()
             frame, seq = self._frame("MOVE", axis=number, target=target_m)
             self._router.done.pop(axis, None)
             self._moves[axis] = _Move(frame, seq, target_m, self._router.arrivals)
@@ -186,7 +193,8 @@ class StageClient:
 
     def wait_done(self, axis: str, timeout_s: float = 30.0) -> MoveResult:
         """Wait (wall-clock timeout_s) for the last move of `axis` to end. StageFault if the
-        axis faults or is emergency-stopped meanwhile."""
+        axis faults or is emergency-stopped meanwhile. The done is confirmed by a status
+        round trip before it is returned (see _confirmed)."""
         move = self._moves.get(axis)
         if move is None:
             raise StageError(f"no move of axis {axis} to wait for")
@@ -206,19 +214,43 @@ class StageClient:
             left = deadline - time.monotonic()
             outcome = router.wait(ended, max(0.0, min(left, self.timeout)))
             if isinstance(outcome, MoveResult):
-                return outcome
+                return self._confirmed(axis, outcome)
             if outcome is not None:
-                _, faults, state = outcome
-                raise StageFault(axis, faults, state)
+                _, faults, state, tick = outcome
+                raise StageFault(axis, faults, state, tick=tick)
             if left <= 0:
                 raise StageTimeout(f"axis {axis}: move (seq {move.seq}) to {move.target_m * 1e3:.4f} mm "
                                    f"not done within {timeout_s:g} s")
             # nothing for a while: ask the stage, and if the move has ended, have it replay the done
             status = self.status(axis)
             if status.state in (AxisState.FAULT, AxisState.ESTOP):
-                raise StageFault(axis, status.faults, status.state)
+                raise StageFault(axis, status.faults, status.state, tick=status.tick)
             if status.state not in _BUSY:
                 self._command("MOVE", axis, frame=(move.frame, move.seq))
+
+    def _confirmed(self, axis: str, done: MoveResult) -> MoveResult:
+        """The stage answers in order: once it has answered a STATUS_REQUEST sent after the
+        done came, whatever it sent before (a second ACK, its own, different, done) is in
+        and has been checked. A done while the stage still runs that move is not its own."""
+        arrival = self._router.done_arrival.get(axis, 0)
+        status = self.status(axis)
+        if status.state in _BUSY and self._router.moved.get(axis, 0) <= arrival:
+            raise self._router.distrust(f"a MOVE_DONE of axis {axis} seq {done.seq} at stage tick {done.tick} "
+                                        f"while the stage still moves it (stage tick {status.tick})")
+        return done
+
+    def check_move(self, axis: str) -> None:
+        """Before the last move of `axis` is scored: raises if it can no longer be trusted.
+        A ping first, so that all the stage sent until now has come: another node answering
+        (ForeignNode), or a fault or emergency stop of the axis since the move began
+        (StageFault, with the stage tick)."""
+        move = self._moves.get(axis)
+        self.ping()
+        self._router.check()
+        fault = self._router.faults.get(axis)
+        if move is not None and fault is not None and fault[0] > move.arrival:
+            _, faults, state, tick = fault
+            raise StageFault(axis, faults, state, tick=tick)
 
     def move_and_wait(self, axis: str, target_m: float, timeout_s: float = 30.0) -> MoveResult:
         self.move(axis, target_m)
@@ -226,6 +258,8 @@ class StageClient:
 
     def status(self, axis: str) -> AxisStatus:
         """Asks the stage (STATUS_REQUEST): its answer comes before the ACK."""
+        with self._lock:
+            self._know_the_clock()
         for _ in range(1 + self.retries):
             before = self._router.status_count[axis] if axis in AXES else 0
             self._command("STATUS_REQUEST", axis)

@@ -12,12 +12,17 @@ class StageTimeout(StageError, TimeoutError):
 
 
 class StageFault(StageError):
-    """The stage reported a fault (or an emergency stop) on an axis."""
+    """The stage reported a fault (or an emergency stop) on an axis; `tick` is the stage
+    clock of the report when known."""
 
-    def __init__(self, axis: str, faults, state=None, message: str = ""):
-        self.axis, self.faults, self.state = axis, faults, state
-        where = f" ({state.name})" if state is not None else ""
-        super().__init__(message or f"axis {axis} faulted{where}: {faults!r}")
+    def __init__(self, axis: str, faults, state=None, message: str = "", tick: int | None = None):
+        self.axis, self.faults, self.state, self.tick = axis, faults, state, tick
+        when = f" at stage tick {tick}" if tick is not None else ""
+        if getattr(state, "name", None) == "ESTOP":
+            default = f"axis {axis}: emergency stop{when}"
+        else:
+            default = f"axis {axis} faulted{f' ({state.name})' if state is not None else ''}{when}: {faults!r}"
+        super().__init__(message or default)
 
 
 class CommandRejected(StageError):
@@ -32,8 +37,20 @@ class ProtocolError(StageError):
     """The stage sent a frame that does not follow the protocol."""
 
 
+class ForeignNode(ProtocolError):
+    """Frames on the stage's IDs that one stage could not have sent: a second stage, or
+    another node answering for it. Classic CAN has no authentication, so nothing heard
+    on the bus can be trusted after this; every later call raises it again."""
+
+    PREFIX = "another node answers on the stage's IDs: "
+
+    def __init__(self, seen: str):
+        self.seen = seen
+        super().__init__(self.PREFIX + seen)
+
+
 class TargetOutOfRange(StageError, ValueError):
     """The driver refused a target beyond travel before sending it."""
 
 
-__all__ = ["CommandRejected", "ProtocolError", "StageError", "StageFault", "StageTimeout", "TargetOutOfRange"]
+__all__ = ["CommandRejected", "ForeignNode", "ProtocolError", "StageError", "StageFault", "StageTimeout", "TargetOutOfRange"]

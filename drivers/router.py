@@ -1,36 +1,78 @@
 """Sorts the stage's frames for the client's blocking calls. It runs on the
-can.Notifier's thread: it only decodes, stores and wakes the waiting calls."""
+can.Notifier's thread: it only decodes, checks, stores and wakes the waiting calls.
+
+Classic CAN has no authentication, so the router checks what one stage could have sent
+and stops everything (ForeignNode) at the first frame it could not have:
+- every command on the bus (the client's own, other hosts') is owed exactly one answer
+  (ACK/NACK, or PONG for a PING): a second answer, or one to a command nobody sent;
+- a MOVE_DONE of a move nobody commanded, one that starts before its MOVE was sent, or
+  two different ones for one move (a replay of the same one is how lost dones come back);
+- a stage clock that runs backwards, or jumps further than wall time can explain.
+Lost frames are not forgeries: a retry is a command sent again (owed another answer), an
+unpaired half of a two-frame message is dropped, and a replayed done must equal the first.
+"""
 
 from __future__ import annotations
 
 import threading
 import time
+from collections import OrderedDict
 
 import can
 
 from . import protocol
-from .errors import ProtocolError, StageError
-from .protocol import AXES, CLOCK_MASK, COUNT_M, TICK_S, AxisState, Fault
+from .errors import ForeignNode, ProtocolError, StageError
+from .protocol import AXES, CLOCK_MASK, COMMAND_RANGE, COUNT_M, TICK_S, AxisState, Fault
 from .results import AxisStatus, MoveResult
 
-_HALVES_KEPT = 64  # first halves of two-frame messages waiting for their second
+# The stage clock runs at real time on a real stage and at most ~1000x in the simulator's
+# `--speed max` idle time. A clock may run this much faster than wall time between two
+# frames, plus a slack of CLOCK_SLACK_TICKS (7.6 h of stage time) for frames that queued
+# up on their way; a bigger jump (a PONG at 2**47, say) is no stage's.
+MAX_CLOCK_RATE = 20_000
+CLOCK_SLACK_TICKS = 1 << 28
+_COMMANDS_KEPT = 1 << 16  # commands whose answers are still tracked
+_MOVES_KEPT = 1024  # moves (axis, seq) whose done is checked
+_SETTLE_MAX = (1 << 24) - 1  # settle_ticks saturates
+_MOVE = protocol.message("MOVE").frame_id
+_PING = protocol.message("PING").frame_id
+
+
+def _command_name(frame_id: int) -> str:
+    known = protocol.COMMANDS.get(frame_id)
+    return known.name if known is not None else f"command 0x{frame_id:03X}"
+
+
+def _bounded_set(store: OrderedDict, key, value, kept: int) -> None:
+    store[key] = value
+    store.move_to_end(key)
+    while len(store) > kept:
+        store.popitem(last=False)
 
 
 class FrameRouter(can.Listener):
-    def __init__(self):
+    def __init__(self, wall_clock=time.monotonic):
         self.changed = threading.Condition()
-        self.arrivals = 0  # frames routed so far: orders events against commands
+        self.arrivals = 0  # frames routed so far (commands seen or sent too): orders events
         self.done: dict[str, MoveResult] = {}  # latest per axis
-        self.faults: dict[str, tuple[int, Fault, AxisState]] = {}  # axis -> (arrival, bits, state)
+        self.done_arrival: dict[str, int] = {}  # axis -> arrival of its latest done
+        self.moved: dict[str, int] = {}  # axis -> arrival of the last MOVE frame for it on the bus
+        self.faults: dict[str, tuple[int, Fault, AxisState, int]] = {}  # axis -> (arrival, bits, state, tick)
         self.status: dict[str, AxisStatus] = {}  # latest per axis
         self.status_count = dict.fromkeys(AXES, 0)
         self.pushed: dict[str, int] = {}  # axis -> counts where a hand left it
         self.clock = 0  # the stage clock, extended to 64 bits from the 32 most frames carry
-        self.clock_heard = float("-inf")  # time.monotonic() when a clock value last came
+        self.clock_known = False  # once a PONG has given the full clock
+        self.clock_heard = float("-inf")  # wall_clock() when a clock value last came
         self.error: StageError | None = None  # raised by the next waiting call
+        self.foreign: str | None = None  # what gave another node away: raised by every call from then on
+        self._wall = wall_clock
         self._replies: dict[tuple, object] = {}  # what the client waits for: key -> value once it came
-        self._half_done: dict[int, dict] = {}
-        self._half_status: dict[tuple[str, int], dict] = {}
+        self._owed: OrderedDict[tuple[int, int], int] = OrderedDict()  # (command ID, seq) -> answers due
+        self._commanded: OrderedDict[tuple[str, int], tuple[bytes, int | None]] = OrderedDict()  # data, clock then
+        self._dones: OrderedDict[tuple[str, int], MoveResult] = OrderedDict()  # the done heard for each move
+        self._last_move = b""  # the last MOVE frame on the bus: sent again, the stage replays its done
+        self._half: tuple[str, dict] | None = None  # the last stage frame, if the first half of a pair
         self._handlers = {protocol.message(name).frame_id: handler for name, handler in (
             ("ACK", self._ack), ("PONG", self._pong), ("MOVE_DONE", self._move_done),
             ("MOVE_DONE_TIME", self._move_done_time), ("STATUS", self._status),
@@ -38,13 +80,19 @@ class FrameRouter(can.Listener):
 
     # ---- the Notifier's side ----------------------------------------------------
     def on_message_received(self, msg: can.Message) -> None:
+        if msg.is_extended_id or msg.is_remote_frame or msg.is_error_frame or not msg.is_rx:
+            return  # not the stage's protocol, or a frame this host sent (logged back to us)
+        if msg.arbitration_id in COMMAND_RANGE:
+            self.sent(msg)  # another host's command: the stage will answer it too
+            return
         handler = self._handlers.get(msg.arbitration_id)
-        if handler is None or msg.is_extended_id or msg.is_remote_frame or msg.is_error_frame:
-            return  # commands of other clients, other nodes
+        if handler is None:
+            return  # other nodes
         with self.changed:
             self.arrivals += 1
+            previous, self._half = self._half, None
             try:
-                handler(protocol.decode(msg)[1])
+                handler(protocol.decode(msg)[1], previous)
             except Exception as err:  # a frame the stage should never have sent
                 self.error = ProtocolError(f"malformed frame from the stage: {msg} ({err})")
             self.changed.notify_all()
@@ -54,66 +102,147 @@ class FrameRouter(can.Listener):
             self.error = StageError(f"receiving from the CAN bus failed: {exc}")
             self.changed.notify_all()
 
+    def sent(self, msg: can.Message) -> None:
+        """A command went on the bus (call it before sending): the stage owes it an answer."""
+        data = bytes(msg.data)
+        seq = int.from_bytes(data[1:3], "little") if len(data) >= 3 else 0  # what a NACK carries back
+        with self.changed:
+            self.arrivals += 1
+            key = (msg.arbitration_id, seq)
+            _bounded_set(self._owed, key, self._owed.get(key, 0) + 1, _COMMANDS_KEPT)
+            if msg.arbitration_id == _MOVE and len(data) == 8 and data[0] < len(AXES):
+                move = (AXES[data[0]], seq)
+                if self._commanded.get(move, (None,))[0] != data:  # a new move (not a retry)
+                    sent_at = self.clock if self.clock_known else None
+                    _bounded_set(self._commanded, move, (data, sent_at), _MOVES_KEPT)
+                if data != self._last_move:  # not a retry of the last MOVE: the stage does it anew
+                    self._dones.pop(move, None)
+                self._last_move = data
+                self.moved[move[0]] = self.arrivals
+
+    def distrust(self, seen: str) -> ForeignNode:
+        """Another node gave itself away: every waiting call raises from now on."""
+        with self.changed:
+            if self.foreign is None:
+                self.foreign = seen
+            self.changed.notify_all()
+            return ForeignNode(self.foreign)
+
     def _axis(self, number: int) -> str:
         if number >= len(AXES):
             raise ValueError(f"no axis {number}")
         return AXES[number]
 
+    def _clock_ok(self, full: int, what: str) -> bool:
+        """Whether a stage clock reading can follow the last one; notes it if so."""
+        now = self._wall()
+        if self.clock_known:
+            if full < self.clock:
+                self.distrust(f"{what} at stage tick {full} after tick {self.clock}: the stage clock ran backwards"
+                              " (or the stage restarted)")
+                return False
+            elapsed = max(0.0, now - self.clock_heard)
+            if full - self.clock > CLOCK_SLACK_TICKS + elapsed * MAX_CLOCK_RATE / TICK_S:
+                self.distrust(f"{what} at stage tick {full}, {full - self.clock} ticks after tick {self.clock} "
+                              f"heard {elapsed:.3f} s before: no stage clock runs that fast")
+                return False
+        self.clock, self.clock_heard = max(self.clock, full), now
+        return True
+
     def _extend(self, low: int) -> int:
         """The full stage clock for its low 32 bits: the value nearest to the last one heard."""
         delta = (low - self.clock) & CLOCK_MASK
-        full = self.clock + (delta - (1 << 32) if delta >= 1 << 31 else delta)
-        self.clock, self.clock_heard = max(self.clock, full), time.monotonic()
-        return full
+        return self.clock + (delta - (1 << 32) if delta >= 1 << 31 else delta)
 
-    def _ack(self, f: dict) -> None:
+    def _answer(self, key: tuple[int, int], what: str) -> bool:
+        owed = self._owed.get(key)
+        if owed is None:
+            self.distrust(f"{what} to {_command_name(key[0])} seq {key[1]}, which nobody sent")
+        elif owed == 0:
+            self.distrust(f"a second {what} to {_command_name(key[0])} seq {key[1]}")
+        else:
+            self._owed[key] = owed - 1
+            return True
+        return False
+
+    def _ack(self, f: dict, _) -> None:
+        if not self._answer((f["command"], f["seq"]), "ACK"):
+            return
         key = ("ACK", f["command"], f["seq"])
         if key in self._replies:
             self._replies[key] = f["code"]
 
-    def _pong(self, f: dict) -> None:
-        self.clock, self.clock_heard = f["tick"], time.monotonic()
+    def _pong(self, f: dict, _) -> None:
+        if not self._answer((_PING, f["seq"]), "PONG (two stages on one bus?)"):
+            return
+        if not self._clock_ok(f["tick"], "a PONG"):
+            return
+        self.clock_known = True
         key = ("PONG", f["seq"])
         if key in self._replies:
             self._replies[key] = f["tick"]
 
-    def _keep_half(self, store: dict, key, fields: dict) -> None:
-        if len(store) >= _HALVES_KEPT:
-            store.pop(next(iter(store)))
-        store[key] = fields
-
-    def _move_done(self, f: dict) -> None:
+    def _move_done(self, f: dict, _) -> None:
         self._axis(f["axis"])
-        self._keep_half(self._half_done, f["seq"] & 0xFF, f)
+        self._half = ("MOVE_DONE", f)
 
-    def _move_done_time(self, f: dict) -> None:
-        first = self._half_done.pop(f["seq_low"], None)
-        if first is None:
-            return  # its MOVE_DONE was lost: wait_done asks again
+    def _move_done_time(self, f: dict, previous) -> None:
+        if previous is None or previous[0] != "MOVE_DONE" or previous[1]["seq"] & 0xFF != f["seq_low"]:
+            return  # not right after its MOVE_DONE (a half was lost): wait_done asks again
+        first = previous[1]
         axis = self._axis(first["axis"])
-        self.done[axis] = MoveResult(
+        result = MoveResult(
             axis=axis, seq=first["seq"], position_counts=first["position"], position_m=first["position"] * COUNT_M,
             settle_ticks=f["settle_ticks"], settle_time_s=f["settle_ticks"] * TICK_S,
             fine_tune_loops=first["fine_tune_loops"], stopped=bool(first["stopped"]), tick=self._extend(f["tick"]))
+        move = (axis, result.seq)
+        heard = self._dones.get(move)
+        if heard is not None:
+            if heard != result:
+                self.distrust(f"two different MOVE_DONEs of axis {axis} seq {result.seq}: {heard} and {result}")
+            return  # the same done replayed (a MOVE sent again): nothing new
+        commanded = self._commanded.get(move)
+        if commanded is None:
+            self.distrust(f"a MOVE_DONE of axis {axis} seq {result.seq}, a move nobody commanded")
+            return
+        sent_at = commanded[1]
+        started = result.tick - result.settle_ticks if result.settle_ticks < _SETTLE_MAX else result.tick
+        if sent_at is not None and started < sent_at:
+            self.distrust(f"a MOVE_DONE of axis {axis} seq {result.seq} whose move started at stage tick {started}, "
+                          f"before its MOVE was sent (tick {sent_at})")
+            return
+        # a done the stage replays after losing the first has an old tick; a new one is now
+        if result.tick >= self.clock and not self._clock_ok(result.tick, f"a MOVE_DONE of axis {axis}"):
+            return
+        _bounded_set(self._dones, move, result, _MOVES_KEPT)
+        self.done[axis] = result
+        self.done_arrival[axis] = self.arrivals
 
-    def _status(self, f: dict) -> None:
-        self._keep_half(self._half_status, (self._axis(f["axis"]), f["cycle"]), f)
+    def _status(self, f: dict, _) -> None:
+        self._axis(f["axis"])
+        self._half = ("STATUS", f)
 
-    def _status_clock(self, f: dict) -> None:
+    def _status_clock(self, f: dict, previous) -> None:
         axis = self._axis(f["axis"])
-        first = self._half_status.pop((axis, f["cycle"]), None)
-        if first is None:
+        if previous is None or previous[0] != "STATUS" or (previous[1]["axis"], previous[1]["cycle"]) != (
+                f["axis"], f["cycle"]):
+            return  # not right after its STATUS: a half was lost
+        first = previous[1]
+        tick = self._extend(f["tick"])
+        if not self._clock_ok(tick, f"a STATUS of axis {axis}"):
             return
         self.status[axis] = AxisStatus(
-            axis=axis, tick=self._extend(f["tick"]), state=AxisState(first["state"]), faults=Fault(first["faults"]),
+            axis=axis, tick=tick, state=AxisState(first["state"]), faults=Fault(first["faults"]),
             position_counts=first["position"], position_m=first["position"] * COUNT_M, rejected_frames=f["rejected"])
         self.status_count[axis] += 1
 
-    def _fault(self, f: dict) -> None:
-        self._extend(f["tick"])
-        self.faults[self._axis(f["axis"])] = (self.arrivals, Fault(f["faults"]), AxisState(f["state"]))
+    def _fault(self, f: dict, _) -> None:
+        axis = self._axis(f["axis"])
+        tick = self._extend(f["tick"])
+        if self._clock_ok(tick, f"a FAULT of axis {axis}"):
+            self.faults[axis] = (self.arrivals, Fault(f["faults"]), AxisState(f["state"]), tick)
 
-    def _pushed(self, f: dict) -> None:
+    def _pushed(self, f: dict, _) -> None:
         self.pushed[self._axis(f["axis"])] = f["position"]
 
     # ---- the client's side ------------------------------------------------------
@@ -128,15 +257,22 @@ class FrameRouter(can.Listener):
     def reply(self, key: tuple):
         return self._replies.get(key)
 
+    def check(self) -> None:
+        """Raises what the Notifier's thread ran into (another node: every time)."""
+        with self.changed:
+            if self.foreign is not None:
+                raise ForeignNode(self.foreign)
+            if self.error is not None:
+                error, self.error = self.error, None
+                raise error
+
     def wait(self, ready, timeout: float):
         """ready()'s first value that is not None, or None after timeout seconds.
         Raises what the Notifier's thread ran into meanwhile."""
         deadline = time.monotonic() + timeout
         with self.changed:
             while True:
-                if self.error is not None:
-                    error, self.error = self.error, None
-                    raise error
+                self.check()
                 value = ready()
                 if value is not None:
                     return value
@@ -146,4 +282,4 @@ class FrameRouter(can.Listener):
                 self.changed.wait(left)
 
 
-__all__ = ["FrameRouter"]
+__all__ = ["CLOCK_SLACK_TICKS", "FrameRouter", "MAX_CLOCK_RATE"]

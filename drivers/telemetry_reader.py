@@ -7,10 +7,16 @@ by a background thread.
     frame["X.reference"]
 
 The last `history_frames` frames are kept for sample_at, whoever reads the batches.
+
+The stage clock only goes forward, so a frame whose tick does not lie between the frame
+kept before it and the one after it (a tick far ahead, or back) is dropped and counted
+(counters.ticks_rejected), however good its CRC. So each frame is given out once the next
+one has come.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import threading
 import time
 from collections import deque
@@ -37,6 +43,9 @@ class TelemetryReader:
         self._first = 0  # index in the whole stream of the oldest frame kept
         self._cursor = 0  # stream index of the next frame read_batch returns
         self._dropped_tick = -1  # the last tick that fell out of the history
+        self._held = np.zeros(0, self._decoder.dtype)  # the newest frame, until the next shows it fits
+        self._last_tick = -1  # of the last frame given out
+        self._ticks_rejected = 0
         self._changed = threading.Condition()
         self._error: Exception | None = None
         self._running = True
@@ -49,7 +58,7 @@ class TelemetryReader:
                 data = self.serial.read(1)  # waits for something to come (up to the timeout)
                 if data:
                     data += self.serial.read(self.serial.in_waiting)  # ... then takes all of it
-                    frames = self._decoder.feed(data)
+                    frames = self._in_order(self._decoder.feed(data))
                     if len(frames):
                         self._keep(frames)
         except (serial.SerialException, OSError, TypeError) as err:  # TypeError: pyserial on a closed port
@@ -57,6 +66,27 @@ class TelemetryReader:
                 with self._changed:
                     self._error = err
                     self._changed.notify_all()
+
+    def _in_order(self, frames: np.ndarray) -> np.ndarray:
+        """The frames whose ticks fit: each after the last given out, and before the next
+        frame (unless that one is the misfit, back before the last given out)."""
+        if not len(frames):
+            return frames
+        frames = np.concatenate([self._held, frames])
+        ticks = frames["tick"]
+        if ticks[0] > self._last_tick and np.all(np.diff(ticks) > 0):  # the common case, no per-frame Python
+            self._held, out = frames[-1:], frames[:-1]
+        else:
+            keep, last = np.zeros(len(frames) - 1, bool), self._last_tick
+            for i in range(len(frames) - 1):
+                t, following = int(ticks[i]), int(ticks[i + 1])
+                if t > last and (t < following or following <= last):
+                    keep[i], last = True, t
+            self._ticks_rejected += int((~keep).sum())
+            self._held, out = frames[-1:], frames[:-1][keep]
+        if len(out):
+            self._last_tick = int(out["tick"][-1])
+        return out
 
     def _keep(self, frames: np.ndarray) -> None:
         with self._changed:
@@ -75,8 +105,8 @@ class TelemetryReader:
 
     @property
     def counters(self) -> TelemetryCounters:
-        """frames, crc_errors, bytes_discarded, frames_lost (sequence gaps)."""
-        return self._decoder.counters
+        """frames, crc_errors, bytes_discarded, frames_lost (sequence gaps), ticks_rejected."""
+        return dataclasses.replace(self._decoder.counters, ticks_rejected=self._ticks_rejected)
 
     def read_batch(self, timeout: float = 1.0) -> np.ndarray:
         """Every frame since the last call (waiting up to `timeout` s for one); maybe empty.

@@ -8,10 +8,13 @@ import time
 
 import numpy as np
 
+from drivers import StageError
 from drivers.protocol import TICK_S
 
 TS = TICK_S
 LOG_BATCH_ROWS = 20_000
+MAX_WAIT_S = 60.0  # the longest wait for telemetry, however far ahead the tick asked for
+NEAR_PERIODS = 2  # a reading comes from frames at most this many frame periods from its tick
 
 
 def frame_columns(batch: np.ndarray) -> dict:
@@ -21,6 +24,12 @@ def frame_columns(batch: np.ndarray) -> dict:
 
 class TelemetryTimeout(TimeoutError):
     pass
+
+
+class TelemetryGap(StageError):
+    """No telemetry frame near enough to the stage tick asked for: frames were lost or
+    dropped there (the reader's counters say how many). A reading from further off could
+    be anything."""
 
 
 class TelemetryTap:
@@ -63,6 +72,8 @@ class TelemetryTap:
             self._chunks.pop(0)
 
     def wait_for(self, tick: int, timeout_s: float) -> None:
+        """Poll until a frame at or after stage tick `tick` has come (at most MAX_WAIT_S)."""
+        timeout_s = min(timeout_s, MAX_WAIT_S)
         deadline = time.monotonic() + timeout_s
         while self.latest < tick:
             if time.monotonic() > deadline:
@@ -71,16 +82,55 @@ class TelemetryTap:
             self.poll()
 
     def _timeout(self, tick: int) -> float:
-        return 5.0 + max(0, tick - self.latest) * TS  # a real stage runs in real time
+        return min(MAX_WAIT_S, 5.0 + max(0, tick - self.latest) * TS)  # a real stage runs in real time
+
+    def _near(self, tick: int, n: int = 3) -> tuple[dict, int] | None:
+        """Up to n frames before stage tick `tick` and n from it on, as columns, and the
+        index among them of the first at or after it; None if no frame is that late."""
+        for j, cols in enumerate(self._chunks):
+            if cols["tick"][-1] >= tick:
+                break
+        else:
+            return None
+        i = int(np.searchsorted(cols["tick"], tick))
+        before, chunk, end = [], j, i
+        while chunk >= 0 and sum(len(p["tick"]) for p in before) < n:
+            c = self._chunks[chunk]
+            want = n - sum(len(p["tick"]) for p in before)
+            before.insert(0, {k: v[max(0, end - want):end] for k, v in c.items()})
+            chunk -= 1
+            end = len(self._chunks[chunk]["tick"]) if chunk >= 0 else 0
+        after, chunk, start = [], j, i
+        while chunk < len(self._chunks) and sum(len(p["tick"]) for p in after) < n:
+            c = self._chunks[chunk]
+            want = n - sum(len(p["tick"]) for p in after)
+            after.append({k: v[start:start + want] for k, v in c.items()})
+            chunk, start = chunk + 1, 0
+        parts = before + after
+        window = {k: np.concatenate([p[k] for p in parts]) for k in cols}
+        return window, sum(len(p["tick"]) for p in before)
+
+    def _near_enough(self, tick: int, frame_tick: int, window: dict) -> None:
+        ticks = window["tick"]
+        period = int(np.diff(ticks).min()) if len(ticks) > 1 else 0
+        if abs(frame_tick - tick) > NEAR_PERIODS * max(period, 1):
+            raise TelemetryGap(f"no telemetry near stage tick {tick}: the nearest frame is at tick {frame_tick}, "
+                               f"{abs(frame_tick - tick)} ticks away (frames every {period}); frames were lost or "
+                               f"dropped there (reader counters: {self._counters()})")
+
+    def _counters(self):
+        return getattr(self.reader, "counters", "n/a")
 
     def sample(self, tick: int) -> dict:
-        """The first frame at or after stage tick `tick`, as {column: value}."""
+        """The first frame at or after stage tick `tick`, as {column: value}. TelemetryGap
+        if it is further than NEAR_PERIODS frame periods from the tick."""
         self.wait_for(tick, self._timeout(tick))
-        for cols in self._chunks:
-            if cols["tick"][-1] >= tick:
-                i = int(np.searchsorted(cols["tick"], tick))
-                return {k: v[i] for k, v in cols.items()}
-        raise TelemetryTimeout(f"telemetry for stage tick {tick} is no longer kept")
+        found = self._near(tick)
+        if found is None:
+            raise TelemetryTimeout(f"telemetry for stage tick {tick} is no longer kept")
+        window, k = found
+        self._near_enough(tick, int(window["tick"][k]), window)
+        return {name: v[k] for name, v in window.items()}
 
     def trace(self, start_tick: int, end_tick: int) -> dict:
         """All frames from start_tick to end_tick, as {column: array} (empty over a gap)."""
@@ -100,13 +150,13 @@ class TelemetryTap:
         after = self.sample(tick)
         if after["tick"] == tick:
             return float(after[column])
-        for cols in reversed(self._chunks):
-            i = int(np.searchsorted(cols["tick"], tick)) - 1
-            if i >= 0:
-                t0, t1 = float(cols["tick"][i]), float(after["tick"])
-                w = (tick - t0) / (t1 - t0)
-                return float(cols[column][i] * (1.0 - w) + after[column] * w)
-        return float(after[column])
+        window, k = self._near(tick)
+        if k == 0:  # the first frame kept, and near (sample says so)
+            return float(after[column])
+        t0, t1 = int(window["tick"][k - 1]), int(after["tick"])
+        self._near_enough(tick, t0, window)
+        w = (tick - t0) / (t1 - t0)
+        return float(window[column][k - 1] * (1.0 - w) + after[column] * w)
 
 
 class TelemetryReference:

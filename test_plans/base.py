@@ -131,7 +131,11 @@ def wait_until_quiet(ctx: PlanContext, axes, from_tick: int, frames: int = 3, li
 
 
 def target_row(ctx: PlanContext, plan: str, axis: str, index: int, target_m: float, result, reference_m: float) -> dict:
-    """One row of results.* for a scored target."""
+    """One row of results.* for a scored target. First makes sure the move still counts:
+    a fault or emergency stop of the axis since it began (during the dwell, say), or
+    another node answering for the stage, raises instead (StageError): no row, and a
+    resumed run measures the target again."""
+    ctx.client.check_move(axis)
     error_um = (reference_m - target_m) * 1e6
     return {
         "plan": plan, "controller": ctx.controller, "axis": axis, "index": index,

@@ -121,6 +121,7 @@ class TelemetryCounters:
     crc_errors: int = 0  # frames with a sync and length that failed their CRC
     bytes_discarded: int = 0  # bytes that were not part of a good frame (garbage, bad frames)
     frames_lost: int = 0  # gaps in the sequence counter
+    ticks_rejected: int = 0  # good frames whose tick did not fit their neighbours (TelemetryReader drops them)
 
 
 class TelemetryDecoder:
