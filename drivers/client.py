@@ -237,7 +237,14 @@ class StageClient:
         if status.state in _BUSY and self._router.moved.get(axis, 0) <= arrival:
             raise self._router.distrust(f"a MOVE_DONE of axis {axis} seq {done.seq} at stage tick {done.tick} "
                                         f"while the stage still moves it (stage tick {status.tick})")
+        self._router.settle()
         return done
+
+    def check(self) -> None:
+        """Raises ForeignNode if anything the stage's IDs carried until now (a ping's round
+        trip) could not have come from the one stage; else returns."""
+        self.ping()
+        self._router.settle()
 
     def check_move(self, axis: str) -> None:
         """Before the last move of `axis` is scored: raises if it can no longer be trusted.
@@ -245,8 +252,7 @@ class StageClient:
         (ForeignNode), or a fault or emergency stop of the axis since the move began
         (StageFault, with the stage tick)."""
         move = self._moves.get(axis)
-        self.ping()
-        self._router.check()
+        self.check()
         fault = self._router.faults.get(axis)
         if move is not None and fault is not None and fault[0] > move.arrival:
             _, faults, state, tick = fault

@@ -10,6 +10,9 @@ and stops everything (ForeignNode) at the first frame it could not have:
 - a stage clock that runs backwards, or jumps further than wall time can explain.
 Lost frames are not forgeries: a retry is a command sent again (owed another answer), an
 unpaired half of a two-frame message is dropped, and a replayed done must equal the first.
+An answer may come just before the command it answers (python-can's virtual bus hands a
+frame to its receivers one after the other, so the stage can answer another host's frame
+before it reaches us): it is given ANSWER_GRACE_S to meet its command.
 """
 
 from __future__ import annotations
@@ -31,6 +34,7 @@ from .results import AxisStatus, MoveResult
 # up on their way; a bigger jump (a PONG at 2**47, say) is no stage's.
 MAX_CLOCK_RATE = 20_000
 CLOCK_SLACK_TICKS = 1 << 28
+ANSWER_GRACE_S = 0.25
 _COMMANDS_KEPT = 1 << 16  # commands whose answers are still tracked
 _MOVES_KEPT = 1024  # moves (axis, seq) whose done is checked
 _SETTLE_MAX = (1 << 24) - 1  # settle_ticks saturates
@@ -69,6 +73,7 @@ class FrameRouter(can.Listener):
         self._wall = wall_clock
         self._replies: dict[tuple, object] = {}  # what the client waits for: key -> value once it came
         self._owed: OrderedDict[tuple[int, int], int] = OrderedDict()  # (command ID, seq) -> answers due
+        self._overdrawn: dict[tuple[int, int], tuple[float, str]] = {}  # answered more than sent: since, what
         self._commanded: OrderedDict[tuple[str, int], tuple[bytes, int | None]] = OrderedDict()  # data, clock then
         self._dones: OrderedDict[tuple[str, int], MoveResult] = OrderedDict()  # the done heard for each move
         self._last_move = b""  # the last MOVE frame on the bus: sent again, the stage replays its done
@@ -89,6 +94,7 @@ class FrameRouter(can.Listener):
         if handler is None:
             return  # other nodes
         with self.changed:
+            self._expire()
             self.arrivals += 1
             previous, self._half = self._half, None
             try:
@@ -109,7 +115,10 @@ class FrameRouter(can.Listener):
         with self.changed:
             self.arrivals += 1
             key = (msg.arbitration_id, seq)
-            _bounded_set(self._owed, key, self._owed.get(key, 0) + 1, _COMMANDS_KEPT)
+            owed = self._owed.get(key, 0) + 1
+            _bounded_set(self._owed, key, owed, _COMMANDS_KEPT)
+            if owed >= 0:
+                self._overdrawn.pop(key, None)  # its answer came first
             if msg.arbitration_id == _MOVE and len(data) == 8 and data[0] < len(AXES):
                 move = (AXES[data[0]], seq)
                 if self._commanded.get(move, (None,))[0] != data:  # a new move (not a retry)
@@ -155,15 +164,23 @@ class FrameRouter(can.Listener):
         return self.clock + (delta - (1 << 32) if delta >= 1 << 31 else delta)
 
     def _answer(self, key: tuple[int, int], what: str) -> bool:
+        """Whether an answer was owed; if not, it has ANSWER_GRACE_S to meet its command."""
         owed = self._owed.get(key)
-        if owed is None:
-            self.distrust(f"{what} to {_command_name(key[0])} seq {key[1]}, which nobody sent")
-        elif owed == 0:
-            self.distrust(f"a second {what} to {_command_name(key[0])} seq {key[1]}")
-        else:
-            self._owed[key] = owed - 1
+        _bounded_set(self._owed, key, (owed or 0) - 1, _COMMANDS_KEPT)
+        if owed is not None and owed > 0:
             return True
+        seen = (f"a second {what} to {_command_name(key[0])} seq {key[1]}" if owed is not None
+                else f"{what} to {_command_name(key[0])} seq {key[1]}, which nobody sent")
+        self._overdrawn.setdefault(key, (self._wall(), seen))
         return False
+
+    def _expire(self) -> None:
+        now = self._wall()
+        for since, seen in list(self._overdrawn.values()):
+            if now - since > ANSWER_GRACE_S:
+                self.distrust(seen)
+                self._overdrawn.clear()
+                return
 
     def _ack(self, f: dict, _) -> None:
         if not self._answer((f["command"], f["seq"]), "ACK"):
@@ -260,6 +277,7 @@ class FrameRouter(can.Listener):
     def check(self) -> None:
         """Raises what the Notifier's thread ran into (another node: every time)."""
         with self.changed:
+            self._expire()
             if self.foreign is not None:
                 raise ForeignNode(self.foreign)
             if self.error is not None:
@@ -279,7 +297,17 @@ class FrameRouter(can.Listener):
                 left = deadline - time.monotonic()
                 if left <= 0:
                     return None
-                self.changed.wait(left)
+                self.changed.wait(min(left, ANSWER_GRACE_S) if self._overdrawn else left)
+
+    def settle(self) -> None:
+        """check(), once every answer that came before its command has met it or run out of
+        time: before a result is handed on."""
+        deadline = time.monotonic() + 2 * ANSWER_GRACE_S
+        with self.changed:
+            while self._overdrawn and self.foreign is None and time.monotonic() < deadline:
+                self._expire()
+                self.changed.wait(0.01)
+            self.check()
 
 
-__all__ = ["CLOCK_SLACK_TICKS", "FrameRouter", "MAX_CLOCK_RATE"]
+__all__ = ["ANSWER_GRACE_S", "CLOCK_SLACK_TICKS", "FrameRouter", "MAX_CLOCK_RATE"]

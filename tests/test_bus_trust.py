@@ -1,0 +1,312 @@
+"""The drivers trust only what one stage could have sent (issue 9): forged answers from a
+second node, a second stage, clock jumps, an emergency stop in the dwell, telemetry tick
+glitches. Over the real drivers and the simulated stage on python-can's virtual bus."""
+
+from __future__ import annotations
+
+import os
+import threading
+
+import can
+import numpy as np
+import pytest
+import serial
+
+from drivers import AxisState, ForeignNode, StageClient, StageFault, TelemetryReader, protocol
+from drivers.protocol.telemetry import encode_frames
+from drivers.router import FrameRouter
+from plant_sim.simulated_stage import SimulatedStage
+from rig.telemetry_tap import MAX_WAIT_S, TelemetryGap, TelemetryTap
+from test_plans.base import PlanContext
+from test_plans.random_positions import RandomPositions
+from tests.conftest import virtual_stage
+
+FORGED_UM = 5091.0
+
+
+def frame(name: str, **fields) -> can.Message:
+    return protocol.encode(name, scaling=False, **fields)
+
+
+def forged_done(axis: int, seq: int, position: int, tick: int, settle_ticks: int = 5) -> list[can.Message]:
+    return [frame("MOVE_DONE", axis=axis, seq=seq, fine_tune_loops=0, stopped=0, position=position),
+            frame("MOVE_DONE_TIME", seq_low=seq & 0xFF, settle_ticks=settle_ticks, tick=tick & protocol.CLOCK_MASK)]
+
+
+def wait_for_frame(reader: can.BufferedReader, name: str, timeout_s: float = 10.0) -> dict:
+    """The next frame called `name` the tap records (its fields)."""
+    wanted = protocol.message(name).frame_id
+    while (msg := reader.get_message(timeout_s)) is not None:
+        if msg.arbitration_id == wanted:
+            return protocol.decode(msg)[1]
+    raise AssertionError(f"no {name} on the bus")
+
+
+class Forger(can.Listener):
+    """A second node that answers every MOVE of the client at once, as if it were the stage:
+    ACK, then a done 5091 um off at the last stage clock it heard."""
+
+    def __init__(self, bus: can.BusABC, ack: bool = True):
+        self.bus, self.ack, self.clock, self.answered = bus, ack, 0, threading.Event()
+
+    def on_message_received(self, msg: can.Message) -> None:
+        if msg.arbitration_id == protocol.message("PONG").frame_id:
+            self.clock = protocol.decode(msg)[1]["tick"]
+        if msg.arbitration_id != protocol.message("MOVE").frame_id:
+            return
+        f = protocol.decode(msg)[1]
+        out = [frame("ACK", command=msg.arbitration_id, seq=f["seq"], code=0, axis=f["axis"])] if self.ack else []
+        out += forged_done(f["axis"], f["seq"], f["target"] + round(FORGED_UM / 0.2), self.clock + 10)
+        for m in out:
+            self.bus.send(m)
+        self.answered.set()
+
+
+@pytest.fixture
+def bench():
+    with virtual_stage("trust") as parts:
+        yield parts
+
+
+def assert_foreign(err: pytest.ExceptionInfo, *words: str) -> None:
+    text = str(err.value)
+    assert text.startswith("another node answers on the stage's IDs: "), text
+    assert all(w in text for w in words), text
+
+
+# ---- forged answers --------------------------------------------------------------
+def test_a_node_answering_moves_for_the_stage_stops_the_client_before_any_result(bench):
+    sim, client, _, _ = bench
+    forger_bus = can.Bus(interface="virtual", channel=sim.channel)
+    forger = Forger(forger_bus)
+    notifier = can.Notifier(forger_bus, [forger], timeout=0.05)
+    try:
+        with pytest.raises(ForeignNode) as err:
+            client.move_and_wait("X", 2e-3)
+        assert_foreign(err)
+        assert forger.answered.is_set()
+        with pytest.raises(ForeignNode):  # and every call after it
+            client.ping()
+    finally:
+        notifier.stop()
+        forger_bus.shutdown()
+
+
+def test_a_forged_done_while_the_stage_still_moves_is_refused(bench):
+    sim, client, _, forger_bus = bench
+    client.set_profile("X", 0.5, 1e-3)  # 30 s of stage time
+    tick = client.ping()
+    seq = client.move("X", 30e-3)
+    for m in forged_done(0, seq, 12345, tick, settle_ticks=0):  # as plausible as it gets: at the last clock heard
+        forger_bus.send(m)
+    with pytest.raises(ForeignNode) as err:
+        client.wait_done("X")
+    assert_foreign(err, f"seq {seq}", "while the stage still moves it")
+
+
+def test_a_done_whose_move_started_before_its_move_was_sent_is_refused(bench):
+    sim, client, _, forger_bus = bench
+    client.set_profile("X", 0.5, 1e-3)
+    tick = client.ping()
+    seq = client.move("X", 30e-3)
+    for m in forged_done(0, seq, 12345, tick + 10, settle_ticks=100_000):
+        forger_bus.send(m)
+    with pytest.raises(ForeignNode) as err:
+        client.wait_done("X")
+    assert_foreign(err, "before its MOVE was sent")
+
+
+def test_an_ack_nobody_asked_for_and_a_done_nobody_commanded(bench):
+    _, client, _, forger_bus = bench
+    client.move_and_wait("X", 1e-3)
+    forger_bus.send(frame("ACK", command=protocol.message("MOVE").frame_id, seq=4321, code=0, axis=0))
+    with pytest.raises(ForeignNode) as err:
+        client.check()
+    assert_foreign(err, "ACK to MOVE seq 4321, which nobody sent")
+
+    with virtual_stage("trust-done") as (_, client, _, forger_bus):
+        client.move_and_wait("X", 1e-3)
+        for m in forged_done(0, 999, 5000, client.ping()):
+            forger_bus.send(m)
+        with pytest.raises(ForeignNode) as err:
+            client.check()
+        assert_foreign(err, "seq 999, a move nobody commanded")
+
+
+def test_another_hosts_commands_and_their_answers_are_no_forgery(bench):
+    """A second host re-sends the client's MOVE (re-acked, its done replayed) and asks the
+    stage itself: answers to frames someone did send."""
+    _, client, reader, other = bench
+    done = client.move_and_wait("X", 1e-3)
+    other.send(client._moves["X"].frame)
+    other.send(frame("PING", seq=77))
+    other.send(frame("STATUS_REQUEST", axis=1, seq=78))
+    wait_for_frame(reader, "PONG")
+    client.check()
+    assert client.move_and_wait("X", 2e-3).seq != done.seq
+
+
+def test_a_second_stage_on_the_bus_is_found_by_its_pongs(bench):
+    sim, client, reader, _ = bench
+    with SimulatedStage(channel=sim.channel, seed=1):
+        with pytest.raises(ForeignNode) as err:
+            client.ping()
+            wait_for_frame(reader, "PONG")
+            wait_for_frame(reader, "PONG")  # both stages have answered
+            client.check()
+    assert_foreign(err, "a second PONG")
+
+
+# ---- the stage clock --------------------------------------------------------------
+def test_a_far_future_pong_is_refused_and_no_wait_grows_with_it(bench):
+    _, client, reader, forger_bus = bench
+    client.move_and_wait("X", 1e-3)
+    forger_bus.send(frame("PING", seq=600))  # the forger asks, so the PONG is owed...
+    wait_for_frame(reader, "PONG")
+    forger_bus.send(frame("PONG", seq=600, tick=2 ** 47))  # ... but a second one, and from far ahead
+    with pytest.raises(ForeignNode) as err:
+        client.check()
+    assert_foreign(err)
+    tap = TelemetryTap(reader=None)
+    tap.latest = 0
+    assert tap._timeout(2 ** 47) <= MAX_WAIT_S
+
+
+def test_the_clock_may_not_jump_further_than_wall_time_explains_nor_run_back():
+    now = [0.0]
+    router = FrameRouter(wall_clock=lambda: now[0])
+    for seq, tick in ((1, 1000), (2, 2000)):
+        router.sent(frame("PING", seq=seq))
+        router.on_message_received(frame("PONG", seq=seq, tick=tick))
+    router.check()
+    now[0] += 1.0  # one second: at most 20000 s of stage time (plus the slack)
+    router.sent(frame("PING", seq=3))
+    router.on_message_received(frame("PONG", seq=3, tick=2 ** 47))
+    with pytest.raises(ForeignNode, match="no stage clock runs that fast"):
+        router.check()
+
+    router = FrameRouter(wall_clock=lambda: now[0])
+    router.sent(frame("PING", seq=1))
+    router.on_message_received(frame("PONG", seq=1, tick=50_000))
+    router.on_message_received(frame("STATUS", axis=0, state=0, faults=0, cycle=1, position=0))
+    router.on_message_received(frame("STATUS_CLOCK", axis=0, cycle=1, rejected=0, tick=40_000))
+    with pytest.raises(ForeignNode, match="ran backwards"):
+        router.check()
+
+
+def test_halves_pair_only_back_to_back():
+    router = FrameRouter()
+    router.sent(frame("PING", seq=1))
+    router.on_message_received(frame("PONG", seq=1, tick=100))
+    router.sent(frame("MOVE", axis=0, seq=9, target=1000))
+    router.on_message_received(frame("MOVE_DONE", axis=0, seq=9, fine_tune_loops=0, stopped=0, position=999))
+    router.on_message_received(frame("PUSHED", axis=1, position=3))  # a frame between: the pair is broken
+    router.on_message_received(frame("MOVE_DONE_TIME", seq_low=9, settle_ticks=50, tick=200))
+    router.on_message_received(frame("STATUS", axis=0, state=0, faults=0, cycle=4, position=999))
+    router.on_message_received(frame("STATUS_CLOCK", axis=1, cycle=4, rejected=0, tick=210))  # another axis
+    router.check()
+    assert router.done == {} and router.status == {}
+
+
+# ---- emergency stop in the dwell -----------------------------------------------------
+class EstopInTheDwell:
+    """The reference sensor of a plan context; while the plan reads target `index`'s
+    reference (in its dwell), another host presses ESTOP."""
+
+    def __init__(self, sim, host_bus, reader, index: int | None):
+        self.sim, self.host, self.reader, self.index, self.reads = sim, host_bus, reader, index, 0
+
+    def read(self, axis: str, at_tick: int) -> float:
+        if self.reads == self.index:
+            while self.reader.get_message(0) is not None:
+                pass
+            self.host.send(frame("ESTOP", seq=4242))
+            assert wait_for_frame(self.reader, "FAULT")["state"] == AxisState.ESTOP
+        self.reads += 1
+        return self.sim.call(lambda stage: stage.reference_m(axis))
+
+
+def test_an_estop_in_the_dwell_records_nothing_for_that_target_and_resume_measures_it(bench):
+    sim, client, reader, host = bench
+    plan, rows = RandomPositions(), []
+    options = plan.defaults | {"count": 3}
+
+    def context(reference, done=frozenset()):
+        return PlanContext(client=client, reference=reference, controller="smc-ft", seed=5, options=options,
+                           record_target=rows.append, done=set(done))
+
+    with pytest.raises(StageFault) as err:
+        plan.run(context(EstopInTheDwell(sim, host, reader, index=1)))
+    assert "emergency stop at stage tick" in str(err.value) and err.value.tick > 0
+    assert [r["index"] for r in rows] == [0]  # nothing for the target in whose dwell it came
+    client.clear("X")
+    client.clear("Y")
+    plan.run(context(EstopInTheDwell(sim, host, reader, index=None), done={("X", 0)}))  # resume
+    assert [r["index"] for r in rows] == [0, 1, 2]
+    assert all(r["pass"] for r in rows)
+
+
+# ---- telemetry ----------------------------------------------------------------------
+def telemetry_columns(ticks) -> dict:
+    ticks = np.asarray(ticks, dtype=np.int64)
+    n = len(ticks)
+    cols = {"tick": ticks}
+    for axis in protocol.AXES:
+        cols |= {f"{axis}.target": np.zeros(n), f"{axis}.profile": np.zeros(n),
+                 f"{axis}.reference": ticks * 1e-9, f"{axis}.encoder": np.zeros(n, np.int64),
+                 f"{axis}.voltage": np.zeros(n, np.float32), f"{axis}.sigma": np.zeros(n, np.float32),
+                 f"{axis}.state": np.zeros(n, np.uint8)}
+    return cols
+
+
+@pytest.fixture
+def telemetry_pty():
+    """(a TelemetryReader on a pseudo-tty, the fd its frames are written to)."""
+    master, slave = os.openpty()
+    reader = TelemetryReader(serial.Serial(os.ttyname(slave)))
+    try:
+        yield reader, master
+    finally:
+        reader.close()
+        os.close(master)
+        os.close(slave)
+
+
+def test_a_telemetry_frame_whose_tick_does_not_fit_is_dropped_and_counted(telemetry_pty):
+    reader, port = telemetry_pty
+    ticks = list(range(0, 49 * 40, 49))
+    ticks[10] = 2 ** 40  # CRC-valid, one frame in its place
+    ticks[20] = 5  # and one from the past
+    os.write(port, encode_frames(telemetry_columns(ticks), first_seq=0))
+    frame = reader.sample_at(49 * 30, timeout_s=5)
+    assert frame["tick"] == 49 * 30
+    assert reader.counters.ticks_rejected == 2 and reader.counters.frames_lost == 0
+    tap = TelemetryTap(reader)
+    assert tap.at(49 * 10 + 20, "X.reference") == pytest.approx((49 * 10 + 20) * 1e-9)  # from its neighbours
+
+
+class FakeReader:
+    def __init__(self, *batches):
+        self.batches = list(batches)
+
+    def read_batch(self, timeout_s):
+        return self.batches.pop(0) if self.batches else None
+
+
+def decoded(ticks) -> np.ndarray:
+    from drivers.protocol.telemetry import TelemetryDecoder
+
+    return TelemetryDecoder().feed(encode_frames(telemetry_columns(ticks), first_seq=0))
+
+
+def test_a_reading_never_comes_from_a_frame_far_from_its_tick():
+    ticks = list(range(0, 4900, 49)) + [2 ** 40]  # a glitch no reader filtered: the last frame
+    tap = TelemetryTap(FakeReader(decoded(ticks)))
+    assert tap.at(980, "X.reference") == pytest.approx(980e-9)
+    with pytest.raises(TelemetryGap, match="no telemetry near stage tick 9800"):
+        tap.at(9800, "X.reference")  # would have been the glitch's, 2**40 ticks off
+    lost = list(range(0, 2450, 49)) + list(range(4900, 9800, 49))  # 50 frames lost in between
+    tap = TelemetryTap(FakeReader(decoded(lost)))
+    with pytest.raises(TelemetryGap):
+        tap.at(3500, "X.reference")
+    assert tap.at(4900 + 49 * 3 + 7, "X.reference") == pytest.approx((4900 + 49 * 3 + 7) * 1e-9)
