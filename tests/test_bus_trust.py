@@ -253,7 +253,7 @@ def telemetry_columns(ticks) -> dict:
     cols = {"tick": ticks}
     for axis in protocol.AXES:
         cols |= {f"{axis}.target": np.zeros(n), f"{axis}.profile": np.zeros(n),
-                 f"{axis}.reference": ticks * 1e-9, f"{axis}.encoder": np.zeros(n, np.int64),
+                 f"{axis}.reference": np.minimum(ticks, 10 ** 6) * 1e-9, f"{axis}.encoder": np.zeros(n, np.int64),
                  f"{axis}.voltage": np.zeros(n, np.float32), f"{axis}.sigma": np.zeros(n, np.float32),
                  f"{axis}.state": np.zeros(n, np.uint8)}
     return cols
