@@ -310,4 +310,4 @@ class FrameRouter(can.Listener):
             self.check()
 
 
-__all__ = ["ANSWER_GRACE_S", "CLOCK_SLACK_TICKS", "FrameRouter", "MAX_CLOCK_RATE"]
+__all__ = ["ANSWER_GRACE_S", "CLOCK_SLACK_TICKS", "MAX_CLOCK_RATE", "FrameRouter"]

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 import serial
 
-from drivers import AxisState, ForeignNode, StageClient, StageFault, TelemetryReader, protocol
+from drivers import AxisState, ForeignNode, StageFault, TelemetryReader, protocol
 from drivers.protocol.telemetry import encode_frames
 from drivers.router import FrameRouter
 from plant_sim.simulated_stage import SimulatedStage
@@ -93,7 +93,7 @@ def test_a_node_answering_moves_for_the_stage_stops_the_client_before_any_result
 
 
 def test_a_forged_done_while_the_stage_still_moves_is_refused(bench):
-    sim, client, _, forger_bus = bench
+    _, client, _, forger_bus = bench
     client.set_profile("X", 0.5, 1e-3)  # 30 s of stage time
     tick = client.ping()
     seq = client.move("X", 30e-3)
@@ -105,7 +105,7 @@ def test_a_forged_done_while_the_stage_still_moves_is_refused(bench):
 
 
 def test_a_done_whose_move_started_before_its_move_was_sent_is_refused(bench):
-    sim, client, _, forger_bus = bench
+    _, client, _, forger_bus = bench
     client.set_profile("X", 0.5, 1e-3)
     tick = client.ping()
     seq = client.move("X", 30e-3)
@@ -148,12 +148,11 @@ def test_another_hosts_commands_and_their_answers_are_no_forgery(bench):
 
 def test_a_second_stage_on_the_bus_is_found_by_its_pongs(bench):
     sim, client, reader, _ = bench
-    with SimulatedStage(channel=sim.channel, seed=1):
-        with pytest.raises(ForeignNode) as err:
-            client.ping()
-            wait_for_frame(reader, "PONG")
-            wait_for_frame(reader, "PONG")  # both stages have answered
-            client.check()
+    with SimulatedStage(channel=sim.channel, seed=1), pytest.raises(ForeignNode) as err:
+        client.ping()
+        wait_for_frame(reader, "PONG")
+        wait_for_frame(reader, "PONG")  # both stages have answered
+        client.check()
     assert_foreign(err, "a second PONG")
 
 

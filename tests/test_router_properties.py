@@ -9,6 +9,8 @@ final replay; forged frames come after the first PONG (the client pings before a
 
 from __future__ import annotations
 
+from itertools import pairwise
+
 import can
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -122,7 +124,7 @@ def test_the_router_holds_the_true_results_or_raises(session, forgeries, garbage
     intact = []  # the statuses whose two halves arrived back to back
     received = [(k, m, x) for k, m, x in frames  # what the router takes for the stage's
                 if k not in ("sent", "lost") and not (k == "garbage" and x != 3)]
-    for (k1, m1, _), (k2, m2, _) in zip(received, received[1:]):
+    for (k1, m1, _), (k2, m2, _) in pairwise(received):
         if k1 == k2 == "stage" and m1.arbitration_id == protocol.message("STATUS").frame_id \
                 and m2.arbitration_id == protocol.message("STATUS_CLOCK").frame_id \
                 and protocol.decode(m1)[1]["cycle"] == protocol.decode(m2)[1]["cycle"]:
@@ -140,7 +142,7 @@ def test_the_router_holds_the_true_results_or_raises(session, forgeries, garbage
         assert router.done.get("X") == truth
         held = router.status.get("X")
         if intact:
-            cycle, pos, tick = statuses[intact[-1]]
+            _, pos, tick = statuses[intact[-1]]
             assert (held.position_counts, held.tick) == (pos, tick)
         else:
             assert held is None
