@@ -165,7 +165,8 @@ def test_a_far_future_pong_is_refused_and_no_wait_grows_with_it(bench):
     forger_bus.send(frame("PONG", seq=600, tick=2 ** 47))  # ... but a second one, and from far ahead
     with pytest.raises(ForeignNode) as err:
         client.check()
-    assert_foreign(err)
+    assert_foreign(err, "a second PONG")
+    assert client._router.clock < 2 ** 40  # the stage clock the drivers know did not jump with it
     tap = TelemetryTap(reader=None)
     tap.latest = 0
     assert tap._timeout(2 ** 47) <= MAX_WAIT_S
