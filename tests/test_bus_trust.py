@@ -160,6 +160,8 @@ def test_a_second_stage_on_the_bus_is_found_by_its_pongs(bench):
 def test_a_far_future_pong_is_refused_and_no_wait_grows_with_it(bench):
     _, client, reader, forger_bus = bench
     client.move_and_wait("X", 1e-3)
+    while reader.get_message(0) is not None:  # what the tap heard so far
+        pass
     forger_bus.send(frame("PING", seq=600))  # the forger asks, so the PONG is owed...
     wait_for_frame(reader, "PONG")
     forger_bus.send(frame("PONG", seq=600, tick=2 ** 47))  # ... but a second one, and from far ahead
