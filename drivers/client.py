@@ -205,6 +205,14 @@ class StageClient:
         while True:
             left = deadline - time.monotonic()
             outcome = router.wait(ended, max(0.0, min(left, self.timeout)))
+            if isinstance(outcome, MoveResult) and outcome.aborted:  # a fault, ESTOP or CLEAR ended it
+                fault = router.faults.get(axis)
+                if fault is None or fault[0] <= move.arrival:  # its FAULT frame was lost, or a CLEAR ended it
+                    status = self.status(axis)
+                    fault = (None, status.faults, status.state)
+                _, faults, state = fault
+                raise StageFault(axis, faults, state, f"axis {axis}: the move (seq {move.seq}) to "
+                                                      f"{move.target_m * 1e3:.4f} mm was aborted ({state.name}, {faults!r})")
             if isinstance(outcome, MoveResult):
                 return outcome
             if outcome is not None:

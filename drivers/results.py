@@ -18,6 +18,7 @@ class MoveResult:
     fine_tune_loops: int
     stopped: bool  # ended by STOP rather than at its target
     tick: int  # stage clock at done
+    aborted: bool = False  # ended by a fault, ESTOP or CLEAR (wait_done raises StageFault for it)
 
 
 @dataclass(frozen=True)

@@ -94,7 +94,8 @@ class FrameRouter(can.Listener):
         self.done[axis] = MoveResult(
             axis=axis, seq=first["seq"], position_counts=first["position"], position_m=first["position"] * COUNT_M,
             settle_ticks=f["settle_ticks"], settle_time_s=f["settle_ticks"] * TICK_S,
-            fine_tune_loops=first["fine_tune_loops"], stopped=bool(first["stopped"]), tick=self._extend(f["tick"]))
+            fine_tune_loops=first["fine_tune_loops"], stopped=bool(first["stopped"]), tick=self._extend(f["tick"]),
+            aborted=bool(first["aborted"]))
 
     def _status(self, f: dict) -> None:
         self._keep_half(self._half_status, (self._axis(f["axis"]), f["cycle"]), f)

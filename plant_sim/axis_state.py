@@ -41,7 +41,7 @@ class Fault(enum.IntFlag):
 
 
 class EventKind(enum.IntEnum):
-    MOVE_DONE = 1  # a, b, c = final counts, settle ticks, fine-tune loops; d = 1 if stopped early
+    MOVE_DONE = 1  # a, b, c = final counts, settle ticks, fine-tune loops; d = 0 reached, 1 stopped early, 2 aborted (fault)
     FAULT = 2  # a = fault bits
     PUSHED = 3  # a = counts where the hand left it
 

@@ -3,14 +3,18 @@ and status frames out. The frames are those of drivers/protocol/stage.dbc.
 
 No I/O here: the server feeds frames in at batch boundaries and sends what comes back.
 A refused command (wrong length, unknown axis, beyond travel, bad parameter, NaN, ...)
-is answered by a NACK, changes nothing and is counted. A command frame equal to the last
-accepted one with its ID is a retry: re-acked, not done again (a MOVE's retry also
-replays its MOVE_DONE if the move has ended).
+is answered by a NACK, changes nothing and is counted. Retries are idempotent per axis:
+a command frame equal to the last accepted one with its ID and axis byte is re-acked,
+not done again; a MOVE frame equal to any of the last MOVES_REMEMBERED accepted for its
+axis too (a late resend after a newer MOVE or a SET_ZERO must not move the axis again),
+and it replays that move's MOVE_DONE if the move has ended. Every move reports its end:
+one ended by a fault, ESTOP or CLEAR with MOVE_DONE stopped=1 aborted=1.
 """
 
 from __future__ import annotations
 
 import logging
+from collections import OrderedDict
 
 import can
 
@@ -23,6 +27,8 @@ log = logging.getLogger(__name__)
 _CONTROLLER_NAMES = {number: name for name, number in CONTROLLERS.items()}
 _SETTLE_MAX = (1 << 24) - 1
 _AXIS_COMMANDS = {i for i, m in protocol.COMMANDS.items() if any(s.name == "axis" for s in m.signals)}
+_MOVE = protocol.message("MOVE").frame_id
+MOVES_REMEMBERED = 16  # per axis: the MOVE frames a late resend is recognised by
 
 
 class StageNode:
@@ -35,10 +41,10 @@ class StageNode:
         self.status_divider = 0
         self.rejected = 0  # command frames refused with a NACK
         self.ignored = 0  # frames with IDs that are not ours
-        self._cycle = 0
-        self._accepted: dict[int, bytes] = {}  # command ID -> data of the last frame done
-        self._move_seq: dict[str, int] = {}  # axis -> seq of its last accepted MOVE
-        self._done: dict[str, tuple[int, list[can.Message]]] = {}  # axis -> (seq, its MOVE_DONE frames)
+        self._requests = 0  # STATUS_REQUESTs answered while periodic status is off (their cycle)
+        self._accepted: dict[tuple[int, int], bytes] = {}  # (command ID, axis byte) -> data of the last frame done
+        # axis -> its last accepted MOVE frames (oldest first) -> their MOVE_DONE frames ([] while under way)
+        self._moves: dict[str, OrderedDict[bytes, list[can.Message]]] = {a: OrderedDict() for a in stage.axis_names}
         self._smc = {a: [stage.params.smc.p1, stage.params.smc.p2, stage.params.smc.mu, stage.params.smc.d]
                      for a in stage.axis_names}
         self._pid = {a: [stage.params.pid.kp, stage.params.pid.ki, stage.params.pid.kd] for a in stage.axis_names}
@@ -64,8 +70,9 @@ class StageNode:
             return self._nack(frame.arbitration_id, data, ErrorCode.BAD_LENGTH)
         message, fields = protocol.decode(frame, scaling=True)
         query = message.name in QUERIES
-        if not query and self._accepted.get(frame.arbitration_id) == data:
-            return self._ack(frame.arbitration_id, data) + self._replay(message.name, fields)
+        key = (frame.arbitration_id, data[0] if frame.arbitration_id in _AXIS_COMMANDS else NO_AXIS)
+        if not query and self._is_retry(key, data):
+            return self._ack(frame.arbitration_id, data) + self._replay(key, data)
         try:
             out = handler(fields)
         except CommandRejected as err:
@@ -74,13 +81,32 @@ class StageNode:
             log.exception("command %s %s failed", message.name, data.hex())
             return self._nack(frame.arbitration_id, data, ErrorCode.BAD_PARAMETER)
         if not query:
-            self._accepted[frame.arbitration_id] = data
+            self._accepted[key] = data
+        if frame.arbitration_id == _MOVE:
+            moves = self._moves[self.stage.axis_names[data[0]]]
+            moves[data] = []
+            while len(moves) > MOVES_REMEMBERED:
+                moves.popitem(last=False)
         return out if message.name == "PING" else out + self._ack(frame.arbitration_id, data)
+
+    def _move_memory(self, axis_byte: int) -> OrderedDict[bytes, list[can.Message]]:
+        if not 0 <= axis_byte < len(self.stage.axis_names):
+            return OrderedDict()
+        return self._moves[self.stage.axis_names[axis_byte]]
+
+    def _is_retry(self, key: tuple[int, int], data: bytes) -> bool:
+        if key[0] == _MOVE:
+            return data in self._move_memory(key[1])
+        return self._accepted.get(key) == data
+
+    def _replay(self, key: tuple[int, int], data: bytes) -> list[can.Message]:
+        """A resent MOVE's MOVE_DONE + MOVE_DONE_TIME, if that move has ended."""
+        return list(self._move_memory(key[1]).get(data, [])) if key[0] == _MOVE else []
 
     def _answer(self, command: int, data: bytes, code: int) -> list[can.Message]:
         """ACK (code 0) or NACK, with the seq and axis bytes of the command as far as it has them."""
         seq = int.from_bytes(data[1:3], "little") if len(data) >= 3 else 0
-        axis = data[0] if data and command in _AXIS_COMMANDS else NO_AXIS
+        axis = (data[0] if data else 0) if command in _AXIS_COMMANDS else NO_AXIS
         return [protocol.encode("ACK", scaling=False, command=command, seq=seq, code=int(code), axis=axis)]
 
     def _ack(self, command: int, data: bytes) -> list[can.Message]:
@@ -97,16 +123,11 @@ class StageNode:
             raise CommandRejected(RejectCode.UNKNOWN_AXIS, f"no axis number {number}")
         return self.stage.axis_names[number]
 
-    def _replay(self, name: str, fields: dict) -> list[can.Message]:
-        if name != "MOVE" or not 0 <= fields["axis"] < len(self.stage.axis_names):
-            return []
-        seq, frames = self._done.get(self.stage.axis_names[fields["axis"]], (None, []))
-        return frames if seq == fields["seq"] else []
-
     def _estop(self, f):
-        """Every axis is told to have stopped, so that hosts waiting on a move hear of it at once."""
-        self.stage.estop()
-        return [self._fault_frame(name, self.stage.tick) for name in self.stage.axis_names]
+        """Every axis is told to have stopped, so that hosts waiting on a move hear of it at once;
+        then the moves it cut short end (MOVE_DONE aborted)."""
+        ended = self.stage.estop()
+        return [self._fault_frame(name, self.stage.tick) for name in self.stage.axis_names] + self.event_frames(ended)
 
     def _fault_frame(self, axis: str, tick: int) -> can.Message:
         st = self.stage.status(axis)
@@ -118,14 +139,10 @@ class StageNode:
         return []
 
     def _clear(self, f):
-        self.stage.clear(self._axis(f["axis"]))
-        return []
+        return self.event_frames(self.stage.clear(self._axis(f["axis"])))
 
     def _move(self, f):
-        axis = self._axis(f["axis"])
-        self.stage.move(axis, f["target"])
-        self._move_seq[axis] = f["seq"]
-        self._done.pop(axis, None)
+        self.stage.move(self._axis(f["axis"]), f["target"])
         return []
 
     def _open_loop(self, f):
@@ -185,13 +202,17 @@ class StageNode:
         for event in events:
             axis = self.stage.axis_names.index(event.axis)
             if isinstance(event, MoveDone):
-                seq = self._move_seq.get(event.axis, 0)
+                moves = self._moves[event.axis]
+                move = next(reversed(moves), None)  # the move that ended is the last one accepted
+                seq = int.from_bytes(move[1:3], "little") if move else 0
                 frames = [
                     protocol.encode("MOVE_DONE", scaling=False, axis=axis, seq=seq, fine_tune_loops=event.fine_tune_loops,
-                                    stopped=int(event.stopped), position=event.position_counts),
+                                    stopped=int(event.stopped), aborted=int(event.aborted),
+                                    position=event.position_counts),
                     protocol.encode("MOVE_DONE_TIME", scaling=False, seq_low=seq & 0xFF,
                                     settle_ticks=min(event.settle_ticks, _SETTLE_MAX), tick=event.tick & CLOCK_MASK)]
-                self._done[event.axis] = (seq, frames)
+                if move:
+                    moves[move] = frames
                 out += frames
             elif isinstance(event, FaultRaised):
                 out.append(self._fault_frame(event.axis, event.tick))
@@ -200,15 +221,22 @@ class StageNode:
         return out
 
     def status_frames(self, axes=None) -> list[can.Message]:
-        """STATUS + STATUS_CLOCK of each axis, one status cycle."""
-        self._cycle = (self._cycle + 1) & 0xFF
+        """STATUS + STATUS_CLOCK of each axis. With periodic status on, `cycle` is the number of
+        the status period (stage clock // divider, low 8 bits): periodic ones count up by 1,
+        so a skipped period shows as a gap; a requested one repeats the last period's number.
+        With it off, `cycle` counts the requests."""
+        if self.status_divider:
+            cycle = (self.stage.tick // self.status_divider) & 0xFF
+        else:
+            self._requests += 1
+            cycle = self._requests & 0xFF
         out = []
         for name in axes or self.stage.axis_names:
             st = self.stage.status(name)
             axis = self.stage.axis_names.index(name)
             out.append(protocol.encode("STATUS", scaling=False, axis=axis, state=int(st.state), faults=int(st.faults),
-                                       cycle=self._cycle, position=st.position_counts))
-            out.append(protocol.encode("STATUS_CLOCK", scaling=False, axis=axis, cycle=self._cycle,
+                                       cycle=cycle, position=st.position_counts))
+            out.append(protocol.encode("STATUS_CLOCK", scaling=False, axis=axis, cycle=cycle,
                                        rejected=self.rejected & 0xFFFF, tick=st.tick & CLOCK_MASK))
         return out
 

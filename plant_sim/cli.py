@@ -3,12 +3,14 @@
     plant-sim --transport slcan --slcan-ports 2 --seed 0 --speed max
     {"transport": "slcan", "can": ["/dev/pts/5", "/dev/pts/6"], "telemetry": "/dev/pts/7", ...}
 
-It prints its endpoints as one JSON line on stdout, then serves until SIGTERM or SIGINT.
+It prints its endpoints as one JSON line on stdout, then serves until SIGTERM or SIGINT,
+or, with --exit-with-parent (the rig passes it), until the process that started it ends.
 """
 
 from __future__ import annotations
 
 import argparse
+import ctypes
 import json
 import os
 import signal
@@ -34,7 +36,40 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--drop-rate", type=float, default=0.0, help="fault injection: drop this fraction of CAN frames")
     p.add_argument("--telemetry", action=argparse.BooleanOptionalAction, default=True,
                    help="serve telemetry on a pseudo-tty")
+    p.add_argument("--exit-with-parent", action="store_true",
+                   help="end when the process that started plant-sim ends (however it ends, SIGKILL too)")
     return p
+
+
+PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
+PARENT_POLL_S = 0.5
+
+
+def exit_with_parent(stop: threading.Event) -> None:
+    """Set `stop` once our parent process has gone. Linux sends SIGUSR1 when the thread
+    that started us ends (prctl PR_SET_PDEATHSIG); that thread may end while its process
+    lives on, so what counts is getppid() changing, which a watcher thread also polls
+    (the fallback where prctl is missing)."""
+    parent = os.getppid()
+
+    def check(*_):
+        if os.getppid() != parent:
+            print(f"plant-sim: the process that started it (pid {parent}) has ended: stopping",
+                  file=sys.stderr, flush=True)
+            stop.set()
+
+    signal.signal(signal.SIGUSR1, check)  # before prctl: SIGUSR1's default action would kill us
+    if sys.platform.startswith("linux"):
+        try:
+            ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, int(signal.SIGUSR1), 0, 0, 0)
+        except (OSError, AttributeError):
+            pass  # the watcher alone, then
+
+    def watch():
+        while not stop.wait(PARENT_POLL_S):
+            check()
+
+    threading.Thread(target=watch, name="parent watch", daemon=True).start()
 
 
 def _transport(args):
@@ -59,6 +94,8 @@ def main(argv: list[str] | None = None) -> int:
     stop = threading.Event()
     for sig in (signal.SIGTERM, signal.SIGINT):
         signal.signal(sig, lambda *_: stop.set())
+    if args.exit_with_parent:
+        exit_with_parent(stop)
 
     stage = Stage(seed=args.seed)
     transport = _transport(args)

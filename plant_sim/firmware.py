@@ -23,6 +23,7 @@ PID, SMC, SMC_FT = int(Controller.PID), int(Controller.SMC), int(Controller.SMC_
 MOVE_DONE, FAULT_EVENT, PUSHED = int(EventKind.MOVE_DONE), int(EventKind.FAULT), int(EventKind.PUSHED)
 INTEGRAL_AFTER_STILL = 49  # samples (5 ms) within one count before the PID integrates
 TRAVEL_LIMIT, STALL, FOLLOWING = int(Fault.TRAVEL_LIMIT), int(Fault.STALL), int(Fault.FOLLOWING_ERROR)
+REACHED, STOPPED, ABORTED = 0, 1, 2  # how a move ended: the MOVE_DONE event's last column
 
 
 @njit(cache=True)
@@ -96,6 +97,19 @@ def drive_off(rec, state):
 
 
 @njit(cache=True)
+def fault(rec, axis, tick, bit, ev, n_ev):
+    """Drive off with fault `bit`. A move under way ends with it: its MOVE_DONE follows
+    the FAULT event, marked aborted, so a host waiting on the move hears of its end."""
+    in_move = rec.state == MOVING or rec.state == SETTLING
+    rec.faults |= bit
+    drive_off(rec, FAULTED)
+    n_ev = emit(ev, n_ev, FAULT_EVENT, axis, tick, rec.faults, rec.enc, 0.0, 0.0)
+    if in_move:
+        n_ev = emit(ev, n_ev, MOVE_DONE, axis, tick, rec.enc, tick - rec.move_tick, rec.ft_loops, ABORTED)
+    return n_ev
+
+
+@njit(cache=True)
 def hold_here(rec):
     """Make the current encoder position the setpoint and hold it (after a clear or a push)."""
     here = rec.enc * rec.resolution
@@ -126,9 +140,7 @@ def firmware_step(rec, axis, tick, limit_switch, ev, n_ev):
     rec.enc_prev = rec.enc
     state = rec.state
     if limit_switch and state != FAULTED and state != ESTOP:
-        rec.faults |= TRAVEL_LIMIT
-        drive_off(rec, FAULTED)
-        return emit(ev, n_ev, FAULT_EVENT, axis, tick, rec.faults, rec.enc, 0.0, 0.0)
+        return fault(rec, axis, tick, TRAVEL_LIMIT, ev, n_ev)
     if state == FAULTED or state == ESTOP:
         rec.u = 0.0
         return n_ev
@@ -180,15 +192,11 @@ def firmware_step(rec, axis, tick, limit_switch, ev, n_ev):
                 n_ev = emit(ev, n_ev, MOVE_DONE, axis, tick, rec.enc, tick - rec.move_tick,
                             rec.ft_loops, rec.stopped)
         elif tick - rec.settle_tick > rec.timeout_ticks:
-            rec.faults |= STALL
-            drive_off(rec, FAULTED)
-            return emit(ev, n_ev, FAULT_EVENT, axis, tick, rec.faults, rec.enc, 0.0, 0.0)
+            return fault(rec, axis, tick, STALL, ev, n_ev)
 
     e1 = rec.yr + rec.shift - rec.enc * rec.resolution
     if rec.state != IDLE and abs(e1) > rec.follow_limit:
-        rec.faults |= FOLLOWING
-        drive_off(rec, FAULTED)
-        return emit(ev, n_ev, FAULT_EVENT, axis, tick, rec.faults, rec.enc, 0.0, 0.0)
+        return fault(rec, axis, tick, FOLLOWING, ev, n_ev)
     if rec.ctrl == PID:
         u = pid_voltage(rec, e1)
     else:

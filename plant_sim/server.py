@@ -26,7 +26,8 @@ REPLY_BATCH_TICKS = 128  # right after an event, while the host is likely to ans
 REPLY_WINDOW_S = 1e-3  # ... for at most this long, or until a frame comes (polling meanwhile if idle)
 TELEMETRY_EVERY_S = 20e-3  # trace rows go out at least this often (each write wakes the reader)
 TELEMETRY_FRAMES = 2048  # ... and as soon as this many are due, to stay well within the port's backlog
-STATUS_EVERY_S = 1e-3  # periodic status at most this often in wall time (a real bus could carry no more)
+STATUS_EVERY_S = 1e-3  # faster than real time: periodic status at most this often in wall time (a real bus
+# could carry no more); a skipped period shows as a gap in STATUS.cycle
 MAX_WAIT_S = 0.02
 
 
@@ -38,6 +39,7 @@ class Server:
         self.node = StageNode(stage, telemetry=telemetry is not None)
         self.pacer = Pacer(parse_speed(speed), idle_speed)
         self.flat_out = self.pacer.speed is None
+        self._status_capped = self.flat_out or self.pacer.speed > 1.0  # at real time or slower, every period goes
         self._busy = True
         self._reply_until = float("-inf")  # short batches until then: an answer is expected
         self._status_tick: int | None = None  # when the next periodic status is due
@@ -96,7 +98,7 @@ class Server:
             self._reply_until = time.monotonic() + REPLY_WINDOW_S
         if divider and self.stage.tick >= self._status_tick:
             self._status_tick = None
-            if now - self._status_sent >= STATUS_EVERY_S:
+            if not self._status_capped or now - self._status_sent >= STATUS_EVERY_S:
                 self._status_sent = now
                 self.transport.send(self.node.status_frames())
 

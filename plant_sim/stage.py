@@ -56,7 +56,8 @@ class MoveDone:
     position_counts: int
     settle_ticks: int  # from the command to done, in Ts
     fine_tune_loops: int
-    stopped: bool  # ended by a stop command rather than at its target
+    stopped: bool  # ended short of its target (by STOP, or aborted)
+    aborted: bool = False  # ended by a fault, ESTOP or CLEAR: the drive went off (or held) where it was
 
     @property
     def settle_time_s(self) -> float:
@@ -149,13 +150,26 @@ class Stage:
             i = self._index(name)
             firmware.stop_move(self._axes[i])
 
-    def estop(self) -> None:
+    def estop(self) -> list[MoveDone]:
+        """Drive off on every axis; returns the moves it ended (aborted)."""
+        ended = [self._aborted(name) for name in self.axis_names if self._rec(name)["state"] in _BUSY]
         for i in range(len(self.axis_names)):
             firmware.estop(self._axes[i])
+        return ended
 
-    def clear(self, axis: str) -> None:
+    def clear(self, axis: str) -> list[MoveDone]:
+        """Leave any state (FAULT, ESTOP, OPEN_LOOP, even a move) and hold here; returns
+        the move it ended (aborted), if one was under way."""
         i = self._index(axis)
+        ended = [self._aborted(axis)] if self._axes[i]["state"] in _BUSY else []
         firmware.clear(self._axes[i])
+        return ended
+
+    def _aborted(self, axis: str) -> MoveDone:
+        """The end of axis' move, cut short by a command now (between two samples)."""
+        rec = self._rec(axis)
+        return MoveDone(axis, self.tick, self.encoder_counts(axis), self.tick - int(rec["move_tick"]),
+                        int(rec["ft_loops"]), stopped=True, aborted=True)
 
     def set_zero(self, axis: str) -> None:
         rec = self._ready(axis)
@@ -260,7 +274,9 @@ class Stage:
             axis = self.axis_names[int(axis_i)]
             zero = int(self._axes[int(axis_i)]["zero"])
             if kind == EventKind.MOVE_DONE:
-                out.append(MoveDone(axis, int(tick), int(a) - zero, int(b), int(c), bool(d)))
+                ended = int(d)  # firmware.REACHED, STOPPED or ABORTED
+                out.append(MoveDone(axis, int(tick), int(a) - zero, int(b), int(c), stopped=ended != firmware.REACHED,
+                                    aborted=ended == firmware.ABORTED))
             elif kind == EventKind.FAULT:
                 out.append(FaultRaised(axis, int(tick), Fault(int(a)), int(b) - zero))
             elif kind == EventKind.PUSHED:

@@ -115,3 +115,129 @@ def test_parameters_reach_the_stage(node):
     assert node.stage.status("Y").controller.name == "PID"
     assert ack_code(node, protocol.encode("PROFILE", axis="Y", seq=21, accel=0.25, vmax=0.01)) == ErrorCode.OK
     assert (rec["accel"], rec["vmax"]) == pytest.approx((0.25, 0.01))
+
+
+# ---- retries are idempotent per axis ------------------------------------------------
+def decoded(frames):
+    return [(protocol.decode(f)[0].name, protocol.decode(f)[1]) for f in frames]
+
+
+def test_an_x_move_resent_after_a_y_move_is_reacked_and_not_done_again(node):
+    x_move = protocol.encode("MOVE", axis="X", seq=3, target=2e-3)
+    assert ack_code(node, x_move) == ErrorCode.OK
+    x_done = run_until_done(node)
+    assert ack_code(node, protocol.encode("MOVE", axis="Y", seq=4, target=1e-3)) == ErrorCode.OK
+    run_until_done(node)
+    replies = answers(node, x_move)  # a late retry of the X move
+    assert [name for name, _ in replies] == ["ACK", "MOVE_DONE", "MOVE_DONE_TIME"]
+    assert replies[0][1]["code"] == ErrorCode.OK and replies[1][1] == x_done[0][1]
+    assert node.stage.status("X").state == AxisState.IDLE  # not started again
+
+
+def test_an_old_move_resent_after_set_zero_or_a_newer_move_does_not_move_the_axis(node):
+    old = protocol.encode("MOVE", axis="X", seq=10, target=3e-3)
+    assert ack_code(node, old) == ErrorCode.OK
+    old_done = run_until_done(node)
+    assert ack_code(node, protocol.encode("SET_ZERO", axis="X", seq=11)) == ErrorCode.OK
+    assert [name for name, _ in answers(node, old)] == ["ACK", "MOVE_DONE", "MOVE_DONE_TIME"]
+    node.stage.run(3000)
+    assert node.stage.status("X").state == AxisState.IDLE and abs(node.stage.encoder_counts("X")) <= 2
+    newer = protocol.encode("MOVE", axis="X", seq=12, target=1e-3)
+    assert ack_code(node, newer) == ErrorCode.OK
+    newer_done = run_until_done(node)
+    replies = answers(node, old)  # older than the newest MOVE of X: still a resend, not a new move
+    assert replies[0][1]["code"] == ErrorCode.OK and replies[1][1] == old_done[0][1]
+    node.stage.run(3000)
+    assert abs(node.stage.encoder_counts("X") - newer_done[0][1]["position"]) <= 2
+    assert node.event_frames(node.stage.run(20000, stop_on_event=True)) == []
+
+
+def test_a_stop_without_data_is_nacked_with_seq_and_axis_0(node):
+    (name, fields), = answers(node, can.Message(arbitration_id=0x011, data=b"", is_extended_id=False))
+    assert name == "ACK" and fields == {"command": 0x011, "seq": 0, "code": ErrorCode.BAD_LENGTH, "axis": 0}
+    (name, fields), = answers(node, can.Message(arbitration_id=0x010, data=b"", is_extended_id=False))
+    assert fields["axis"] == protocol.NO_AXIS  # ESTOP has no axis byte at all
+
+
+# ---- every move reports its end -----------------------------------------------------
+def start_long_move(node, seq, axis="X"):
+    assert ack_code(node, protocol.encode("PROFILE", axis=axis, seq=seq - 1, accel=0.5, vmax=1e-3)) == ErrorCode.OK
+    move = protocol.encode("MOVE", axis=axis, seq=seq, target=10e-3)
+    assert ack_code(node, move) == ErrorCode.OK
+    assert node.event_frames(node.stage.run(2000)) == []
+    return move
+
+
+def test_an_estop_ends_the_move_with_an_aborted_move_done_and_the_recovery_recipe_ends(node):
+    move = start_long_move(node, seq=21)
+    replies = answers(node, protocol.encode("ESTOP", seq=22))
+    assert [name for name, _ in replies] == ["FAULT", "FAULT", "MOVE_DONE", "MOVE_DONE_TIME", "ACK"]
+    done, timing = replies[2][1], replies[3][1]
+    assert done["seq"] == 21 and done["axis"] == 0 and done["stopped"] == 1 and done["aborted"] == 1
+    assert timing["seq_low"] == 21 and timing["settle_ticks"] == 2000
+    # the recipe for a lost done: STATUS_REQUEST, then the same MOVE frame again
+    status = [f for name, f in answers(node, protocol.encode("STATUS_REQUEST", axis="X", seq=23)) if name == "STATUS"]
+    assert status[0]["state"] == AxisState.ESTOP
+    assert answers(node, move)[1:] == [("MOVE_DONE", done), ("MOVE_DONE_TIME", timing)]
+    assert ack_code(node, protocol.encode("CLEAR", axis="X", seq=24)) == ErrorCode.OK
+    assert answers(node, move)[1:] == [("MOVE_DONE", done), ("MOVE_DONE_TIME", timing)]  # after CLEAR too
+    assert node.stage.status("X").state == AxisState.IDLE
+
+
+def test_a_clear_during_a_move_ends_it_aborted(node):
+    start_long_move(node, seq=31, axis="Y")
+    replies = answers(node, protocol.encode("CLEAR", axis="Y", seq=32))
+    assert [name for name, _ in replies] == ["MOVE_DONE", "MOVE_DONE_TIME", "ACK"]
+    assert replies[0][1]["seq"] == 31 and replies[0][1]["aborted"] == 1
+    assert node.stage.status("Y").state == AxisState.IDLE
+
+
+def test_a_fault_ends_the_move_with_the_fault_then_an_aborted_move_done(node):
+    # a PID without gain cannot follow: more than 2 mm behind the profile is a following error
+    for seq, (param, value) in enumerate([("kp", 0.0), ("ki", 1e-9), ("kd", 0.0)], start=40):
+        assert ack_code(node, protocol.encode("PID_PARAM", axis="X", seq=seq, param=param, value=value)) == 0
+    assert ack_code(node, protocol.encode("CONTROLLER", axis="X", seq=43, controller="pid")) == 0
+    move = protocol.encode("MOVE", axis="X", seq=44, target=20e-3)
+    assert ack_code(node, move) == ErrorCode.OK
+    events = run_until_done(node)
+    assert [m.name for m, _ in events] == ["FAULT", "MOVE_DONE", "MOVE_DONE_TIME"]
+    assert events[0][1]["faults"] == 4 and events[1][1]["seq"] == 44 and events[1][1]["aborted"] == 1
+    assert answers(node, move)[1:] == [(m.name, f) for m, f in events[1:]]  # the recipe's resend gets it
+
+
+# ---- periodic status counts its periods ---------------------------------------------
+def test_status_cycle_numbers_the_period_so_a_skipped_one_shows(node):
+    assert ack_code(node, protocol.encode("STATUS_RATE", seq=50, divider=10)) == ErrorCode.OK
+    cycles = []
+    for ticks in (10, 10, 30, 10):  # the third period's status was not sent: cycles 1, 2, 5, 6
+        node.stage.run(ticks)
+        (_, status), (_, clock), *_ = decoded(node.status_frames())
+        assert status["cycle"] == clock["cycle"] and clock["tick"] == node.stage.tick
+        cycles.append(status["cycle"])
+    assert cycles == [1, 2, 5, 6]
+    requested = [f for name, f in answers(node, protocol.encode("STATUS_REQUEST", axis="X", seq=51)) if name == "STATUS"]
+    assert requested[0]["cycle"] == 6  # a requested status repeats the last period's number
+
+
+def test_periodic_status_at_realtime_sends_every_period():
+    import time
+
+    from plant_sim.simulated_stage import SimulatedStage
+
+    with SimulatedStage(channel="status-realtime", speed="realtime") as sim:
+        bus = can.Bus(interface="virtual", channel="status-realtime")
+        try:
+            bus.send(protocol.encode("STATUS_RATE", seq=1, divider=10))  # every 1.02 ms
+            seen, deadline = [], time.monotonic() + 1.0
+            while time.monotonic() < deadline:
+                frame = bus.recv(0.1)
+                if frame is not None and frame.arbitration_id == protocol.message("STATUS_CLOCK").frame_id:
+                    fields = protocol.decode(frame)[1]
+                    if fields["axis"] == 0:
+                        seen.append((fields["cycle"], fields["tick"]))
+        finally:
+            bus.shutdown()
+    assert len(seen) > 500  # ~1 s of stage time at one status per 10 ticks
+    ticks = [tick for _, tick in seen]
+    assert all(b - a == 10 for a, b in zip(ticks, ticks[1:]))  # not one period missing
+    assert all((b - a) % 256 == 1 for (a, _), (b, _) in zip(seen, seen[1:]))
