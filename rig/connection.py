@@ -11,14 +11,19 @@ from pathlib import Path
 import can
 
 from drivers import StageClient, TelemetryReader
+from drivers.errors import StageTimeout
 
-from .simulator import SimulatedStage
+from .simulator import SimulatedStage, SimulatorError
 from .station import Station
-from .telemetry_tap import EncoderReference, TelemetryReference, TelemetryTap
+from .telemetry_tap import EncoderReference, TelemetryReference, TelemetryTap, TelemetryTimeout
 
 
 class StageDied(RuntimeError):
     """The stage (the plant-sim process) went away in the middle of a run."""
+
+
+class StageFrozen(SimulatorError):
+    """The plant-sim process was alive but stopped answering; the rig's clean-up killed it."""
 
 
 class Connection:
@@ -107,12 +112,18 @@ class Connection:
 
     def __exit__(self, kind, error, tb):
         self.close()
-        if error is not None and not isinstance(error, (StageDied, KeyboardInterrupt)) and self._simulator_died():
+        if error is None or isinstance(error, (StageDied, KeyboardInterrupt)) or self.simulator is None:
+            return
+        if self.simulator.killed and isinstance(error, (StageTimeout, TelemetryTimeout)):
+            # it was alive but frozen; our own kill ended it, which is no death to report
+            waited = self.client.timeout * (1 + self.client.retries) if self.client else 0.0
+            what = f"no ACK within {waited:g} s" if isinstance(error, StageTimeout) else "no telemetry"
+            raise StageFrozen(f"the stage stopped answering: {what} ({error}); {self.simulator.death_note()}") from error
+        if self._simulator_died():
             raise StageDied(self.simulator.death_note()) from error
 
     def _simulator_died(self) -> bool:
         """Whether the simulated stage had gone before we stopped it (a broken bus is then
-        its death, not the cause). Called after close(), which stops a live one with SIGTERM."""
-        if self.simulator is None or self.simulator.process is None:
-            return False
-        return self._died is not None or self.simulator.process.returncode not in (0, -signal.SIGTERM)
+        its death, not the cause). Called after close(), which stops a live one with SIGTERM
+        (and kills it if that does not end it: our own doing, not its death)."""
+        return self._died is not None or self.simulator.died

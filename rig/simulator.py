@@ -1,10 +1,18 @@
 """Start and stop the simulated stage (`plant-sim`) on the best transport the machine has:
-SocketCAN vcan0 when it is up, else slcan over pseudo-ttys (python-can's stock slcan
-interface talks to it as to a CANable)."""
+SocketCAN vcan0 when it is up and no other run holds it, else slcan over pseudo-ttys
+(python-can's stock slcan interface talks to it as to a CANable).
+
+Two simulated stages on one bus would both answer every command, so a run claims its
+vcan channel with an exclusive lock file (`ChannelLock`) held for the run; a second run
+falls back to slcan. plant-sim is started with --exit-with-parent: it ends when the rig
+does, however the rig ends.
+"""
 
 from __future__ import annotations
 
+import fcntl
 import json
+import os
 import select
 import signal
 import socket
@@ -15,8 +23,19 @@ import time
 from pathlib import Path
 
 
+STOP_WAIT_S = 5.0  # for plant-sim to end on SIGTERM before it is killed
+
+
 class SimulatorError(RuntimeError):
     pass
+
+
+def _process_state(pid: int) -> str:
+    """The state letter of /proc/PID/stat (R, S, T = stopped, Z, ...), or '' if unknown."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except (OSError, IndexError):
+        return ""
 
 
 def vcan_available(channel: str = "vcan0") -> bool:
@@ -34,35 +53,112 @@ def vcan_available(channel: str = "vcan0") -> bool:
     return True
 
 
-def best_transport() -> str:
-    return "socketcan" if vcan_available() else "slcan"
+class ChannelLock:
+    """An exclusive claim on one SocketCAN channel by one run (flock on a file in the temp
+    folder: it goes with the processes holding it, however they end)."""
+
+    def __init__(self, channel: str, folder: Path | None = None):
+        self.channel = channel
+        self.path = Path(folder or tempfile.gettempdir()) / f"stagerig-{channel}.lock"
+        self._file = None
+
+    def acquire(self) -> bool:
+        """True if this run now holds the channel; False if another one does."""
+        if self._file is not None:
+            return True
+        try:
+            file = open(self.path, "a+")
+        except OSError:  # another user's lock file: theirs
+            return False
+        try:
+            fcntl.flock(file, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            file.close()
+            return False
+        file.truncate(0)
+        file.write(f"{os.getpid()}\n")
+        file.flush()
+        self._file = file
+        return True
+
+    def holder(self) -> str:
+        """Who holds it, for a message."""
+        try:
+            return f"pid {int(self.path.read_text().split()[0])}"
+        except (OSError, ValueError, IndexError):
+            return "another run"
+
+    def fileno(self) -> int:
+        return self._file.fileno()
+
+    @property
+    def held(self) -> bool:
+        return self._file is not None
+
+    def release(self) -> None:
+        if self._file is not None:
+            self._file.close()  # closing the last descriptor of it drops the lock
+            self._file = None
+
+
+def best_transport(channel: str = "vcan0") -> str:
+    """socketcan if `channel` is up and no run holds it now, else slcan (a look only:
+    SimulatedStage claims it)."""
+    if not vcan_available(channel):
+        return "slcan"
+    lock = ChannelLock(channel)
+    try:
+        return "socketcan" if lock.acquire() else "slcan"
+    finally:
+        lock.release()
 
 
 class SimulatedStage:
     """A `plant-sim` process; its endpoints once started (see plant_sim.cli)."""
 
     def __init__(self, seed: int = 0, transport: str | None = None, speed: str = "max", extra_args=(),
-                 log_path: Path | None = None):
-        self.seed, self.speed = seed, speed
+                 log_path: Path | None = None, channel: str = "vcan0"):
+        self.seed, self.speed, self.channel = seed, speed, channel
         self.log_path = Path(log_path) if log_path else Path(tempfile.mkstemp(prefix="plant-sim-", suffix=".log")[1])
-        self.transport = transport or best_transport()
+        self.transport = transport  # None: the best one free when started
         self.extra_args = tuple(extra_args)
         self.process: subprocess.Popen | None = None
         self.endpoints: dict = {}
+        self.lock = ChannelLock(channel)
+        self.killed = False  # by stop(), because it did not end on SIGTERM
+        self.state_when_stopped = ""  # its /proc state letter when stop() began (T: stopped, SIGSTOP)
+
+    def _claim_transport(self) -> str:
+        if self.transport not in (None, "socketcan"):
+            return self.transport
+        if self.transport is None and not vcan_available(self.channel):
+            return "slcan"
+        if self.lock.acquire():
+            return "socketcan"
+        if self.transport is None:
+            return "slcan"  # another run has the vcan: a bus of our own over slcan instead
+        raise SimulatorError(f"{self.channel} is in use by another simulated run ({self.lock.holder()}): "
+                             "two stages on one bus would both answer every command")
 
     def start(self, timeout_s: float = 120.0) -> "SimulatedStage":
+        self.transport = self._claim_transport()
         cmd = [sys.executable, "-m", "plant_sim.cli", "--transport", self.transport, "--seed", str(self.seed),
-               "--speed", self.speed, *self.extra_args]
+               "--speed", self.speed, "--exit-with-parent", *self.extra_args]
         if self.transport == "socketcan":
-            cmd += ["--channel", "vcan0"]
-        with open(self.log_path, "a") as log:  # a file, not a pipe: nobody has to drain it
-            self.process = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=log, text=True)
-        line = self._first_line(timeout_s)
+            cmd += ["--channel", self.channel]
         try:
-            self.endpoints = json.loads(line)
-        except json.JSONDecodeError:
-            self.stop()
-            raise SimulatorError(f"plant-sim printed {line!r} instead of its endpoints") from None
+            with open(self.log_path, "a") as log:  # a file, not a pipe: nobody has to drain it
+                # plant-sim shares the lock's descriptor: the channel stays claimed until both have ended
+                fds = (self.lock.fileno(),) if self.lock.held else ()
+                self.process = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=log, text=True, pass_fds=fds)
+            line = self._first_line(timeout_s)
+            try:
+                self.endpoints = json.loads(line)
+            except json.JSONDecodeError:
+                raise SimulatorError(f"plant-sim printed {line!r} instead of its endpoints") from None
+        except BaseException:
+            self.stop()  # and let the channel go
+            raise
         return self
 
     def _first_line(self, timeout_s: float) -> str:
@@ -76,7 +172,6 @@ class SimulatedStage:
             if self.process.poll() is not None:
                 raise SimulatorError(f"plant-sim exited with code {self.process.returncode} before it was ready:\n"
                                      f"{self.log_tail()}")
-        self.stop()
         raise SimulatorError(f"plant-sim did not report its endpoints within {timeout_s:.0f} s")
 
     def log_tail(self, chars: int = 2000) -> str:
@@ -88,7 +183,7 @@ class SimulatedStage:
     def can_config(self) -> dict:
         """Arguments for can.Bus(...) to reach the simulated stage."""
         if self.transport == "socketcan":
-            return {"interface": "socketcan", "channel": "vcan0"}
+            return {"interface": "socketcan", "channel": self.channel}
         # a pty needs none of the 2 s python-can waits for a USB adapter to wake up
         return {"interface": "slcan", "channel": self.endpoints["can"][0], "bitrate": 1_000_000, "sleep_after_open": 0}
 
@@ -106,18 +201,34 @@ class SimulatedStage:
         code = self.process.poll()
         if code is None:
             return "the simulated stage is running"
+        name = f"the simulated stage (plant-sim, pid {self.process.pid})"
+        if self.killed:
+            how = "was stopped (SIGSTOP)" if self.state_when_stopped == "T" else "was alive"
+            return f"{name} {how} and did not end on SIGTERM within {STOP_WAIT_S:g} s, so the rig killed it"
         how = f"killed by signal {signal.Signals(-code).name}" if code < 0 else f"exited with code {code}"
-        return f"the simulated stage (plant-sim, pid {self.process.pid}) {how}"
+        return f"{name} {how}"
+
+    @property
+    def died(self) -> bool:
+        """Whether it ended by itself (or by someone else's signal), not by our stop()."""
+        if self.process is None or self.process.poll() is None or self.killed:
+            return False
+        return self.process.returncode not in (0, -signal.SIGTERM)
 
     def stop(self) -> None:
-        if self.process is None or self.process.poll() is not None:
-            return
-        self.process.send_signal(signal.SIGTERM)
         try:
-            self.process.wait(5)
-        except subprocess.TimeoutExpired:
-            self.process.kill()
-            self.process.wait(5)
+            if self.process is None or self.process.poll() is not None:
+                return
+            self.state_when_stopped = _process_state(self.process.pid)
+            self.process.send_signal(signal.SIGTERM)
+            try:
+                self.process.wait(STOP_WAIT_S)
+            except subprocess.TimeoutExpired:
+                self.killed = True
+                self.process.kill()
+                self.process.wait(5)
+        finally:
+            self.lock.release()
 
     def __enter__(self):
         return self.start()
@@ -127,4 +238,4 @@ class SimulatedStage:
 
 
 
-__all__ = ["SimulatedStage", "SimulatorError", "best_transport", "vcan_available"]
+__all__ = ["ChannelLock", "SimulatedStage", "SimulatorError", "best_transport", "vcan_available"]

@@ -1,0 +1,146 @@
+"""The plant-sim process and the rig around it: no orphan when the rig dies, a frozen
+stage said to be frozen, and one simulated stage per vcan channel."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from rig.simulator import ChannelLock, SimulatedStage, SimulatorError
+from tests.conftest import ENV, ROOT
+
+PARENT = """
+import sys
+from rig.simulator import SimulatedStage
+sim = SimulatedStage(seed=0, speed="max", extra_args=["--no-telemetry"], log_path=sys.argv[1]).start()
+print(sim.process.pid, flush=True)
+sys.stdin.read()  # until killed
+"""
+
+
+def state(pid: int) -> str:
+    """The /proc state letter of pid, or '' once it is gone."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except (OSError, IndexError):
+        return ""
+
+
+def wait_ended(pid: int, timeout_s: float) -> bool:
+    """Gone, or a zombie (reparented to an init that may not reap it): it ran its last."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if state(pid) in ("", "Z", "X"):
+            return True
+        time.sleep(0.05)
+    return False
+
+
+@pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGTERM])
+def test_plant_sim_ends_when_the_process_that_started_it_is_killed(tmp_path, sig):
+    log = tmp_path / "plant-sim.log"
+    parent = subprocess.Popen([sys.executable, "-c", PARENT, str(log)], stdin=subprocess.PIPE,
+                              stdout=subprocess.PIPE, text=True, env=ENV, cwd=ROOT)
+    try:
+        sim_pid = int(parent.stdout.readline())
+        assert state(sim_pid) not in ("", "Z")
+        parent.send_signal(sig)  # no clean-up runs: the rig's own stop() never comes
+        parent.wait(10)
+        assert wait_ended(sim_pid, 5.0), f"plant-sim {sim_pid} outlived its parent"
+        assert "has ended: stopping" in log.read_text()
+    finally:
+        if parent.poll() is None:
+            parent.kill()
+        if state(sim_pid if "sim_pid" in locals() else -1) not in ("", "Z", "X"):
+            os.kill(sim_pid, signal.SIGKILL)
+
+
+def children(pid: int) -> list[int]:
+    out = []
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        out += [int(c) for c in (task / "children").read_text().split()]
+    return out
+
+
+def test_a_frozen_stage_is_reported_as_not_answering_not_as_killed(tmp_path):
+    out = tmp_path / "frozen"
+    proc = subprocess.Popen([sys.executable, "-m", "rig.cli", "run", "random", "--count", "30", "--seed", "6",
+                             "--controller", "smc-ft", "--out", str(out), "--rerun", "off"],
+                            env=ENV, cwd=ROOT, text=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    sims: list[int] = []
+    try:
+        deadline = time.monotonic() + 300
+        while not (out / "results.csv").exists() or len((out / "results.csv").read_text().splitlines()) < 3:
+            assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()
+            time.sleep(0.05)
+        sims = [pid for pid in children(proc.pid) if "plant_sim.cli" in Path(f"/proc/{pid}/cmdline").read_text()]
+        assert len(sims) == 1
+        os.kill(sims[0], signal.SIGSTOP)
+        _, err = proc.communicate(timeout=120)  # its ACK or telemetry timeout, then 5 s for SIGTERM
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        for pid in sims:
+            if state(pid) not in ("", "Z", "X"):
+                os.kill(pid, signal.SIGKILL)
+    message = " ".join(err.split())
+    assert proc.returncode == 3, err
+    assert "StageFrozen: the stage stopped answering: no " in message and "was stopped (SIGSTOP)" in message
+    assert "killed by signal" not in message and "died" not in message
+
+
+# ---- one simulated stage per vcan channel -------------------------------------------
+@pytest.fixture
+def channel():
+    name = f"vcan-test-{os.getpid()}"
+    yield name
+    ChannelLock(name).path.unlink(missing_ok=True)
+
+
+def test_a_channel_lock_is_exclusive_until_released(channel):
+    first, second = ChannelLock(channel), ChannelLock(channel)
+    assert first.acquire()
+    assert not second.acquire()
+    assert second.holder() == f"pid {os.getpid()}"
+    first.release()
+    assert second.acquire()
+    second.release()
+
+
+def test_a_channel_lock_goes_with_every_process_holding_it(channel):
+    lock = ChannelLock(channel)
+    assert lock.acquire()
+    child = subprocess.Popen([sys.executable, "-c", "import sys; sys.stdin.read()"], stdin=subprocess.PIPE,
+                             pass_fds=(lock.fileno(),))  # as plant-sim shares the rig's
+    try:
+        lock.release()
+        assert not ChannelLock(channel).acquire()  # the child still holds it
+    finally:
+        child.kill()
+        child.wait(5)
+    other = ChannelLock(channel)
+    assert other.acquire()  # a killed holder releases it
+    other.release()
+
+
+def test_a_second_run_on_a_held_vcan_falls_back_to_slcan(channel, monkeypatch):
+    monkeypatch.setattr("rig.simulator.vcan_available", lambda name="vcan0": True)
+    first, second = SimulatedStage(channel=channel), SimulatedStage(channel=channel)
+    try:
+        assert first._claim_transport() == "socketcan"
+        assert second._claim_transport() == "slcan"
+        with pytest.raises(SimulatorError, match="in use by another simulated run"):
+            SimulatedStage(channel=channel, transport="socketcan")._claim_transport()
+        first.stop()  # the run is over: the channel is free again
+        third = SimulatedStage(channel=channel)
+        assert third._claim_transport() == "socketcan"
+        third.stop()
+    finally:
+        first.lock.release()
+        second.lock.release()
