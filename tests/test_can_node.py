@@ -241,3 +241,16 @@ def test_periodic_status_at_realtime_sends_every_period():
     ticks = [tick for _, tick in seen]
     assert all(b - a == 10 for a, b in zip(ticks, ticks[1:]))  # not one period missing
     assert all((b - a) % 256 == 1 for (a, _), (b, _) in zip(seen, seen[1:]))
+
+
+def test_the_driver_ends_its_wait_on_a_move_another_client_cleared():
+    from drivers.errors import StageFault
+    from tests.conftest import virtual_stage
+
+    with virtual_stage("cleared") as (sim, client, reader, bus):
+        client.set_profile("X", 0.5, 1e-3)
+        client.move("X", 10e-3)  # 10 s of stage time
+        bus.send(protocol.encode("CLEAR", axis="X", seq=client._seq ^ 0x8000))  # someone else's CLEAR
+        with pytest.raises(StageFault, match="aborted") as err:
+            client.wait_done("X", 5.0)
+        assert err.value.state == AxisState.IDLE

@@ -189,6 +189,31 @@ def test_emergency_stop_halts_within_a_few_micrometres_and_latches():
     assert abs(stage.reference_m("X")) <= 2e-6
 
 
+def test_a_move_ended_by_estop_or_clear_is_reported_aborted():
+    stage = Stage()
+    stage.move("X", 20e-3)
+    stage.run_for(0.1)
+    ended = stage.estop()
+    assert [(e.axis, e.stopped, e.aborted) for e in ended] == [("X", True, True)]  # Y had no move
+    assert ended[0].settle_ticks == int(round(0.1 / TS)) and ended[0].position_counts == stage.encoder_counts("X")
+    assert stage.clear("X") == [] and stage.clear("Y") == []  # no move left to end
+    stage.move("Y", 5e-3)
+    stage.run_for(0.05)
+    (cleared,) = stage.clear("Y")
+    assert cleared.aborted and stage.status("Y").state == AxisState.IDLE
+
+
+def test_a_fault_during_a_move_ends_it_aborted_after_the_fault():
+    stage = Stage()
+    stage.set_pid("X", 0.0, 1e-9, 0.0)  # no gain: it cannot follow the profile
+    stage.set_controller("X", "pid")
+    stage.move("X", 20e-3)
+    events = stage.run_for(1.0, stop_on_event=True)
+    assert [type(e) for e in events] == [FaultRaised, MoveDone]
+    fault, done = events
+    assert fault.faults == Fault.FOLLOWING_ERROR and done.aborted and done.stopped and done.tick == fault.tick
+
+
 def test_push_by_hand_is_reported_and_the_next_move_still_lands():
     stage = Stage()
     stage.move_and_wait("X", 2e-3)
