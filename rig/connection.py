@@ -15,7 +15,12 @@ from drivers.errors import StageTimeout
 
 from .simulator import SimulatedStage, SimulatorError
 from .station import Station
-from .telemetry_tap import EncoderReference, TelemetryReference, TelemetryTap, TelemetryTimeout
+from .telemetry_tap import (
+    EncoderReference,
+    TelemetryReference,
+    TelemetryTap,
+    TelemetryTimeout,
+)
 
 
 class StageDied(RuntimeError):

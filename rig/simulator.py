@@ -22,7 +22,6 @@ import tempfile
 import time
 from pathlib import Path
 
-
 STOP_WAIT_S = 5.0  # for plant-sim to end on SIGTERM before it is killed
 
 
@@ -67,7 +66,7 @@ class ChannelLock:
         if self._file is not None:
             return True
         try:
-            file = open(self.path, "a+")
+            file = open(self.path, "a+")  # noqa: SIM115 (held open for the run: the open file is the lock)
         except OSError:  # another user's lock file: theirs
             return False
         try:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import itertools
+
 import can
 import pytest
 
@@ -224,7 +226,7 @@ def test_periodic_status_at_realtime_sends_every_period():
 
     from plant_sim.simulated_stage import SimulatedStage
 
-    with SimulatedStage(channel="status-realtime", speed="realtime") as sim:
+    with SimulatedStage(channel="status-realtime", speed="realtime"):
         bus = can.Bus(interface="virtual", channel="status-realtime")
         try:
             bus.send(protocol.encode("STATUS_RATE", seq=1, divider=10))  # every 1.02 ms
@@ -239,15 +241,15 @@ def test_periodic_status_at_realtime_sends_every_period():
             bus.shutdown()
     assert len(seen) > 500  # ~1 s of stage time at one status per 10 ticks
     ticks = [tick for _, tick in seen]
-    assert all(b - a == 10 for a, b in zip(ticks, ticks[1:]))  # not one period missing
-    assert all((b - a) % 256 == 1 for (a, _), (b, _) in zip(seen, seen[1:]))
+    assert all(b - a == 10 for a, b in itertools.pairwise(ticks))  # not one period missing
+    assert all((b - a) % 256 == 1 for (a, _), (b, _) in itertools.pairwise(seen))
 
 
 def test_the_driver_ends_its_wait_on_a_move_another_client_cleared():
     from drivers.errors import StageFault
     from tests.conftest import virtual_stage
 
-    with virtual_stage("cleared") as (sim, client, reader, bus):
+    with virtual_stage("cleared") as (_, client, _, bus):
         client.set_profile("X", 0.5, 1e-3)
         client.move("X", 10e-3)  # 10 s of stage time
         bus.send(protocol.encode("CLEAR", axis="X", seq=client._seq ^ 0x8000))  # someone else's CLEAR

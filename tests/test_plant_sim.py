@@ -195,7 +195,7 @@ def test_a_move_ended_by_estop_or_clear_is_reported_aborted():
     stage.run_for(0.1)
     ended = stage.estop()
     assert [(e.axis, e.stopped, e.aborted) for e in ended] == [("X", True, True)]  # Y had no move
-    assert ended[0].settle_ticks == int(round(0.1 / TS)) and ended[0].position_counts == stage.encoder_counts("X")
+    assert ended[0].settle_ticks == round(0.1 / TS) and ended[0].position_counts == stage.encoder_counts("X")
     assert stage.clear("X") == [] and stage.clear("Y") == []  # no move left to end
     stage.move("Y", 5e-3)
     stage.run_for(0.05)
