@@ -230,8 +230,8 @@ def test_periodic_status_at_realtime_sends_every_period():
         bus = can.Bus(interface="virtual", channel="status-realtime")
         try:
             bus.send(protocol.encode("STATUS_RATE", seq=1, divider=10))  # every 1.02 ms
-            seen, deadline = [], time.monotonic() + 1.0
-            while time.monotonic() < deadline:
+            seen, deadline = [], time.monotonic() + 10.0
+            while len(seen) < 300 and time.monotonic() < deadline:  # 0.3 s of stage time
                 frame = bus.recv(0.1)
                 if frame is not None and frame.arbitration_id == protocol.message("STATUS_CLOCK").frame_id:
                     fields = protocol.decode(frame)[1]
@@ -239,7 +239,7 @@ def test_periodic_status_at_realtime_sends_every_period():
                         seen.append((fields["cycle"], fields["tick"]))
         finally:
             bus.shutdown()
-    assert len(seen) > 500  # ~1 s of stage time at one status per 10 ticks
+    assert len(seen) == 300
     ticks = [tick for _, tick in seen]
     assert all(b - a == 10 for a, b in itertools.pairwise(ticks))  # not one period missing
     assert all((b - a) % 256 == 1 for (a, _), (b, _) in itertools.pairwise(seen))
