@@ -80,13 +80,13 @@ class StageNode:
         except Exception:  # a bug of ours must not take the firmware down; say so and refuse
             log.exception("command %s %s failed", message.name, data.hex())
             return self._nack(frame.arbitration_id, data, ErrorCode.BAD_PARAMETER)
-        if not query:
-            self._accepted[key] = data
         if frame.arbitration_id == _MOVE:
             moves = self._moves[self.stage.axis_names[data[0]]]
             moves[data] = []
             while len(moves) > MOVES_REMEMBERED:
                 moves.popitem(last=False)
+        elif not query:
+            self._accepted[key] = data
         return out if message.name == "PING" else out + self._ack(frame.arbitration_id, data)
 
     def _move_memory(self, axis_byte: int) -> OrderedDict[bytes, list[can.Message]]:

@@ -154,6 +154,17 @@ def test_an_old_move_resent_after_set_zero_or_a_newer_move_does_not_move_the_axi
     assert node.event_frames(node.stage.run(20000, stop_on_event=True)) == []
 
 
+def test_a_set_zero_of_x_resent_after_one_of_y_is_not_done_again(node):
+    x_zero = protocol.encode("SET_ZERO", axis="X", seq=60)
+    assert ack_code(node, x_zero) == ErrorCode.OK
+    assert ack_code(node, protocol.encode("MOVE", axis="X", seq=61, target=1e-3)) == ErrorCode.OK
+    run_until_done(node)
+    assert ack_code(node, protocol.encode("SET_ZERO", axis="Y", seq=62)) == ErrorCode.OK
+    here = node.stage.encoder_counts("X")
+    assert ack_code(node, x_zero) == ErrorCode.OK  # a late retry: acked, and X keeps its zero
+    assert node.stage.encoder_counts("X") == here and abs(here - 5000) <= 9
+
+
 def test_a_stop_without_data_is_nacked_with_seq_and_axis_0(node):
     (name, fields), = answers(node, can.Message(arbitration_id=0x011, data=b"", is_extended_id=False))
     assert name == "ACK" and fields == {"command": 0x011, "seq": 0, "code": ErrorCode.BAD_LENGTH, "axis": 0}
