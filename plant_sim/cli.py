@@ -36,8 +36,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--drop-rate", type=float, default=0.0, help="fault injection: drop this fraction of CAN frames")
     p.add_argument("--telemetry", action=argparse.BooleanOptionalAction, default=True,
                    help="serve telemetry on a pseudo-tty")
-    p.add_argument("--exit-with-parent", action="store_true",
-                   help="end when the process that started plant-sim ends (however it ends, SIGKILL too)")
+    p.add_argument("--exit-with-parent", nargs="?", type=int, const=0, default=None, metavar="PID",
+                   help="end when the process that started plant-sim ends (however it ends, SIGKILL too); "
+                        "its PID, if given, also catches a parent that ended while plant-sim was starting")
     return p
 
 
@@ -45,12 +46,13 @@ PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
 PARENT_POLL_S = 0.5
 
 
-def exit_with_parent(stop: threading.Event) -> None:
-    """Set `stop` once our parent process has gone. Linux sends SIGUSR1 when the thread
-    that started us ends (prctl PR_SET_PDEATHSIG); that thread may end while its process
-    lives on, so what counts is getppid() changing, which a watcher thread also polls
-    (the fallback where prctl is missing)."""
-    parent = os.getppid()
+def exit_with_parent(stop: threading.Event, parent: int = 0) -> None:
+    """Set `stop` once our parent process (pid `parent`, or whichever we have now) has
+    gone. Linux sends SIGUSR1 when the thread that started us ends (prctl
+    PR_SET_PDEATHSIG); that thread may end while its process lives on, so what counts is
+    getppid() changing, which a watcher thread also polls (the fallback where prctl is
+    missing)."""
+    parent = parent or os.getppid()
 
     def check(*_):
         if os.getppid() != parent:
@@ -64,6 +66,8 @@ def exit_with_parent(stop: threading.Event) -> None:
             ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, int(signal.SIGUSR1), 0, 0, 0)
         except (OSError, AttributeError):
             pass  # the watcher alone, then
+
+    check()  # it may have gone before the signal was asked for
 
     def watch():
         while not stop.wait(PARENT_POLL_S):
@@ -94,8 +98,8 @@ def main(argv: list[str] | None = None) -> int:
     stop = threading.Event()
     for sig in (signal.SIGTERM, signal.SIGINT):
         signal.signal(sig, lambda *_: stop.set())
-    if args.exit_with_parent:
-        exit_with_parent(stop)
+    if args.exit_with_parent is not None:
+        exit_with_parent(stop, args.exit_with_parent)
 
     stage = Stage(seed=args.seed)
     transport = _transport(args)

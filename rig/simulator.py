@@ -142,7 +142,7 @@ class SimulatedStage:
     def start(self, timeout_s: float = 120.0) -> "SimulatedStage":
         self.transport = self._claim_transport()
         cmd = [sys.executable, "-m", "plant_sim.cli", "--transport", self.transport, "--seed", str(self.seed),
-               "--speed", self.speed, "--exit-with-parent", *self.extra_args]
+               "--speed", self.speed, f"--exit-with-parent={os.getpid()}", *self.extra_args]
         if self.transport == "socketcan":
             cmd += ["--channel", self.channel]
         try:

@@ -144,3 +144,12 @@ def test_a_second_run_on_a_held_vcan_falls_back_to_slcan(channel, monkeypatch):
     finally:
         first.lock.release()
         second.lock.release()
+
+
+def test_plant_sim_whose_parent_ended_before_it_was_up_stops_at_once(tmp_path):
+    gone = subprocess.Popen([sys.executable, "-c", "pass"])
+    gone.wait()  # a pid that is not our parent (any more): as if the rig died while plant-sim started
+    done = subprocess.run([sys.executable, "-m", "plant_sim.cli", "--transport", "slcan", "--no-telemetry",
+                           f"--exit-with-parent={gone.pid}"], env=ENV, cwd=ROOT, text=True,
+                          capture_output=True, timeout=120, check=False)
+    assert done.returncode == 0 and f"(pid {gone.pid}) has ended: stopping" in done.stderr
