@@ -39,7 +39,8 @@ class Server:
         self.node = StageNode(stage, telemetry=telemetry is not None)
         self.pacer = Pacer(parse_speed(speed), idle_speed)
         self.flat_out = self.pacer.speed is None
-        self._status_capped = self.flat_out or self.pacer.speed > 1.0  # at real time or slower, every period goes
+        factor = self.pacer.speed
+        self._status_capped = factor is None or factor > 1.0  # at real time or slower, every period goes
         self._busy = True
         self._reply_until = float("-inf")  # short batches until then: an answer is expected
         self._status_tick: int | None = None  # when the next periodic status is due

@@ -131,4 +131,4 @@ class Connection:
         """Whether the simulated stage had gone before we stopped it (a broken bus is then
         its death, not the cause). Called after close(), which stops a live one with SIGTERM
         (and kills it if that does not end it: our own doing, not its death)."""
-        return self._died is not None or self.simulator.died
+        return self._died is not None or (self.simulator is not None and self.simulator.died)

@@ -21,6 +21,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import TextIO
 
 STOP_WAIT_S = 5.0  # for plant-sim to end on SIGTERM before it is killed
 
@@ -59,7 +60,7 @@ class ChannelLock:
     def __init__(self, channel: str, folder: Path | None = None):
         self.channel = channel
         self.path = Path(folder or tempfile.gettempdir()) / f"stagerig-{channel}.lock"
-        self._file = None
+        self._file: TextIO | None = None
 
     def acquire(self) -> bool:
         """True if this run now holds the channel; False if another one does."""
@@ -88,6 +89,8 @@ class ChannelLock:
             return "another run"
 
     def fileno(self) -> int:
+        if self._file is None:
+            raise ValueError(f"{self.channel} is not held")
         return self._file.fileno()
 
     @property
