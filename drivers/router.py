@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import threading
 import time
-from collections import OrderedDict
+from collections import OrderedDict, deque
 
 import can
 
@@ -38,6 +38,7 @@ ANSWER_GRACE_S = 0.25
 _COMMANDS_KEPT = 1 << 16  # commands whose answers are still tracked
 _MOVES_KEPT = 1024  # moves (axis, seq) whose done is checked
 _SETTLE_MAX = (1 << 24) - 1  # settle_ticks saturates
+MOVE_HISTORY = 16  # the firmware re-acks (and replays the done of) any of the last 16 MOVEs of an axis
 _MOVE = protocol.message("MOVE").frame_id
 _PING = protocol.message("PING").frame_id
 
@@ -76,7 +77,7 @@ class FrameRouter(can.Listener):
         self._overdrawn: dict[tuple[int, int], tuple[float, str]] = {}  # answered more than sent: since, what
         self._commanded: OrderedDict[tuple[str, int], tuple[bytes, int | None]] = OrderedDict()  # data, clock then
         self._dones: OrderedDict[tuple[str, int], MoveResult] = OrderedDict()  # the done heard for each move
-        self._last_move = b""  # the last MOVE frame on the bus: sent again, the stage replays its done
+        self._move_history: dict[str, deque] = {}  # axis -> its last MOVE frames: one sent again is a retry
         self._half: tuple[str, dict] | None = None  # the last stage frame, if the first half of a pair
         self._handlers = {protocol.message(name).frame_id: handler for name, handler in (
             ("ACK", self._ack), ("PONG", self._pong), ("MOVE_DONE", self._move_done),
@@ -124,9 +125,10 @@ class FrameRouter(can.Listener):
                 if self._commanded.get(move, (None,))[0] != data:  # a new move (not a retry)
                     sent_at = self.clock if self.clock_known else None
                     _bounded_set(self._commanded, move, (data, sent_at), _MOVES_KEPT)
-                if data != self._last_move:  # not a retry of the last MOVE: the stage does it anew
+                history = self._move_history.setdefault(move[0], deque(maxlen=MOVE_HISTORY))
+                if data not in history:  # not a retry of a recent MOVE of the axis: the stage does it anew
                     self._dones.pop(move, None)
-                self._last_move = data
+                history.append(data)
                 self.moved[move[0]] = self.arrivals
 
     def distrust(self, seen: str) -> ForeignNode:
@@ -211,7 +213,8 @@ class FrameRouter(can.Listener):
         result = MoveResult(
             axis=axis, seq=first["seq"], position_counts=first["position"], position_m=first["position"] * COUNT_M,
             settle_ticks=f["settle_ticks"], settle_time_s=f["settle_ticks"] * TICK_S,
-            fine_tune_loops=first["fine_tune_loops"], stopped=bool(first["stopped"]), tick=self._extend(f["tick"]))
+            fine_tune_loops=first["fine_tune_loops"], stopped=bool(first["stopped"]), tick=self._extend(f["tick"]),
+            aborted=bool(first["aborted"]))
         move = (axis, result.seq)
         heard = self._dones.get(move)
         if heard is not None:
