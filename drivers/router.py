@@ -77,6 +77,7 @@ class FrameRouter(can.Listener):
         self._overdrawn: dict[tuple[int, int], tuple[float, str]] = {}  # answered more than sent: since, what
         self._commanded: OrderedDict[tuple[str, int], tuple[bytes, int | None]] = OrderedDict()  # data, clock then
         self._dones: OrderedDict[tuple[str, int], MoveResult] = OrderedDict()  # the done heard for each move
+        self._done_halves: OrderedDict[tuple[str, int], dict] = OrderedDict()  # and its first half
         self._move_history: dict[str, deque] = {}  # axis -> its last MOVE frames: one sent again is a retry
         self._half: tuple[str, dict] | None = None  # the last stage frame, if the first half of a pair
         self._handlers = {protocol.message(name).frame_id: handler for name, handler in (
@@ -128,6 +129,7 @@ class FrameRouter(can.Listener):
                 history = self._move_history.setdefault(move[0], deque(maxlen=MOVE_HISTORY))
                 if data not in history:  # not a retry of a recent MOVE of the axis: the stage does it anew
                     self._dones.pop(move, None)
+                    self._done_halves.pop(move, None)
                 history.append(data)
                 self.moved[move[0]] = self.arrivals
 
@@ -202,7 +204,12 @@ class FrameRouter(can.Listener):
             self._replies[key] = f["tick"]
 
     def _move_done(self, f: dict, _) -> None:
-        self._axis(f["axis"])
+        move = (self._axis(f["axis"]), f["seq"])
+        heard = self._done_halves.get(move)
+        if heard is not None and heard != f:  # a replay is the same frame
+            self.distrust(f"two different MOVE_DONEs of axis {move[0]} seq {move[1]}: {heard} and {f}")
+            return
+        _bounded_set(self._done_halves, move, f, _MOVES_KEPT)
         self._half = ("MOVE_DONE", f)
 
     def _move_done_time(self, f: dict, previous) -> None:

@@ -85,30 +85,16 @@ class TelemetryTap:
         return min(MAX_WAIT_S, 5.0 + max(0, tick - self.latest) * TS)  # a real stage runs in real time
 
     def _near(self, tick: int, n: int = 3) -> tuple[dict, int] | None:
-        """Up to n frames before stage tick `tick` and n from it on, as columns, and the
-        index among them of the first at or after it; None if no frame is that late."""
-        for j, cols in enumerate(self._chunks):
-            if cols["tick"][-1] >= tick:
-                break
-        else:
+        """The frames around stage tick `tick` (up to n either side, from its chunk and the
+        ones next to it) as columns, and the index among them of the first at or after it;
+        None if no frame is that late."""
+        j = next((j for j, c in enumerate(self._chunks) if c["tick"][-1] >= tick), None)
+        if j is None:
             return None
-        i = int(np.searchsorted(cols["tick"], tick))
-        before, chunk, end = [], j, i
-        while chunk >= 0 and sum(len(p["tick"]) for p in before) < n:
-            c = self._chunks[chunk]
-            want = n - sum(len(p["tick"]) for p in before)
-            before.insert(0, {k: v[max(0, end - want):end] for k, v in c.items()})
-            chunk -= 1
-            end = len(self._chunks[chunk]["tick"]) if chunk >= 0 else 0
-        after, chunk, start = [], j, i
-        while chunk < len(self._chunks) and sum(len(p["tick"]) for p in after) < n:
-            c = self._chunks[chunk]
-            want = n - sum(len(p["tick"]) for p in after)
-            after.append({k: v[start:start + want] for k, v in c.items()})
-            chunk, start = chunk + 1, 0
-        parts = before + after
-        window = {k: np.concatenate([p[k] for p in parts]) for k in cols}
-        return window, sum(len(p["tick"]) for p in before)
+        parts = self._chunks[max(0, j - 1):j + 2]
+        k = int(np.searchsorted(np.concatenate([p["tick"] for p in parts]), tick))
+        lo = max(0, k - n)
+        return {name: np.concatenate([p[name] for p in parts])[lo:k + n] for name in parts[0]}, k - lo
 
     def _near_enough(self, tick: int, frame_tick: int, window: dict) -> None:
         ticks = window["tick"]

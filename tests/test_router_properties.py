@@ -79,7 +79,7 @@ FORGERIES = {
     "stray_ack": lambda t0, pos: [frame("ACK", command=protocol.message("CLEAR").frame_id, seq=999, code=0, axis=0)],
     "stray_pong": lambda t0, pos: [frame("PONG", seq=PING_SEQ + 1, tick=2 ** 47)],
     "other_done": lambda t0, pos: done_pair(MOVE_SEQ, pos + 25455, 100, t0 + 200),
-    "stale_status": lambda t0, pos: status_pair(200, pos + 25455, 0),
+    "stale_status": lambda t0, pos: status_pair(200, pos + 25455, t0 - 10 ** 6),  # from before the first PONG
 }
 ALWAYS_CAUGHT = {"stray_ack", "stray_pong", "other_done", "stale_status"}  # "second_ack": not if the first was lost
 GARBAGE = [
@@ -101,8 +101,8 @@ def test_the_router_holds_the_true_results_or_raises(session, forgeries, garbage
     for index, where in garbage:
         inserts.append((where, [("garbage", GARBAGE[index], index)]))
     frames = list(stream)
-    for where, group in sorted(inserts, key=lambda x: -x[0]):  # after the first PONG, anywhere
-        at = 2 + where * (len(frames) - 2) // 100
+    for where, group in sorted(inserts, key=lambda x: -x[0]):  # after the first PONG, anywhere (whole)
+        at = 2 + where * (len(stream) - 2) // 100
         frames[at:at] = group
 
     now = [0.0]
@@ -138,8 +138,10 @@ def test_the_router_holds_the_true_results_or_raises(session, forgeries, garbage
         assert errors
     if short_garbage:
         assert errors or forged
+    if not forged and not short_garbage:
+        assert router.done.get("X") == truth  # the final replay always comes
     if not errors:
-        assert router.done.get("X") == truth
+        assert router.done.get("X") in (None, truth)  # a forged frame may break the true pair, never replace it
         held = router.status.get("X")
         if intact:
             _, pos, tick = statuses[intact[-1]]
