@@ -153,7 +153,8 @@ def test_a_second_stage_on_the_bus_is_found_by_its_pongs(bench):
         wait_for_frame(reader, "PONG")
         wait_for_frame(reader, "PONG")  # both stages have answered
         client.check()
-    assert_foreign(err, "a second PONG")
+    assert_foreign(err)  # whichever stage answers first, the other's PONG is a second one, or from another clock
+    assert "a second PONG" in str(err.value) or "ran backwards" in str(err.value)
 
 
 # ---- the stage clock --------------------------------------------------------------
