@@ -5,77 +5,116 @@
     rig resume runs/20261212-101500-fig11        # finish an interrupted run
     rig report runs/...                          # rebuild summary.json and report.md
     rig view runs/...                            # open the Rerun recording
+
+Exit codes: 0 pass, 1 fail, 2 bad usage (one line says what), 3 the station or stage failed or
+died, 4 no verdict (`rig report` of a run that is incomplete or was aborted), 130 interrupted
+(Ctrl-C or SIGTERM: the stage is stopped first).
 """
 
 from __future__ import annotations
 
+import signal
 import sys
 from pathlib import Path
 from typing import Optional
 
 import typer
 from rich.console import Console
+from rich.markup import escape
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
 from drivers import StageError
 from test_plans import PLANS
+from test_plans.options import OptionError
 
 from . import runner
 from .connection import StageDied
 from .recording import view as view_recording
 from .simulator import SimulatorError
+from .results import RunDirectoryError
 from .station import Station, StationError
 from .telemetry_tap import TelemetryTimeout
 
+try:  # typer >= 0.20 carries its own copy of click
+    from typer._click import exceptions as click_exceptions
+except ImportError:
+    from click import exceptions as click_exceptions
+
 app = typer.Typer(add_completion=False, no_args_is_help=True, help=__doc__.splitlines()[0])
 console = Console(stderr=True)
-CONTROLLERS = ("pid", "smc", "smc-ft")
-EXIT_INTERRUPTED, EXIT_STAGE = 130, 3
+EXIT_PASS, EXIT_FAIL, EXIT_USAGE, EXIT_STAGE, EXIT_NO_VERDICT, EXIT_INTERRUPTED = 0, 1, 2, 3, 4, 130
+OUTCOME_EXIT = {"pass": EXIT_PASS, "fail": EXIT_FAIL, "incomplete": EXIT_NO_VERDICT, "aborted": EXIT_NO_VERDICT}
+BAD_INPUT = (OptionError, StationError, RunDirectoryError)  # each means exit 2 and one line
 
 
-def _parse_options(pairs: list[str]) -> dict:
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, handled like Ctrl-C: the stage is stopped, what finished is kept."""
+
+
+def _usage(message: str) -> typer.Exit:
+    console.print(f"[red]rig: {escape(message)}[/]", highlight=False, soft_wrap=True)
+    return typer.Exit(EXIT_USAGE)
+
+
+def _parse_options(pairs: list[str]) -> dict[str, str]:
+    """-o KEY=VALUE ... -> {key: "value"}; the plan's option types parse the values."""
     out = {}
     for pair in pairs:
         key, sep, value = pair.partition("=")
-        if not sep:
-            raise typer.BadParameter(f"--option takes KEY=VALUE, not {pair!r}")
-        try:
-            out[key.replace("-", "_")] = int(value) if value.lstrip("-").isdigit() else float(value)
-        except ValueError:
-            out[key.replace("-", "_")] = value
+        if not sep or not key.strip():
+            raise OptionError(f"-o takes KEY=VALUE, not {pair!r}")
+        out[key.strip().replace("-", "_")] = value
     return out
 
 
 def _rerun_mode(rerun: str) -> tuple[str, str | None]:
     mode, _, url = rerun.replace("=", " ", 1).partition(" ")
     if mode not in ("save", "spawn", "serve", "connect", "off"):
-        raise typer.BadParameter("--rerun is save, spawn, serve, connect URL or off")
+        raise OptionError("--rerun is save, spawn, serve, connect URL or off")
     if mode == "connect" and not url:
-        raise typer.BadParameter("--rerun connect needs a URL: --rerun 'connect rerun+http://host:9876/proxy'")
+        raise OptionError("--rerun connect needs a URL: --rerun 'connect rerun+http://host:9876/proxy'")
     return mode, url or None
 
 
-def _execute(call, directory: Path) -> dict:
-    """Run with a progress bar; turn the ways a run can end badly into clear messages."""
+def _execute(call, directory: Path, discard: bool = False, remove_folder: bool = False) -> dict:
+    """Run with a progress bar; turn the ways a run can end badly into clear messages.
+    `discard`: a new run whose station cannot be reached leaves nothing behind (nor the folder,
+    with `remove_folder`)."""
     columns = (TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
                TimeElapsedColumn(), TextColumn("ETA"), TimeRemainingColumn())
+    bar = Progress(*columns, console=console, transient=False)
+    task = bar.add_task(directory.name, total=None)
+
+    def progress(done: int, total: int) -> None:
+        bar.start()  # at the first step, so a run that cannot start prints only why
+        bar.update(task, completed=done, total=total)
+
     try:
-        with Progress(*columns, console=console, transient=False) as bar:
-            task = bar.add_task(directory.name, total=None)
-            summary = call(lambda done, total: bar.update(task, completed=done, total=total))
-    except KeyboardInterrupt:
-        console.print(f"[yellow]interrupted: the stage was stopped; what finished is in {directory}.[/]\n"
+        try:
+            summary = call(progress)
+        finally:
+            if bar.live.is_started:
+                bar.stop()
+    except KeyboardInterrupt as err:
+        how = "terminated (SIGTERM)" if isinstance(err, Terminated) else "interrupted"
+        console.print(f"[yellow]{how}: the stage was stopped; what finished is in {directory}.[/]\n"
                       f"continue with: rig resume {directory}")
         raise typer.Exit(EXIT_INTERRUPTED)
+    except runner.StationUnreachable as err:
+        kept = "" if discard and runner.discard_unused(directory, remove_folder) else f"; {directory} is kept"
+        console.print(f"[red]rig: {escape(str(err))}{escape(kept)}[/]", highlight=False, soft_wrap=True)
+        raise typer.Exit(EXIT_STAGE)
+    except BAD_INPUT as err:
+        raise _usage(str(err))
     except StageDied as err:
-        console.print(f"[red]the stage died: {err}.[/] Finished targets are in {directory}/results.csv; "
+        console.print(f"[red]the stage died: {escape(str(err))}.[/] Finished targets are in {directory}/results.csv; "
                       f"continue with: rig resume {directory}")
         raise typer.Exit(EXIT_STAGE)
     except (StageError, SimulatorError, TelemetryTimeout, StationError, runner.RunError) as err:
-        console.print(f"[red]{type(err).__name__}: {err}[/]\nFinished targets are in {directory}; "
+        console.print(f"[red]{type(err).__name__}: {escape(str(err))}[/]\nFinished targets are in {directory}; "
                       f"continue with: rig resume {directory}")
         raise typer.Exit(EXIT_STAGE)
-    verdict = summary["verdict"]
+    verdict = summary["outcome"]
     colour = "green" if verdict == "pass" else "red"
     console.print(f"[{colour}]{summary['plan']}: {verdict}[/] "
                   f"({', '.join(f'{c} {v}' for c, v in summary['verdicts'].items())}); "
@@ -97,32 +136,28 @@ def run_command(
     plant_sim_arg: list[str] = typer.Option([], help="extra plant-sim option for the simulated stage, e.g. --plant-sim-arg=--drop-rate=0.01"),
 ):
     """Run PLAN once per controller and write its results, summary, report, CAN trace and Rerun recording."""
-    if plan not in PLANS:
-        raise typer.BadParameter(f"no plan {plan!r}; plans: {', '.join(PLANS)}")
-    controllers = [c.strip() for c in controller.split(",") if c.strip()]
-    for c in controllers:
-        if c not in CONTROLLERS:
-            raise typer.BadParameter(f"controller {c!r} is not one of {', '.join(CONTROLLERS)}")
-    given = _parse_options(option)
-    if max_multiple is not None:
-        given["max_multiple"] = max_multiple
-    if count is not None:
-        given["count"] = count
     try:
-        options = runner.plan_options(plan, given)
+        if plan not in PLANS:
+            raise OptionError(f"no plan {plan!r}; plans: {', '.join(PLANS)}")
+        controllers = [c.strip() for c in controller.split(",") if c.strip()]
+        runner.check_controllers(controllers)
+        runner.check_seed(seed)
         where = Station.load(station) if station else Station(simulator_args=tuple(plant_sim_arg))
-    except (runner.RunError, StationError) as err:
-        console.print(f"[red]{err}[/]")
-        raise typer.Exit(2)
-    mode, url = _rerun_mode(rerun)
-    directory = out or runner.new_run_directory(Path("runs"), plan)
-    if (directory / "run.json").exists():
-        console.print(f"[red]{directory} already holds a run: continue it with `rig resume {directory}` or choose another --out[/]")
-        raise typer.Exit(2)
-    spec = runner.RunSpec(plan=plan, controllers=controllers, seed=seed, options=options,
-                          station=where.describe() | {"simulator_args": list(where.simulator_args)})
-    summary = _execute(lambda progress: runner.run(spec, where, directory, mode, url, progress), directory)
-    raise typer.Exit(0 if summary["verdict"] == "pass" else 1)
+        given = dict(where.controller) | _parse_options(option)  # -o overrides the station file
+        given |= {k: v for k, v in (("max_multiple", max_multiple), ("count", count)) if v is not None}
+        options = runner.plan_options(plan, given)
+        mode, url = _rerun_mode(rerun)
+        spec = runner.RunSpec(plan=plan, controllers=controllers, seed=seed, options=options,
+                              station=where.describe() | {"simulator_args": list(where.simulator_args)})
+        made = out is None or not out.exists()
+        directory, spec, fresh = runner.claim_run_directory(out, spec)
+    except BAD_INPUT as err:
+        raise _usage(str(err))
+    if not fresh:
+        console.print(f"{directory} holds this same run: continuing it")
+    summary = _execute(lambda progress: runner.run(spec, where, directory, mode, url, progress), directory,
+                       discard=fresh, remove_folder=made)
+    raise typer.Exit(OUTCOME_EXIT[summary["outcome"]])
 
 
 @app.command("resume")
@@ -132,27 +167,33 @@ def resume_command(
     rerun: str = typer.Option("save", help="save | spawn | serve | 'connect URL' | off"),
 ):
     """Finish an interrupted run: finished targets are kept, the rest are run."""
-    mode, url = _rerun_mode(rerun)
     try:
-        spec = runner.RunSpec.load(directory)
+        mode, url = _rerun_mode(rerun)
+        spec = runner.check_run_directory(directory)
+        if station is None and not spec.station.get("simulated", True):
+            raise RunDirectoryError(f"{directory} was run on a real station: give its station file again (--station)")
         where = Station.load(station) if station else Station(simulator_args=tuple(spec.station.get("simulator_args", ())))
-    except (runner.RunError, StationError) as err:
-        console.print(f"[red]{err}[/]")
-        raise typer.Exit(2)
+    except BAD_INPUT as err:
+        raise _usage(str(err))
     summary = _execute(lambda progress: runner.run(spec, where, directory, mode, url, progress), directory)
-    raise typer.Exit(0 if summary["verdict"] == "pass" else 1)
+    raise typer.Exit(OUTCOME_EXIT[summary["outcome"]])
 
 
 @app.command("report")
 def report_command(directory: Path = typer.Argument(..., help="a run directory")):
     """Rebuild summary.json and report.md from what the run directory holds."""
     try:
-        summary = runner.summarize(directory, runner.RunSpec.load(directory))
-    except runner.RunError as err:
-        console.print(f"[red]{err}[/]")
-        raise typer.Exit(2)
+        summary = runner.summarize(directory, runner.check_run_directory(directory))
+    except BAD_INPUT as err:
+        raise _usage(str(err))
+    except OSError as err:
+        raise _usage(f"cannot write the report in {directory}: {err.strerror or err}")
     sys.stdout.write((Path(directory) / "report.md").read_text())
-    raise typer.Exit(0 if summary["verdict"] == "pass" else 1)
+    if summary["outcome"] in ("incomplete", "aborted"):
+        why = f": {summary['aborted']}" if summary["aborted"] else ""
+        note = f"{directory}: {summary['outcome']}{why}; no verdict. Continue with: rig resume {directory}"
+        console.print(f"[yellow]{escape(note)}[/]", highlight=False, soft_wrap=True)
+    raise typer.Exit(OUTCOME_EXIT[summary["outcome"]])
 
 
 @app.command("view")
@@ -161,12 +202,27 @@ def view_command(directory: Path = typer.Argument(..., help="a run directory")):
     try:
         view_recording(directory)
     except FileNotFoundError as err:
-        console.print(f"[red]{err}[/]")
-        raise typer.Exit(2)
+        raise _usage(str(err))
 
 
-def main() -> None:
-    app()
+def _on_sigterm(signum, frame):
+    raise Terminated("terminated (SIGTERM)")
+
+
+def main(argv: list[str] | None = None) -> None:
+    """The `rig` command. Usage errors are one line and exit 2, never a traceback."""
+    signal.signal(signal.SIGTERM, _on_sigterm)
+    try:
+        code = app(args=argv, prog_name="rig", standalone_mode=False)
+    except click_exceptions.NoArgsIsHelpError:  # the help is printed already
+        code = EXIT_USAGE
+    except click_exceptions.UsageError as err:
+        console.print(f"[red]rig: {escape(err.format_message())}[/]", highlight=False, soft_wrap=True)
+        code = EXIT_USAGE
+    except typer.Abort:  # Ctrl-C or SIGTERM before a run started
+        console.print("[yellow]interrupted[/]")
+        code = EXIT_INTERRUPTED
+    sys.exit(code or 0)
 
 
 if __name__ == "__main__":

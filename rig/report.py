@@ -22,7 +22,7 @@ def write_report(directory: Path, summary: dict) -> Path:
 
 def render(summary: dict) -> str:
     plan = summary["plan"]
-    lines = [f"# {plan}: {summary['verdict'].upper()}", ""]
+    lines = [f"# {plan}: {summary.get('outcome', summary['verdict']).upper()}", ""]
     lines += [f"- stage time {summary.get('stage_time_s', 0):.1f} s, wall time {summary.get('wall_time_s', 0):.1f} s, "
               f"seed {summary.get('seed')}, station {summary.get('station', {}).get('name', '?')}", ""]
     body = {"fig11": _table2, "random": _table3, "tile-scan": _table4, "impulse": _fig9, "profile": _fig13}[plan](summary)

@@ -11,6 +11,7 @@
 from __future__ import annotations
 
 import csv
+import io
 import json
 import math
 import os
@@ -18,6 +19,10 @@ import time
 from pathlib import Path
 
 import pandas as pd
+
+class RunDirectoryError(ValueError):
+    """A run folder (or one of its files) the rig cannot use or trust."""
+
 
 COLUMNS = ("plan", "controller", "axis", "index", "case", "target_mm", "encoder_mm", "reference_mm",
            "error_um", "settle_time_s", "fine_tune_loops", "pass", "tick")
@@ -30,6 +35,8 @@ class ResultsFile:
     def __init__(self, path: Path, sync_s: float = 1.0):
         self.path = Path(path)
         new = not self.path.exists() or self.path.stat().st_size == 0
+        if not new:
+            _cut_torn_last_line(self.path)  # so the next row starts on a line of its own
         self._file = open(self.path, "a", newline="")
         self._writer = csv.DictWriter(self._file, fieldnames=COLUMNS, extrasaction="ignore")
         if new:
@@ -64,15 +71,40 @@ def _cell(value):
     return value
 
 
+def _cut_torn_last_line(path: Path) -> None:
+    with open(path, "rb+") as f:
+        data = f.read()
+        if not data.endswith(b"\n"):
+            f.truncate(data.rfind(b"\n") + 1)
+
+
+NUMBERS = ("index", "target_mm", "encoder_mm", "reference_mm", "error_um", "settle_time_s", "fine_tune_loops", "tick")
+
+
 def read_results(directory: Path) -> pd.DataFrame:
-    """All rows so far (an interrupted last line, if any, is dropped)."""
+    """All rows so far. A torn last line (a crash while writing it) is dropped; any other
+    row that cannot be read makes the file untrustworthy: RunDirectoryError."""
     path = Path(directory) / "results.csv"
     if not path.exists() or path.stat().st_size == 0:
         return pd.DataFrame(columns=COLUMNS)
-    rows = pd.read_csv(path, on_bad_lines="skip", dtype={"case": "string"})
-    rows = rows.dropna(subset=["error_um", "index"])
+    try:
+        text = path.read_text()
+    except (OSError, UnicodeDecodeError) as err:
+        raise RunDirectoryError(f"{path} cannot be read: {err}") from None
+    text = text[: text.rfind("\n") + 1]
+    if text.split("\n", 1)[0].strip() != ",".join(COLUMNS):
+        raise RunDirectoryError(f"{path} is not a results file of the rig (its first line is not the header {','.join(COLUMNS[:4])},...)")
+    try:
+        rows = pd.read_csv(io.StringIO(text), dtype={c: "string" for c in ("plan", "controller", "axis", "case", "pass")})
+        for column in NUMBERS:
+            rows[column] = pd.to_numeric(rows[column], errors="raise")
+    except (ValueError, pd.errors.ParserError) as err:
+        raise RunDirectoryError(f"{path} holds a row that cannot be read: {str(err).splitlines()[0]}") from None
+    if rows[["plan", "controller", "axis", "index"]].isna().any().any() or not rows["pass"].isin(["True", "False"]).all():
+        raise RunDirectoryError(f"{path} holds a row with a missing plan, controller, axis, index or pass")
+    rows = rows.dropna(subset=["error_um"])
     rows["index"] = rows["index"].astype(int)
-    rows["pass"] = rows["pass"].astype(str).str.lower().eq("true")
+    rows["pass"] = rows["pass"].eq("True")
     return rows
 
 
@@ -85,7 +117,14 @@ def write_json(path: Path, data: dict) -> None:
 
 
 def read_json(path: Path) -> dict:
-    return json.loads(Path(path).read_text())
+    """A JSON object the rig wrote; RunDirectoryError if it is not one."""
+    try:
+        data = json.loads(Path(path).read_text())
+    except (OSError, UnicodeDecodeError, ValueError) as err:
+        raise RunDirectoryError(f"{path} cannot be read: {err}") from None
+    if not isinstance(data, dict):
+        raise RunDirectoryError(f"{path} does not hold a JSON object")
+    return data
 
 
 def _jsonable(value):

@@ -3,29 +3,41 @@ resume an interrupted run; rebuild its summary and report."""
 
 from __future__ import annotations
 
+import contextlib
 import datetime as dt
+import json
+import subprocess
 import time
 from dataclasses import dataclass, field
+from importlib import metadata
 from pathlib import Path
 from typing import Callable
 
+import can
 
+from drivers.protocol import CONTROLLERS
 from plant_sim import PARAMS_VERSION
 from test_plans import PLANS
 from test_plans.base import TS, PlanContext
+from test_plans.options import OptionError, gains, parse_options
 
 from .connection import Connection
 from .recording import RunRecording
 from .report import write_report
-from .results import ResultsFile, read_json, read_results, write_json
+from .results import ResultsFile, RunDirectoryError, read_json, read_results, write_json
 from .station import Station
 
 AXES = ("X", "Y")
-TELEMETRY_DIVIDER = 490  # 20 Hz of stage time while a plan runs; plans raise it where they need to
+SEED_RANGE = (0, 2**32 - 1)
+OUTCOMES = ("pass", "fail", "incomplete", "aborted")
 
 
 class RunError(RuntimeError):
-    pass
+    """The run cannot go on: the station or the stage failed."""
+
+
+class StationUnreachable(RunError):
+    """The CAN adapter or the telemetry port could not be opened."""
 
 
 @dataclass
@@ -37,39 +49,163 @@ class RunSpec:
     seed: int = 0
     options: dict = field(default_factory=dict)
     station: dict = field(default_factory=dict)
-    created: str = ""
+    created: str = ""  # ISO date-time the run was started
+    version: str = ""  # of stagerig
+    git_revision: str = ""  # of the checkout it ran from, if any ("+dirty" when it had changes)
+
+    WHAT = ("plan", "controllers", "seed", "options", "station")  # what makes two runs the same run
 
     @classmethod
     def load(cls, directory: Path) -> "RunSpec":
+        """run.json, checked as strictly as the command line was: RunDirectoryError if it cannot be trusted."""
         path = Path(directory) / "run.json"
+        if not Path(directory).is_dir():
+            raise RunDirectoryError(f"{directory} is not a folder")
         if not path.exists():
-            raise RunError(f"{directory} is not a run directory (no run.json)")
+            raise RunDirectoryError(f"{directory} is not a run directory (no run.json)")
         data = read_json(path)
-        return cls(**{k: data[k] for k in ("plan", "controllers", "seed", "options", "station", "created")})
+        missing = [k for k in cls.WHAT if k not in data]
+        if missing:
+            raise RunDirectoryError(f"{path} lacks {', '.join(missing)}")
+        try:
+            check_controllers(data["controllers"])
+            check_seed(data["seed"])
+            if data["plan"] not in PLANS:
+                raise OptionError(f"no plan {data['plan']!r}")
+            if not isinstance(data["station"], dict):
+                raise OptionError("station is not a table")
+            if not isinstance(data["options"], dict):
+                raise OptionError("options is not a table")
+            options = plan_options(data["plan"], data["options"])
+        except (OptionError, TypeError) as err:
+            raise RunDirectoryError(f"{path}: {err}") from None
+        return cls(plan=data["plan"], controllers=list(data["controllers"]), seed=data["seed"], options=options,
+                   station=data["station"], **{k: str(data.get(k, "")) for k in ("created", "version", "git_revision")})
 
     def save(self, directory: Path) -> None:
-        write_json(Path(directory) / "run.json", self.__dict__ | {"params_version": PARAMS_VERSION})
+        write_json(Path(directory) / "run.json", self.as_dict() | {"params_version": PARAMS_VERSION})
+
+    def as_dict(self) -> dict:
+        return {k: getattr(self, k) for k in (*self.WHAT, "created", "version", "git_revision")}
+
+    def same_run(self, other: "RunSpec") -> bool:
+        def what(spec):
+            return json.loads(json.dumps({k: getattr(spec, k) for k in self.WHAT}, default=str))
+        return what(self) == what(other)
+
+    def stamped(self) -> "RunSpec":
+        """This spec with the date-time, the rig's version and git revision of now."""
+        return RunSpec(**{k: getattr(self, k) for k in self.WHAT}, created=dt.datetime.now().astimezone().isoformat(timespec="seconds"),
+                       version=_version(), git_revision=_git_revision())
+
+
+def _version() -> str:
+    try:
+        return metadata.version("stagerig")
+    except metadata.PackageNotFoundError:
+        return ""
+
+
+def _git_revision() -> str:
+    top = Path(__file__).resolve().parents[1]
+    try:
+        head = subprocess.run(["git", "-C", str(top), "rev-parse", "HEAD"], capture_output=True, text=True, timeout=5)
+        if head.returncode != 0:
+            return ""
+        dirty = subprocess.run(["git", "-C", str(top), "status", "--porcelain", "--untracked-files=no"],
+                               capture_output=True, text=True, timeout=5).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return ""
+    return head.stdout.strip() + ("+dirty" if dirty else "")
+
+
+def check_controllers(controllers) -> None:
+    if not isinstance(controllers, list) or not controllers:
+        raise OptionError("no controller given: name one or more of " + ", ".join(CONTROLLERS))
+    for c in controllers:
+        if c not in CONTROLLERS:
+            raise OptionError(f"controller {c!r} is not one of {', '.join(CONTROLLERS)}")
+    if len(set(controllers)) != len(controllers):
+        raise OptionError(f"a controller is named twice in {','.join(controllers)}")
+
+
+def check_seed(seed) -> None:
+    if isinstance(seed, bool) or not isinstance(seed, int) or not SEED_RANGE[0] <= seed <= SEED_RANGE[1]:
+        raise OptionError(f"seed must be an integer in {SEED_RANGE[0]}..{SEED_RANGE[1]}, not {seed!r}")
 
 
 def plan_options(plan_name: str, given: dict) -> dict:
-    plan = PLANS[plan_name]
-    unknown = set(given) - set(plan.defaults) - {"telemetry_divider"}
-    if unknown:
-        raise RunError(f"plan {plan_name} has no option {', '.join(sorted(unknown))}; it takes {', '.join(sorted(plan.defaults))}")
-    return plan.defaults | {"telemetry_divider": TELEMETRY_DIVIDER} | given
+    """The plan's options with `given` (text or typed values) checked against their types and ranges."""
+    return parse_options(plan_name, PLANS[plan_name].options, given)
+
+
+def claim_run_directory(out: Path | None, spec: RunSpec, root: Path = Path("runs")) -> tuple[Path, RunSpec, bool]:
+    """The folder a new run writes to, with run.json in it: `out` if it is new or empty (or
+    holds a run of this same spec, which is then continued), else a fresh runs/<time>-<plan>/.
+    Returns (folder, the spec to run, whether the folder was empty before)."""
+    if out is None:
+        directory = new_run_directory(root, spec.plan)
+    else:
+        directory = Path(out)
+        if directory.exists() and not directory.is_dir():
+            raise RunDirectoryError(f"--out {directory} is a file, not a folder")
+        if (directory / "run.json").exists():
+            held = RunSpec.load(directory)
+            if not held.same_run(spec):
+                raise RunDirectoryError(f"{directory} already holds another run ({held.plan}, seed {held.seed}): "
+                                        f"continue it with `rig resume {directory}` or choose another --out")
+            return directory, held, False
+        if directory.exists() and any(directory.iterdir()):
+            raise RunDirectoryError(f"--out {directory} is not empty and holds no run: choose a new or empty folder")
+        try:
+            directory.mkdir(parents=True, exist_ok=True)
+        except OSError as err:
+            raise RunDirectoryError(f"cannot make the run folder {directory}: {err.strerror or err}") from None
+    spec = spec.stamped()
+    try:
+        spec.save(directory)
+    except OSError as err:
+        raise RunDirectoryError(f"cannot write in the run folder {directory}: {err.strerror or err}") from None
+    return directory, spec, True
+
+
+def discard_unused(directory: Path, remove_folder: bool) -> bool:
+    """After a run that never got going (the station could not be reached): remove what it wrote,
+    if nothing was measured. Returns whether it did."""
+    directory = Path(directory)
+    try:
+        if len(read_results(directory)) or (directory / "extras.json").exists():
+            return False
+    except RunDirectoryError:
+        return False
+    for path in directory.iterdir():
+        if path.is_file():
+            path.unlink()
+    if remove_folder and not any(directory.iterdir()):
+        directory.rmdir()
+    return True
 
 
 def run(spec: RunSpec, station: Station, directory: Path, rerun: str = "save", rerun_url: str | None = None,
         progress: Callable[[int, int], None] = lambda done, total: None) -> dict:
     """Run (or continue) the plan for every controller; returns the summary."""
     directory = Path(directory)
-    directory.mkdir(parents=True, exist_ok=True)
     if not (directory / "run.json").exists():
+        directory.mkdir(parents=True, exist_ok=True)
         spec.save(directory)
     plan = PLANS[spec.plan]
-    extras_path = directory / "extras.json"
-    extras = read_json(extras_path) if extras_path.exists() else {}
+    extras = read_extras(directory)
+    extras.pop("_aborted", None)  # going on again
     previous = read_results(directory)
+    try:
+        return _run(spec, station, directory, rerun, rerun_url, progress, plan, extras, previous)
+    except BaseException as err:
+        _record_abort(directory, spec, extras, err)
+        raise
+
+
+def _run(spec, station, directory, rerun, rerun_url, progress, plan, extras, previous) -> dict:
+    extras_path = directory / "extras.json"
     per_controller = plan.total_steps(spec.options)
     total = per_controller * len(spec.controllers)
     finished = 0
@@ -95,9 +231,17 @@ def run(spec: RunSpec, station: Station, directory: Path, rerun: str = "save", r
                 finished += n
                 progress(finished, total)
 
-            with Connection(station, spec.seed, directory, controller, recording) as conn:
+            with contextlib.ExitStack() as stack:
+                conn = _connect(stack, station, spec.seed, directory, controller, recording)
+                settings = gains(spec.options)
                 for axis in AXES:
                     conn.client.set_controller(axis, controller)
+                    if "smc" in settings:
+                        conn.client.set_smc_params(axis, **settings["smc"])
+                    if "pid" in settings:
+                        conn.client.set_pid_params(axis, **settings["pid"])
+                    if "profile" in settings:
+                        conn.client.set_profile(axis, settings["profile"]["accel"], settings["profile"]["vmax"])
                 conn.client.set_telemetry_rate(int(spec.options["telemetry_divider"]))
                 ctx = PlanContext(client=conn.client, reference=conn.reference, controller=controller, seed=spec.seed,
                                   options=spec.options, record_target=record, advance=advance, done=done,
@@ -113,6 +257,48 @@ def run(spec: RunSpec, station: Station, directory: Path, rerun: str = "save", r
         summary = summarize(directory, spec, extras)
         _log_results(recording, directory, summary)
     return summary
+
+
+def _connect(stack: contextlib.ExitStack, station: Station, seed: int, directory: Path, controller: str,
+             recording) -> Connection:
+    """Open the connection; a CAN adapter or telemetry port that is not there is StationUnreachable."""
+    try:
+        return stack.enter_context(Connection(station, seed, directory, controller, recording))
+    except (can.CanError, OSError) as err:
+        where = f"CAN {station.can}" if not station.simulated else "the simulated stage"
+        raise StationUnreachable(f"cannot reach the stage ({where}, telemetry {station.telemetry_port}): "
+                                 f"{str(err).splitlines()[0] if str(err) else type(err).__name__}") from None
+
+
+def read_extras(directory: Path) -> dict:
+    path = Path(directory) / "extras.json"
+    return read_json(path) if path.exists() else {}
+
+
+def check_run_directory(directory: Path) -> RunSpec:
+    """Everything resume and report read, read once before they start: RunDirectoryError if untrustworthy."""
+    spec = RunSpec.load(directory)
+    read_extras(directory)
+    rows = read_results(directory)
+    stray = set(rows["plan"]) - {spec.plan} or set(rows["controller"]) - set(spec.controllers)
+    if stray:
+        raise RunDirectoryError(f"{Path(directory) / 'results.csv'} holds rows of {', '.join(sorted(stray))}, "
+                                f"which run.json does not name")
+    return spec
+
+
+def _record_abort(directory: Path, spec: RunSpec, extras: dict, err: BaseException) -> None:
+    """The run stopped before the end: say so in extras.json and the summary (whatever it was)."""
+    reason = (str(err) or "interrupted") if isinstance(err, KeyboardInterrupt) else f"{type(err).__name__}: {err}"
+    reason = reason.splitlines()[0]
+    if isinstance(err, StationUnreachable) and not len(read_results(directory)) and not extras:
+        return  # nothing measured: the caller discards the folder
+    extras["_aborted"] = {"reason": reason, "at": dt.datetime.now().astimezone().isoformat(timespec="seconds")}
+    try:
+        write_json(directory / "extras.json", extras)
+        summarize(directory, spec, extras)
+    except Exception:
+        pass  # the run's own error is the one to report
 
 
 def _stop_quietly(conn: Connection) -> None:
@@ -137,19 +323,27 @@ def summarize(directory: Path, spec: RunSpec, extras: dict | None = None) -> dic
         if controller not in extras:
             continue
         mine = rows[rows["controller"] == controller]
-        controllers[controller] = plan.summarize(mine, extras[controller])
+        controllers[controller] = plan.summarize(mine, extras[controller], spec.options)
         found = plan.measurements(controllers[controller], spec.options)
         measurements[controller] = [m.as_dict() for m in found]
-        verdicts[controller] = "pass" if all(m.passed for m in found) else "fail"
+        # a plan that scored nothing against a limit has not passed
+        verdicts[controller] = "pass" if any(m.limit for m in found) and all(m.passed for m in found) else "fail"
         stage_ticks += int(extras[controller].get("stage_ticks", 0))
     complete = len(controllers) == len(spec.controllers)
+    verdict = "pass" if complete and all(v == "pass" for v in verdicts.values()) else "fail"
+    aborted = extras.get("_aborted")
     summary = {
         "plan": spec.plan,
-        "verdict": "pass" if complete and all(v == "pass" for v in verdicts.values()) else "fail",
+        "outcome": verdict if complete else "aborted" if aborted else "incomplete",
+        "verdict": verdict,  # pass only when complete and every limit held; see outcome for why not
         "complete": complete,
+        "aborted": aborted["reason"] if aborted else None,
+        "targets_recorded": {c: int((rows["controller"] == c).sum()) for c in spec.controllers},
         "stage_time_s": stage_ticks * TS,
         "wall_time_s": float(extras.get("_wall_time_s", 0.0)),
-        "seed": spec.seed, "options": spec.options, "station": spec.station, "params_version": PARAMS_VERSION,
+        "seed": spec.seed, "options": spec.options, "gains": gains(spec.options), "station": spec.station,
+        "params_version": PARAMS_VERSION, "created": spec.created, "version": spec.version,
+        "git_revision": spec.git_revision,
         "controllers": controllers, "verdicts": verdicts, "measurements": measurements,
     }
     if spec.plan == "tile-scan":
@@ -171,22 +365,31 @@ def _log_results(recording: RunRecording, directory: Path, summary: dict) -> Non
 
 
 def new_run_directory(root: Path, plan: str) -> Path:
+    """A new, empty root/<time>-<plan>[-n]/, made here: mkdir either makes it or fails, so
+    two runs started in the same second never share one."""
     stamp = dt.datetime.now().strftime("%Y%m%d-%H%M%S")
-    path = Path(root) / f"{stamp}-{plan}"
-    n = 1
-    while path.exists():
-        n += 1
-        path = Path(root) / f"{stamp}-{plan}-{n}"
-    return path
+    try:
+        Path(root).mkdir(parents=True, exist_ok=True)
+        for n in range(1, 10_000):
+            path = Path(root) / (f"{stamp}-{plan}" if n == 1 else f"{stamp}-{plan}-{n}")
+            try:
+                path.mkdir()
+                return path
+            except FileExistsError:
+                continue
+    except OSError as err:
+        raise RunDirectoryError(f"cannot make a run folder in {root}: {err.strerror or err}") from None
+    raise RunDirectoryError(f"{root} has no free run folder name for {stamp}-{plan}")
 
 
 def resume(directory: Path, station: Station | None = None, **kwargs) -> dict:
-    spec = RunSpec.load(directory)
+    spec = check_run_directory(directory)
     if station is None:
         station = Station() if spec.station.get("simulated", True) else None
         if station is None:
-            raise RunError("this run was on a real station: give its station file again (--station)")
+            raise RunDirectoryError("this run was on a real station: give its station file again (--station)")
     return run(spec, station, directory, **kwargs)
 
 
-__all__ = ["RunError", "RunSpec", "new_run_directory", "plan_options", "resume", "run", "summarize"]
+__all__ = ["OUTCOMES", "RunDirectoryError", "RunError", "RunSpec", "StationUnreachable", "check_run_directory",
+           "claim_run_directory", "discard_unused", "new_run_directory", "plan_options", "resume", "run", "summarize"]

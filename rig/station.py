@@ -2,15 +2,22 @@
 stage or a real one; only this differs.
 
     # station.toml (see docs/station.example.toml)
+    name = "bench-2"
     [can]
-    interface = "pcan"          # any python-can interface; omit to use python-can's own config
+    interface = "pcan"          # any python-can interface; omit the section to use python-can's own config
     channel = "PCAN_USBBUS1"
     bitrate = 1000000
+    [can.options]               # anything else can.Bus(...) of that interface takes
     [telemetry]
     port = "/dev/ttyUSB0"       # the stage's UART debug port
     baudrate = 3000000
     [reference]
     source = "telemetry"        # the reference position in the telemetry frames, or "encoder"
+    [controller]                # optional: gains and profile sent before every plan (see README)
+    smc = { p1 = 1.0, p2 = 1.0, mu = 1.0, d = 1.0 }
+
+Every key is checked against the schema below: a wrong type or an unknown key is an error
+naming it, never silently ignored.
 """
 
 from __future__ import annotations
@@ -19,9 +26,25 @@ import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import can
+
+from test_plans.options import GAIN_GROUPS, GAINS, OptionError
+
 
 class StationError(ValueError):
     pass
+
+
+# section -> key -> the types its value may have
+SCHEMA: dict[str, dict[str, tuple[type, ...]]] = {
+    "": {"name": (str,)},
+    "can": {"interface": (str,), "channel": (str, int), "bitrate": (int,), "data_bitrate": (int,), "fd": (bool,),
+            "options": (dict,)},
+    "telemetry": {"port": (str,), "baudrate": (int,)},
+    "reference": {"source": (str,)},
+    "controller": {group: (dict,) for group in GAIN_GROUPS},
+}
+TYPE_NAMES = {str: "text", int: "an integer", bool: "true or false", dict: "a table", float: "a number"}
 
 
 @dataclass(frozen=True)
@@ -33,6 +56,7 @@ class Station:
     telemetry_baudrate: int = 3_000_000
     reference: str = "telemetry"
     simulator_args: tuple[str, ...] = ()  # extra plant-sim options (e.g. --drop-rate 0.01)
+    controller: dict = field(default_factory=dict)  # {"smc.mu": 1.1, ...}: plan options the station sets
 
     @classmethod
     def load(cls, path: str | Path) -> "Station":
@@ -41,19 +65,72 @@ class Station:
             data = tomllib.loads(path.read_text())
         except FileNotFoundError:
             raise StationError(f"station file {path} does not exist") from None
+        except (OSError, UnicodeDecodeError) as err:
+            raise StationError(f"station file {path} cannot be read: {err}") from None
         except tomllib.TOMLDecodeError as err:
             raise StationError(f"station file {path}: {err}") from None
+        _check_schema(path, data)
         can_section = dict(data.get("can", {}))
+        can_section |= can_section.pop("options", {})
+        interface = can_section.get("interface")
+        if interface is not None and interface not in can.VALID_INTERFACES:
+            raise StationError(f"station file {path}: [can] interface {interface!r} is not a python-can interface "
+                               f"({', '.join(sorted(can.VALID_INTERFACES))})")
+        for key in ("bitrate", "data_bitrate"):
+            if key in can_section and not 1 <= can_section[key] <= 10_000_000:
+                raise StationError(f"station file {path}: [can] {key} must be 1..10000000 bit/s, not {can_section[key]}")
         telemetry = data.get("telemetry", {})
+        baudrate = telemetry.get("baudrate", 3_000_000)
+        if not 1 <= baudrate <= 100_000_000:
+            raise StationError(f"station file {path}: [telemetry] baudrate must be 1..100000000, not {baudrate}")
         reference = data.get("reference", {}).get("source", "telemetry")
         if reference not in ("telemetry", "encoder"):
             raise StationError(f"station file {path}: [reference] source must be 'telemetry' or 'encoder', not {reference!r}")
         if reference == "telemetry" and not telemetry.get("port"):
             raise StationError(f"station file {path}: [telemetry] port is needed for the reference sensor")
         return cls(name=data.get("name", path.stem), simulated=False, can=can_section,
-                   telemetry_port=telemetry.get("port"), telemetry_baudrate=int(telemetry.get("baudrate", 3_000_000)),
-                   reference=reference)
+                   telemetry_port=telemetry.get("port"), telemetry_baudrate=baudrate,
+                   reference=reference, controller=_controller(path, data.get("controller", {})))
 
     def describe(self) -> dict:
         return {"name": self.name, "simulated": self.simulated, "can": self.can,
-                "telemetry_port": self.telemetry_port, "reference": self.reference}
+                "telemetry_port": self.telemetry_port, "reference": self.reference, "controller": self.controller}
+
+
+def _check_schema(path: Path, data: dict) -> None:
+    for key, value in data.items():
+        if key in SCHEMA and key and not isinstance(value, dict):
+            raise StationError(f"station file {path}: {key} must be a table ([{key}]), not {value!r}")
+        section = key if isinstance(value, dict) else ""
+        where = f"[{key}]" if section else key
+        if section not in SCHEMA or (not section and key not in SCHEMA[""]):
+            known = ", ".join(list(SCHEMA[""]) + [f"[{s}]" for s in SCHEMA if s])
+            raise StationError(f"station file {path}: unknown key {where} (it takes {known})")
+        for name, item in (value.items() if section else [(key, value)]):
+            allowed = SCHEMA[section].get(name)
+            label = f"[{section}] {name}" if section else name
+            if allowed is None:
+                raise StationError(f"station file {path}: unknown key {label} (it takes {', '.join(SCHEMA[section])})")
+            if not isinstance(item, allowed) or (bool not in allowed and isinstance(item, bool)):
+                raise StationError(f"station file {path}: {label} must be {' or '.join(TYPE_NAMES[t] for t in allowed)}, "
+                                   f"not {item!r}")
+
+
+def _controller(path: Path, section: dict) -> dict:
+    """[controller] smc = {p1 = .., ..} -> {"smc.p1": .., ..}, each value checked like `-o smc.p1=..`."""
+    out = {}
+    for group, values in section.items():
+        for param, value in values.items():
+            name = f"{group}.{param}"
+            if name not in GAINS:
+                raise StationError(f"station file {path}: unknown key [controller] {name} "
+                                   f"(the {group} table takes {', '.join(GAIN_GROUPS[group])})")
+            try:
+                out[name] = GAINS[name].parse(name, value)
+            except OptionError as err:
+                raise StationError(f"station file {path}: [controller] {err}") from None
+        missing = [p for p in GAIN_GROUPS[group] if f"{group}.{p}" not in out]
+        if missing:
+            raise StationError(f"station file {path}: [controller] {group} needs {', '.join(GAIN_GROUPS[group])} "
+                               f"(missing {', '.join(missing)})")
+    return out

@@ -81,6 +81,7 @@ class Plan(Protocol):
     """A plan: what to do for one controller, and how to score what it recorded."""
 
     name: str
+    options: dict  # name -> test_plans.options.Option: type, default and range
     defaults: dict  # its options and their default values
 
     def total_steps(self, options: dict) -> int:
@@ -90,8 +91,9 @@ class Plan(Protocol):
         """Drive the stage; every scored target goes to ctx.record_target as it finishes.
         Returns what is not in the rows (e.g. stage time, trace figures)."""
 
-    def summarize(self, rows, extra: dict) -> dict:
-        """One controller's summary from its rows (a pandas DataFrame) and run() output."""
+    def summarize(self, rows, extra: dict, options: dict) -> dict:
+        """One controller's summary from its rows (a pandas DataFrame) and run() output,
+        scored with the run's options (its tolerance_um)."""
 
     def measurements(self, summary: dict, options: dict) -> list[Measurement]:
         """The measurements with limits that decide the controller's verdict."""

@@ -10,6 +10,7 @@ import numpy as np
 from drivers import AxisState
 
 from .base import TS, Limit, Measurement, PlanContext
+from .options import TRAVEL_MM, Option
 
 # Table I: what Eq. (7)'s frictionless response is computed from
 R, KT, KE, J, WHEEL_R = 11.0, 12.7e-3, 1.3e-3 * 60 / (2 * math.pi), 1.1e-7, 1.542e-3
@@ -27,7 +28,9 @@ def frictionless_final_m(volts: float = PULSE_V, ticks: int = 1) -> float:
 
 class Impulse:
     name = "impulse"
-    defaults = {"places": 21, "span_mm": 10.0, "record_s": 0.15}
+    options = {"places": Option(21, int, 1, 1000), "span_mm": Option(10.0, float, 0.0, TRAVEL_MM - 1.0),
+               "record_s": Option(0.15, float, 0.005, 1.0)}
+    defaults = {name: option.default for name, option in options.items()}
 
     def places(self, options: dict) -> np.ndarray:
         """One shot samples one spot of the rod; the figure is the median over several."""
@@ -66,7 +69,7 @@ class Impulse:
                 "friction_peak_um": float(np.median(peaks)), "finals_um": finals, "peaks_um": peaks,
                 "frictionless_final_um": frictionless_final_m() * 1e6}
 
-    def summarize(self, rows, extra: dict) -> dict:
+    def summarize(self, rows, extra: dict, options: dict) -> dict:
         keys = ("frictionless_final_um", "friction_final_um", "friction_peak_um", "finals_um", "peaks_um")
         return {k: extra[k] for k in keys if k in extra}
 

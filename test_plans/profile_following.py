@@ -7,12 +7,15 @@ import numpy as np
 from drivers import AxisState
 
 from .base import TS, Limit, Measurement, PlanContext, reference_after_dwell, target_row
+from .options import TRAVEL_MM, Option, tolerance
 from .scoring import error_stats
 
 
 class ProfileFollowing:
     name = "profile"
-    defaults = {"distance_mm": 20.0, "max_tracking_error_um": 15.0, "tolerance_um": 2.0}
+    options = {"distance_mm": Option(20.0, float, 0.001, TRAVEL_MM), "max_tracking_error_um": Option(15.0, float, 0.001, 1e4),
+               "tolerance_um": tolerance()}
+    defaults = {name: option.default for name, option in options.items()}
 
     def total_steps(self, options: dict) -> int:
         return 1
@@ -44,9 +47,9 @@ class ProfileFollowing:
             "speed_ripple_mm_s": float(np.std(speed[cruise]) * 1e3) if cruise.any() else float("nan"),
         }
 
-    def summarize(self, rows, extra: dict) -> dict:
+    def summarize(self, rows, extra: dict, options: dict) -> dict:
         keys = ("samples", "peak_tracking_error_um", "rms_tracking_error_um", "speed_ripple_mm_s")
-        return {"X": error_stats(rows["error_um"])} | {k: extra[k] for k in keys if k in extra}
+        return {"X": error_stats(rows["error_um"], float(options["tolerance_um"]))} | {k: extra[k] for k in keys if k in extra}
 
     def measurements(self, summary: dict, options: dict) -> list[Measurement]:
         return [Measurement("peak tracking error", summary.get("peak_tracking_error_um", float("nan")), "um",

@@ -4,12 +4,15 @@ from __future__ import annotations
 
 from .base import Limit, Measurement, PlanContext, move_and_wait, reference_after_dwell, target_row
 from .scoring import error_stats, failures
+from .options import TRAVEL_MM, Option, tolerance
 from .targets import random_targets
 
 
 class RandomPositions:
     name = "random"
-    defaults = {"count": 1000, "span_mm": 38.0, "tolerance_um": 2.0}
+    options = {"count": Option(1000, int, 1, 100_000), "span_mm": Option(38.0, float, 0.001, TRAVEL_MM),
+               "tolerance_um": tolerance()}
+    defaults = {name: option.default for name, option in options.items()}
 
     def targets(self, options: dict, seed: int):
         return random_targets(int(options["count"]), seed=seed, span=float(options["span_mm"]) * 1e-3)
@@ -28,8 +31,9 @@ class RandomPositions:
             ctx.advance(1)
         return {"stage_ticks": stage_ticks}
 
-    def summarize(self, rows, extra: dict) -> dict:
-        return {"X": error_stats(rows["error_um"]) | {"failures": failures(rows["target_mm"] / 1e3, rows["error_um"])}}
+    def summarize(self, rows, extra: dict, options: dict) -> dict:
+        tol = float(options["tolerance_um"])
+        return {"X": error_stats(rows["error_um"], tol) | {"failures": failures(rows["target_mm"] / 1e3, rows["error_um"], tol)}}
 
     def measurements(self, summary: dict, options: dict) -> list[Measurement]:
         s = summary["X"]

@@ -1,4 +1,5 @@
-"""How the paper scores positioning: errors against the reference sensor, +-2 um tolerance."""
+"""How the paper scores positioning: errors against the reference sensor, within +- a tolerance
+(the paper's 2 um unless the run sets tolerance_um; rows, statistics and verdict use the same)."""
 
 from __future__ import annotations
 
@@ -7,23 +8,25 @@ import numpy as np
 TOLERANCE_UM = 2.0
 
 
-def error_stats(errors_um) -> dict:
-    """Table II's columns: n, mean, std, number and percentage within +-2 um."""
+def error_stats(errors_um, tolerance_um: float = TOLERANCE_UM) -> dict:
+    """Table II's columns: n, mean, std, number and percentage within +-tolerance.
+    (The keys keep the paper's "2um" names; `tolerance_um` says which band they count.)"""
     e = np.asarray(errors_um, dtype=float)
-    within = int(np.sum(np.abs(e) <= TOLERANCE_UM))
+    within = int(np.sum(np.abs(e) <= tolerance_um))
     return {
         "n": int(e.size),
         "mean_um": float(e.mean()) if e.size else float("nan"),
         "std_um": float(e.std()) if e.size else float("nan"),
         "within_2um": within,
         "pct_within_2um": 100.0 * within / e.size if e.size else float("nan"),
+        "tolerance_um": float(tolerance_um),
     }
 
 
-def failures(targets_m, errors_um) -> list[dict]:
-    """Table III's rows: every target missed by more than +-2 um."""
+def failures(targets_m, errors_um, tolerance_um: float = TOLERANCE_UM) -> list[dict]:
+    """Table III's rows: every target missed by more than +-tolerance."""
     return [
         {"target_mm": round(float(t) * 1e3, 4), "error_um": round(float(e), 2)}
         for t, e in zip(targets_m, errors_um)
-        if abs(e) > TOLERANCE_UM
+        if abs(e) > tolerance_um
     ]

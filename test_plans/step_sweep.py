@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from .base import Limit, Measurement, PlanContext, move_and_wait, reference_after_dwell, target_row
 from .scoring import error_stats, failures
+from .options import Option, tolerance
 from .targets import fig11_targets
 
 AXES = ("X", "Y")
@@ -11,7 +12,8 @@ AXES = ("X", "Y")
 
 class StepSweep:
     name = "fig11"
-    defaults = {"max_multiple": 250, "tolerance_um": 2.0}
+    options = {"max_multiple": Option(250, int, 1, 250), "tolerance_um": tolerance()}  # k > 250: no step fits in 20 mm
+    defaults = {name: option.default for name, option in options.items()}
 
     def targets(self, options: dict):
         return fig11_targets(int(options["max_multiple"]))
@@ -33,11 +35,11 @@ class StepSweep:
             ctx.advance(1)
         return {"stage_ticks": stage_ticks}
 
-    def summarize(self, rows, extra: dict) -> dict:
-        out = {}
+    def summarize(self, rows, extra: dict, options: dict) -> dict:
+        tol, out = float(options["tolerance_um"]), {}
         for axis in AXES:
             mine = rows[rows["axis"] == axis]
-            out[axis] = error_stats(mine["error_um"]) | {"failures": failures(mine["target_mm"] / 1e3, mine["error_um"])}
+            out[axis] = error_stats(mine["error_um"], tol) | {"failures": failures(mine["target_mm"] / 1e3, mine["error_um"], tol)}
         return out
 
     def measurements(self, summary: dict, options: dict) -> list[Measurement]:

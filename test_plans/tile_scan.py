@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 from .base import TS, Limit, Measurement, PlanContext, move_and_wait, target_row
+from .options import Option, tolerance
 
 # case: (FOV x, FOV y, scan area x, scan area y) in mm, and the paper's times (PID, SMC) in s
 CASES = {
@@ -24,12 +25,25 @@ def tiles(case: str):
     return out
 
 
+def case_list(text: str) -> list[str]:
+    return [c.strip() for c in str(text).split(",") if c.strip()]
+
+
+def _bad_cases(text: str) -> str | None:
+    cases = case_list(text)
+    if not cases or set(cases) - set(CASES) or len(set(cases)) != len(cases):
+        return f"cases is a comma list of distinct cases out of {', '.join(CASES)}, not {text!r}"
+    return None
+
+
 class TileScan:
     name = "tile-scan"
-    defaults = {"cases": "I,II,III", "exposure_ms": 5.0, "tolerance_um": 2.0}
+    options = {"cases": Option("I,II,III", str, check=_bad_cases, help="a comma list out of I, II, III"),
+               "exposure_ms": Option(5.0, float, 0.0, 1000.0), "tolerance_um": tolerance()}
+    defaults = {name: option.default for name, option in options.items()}
 
     def cases(self, options: dict) -> list[str]:
-        return [c.strip() for c in str(options["cases"]).split(",") if c.strip()]
+        return case_list(options["cases"])
 
     def total_steps(self, options: dict) -> int:
         return sum(len(tiles(c)) for c in self.cases(options))
@@ -60,8 +74,8 @@ class TileScan:
             times[case] = ticks * TS
         return {"stage_ticks": int(round(sum(times.values()) / TS)), "case_times_s": times}
 
-    def summarize(self, rows, extra: dict) -> dict:
-        within = rows["error_um"].abs() <= 2.0
+    def summarize(self, rows, extra: dict, options: dict) -> dict:
+        within = rows["error_um"].abs() <= float(options["tolerance_um"])
         return {"case_times_s": extra.get("case_times_s", {}), "tiles_scored": int(len(rows)),
                 "pct_within_2um": float(100.0 * within.mean()) if len(rows) else float("nan")}
 

@@ -12,6 +12,7 @@ from rig.results import COLUMNS, ResultsFile, read_results, write_json
 from rig.station import Station, StationError
 from test_plans import PLANS
 from test_plans.base import Limit, Measurement
+from test_plans.options import OptionError
 from test_plans.tile_scan import tiles
 
 
@@ -73,7 +74,7 @@ def test_the_example_station_file_loads():
 
 def test_plan_options_are_checked():
     assert runner.plan_options("fig11", {"max_multiple": 3})["max_multiple"] == 3
-    with pytest.raises(runner.RunError, match="no option"):
+    with pytest.raises(OptionError, match="no option"):
         runner.plan_options("fig11", {"count": 3})
 
 
