@@ -271,8 +271,16 @@ def _connect(stack: contextlib.ExitStack, station: Station, seed: int, directory
 
 
 def read_extras(directory: Path) -> dict:
+    """extras.json: per finished controller what run() returned, and the run's own _keys."""
     path = Path(directory) / "extras.json"
-    return read_json(path) if path.exists() else {}
+    if not path.exists():
+        return {}
+    extras = read_json(path)
+    for key, value in extras.items():
+        kind = {"_wall_time_s": (int, float), "_aborted": (dict,)}.get(key, (dict,) if key in CONTROLLERS else None)
+        if kind is None or not isinstance(value, kind) or isinstance(value, bool):
+            raise RunDirectoryError(f"{path}: {key!r} is not what the rig writes there")
+    return extras
 
 
 def check_run_directory(directory: Path) -> RunSpec:
@@ -323,8 +331,11 @@ def summarize(directory: Path, spec: RunSpec, extras: dict | None = None) -> dic
         if controller not in extras:
             continue
         mine = rows[rows["controller"] == controller]
-        controllers[controller] = plan.summarize(mine, extras[controller], spec.options)
-        found = plan.measurements(controllers[controller], spec.options)
+        try:
+            controllers[controller] = plan.summarize(mine, extras[controller], spec.options)
+            found = plan.measurements(controllers[controller], spec.options)
+        except (KeyError, TypeError, ValueError) as err:
+            raise RunDirectoryError(f"{directory / 'extras.json'}: the {controller} entry cannot be scored ({err!r})") from None
         measurements[controller] = [m.as_dict() for m in found]
         # a plan that scored nothing against a limit has not passed
         verdicts[controller] = "pass" if any(m.limit for m in found) and all(m.passed for m in found) else "fail"

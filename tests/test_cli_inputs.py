@@ -1,0 +1,252 @@
+"""Bad input to `rig`: one line, the documented exit code, no traceback, nothing left behind.
+None of these needs a stage: they all fail before one would start (or, for the unreachable
+station, when its CAN adapter cannot be opened)."""
+
+from __future__ import annotations
+
+import json
+import math
+import signal
+import string
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from rig import cli, runner
+from rig.station import Station, StationError
+from test_plans import PLANS
+from test_plans.options import COMMON, GAINS, OptionError
+
+from tests.conftest import rig
+
+
+def run_rig(capsys, *args) -> tuple[int, list[str]]:
+    """`rig ARGS` in this process: (exit code, the lines it printed to stderr)."""
+    previous = signal.getsignal(signal.SIGTERM)
+    try:
+        with pytest.raises(SystemExit) as done:
+            cli.main([str(a) for a in args])
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+    err = capsys.readouterr().err
+    assert "Traceback" not in err
+    return done.value.code, [line for line in err.splitlines() if line.strip()]
+
+
+def station_file(tmp_path, text: str):
+    path = tmp_path / "station.toml"
+    path.write_text(text)
+    return path
+
+
+GOOD_STATION = '[can]\ninterface = "slcan"\nchannel = "/dev/rig-no-such-adapter"\n[telemetry]\nport = "/dev/rig-no-such-port"\n'
+
+BAD_RUNS = {
+    "count 0": (["random", "--count", "0"], "count"),
+    "count -5": (["random", "--count", "-5"], "count"),
+    "count abc": (["random", "-o", "count=abc"], "count"),
+    "count 1e9": (["random", "-o", "count=1e9"], "1..100000"),
+    "count huge": (["random", "-o", "count=1000000000"], "1..100000"),
+    "no such plan": (["nosuchplan"], "nosuchplan"),
+    "seed -1": (["random", "--seed", "-1", "--count", "2"], "seed"),
+    "seed 2**64 as text": (["random", "--seed", "2**64"], "--seed"),
+    "seed 2**64": (["random", "--seed", str(2**64)], "seed"),
+    "max-multiple 0": (["fig11", "--max-multiple", "0"], "max_multiple"),
+    "max-multiple 251": (["fig11", "--max-multiple", "251"], "1..250"),
+    "no controller": (["random", "--controller", ","], "controller"),
+    "controller twice": (["random", "--controller", "smc,smc"], "twice"),
+    "unknown controller": (["random", "--controller", "lqr"], "lqr"),
+    "tolerance 0": (["random", "-o", "tolerance_um=0"], "tolerance_um"),
+    "tolerance nan": (["random", "-o", "tolerance_um=nan"], "tolerance_um"),
+    "no cases": (["tile-scan", "-o", "cases=,"], "cases"),
+    "case IV": (["tile-scan", "-o", "cases=I,IV"], "IV"),
+    "option of another plan": (["fig11", "-o", "count=3"], "no option count"),
+    "option without a value": (["random", "-o", "count"], "KEY=VALUE"),
+    "option without a key": (["random", "-o", "=3"], "KEY=VALUE"),
+    "one smc gain alone": (["random", "-o", "smc.mu=1.1"], "smc.p1"),
+    "profile beyond the frame": (["random", "-o", "profile.accel=9", "-o", "profile.vmax=0.01"], "profile.accel"),
+    "bad rerun mode": (["random", "--rerun", "sometimes"], "--rerun"),
+    "unknown flag": (["random", "--bogus"], "--bogus"),
+}
+
+
+@pytest.mark.parametrize("args, says", BAD_RUNS.values(), ids=BAD_RUNS)
+def test_bad_run_arguments_are_one_line_and_exit_2(capsys, tmp_path, args, says):
+    code, lines = run_rig(capsys, "run", *args, "--out", tmp_path / "out")
+    assert code == 2
+    assert len(lines) == 1 and says in lines[0], lines
+    assert not (tmp_path / "out").exists()
+
+
+BAD_STATIONS = {
+    "wrong type": ('[can]\ninterface = "slcan"\nbitrate = "fast"\n[telemetry]\nport = "/dev/x"\n', "[can] bitrate"),
+    "bool for an integer": ('[can]\nbitrate = true\n[telemetry]\nport = "/dev/x"\n', "[can] bitrate"),
+    "unknown key": ('[can]\ninterface = "slcan"\nspeed = 3\n[telemetry]\nport = "/dev/x"\n', "[can] speed"),
+    "unknown top key": ('nmae = "x"\n[telemetry]\nport = "/dev/x"\n', "nmae"),
+    "unknown table": ('[telemetry]\nport = "/dev/x"\n[motors]\nx = 1\n', "[motors]"),
+    "not a table": ('can = "slcan"\n[telemetry]\nport = "/dev/x"\n', "can must be a table"),
+    "no such interface": ('[can]\ninterface = "canfly"\n[telemetry]\nport = "/dev/x"\n', "canfly"),
+    "bitrate 0": ('[can]\nbitrate = 0\n[telemetry]\nport = "/dev/x"\n', "bitrate"),
+    "no telemetry port": ('[can]\ninterface = "slcan"\n', "port"),
+    "bad reference": ('[telemetry]\nport = "/dev/x"\n[reference]\nsource = "laser"\n', "laser"),
+    "half a gain table": ('[telemetry]\nport = "/dev/x"\n[controller]\npid = { kp = 0.2 }\n', "ki"),
+    "unknown gain": ('[telemetry]\nport = "/dev/x"\n[controller]\npid = { kp = 0.2, ki = 0, kd = 1, kz = 3 }\n', "pid.kz"),
+    "gain as text": ('[telemetry]\nport = "/dev/x"\n[controller]\npid = { kp = "a", ki = 0, kd = 1 }\n', "pid.kp"),
+    "not TOML": ("[can\n", "station file"),
+}
+
+
+@pytest.mark.parametrize("text, says", BAD_STATIONS.values(), ids=BAD_STATIONS)
+def test_bad_station_files_are_one_line_naming_the_key_and_exit_2(capsys, tmp_path, text, says):
+    code, lines = run_rig(capsys, "run", "random", "--station", station_file(tmp_path, text), "--out", tmp_path / "out")
+    assert code == 2
+    assert len(lines) == 1 and says in lines[0], lines
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_missing_station_file_is_bad_usage(capsys, tmp_path):
+    code, lines = run_rig(capsys, "run", "random", "--station", tmp_path / "none.toml")
+    assert code == 2 and len(lines) == 1 and "does not exist" in lines[0]
+
+
+def test_the_station_file_sets_typed_fields_and_gains(tmp_path):
+    station = Station.load(station_file(tmp_path, GOOD_STATION + 'baudrate = 115200\n[can.options]\ntty_baudrate = 2000000\n'
+                                        '[controller]\nsmc = { p1 = 1, p2 = 0.0077, mu = 1.1, d = 2e-5 }\n'))
+    assert station.can == {"interface": "slcan", "channel": "/dev/rig-no-such-adapter", "tty_baudrate": 2000000}
+    assert station.telemetry_baudrate == 115200
+    assert station.controller == {"smc.p1": 1.0, "smc.p2": 0.0077, "smc.mu": 1.1, "smc.d": 2e-5}
+    assert all(isinstance(v, float) for v in station.controller.values())
+
+
+@pytest.mark.parametrize("out", [None, "new"])
+def test_an_unreachable_station_is_one_line_exit_3_and_leaves_no_run_folder(capsys, tmp_path, monkeypatch, out):
+    monkeypatch.chdir(tmp_path)
+    args = ["run", "random", "--count", "2", "--rerun", "off", "--station", station_file(tmp_path, GOOD_STATION)]
+    code, lines = run_rig(capsys, *args, *(["--out", tmp_path / out] if out else []))
+    assert code == 3
+    assert len(lines) == 1 and "cannot reach the stage" in lines[0] and "rig-no-such-adapter" in lines[0], lines
+    assert not (tmp_path / "new").exists()
+    assert not any((tmp_path / "runs").glob("*")) if (tmp_path / "runs").exists() else True
+
+
+def test_the_shipped_example_station_without_its_adapter_is_one_line_and_exit_3(tmp_path):
+    done = rig("run", "random", "--count", "2", "--rerun", "off", "--station", "docs/station.example.toml",
+               "--out", str(tmp_path / "out"))
+    assert done.returncode == 3, done.stderr
+    assert len(done.stderr.strip().splitlines()) == 1 and "Traceback" not in done.stderr
+    assert not (tmp_path / "out").exists()
+
+
+def test_bad_input_exits_2_in_a_real_process_too(tmp_path):
+    done = rig("run", "random", "--count", "0", "--rerun", "off", "--out", str(tmp_path / "o"))
+    assert done.returncode == 2 and "Traceback" not in done.stderr and len(done.stderr.strip().splitlines()) == 1
+
+
+# --out: a folder that is new, empty or this same run; nothing else
+
+def test_out_at_a_regular_file(capsys, tmp_path):
+    (tmp_path / "f").write_text("mine")
+    code, lines = run_rig(capsys, "run", "random", "--count", "2", "--out", tmp_path / "f")
+    assert code == 2 and len(lines) == 1 and "is a file" in lines[0]
+    assert (tmp_path / "f").read_text() == "mine"
+
+
+@pytest.mark.parametrize("where", ["under-a-file/run", "/proc/rig-cannot-write-here"])
+def test_out_where_no_folder_can_be_made(capsys, tmp_path, where):
+    (tmp_path / "under-a-file").write_text("")
+    code, lines = run_rig(capsys, "run", "random", "--count", "2", "--out", tmp_path / where)
+    assert code == 2 and len(lines) == 1 and "cannot make the run folder" in lines[0]
+
+
+def test_out_holding_stale_results_but_no_run_is_refused(capsys, tmp_path):
+    stale = tmp_path / "stale"
+    stale.mkdir()
+    (stale / "results.csv").write_text("plan,controller\nrandom,smc-ft\n")
+    code, lines = run_rig(capsys, "run", "random", "--count", "2", "--seed", "1", "--out", stale)
+    assert code == 2 and len(lines) == 1 and "not empty" in lines[0]
+    assert sorted(p.name for p in stale.iterdir()) == ["results.csv"]
+
+
+def test_out_holding_another_run_is_refused(capsys, tmp_path):
+    spec = runner.RunSpec("random", ["smc-ft"], 0, runner.plan_options("random", {"count": 3}))
+    spec.save(tmp_path)
+    before = (tmp_path / "run.json").read_text()
+    code, lines = run_rig(capsys, "run", "random", "--count", "3", "--seed", "1", "--out", tmp_path)
+    assert code == 2 and len(lines) == 1 and "rig resume" in lines[0]
+    assert (tmp_path / "run.json").read_text() == before
+
+
+# the options, property-based: they parse to valid typed values or raise the rig's clean error
+
+def _check_parsed(plan: str, options: dict) -> None:
+    known = PLANS[plan].options | GAINS
+    for name, value in options.items():
+        spec = known.get(name) or COMMON[name]
+        assert isinstance(value, spec.kind) and not isinstance(value, bool)
+        if spec.kind is not str:
+            assert spec.low <= value <= spec.high and math.isfinite(value)
+
+
+KEYS = st.sampled_from(sorted({k for p in PLANS.values() for k in p.options} | set(GAINS) | {"telemetry_divider", "x"}))
+VALUES = st.one_of(st.text(alphabet=string.printable, max_size=12), st.integers().map(str),
+                   st.floats(allow_nan=True, allow_infinity=True).map(repr), st.integers(), st.floats(), st.booleans())
+
+
+@settings(max_examples=400, deadline=None)
+@given(plan=st.sampled_from(sorted(PLANS)), pairs=st.dictionaries(KEYS, VALUES, max_size=4))
+def test_any_option_values_parse_to_valid_typed_options_or_a_clean_error(plan, pairs):
+    try:
+        options = runner.plan_options(plan, pairs)
+    except OptionError as err:
+        assert str(err) and "\n" not in str(err)
+        return
+    _check_parsed(plan, options)
+    assert PLANS[plan].total_steps(options) >= 1  # never a vacuous plan
+
+
+@settings(max_examples=200, deadline=None)
+@given(pairs=st.lists(st.text(alphabet=string.printable, max_size=20), max_size=4))
+def test_any_command_line_option_text_parses_or_is_a_clean_error(pairs):
+    try:
+        options = runner.plan_options("random", cli._parse_options(pairs))
+    except OptionError as err:
+        assert str(err)
+        return
+    _check_parsed("random", options)
+
+
+def _toml(value) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, float):
+        return "nan" if math.isnan(value) else ("inf" if value > 0 else "-inf") if math.isinf(value) else repr(value)
+    if isinstance(value, dict):
+        return "{ " + ", ".join(f'"{k}" = {_toml(v)}' for k, v in value.items()) + " }"
+    if isinstance(value, list):
+        return "[" + ", ".join(_toml(v) for v in value) + "]"
+    return json.dumps(value) if isinstance(value, str) else str(value)
+
+
+SCALARS = st.one_of(st.text(alphabet=string.ascii_letters + "/._-", max_size=10), st.integers(-10, 10**8),
+                    st.floats(), st.booleans())
+STATION_KEYS = st.sampled_from(["interface", "channel", "bitrate", "fd", "port", "baudrate", "source", "name", "p1", "kp",
+                                "smc", "pid", "profile", "accel", "vmax", "speed"])
+TABLE = st.dictionaries(STATION_KEYS, st.one_of(SCALARS, st.dictionaries(STATION_KEYS, SCALARS, max_size=4)), max_size=4)
+
+
+@settings(max_examples=300, deadline=None)
+@given(data=st.dictionaries(st.sampled_from(["can", "telemetry", "reference", "controller", "name", "motors"]),
+                            st.one_of(SCALARS, TABLE), max_size=5))
+def test_any_station_file_loads_to_typed_fields_or_a_clean_error(tmp_path_factory, data):
+    path = tmp_path_factory.mktemp("station") / "s.toml"
+    path.write_text("".join(f'"{k}" = {_toml(v)}\n' for k, v in data.items()))
+    try:
+        station = Station.load(path)
+    except StationError as err:
+        assert str(err).startswith(f"station file {path}")
+        return
+    assert isinstance(station.name, str) and isinstance(station.telemetry_baudrate, int)
+    assert station.reference in ("telemetry", "encoder")
+    assert station.telemetry_port is None or isinstance(station.telemetry_port, str)
+    assert all(isinstance(v, float) for v in station.controller.values())
