@@ -41,7 +41,7 @@ except ImportError:
     from click import exceptions as click_exceptions
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, help=__doc__.splitlines()[0])
-console = Console(stderr=True)
+console = Console(stderr=True, soft_wrap=True)  # a message is one line, whatever the terminal width
 EXIT_PASS, EXIT_FAIL, EXIT_USAGE, EXIT_STAGE, EXIT_NO_VERDICT, EXIT_INTERRUPTED = 0, 1, 2, 3, 4, 130
 OUTCOME_EXIT = {"pass": EXIT_PASS, "fail": EXIT_FAIL, "incomplete": EXIT_NO_VERDICT, "aborted": EXIT_NO_VERDICT}
 BAD_INPUT = (OptionError, StationError, RunDirectoryError)  # each means exit 2 and one line
@@ -52,7 +52,7 @@ class Terminated(KeyboardInterrupt):
 
 
 def _usage(message: str) -> typer.Exit:
-    console.print(f"[red]rig: {escape(message)}[/]", highlight=False, soft_wrap=True)
+    console.print(f"[red]rig: {escape(message)}[/]", highlight=False)
     return typer.Exit(EXIT_USAGE)
 
 
@@ -102,7 +102,7 @@ def _execute(call, directory: Path, discard: bool = False, remove_folder: bool =
         raise typer.Exit(EXIT_INTERRUPTED)
     except runner.StationUnreachable as err:
         kept = "" if discard and runner.discard_unused(directory, remove_folder) else f"; {directory} is kept"
-        console.print(f"[red]rig: {escape(str(err))}{escape(kept)}[/]", highlight=False, soft_wrap=True)
+        console.print(f"[red]rig: {escape(str(err))}{escape(kept)}[/]", highlight=False)
         raise typer.Exit(EXIT_STAGE)
     except BAD_INPUT as err:
         raise _usage(str(err))
@@ -192,7 +192,7 @@ def report_command(directory: Path = typer.Argument(..., help="a run directory")
     if summary["outcome"] in ("incomplete", "aborted"):
         why = f": {summary['aborted']}" if summary["aborted"] else ""
         note = f"{directory}: {summary['outcome']}{why}; no verdict. Continue with: rig resume {directory}"
-        console.print(f"[yellow]{escape(note)}[/]", highlight=False, soft_wrap=True)
+        console.print(f"[yellow]{escape(note)}[/]", highlight=False)
     raise typer.Exit(OUTCOME_EXIT[summary["outcome"]])
 
 
@@ -217,7 +217,7 @@ def main(argv: list[str] | None = None) -> None:
     except click_exceptions.NoArgsIsHelpError:  # the help is printed already
         code = EXIT_USAGE
     except click_exceptions.UsageError as err:
-        console.print(f"[red]rig: {escape(err.format_message())}[/]", highlight=False, soft_wrap=True)
+        console.print(f"[red]rig: {escape(err.format_message())}[/]", highlight=False)
         code = EXIT_USAGE
     except typer.Abort:  # Ctrl-C or SIGTERM before a run started
         console.print("[yellow]interrupted[/]")

@@ -286,7 +286,7 @@ def read_extras(directory: Path) -> dict:
 def check_run_directory(directory: Path) -> RunSpec:
     """Everything resume and report read, read once before they start: RunDirectoryError if untrustworthy."""
     spec = RunSpec.load(directory)
-    read_extras(directory)
+    score(directory, spec)  # reads extras.json and results.csv, and scores what is finished
     rows = read_results(directory)
     stray = set(rows["plan"]) - {spec.plan} or set(rows["controller"]) - set(spec.controllers)
     if stray:
@@ -319,10 +319,17 @@ def _stop_quietly(conn: Connection) -> None:
 
 def summarize(directory: Path, spec: RunSpec, extras: dict | None = None) -> dict:
     """summary.json and report.md from results.csv and extras.json (all that a run leaves)."""
+    summary = score(directory, spec, extras)
+    write_json(Path(directory) / "summary.json", summary)
+    write_report(directory, summary)
+    return summary
+
+
+def score(directory: Path, spec: RunSpec, extras: dict | None = None) -> dict:
+    """The run's summary (outcome, verdicts, measurements) from what its folder holds."""
     directory = Path(directory)
     if extras is None:
-        path = directory / "extras.json"
-        extras = read_json(path) if path.exists() else {}
+        extras = read_extras(directory)
     plan = PLANS[spec.plan]
     rows = read_results(directory)
     controllers, measurements, verdicts = {}, {}, {}
@@ -334,12 +341,12 @@ def summarize(directory: Path, spec: RunSpec, extras: dict | None = None) -> dic
         try:
             controllers[controller] = plan.summarize(mine, extras[controller], spec.options)
             found = plan.measurements(controllers[controller], spec.options)
+            stage_ticks += int(extras[controller].get("stage_ticks", 0))
         except (KeyError, TypeError, ValueError) as err:
             raise RunDirectoryError(f"{directory / 'extras.json'}: the {controller} entry cannot be scored ({err!r})") from None
         measurements[controller] = [m.as_dict() for m in found]
         # a plan that scored nothing against a limit has not passed
         verdicts[controller] = "pass" if any(m.limit for m in found) and all(m.passed for m in found) else "fail"
-        stage_ticks += int(extras[controller].get("stage_ticks", 0))
     complete = len(controllers) == len(spec.controllers)
     verdict = "pass" if complete and all(v == "pass" for v in verdicts.values()) else "fail"
     aborted = extras.get("_aborted")
@@ -363,8 +370,6 @@ def summarize(directory: Path, spec: RunSpec, extras: dict | None = None) -> dic
     if spec.plan == "impulse" and controllers:
         first = next(iter(controllers.values()))
         summary |= {k: first[k] for k in ("frictionless_final_um", "friction_final_um", "friction_peak_um")}
-    write_json(directory / "summary.json", summary)
-    write_report(directory, summary)
     return summary
 
 
@@ -403,4 +408,5 @@ def resume(directory: Path, station: Station | None = None, **kwargs) -> dict:
 
 
 __all__ = ["OUTCOMES", "RunDirectoryError", "RunError", "RunSpec", "StationUnreachable", "check_run_directory",
-           "claim_run_directory", "discard_unused", "new_run_directory", "plan_options", "resume", "run", "summarize"]
+           "claim_run_directory", "discard_unused", "new_run_directory", "plan_options", "resume", "run", "score",
+           "summarize"]

@@ -1,0 +1,216 @@
+"""Run directories: outcomes, one tolerance everywhere, untrustworthy files refused, unique
+default folders, run.json stamped; and (with the simulated stage) SIGTERM acting like Ctrl-C
+and controller gains set from the command line."""
+
+from __future__ import annotations
+
+import datetime as dt
+import json
+import signal
+import subprocess
+import threading
+from importlib import metadata
+
+import can
+import pandas as pd
+import pytest
+
+from drivers import protocol
+from rig import runner
+from rig.results import ResultsFile, RunDirectoryError, read_results, write_json
+from test_plans.scoring import error_stats
+
+from tests.conftest import ROOT, rig
+from tests.test_cli_inputs import run_rig
+from tests.test_rig_e2e import _start_and_wait_for_rows
+
+ERRORS = [0.1, -0.4, 0.9, 1.5, -2.5]  # um: 1 outside 2 um, 3 outside 0.3 um
+
+
+def random_run_dir(path, errors=ERRORS, tolerance=2.0, controllers=("smc-ft",), finished=("smc-ft",)):
+    """A run folder of the random plan as the runner leaves it, without a stage."""
+    options = runner.plan_options("random", {"count": len(errors), "tolerance_um": tolerance})
+    spec = runner.RunSpec("random", list(controllers), 0, options).stamped()
+    path.mkdir(exist_ok=True)
+    spec.save(path)
+    with ResultsFile(path / "results.csv") as results:
+        for controller in controllers:
+            for i, e in enumerate(errors):
+                results.append({"plan": "random", "controller": controller, "axis": "X", "index": i,
+                                "target_mm": float(i), "encoder_mm": float(i), "reference_mm": i + e * 1e-3,
+                                "error_um": e, "settle_time_s": 0.1, "fine_tune_loops": 0,
+                                "pass": abs(e) <= tolerance, "tick": 100 * i})
+    write_json(path / "extras.json", {c: {"stage_ticks": 1000} for c in finished} | {"_wall_time_s": 1.0})
+    return path
+
+
+def report(capsys, path) -> tuple[int, dict]:
+    code, _ = run_rig(capsys, "report", path)
+    return code, json.loads((path / "summary.json").read_text())
+
+
+# outcomes
+
+def test_a_complete_run_passes_or_fails_by_its_limits(capsys, tmp_path):
+    code, summary = report(capsys, random_run_dir(tmp_path / "a", errors=[0.1, -0.4, 1.9]))
+    assert (code, summary["outcome"], summary["verdict"]) == (0, "pass", "pass")
+    code, summary = report(capsys, random_run_dir(tmp_path / "b"))
+    assert (code, summary["outcome"]) == (1, "fail")
+
+
+def test_a_half_written_run_is_incomplete_not_failed(capsys, tmp_path):
+    path = random_run_dir(tmp_path / "a", controllers=("pid", "smc-ft"), finished=("pid",))
+    code, summary = report(capsys, path)
+    assert (code, summary["outcome"], summary["complete"]) == (4, "incomplete", False)
+    assert summary["targets_recorded"] == {"pid": 5, "smc-ft": 5}
+    assert (path / "report.md").read_text().startswith("# random: INCOMPLETE")
+
+
+def test_an_aborted_run_says_so_and_why(capsys, tmp_path):
+    path = random_run_dir(tmp_path / "a", finished=())
+    write_json(path / "extras.json", {"_aborted": {"reason": "StageDied: plant-sim was killed", "at": "now"}})
+    code, summary = report(capsys, path)
+    assert (code, summary["outcome"], summary["aborted"]) == (4, "aborted", "StageDied: plant-sim was killed")
+    assert capsys.readouterr().out == ""  # (the report went to stdout in run_rig's capture already)
+
+
+def test_a_plan_that_scored_nothing_never_passes(capsys, tmp_path):
+    path = random_run_dir(tmp_path / "a", errors=[0.1])
+    (path / "results.csv").unlink()  # finished, but no target was recorded
+    code, summary = report(capsys, path)
+    assert (code, summary["outcome"]) == (1, "fail")
+
+
+# one tolerance for the rows, the statistics and the verdict
+
+def test_the_tolerance_option_scores_rows_statistics_and_verdict_alike(capsys, tmp_path):
+    path = random_run_dir(tmp_path / "a", tolerance=0.3)
+    code, summary = report(capsys, path)
+    rows = read_results(path)
+    failed_rows = int((~rows["pass"]).sum())
+    assert failed_rows == 4
+    assert len(summary["controllers"]["smc-ft"]["X"]["failures"]) == failed_rows
+    assert summary["controllers"]["smc-ft"]["X"]["tolerance_um"] == 0.3
+    assert (code, summary["outcome"]) == (1, "fail")
+    assert error_stats(ERRORS, 0.3)["within_2um"] == 1 and error_stats(ERRORS)["within_2um"] == 4
+
+
+# files that cannot be trusted
+
+CORRUPT = {
+    "run.json not JSON": ("run.json", '{"plan": "random", '),
+    "run.json not an object": ("run.json", "[1, 2]"),
+    "run.json unknown plan": ("run.json", '{"plan": "x", "controllers": ["pid"], "seed": 0, "options": {}, "station": {}}'),
+    "run.json bad option": ("run.json", '{"plan": "random", "controllers": ["pid"], "seed": 0, "options": {"count": -1}, "station": {}}'),
+    "run.json bad seed": ("run.json", '{"plan": "random", "controllers": ["pid"], "seed": "zero", "options": {}, "station": {}}'),
+    "results.csv garbage": ("results.csv", "\x00\x01 not a csv\n"),
+    "results.csv bad middle row": ("results.csv", None),
+    "extras.json not JSON": ("extras.json", "{"),
+    "extras.json wrong shape": ("extras.json", '{"smc-ft": 3}'),
+    "extras.json unscorable": ("extras.json", '{"smc-ft": {"stage_ticks": "many"}}'),
+}
+
+
+@pytest.mark.parametrize("command", ["report", "resume"])
+@pytest.mark.parametrize("name, text", CORRUPT.values(), ids=CORRUPT)
+def test_corrupt_run_files_are_one_line_and_exit_2(capsys, tmp_path, command, name, text):
+    path = random_run_dir(tmp_path / "a")
+    if text is None:  # a row in the middle whose index is not a number
+        lines = (path / "results.csv").read_text().splitlines(keepends=True)
+        lines[2] = lines[2].replace(",0.1,", ",zz,", 1).replace("random,smc-ft,X,1,", "random,smc-ft,X,zz,", 1)
+        text = "".join(lines)
+    (path / name).write_text(text)
+    before = {p.name: p.read_bytes() for p in path.iterdir()}
+    code, lines = run_rig(capsys, command, path, *(["--rerun", "off"] if command == "resume" else []))
+    assert code == 2 and len(lines) == 1 and name in lines[0], lines
+    assert {p.name: p.read_bytes() for p in path.iterdir() if p.name in before} == before  # nothing overwritten
+
+
+def test_a_torn_last_row_is_cut_before_appending(tmp_path):
+    random_run_dir(tmp_path, errors=[0.1, 0.2])
+    with open(tmp_path / "results.csv", "a") as f:
+        f.write("random,smc-ft,X,2,,0.16")  # the crash in the middle of a row
+    with ResultsFile(tmp_path / "results.csv") as results:
+        results.append({"plan": "random", "controller": "smc-ft", "axis": "X", "index": 2, "error_um": 0.3, "pass": True})
+    assert read_results(tmp_path)["index"].tolist() == [0, 1, 2]
+
+
+def test_a_results_file_of_something_else_is_refused(tmp_path):
+    (tmp_path / "results.csv").write_text("a,b\n1,2\n")
+    with pytest.raises(RunDirectoryError, match="not a results file"):
+        read_results(tmp_path)
+
+
+# folders
+
+def test_default_folders_started_in_the_same_second_are_distinct(tmp_path):
+    made, start = [], threading.Barrier(8)
+
+    def claim():
+        start.wait()
+        made.append(runner.new_run_directory(tmp_path, "random"))
+
+    threads = [threading.Thread(target=claim) for _ in range(8)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert len(set(made)) == 8 and all(p.is_dir() and not any(p.iterdir()) for p in made)
+
+
+def test_run_json_says_when_and_with_what_it_was_run(tmp_path):
+    spec = runner.RunSpec("random", ["pid"], 3, runner.plan_options("random", {"count": 2}))
+    directory, stamped, fresh = runner.claim_run_directory(tmp_path / "new", spec)
+    saved = json.loads((directory / "run.json").read_text())
+    assert fresh and saved["seed"] == 3
+    assert abs(dt.datetime.fromisoformat(saved["created"]) - dt.datetime.now().astimezone()) < dt.timedelta(minutes=1)
+    assert saved["version"] == metadata.version("stagerig")
+    head = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "HEAD"], capture_output=True, text=True).stdout.strip()
+    assert saved["git_revision"].split("+")[0] == head
+    assert runner.RunSpec.load(directory).created == saved["created"]
+
+
+def test_the_same_run_in_its_folder_is_continued_not_refused(tmp_path):
+    spec = runner.RunSpec("random", ["pid"], 3, runner.plan_options("random", {"count": 2}))
+    directory, first, _ = runner.claim_run_directory(tmp_path / "r", spec)
+    again, held, fresh = runner.claim_run_directory(tmp_path / "r", spec)
+    assert again == directory and not fresh and held.created == first.created
+
+
+# with the simulated stage
+
+def test_sigterm_stops_like_ctrl_c_and_the_run_is_aborted_then_resumed(capsys, tmp_path):
+    out = tmp_path / "cut"
+    proc = _start_and_wait_for_rows(out, 3, "random", "--count", "25", "--controller", "smc-ft", "--seed", "7")
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=30)
+    assert proc.returncode == 130 and "SIGTERM" in err and "the stage was stopped" in err and f"rig resume {out}" in err
+    assert "Traceback" not in err
+    kept = pd.read_csv(out / "results.csv")
+    assert 3 <= len(kept) < 25
+    code, summary = report(capsys, out)
+    assert (code, summary["outcome"], summary["aborted"]) == (4, "aborted", "terminated (SIGTERM)")
+    done = rig("resume", str(out), "--rerun", "off")
+    assert done.returncode in (0, 1), done.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["outcome"] in ("pass", "fail") and summary["aborted"] is None
+    assert pd.read_csv(out / "results.csv").iloc[: len(kept)].equals(kept)
+
+
+def test_gains_and_profile_from_the_command_line_reach_the_stage_and_the_summary(tmp_path):
+    out = tmp_path / "gains"
+    gains = ["-o", "smc.p1=1.0", "-o", "smc.p2=0.0077", "-o", "smc.mu=1.1", "-o", "smc.d=2e-5",
+             "-o", "profile.accel=0.3", "-o", "profile.vmax=0.02"]
+    done = rig("run", "random", "--count", "3", "--controller", "smc-ft", *gains, "-o", "tolerance_um=0.01",
+               "--rerun", "off", "--out", str(out))
+    assert done.returncode == 1, done.stderr  # nothing lands within 10 nm: the verdict follows the tolerance
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["gains"] == {"smc": {"p1": 1.0, "p2": 0.0077, "mu": 1.1, "d": 2e-5}, "profile": {"accel": 0.3, "vmax": 0.02}}
+    assert json.loads((out / "run.json").read_text())["options"]["smc.mu"] == 1.1
+    rows = pd.read_csv(out / "results.csv")
+    assert len(summary["controllers"]["smc-ft"]["X"]["failures"]) == int((~rows["pass"]).sum()) == 3
+    sent = [protocol.decode(f, scaling=True) for f in can.LogReader(str(out / "can-smc-ft.asc")) if not f.is_rx]
+    smc = {(protocol.AXES[s["axis"]], protocol.SMC_PARAMS[s["param"]]): s["value"] for m, s in sent if m.name == "SMC_PARAM"}
+    profiles = {protocol.AXES[s["axis"]]: (s["accel"], s["vmax"]) for m, s in sent if m.name == "PROFILE"}
+    assert smc[("X", "mu")] == pytest.approx(1.1) and smc[("Y", "d")] == pytest.approx(2e-5)  # float32 on the wire
+    assert profiles == {"X": pytest.approx((0.3, 0.02)), "Y": pytest.approx((0.3, 0.02))}
