@@ -2,6 +2,7 @@
 
     DIR/run.json       what was run (plan, options, controllers, seed, station), for resume
     DIR/results.csv    one row per scored target, appended and flushed as each finishes
+    DIR/extras.json    per finished controller what its plan returned besides rows; _aborted if it stopped early
     DIR/summary.json   the scores per controller and the verdict
     DIR/report.md      the tables laid out like the paper's
     DIR/can.asc        the CAN traffic (python-can's ASC logger), one file per controller run

@@ -18,7 +18,7 @@ from rig.station import Station, StationError
 from test_plans import PLANS
 from test_plans.options import COMMON, GAINS, OptionError
 
-from tests.conftest import rig
+from tests.conftest import ROOT, rig
 
 
 def run_rig(capsys, *args) -> tuple[int, list[str]]:
@@ -250,3 +250,12 @@ def test_any_station_file_loads_to_typed_fields_or_a_clean_error(tmp_path_factor
     assert station.reference in ("telemetry", "encoder")
     assert station.telemetry_port is None or isinstance(station.telemetry_port, str)
     assert all(isinstance(v, float) for v in station.controller.values())
+
+
+def test_the_example_station_files_controller_table_loads_when_uncommented(tmp_path):
+    text = (ROOT / "docs" / "station.example.toml").read_text()
+    text = "\n".join(line[2:] if line.startswith(("# [controller]", "# smc", "# pid", "# profile")) else line
+                     for line in text.splitlines())
+    station = Station.load(station_file(tmp_path, text))
+    assert station.controller["smc.mu"] == 1.068 and station.controller["profile.vmax"] == 0.024
+    assert len(station.controller) == 9
