@@ -30,8 +30,8 @@ from test_plans.options import OptionError
 from . import runner
 from .connection import StageDied
 from .recording import view as view_recording
-from .simulator import SimulatorError
 from .results import RunDirectoryError
+from .simulator import SimulatorError
 from .station import Station, StationError
 from .telemetry_tap import TelemetryTimeout
 

@@ -21,6 +21,7 @@ from pathlib import Path
 
 import pandas as pd
 
+
 class RunDirectoryError(ValueError):
     """A run folder (or one of its files) the rig cannot use or trust."""
 

@@ -3,8 +3,8 @@
 from __future__ import annotations
 
 from .base import Limit, Measurement, PlanContext, move_and_wait, reference_after_dwell, target_row
-from .scoring import error_stats, failures
 from .options import Option, tolerance
+from .scoring import error_stats, failures
 from .targets import fig11_targets
 
 AXES = ("X", "Y")

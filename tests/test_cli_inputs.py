@@ -17,7 +17,6 @@ from rig import cli, runner
 from rig.station import Station, StationError
 from test_plans import PLANS
 from test_plans.options import COMMON, GAINS, OptionError
-
 from tests.conftest import ROOT, rig
 
 

@@ -19,7 +19,6 @@ from drivers import protocol
 from rig import runner
 from rig.results import ResultsFile, RunDirectoryError, read_results, write_json
 from test_plans.scoring import error_stats
-
 from tests.conftest import ROOT, rig
 from tests.test_cli_inputs import run_rig
 from tests.test_rig_e2e import _start_and_wait_for_rows
@@ -160,7 +159,7 @@ def test_default_folders_started_in_the_same_second_are_distinct(tmp_path):
 
 def test_run_json_says_when_and_with_what_it_was_run(tmp_path):
     spec = runner.RunSpec("random", ["pid"], 3, runner.plan_options("random", {"count": 2}))
-    directory, stamped, fresh = runner.claim_run_directory(tmp_path / "new", spec)
+    directory, _, fresh = runner.claim_run_directory(tmp_path / "new", spec)
     saved = json.loads((directory / "run.json").read_text())
     assert fresh and saved["seed"] == 3
     assert abs(dt.datetime.fromisoformat(saved["created"]) - dt.datetime.now().astimezone()) < dt.timedelta(minutes=1)
