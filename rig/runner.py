@@ -150,7 +150,7 @@ def claim_run_directory(out: Path | None, spec: RunSpec, root: Path = Path("runs
         if directory.exists() and not directory.is_dir():
             raise RunDirectoryError(f"--out {directory} is a file, not a folder")
         if (directory / "run.json").exists():
-            held = RunSpec.load(directory)
+            held = check_run_directory(directory)
             if not held.same_run(spec):
                 raise RunDirectoryError(f"{directory} already holds another run ({held.plan}, seed {held.seed}): "
                                         f"continue it with `rig resume {directory}` or choose another --out")
