@@ -29,7 +29,6 @@ from test_plans.options import OptionError
 
 from . import runner
 from .connection import StageDied
-from .recording import view as view_recording
 from .results import RunDirectoryError
 from .simulator import SimulatorError
 from .station import Station, StationError
@@ -200,7 +199,9 @@ def report_command(directory: Path = typer.Argument(..., help="a run directory")
 def view_command(directory: Path = typer.Argument(..., help="a run directory")):
     """Open the run's Rerun recording in the viewer."""
     try:
-        view_recording(directory)
+        from .recording import view  # rerun takes seconds to import: only for the command that needs it
+
+        view(directory)
     except FileNotFoundError as err:
         raise _usage(str(err))
 

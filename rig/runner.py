@@ -22,7 +22,6 @@ from test_plans.base import TS, PlanContext
 from test_plans.options import OptionError, gains, parse_options
 
 from .connection import Connection
-from .recording import RunRecording
 from .report import write_report
 from .results import ResultsFile, RunDirectoryError, read_json, read_results, write_json
 from .station import Station
@@ -211,6 +210,8 @@ def _run(spec, station, directory, rerun, rerun_url, progress, plan, extras, pre
     finished = 0
     started = time.monotonic()
     wall_before = float(extras.get("_wall_time_s", 0.0))
+    from .recording import RunRecording  # here: rerun takes seconds to import, and bad usage needs none of it
+
     with RunRecording(rerun, directory, spec.plan, url=rerun_url) as recording, \
             ResultsFile(directory / "results.csv") as results:
         for controller in spec.controllers:
@@ -373,7 +374,7 @@ def score(directory: Path, spec: RunSpec, extras: dict | None = None) -> dict:
     return summary
 
 
-def _log_results(recording: RunRecording, directory: Path, summary: dict) -> None:
+def _log_results(recording, directory: Path, summary: dict) -> None:
     rows = read_results(directory)
     for (controller, axis), group in rows.groupby(["controller", "axis"]):
         recording.log_histogram(controller, axis, group["error_um"].to_numpy(dtype=float))
