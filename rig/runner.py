@@ -28,7 +28,6 @@ from .station import Station
 
 AXES = ("X", "Y")
 SEED_RANGE = (0, 2**32 - 1)
-OUTCOMES = ("pass", "fail", "incomplete", "aborted")
 
 
 class RunError(RuntimeError):
@@ -408,6 +407,6 @@ def resume(directory: Path, station: Station | None = None, **kwargs) -> dict:
     return run(spec, station, directory, **kwargs)
 
 
-__all__ = ["OUTCOMES", "RunDirectoryError", "RunError", "RunSpec", "StationUnreachable", "check_run_directory",
+__all__ = ["RunDirectoryError", "RunError", "RunSpec", "StationUnreachable", "check_run_directory",
            "claim_run_directory", "discard_unused", "new_run_directory", "plan_options", "resume", "run", "score",
            "summarize"]

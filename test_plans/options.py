@@ -64,7 +64,8 @@ class Option:
 # Options every plan takes. The controller gains and the motion profile are sent to both axes
 # before the plan starts; left out, the stage keeps its own.
 COMMON = {
-    "telemetry_divider": Option(490, int, 1, 65535, help="telemetry frame every N stage ticks while the plan runs"),
+    # 20 Hz of stage time while a plan runs; plans raise the rate where they need to
+    "telemetry_divider": Option(490, int, 1, 65535),
 }
 GAINS = {
     **{f"smc.{p}": Option(None, float, -1e9, 1e9) for p in SMC_PARAMS},
