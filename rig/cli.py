@@ -4,6 +4,7 @@
     rig run random --station bench.toml          # against real hardware
     rig resume runs/20261212-101500-fig11        # finish an interrupted run
     rig report runs/...                          # rebuild summary.json and report.md
+    rig compare runs/A runs/B [--pair smc=smc-ft] # did B's accuracy change from A's?
     rig view runs/...                            # open the Rerun recording
 """
 
@@ -20,9 +21,11 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from drivers import StageError
 from test_plans import PLANS
 
-from . import runner
+from . import compare, runner
 from .connection import StageDied
+from .junit import compare_junit, run_junit, write_junit
 from .recording import view as view_recording
+from .report import verdict_line
 from .simulator import SimulatorError
 from .station import Station, StationError
 from .telemetry_tap import TelemetryTimeout
@@ -75,12 +78,23 @@ def _execute(call, directory: Path) -> dict:
         console.print(f"[red]{type(err).__name__}: {err}[/]\nFinished targets are in {directory}; "
                       f"continue with: rig resume {directory}")
         raise typer.Exit(EXIT_STAGE)
-    verdict = summary["verdict"]
-    colour = "green" if verdict == "pass" else "red"
-    console.print(f"[{colour}]{summary['plan']}: {verdict}[/] "
-                  f"({', '.join(f'{c} {v}' for c, v in summary['verdicts'].items())}); "
-                  f"stage time {summary['stage_time_s']:.1f} s, wall {summary['wall_time_s']:.1f} s -> {directory}/report.md")
+    colour = "green" if summary["verdict"] == "pass" else "red"
+    console.print(f"[{colour}]{verdict_line(summary)}[/]; stage time {summary['stage_time_s']:.1f} s, "
+                  f"wall {summary['wall_time_s']:.1f} s -> {directory}/report.html")
     return summary
+
+
+def _check_junit(junit: Path | None) -> None:
+    if junit is not None and not junit.parent.is_dir():
+        console.print(f"[red]--junit {junit}: no directory {junit.parent}[/]")
+        raise typer.Exit(2)
+
+
+def _finish(summary: dict, spec: runner.RunSpec, junit: Path | None) -> None:
+    """JUnit if asked; exit 0 when every spec limit holds, else 1 (the paper verdict is information)."""
+    if junit is not None:
+        write_junit(run_junit(summary, spec.controllers), junit)
+    raise typer.Exit(0 if summary["verdict"] == "pass" else 1)
 
 
 @app.command("run")
@@ -95,6 +109,7 @@ def run_command(
     max_multiple: Optional[int] = typer.Option(None, help="fig11: run k = 1..K only"),
     count: Optional[int] = typer.Option(None, help="random: number of targets"),
     plant_sim_arg: list[str] = typer.Option([], help="extra plant-sim option for the simulated stage, e.g. --plant-sim-arg=--drop-rate=0.01"),
+    junit: Optional[Path] = typer.Option(None, help="also write the verdicts as JUnit XML to this file"),
 ):
     """Run PLAN once per controller and write its results, summary, report, CAN trace and Rerun recording."""
     if plan not in PLANS:
@@ -103,6 +118,7 @@ def run_command(
     for c in controllers:
         if c not in CONTROLLERS:
             raise typer.BadParameter(f"controller {c!r} is not one of {', '.join(CONTROLLERS)}")
+    _check_junit(junit)
     given = _parse_options(option)
     if max_multiple is not None:
         given["max_multiple"] = max_multiple
@@ -122,7 +138,7 @@ def run_command(
     spec = runner.RunSpec(plan=plan, controllers=controllers, seed=seed, options=options,
                           station=where.describe() | {"simulator_args": list(where.simulator_args)})
     summary = _execute(lambda progress: runner.run(spec, where, directory, mode, url, progress), directory)
-    raise typer.Exit(0 if summary["verdict"] == "pass" else 1)
+    _finish(summary, spec, junit)
 
 
 @app.command("resume")
@@ -130,8 +146,10 @@ def resume_command(
     directory: Path = typer.Argument(..., help="the run directory to finish"),
     station: Optional[Path] = typer.Option(None, help="station.toml, for a run on a real stage"),
     rerun: str = typer.Option("save", help="save | spawn | serve | 'connect URL' | off"),
+    junit: Optional[Path] = typer.Option(None, help="also write the verdicts as JUnit XML to this file"),
 ):
     """Finish an interrupted run: finished targets are kept, the rest are run."""
+    _check_junit(junit)
     mode, url = _rerun_mode(rerun)
     try:
         spec = runner.RunSpec.load(directory)
@@ -140,7 +158,7 @@ def resume_command(
         console.print(f"[red]{err}[/]")
         raise typer.Exit(2)
     summary = _execute(lambda progress: runner.run(spec, where, directory, mode, url, progress), directory)
-    raise typer.Exit(0 if summary["verdict"] == "pass" else 1)
+    _finish(summary, spec, junit)
 
 
 @app.command("report")
@@ -153,6 +171,29 @@ def report_command(directory: Path = typer.Argument(..., help="a run directory")
         raise typer.Exit(2)
     sys.stdout.write((Path(directory) / "report.md").read_text())
     raise typer.Exit(0 if summary["verdict"] == "pass" else 1)
+
+
+@app.command("compare")
+def compare_command(
+    runs: list[Path] = typer.Argument(..., help="run directories; per plan the first is the baseline A"),
+    pair: list[str] = typer.Option([], help="A_CONTROLLER=B_CONTROLLER, e.g. smc=smc-ft (default: same names)"),
+    alpha: float = typer.Option(compare.ALPHA, help="significance level of the tests"),
+    out: Optional[Path] = typer.Option(None, help="write compare.md, compare.html and compare.png to this directory"),
+    junit: Optional[Path] = typer.Option(None, help="also write the comparisons as JUnit XML to this file"),
+):
+    """Compare runs target by target: exit 1 if any accuracy regressed, 2 on bad input, else 0."""
+    _check_junit(junit)
+    try:
+        found = compare.compare_runs(runs, compare.parse_pairs(pair), alpha)
+    except compare.CompareError as err:
+        console.print(f"[red]{err}[/]")
+        raise typer.Exit(2)
+    Console(width=None if sys.stdout.isatty() else 200).print(compare.rich_table(found, alpha))
+    for path in compare.write_files(found, out, alpha) if out else []:
+        console.print(f"wrote {path}")
+    if junit is not None:
+        write_junit(compare_junit(found), junit)
+    raise typer.Exit(1 if compare.any_regression(found) else 0)
 
 
 @app.command("view")

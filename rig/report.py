@@ -1,102 +1,269 @@
-"""DIR/report.md: the run's tables laid out like the paper's, the paper's numbers beside ours."""
+"""DIR/report.md: a document to hand on. What was run, when, with which software, on which
+station; the two verdicts; the paper's tables with ours beside them; the figures; every
+measurement. The document is built once as blocks, written as Markdown here and as
+self-contained HTML by html_report.py."""
 
 from __future__ import annotations
 
+import datetime as dt
+import importlib.metadata
+import subprocess
+from dataclasses import dataclass, field
 from pathlib import Path
 
-# Lim & Yang, Tables II-IV and Fig. 9
-PAPER_TABLE2 = {("X", "smc"): (-0.0331, 1.7486, 4605, 81.02), ("X", "smc-ft"): (-0.0217, 1.0553, 5684, 100.0),
-                ("Y", "smc"): (0.2947, 1.5438, 4856, 85.43), ("Y", "smc-ft"): (0.2153, 1.1228, 5684, 100.0)}
-PAPER_TABLE3 = {"pid": (12, 1.2), "smc-ft": (0, 0.0)}
-PAPER_TABLE4 = {"I": ("10x", "1 x 0.75", "10 x 7.5", 98, 51), "II": ("5x", "2 x 1.5", "20 x 15", 96, 58),
-                "III": ("2x", "5 x 3.75", "50 x 37.5", 100, 67)}
-PAPER_FIG9 = {"frictionless_final_um": 150, "friction_final_um": 6, "friction_peak_um": 12}
+from .paper import PAPER_FIG9, PAPER_TABLE2, PAPER_TABLE2_N, PAPER_TABLE3, PAPER_TABLE4
+from .results import read_json
+
 CONTROLLER_LABEL = {"pid": "PID (original)", "smc": "SMC", "smc-ft": "SMC + fine tuning"}
+STAGE_TIME = ("stage time is the stage's own clock (its 102 us ticks): how long the moves, settling and "
+              "dwells take on the stage; a simulated stage runs faster than that, wall time is what the run took here")
+VERDICTS = ("**spec**: every limit the stage must meet (targets within +-2 um of the reference sensor, all targets "
+            "scored); the exit code follows it. **paper**: whether the figures are within the bands of the paper's "
+            "stage (Lim & Yang); SMC alone missing +-2 um on ~20 % of targets *is* the paper's result, so "
+            "`fig11` with `smc` fails the spec and reproduces the paper.")
 
 
-def write_report(directory: Path, summary: dict) -> Path:
+@dataclass
+class Table:
+    header: list[str]
+    rows: list[list[str]]
+
+
+@dataclass
+class Figure:
+    name: str  # file stem under DIR/figures/
+    caption: str
+
+
+@dataclass
+class Document:
+    title: str
+    blocks: list = field(default_factory=list)  # (level, heading) tuples, str paragraphs, list bullets, Table, Figure
+
+
+def software() -> dict:
+    """This stagerig's version, and its git revision when it runs from a checkout."""
+    try:
+        version = importlib.metadata.version("stagerig")
+    except importlib.metadata.PackageNotFoundError:
+        version = "unknown"
+    revision = None
+    try:
+        done = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, timeout=5,
+                              cwd=Path(__file__).resolve().parent)
+        if done.returncode == 0:
+            revision = done.stdout.strip()
+            dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], capture_output=True,
+                                   text=True, timeout=5, cwd=Path(__file__).resolve().parent)
+            if dirty.returncode == 0 and dirty.stdout.strip():
+                revision += "+changes"
+    except (OSError, subprocess.TimeoutExpired):
+        pass
+    return {"version": version, "revision": revision}
+
+
+def write_report(directory: Path, summary: dict, figures: list[str] | None = None) -> Path:
+    """report.md; `figures` are the names of the PNGs drawn under DIR/figures/ (linked)."""
     path = Path(directory) / "report.md"
-    path.write_text(render(summary))
+    path.write_text(render(summary, run_info(directory), figures))
     return path
 
 
-def render(summary: dict) -> str:
+def run_info(directory: Path) -> dict:
+    """run.json (what was run; newer runs also record when and with which software), or {}."""
+    path = Path(directory) / "run.json"
+    try:
+        return read_json(path) if path.exists() else {}
+    except ValueError:
+        return {}
+
+
+def render(summary: dict, run: dict | None = None, figures: list[str] | None = None) -> str:
+    """report.md's text; `figures` are the names under figures/ that exist (linked)."""
+    return to_markdown(document(summary, run or {}, figures))
+
+
+def label(controller: str) -> str:
+    return CONTROLLER_LABEL.get(controller, controller)
+
+
+def verdict_line(summary: dict) -> str:
+    """The one line a run ends with: the spec verdict (the exit code's) and the paper's."""
+    spec = ", ".join(f"{c} {v}" for c, v in summary.get("verdicts", {}).items())
+    paper = summary.get("paper_verdict", "not compared")
+    per = summary.get("paper_verdicts", {})
+    paper_detail = f" ({', '.join(f'{c} {v}' for c, v in per.items())})" if paper != "not compared" else ""
+    return f"{summary['plan']}: spec {summary['verdict']} ({spec}); paper {paper}{paper_detail}"
+
+
+def document(summary: dict, run: dict, figures: list[str] | None = None) -> Document:
     plan = summary["plan"]
-    lines = [f"# {plan}: {summary['verdict'].upper()}", ""]
-    lines += [f"- stage time {summary.get('stage_time_s', 0):.1f} s, wall time {summary.get('wall_time_s', 0):.1f} s, "
-              f"seed {summary.get('seed')}, station {summary.get('station', {}).get('name', '?')}", ""]
-    body = {"fig11": _table2, "random": _table3, "tile-scan": _table4, "impulse": _fig9, "profile": _fig13}[plan](summary)
-    lines += body + ["", "## Measurements", "", "| controller | measurement | value | limit | result |", "|---|---|---|---|---|"]
+    paper = summary.get("paper_verdict", "not compared")
+    doc = Document(f"{plan}: spec {summary['verdict'].upper()}, paper {paper}")
+    doc.blocks += [_about(summary, run), VERDICTS, _verdict_table(summary)]
+    if summary.get("paper_note"):
+        doc.blocks.append(f"Paper comparison: {summary['paper_note']}.")
+    body = {"fig11": _table2, "random": _table3, "tile-scan": _table4, "impulse": _fig9, "profile": _fig13}.get(plan)
+    if body and summary.get("controllers"):
+        doc.blocks += body(summary)
+    for name, caption in FIGURE_CAPTIONS.get(plan, []):
+        if figures is not None and name in figures:
+            doc.blocks.append(Figure(name, caption))
+    doc.blocks += [(2, "Measurements"), _measurement_table(summary)]
+    return doc
+
+
+def _about(summary: dict, run: dict) -> list[str]:
+    now = dt.datetime.now(dt.timezone.utc).astimezone().isoformat(timespec="seconds")
+    mine = software()
+    recorded = run.get("stagerig_version") or run.get("version")
+    if recorded:
+        soft = f"stagerig {recorded}" + (f" (git {run['git_revision']})" if run.get("git_revision") else "")
+    else:
+        soft = f"not recorded by the run; this report by stagerig {mine['version']}" + \
+               (f" (git {mine['revision']})" if mine["revision"] else "")
+    options = ", ".join(f"{k}={v}" for k, v in summary.get("options", {}).items())
+    outcome = summary.get("outcome") or ("complete" if summary.get("complete", True) else "incomplete")
+    return [f"run started: {run.get('created') or 'not recorded'}; report written {now}",
+            f"software: {soft}; simulated-stage parameters {summary.get('params_version', '?')}",
+            f"station: {_station(summary.get('station', {}))}",
+            f"seed {summary.get('seed')}; plan options: {options or 'defaults'}",
+            f"controllers: {_controllers(summary)}",
+            f"outcome: {outcome}",
+            f"stage time {summary.get('stage_time_s', 0):.1f} s, wall time {summary.get('wall_time_s', 0):.1f} s: {STAGE_TIME}"]
+
+
+def _station(station: dict) -> str:
+    if station.get("simulated", True):
+        extra = " ".join(station.get("simulator_args", []))
+        return "simulated (plant-sim started by the rig" + (f", with {extra}" if extra else "") + ")"
+    can = station.get("can", {})
+    bus = ", ".join(f"{k} {v}" for k, v in can.items()) or "python-can's own configuration"
+    return (f"{station.get('name', '?')}: CAN {bus}; telemetry port {station.get('telemetry_port') or 'none'}; "
+            f"reference from {station.get('reference', '?')}")
+
+
+def _controllers(summary: dict) -> str:
+    names = list(summary.get("measurements", {})) or list(summary.get("controllers", {}))
+    gains = {}
+    if summary.get("station", {}).get("simulated", True):
+        gains = _simulated_gains()
+    parts = [f"{label(c)} ({gains[c]})" if c in gains else label(c) for c in names]
+    return "; ".join(parts) + ("" if gains else " (the firmware's own gains: the rig does not set them)")
+
+
+def _simulated_gains() -> dict:
+    """The simulated firmware's defaults (the rig never changes them)."""
+    try:
+        from plant_sim.params import StageParams  # the rig launches plant-sim: its defaults are the gains used
+    except ImportError:
+        return {}
+    p = StageParams()
+    smc = f"p1 {p.smc.p1:g}, p2 {p.smc.p2:g} s, mu {p.smc.mu:g}, d {p.smc.d * 1e6:g} um, kappa {p.smc.kappa:g}"
+    ft = f"fine tuning beyond {p.firmware.fine_tune_threshold_counts} counts, up to {p.firmware.fine_tune_max_loops} loops"
+    return {"pid": f"kp {p.pid.kp:g} V/um, ki {p.pid.ki:g}, kd {p.pid.kd:g}, integral within {p.pid.integral_window * 1e6:g} um",
+            "smc": smc, "smc-ft": f"{smc}; {ft}"}
+
+
+def _verdict_table(summary: dict) -> Table:
+    rows = [[label(c), v, summary.get("paper_verdicts", {}).get(c, "not compared")]
+            for c, v in summary.get("verdicts", {}).items()]
+    return Table(["controller", "spec (+-2 um)", "paper"], rows)
+
+
+def _measurement_table(summary: dict) -> Table:
+    rows = []
     for controller, measurements in summary.get("measurements", {}).items():
         for m in measurements:
             value = f"{m['value']:.3f}" if isinstance(m["value"], float) else str(m["value"])
-            lines.append(f"| {controller} | {m['name']} | {value} {m['unit']} | {m.get('limit', '')} | "
-                         f"{'pass' if m['passed'] else 'FAIL'} |")
-    return "\n".join(lines) + "\n"
+            result = ("pass" if m["passed"] else "FAIL") if m.get("limit") else "-"
+            rows.append([controller, m.get("kind", "spec"), m["name"], f"{value} {m['unit']}".strip(),
+                         m.get("limit", ""), result])
+    return Table(["controller", "kind", "measurement", "value", "limit", "result"], rows)
 
 
-def _table2(summary: dict) -> list[str]:
-    lines = ["## Table II: Fig. 11 step sweep", "",
-             "| stage | controller | n | mean (um) | std (um) | within +-2 um | % | paper mean | paper std | paper within | paper % |",
-             "|---|---|---|---|---|---|---|---|---|---|---|"]
+def _table2(summary: dict) -> list:
+    n_paper = f"paper (n = {PAPER_TABLE2_N}, k = 1..250)"
+    rows = []
     for axis in ("X", "Y"):
         for controller, per_axis in summary["controllers"].items():
             s = per_axis.get(axis)
             if not s:
                 continue
             p = PAPER_TABLE2.get((axis, controller))
-            paper = f"{p[0]:+.4f} | {p[1]:.4f} | {p[2]} | {p[3]:.2f}" if p else "- | - | - | -"
-            lines.append(f"| {axis} | {CONTROLLER_LABEL.get(controller, controller)} | {s['n']} | {s['mean_um']:+.4f} | "
-                         f"{s['std_um']:.4f} | {s['within_2um']} | {s['pct_within_2um']:.2f} | {paper} |")
-    return lines
+            paper = [f"{p[0]:+.4f}", f"{p[1]:.4f}", str(p[2]), f"{p[3]:.2f}"] if p else ["-"] * 4
+            rows.append([axis, label(controller), str(s["n"]), f"{s['mean_um']:+.4f}", f"{s['std_um']:.4f}",
+                         str(s["within_2um"]), f"{s['pct_within_2um']:.2f}", *paper])
+    header = ["stage", "controller", "n", "mean (um)", "std (um)", "within +-2 um", "%",
+              f"{n_paper} mean", "paper std", "paper within", "paper %"]
+    return [(2, "Table II: Fig. 11 step sweep"), Table(header, rows)]
 
 
-def _table3(summary: dict) -> list[str]:
-    lines = ["## Table III: failures of random X movements", "",
-             "| controller | n | failures | % | paper failures | paper % |", "|---|---|---|---|---|---|"]
-    details = []
+def _table3(summary: dict) -> list:
+    rows, details = [], []
     for controller, per_axis in summary["controllers"].items():
         s = per_axis["X"]
         fails = s["failures"]
         p = PAPER_TABLE3.get(controller)
-        paper = f"{p[0]} | {p[1]:.1f}" if p else "- | -"
-        lines.append(f"| {CONTROLLER_LABEL.get(controller, controller)} | {s['n']} | {len(fails)} | "
-                     f"{100.0 * len(fails) / max(s['n'], 1):.1f} | {paper} |")
+        rows.append([label(controller), str(s["n"]), str(len(fails)), f"{100.0 * len(fails) / max(s['n'], 1):.1f}",
+                     *([str(p[0]), f"{p[1]:.1f}"] if p else ["-", "-"])])
         if fails:
-            details += ["", f"{CONTROLLER_LABEL.get(controller, controller)}: failed targets", "",
-                        "| target (mm) | error (um) |", "|---|---|"]
-            details += [f"| {f['target_mm']:.3f} | {f['error_um']:+.1f} |" for f in fails]
-    return lines + details
+            details += [f"{label(controller)}: failed targets",
+                        Table(["target (mm)", "error (um)"], [[f"{f['target_mm']:.3f}", f"{f['error_um']:+.1f}"] for f in fails])]
+    return [(2, "Table III: failures of random X movements"),
+            Table(["controller", "n", "failures", "%", "paper failures (of 1000)", "paper %"], rows), *details]
 
 
-def _table4(summary: dict) -> list[str]:
+def _table4(summary: dict) -> list:
     controllers = list(summary["controllers"])
-    head = " | ".join(f"{CONTROLLER_LABEL.get(c, c)} (s)" for c in controllers)
-    lines = ["## Table IV: tile scan time (stage time)", "",
-             f"| case | zoom | FOV X x Y (mm) | scan area (mm) | {head} | paper PID (s) | paper SMC (s) |",
-             "|---|---|---|---|" + "---|" * len(controllers) + "---|---|"]
+    rows = []
     for case in summary.get("cases", []):
         zoom, fov, area, p_pid, p_smc = PAPER_TABLE4.get(case["case"], ("", "", "", "", ""))
-        times = " | ".join(f"{case['time_s'].get(c, float('nan')):.1f}" for c in controllers)
-        lines.append(f"| {case['case']} | {zoom} | {fov} | {area} | {times} | {p_pid} | {p_smc} |")
-    return lines
+        rows.append([case["case"], zoom, fov, area, *(f"{case['time_s'].get(c, float('nan')):.1f}" for c in controllers),
+                     str(p_pid), str(p_smc)])
+    header = ["case", "zoom", "FOV X x Y (mm)", "scan area (mm)", *(f"{label(c)} (s)" for c in controllers),
+              "paper PID (s)", "paper SMC (s)"]
+    return [(2, "Table IV: tile scan time (stage time)"), Table(header, rows)]
 
 
-def _fig9(summary: dict) -> list[str]:
-    lines = ["## Fig. 9: open-loop impulse (12 V for one Ts)", "", "| figure | ours (um) | paper (um) |", "|---|---|---|"]
-    for key, label in (("frictionless_final_um", "final, frictionless (Eq. 7)"),
-                       ("friction_final_um", "final, with friction (median of places)"),
-                       ("friction_peak_um", "peak, with friction (median of places)")):
-        lines.append(f"| {label} | {summary.get(key, float('nan')):.2f} | {PAPER_FIG9[key]} |")
-    return lines
+def _fig9(summary: dict) -> list:
+    rows = [[label, f"{summary.get(key, float('nan')):.2f}", str(PAPER_FIG9[key])]
+            for key, label in (("frictionless_final_um", "final, frictionless (Eq. 7)"),
+                               ("friction_final_um", "final, with friction (median of places)"),
+                               ("friction_peak_um", "peak, with friction (median of places)"))]
+    return [(2, "Fig. 9: open-loop impulse (12 V for one Ts)"), Table(["figure", "ours (um)", "paper (um)"], rows)]
 
 
-def _fig13(summary: dict) -> list[str]:
-    lines = ["## Fig. 13: following the trapezoid profile, 0 -> 20 mm", "",
-             "| controller | peak tracking error (um) | rms (um) | speed ripple at cruise (mm/s) | final error (um) |",
-             "|---|---|---|---|---|"]
-    for controller, s in summary["controllers"].items():
-        lines.append(f"| {CONTROLLER_LABEL.get(controller, controller)} | {s.get('peak_tracking_error_um', float('nan')):.2f} | "
-                     f"{s.get('rms_tracking_error_um', float('nan')):.2f} | {s.get('speed_ripple_mm_s', float('nan')):.2f} | "
-                     f"{s['X']['mean_um']:+.2f} |")
-    return lines
+def _fig13(summary: dict) -> list:
+    rows = [[label(c), f"{s.get('peak_tracking_error_um', float('nan')):.2f}", f"{s.get('rms_tracking_error_um', float('nan')):.2f}",
+             f"{s.get('speed_ripple_mm_s', float('nan')):.2f}", f"{s['X']['mean_um']:+.2f}"]
+            for c, s in summary["controllers"].items()]
+    return [(2, "Fig. 13: following the trapezoid profile, 0 -> 20 mm"),
+            Table(["controller", "peak tracking error (um)", "rms (um)", "speed ripple at cruise (mm/s)", "final error (um)"], rows)]
+
+
+FIGURE_CAPTIONS = {
+    "fig11": [("fig11-errors", "Fig. 11/12: the error of every target of the sweep, per axis and controller; "
+                               "the band is +-2 um"),
+              ("fig11-histograms", "Fig. 12: the error histograms without and with fine tuning; dashed: +-2 um")],
+    "random": [("random-histograms", "Table III: the error histograms of the random targets; dashed: +-2 um")],
+    "profile": [("fig13-tracking", "Fig. 13: the profile, the reference sensor's position and the tracking error while moving")],
+    "tile-scan": [("table4-bars", "Table IV: scan time per case, ours (stage time) beside the paper's")],
+}
+
+
+def to_markdown(doc: Document) -> str:
+    lines = [f"# {doc.title}", ""]
+    for block in doc.blocks:
+        if isinstance(block, tuple):
+            lines += [f"{'#' * block[0]} {block[1]}", ""]
+        elif isinstance(block, str):
+            lines += [block, ""]
+        elif isinstance(block, list):
+            lines += [f"- {item}" for item in block] + [""]
+        elif isinstance(block, Table):
+            lines += ["| " + " | ".join(block.header) + " |", "|" + "---|" * len(block.header)]
+            lines += ["| " + " | ".join(row) + " |" for row in block.rows] + [""]
+        elif isinstance(block, Figure):
+            lines += [f"![{block.caption}](figures/{block.name}.png)", "", f"*{block.caption}*", ""]
+    return "\n".join(lines).rstrip() + "\n"

@@ -15,6 +15,9 @@ from test_plans import PLANS
 from test_plans.base import TS, PlanContext
 
 from .connection import Connection
+from .figures import draw_figures
+from .html_report import write_html_report
+from .paper import overall_paper_verdict, paper_measurements, paper_settings_note, paper_verdict, spec_verdict
 from .recording import RunRecording
 from .report import write_report
 from .results import ResultsFile, read_json, read_results, write_json
@@ -131,7 +134,7 @@ def summarize(directory: Path, spec: RunSpec, extras: dict | None = None) -> dic
         extras = read_json(path) if path.exists() else {}
     plan = PLANS[spec.plan]
     rows = read_results(directory)
-    controllers, measurements, verdicts = {}, {}, {}
+    controllers, measurements, verdicts, paper_verdicts = {}, {}, {}, {}
     stage_ticks = 0
     for controller in spec.controllers:
         if controller not in extras:
@@ -139,8 +142,10 @@ def summarize(directory: Path, spec: RunSpec, extras: dict | None = None) -> dic
         mine = rows[rows["controller"] == controller]
         controllers[controller] = plan.summarize(mine, extras[controller])
         found = plan.measurements(controllers[controller], spec.options)
+        found += paper_measurements(spec.plan, controller, controllers[controller], spec.options)
         measurements[controller] = [m.as_dict() for m in found]
-        verdicts[controller] = "pass" if all(m.passed for m in found) else "fail"
+        verdicts[controller] = spec_verdict(found)
+        paper_verdicts[controller] = paper_verdict(found)
         stage_ticks += int(extras[controller].get("stage_ticks", 0))
     complete = len(controllers) == len(spec.controllers)
     summary = {
@@ -151,6 +156,8 @@ def summarize(directory: Path, spec: RunSpec, extras: dict | None = None) -> dic
         "wall_time_s": float(extras.get("_wall_time_s", 0.0)),
         "seed": spec.seed, "options": spec.options, "station": spec.station, "params_version": PARAMS_VERSION,
         "controllers": controllers, "verdicts": verdicts, "measurements": measurements,
+        "paper_verdicts": paper_verdicts, "paper_verdict": overall_paper_verdict(paper_verdicts),
+        "paper_note": paper_settings_note(spec.plan, spec.options),
     }
     if spec.plan == "tile-scan":
         cases = sorted({c for s in controllers.values() for c in s["case_times_s"]}, key=["I", "II", "III"].index)
@@ -159,7 +166,9 @@ def summarize(directory: Path, spec: RunSpec, extras: dict | None = None) -> dic
         first = next(iter(controllers.values()))
         summary |= {k: first[k] for k in ("frictionless_final_um", "friction_final_um", "friction_peak_um")}
     write_json(directory / "summary.json", summary)
-    write_report(directory, summary)
+    figures = draw_figures(directory, summary)
+    write_report(directory, summary, list(figures))
+    write_html_report(directory, summary, figures)
     return summary
 
 

@@ -37,19 +37,23 @@ class Limit:
         return f">= {self.low:g}" if self.low is not None else f"<= {self.high:g}"
 
 
+SPEC, PAPER = "spec", "paper"  # a limit the stage must meet (+-2 um), or one the paper's stage met
+
+
 @dataclass(frozen=True)
 class Measurement:
     name: str
     value: float
     unit: str
     limit: Limit | None = None
+    kind: str = SPEC
 
     @property
     def passed(self) -> bool:
         return self.limit is None or self.limit.holds(self.value)
 
     def as_dict(self) -> dict:
-        out = {"name": self.name, "value": self.value, "unit": self.unit, "passed": self.passed}
+        out = {"name": self.name, "value": self.value, "unit": self.unit, "passed": self.passed, "kind": self.kind}
         if self.limit is not None:
             out["limit"] = str(self.limit)
         return out

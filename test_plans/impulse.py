@@ -9,7 +9,7 @@ import numpy as np
 
 from drivers import AxisState
 
-from .base import TS, Limit, Measurement, PlanContext
+from .base import PAPER, TS, Limit, Measurement, PlanContext
 
 # Table I: what Eq. (7)'s frictionless response is computed from
 R, KT, KE, J, WHEEL_R = 11.0, 12.7e-3, 1.3e-3 * 60 / (2 * math.pi), 1.1e-7, 1.542e-3
@@ -71,6 +71,7 @@ class Impulse:
         return {k: extra[k] for k in keys if k in extra}
 
     def measurements(self, summary: dict, options: dict) -> list[Measurement]:
-        return [Measurement("frictionless final (Eq. 7)", summary["frictionless_final_um"], "um", Limit(145, 155)),
-                Measurement("final with friction (median)", summary["friction_final_um"], "um", Limit(4.5, 7.5)),
-                Measurement("peak with friction (median)", summary["friction_peak_um"], "um", Limit(10, 14))]
+        # Fig. 9 identifies the plant: every limit is the paper's figure, none a spec
+        return [Measurement("frictionless final (Eq. 7)", summary["frictionless_final_um"], "um", Limit(145, 155), PAPER),
+                Measurement("final with friction (median)", summary["friction_final_um"], "um", Limit(4.5, 7.5), PAPER),
+                Measurement("peak with friction (median)", summary["friction_peak_um"], "um", Limit(10, 14), PAPER)]

@@ -36,8 +36,12 @@ class ProfileFollowing:
         error = (trace["X.reference"] - trace["X.profile"])[moving] * 1e6
         speed = np.diff(trace["X.reference"]) / (np.diff(trace["tick"]) * TS)
         cruise = moving[1:] & (trace["X.profile"][1:] > 0.25 * target) & (trace["X.profile"][1:] < 0.75 * target)
+        every = max(1, len(trace["tick"]) // 1500)  # a light copy of the trace for the report's figure
         return {
             "stage_ticks": ticks,
+            "trace": {"t_s": [round(float(t - start) * TS, 6) for t in trace["tick"][::every]],
+                      "profile_mm": [round(float(p) * 1e3, 6) for p in trace["X.profile"][::every]],
+                      "reference_mm": [round(float(r) * 1e3, 6) for r in trace["X.reference"][::every]]},
             "samples": int(moving.sum()),
             "peak_tracking_error_um": float(np.abs(error).max()) if error.size else float("nan"),
             "rms_tracking_error_um": float(np.sqrt(np.mean(error ** 2))) if error.size else float("nan"),

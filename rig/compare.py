@@ -1,0 +1,249 @@
+"""rig compare: did a change (a firmware build, a gain, fine tuning) move the stage's accuracy?
+
+Per plan, controller pair and axis, run A (the baseline) against run B, from their
+results.csv: the % of targets within tolerance (two-proportion z-test), the mean and the
+std of the error (bootstrap intervals of B - A, 2000 resamples), and the failures.
+A metric has changed when its test is significant at ALPHA = 0.01 (two-sided; many metrics
+are tested at once, so a stricter alpha than 0.05) *and* the change is at least its
+practical margin (1 percentage point; 0.1 um = half an encoder count for mean and std):
+a real difference too small to matter is reported as no change. Worse is fewer targets
+within, a mean further from zero, a larger std. The targets of a run are treated as
+independent samples.
+
+Runs are grouped by plan: the first run of each plan given is its baseline, every later one
+is compared with it. Controllers are paired by name, or by position when each run has one,
+or as asked (`--pair smc=smc-ft`: A's smc against B's smc-ft).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .report import Document, Table
+from .results import read_json, read_results
+
+ALPHA = 0.01
+MARGINS = {"pct_within": 1.0, "mean_um": 0.1, "std_um": 0.1}
+BOOTSTRAP_RESAMPLES = 2000
+REGRESSED, NO_CHANGE, IMPROVED = "regressed", "no change", "improved"
+
+
+class CompareError(ValueError):
+    """Bad input: not a run, different plans or tolerances, nothing to pair."""
+
+
+@dataclass
+class Run:
+    directory: Path
+    plan: str
+    controllers: list[str]
+    tolerance_um: float
+    rows: object  # pandas DataFrame of results.csv
+
+    @property
+    def name(self) -> str:
+        return self.directory.name
+
+
+def load_run(directory: Path) -> Run:
+    directory = Path(directory)
+    if not (directory / "run.json").exists():
+        raise CompareError(f"{directory} is not a run directory (no run.json)")
+    try:
+        run = read_json(directory / "run.json")
+    except ValueError as err:
+        raise CompareError(f"{directory}/run.json cannot be read: {err}") from None
+    rows = read_results(directory)
+    if not len(rows):
+        raise CompareError(f"{directory} has no scored targets in results.csv")
+    controllers = [c for c in run.get("controllers", []) if c in set(rows["controller"])]
+    return Run(directory, run.get("plan", "?"), controllers,
+               float(run.get("options", {}).get("tolerance_um", 2.0)), rows)
+
+
+def parse_pairs(pairs: list[str]) -> dict[str, str]:
+    out = {}
+    for pair in pairs:
+        a, sep, b = pair.partition("=")
+        if not sep or not a.strip() or not b.strip():
+            raise CompareError(f"--pair takes A_CONTROLLER=B_CONTROLLER, not {pair!r}")
+        out[a.strip()] = b.strip()
+    return out
+
+
+def pairing(a: Run, b: Run, pairs: dict[str, str]) -> list[tuple[str, str]]:
+    if pairs:
+        chosen = [(ca, cb) for ca, cb in pairs.items()]
+        for ca, cb in chosen:
+            if ca not in a.controllers:
+                raise CompareError(f"--pair {ca}={cb}: {a.name} has no results for {ca} (it has {', '.join(a.controllers)})")
+            if cb not in b.controllers:
+                raise CompareError(f"--pair {ca}={cb}: {b.name} has no results for {cb} (it has {', '.join(b.controllers)})")
+        return chosen
+    common = [(c, c) for c in a.controllers if c in b.controllers]
+    if common:
+        return common
+    if len(a.controllers) == 1 and len(b.controllers) == 1:
+        return [(a.controllers[0], b.controllers[0])]
+    raise CompareError(f"{a.name} ({', '.join(a.controllers)}) and {b.name} ({', '.join(b.controllers)}) have no "
+                       f"controller in common: say which to compare, e.g. --pair {a.controllers[0]}={b.controllers[0]}")
+
+
+def proportion_test(within_a: int, n_a: int, within_b: int, n_b: int) -> float:
+    """Two-sided p-value of the pooled two-proportion z-test."""
+    pooled = (within_a + within_b) / (n_a + n_b)
+    se = math.sqrt(pooled * (1 - pooled) * (1 / n_a + 1 / n_b))
+    if se == 0:
+        return 1.0  # both all in or all out: no evidence of a difference
+    z = (within_b / n_b - within_a / n_a) / se
+    return math.erfc(abs(z) / math.sqrt(2))
+
+
+def bootstrap_interval(a: np.ndarray, b: np.ndarray, statistic, alpha: float = ALPHA,
+                       resamples: int = BOOTSTRAP_RESAMPLES, seed: int = 0) -> tuple[float, float]:
+    """Percentile interval of statistic(B) - statistic(A), each run resampled on its own."""
+    rng = np.random.default_rng(seed)
+    diffs = np.empty(resamples)
+    chunk = max(1, 2_000_000 // max(a.size, b.size))  # resamples per batch, bounded memory
+    for start in range(0, resamples, chunk):
+        k = min(chunk, resamples - start)
+        sa = statistic(a[rng.integers(0, a.size, (k, a.size))], axis=1)
+        sb = statistic(b[rng.integers(0, b.size, (k, b.size))], axis=1)
+        diffs[start:start + k] = sb - sa
+    return float(np.quantile(diffs, alpha / 2)), float(np.quantile(diffs, 1 - alpha / 2))
+
+
+def _judge(significant: bool, change: float, margin: float, better_when_up: bool) -> str:
+    if not significant or abs(change) < margin:
+        return NO_CHANGE
+    return IMPROVED if (change > 0) == better_when_up else REGRESSED
+
+
+def compare_errors(a: np.ndarray, b: np.ndarray, tolerance_um: float = 2.0, alpha: float = ALPHA) -> dict:
+    """Every metric of B against A, with its test and verdict, and the overall verdict."""
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    if a.size < 2 or b.size < 2:
+        raise CompareError(f"too few targets to compare ({a.size} and {b.size})")
+    in_a, in_b = int(np.sum(np.abs(a) <= tolerance_um)), int(np.sum(np.abs(b) <= tolerance_um))
+    pct_a, pct_b = 100.0 * in_a / a.size, 100.0 * in_b / b.size
+    p = proportion_test(in_a, a.size, in_b, b.size)
+    metrics = {"pct_within": {"a": pct_a, "b": pct_b, "change": pct_b - pct_a, "p": p,
+                              "verdict": _judge(p < alpha, pct_b - pct_a, MARGINS["pct_within"], better_when_up=True)}}
+    low, high = bootstrap_interval(a, b, np.mean, alpha)
+    # a mean further from zero is worse: judge the change of |mean| once the difference is significant
+    mean_change = abs(b.mean()) - abs(a.mean())
+    metrics["mean_um"] = {"a": float(a.mean()), "b": float(b.mean()), "change": float(b.mean() - a.mean()),
+                          "low": low, "high": high,
+                          "verdict": _judge(low > 0 or high < 0, mean_change, MARGINS["mean_um"], better_when_up=False)}
+    low, high = bootstrap_interval(a, b, np.std, alpha)
+    metrics["std_um"] = {"a": float(a.std()), "b": float(b.std()), "change": float(b.std() - a.std()),
+                         "low": low, "high": high,
+                         "verdict": _judge(low > 0 or high < 0, b.std() - a.std(), MARGINS["std_um"], better_when_up=False)}
+    verdicts = [m["verdict"] for m in metrics.values()]
+    overall = REGRESSED if REGRESSED in verdicts else IMPROVED if IMPROVED in verdicts else NO_CHANGE
+    return {"n_a": int(a.size), "n_b": int(b.size), "failures_a": int(a.size - in_a), "failures_b": int(b.size - in_b),
+            "metrics": metrics, "verdict": overall}
+
+
+def compare_runs(directories: list[Path], pairs: dict[str, str] | None = None, alpha: float = ALPHA) -> list[dict]:
+    """One comparison per plan, candidate run, controller pair and axis."""
+    runs = [load_run(d) for d in directories]
+    baselines: dict[str, Run] = {}
+    out = []
+    for run in runs:
+        base = baselines.setdefault(run.plan, run)
+        if base is run:
+            continue
+        if base.tolerance_um != run.tolerance_um:
+            raise CompareError(f"{base.name} and {run.name} score against different tolerances "
+                               f"({base.tolerance_um:g} and {run.tolerance_um:g} um)")
+        for ca, cb in pairing(base, run, pairs or {}):
+            rows_a, rows_b = base.rows[base.rows["controller"] == ca], run.rows[run.rows["controller"] == cb]
+            for axis in sorted(set(rows_a["axis"]) & set(rows_b["axis"])):
+                ea = rows_a[rows_a["axis"] == axis]["error_um"].to_numpy(dtype=float)
+                eb = rows_b[rows_b["axis"] == axis]["error_um"].to_numpy(dtype=float)
+                result = compare_errors(ea, eb, base.tolerance_um, alpha)
+                out.append({"plan": run.plan, "run_a": base.name, "run_b": run.name, "controller_a": ca,
+                            "controller_b": cb, "controller": ca if ca == cb else f"{ca}->{cb}", "axis": axis,
+                            "errors_a": ea, "errors_b": eb, **result})
+    if len(baselines) == len(runs):
+        raise CompareError("give at least two runs of the same plan (the first is the baseline)")
+    if not out:
+        raise CompareError("the runs have no axis in common to compare")
+    return out
+
+
+def any_regression(comparisons: list[dict]) -> bool:
+    return any(c["verdict"] == REGRESSED for c in comparisons)
+
+
+def header(alpha: float = ALPHA) -> list[str]:
+    ci = f"[{100 * (1 - alpha):g} % CI of B-A]"
+    return ["plan", "A -> B", "controller", "axis", "n A / B", "% within A -> B (p)", f"mean um A -> B {ci}",
+            f"std um A -> B {ci}", "failures A -> B", "verdict"]
+
+
+def table_rows(comparisons: list[dict]) -> list[list[str]]:
+    rows = []
+    for c in comparisons:
+        w, m, s = c["metrics"]["pct_within"], c["metrics"]["mean_um"], c["metrics"]["std_um"]
+        rows.append([c["plan"], f"{c['run_a']} -> {c['run_b']}", c["controller"], c["axis"], f"{c['n_a']} / {c['n_b']}",
+                     f"{w['a']:.2f} -> {w['b']:.2f} ({w['change']:+.2f}, p {w['p']:.2g}) {_mark(w)}",
+                     f"{m['a']:+.3f} -> {m['b']:+.3f} [{m['low']:+.3f}, {m['high']:+.3f}] {_mark(m)}",
+                     f"{s['a']:.3f} -> {s['b']:.3f} [{s['low']:+.3f}, {s['high']:+.3f}] {_mark(s)}",
+                     f"{c['failures_a']} -> {c['failures_b']}", c["verdict"]])
+    return rows
+
+
+def _mark(metric: dict) -> str:
+    return {REGRESSED: "worse", IMPROVED: "better"}.get(metric["verdict"], "")
+
+
+def document(comparisons: list[dict], alpha: float = ALPHA) -> Document:
+    regressions = sum(c["verdict"] == REGRESSED for c in comparisons)
+    title = f"rig compare: {regressions} regression{'s' if regressions != 1 else ''}" if regressions else \
+        "rig compare: no regression"
+    doc = Document(title)
+    doc.blocks += [f"A is the baseline, B the candidate. % within tolerance: two-proportion z-test; mean and std: "
+                   f"bootstrap interval of B - A ({BOOTSTRAP_RESAMPLES} resamples). A metric changed when significant "
+                   f"at alpha = {alpha:g} and by at least {MARGINS['pct_within']:g} percentage point, "
+                   f"{MARGINS['mean_um']:g} um of |mean| or {MARGINS['std_um']:g} um of std. "
+                   f"`rig compare` exits 1 on any regression, 2 on bad input, else 0.",
+                   Table(header(alpha), table_rows(comparisons))]
+    return doc
+
+
+def rich_table(comparisons: list[dict], alpha: float = ALPHA):
+    from rich.table import Table as RichTable
+
+    table = RichTable(title=document(comparisons, alpha).title, show_lines=False)
+    for name in header(alpha):
+        table.add_column(name, overflow="fold")
+    colours = {REGRESSED: "bold red", IMPROVED: "green", NO_CHANGE: ""}
+    for comparison, row in zip(comparisons, table_rows(comparisons)):
+        table.add_row(*row[:-1], f"[{colours[comparison['verdict']]}]{row[-1]}[/]" if colours[comparison["verdict"]] else row[-1])
+    return table
+
+
+def write_files(comparisons: list[dict], out: Path, alpha: float = ALPHA) -> list[Path]:
+    """OUT/compare.md, OUT/compare.html (the figure embedded) and OUT/compare.png."""
+    from .figures import comparison_histograms, png
+    from .html_report import render_html
+    from .report import Figure, to_markdown
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    doc = document(comparisons, alpha)
+    figure = comparison_histograms(comparisons)
+    figures = {}
+    if figure is not None:
+        figures["compare"] = png(figure)
+        (out / "compare.png").write_bytes(figures["compare"])
+        doc.blocks.append(Figure("compare", "error histograms of run A (grey) and run B (blue); dashed: +-2 um"))
+    (out / "compare.md").write_text(to_markdown(doc).replace("](figures/compare.png)", "](compare.png)"))
+    (out / "compare.html").write_text(render_html(doc, figures))
+    return [out / "compare.md", out / "compare.html"] + ([out / "compare.png"] if figures else [])

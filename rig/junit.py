@@ -1,0 +1,75 @@
+"""JUnit XML of the rig's verdicts, for CI dashboards: `rig run --junit FILE` gives one test case
+per measurement (classname plan.controller, name the measurement and its kind, a failure
+with value and limit); `rig compare --junit FILE` one per comparison (a failure when regressed)."""
+
+from __future__ import annotations
+
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+
+def run_junit(summary: dict, expected_controllers: list[str] | None = None) -> ET.ElementTree:
+    """A testsuite per kind of limit (spec, paper): every measurement of every controller.
+    A controller that was to run and has no results is a failed test case of its own."""
+    plan = summary["plan"]
+    suites = ET.Element("testsuites", name=f"rig run {plan}")
+    by_kind: dict[str, ET.Element] = {}
+
+    def suite(kind: str) -> ET.Element:
+        if kind not in by_kind:
+            by_kind[kind] = ET.SubElement(suites, "testsuite", name=f"{plan} {kind}")
+        return by_kind[kind]
+
+    for controller, measurements in summary.get("measurements", {}).items():
+        for m in measurements:
+            kind = m.get("kind", "spec")
+            case = ET.SubElement(suite(kind), "testcase", classname=f"{plan}.{controller}", name=f"{m['name']} [{kind}]")
+            value = f"{m['value']:.4g}" if isinstance(m["value"], float) else str(m["value"])
+            text = f"{value} {m['unit']}".strip()
+            if m.get("limit") and not m["passed"]:
+                ET.SubElement(case, "failure", message=f"{text} outside limit {m['limit']}", type=kind).text = \
+                    f"{m['name']}: {text}, limit {m['limit']} ({kind})"
+            else:
+                ET.SubElement(case, "system-out").text = f"{text}" + (f", limit {m['limit']}" if m.get("limit") else "")
+    for controller in expected_controllers or []:
+        if controller not in summary.get("measurements", {}):
+            case = ET.SubElement(suite("spec"), "testcase", classname=f"{plan}.{controller}", name="run complete [spec]")
+            ET.SubElement(case, "failure", message=f"{controller} has no results: the run is incomplete", type="spec")
+    _count(suites)
+    return ET.ElementTree(suites)
+
+
+def compare_junit(comparisons: list[dict]) -> ET.ElementTree:
+    suites = ET.Element("testsuites", name="rig compare")
+    by_plan: dict[str, ET.Element] = {}
+    for c in comparisons:
+        suite = by_plan.setdefault(c["plan"], ET.SubElement(suites, "testsuite", name=f"{c['plan']} compare"))
+        case = ET.SubElement(suite, "testcase", classname=f"{c['plan']}.{c['controller']}",
+                             name=f"{c['axis']} {c['run_a']} -> {c['run_b']}")
+        changes = "; ".join(f"{name} {m['a']:.3f} -> {m['b']:.3f} ({m['verdict']})" for name, m in c["metrics"].items())
+        if c["verdict"] == "regressed":
+            ET.SubElement(case, "failure", message=f"regressed: {changes}", type="regression").text = changes
+        else:
+            ET.SubElement(case, "system-out").text = f"{c['verdict']}: {changes}"
+    _count(suites)
+    return ET.ElementTree(suites)
+
+
+def _count(suites: ET.Element) -> None:
+    total = failed = 0
+    for suite in suites.findall("testsuite"):
+        cases = suite.findall("testcase")
+        failures = sum(case.find("failure") is not None for case in cases)
+        suite.set("tests", str(len(cases)))
+        suite.set("failures", str(failures))
+        suite.set("errors", "0")
+        total, failed = total + len(cases), failed + failures
+    suites.set("tests", str(total))
+    suites.set("failures", str(failed))
+
+
+def write_junit(tree: ET.ElementTree, path: Path) -> Path:
+    path = Path(path)
+    ET.indent(tree)
+    tree.write(path, encoding="utf-8", xml_declaration=True)
+    return path
