@@ -208,12 +208,12 @@ def document(comparisons: list[dict], alpha: float = ALPHA) -> Document:
     title = f"rig compare: {regressions} regression{'s' if regressions != 1 else ''}" if regressions else \
         "rig compare: no regression"
     doc = Document(title)
-    doc.blocks += [f"A is the baseline, B the candidate. % within tolerance: two-proportion z-test; mean and std: "
-                   f"bootstrap interval of B - A ({BOOTSTRAP_RESAMPLES} resamples). A metric changed when significant "
-                   f"at alpha = {alpha:g} and by at least {MARGINS['pct_within']:g} percentage point, "
-                   f"{MARGINS['mean_um']:g} um of |mean| or {MARGINS['std_um']:g} um of std. "
-                   f"`rig compare` exits 1 on any regression, 2 on bad input, else 0.",
-                   Table(header(alpha), table_rows(comparisons))]
+    method = (f"A is the baseline, B the candidate. % within tolerance: two-proportion z-test; mean and std: "
+              f"bootstrap interval of B - A ({BOOTSTRAP_RESAMPLES} resamples). A metric changed when significant "
+              f"at alpha = {alpha:g} and by at least {MARGINS['pct_within']:g} percentage point, "
+              f"{MARGINS['mean_um']:g} um of |mean| or {MARGINS['std_um']:g} um of std. "
+              f"`rig compare` exits 1 on any regression, 2 on bad input, else 0.")
+    doc.blocks += [method, Table(header(alpha), table_rows(comparisons))]
     return doc
 
 

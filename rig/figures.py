@@ -8,7 +8,9 @@ import io
 from pathlib import Path
 
 import numpy as np
-from matplotlib.figure import Figure  # the object API draws with Agg: no pyplot, no display
+from matplotlib.figure import (
+    Figure,  # the object API draws with Agg: no pyplot, no display
+)
 
 from .paper import PAPER_TABLE4
 from .results import read_json, read_results

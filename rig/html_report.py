@@ -23,8 +23,9 @@ def write_html_report(directory: Path, summary: dict, figures: dict[str, bytes] 
 
 
 def render_html(doc: Document, figures: dict[str, bytes]) -> str:
-    parts = [f"<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>{_text(doc.title)}</title>"
-             f"<style>{STYLE}</style></head><body>", f"<h1>{_text(doc.title)}</h1>"]
+    head = (f"<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>{_text(doc.title)}</title>"
+            f"<style>{STYLE}</style></head><body>")
+    parts = [head, f"<h1>{_text(doc.title)}</h1>"]
     for block in doc.blocks:
         if isinstance(block, tuple):
             parts.append(f"<h{block[0]}>{_text(block[1])}</h{block[0]}>")

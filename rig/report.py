@@ -49,11 +49,11 @@ def software() -> dict:
         version = "unknown"
     revision = None
     try:
-        done = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, timeout=5,
+        done = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, timeout=5, check=False,
                               cwd=Path(__file__).resolve().parent)
         if done.returncode == 0:
             revision = done.stdout.strip()
-            dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], capture_output=True,
+            dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], capture_output=True, check=False,
                                    text=True, timeout=5, cwd=Path(__file__).resolve().parent)
             if dirty.returncode == 0 and dirty.stdout.strip():
                 revision += "+changes"
@@ -114,7 +114,7 @@ def document(summary: dict, run: dict, figures: list[str] | None = None) -> Docu
 
 
 def _about(summary: dict, run: dict) -> list[str]:
-    now = dt.datetime.now(dt.timezone.utc).astimezone().isoformat(timespec="seconds")
+    now = dt.datetime.now(dt.UTC).astimezone().isoformat(timespec="seconds")
     mine = software()
     recorded = run.get("stagerig_version") or run.get("version")
     if recorded:
@@ -155,7 +155,9 @@ def _controllers(summary: dict) -> str:
 def _simulated_gains() -> dict:
     """The simulated firmware's defaults (the rig never changes them)."""
     try:
-        from plant_sim.params import StageParams  # the rig launches plant-sim: its defaults are the gains used
+        from plant_sim.params import (
+            StageParams,  # the rig launches plant-sim: its defaults are the gains used
+        )
     except ImportError:
         return {}
     p = StageParams()
@@ -243,8 +245,7 @@ def _fig13(summary: dict) -> list:
 
 
 FIGURE_CAPTIONS = {
-    "fig11": [("fig11-errors", "Fig. 11/12: the error of every target of the sweep, per axis and controller; "
-                               "the band is +-2 um"),
+    "fig11": [("fig11-errors", "Fig. 11/12: the error of every target of the sweep, per axis and controller; the band is +-2 um"),
               ("fig11-histograms", "Fig. 12: the error histograms without and with fine tuning; dashed: +-2 um")],
     "random": [("random-histograms", "Table III: the error histograms of the random targets; dashed: +-2 um")],
     "profile": [("fig13-tracking", "Fig. 13: the profile, the reference sensor's position and the tracking error while moving")],
