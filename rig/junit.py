@@ -24,7 +24,7 @@ def run_junit(summary: dict, expected_controllers: list[str] | None = None) -> E
         for m in measurements:
             kind = m.get("kind", "spec")
             case = ET.SubElement(suite(kind), "testcase", classname=f"{plan}.{controller}", name=f"{m['name']} [{kind}]")
-            value = f"{m['value']:.4g}" if isinstance(m["value"], float) else str(m["value"])
+            value = f"{m['value']:.6g}" if isinstance(m["value"], float) else str(m["value"])
             text = f"{value} {m['unit']}".strip()
             if m.get("limit") and not m["passed"]:
                 ET.SubElement(case, "failure", message=f"{text} outside limit {m['limit']}", type=kind).text = \

@@ -1,0 +1,56 @@
+"""JUnit XML: one test case per measurement (classname plan.controller), failures with value
+and limit, counts that agree, a file that parses."""
+
+from __future__ import annotations
+
+import xml.etree.ElementTree as ET
+
+import numpy as np
+
+from rig.compare import compare_errors
+from rig.junit import compare_junit, run_junit, write_junit
+
+SUMMARY = {"plan": "fig11", "verdict": "fail", "measurements": {
+    "smc": [{"name": "X within +-2 um", "value": 80.0, "unit": "%", "limit": "100..100", "passed": False, "kind": "spec"},
+            {"name": "X std like Table II", "value": 1.65, "unit": "um", "limit": "1.2..2.2", "passed": True, "kind": "paper"}],
+    "smc-ft": [{"name": "X within +-2 um", "value": 100.0, "unit": "%", "limit": "100..100", "passed": True, "kind": "spec"},
+               {"name": "case I scan time", "value": 50.2, "unit": "s", "passed": True, "kind": "spec"}]}}
+
+
+def test_one_case_per_measurement_in_a_suite_per_kind(tmp_path):
+    path = write_junit(run_junit(SUMMARY), tmp_path / "run.xml")
+    root = ET.parse(path).getroot()
+    assert root.tag == "testsuites" and root.get("tests") == "4" and root.get("failures") == "1"
+    suites = {s.get("name"): s for s in root.findall("testsuite")}
+    assert set(suites) == {"fig11 spec", "fig11 paper"}
+    assert suites["fig11 spec"].get("tests") == "3" and suites["fig11 spec"].get("failures") == "1"
+    cases = [(c.get("classname"), c.get("name")) for c in root.iter("testcase")]
+    assert cases == [("fig11.smc", "X within +-2 um [spec]"), ("fig11.smc-ft", "X within +-2 um [spec]"),
+                     ("fig11.smc-ft", "case I scan time [spec]"), ("fig11.smc", "X std like Table II [paper]")]
+
+
+def test_a_failure_carries_value_and_limit(tmp_path):
+    root = run_junit(SUMMARY).getroot()
+    (failure,) = root.iter("failure")
+    assert failure.get("message") == "80 % outside limit 100..100" and failure.get("type") == "spec"
+    passed = [c for c in root.iter("testcase") if c.find("failure") is None]
+    assert [c.find("system-out").text for c in passed] == ["100 %, limit 100..100", "50.2 s", "1.65 um, limit 1.2..2.2"]
+
+
+def test_a_controller_without_results_is_a_failed_case():
+    root = run_junit(SUMMARY, expected_controllers=["smc", "smc-ft", "pid"]).getroot()
+    missing = [c for c in root.iter("testcase") if c.get("classname") == "fig11.pid"]
+    assert len(missing) == 1 and "incomplete" in missing[0].find("failure").get("message")
+    assert root.get("failures") == "2"
+
+
+def test_compare_junit_fails_regressions_only(tmp_path):
+    rng = np.random.default_rng(0)
+    base = {"plan": "fig11", "run_a": "a", "run_b": "b", "controller": "smc-ft", "axis": "X"}
+    worse = base | compare_errors(rng.normal(0, 1.0, 2000), rng.normal(0, 1.7, 2000))
+    same = base | {"axis": "Y"} | compare_errors(rng.normal(0, 1.0, 2000), rng.normal(0, 1.0, 2000))
+    root = ET.parse(write_junit(compare_junit([worse, same]), tmp_path / "c.xml")).getroot()
+    cases = list(root.iter("testcase"))
+    assert [c.get("name") for c in cases] == ["X a -> b", "Y a -> b"]
+    assert cases[0].find("failure").get("message").startswith("regressed: pct_within")
+    assert cases[1].find("failure") is None and root.get("failures") == "1"

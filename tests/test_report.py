@@ -1,0 +1,141 @@
+"""report.md / report.html and the spec and paper verdicts: from synthetic run directories
+(summarised by the runner, as `rig report` does) and from one tiny real fig11 run."""
+
+from __future__ import annotations
+
+import base64
+import json
+import re
+import xml.etree.ElementTree as ET
+
+import numpy as np
+import pytest
+
+from rig import runner
+from rig.paper import paper_measurements, paper_verdict, spec_verdict
+from rig.results import ResultsFile, write_json
+from test_plans.base import PAPER, Limit, Measurement
+from test_plans.targets import fig11_targets
+
+from tests.conftest import rig
+
+
+def fig11_run(directory, max_multiple: int, spreads: dict[str, tuple[float, float]], seed: int = 0) -> runner.RunSpec:
+    """A finished fig11 run directory whose errors are normal, per controller (std, clipped at +-largest)."""
+    directory.mkdir(parents=True, exist_ok=True)
+    spec = runner.RunSpec(plan="fig11", controllers=list(spreads), seed=seed,
+                          options=runner.plan_options("fig11", {"max_multiple": max_multiple}),
+                          station={"name": "simulated", "simulated": True, "simulator_args": []},
+                          created="2026-12-15T10:00:00+00:00")
+    spec.save(directory)
+    rng = np.random.default_rng(seed)
+    targets = fig11_targets(max_multiple)
+    with ResultsFile(directory / "results.csv") as results:
+        for controller, (std, largest) in spreads.items():
+            for index, target in enumerate(targets):
+                for axis in ("X", "Y"):
+                    error = float(np.clip(rng.normal(0.0, std), -largest, largest))
+                    results.append({"plan": "fig11", "controller": controller, "axis": axis, "index": index,
+                                    "target_mm": float(target) * 1e3, "encoder_mm": float(target) * 1e3,
+                                    "reference_mm": float(target) * 1e3 + error * 1e-3, "error_um": error,
+                                    "settle_time_s": 0.1, "fine_tune_loops": 0, "pass": abs(error) <= 2, "tick": index})
+    write_json(directory / "extras.json", {c: {"stage_ticks": 1000 * len(targets)} for c in spreads} | {"_wall_time_s": 3.0})
+    return spec
+
+
+@pytest.fixture(scope="module")
+def short_sweep(tmp_path_factory):
+    out = tmp_path_factory.mktemp("report") / "short"
+    spec = fig11_run(out, 3, {"smc": (1.6, 9.0), "smc-ft": (0.9, 1.9)})
+    return out, runner.summarize(out, spec)
+
+
+def test_the_report_says_when_with_what_and_where(short_sweep):
+    out, summary = short_sweep
+    text = (out / "report.md").read_text()
+    assert "run started: 2026-12-15T10:00:00+00:00" in text
+    assert re.search(r"report written \d{4}-\d\d-\d\dT", text)
+    assert re.search(r"stagerig \d+\.\d+", text) and "simulated-stage parameters 2026." in text
+    assert "station: simulated" in text and "seed 0" in text and "max_multiple=3" in text
+    assert "SMC + fine tuning (p1 1, p2 0.0077 s" in text  # the controllers and their gains
+    assert "stage time 373.7 s, wall time 3.0 s" in text and "the stage's own clock" in text
+
+
+def test_a_short_sweep_is_not_compared_with_the_papers_n(short_sweep):
+    out, summary = short_sweep
+    assert summary["paper_verdict"] == "not compared" and "k = 1..3 only" in summary["paper_note"]
+    text = (out / "report.md").read_text()
+    assert "paper (n = 5684, k = 1..250) mean" in text and "not compared" in text
+    assert "| X | SMC | " in text and "81.02" in text  # shown for reference
+
+
+def test_spec_verdict_is_separate_from_the_paper_verdict(short_sweep):
+    _, summary = short_sweep
+    assert summary["verdicts"] == {"smc": "fail", "smc-ft": "pass"} and summary["verdict"] == "fail"
+    kinds = {m["kind"] for ms in summary["measurements"].values() for m in ms}
+    assert kinds == {"spec"}  # the paper's limits need the paper's sweep
+
+
+def test_the_whole_sweep_is_judged_against_table2(tmp_path):
+    spec = fig11_run(tmp_path / "whole", 250, {"smc": (1.6, 9.0), "smc-ft": (1.0, 1.9)})  # SMC alone: ~79 % within
+    summary = runner.summarize(tmp_path / "whole", spec)
+    assert summary["verdicts"] == {"smc": "fail", "smc-ft": "pass"} and summary["verdict"] == "fail"
+    assert summary["paper_verdicts"] == {"smc": "reproduced", "smc-ft": "reproduced"}
+    assert summary["paper_verdict"] == "reproduced" and summary["paper_note"] is None
+    paper = [m for m in summary["measurements"]["smc"] if m["kind"] == "paper"]
+    assert [m["name"] for m in paper] == ["X % within +-2 um like Table II", "X std like Table II",
+                                          "Y % within +-2 um like Table II", "Y std like Table II"]
+    text = (tmp_path / "whole" / "report.md").read_text()
+    assert "| SMC | fail | reproduced |" in text and "| smc | paper | X std like Table II |" in text
+
+
+def test_an_smc_that_never_misses_does_not_reproduce_the_paper():
+    perfect = {a: {"n": 5684, "mean_um": 0.0, "std_um": 0.5, "within_2um": 5684, "pct_within_2um": 100.0} for a in "XY"}
+    found = paper_measurements("fig11", "smc", perfect, {"max_multiple": 250})
+    assert paper_verdict(found) == "not reproduced" and spec_verdict(found) == "fail"  # only paper limits here
+    assert [m.passed for m in found] == [False, False, False, False]
+
+
+def test_a_plan_with_only_paper_limits_is_judged_on_them():
+    fig9 = [Measurement("final", 6.0, "um", Limit(4.5, 7.5), PAPER), Measurement("peak", 20.0, "um", Limit(10, 14), PAPER)]
+    assert spec_verdict(fig9) == "fail" and paper_verdict(fig9) == "not reproduced"
+    assert spec_verdict(fig9[:1]) == "pass" and paper_verdict([Measurement("n", 3, "", Limit(3, 3))]) == "not compared"
+
+
+def test_the_html_report_is_self_contained_with_its_figures(short_sweep):
+    out, _ = short_sweep
+    page = (out / "report.html").read_text()
+    assert "<table>" in page and "fig11: spec FAIL" in page
+    sources = re.findall(r'src="([^"]+)"', page)
+    assert len(sources) == 2 and all(s.startswith("data:image/png;base64,") for s in sources)
+    for source in sources:
+        assert base64.b64decode(source.split(",", 1)[1])[:8] == b"\x89PNG\r\n\x1a\n"
+    assert not re.search(r'(href|src)="(?!data:)', page)  # nothing fetched from elsewhere
+    assert sorted(p.name for p in (out / "figures").iterdir()) == ["fig11-errors.png", "fig11-histograms.png"]
+    assert "](figures/fig11-errors.png)" in (out / "report.md").read_text()
+
+
+def test_profile_and_tile_scan_figures(tmp_path):
+    from rig.figures import draw_figures
+
+    t = np.linspace(0, 1, 200)
+    trace = {"t_s": t.tolist(), "profile_mm": (20 * t).tolist(), "reference_mm": (20 * t - 0.005).tolist()}
+    write_json(tmp_path / "extras.json", {"smc-ft": {"trace": trace}})
+    drawn = draw_figures(tmp_path, {"plan": "profile", "controllers": {"smc-ft": {}}})
+    assert list(drawn) == ["fig13-tracking"] and (tmp_path / "figures" / "fig13-tracking.png").exists()
+    tiles = {"plan": "tile-scan", "controllers": {"pid": {}, "smc-ft": {}},
+             "cases": [{"case": "I", "time_s": {"pid": 90.0, "smc-ft": 50.0}}]}
+    assert list(draw_figures(tmp_path, tiles)) == ["table4-bars"]
+
+
+def test_a_tiny_real_run_ends_with_both_verdicts_and_junit(tmp_path):
+    out, junit = tmp_path / "tiny", tmp_path / "tiny.xml"
+    done = rig("run", "fig11", "--max-multiple", "2", "--controller", "smc,smc-ft", "--out", str(out),
+               "--rerun", "off", "--junit", str(junit))
+    assert done.returncode in (0, 1), done.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert done.returncode == (0 if summary["verdict"] == "pass" else 1)
+    assert f"fig11: spec {summary['verdict']}" in done.stderr and "paper not compared" in done.stderr
+    assert "report.html" in done.stderr and (out / "report.html").stat().st_size > 10_000
+    cases = ET.parse(junit).getroot().iter("testcase")
+    assert {c.get("classname") for c in cases} == {"fig11.smc", "fig11.smc-ft"}
