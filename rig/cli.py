@@ -163,7 +163,7 @@ def resume_command(
 
 @app.command("report")
 def report_command(directory: Path = typer.Argument(..., help="a run directory")):
-    """Rebuild summary.json and report.md from what the run directory holds."""
+    """Rebuild summary.json, report.md and report.html from what the run directory holds."""
     try:
         summary = runner.summarize(directory, runner.RunSpec.load(directory))
     except runner.RunError as err:

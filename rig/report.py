@@ -246,7 +246,8 @@ def _fig13(summary: dict) -> list:
 
 FIGURE_CAPTIONS = {
     "fig11": [("fig11-errors", "Fig. 11/12: the error of every target of the sweep, per axis and controller; the band is +-2 um"),
-              ("fig11-histograms", "Fig. 12: the error histograms without and with fine tuning; dashed: +-2 um")],
+              ("fig11-histograms", ("Fig. 12: the error histograms without and with fine tuning, one bin per encoder count "
+                                   "(errors beyond +-5 um in the end bins); dashed: +-2 um"))],
     "random": [("random-histograms", "Table III: the error histograms of the random targets; dashed: +-2 um")],
     "profile": [("fig13-tracking", "Fig. 13: the profile, the reference sensor's position and the tracking error while moving")],
     "tile-scan": [("table4-bars", "Table IV: scan time per case, ours (stage time) beside the paper's")],
