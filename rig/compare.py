@@ -43,6 +43,8 @@ class Run:
     controllers: list[str]
     tolerance_um: float
     rows: object  # pandas DataFrame of results.csv
+    options: dict
+    finished: bool  # every controller ran to the end, as far as summary.json says
 
     @property
     def name(self) -> str:
@@ -61,8 +63,26 @@ def load_run(directory: Path) -> Run:
     if not len(rows):
         raise CompareError(f"{directory} has no scored targets in results.csv")
     controllers = [c for c in run.get("controllers", []) if c in set(rows["controller"])]
-    return Run(directory, run.get("plan", "?"), controllers,
-               float(run.get("options", {}).get("tolerance_um", 2.0)), rows)
+    summary = {}
+    if (directory / "summary.json").exists():
+        try:
+            summary = read_json(directory / "summary.json")
+        except ValueError:
+            pass
+    finished = bool(summary.get("complete", False)) and summary.get("outcome", "pass") not in ("incomplete", "aborted")
+    options = {k: v for k, v in run.get("options", {}).items() if k != "telemetry_divider"}
+    return Run(directory, run.get("plan", "?"), controllers, float(options.get("tolerance_um", 2.0)), rows, options,
+               finished)
+
+
+def _cautions(a: Run, b: Run) -> list[str]:
+    """What makes A and B less alike than a firmware change alone would."""
+    found = [f"{run.name} is not a finished run: it compares what it holds" for run in (a, b) if not run.finished]
+    differ = sorted(k for k in set(a.options) | set(b.options) if a.options.get(k) != b.options.get(k))
+    if differ:
+        found.append(f"{a.name} and {b.name} differ in plan options: " +
+                     ", ".join(f"{k} {a.options.get(k)} vs {b.options.get(k)}" for k in differ))
+    return found
 
 
 def parse_pairs(pairs: list[str]) -> dict[str, str]:
@@ -161,6 +181,7 @@ def compare_runs(directories: list[Path], pairs: dict[str, str] | None = None, a
         if base.tolerance_um != run.tolerance_um:
             raise CompareError(f"{base.name} and {run.name} score against different tolerances "
                                f"({base.tolerance_um:g} and {run.tolerance_um:g} um)")
+        cautions = _cautions(base, run)
         for ca, cb in pairing(base, run, pairs or {}):
             rows_a, rows_b = base.rows[base.rows["controller"] == ca], run.rows[run.rows["controller"] == cb]
             for axis in sorted(set(rows_a["axis"]) & set(rows_b["axis"])):
@@ -169,7 +190,7 @@ def compare_runs(directories: list[Path], pairs: dict[str, str] | None = None, a
                 result = compare_errors(ea, eb, base.tolerance_um, alpha)
                 out.append({"plan": run.plan, "run_a": base.name, "run_b": run.name, "controller_a": ca,
                             "controller_b": cb, "controller": ca if ca == cb else f"{ca}->{cb}", "axis": axis,
-                            "errors_a": ea, "errors_b": eb, **result})
+                            "errors_a": ea, "errors_b": eb, "notes": cautions, **result})
     if len(baselines) == len(runs):
         raise CompareError("give at least two runs of the same plan (the first is the baseline)")
     if not out:
@@ -214,13 +235,20 @@ def document(comparisons: list[dict], alpha: float = ALPHA) -> Document:
               f"{MARGINS['mean_um']:g} um of |mean| or {MARGINS['std_um']:g} um of std. "
               f"`rig compare` exits 1 on any regression, 2 on bad input, else 0.")
     doc.blocks += [method, Table(header(alpha), table_rows(comparisons))]
+    if notes(comparisons):
+        doc.blocks += ["Take care:", notes(comparisons)]
     return doc
+
+
+def notes(comparisons: list[dict]) -> list[str]:
+    return list(dict.fromkeys(n for c in comparisons for n in c.get("notes", [])))
 
 
 def rich_table(comparisons: list[dict], alpha: float = ALPHA):
     from rich.table import Table as RichTable
 
-    table = RichTable(title=document(comparisons, alpha).title, show_lines=False)
+    caption = "\n".join(f"[yellow]take care: {n}[/]" for n in notes(comparisons)) or None
+    table = RichTable(title=document(comparisons, alpha).title, caption=caption, show_lines=False)
     for name in header(alpha):
         table.add_column(name, overflow="fold")
     colours = {REGRESSED: "bold red", IMPROVED: "green", NO_CHANGE: ""}
