@@ -184,7 +184,7 @@ def comparison_histograms(pairs: list[dict]) -> Figure | None:
     lines = -(-len(pairs) // columns)
     figure = Figure(figsize=(4.6 * columns, 3.4 * lines), layout="constrained", label="compare")
     axes = figure.subplots(lines, columns, squeeze=False).ravel()
-    bins = np.arange(-5.0, 5.0 + 1e-9, 0.25)
+    bins = np.arange(-5.1, 5.1 + 1e-9, 0.2)  # one bin per encoder count
     for ax, pair in zip(axes, pairs):
         for name, errors, colour in (("A", pair["errors_a"], "tab:gray"), ("B", pair["errors_b"], "tab:blue")):
             ax.hist(np.clip(errors, -5, 5), bins=bins, histtype="stepfilled", alpha=0.45, color=colour, density=True,
@@ -192,6 +192,7 @@ def comparison_histograms(pairs: list[dict]) -> Figure | None:
         _band(ax, horizontal=False)
         ax.set_title(f"{pair['plan']} {pair['controller']} {pair['axis']}: {pair['verdict']}", fontsize=9)
         ax.set_xlabel("error (um)")
+        ax.set_ylabel("share of targets per um")
         ax.legend(fontsize=7)
     for ax in axes[len(pairs):]:
         ax.set_visible(False)
