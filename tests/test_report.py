@@ -139,3 +139,15 @@ def test_a_tiny_real_run_ends_with_both_verdicts_and_junit(tmp_path):
     assert "report.html" in done.stderr and (out / "report.html").stat().st_size > 10_000
     cases = ET.parse(junit).getroot().iter("testcase")
     assert {c.get("classname") for c in cases} == {"fig11.smc", "fig11.smc-ft"}
+
+
+def test_a_real_station_is_named_with_its_adapter_and_ports():
+    from rig.report import render
+
+    station = {"name": "bench", "simulated": False, "can": {"interface": "pcan", "channel": "PCAN_USBBUS1"},
+               "telemetry_port": "/dev/ttyUSB0", "reference": "telemetry"}
+    summary = {"plan": "random", "verdict": "pass", "verdicts": {"smc-ft": "pass"}, "station": station,
+               "controllers": {"smc-ft": {"X": {"n": 2, "failures": []}}}, "measurements": {"smc-ft": []}}
+    text = render(summary, {"created": "2026-12-15T10:00:00+00:00", "stagerig_version": "0.2.0", "git_revision": "abc1234"})
+    assert "station: bench: CAN interface pcan, channel PCAN_USBBUS1; telemetry port /dev/ttyUSB0" in text
+    assert "software: stagerig 0.2.0 (git abc1234)" in text and "the firmware's own gains" in text
