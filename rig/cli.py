@@ -189,10 +189,14 @@ def compare_command(
         console.print(f"[red]{err}[/]")
         raise typer.Exit(2)
     Console(width=None if sys.stdout.isatty() else 200).print(compare.rich_table(found, alpha))
-    for path in compare.write_files(found, out, alpha) if out else []:
-        console.print(f"wrote {path}")
-    if junit is not None:
-        write_junit(compare_junit(found), junit)
+    try:
+        for path in compare.write_files(found, out, alpha) if out else []:
+            console.print(f"wrote {path}")
+        if junit is not None:
+            write_junit(compare_junit(found), junit)
+    except OSError as err:
+        console.print(f"[red]cannot write the comparison: {err}[/]")
+        raise typer.Exit(2)
     raise typer.Exit(1 if compare.any_regression(found) else 0)
 
 

@@ -31,6 +31,8 @@ TABLE3_BANDS = {"pid": Limit(0.5, 3.0), "smc-ft": Limit(0.0, 0.0)}  # % of targe
 
 def paper_settings_note(plan: str, options: dict) -> str | None:
     """Why this run is not compared with the paper's figures, or None when it is."""
+    if plan in ("fig11", "random") and float(options.get("tolerance_um", 2.0)) != 2.0:
+        return f"this run scores against +-{options.get('tolerance_um')} um; the paper's tables are for +-2 um"
     if plan == "fig11" and int(options.get("max_multiple", 0)) != PAPER_FIG11_MAX_MULTIPLE:
         return (f"this sweep is k = 1..{options.get('max_multiple')} only; the paper's Table II is k = 1..250 "
                 f"(n = {PAPER_TABLE2_N}), so the paper's columns are shown for reference, not compared")
