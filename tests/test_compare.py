@@ -8,10 +8,17 @@ import xml.etree.ElementTree as ET
 import numpy as np
 import pytest
 
-from rig.compare import (IMPROVED, NO_CHANGE, REGRESSED, CompareError, compare_errors, compare_runs, parse_pairs,
-                         proportion_test)
+from rig.compare import (
+    IMPROVED,
+    NO_CHANGE,
+    REGRESSED,
+    CompareError,
+    compare_errors,
+    compare_runs,
+    parse_pairs,
+    proportion_test,
+)
 from rig.results import ResultsFile, write_json
-
 from tests.conftest import rig
 
 

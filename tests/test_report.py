@@ -16,7 +16,6 @@ from rig.paper import paper_measurements, paper_verdict, spec_verdict
 from rig.results import ResultsFile, write_json
 from test_plans.base import PAPER, Limit, Measurement
 from test_plans.targets import fig11_targets
-
 from tests.conftest import rig
 
 
@@ -51,7 +50,7 @@ def short_sweep(tmp_path_factory):
 
 
 def test_the_report_says_when_with_what_and_where(short_sweep):
-    out, summary = short_sweep
+    out, _ = short_sweep
     text = (out / "report.md").read_text()
     assert "run started: 2026-12-15T10:00:00+00:00" in text
     assert re.search(r"report written \d{4}-\d\d-\d\dT", text)
