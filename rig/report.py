@@ -73,9 +73,13 @@ def run_info(directory: Path) -> dict:
     """run.json (what was run; newer runs also record when and with which software), or {}."""
     path = Path(directory) / "run.json"
     try:
-        return read_json(path) if path.exists() else {}
+        run = read_json(path) if path.exists() else {}
     except ValueError:
         return {}
+    if not run.get("created"):  # written once, when the run started (resume leaves it alone)
+        started = dt.datetime.fromtimestamp(path.stat().st_mtime, dt.UTC).astimezone()
+        run["created"] = f"{started.isoformat(timespec='seconds')} (run.json's file time)"
+    return run
 
 
 def render(summary: dict, run: dict | None = None, figures: list[str] | None = None) -> str:

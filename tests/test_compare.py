@@ -57,8 +57,10 @@ def test_a_bias_away_from_zero_is_a_regression_and_towards_zero_an_improvement()
 
 
 def test_a_significant_change_smaller_than_its_margin_is_no_change():
-    # 200,000 targets make a 0.03 um wider spread significant, but it is under half an encoder count
-    a, b = errors(1.00, n=200_000, seed=7), errors(1.03, n=200_000, seed=8)
+    # 20,000 targets make a 0.05 um wider spread significant, but it is under half an encoder count
+    # (all of them within +-2 um, so only the std differs)
+    a = np.random.default_rng(7).uniform(-1.5, 1.5, 20_000)
+    b = np.random.default_rng(8).uniform(-1.58, 1.58, 20_000)
     result = compare_errors(a, b)
     assert result["metrics"]["std_um"]["low"] > 0  # significant
     assert result["metrics"]["std_um"]["verdict"] == NO_CHANGE and result["verdict"] == NO_CHANGE

@@ -129,15 +129,18 @@ def test_profile_and_tile_scan_figures(tmp_path):
 
 def test_a_tiny_real_run_ends_with_both_verdicts_and_junit(tmp_path):
     out, junit = tmp_path / "tiny", tmp_path / "tiny.xml"
-    done = rig("run", "fig11", "--max-multiple", "2", "--controller", "smc,smc-ft", "--out", str(out),
+    done = rig("run", "random", "--count", "6", "--controller", "smc,smc-ft", "--out", str(out),
                "--rerun", "off", "--junit", str(junit))
     assert done.returncode in (0, 1), done.stderr
     summary = json.loads((out / "summary.json").read_text())
     assert done.returncode == (0 if summary["verdict"] == "pass" else 1)
-    assert f"fig11: spec {summary['verdict']}" in done.stderr and "paper not compared" in done.stderr
+    assert f"random: spec {summary['verdict']}" in done.stderr and "paper not compared" in done.stderr
     assert "report.html" in done.stderr and (out / "report.html").stat().st_size > 10_000
-    cases = ET.parse(junit).getroot().iter("testcase")
-    assert {c.get("classname") for c in cases} == {"fig11.smc", "fig11.smc-ft"}
+    assert "Table III" in (out / "report.md").read_text() and (out / "figures" / "random-histograms.png").exists()
+    cases = list(ET.parse(junit).getroot().iter("testcase"))
+    assert {c.get("classname") for c in cases} == {"random.smc", "random.smc-ft"}
+    failed = {c.get("classname") for c in cases if c.find("failure") is not None}
+    assert failed == {f"random.{c}" for c, v in summary["verdicts"].items() if v == "fail"}
 
 
 def test_a_real_station_is_named_with_its_adapter_and_ports():
