@@ -23,7 +23,7 @@ from test_plans import PLANS
 
 from . import compare, runner
 from .connection import StageDied
-from .junit import compare_junit, run_junit, write_junit
+from .junit import compare_junit, run_junit, stopped_junit, write_junit
 from .recording import view as view_recording
 from .report import verdict_line
 from .simulator import SimulatorError
@@ -90,8 +90,15 @@ def _check_junit(junit: Path | None) -> None:
         raise typer.Exit(2)
 
 
-def _finish(summary: dict, spec: runner.RunSpec, junit: Path | None) -> None:
-    """JUnit if asked; exit 0 when every spec limit holds, else 1 (the paper verdict is information)."""
+def _run_and_finish(call, directory: Path, spec: runner.RunSpec, junit: Path | None) -> None:
+    """Run; JUnit if asked (also when the run stops early); exit 0 when every spec limit holds,
+    else 1 (the paper verdict is information, it does not change the exit code)."""
+    try:
+        summary = _execute(call, directory)
+    except typer.Exit as stop:
+        if junit is not None:
+            write_junit(stopped_junit(spec.plan, spec.controllers, stop.exit_code, directory), junit)
+        raise
     if junit is not None:
         write_junit(run_junit(summary, spec.controllers), junit)
     raise typer.Exit(0 if summary["verdict"] == "pass" else 1)
@@ -137,8 +144,7 @@ def run_command(
         raise typer.Exit(2)
     spec = runner.RunSpec(plan=plan, controllers=controllers, seed=seed, options=options,
                           station=where.describe() | {"simulator_args": list(where.simulator_args)})
-    summary = _execute(lambda progress: runner.run(spec, where, directory, mode, url, progress), directory)
-    _finish(summary, spec, junit)
+    _run_and_finish(lambda progress: runner.run(spec, where, directory, mode, url, progress), directory, spec, junit)
 
 
 @app.command("resume")
@@ -157,8 +163,7 @@ def resume_command(
     except (runner.RunError, StationError) as err:
         console.print(f"[red]{err}[/]")
         raise typer.Exit(2)
-    summary = _execute(lambda progress: runner.run(spec, where, directory, mode, url, progress), directory)
-    _finish(summary, spec, junit)
+    _run_and_finish(lambda progress: runner.run(spec, where, directory, mode, url, progress), directory, spec, junit)
 
 
 @app.command("report")

@@ -39,6 +39,20 @@ def run_junit(summary: dict, expected_controllers: list[str] | None = None) -> E
     return ET.ElementTree(suites)
 
 
+def stopped_junit(plan: str, controllers: list[str], exit_code: int, directory: Path) -> ET.ElementTree:
+    """A run that ended before its verdict (the stage died, Ctrl-C): one error per controller."""
+    suites = ET.Element("testsuites", name=f"rig run {plan}")
+    suite = ET.SubElement(suites, "testsuite", name=f"{plan} spec")
+    for controller in controllers:
+        case = ET.SubElement(suite, "testcase", classname=f"{plan}.{controller}", name="run complete [spec]")
+        ET.SubElement(case, "error", message=f"the run stopped before its verdict (exit code {exit_code}); "
+                                             f"finish it with: rig resume {directory}", type="stopped")
+    _count(suites)
+    suite.set("errors", str(len(controllers)))
+    suites.set("errors", str(len(controllers)))
+    return ET.ElementTree(suites)
+
+
 def compare_junit(comparisons: list[dict]) -> ET.ElementTree:
     suites = ET.Element("testsuites", name="rig compare")
     by_plan: dict[str, ET.Element] = {}

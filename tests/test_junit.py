@@ -54,3 +54,23 @@ def test_compare_junit_fails_regressions_only(tmp_path):
     assert [c.get("name") for c in cases] == ["X a -> b", "Y a -> b"]
     assert cases[0].find("failure").get("message").startswith("regressed: pct_within")
     assert cases[1].find("failure") is None and root.get("failures") == "1"
+
+
+def test_a_run_that_stopped_early_is_an_error_per_controller(tmp_path):
+    from rig.junit import stopped_junit
+
+    root = ET.parse(write_junit(stopped_junit("fig11", ["smc", "smc-ft"], 3, tmp_path), tmp_path / "s.xml")).getroot()
+    errors = list(root.iter("error"))
+    assert len(errors) == 2 and root.get("errors") == "2" and root.get("tests") == "2"
+    assert "exit code 3" in errors[0].get("message") and f"rig resume {tmp_path}" in errors[0].get("message")
+
+
+def test_rig_run_writes_junit_when_the_stage_fails_to_start(tmp_path):
+    from tests.conftest import rig
+
+    junit = tmp_path / "dead.xml"
+    done = rig("run", "random", "--count", "2", "--out", str(tmp_path / "dead"), "--rerun", "off",
+               "--plant-sim-arg=--no-such-option", "--junit", str(junit))
+    assert done.returncode == 3
+    (error,) = ET.parse(junit).getroot().iter("error")
+    assert "exit code 3" in error.get("message")
