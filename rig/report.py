@@ -134,7 +134,8 @@ def _about(summary: dict, run: dict) -> list[str]:
             f"seed {summary.get('seed')}; plan options: {options or 'defaults'}",
             f"controllers: {_controllers(summary)}",
             f"outcome: {outcome}",
-            f"stage time {summary.get('stage_time_s', 0):.1f} s, wall time {summary.get('wall_time_s', 0):.1f} s: {STAGE_TIME}"]
+            (f"stage time {summary.get('stage_time_s', 0):.1f} s, wall time {summary.get('wall_time_s', 0):.1f} s "
+            f"(all controllers together): {STAGE_TIME}")]
 
 
 def _station(station: dict) -> str:
