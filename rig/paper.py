@@ -31,6 +31,9 @@ TABLE3_BANDS = {"pid": Limit(0.5, 3.0), "smc-ft": Limit(0.0, 0.0)}  # % of targe
 
 def paper_settings_note(plan: str, options: dict) -> str | None:
     """Why this run is not compared with the paper's figures, or None when it is."""
+    set_here = sorted({key.split(".")[0] for key in options if "." in key})
+    if plan in ("fig11", "random") and set_here:
+        return f"this run sets its own {', '.join(set_here)} settings; the paper's tables are for its Section IV ones"
     if plan in ("fig11", "random") and float(options.get("tolerance_um", 2.0)) != 2.0:
         return f"this run scores against +-{options.get('tolerance_um')} um; the paper's tables are for +-2 um"
     if plan == "fig11" and int(options.get("max_multiple", 0)) != PAPER_FIG11_MAX_MULTIPLE:
@@ -62,10 +65,11 @@ def paper_measurements(plan: str, controller: str, summary: dict, options: dict)
 
 
 def spec_verdict(measurements: list[Measurement]) -> str:
-    """pass/fail on the spec limits; a plan with none (impulse) is judged on the paper's."""
+    """pass/fail on the spec limits; a plan with none (impulse) is judged on the paper's;
+    one that scored nothing against a limit has not passed."""
     judged = [m for m in measurements if m.kind == SPEC and m.limit is not None] or \
              [m for m in measurements if m.limit is not None]
-    return "pass" if all(m.passed for m in judged) else "fail"
+    return "pass" if judged and all(m.passed for m in judged) else "fail"
 
 
 def paper_verdict(measurements: list[Measurement]) -> str:

@@ -97,13 +97,20 @@ def verdict_line(summary: dict) -> str:
     paper = summary.get("paper_verdict", "not compared")
     per = summary.get("paper_verdicts", {})
     paper_detail = f" ({', '.join(f'{c} {v}' for c, v in per.items())})" if paper != "not compared" else ""
-    return f"{summary['plan']}: spec {summary['verdict']} ({spec}); paper {paper}{paper_detail}"
+    return f"{summary['plan']}: spec {_outcome(summary)} ({spec}); paper {paper}{paper_detail}"
+
+
+def _outcome(summary: dict) -> str:
+    """pass / fail, or incomplete / aborted (no verdict) for a run that did not end."""
+    return summary.get("outcome") or summary["verdict"]
 
 
 def document(summary: dict, run: dict, figures: list[str] | None = None) -> Document:
     plan = summary["plan"]
     paper = summary.get("paper_verdict", "not compared")
-    doc = Document(f"{plan}: spec {summary['verdict'].upper()}, paper {paper}")
+    outcome = _outcome(summary)
+    doc = Document(f"{plan}: {outcome.upper()} (no verdict)" if outcome in ("incomplete", "aborted")
+                   else f"{plan}: {outcome.upper()} (spec, +-2 um); paper {paper}")
     doc.blocks += [_about(summary, run), VERDICTS, _verdict_table(summary)]
     if summary.get("paper_note"):
         doc.blocks.append(f"Paper comparison: {summary['paper_note']}.")
@@ -149,20 +156,30 @@ def _station(station: dict) -> str:
 
 
 def _controllers(summary: dict) -> str:
+    """Each controller with the gains it ran with: those the run set, else the stage's own."""
     names = list(summary.get("measurements", {})) or list(summary.get("controllers", {}))
-    gains = {}
-    if summary.get("station", {}).get("simulated", True):
-        gains = _simulated_gains()
-    parts = [f"{label(c)} ({gains[c]})" if c in gains else label(c) for c in names]
-    return "; ".join(parts) + ("" if gains else " (the firmware's own gains: the rig does not set them)")
+    given = summary.get("gains") or {}
+    simulated = summary.get("station", {}).get("simulated", True)
+    defaults = _simulated_gains() if simulated else {}
+    parts = []
+    for c in names:
+        group = "pid" if c == "pid" else "smc"
+        if group in given:
+            gains = ", ".join(f"{k} {v:g}" for k, v in given[group].items()) + " (set by this run)"
+        elif c in defaults:
+            gains = f"{defaults[c]} (the simulated firmware's defaults)"
+        else:
+            gains = "the stage's own gains (not set by this run)"
+        parts.append(f"{label(c)}: {gains}")
+    if "profile" in given:
+        parts.append("profile: " + ", ".join(f"{k} {v:g}" for k, v in given["profile"].items()) + " (set by this run)")
+    return "; ".join(parts)
 
 
 def _simulated_gains() -> dict:
-    """The simulated firmware's defaults (the rig never changes them)."""
-    try:
-        from plant_sim.params import (
-            StageParams,  # the rig launches plant-sim: its defaults are the gains used
-        )
+    """The simulated firmware's defaults, as Section IV gives them."""
+    try:  # the rig launches plant-sim: these are its gains unless the run sets them
+        from plant_sim.params import StageParams
     except ImportError:
         return {}
     p = StageParams()

@@ -56,7 +56,7 @@ def test_the_report_says_when_with_what_and_where(short_sweep):
     assert re.search(r"report written \d{4}-\d\d-\d\dT", text)
     assert re.search(r"stagerig \d+\.\d+", text) and "simulated-stage parameters 2026." in text
     assert "station: simulated" in text and "seed 0" in text and "max_multiple=3" in text
-    assert "SMC + fine tuning (p1 1, p2 0.0077 s" in text  # the controllers and their gains
+    assert "SMC + fine tuning: p1 1, p2 0.0077 s" in text  # the controllers and their gains
     assert "stage time 373.7 s, wall time 3.0 s" in text and "the stage's own clock" in text
 
 
@@ -104,7 +104,7 @@ def test_a_plan_with_only_paper_limits_is_judged_on_them():
 def test_the_html_report_is_self_contained_with_its_figures(short_sweep):
     out, _ = short_sweep
     page = (out / "report.html").read_text()
-    assert "<table>" in page and "fig11: spec FAIL" in page
+    assert "<table>" in page and "<h1>fig11: FAIL (spec, +-2 um); paper not compared</h1>" in page
     sources = re.findall(r'src="([^"]+)"', page)
     assert len(sources) == 2 and all(s.startswith("data:image/png;base64,") for s in sources)
     for source in sources:
@@ -152,4 +152,4 @@ def test_a_real_station_is_named_with_its_adapter_and_ports():
                "controllers": {"smc-ft": {"X": {"n": 2, "failures": []}}}, "measurements": {"smc-ft": []}}
     text = render(summary, {"created": "2026-12-15T10:00:00+00:00", "stagerig_version": "0.2.0", "git_revision": "abc1234"})
     assert "station: bench: CAN interface pcan, channel PCAN_USBBUS1; telemetry port /dev/ttyUSB0" in text
-    assert "software: stagerig 0.2.0 (git abc1234)" in text and "the firmware's own gains" in text
+    assert "software: stagerig 0.2.0 (git abc1234)" in text and "the stage's own gains" in text
