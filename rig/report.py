@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import datetime as dt
 import importlib.metadata
-import subprocess
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -41,25 +40,11 @@ class Document:
     blocks: list = field(default_factory=list)  # (level, heading) tuples, str paragraphs, list bullets, Table, Figure
 
 
-def software() -> dict:
-    """This stagerig's version, and its git revision when it runs from a checkout."""
+def installed_version() -> str:
     try:
-        version = importlib.metadata.version("stagerig")
+        return importlib.metadata.version("stagerig")
     except importlib.metadata.PackageNotFoundError:
-        version = "unknown"
-    revision = None
-    try:
-        done = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, timeout=5, check=False,
-                              cwd=Path(__file__).resolve().parent)
-        if done.returncode == 0:
-            revision = done.stdout.strip()
-            dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], capture_output=True, check=False,
-                                   text=True, timeout=5, cwd=Path(__file__).resolve().parent)
-            if dirty.returncode == 0 and dirty.stdout.strip():
-                revision += "+changes"
-    except (OSError, subprocess.TimeoutExpired):
-        pass
-    return {"version": version, "revision": revision}
+        return "unknown"
 
 
 def write_report(directory: Path, summary: dict, figures: list[str] | None = None) -> Path:
@@ -126,13 +111,11 @@ def document(summary: dict, run: dict, figures: list[str] | None = None) -> Docu
 
 def _about(summary: dict, run: dict) -> list[str]:
     now = dt.datetime.now(dt.UTC).astimezone().isoformat(timespec="seconds")
-    mine = software()
-    recorded = run.get("stagerig_version") or run.get("version")
+    recorded = run.get("version")
     if recorded:
         soft = f"stagerig {recorded}" + (f" (git {run['git_revision']})" if run.get("git_revision") else "")
     else:
-        soft = f"not recorded by the run; this report by stagerig {mine['version']}" + \
-               (f" (git {mine['revision']})" if mine["revision"] else "")
+        soft = f"not recorded by the run; this report by stagerig {installed_version()}"
     options = ", ".join(f"{k}={v}" for k, v in summary.get("options", {}).items())
     outcome = summary.get("outcome") or ("complete" if summary.get("complete", True) else "incomplete")
     return [f"run started: {run.get('created') or 'not recorded'}; report written {now}",

@@ -150,6 +150,6 @@ def test_a_real_station_is_named_with_its_adapter_and_ports():
                "telemetry_port": "/dev/ttyUSB0", "reference": "telemetry"}
     summary = {"plan": "random", "verdict": "pass", "verdicts": {"smc-ft": "pass"}, "station": station,
                "controllers": {"smc-ft": {"X": {"n": 2, "failures": []}}}, "measurements": {"smc-ft": []}}
-    text = render(summary, {"created": "2026-12-15T10:00:00+00:00", "stagerig_version": "0.2.0", "git_revision": "abc1234"})
+    text = render(summary, {"created": "2026-12-15T10:00:00+00:00", "version": "0.2.0", "git_revision": "abc1234"})
     assert "station: bench: CAN interface pcan, channel PCAN_USBBUS1; telemetry port /dev/ttyUSB0" in text
     assert "software: stagerig 0.2.0 (git abc1234)" in text and "the stage's own gains" in text
