@@ -75,13 +75,17 @@ def load_run(directory: Path) -> Run:
                finished)
 
 
+def _shown(value) -> str:
+    return "not set" if value is None else f"{value:g}" if isinstance(value, float) else str(value)
+
+
 def _cautions(a: Run, b: Run) -> list[str]:
     """What makes A and B less alike than a firmware change alone would."""
     found = [f"{run.name} is not a finished run: it compares what it holds" for run in (a, b) if not run.finished]
     differ = sorted(k for k in set(a.options) | set(b.options) if a.options.get(k) != b.options.get(k))
     if differ:
         found.append(f"{a.name} and {b.name} differ in plan options: " +
-                     ", ".join(f"{k} {a.options.get(k)} vs {b.options.get(k)}" for k in differ))
+                     ", ".join(f"{k} {_shown(a.options.get(k))} vs {_shown(b.options.get(k))}" for k in differ))
     return found
 
 
