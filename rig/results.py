@@ -68,6 +68,8 @@ class ResultsFile:
 
 
 def _cell(value):
+    if hasattr(value, "item"):  # a numpy scalar: its Python value (repr would say np.float64(...))
+        value = value.item()
     if isinstance(value, float):
         return repr(round(value, 6)) if math.isfinite(value) else "nan"
     return value

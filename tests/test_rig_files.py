@@ -106,3 +106,15 @@ def test_report_lays_out_table2_with_the_papers_numbers():
                "measurements": {"smc": [{"name": "X within", "value": 75.0, "unit": "%", "limit": "100..100", "passed": False}]}}
     text = render(summary)
     assert "Table II" in text and "81.02" in text and "| X | SMC | 4 |" in text and "FAIL" in text
+
+
+def test_numpy_scalars_are_written_as_plain_numbers(tmp_path):
+    import numpy as np
+
+    with ResultsFile(tmp_path / "results.csv") as results:
+        results.append({"plan": "random", "controller": "pid", "axis": "X", "index": np.int64(3),
+                        "target_mm": np.float64(1.25), "error_um": np.float32(0.5), "pass": np.bool_(True)})
+    line = (tmp_path / "results.csv").read_text().splitlines()[1]
+    assert "np." not in line
+    rows = read_results(tmp_path)
+    assert rows["target_mm"].iloc[0] == 1.25 and rows["index"].iloc[0] == 3 and bool(rows["pass"].iloc[0])
