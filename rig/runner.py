@@ -22,6 +22,9 @@ from test_plans.base import TS, PlanContext
 from test_plans.options import OptionError, gains, parse_options
 
 from .connection import Connection
+from .figures import draw_figures
+from .html_report import write_html_report
+from .paper import overall_paper_verdict, paper_measurements, paper_settings_note, paper_verdict, spec_verdict
 from .report import write_report
 from .results import ResultsFile, RunDirectoryError, read_json, read_results, write_json
 from .station import Station
@@ -321,7 +324,9 @@ def summarize(directory: Path, spec: RunSpec, extras: dict | None = None) -> dic
     """summary.json and report.md from results.csv and extras.json (all that a run leaves)."""
     summary = score(directory, spec, extras)
     write_json(Path(directory) / "summary.json", summary)
-    write_report(directory, summary)
+    figures = draw_figures(directory, summary)
+    write_report(directory, summary, list(figures))
+    write_html_report(directory, summary, figures)
     return summary
 
 
@@ -332,7 +337,7 @@ def score(directory: Path, spec: RunSpec, extras: dict | None = None) -> dict:
         extras = read_extras(directory)
     plan = PLANS[spec.plan]
     rows = read_results(directory)
-    controllers, measurements, verdicts = {}, {}, {}
+    controllers, measurements, verdicts, paper_verdicts = {}, {}, {}, {}
     stage_ticks = 0
     for controller in spec.controllers:
         if controller not in extras:
@@ -341,12 +346,13 @@ def score(directory: Path, spec: RunSpec, extras: dict | None = None) -> dict:
         try:
             controllers[controller] = plan.summarize(mine, extras[controller], spec.options)
             found = plan.measurements(controllers[controller], spec.options)
+            found += paper_measurements(spec.plan, controller, controllers[controller], spec.options)
             stage_ticks += int(extras[controller].get("stage_ticks", 0))
         except (KeyError, TypeError, ValueError) as err:
             raise RunDirectoryError(f"{directory / 'extras.json'}: the {controller} entry cannot be scored ({err!r})") from None
         measurements[controller] = [m.as_dict() for m in found]
-        # a plan that scored nothing against a limit has not passed
-        verdicts[controller] = "pass" if any(m.limit for m in found) and all(m.passed for m in found) else "fail"
+        verdicts[controller] = spec_verdict(found)  # the spec limits (a plan that scored none has not passed)
+        paper_verdicts[controller] = paper_verdict(found)
     complete = len(controllers) == len(spec.controllers)
     verdict = "pass" if complete and all(v == "pass" for v in verdicts.values()) else "fail"
     aborted = extras.get("_aborted")
@@ -363,6 +369,8 @@ def score(directory: Path, spec: RunSpec, extras: dict | None = None) -> dict:
         "params_version": PARAMS_VERSION, "created": spec.created, "version": spec.version,
         "git_revision": spec.git_revision,
         "controllers": controllers, "verdicts": verdicts, "measurements": measurements,
+        "paper_verdicts": paper_verdicts, "paper_verdict": overall_paper_verdict(paper_verdicts),
+        "paper_note": paper_settings_note(spec.plan, spec.options),
     }
     if spec.plan == "tile-scan":
         cases = sorted({c for s in controllers.values() for c in s["case_times_s"]}, key=["I", "II", "III"].index)
