@@ -1,14 +1,20 @@
 """The fault campaign of the CI/fault-suite issue, bigger than the tests run, as one table:
 inputs tried, faults injected, runs survived, results lost.
 
-    python benchmarks/faults.py [--fuzz-frames 50000] [--count 1000]
+    python benchmarks/faults.py [--fuzz-frames 50000] [--count 1000] [--quick]
 
-(The fuzzers and checks are those of tests/test_faults.py and tests/test_rig_e2e.py.)
+(The fuzzers and checks are those of tests/test_faults.py and tests/test_rig_e2e.py.) Then the
+hostile lab's campaign (benchmarks/hostile_campaign.py, injectors in tests/hostile.py): another
+node on the CAN bus, a glitching telemetry link, killed / frozen / interrupted processes,
+careless command lines and run folders; one row per attack class: attacks tried, runs survived,
+silent wrong results, hangs, tracebacks, results lost (the goal for the last four is 0).
+`--quick` (~2 minutes idle) runs smaller fuzzers and a subset of each class.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import signal
 import subprocess
@@ -24,6 +30,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from drivers import StageClient  # noqa: E402
 from plant_sim.simulated_stage import SimulatedStage  # noqa: E402
 from tests.conftest import ENV, ROOT, rig  # noqa: E402
+from benchmarks import hostile_campaign  # noqa: E402
 from tests.test_faults import can_fuzz, estop_stopping_distance, telemetry_fuzz  # noqa: E402
 
 
@@ -43,7 +50,11 @@ def main() -> None:
     parser.add_argument("--fuzz-frames", type=int, default=50_000)
     parser.add_argument("--telemetry-frames", type=int, default=20_000)
     parser.add_argument("--count", type=int, default=1000)
+    parser.add_argument("--quick", action="store_true", help="a ~2-minute campaign: small fuzzers, fewer attacks")
+    parser.add_argument("--details", type=Path, help="also write every attack's outcome to this CSV")
     args = parser.parse_args()
+    if args.quick:
+        args.fuzz_frames, args.telemetry_frames, args.count = 5000, 2000, 100
     rows = []
     tmp = Path(tempfile.mkdtemp(prefix="faults-"))
 
@@ -98,7 +109,29 @@ def main() -> None:
     print("| test | inputs tried | faults injected / outcome | runs survived | results lost |")
     print("|---|---|---|---|---|")
     for name, inputs, faults, survived, lost in rows:
-        print(f"| {name} | {inputs} | {faults} | {survived} | {lost} |")
+        print(f"| {name} | {inputs} | {faults} | {survived} | {lost} |", flush=True)
+    hostile_table(args.quick, args.details)
+
+
+def hostile_table(quick: bool, details: Path | None) -> None:
+    outcomes = []
+    for attacks in (hostile_campaign.bus_attacks, hostile_campaign.telemetry_attacks,
+                    hostile_campaign.process_attacks, hostile_campaign.cli_attacks, hostile_campaign.files_attacks):
+        outcomes += attacks(quick)
+    table = pd.DataFrame([dataclasses.asdict(o) | {"survived": o.survived} for o in outcomes])
+    if details:
+        table.to_csv(details, index=False)
+    print()
+    print("| attack class | attacks tried | runs survived | silent wrong results | hangs | tracebacks | results lost |")
+    print("|---|---|---|---|---|---|---|")
+    for cls, g in table.groupby("attack_class", sort=False):
+        print(f"| {cls} | {len(g)} | {int(g['survived'].sum())} | {int(g['silent_wrong'].sum())} | {int(g['hang'].sum())} "
+              f"| {int(g['traceback'].sum())} | {int(g['lost'].sum())} |")
+    print()
+    for o in outcomes:
+        if not o.survived:
+            print(f"FAILED [{o.attack_class}] {o.name}: exit {o.rc}, {o.note or ''} last line: {o.last_line!r}"
+                  f"{' (hung)' if o.hang else ''}{' (traceback)' if o.traceback else ''}")
 
 
 if __name__ == "__main__":

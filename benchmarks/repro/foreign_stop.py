@@ -1,0 +1,27 @@
+"""Repro: another host on the bus sends STOP (all axes) in the middle of `rig run random`.
+Expected: the rig notices the move it did not stop (MOVE_DONE stopped=1) and stops with one
+line and exit 3. Seen: the stopped target is scored as a failure (error ~ -11.7 mm), the
+verdict is `fail` (exit 1 would say "a spec limit did not hold"), and the rig then hangs."""
+import sys, time, random
+from pathlib import Path
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
+from tests.hostile import Intruder, bench, finish, rows, start_rig, station_file, tempdir, wait_rows, PLAN
+
+tmp = tempdir()
+with bench() as ep:
+    st = station_file(tmp, ep["can"][0], ep["telemetry"])
+    intruder = Intruder(ep["can"][1])
+    out = tmp / "run"
+    proc = start_rig("run", *PLAN, "--count", "30", "--station", str(st), "--out", str(out))
+    wait_rows(out, 5, proc)
+    t0 = time.monotonic()
+    for _ in range(8):  # until one lands on a moving axis
+        intruder.send("STOP", axis=255, seq=random.randrange(1 << 16))
+        time.sleep(0.05)
+    rc, text, hung = finish(proc, 90)
+    print(f"exit {rc} after {time.monotonic() - t0:.1f} s, hung={hung}, rows={rows(out)}")
+    print(text[-1500:])
+    intruder.close()
+import pandas as pd
+df = pd.read_csv(out / "results.csv")
+print(df[df["error_um"].abs() > 100].to_string())

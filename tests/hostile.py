@@ -1,0 +1,229 @@
+"""The hostile lab: attacks on a real `rig run` (a subprocess against a plant-sim on slcan
+pseudo-ttys, as a user would point the rig at a bench with a station file), and the judge of
+what the rig did. Used by benchmarks/faults.py (the campaign table).
+
+Each attack returns an `Outcome`: whether the rig survived (a right verdict, or one clear
+line and the documented exit code), gave a silent wrong result (a verdict whose rows differ
+from the clean run's, without saying why), hung (> 60 s past the attack), printed a
+traceback, or lost results it had already written.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import json
+import os
+import select
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import can
+import pandas as pd
+
+from drivers import protocol
+from tests.conftest import ENV, ROOT
+
+DB = protocol.DATABASE
+HANG_S = 60.0
+PLAN = ("random", "--controller", "smc-ft", "--seed", "1", "--rerun", "off")
+
+
+@dataclasses.dataclass
+class Outcome:
+    attack_class: str
+    name: str
+    rc: int | None
+    last_line: str
+    silent_wrong: bool = False
+    hang: bool = False
+    traceback: bool = False
+    lost: int = 0
+    note: str = ""
+
+    @property
+    def survived(self) -> bool:
+        return not (self.silent_wrong or self.hang or self.traceback or self.lost)
+
+
+# --- a bench: plant-sim on two slcan ports (the rig on one, the intruder on the other) -------
+
+@contextlib.contextmanager
+def bench(seed: int = 0, *extra: str):
+    """A plant-sim process (slcan, 2 ports, telemetry, --speed max); yields its endpoints."""
+    proc = subprocess.Popen([sys.executable, "-m", "plant_sim.cli", "--transport", "slcan", "--slcan-ports", "2",
+                             "--speed", "max", "--seed", str(seed), *extra], stdout=subprocess.PIPE, text=True,
+                            env=ENV, cwd=ROOT)
+    try:
+        ready, _, _ = select.select([proc.stdout], [], [], 120)
+        endpoints = json.loads(proc.stdout.readline()) if ready else None
+        if not endpoints:
+            raise RuntimeError("plant-sim did not start")
+        yield endpoints
+    finally:
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGCONT)
+            proc.terminate()
+            try:
+                proc.wait(10)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+
+
+def station_file(folder: Path, can_port: str, telemetry_port: str) -> Path:
+    path = folder / "station.toml"
+    path.write_text(f'name = "hostile"\n[can]\ninterface = "slcan"\nchannel = "{can_port}"\nbitrate = 1000000\n'
+                    f'[can.options]\nsleep_after_open = 0\n[telemetry]\nport = "{telemetry_port}"\n'
+                    f'baudrate = 3000000\n[reference]\nsource = "telemetry"\n')
+    return path
+
+
+def rows(out: Path) -> int:
+    try:
+        return max(0, len((out / "results.csv").read_text().splitlines()) - 1)
+    except OSError:
+        return 0
+
+
+def start_rig(*args: str) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", "rig.cli", *args], env=ENV, cwd=ROOT, text=True,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+
+
+def finish(proc: subprocess.Popen, timeout: float = HANG_S) -> tuple[int | None, str, bool]:
+    """(exit code, all output, hung): a rig still running after timeout is killed (SIGKILL)."""
+    try:
+        out, err = proc.communicate(timeout=timeout)
+        return proc.returncode, out + err, False
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        out, err = proc.communicate()
+        return None, out + err, True
+
+
+def last_line(text: str) -> str:
+    lines = [line for line in text.strip().splitlines() if line.strip()]
+    return lines[-1].strip()[:160] if lines else ""
+
+
+def wait_rows(out: Path, n: int, proc: subprocess.Popen, timeout: float = 120) -> bool:
+    deadline = time.monotonic() + timeout
+    while rows(out) < n and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.02)
+    return rows(out) >= n
+
+
+def differs(out: Path, clean: pd.DataFrame) -> int:
+    """Rows of this run that score a target differently from the clean run (pass changed), or
+    that score a move which never got there (|error| > 100 um: stopped or aborted). A changed
+    reading alone is no wrong result: another host's CLEAR, say, changes the controller's state
+    and so the next settle, and the reading is still true."""
+    try:
+        got = pd.read_csv(out / "results.csv")
+    except (OSError, pd.errors.EmptyDataError):
+        return 0
+    keys = ["controller", "axis", "index"]
+    m = got.merge(clean, on=keys, suffixes=("", "_c"))
+    return int(((m["pass"] != m["pass_c"]) | (m["error_um"].abs() > 100)).sum())
+
+
+def judge(attack_class: str, name: str, out: Path, clean: pd.DataFrame | None, rc, text: str, hung: bool,
+          rows_before: int = 0, warned: tuple[str, ...] = ()) -> Outcome:
+    """A verdict (0/1) whose rows differ from the clean run's is silently wrong unless the rig
+    said something (`warned`: words that show it noticed)."""
+    wrong = 0 if clean is None or rc not in (0, 1) else differs(out, clean)
+    noticed = any(w.lower() in text.lower() for w in warned)
+    return Outcome(attack_class, name, rc, last_line(text), silent_wrong=bool(wrong) and not noticed, hang=hung,
+                   traceback="Traceback (most recent call last)" in text,
+                   lost=max(0, rows_before - rows(out)), note=f"{wrong} rows scored wrong" if wrong else "")
+
+
+# --- the intruder: a second node on the bus ---------------------------------------------------
+
+class Intruder:
+    """A python-can node on the stage's bus; watches the traffic and forges frames."""
+
+    def __init__(self, port: str):
+        self.bus = can.Bus(interface="slcan", channel=port, sleep_after_open=0)
+        self.last_tick = 0
+        self.moves: list[dict] = []
+        self.on_move = None
+        self.reader = threading.Thread(target=self._read, daemon=True)
+        self.running = True
+        self.reader.start()
+
+    def _read(self) -> None:
+        while self.running:
+            try:
+                msg = self.bus.recv(0.05)
+            except can.CanError:
+                return
+            if msg is None or msg.is_extended_id:
+                continue
+            with contextlib.suppress(Exception):
+                fields = DB.decode_message(msg.arbitration_id, msg.data, decode_choices=False)
+                if "tick" in fields and msg.arbitration_id != 0xB0:
+                    self.last_tick = int(fields["tick"])
+                elif msg.arbitration_id == 0xB0:
+                    self.last_tick = int(fields["tick"]) & 0xFFFFFFFF
+                if msg.arbitration_id == 0x20:
+                    self.moves.append(fields)
+                    if self.on_move:
+                        self.on_move(fields)
+
+    def send(self, name: str, **signals) -> None:
+        m = DB.get_message_by_name(name)
+        self.bus.send(can.Message(arbitration_id=m.frame_id, data=m.encode(signals, strict=False),
+                                  is_extended_id=False))
+
+    def close(self) -> None:
+        self.running = False
+        self.reader.join(1)
+        self.bus.shutdown()
+
+
+# --- a telemetry man-in-the-middle: the rig reads our pty, we read plant-sim's ----------------
+
+class TelemetryTap:
+    """Forwards plant-sim's telemetry pty to a pty of ours through `mangle(bytes) -> bytes`."""
+
+    def __init__(self, source: str):
+        import serial
+
+        self.src = serial.Serial(source, 3_000_000, timeout=0.02)
+        self.master, slave = os.openpty()
+        import tty
+
+        tty.setraw(slave)
+        self.port = os.ttyname(slave)
+        self._slave = slave
+        self.mangle = lambda data: data
+        self.running = True
+        self.thread = threading.Thread(target=self._pump, daemon=True)
+        self.thread.start()
+
+    def _pump(self) -> None:
+        while self.running:
+            data = self.src.read(4096)
+            if data:
+                data = self.mangle(data)
+            if data:
+                with contextlib.suppress(OSError):
+                    os.write(self.master, data)
+
+    def close(self) -> None:
+        self.running = False
+        self.thread.join(1)
+        self.src.close()
+        os.close(self.master)
+        os.close(self._slave)
+
+
+def tempdir() -> Path:
+    return Path(tempfile.mkdtemp(prefix="hostile-"))
