@@ -314,12 +314,13 @@ def files_attacks(quick: bool) -> list:
         subprocess.run(["cp", "-r", str(base), str(d)], check=True)
         return d
 
-    # hand-edited results: one row's error_um made a pass
+    # hand-edited results: one row's error_um no longer what its target and reference say
     d = copy("edited")
     df = pd.read_csv(d / "results.csv")
-    df.loc[0, "error_um"] = 0.0
+    df.loc[0, "error_um"] = 50.0
     df.to_csv(d / "results.csv", index=False)
-    res.append(_bad_usage("rig report of hand-edited results.csv", "report", str(d), expect=(2,), cls="run folders"))
+    res.append(_bad_usage("rig report of a row whose error_um disagrees with its reference_mm", "report", str(d),
+                          expect=(2,), cls="run folders"))
     d = copy("garbage-row")
     with open(d / "results.csv", "a") as f:
         f.write("smc-ft,X,3,not-a-number,,,\n")
