@@ -27,11 +27,11 @@ import pandas as pd
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from drivers import StageClient  # noqa: E402
-from plant_sim.simulated_stage import SimulatedStage  # noqa: E402
-from tests.conftest import ENV, ROOT, rig  # noqa: E402
-from benchmarks import hostile_campaign  # noqa: E402
-from tests.test_faults import can_fuzz, estop_stopping_distance, telemetry_fuzz  # noqa: E402
+from benchmarks import hostile_campaign
+from drivers import StageClient
+from plant_sim.simulated_stage import SimulatedStage
+from tests.conftest import ENV, ROOT, rig
+from tests.test_faults import can_fuzz, estop_stopping_distance, telemetry_fuzz
 
 
 def compare(a: pd.DataFrame, b: pd.DataFrame) -> tuple[int, int, float]:
@@ -122,11 +122,12 @@ def hostile_table(quick: bool, details: Path | None) -> None:
     if details:
         table.to_csv(details, index=False)
     print()
-    print("| attack class | attacks tried | runs survived | silent wrong results | hangs | tracebacks | results lost |")
-    print("|---|---|---|---|---|---|---|")
+    print("| attack class | attacks tried | runs survived | silent wrong results | hangs | tracebacks | results lost "
+          "| other exit code |")
+    print("|---|---|---|---|---|---|---|---|")
     for cls, g in table.groupby("attack_class", sort=False):
         print(f"| {cls} | {len(g)} | {int(g['survived'].sum())} | {int(g['silent_wrong'].sum())} | {int(g['hang'].sum())} "
-              f"| {int(g['traceback'].sum())} | {int(g['lost'].sum())} |")
+              f"| {int(g['traceback'].sum())} | {int(g['lost'].sum())} | {int(g['wrong_exit'].sum())} |")
     print()
     for o in outcomes:
         if not o.survived:

@@ -17,7 +17,18 @@ import pandas as pd
 from drivers.protocol.telemetry import encode_frames
 from tests.conftest import rig
 from tests.hostile import (
-    PLAN, Intruder, Outcome, TelemetryTap, bench, finish, judge, last_line, rows, start_rig, station_file, tempdir,
+    PLAN,
+    Intruder,
+    Outcome,
+    TelemetryTap,
+    bench,
+    finish,
+    judge,
+    last_line,
+    rows,
+    start_rig,
+    station_file,
+    tempdir,
     wait_rows,
 )
 
@@ -93,7 +104,7 @@ def _forge(name: str, times: int = 3, **signals):
 
 
 def bus_attacks(quick: bool) -> list:
-    tick = lambda i: (i.last_tick + 50) & 0xFFFFFFFF  # noqa: E731
+    tick = lambda i: (i.last_tick + 50) & 0xFFFFFFFF
     attacks = [
         ("forged MOVE_DONE at the target, plausible seq and clock", _forge_done()),
         ("forged MOVE_DONE 5 um off target", _forge_done(5e-6)),
@@ -173,7 +184,7 @@ def telemetry_attacks(quick: bool) -> list:
 # --- processes ----------------------------------------------------------------------------
 
 def _children(pid: int) -> list[int]:
-    out = subprocess.run(["ps", "-o", "pid=", "--ppid", str(pid)], capture_output=True, text=True).stdout
+    out = subprocess.run(["ps", "-o", "pid=", "--ppid", str(pid)], capture_output=True, text=True, check=False).stdout
     return [int(p) for p in out.split()]
 
 
@@ -231,7 +242,8 @@ def process_attacks(quick: bool) -> list:
         rc, text, hung = finish(proc)
         o = judge("processes and signals", label, out, None, rc, text, hung, before)
         if rc not in (130, 0, 1) and not hung:
-            o.note += f" exit {rc}"
+            o.note += f" exit {rc}, the README says 130"
+            o.wrong_exit = True
         res.append(o)
     return res
 
@@ -252,6 +264,7 @@ def _bad_usage(label: str, *args: str, expect=(2,), cls="command line") -> Outco
                 traceback="Traceback (most recent call last)" in text)
     if done.returncode not in expect:
         o.silent_wrong = done.returncode in (0, 1)
+        o.wrong_exit = not o.silent_wrong
         o.note = f"exit {done.returncode}, expected {expect}"
     return o
 
@@ -328,7 +341,8 @@ def files_attacks(quick: bool) -> list:
     d = copy("truncated")
     text = (d / "results.csv").read_text()
     (d / "results.csv").write_text(text[: len(text) - 15])
-    res.append(_bad_usage("rig resume of a cut last row", "resume", str(d), "--rerun", "off", expect=(0, 1, 2),
+    res.append(_bad_usage("rig resume of a complete run whose last row was cut", "resume", str(d), "--rerun", "off",
+                          expect=(0, 2),
                           cls="run folders"))
     d = copy("badjson")
     (d / "run.json").write_text("{not json")
@@ -342,6 +356,15 @@ def files_attacks(quick: bool) -> list:
     text = (d / "results.csv").read_text().splitlines()
     (d / "results.csv").write_text("\n".join(text + [text[1]]) + "\n")
     res.append(_bad_usage("rig report with a duplicated row", "report", str(d), cls="run folders"))
+    d = copy("reseeded")
+    meta = json.loads((d / "run.json").read_text())
+    meta["seed"] = 99
+    (d / "run.json").write_text(json.dumps(meta))
+    (d / "summary.json").unlink(missing_ok=True)
+    text = (d / "results.csv").read_text().splitlines()
+    (d / "results.csv").write_text("\n".join(text[:5]) + "\n")  # interrupted after 4 targets
+    res.append(_bad_usage("rig resume after run.json's seed was edited (kept rows of seed 2)", "resume", str(d),
+                          "--rerun", "off", expect=(2,), cls="run folders"))
     res.append(_bad_usage("rig compare a corrupt run.json with a good run", "compare", str(tmp / "badjson"), str(base),
                           cls="run folders"))
 

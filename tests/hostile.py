@@ -44,11 +44,12 @@ class Outcome:
     hang: bool = False
     traceback: bool = False
     lost: int = 0
+    wrong_exit: bool = False  # an exit code the README does not give for this case (no wrong verdict)
     note: str = ""
 
     @property
     def survived(self) -> bool:
-        return not (self.silent_wrong or self.hang or self.traceback or self.lost)
+        return not (self.silent_wrong or self.hang or self.traceback or self.lost or self.wrong_exit)
 
 
 # --- a bench: plant-sim on two slcan ports (the rig on one, the intruder on the other) -------

@@ -2,10 +2,23 @@
 Expected: the rig notices the move it did not stop (MOVE_DONE stopped=1) and stops with one
 line and exit 3. Seen: the stopped target is scored as a failure (error ~ -11.7 mm), the
 verdict is `fail` (exit 1 would say "a spec limit did not hold"), and the rig then hangs."""
-import sys, time, random
+import random
+import sys
+import time
 from pathlib import Path
+
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
-from tests.hostile import Intruder, bench, finish, rows, start_rig, station_file, tempdir, wait_rows, PLAN
+from tests.hostile import (
+    PLAN,
+    Intruder,
+    bench,
+    finish,
+    rows,
+    start_rig,
+    station_file,
+    tempdir,
+    wait_rows,
+)
 
 tmp = tempdir()
 with bench() as ep:
@@ -23,5 +36,6 @@ with bench() as ep:
     print(text[-1500:])
     intruder.close()
 import pandas as pd
+
 df = pd.read_csv(out / "results.csv")
 print(df[df["error_um"].abs() > 100].to_string())

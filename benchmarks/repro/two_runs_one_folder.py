@@ -3,8 +3,11 @@ Expected: the second is refused (exit 2: the folder is in use by another run), o
 results only. Seen: both run, every target is written twice to one results.csv (16 rows for
 8 targets), and both exit 1 with `spec fail` ("X targets scored 16, limit 8..8") although
 every target passed."""
-import subprocess, sys, tempfile
+import subprocess
+import sys
+import tempfile
 from pathlib import Path
+
 root = Path(__file__).resolve().parents[2]
 out = Path(tempfile.mkdtemp(prefix="two-runs-")) / "run"
 cmd = [sys.executable, "-m", "rig.cli", "run", "random", "--count", "8", "--seed", "2", "--rerun", "off", "--out", str(out)]
