@@ -1,0 +1,201 @@
+"""The simulated stage with no bus: what a plan uses of drivers.StageClient and of the
+telemetry port, served straight from a `Stage` in this process (for campaigns of many
+simulated units, where the bus would only cost time).
+
+    direct = DirectStage(Stage(seed=1, params=params))
+    direct.client.move_and_wait("X", 5e-3)           # like StageClient
+    frames = direct.telemetry.read_batch()           # like drivers.TelemetryReader
+
+The stage clock only advances when the host waits: for a move to end (`wait_done`) or for
+telemetry (`read_batch` runs it on by one batch when no frame is due). What crosses the
+bus crosses the same codecs here (targets and volts as CAN signals, telemetry as UART
+frames), so the numbers a plan sees are those it would see over the bus.
+Timeouts are stage time here (there is no other clock to wait on).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from drivers import protocol
+from drivers.errors import CommandRejected, StageError, StageFault, StageTimeout, TargetOutOfRange
+from drivers.protocol import AXES, COUNT_M, TICK_S, AxisState, Fault
+from drivers.protocol.telemetry import NM, frame_dtype, wire_dtype
+from drivers.results import AxisStatus, MoveResult
+
+from . import stage as sim
+from .stage import FaultRaised, MoveDone, Stage
+
+BATCH_TICKS = 1024  # how far the clock runs on while the host waits for telemetry (the server's batch)
+SOFT_LIMIT_M = 39.5e-3
+
+
+def _on_the_wire(name: str, signal: str, value: float, **fields) -> float:
+    """`value` as the stage would decode it from the CAN frame (quantised, clipped by the codec)."""
+    try:
+        frame = protocol.encode(name, seq=0, **fields, **{signal: value})
+    except Exception as err:
+        raise ValueError(f"{name} {signal}={value} does not fit the protocol: {err}") from None
+    return float(protocol.decode(frame, scaling=True)[1][signal])
+
+
+class DirectStage:
+    """One Stage, with a client and a telemetry reader on it."""
+
+    def __init__(self, stage: Stage):
+        self.stage = stage
+        self.client = DirectClient(self)
+        self.telemetry = DirectTelemetry(self)
+        self.done: dict[str, MoveDone] = {}
+        self.faults: dict[str, FaultRaised] = {}
+
+    def run(self, n_ticks: int, stop_on_event: bool = False) -> None:
+        for event in self.stage.run(n_ticks, stop_on_event):
+            if isinstance(event, MoveDone):
+                self.done[event.axis] = event
+            elif isinstance(event, FaultRaised):
+                self.faults[event.axis] = event
+
+
+class DirectClient:
+    """The part of drivers.StageClient that plans use, with the same results and errors."""
+
+    def __init__(self, direct: DirectStage):
+        self._direct, self._stage = direct, direct.stage
+        self.travel_limits_m = (-SOFT_LIMIT_M, SOFT_LIMIT_M)
+        self._seq = 0
+        self._moves: dict[str, int] = {}  # axis -> seq of its last move
+
+    def _call(self, fn, *args):
+        try:
+            return fn(*args)
+        except sim.CommandRejected as err:  # the firmware's NACK, as the driver raises it
+            raise CommandRejected(protocol.ErrorCode(int(err.code)), str(err)) from None
+
+    def move(self, axis: str, target_m: float) -> int:
+        low, high = self.travel_limits_m
+        if not low <= target_m <= high:
+            raise TargetOutOfRange(f"target {target_m * 1e3:.4f} mm of axis {axis} is beyond travel "
+                                   f"({low * 1e3:g} .. {high * 1e3:g} mm)")
+        self._axis(axis)
+        self._call(self._stage.move, axis, _on_the_wire("MOVE", "target", target_m, axis=axis))
+        self._seq = (self._seq + 1) & 0xFFFF
+        self._moves[axis] = self._seq
+        self._direct.done.pop(axis, None)
+        self._direct.faults.pop(axis, None)
+        return self._seq
+
+    def wait_done(self, axis: str, timeout_s: float = 30.0) -> MoveResult:
+        if axis not in self._moves:
+            raise StageError(f"no move of axis {axis} to wait for")
+        deadline = self._stage.tick + int(timeout_s / TICK_S)
+        direct = self._direct
+        while axis not in direct.done:
+            if axis in direct.faults:
+                raise StageFault(axis, Fault(int(direct.faults[axis].faults)), self.status(axis).state)
+            if self._stage.tick >= deadline:
+                raise StageTimeout(f"axis {axis}: move (seq {self._moves[axis]}) not done within {timeout_s:g} s of stage time")
+            direct.run(deadline - self._stage.tick, stop_on_event=True)
+        done = direct.done.pop(axis)
+        return MoveResult(axis=axis, seq=self._moves[axis], position_counts=done.position_counts,
+                          position_m=done.position_counts * COUNT_M, settle_ticks=done.settle_ticks,
+                          settle_time_s=done.settle_ticks * TICK_S, fine_tune_loops=done.fine_tune_loops,
+                          stopped=done.stopped, tick=done.tick)
+
+    def move_and_wait(self, axis: str, target_m: float, timeout_s: float = 30.0) -> MoveResult:
+        self.move(axis, target_m)
+        return self.wait_done(axis, timeout_s)
+
+    def ping(self) -> int:
+        return self._stage.tick
+
+    def status(self, axis: str) -> AxisStatus:
+        st = self._call(self._stage.status, self._axis(axis))
+        return AxisStatus(axis=axis, tick=st.tick, state=AxisState(int(st.state)), faults=Fault(int(st.faults)),
+                          position_counts=st.position_counts, position_m=st.position_counts * COUNT_M, rejected_frames=0)
+
+    def open_loop(self, axis: str, volts: float, ticks: int) -> None:
+        self._call(self._stage.open_loop, self._axis(axis), _on_the_wire("OPEN_LOOP", "volts", volts, axis=axis), int(ticks))
+
+    def set_telemetry_rate(self, divider_ticks: int) -> None:
+        self._stage.enable_trace(int(divider_ticks))
+
+    def set_status_rate(self, divider_ticks: int) -> None:
+        pass  # nobody listens for periodic status here
+
+    def set_controller(self, axis: str, name: str) -> None:
+        self._call(self._stage.set_controller, self._axis(axis), name)
+
+    def set_profile(self, axis: str, accel_m_s2: float, vmax_m_s: float) -> None:
+        self._call(self._stage.set_profile, self._axis(axis), accel_m_s2, vmax_m_s)
+
+    def stop(self, axis: str | None = None) -> None:
+        self._call(self._stage.stop, axis)
+
+    def estop(self) -> None:
+        self._stage.estop()
+
+    def clear(self, axis: str) -> None:
+        self._call(self._stage.clear, self._axis(axis))
+
+    def set_zero(self, axis: str) -> None:
+        self._call(self._stage.set_zero, self._axis(axis))
+
+    def last_push(self, axis: str) -> int | None:
+        return None
+
+    @staticmethod
+    def _axis(axis: str) -> str:
+        if axis not in AXES:
+            raise ValueError(f"no axis {axis!r}: the stage has {', '.join(AXES)}")
+        return axis
+
+    def close(self) -> None:
+        pass
+
+    def __enter__(self) -> "DirectClient":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+class DirectTelemetry:
+    """drivers.TelemetryReader's read_batch on the stage's trace. Each value goes through
+    its wire type (reference in whole nm, voltage as float32, ...) as over the UART."""
+
+    def __init__(self, direct: DirectStage):
+        self._direct, self._stage = direct, direct.stage
+        self._wire = wire_dtype(direct.stage.axis_names)
+        self.dtype = frame_dtype(direct.stage.axis_names)
+        self._seq = 0
+
+    def read_batch(self, timeout: float = 1.0) -> np.ndarray:
+        """The frames recorded since the last call; when none are, the clock first runs on
+        by one batch (as a real stage's would while the host waits)."""
+        if not self._stage.trace_rows:
+            self._direct.run(BATCH_TICKS)
+        if not self._stage.trace_rows:
+            return np.zeros(0, self.dtype)
+        rows = self._stage.take_trace()
+        n = len(rows["tick"])
+        out = np.empty(n, self.dtype)
+        out["seq"] = (self._seq + np.arange(n, dtype=np.int64)) & 0xFFFFFFFF
+        out["tick"] = rows["tick"]
+        self._seq = (self._seq + n) & 0xFFFFFFFF
+        for name in self.dtype.names[2:]:
+            wire = np.empty(n, self._wire[name])
+            if name.endswith((".target", ".profile", ".reference")):
+                scale = COUNT_M if name.endswith(".target") else NM
+                wire[:] = np.rint(rows[name] / scale)
+                out[name] = wire * scale
+            else:
+                wire[:] = rows[name]
+                out[name] = wire
+        return out
+
+    def close(self) -> None:
+        pass
+
+
+__all__ = ["BATCH_TICKS", "DirectClient", "DirectStage", "DirectTelemetry"]
