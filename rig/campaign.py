@@ -1,0 +1,453 @@
+"""`rig campaign SPEC.toml`: the plans on many simulated units, on a Dask cluster.
+
+A campaign asks whether a controller holds its limits on every unit we build: each unit
+is the simulated stage with its parameters drawn within tolerance (docs/campaign.md).
+Unit n is reproducible from (campaign seed, n) alone, so `rig run PLAN --unit SPEC.toml:N`
+replays it over the bus.
+
+    DIR/campaign.json                          the spec, for resume and the report
+    DIR/targets/plan=P/controller=C/unit-N.parquet   every scored target, with the unit's parameters
+    DIR/summary/plan=P/controller=C/unit-N.parquet   one row per task (its verdict, % within, worst error)
+    DIR/report.html                            yield, distributions, sensitivity, worst units
+
+Each task (unit x controller x plan) runs on the direct Stage API (plant_sim.direct, no
+bus) in a Dask worker; the client writes its files, atomically, as each one finishes, so
+an interrupted campaign resumes where it was and a lost worker costs one task.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import itertools
+import json
+import math
+import os
+import socket
+import time
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+import pandas as pd
+import pyarrow as pa
+import pyarrow.parquet as pq
+from distributed import Client, LocalCluster, WorkerPlugin, as_completed
+
+from test_plans import PLANS
+from test_plans.base import TS
+
+from .results import read_json, write_json
+from .runner import RunError, plan_options
+
+CONTROLLERS = ("pid", "smc", "smc-ft")
+DISTRIBUTIONS = ("normal", "uniform", "tolerance")
+AXES = ("X", "Y")
+
+
+class CampaignError(ValueError):
+    """A spec or campaign directory that cannot be used (exit code 2)."""
+
+
+# ---- the spec ---------------------------------------------------------------------
+@dataclass(frozen=True)
+class Vary:
+    """How one parameter varies from unit to unit: a distribution or a grid."""
+
+    name: str
+    dist: str = "grid"  # normal | uniform | tolerance | grid
+    mean: float = math.nan  # normal
+    std: float = 0.0
+    low: float = -math.inf  # uniform; for normal, clip here
+    high: float = math.inf
+    nominal: float = math.nan  # tolerance: nominal +- pct %, uniform (default: the stage's own value)
+    pct: float = 0.0
+    grid: tuple = ()
+
+    def draw(self, rng: np.random.Generator) -> float:
+        if self.dist == "normal":
+            return float(np.clip(rng.normal(self.mean, self.std), self.low, self.high))
+        if self.dist == "uniform":
+            return float(rng.uniform(self.low, self.high))
+        return float(self.nominal * (1.0 + rng.uniform(-1.0, 1.0) * self.pct / 100.0))  # tolerance
+
+
+@dataclass(frozen=True)
+class CampaignSpec:
+    seed: int
+    units: int
+    controllers: tuple[str, ...]
+    plans: dict  # plan -> its options (complete: the plan's defaults filled in)
+    vary: tuple[Vary, ...] = ()
+    required_yield: float = 1.0  # a controller passes when this share of units passes (1: every unit)
+    retries: int = 2  # a task that raised is run again this often (a lost worker is Dask's to reschedule)
+    source: str = ""  # the spec file, for the replay command
+
+    @classmethod
+    def load(cls, path: str | Path) -> "CampaignSpec":
+        path = Path(path)
+        try:
+            data = tomllib.loads(path.read_text())
+        except FileNotFoundError:
+            raise CampaignError(f"campaign spec {path} does not exist") from None
+        except (tomllib.TOMLDecodeError, UnicodeDecodeError) as err:
+            raise CampaignError(f"campaign spec {path}: {err}") from None
+        return cls.from_dict(data, source=str(path))
+
+    @classmethod
+    def from_dict(cls, data: dict, source: str = "") -> "CampaignSpec":
+        where = f"campaign spec {source or '(given)'}"
+        known = {"seed", "units", "controllers", "plans", "vary", "required_yield", "retries", "name"}
+        if set(data) - known:
+            raise CampaignError(f"{where}: unknown key {', '.join(sorted(set(data) - known))}")
+        try:
+            seed, units = int(data.get("seed", 0)), int(data.get("units", 1))
+            required, retries = float(data.get("required_yield", 1.0)), int(data.get("retries", 2))
+        except (TypeError, ValueError) as err:
+            raise CampaignError(f"{where}: {err}") from None
+        if units < 1 or seed < 0 or not 0.0 <= required <= 1.0 or retries < 0:
+            raise CampaignError(f"{where}: needs units >= 1, seed >= 0, 0 <= required_yield <= 1, retries >= 0")
+        controllers = tuple(data.get("controllers", ["smc-ft"]))
+        for c in controllers:
+            if c not in CONTROLLERS:
+                raise CampaignError(f"{where}: controller {c!r} is not one of {', '.join(CONTROLLERS)}")
+        plans_given = data.get("plans", {"fig11": {}})
+        if isinstance(plans_given, list):
+            plans_given = {name: {} for name in plans_given}
+        plans = {}
+        for name, options in plans_given.items():
+            if name not in PLANS:
+                raise CampaignError(f"{where}: no plan {name!r}; plans: {', '.join(PLANS)}")
+            try:
+                plans[name] = plan_options(name, dict(options))
+            except RunError as err:
+                raise CampaignError(f"{where}: {err}") from None
+        if not plans or not controllers:
+            raise CampaignError(f"{where}: needs at least one plan and one controller")
+        vary = tuple(_vary(name, given, where) for name, given in sorted(data.get("vary", {}).items()))
+        return cls(seed, units, controllers, plans, vary, required, retries, source)
+
+    def as_dict(self) -> dict:
+        return {"seed": self.seed, "units": self.units, "controllers": list(self.controllers), "plans": self.plans,
+                "vary": [dataclasses.asdict(v) | {"grid": list(v.grid)} for v in self.vary],
+                "required_yield": self.required_yield, "retries": self.retries}
+
+    @property
+    def digest(self) -> str:
+        """Names this campaign's tasks on a shared scheduler (same spec, same results)."""
+        return hashlib.sha256(json.dumps(self.as_dict(), sort_keys=True, default=str).encode()).hexdigest()[:10]
+
+    def _grid(self) -> list[dict]:
+        grids = [v for v in self.vary if v.dist == "grid"]
+        return [dict(zip((v.name for v in grids), point)) for point in itertools.product(*(v.grid for v in grids))]
+
+    @property
+    def n_units(self) -> int:
+        """`units` per point of the grid (the product of every grid), unit n at grid point n % points."""
+        return self.units * len(self._grid())
+
+    def unit(self, n: int) -> dict:
+        """Unit n's rod seed and varied parameters: {"seed": ..., "friction.Fc": ..., ...}."""
+        if not 0 <= n < self.n_units:
+            raise CampaignError(f"this campaign has units 0..{self.n_units - 1}, not {n}")
+        grid = self._grid()
+        rng = np.random.default_rng(np.random.SeedSequence(self.seed, spawn_key=(n,)))
+        drawn = {v.name: v.draw(rng) for v in self.vary if v.dist != "grid"}  # in name order
+        seed = int(rng.integers(2**31))
+        out = {"seed": seed} | drawn | grid[n % len(grid)]
+        out["seed"] = int(out["seed"])
+        return out
+
+    def tasks(self) -> list["Task"]:
+        return [Task(plan, controller, n) for plan in self.plans for controller in self.controllers
+                for n in range(self.n_units)]
+
+
+def _vary(name: str, given, where: str) -> Vary:
+    from plant_sim.overrides import tunable  # rig only launches the simulator: imported when needed
+
+    defaults = tunable() | {"seed": 0}
+    if name not in defaults:
+        raise CampaignError(f"{where}: [vary] {name!r} is not a stage parameter; they are seed, {', '.join(sorted(defaults)[:-1])}")
+    if isinstance(given, list):
+        given = {"grid": given}
+    if not isinstance(given, dict):
+        raise CampaignError(f"{where}: [vary] {name} takes a table, e.g. {{ dist = \"normal\", mean = 1, std = 0.1 }} or a list (a grid)")
+    given = dict(given)
+    if "grid" in given:
+        grid = tuple(given.pop("grid"))
+        if not grid or given or not all(isinstance(v, (int, float)) for v in grid):
+            raise CampaignError(f"{where}: [vary] {name}: a grid is a non-empty list of numbers and nothing else")
+        return Vary(name, "grid", grid=grid)
+    if name == "seed":
+        raise CampaignError(f"{where}: [vary] seed takes a grid only (it is drawn per unit otherwise)")
+    dist = given.pop("dist", None)
+    if dist not in DISTRIBUTIONS:
+        raise CampaignError(f"{where}: [vary] {name}: dist must be one of {', '.join(DISTRIBUTIONS)} (or give a grid)")
+    allowed = {"normal": {"mean", "std", "low", "high"}, "uniform": {"low", "high"}, "tolerance": {"nominal", "pct"}}[dist]
+    if set(given) - allowed:
+        raise CampaignError(f"{where}: [vary] {name}: {dist} takes {', '.join(sorted(allowed))}, not {', '.join(sorted(set(given) - allowed))}")
+    try:
+        values = {k: float(v) for k, v in given.items()}
+    except (TypeError, ValueError):
+        raise CampaignError(f"{where}: [vary] {name}: values must be numbers") from None
+    if dist == "tolerance":
+        values.setdefault("nominal", float(defaults[name]))
+    vary = Vary(name, dist, **values)
+    ok = {"normal": math.isfinite(vary.mean) and vary.std >= 0 and vary.low < vary.high,
+          "uniform": math.isfinite(vary.low) and math.isfinite(vary.high) and vary.low <= vary.high,
+          "tolerance": math.isfinite(vary.nominal) and 0 <= vary.pct < 100}[dist]
+    if not ok:
+        raise CampaignError(f"{where}: [vary] {name}: {dist} needs " + {
+            "normal": "a finite mean, std >= 0 (and low < high)", "uniform": "finite low <= high",
+            "tolerance": "0 <= pct < 100"}[dist])
+    return vary
+
+
+@dataclass(frozen=True)
+class Task:
+    plan: str
+    controller: str
+    unit: int
+
+    @property
+    def file(self) -> str:
+        return f"plan={self.plan}/controller={self.controller}/unit-{self.unit:05d}.parquet"
+
+
+def parse_unit_ref(ref: str) -> tuple[CampaignSpec, int]:
+    """'SPEC.toml:N' -> (spec, N)."""
+    path, sep, number = ref.rpartition(":")
+    if not sep or not number.isdigit():
+        raise CampaignError(f"--unit takes SPEC.toml:N (a campaign spec and a unit number), not {ref!r}")
+    spec = CampaignSpec.load(path)
+    spec.unit(int(number))  # in range
+    return spec, int(number)
+
+
+def overrides(unit: dict) -> dict:
+    """The stage parameters of a unit (without its seed), for plant_sim.overrides."""
+    return {k: v for k, v in unit.items() if k != "seed"}
+
+
+# ---- one task, on a worker -----------------------------------------------------------
+class WarmKernels(WorkerPlugin):
+    """Each worker loads the numba kernels once, when it starts, not inside a task."""
+
+    name = "stagerig-warm-kernels"
+
+    def setup(self, worker) -> None:
+        from plant_sim.stage import load_kernels
+
+        load_kernels()
+
+
+def run_task(task: Task, unit: dict, options: dict) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """Run one plan for one controller on one unit, on the direct Stage API. Returns its
+    target rows and its summary row. A unit that faults or stalls is a failed unit, with
+    the error in its summary row (and what it scored before)."""
+    from drivers import StageError
+    from plant_sim.direct import DirectStage
+    from plant_sim.overrides import with_overrides
+    from plant_sim.params import StageParams
+    from plant_sim.stage import Stage
+    from test_plans.base import PlanContext
+
+    from .telemetry_tap import TelemetryReference, TelemetryTap, TelemetryTimeout
+
+    started = time.monotonic()
+    plan = PLANS[task.plan]
+    direct = DirectStage(Stage(seed=unit["seed"], params=with_overrides(StageParams(), overrides(unit))))
+    rows: list[dict] = []
+    client = direct.client
+    for axis in AXES:  # as rig.runner does over the bus
+        client.set_controller(axis, task.controller)
+    client.set_telemetry_rate(int(options["telemetry_divider"]))
+    tap = TelemetryTap(direct.telemetry)
+    ctx = PlanContext(client=client, reference=TelemetryReference(tap), controller=task.controller, seed=unit["seed"],
+                      options=options, record_target=rows.append, trace=tap.trace)
+    error, extra = "", {}
+    try:
+        extra = plan.run(ctx)
+    except (StageError, TelemetryTimeout) as err:
+        error = f"{type(err).__name__}: {err}"
+    targets = pd.DataFrame(rows, columns=list(_TARGET_COLUMNS))
+    summary = _summary_row(task, unit, options, plan, targets, extra, error)
+    summary |= {"stage_time_s": direct.stage.time_s, "wall_time_s": time.monotonic() - started,
+                "worker": f"{socket.gethostname()}:{os.getpid()}"}
+    targets = targets.drop(columns=["plan", "controller"]).assign(unit=task.unit, **unit)
+    return targets, pd.DataFrame([summary])
+
+
+_TARGET_COLUMNS = ("plan", "controller", "axis", "index", "target_mm", "encoder_mm", "reference_mm", "error_um",
+                   "settle_time_s", "fine_tune_loops", "pass", "tick")
+
+
+def _summary_row(task: Task, unit: dict, options: dict, plan, targets: pd.DataFrame, extra: dict, error: str) -> dict:
+    errors = targets["error_um"].to_numpy(dtype=float)
+    measurements = []
+    if not error:
+        try:
+            measurements = [m.as_dict() for m in plan.measurements(plan.summarize(targets, extra), options)]
+        except (KeyError, ValueError, ZeroDivisionError) as err:  # too little measured to score
+            error = f"{type(err).__name__}: {err}"
+    tolerance = float(options.get("tolerance_um", 2.0))
+    passed = not error and all(m["passed"] for m in measurements)
+    return {"unit": task.unit, **unit, "passed": passed, "error": error, "targets": len(targets),
+            "pct_within_tol": float(100.0 * np.mean(np.abs(errors) <= tolerance)) if errors.size else math.nan,
+            "worst_error_um": float(np.max(np.abs(errors))) if errors.size else math.nan,
+            "margin_um": tolerance - float(np.max(np.abs(errors))) if errors.size else math.nan,
+            "mean_error_um": float(errors.mean()) if errors.size else math.nan,
+            "std_error_um": float(errors.std()) if errors.size else math.nan,
+            "fine_tune_loops": int(targets["fine_tune_loops"].sum()), "stage_ticks": int(extra.get("stage_ticks", 0)),
+            "measurements": json.dumps(measurements, default=float)}
+
+
+# ---- the campaign directory ------------------------------------------------------------
+def _write_parquet(frame: pd.DataFrame, path: Path) -> None:
+    """Atomically: a reader (or a resume) sees the whole file or none (pyarrow skips '.' files)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp")
+    pq.write_table(pa.Table.from_pandas(frame, preserve_index=False), tmp)
+    os.replace(tmp, path)
+
+
+def prepare(spec: CampaignSpec, directory: Path) -> list[Task]:
+    """Create (or check) the campaign directory; returns the tasks still to run."""
+    directory = Path(directory)
+    saved = directory / "campaign.json"
+    if saved.exists():
+        if read_json(saved).get("digest") != spec.digest:
+            raise CampaignError(f"{directory} holds a different campaign (see its campaign.json): choose another --out")
+    else:
+        from plant_sim import PARAMS_VERSION
+
+        directory.mkdir(parents=True, exist_ok=True)
+        write_json(saved, spec.as_dict() | {"source": spec.source, "digest": spec.digest, "params_version": PARAMS_VERSION})
+    return [t for t in spec.tasks() if not (directory / "summary" / t.file).exists()]
+
+
+def save_result(directory: Path, task: Task, targets: pd.DataFrame, summary: pd.DataFrame) -> None:
+    """Targets first, the summary last: a task counts as done once its summary is there."""
+    _write_parquet(targets, Path(directory) / "targets" / task.file)
+    _write_parquet(summary, Path(directory) / "summary" / task.file)
+
+
+def read_summary(directory: Path) -> pd.DataFrame:
+    path = Path(directory) / "summary"
+    if not path.exists():
+        return pd.DataFrame()
+    out = pd.read_parquet(path)
+    for column in ("plan", "controller"):
+        out[column] = out[column].astype(str)
+    return out.sort_values(["plan", "controller", "unit"]).reset_index(drop=True)
+
+
+def read_targets(directory: Path) -> pd.DataFrame:
+    out = pd.read_parquet(Path(directory) / "targets")
+    for column in ("plan", "controller"):
+        out[column] = out[column].astype(str)
+    return out.sort_values(["plan", "controller", "unit", "axis", "index"]).reset_index(drop=True)
+
+
+# ---- on Dask -------------------------------------------------------------------------------
+def _has_dashboard() -> bool:
+    try:
+        import bokeh  # noqa: F401  (the dashboard needs it)
+    except ImportError:
+        return False
+    return True
+
+
+def open_client(scheduler: str | None = None, workers: int | None = None) -> Client:
+    """A client of the scheduler at `scheduler`, or of an embedded LocalCluster: one
+    process per core, one thread each (the numba kernels hold the GIL)."""
+    if scheduler:
+        try:
+            return Client(scheduler, timeout="10s")
+        except (OSError, TimeoutError) as err:
+            raise CampaignError(f"no Dask scheduler at {scheduler}: {err}") from None
+    n = workers or len(os.sched_getaffinity(0))
+    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                           dashboard_address=":0" if _has_dashboard() else None, silence_logs=40)
+    client = Client(cluster)
+    client._stagerig_cluster = cluster  # closed with the client
+    return client
+
+
+def close_client(client: Client) -> None:
+    cluster = getattr(client, "_stagerig_cluster", None)
+    client.close()
+    if cluster is not None:
+        cluster.close()
+
+
+def dashboard(client: Client) -> str:
+    link = client.dashboard_link if _has_dashboard() else None
+    return f"dashboard {link}" if link else "no dashboard (install bokeh for one)"
+
+
+def execute(spec: CampaignSpec, directory: Path, client: Client,
+            progress: Callable[[int, int], None] = lambda done, total: None) -> pd.DataFrame:
+    """Run every task not yet in `directory` on the client's cluster, writing each as it
+    finishes; returns the summary of the whole campaign. On Ctrl-C the tasks still queued
+    are cancelled; what finished stays."""
+    todo = prepare(spec, directory)
+    total = len(spec.tasks())
+    done = total - len(todo)
+    progress(done, total)
+    if todo:
+        client.register_plugin(WarmKernels())
+        futures = {client.submit(run_task, task, spec.unit(task.unit), spec.plans[task.plan],
+                                 key=f"stagerig-{spec.digest}-{task.plan}-{task.controller}-{task.unit}",
+                                 retries=spec.retries, pure=False): task for task in todo}
+        try:
+            for future in as_completed(futures):
+                targets, summary = future.result()
+                save_result(directory, futures[future], targets, summary)
+                done += 1
+                progress(done, total)
+        finally:
+            client.cancel(list(futures))
+    return read_summary(directory)
+
+
+# ---- what the campaign says ------------------------------------------------------------
+def wilson(passed: int, n: int, z: float = 1.96) -> tuple[float, float]:
+    """Wilson score interval of a proportion (95 % by default)."""
+    if n == 0:
+        return math.nan, math.nan
+    p = passed / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    return max(0.0, centre - half), min(1.0, centre + half)
+
+
+def yields(summary: pd.DataFrame) -> pd.DataFrame:
+    """Per plan and controller: units, passed, yield and its Wilson 95 % interval."""
+    rows = []
+    for (plan, controller), group in summary.groupby(["plan", "controller"], sort=True):
+        n, k = len(group), int(group["passed"].sum())
+        low, high = wilson(k, n)
+        rows.append({"plan": plan, "controller": controller, "units": n, "passed": k, "yield": k / n,
+                     "yield_low": low, "yield_high": high})
+    return pd.DataFrame(rows, columns=["plan", "controller", "units", "passed", "yield", "yield_low", "yield_high"])
+
+
+def verdict(spec: CampaignSpec, summary: pd.DataFrame) -> bool:
+    """Every (plan, controller) has all its units and at least required_yield of them pass."""
+    table = yields(summary)
+    return len(summary) == len(spec.tasks()) and bool((table["yield"] >= spec.required_yield).all())
+
+
+def replay_command(spec: CampaignSpec, plan: str, controller: str, unit: int) -> str:
+    defaults = PLANS[plan].defaults
+    options = " ".join(f"-o {k}={v}" for k, v in spec.plans[plan].items()
+                       if k in defaults and v != defaults[k])
+    return f"rig run {plan} --controller {controller} --unit {spec.source or 'SPEC.toml'}:{unit} {options}".strip()
+
+
+__all__ = ["CampaignError", "CampaignSpec", "Task", "Vary", "close_client", "dashboard", "execute", "open_client", "parse_unit_ref",
+           "read_summary", "read_targets", "replay_command", "run_task", "verdict", "wilson", "yields"]
