@@ -15,6 +15,7 @@ import signal
 import sys
 import threading
 
+from .overrides import load_params_json
 from .pacing import parse_speed
 from .server import Server
 from .stage import Stage
@@ -34,6 +35,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--drop-rate", type=float, default=0.0, help="fault injection: drop this fraction of CAN frames")
     p.add_argument("--telemetry", action=argparse.BooleanOptionalAction, default=True,
                    help="serve telemetry on a pseudo-tty")
+    p.add_argument("--params-json", default=None, metavar="FILE", help="stage parameters to change, e.g. {\"friction.Fc\": 1.41} (a campaign's unit)")
     return p
 
 
@@ -60,7 +62,11 @@ def main(argv: list[str] | None = None) -> int:
     for sig in (signal.SIGTERM, signal.SIGINT):
         signal.signal(sig, lambda *_: stop.set())
 
-    stage = Stage(seed=args.seed)
+    try:
+        params = load_params_json(args.params_json) if args.params_json else None
+    except ValueError as err:
+        raise SystemExit(f"plant-sim: {err}") from None
+    stage = Stage(seed=args.seed, params=params)
     transport = _transport(args)
     if args.drop_rate:
         transport = LossyTransport(transport, args.drop_rate, args.seed)

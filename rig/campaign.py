@@ -451,3 +451,67 @@ def replay_command(spec: CampaignSpec, plan: str, controller: str, unit: int) ->
 
 __all__ = ["CampaignError", "CampaignSpec", "Task", "Vary", "close_client", "dashboard", "execute", "open_client", "parse_unit_ref",
            "read_summary", "read_targets", "replay_command", "run_task", "verdict", "wilson", "yields"]
+
+
+# ---- the command ---------------------------------------------------------------------------
+def unit_replay(ref: str, plan: str, directory: Path) -> tuple[int, dict, list[str]]:
+    """For `rig run PLAN --unit SPEC.toml:N`: the unit's seed, the campaign's options of
+    PLAN, and the plant-sim arguments that give the simulated stage the unit's parameters
+    (written to DIR/unit.json)."""
+    spec, n = parse_unit_ref(ref)
+    if plan not in spec.plans:
+        raise CampaignError(f"the campaign {spec.source} has no plan {plan!r} (it has {', '.join(spec.plans)})")
+    unit = spec.unit(n)
+    directory.mkdir(parents=True, exist_ok=True)
+    path = directory / "unit.json"
+    write_json(path, overrides(unit))
+    return unit["seed"], dict(spec.plans[plan]), ["--params-json", str(path.resolve())]
+
+
+def main(spec_path: Path, out: Path | None, scheduler: str | None, workers: int | None, console) -> int:
+    """`rig campaign`: run (or continue) the campaign, write its report; the exit code."""
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+
+    try:
+        spec = CampaignSpec.load(spec_path)
+        directory = Path(out) if out else Path("campaigns") / Path(spec_path).stem
+        todo = prepare(spec, directory)
+        client = open_client(scheduler, workers) if todo else None
+    except CampaignError as err:
+        console.print(f"[red]{err}[/]")
+        return 2
+    if client is None:
+        console.print(f"every task of this campaign is in {directory} already")
+        return _conclude(spec, directory, read_summary(directory), console)
+    columns = (TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
+               TimeElapsedColumn(), TextColumn("ETA"), TimeRemainingColumn())
+    try:
+        workers_now = len(client.scheduler_info().get("workers", {}))
+        console.print(f"{len(spec.tasks())} tasks ({spec.n_units} units x {len(spec.controllers)} controllers x "
+                      f"{len(spec.plans)} plans) on {workers_now} workers; {dashboard(client)}")
+        with Progress(*columns, console=console) as bar:
+            task = bar.add_task(directory.name, total=len(spec.tasks()))
+            summary = execute(spec, directory, client, lambda done, total: bar.update(task, completed=done))
+    except KeyboardInterrupt:
+        console.print(f"[yellow]interrupted: finished tasks are in {directory}.[/] Continue with the same command.")
+        return 130
+    except Exception as err:  # a task that failed after its retries, a scheduler that went away
+        console.print(f"[red]the campaign stopped: {type(err).__name__}: {err}.[/] Finished tasks are in {directory}; "
+                      f"continue with the same command.")
+        return 3
+    finally:
+        close_client(client)
+    return _conclude(spec, directory, summary, console)
+
+
+def _conclude(spec: CampaignSpec, directory: Path, summary: pd.DataFrame, console) -> int:
+    from .campaign_report import write_report
+
+    report = write_report(directory, spec, summary)
+    for row in yields(summary).to_dict("records"):
+        console.print(f"{row['plan']} {row['controller']}: {row['passed']}/{row['units']} units pass, yield {row['yield']:.1%} "
+                      f"(95 % CI {row['yield_low']:.1%}..{row['yield_high']:.1%})")
+    ok = verdict(spec, summary)
+    console.print(f"[{'green' if ok else 'red'}]campaign: {'pass' if ok else 'fail'}[/] (required yield "
+                  f"{spec.required_yield:.0%}) -> {report}")
+    return 0 if ok else 1

@@ -95,6 +95,7 @@ def run_command(
     max_multiple: Optional[int] = typer.Option(None, help="fig11: run k = 1..K only"),
     count: Optional[int] = typer.Option(None, help="random: number of targets"),
     plant_sim_arg: list[str] = typer.Option([], help="extra plant-sim option for the simulated stage, e.g. --plant-sim-arg=--drop-rate=0.01"),
+    unit: Optional[str] = typer.Option(None, help="replay unit N of a campaign, SPEC.toml:N: its parameters, seed and plan options"),
 ):
     """Run PLAN once per controller and write its results, summary, report, CAN trace and Rerun recording."""
     if plan not in PLANS:
@@ -108,21 +109,43 @@ def run_command(
         given["max_multiple"] = max_multiple
     if count is not None:
         given["count"] = count
+    mode, url = _rerun_mode(rerun)
+    directory = out or runner.new_run_directory(Path("runs"), plan)
+    if (directory / "run.json").exists():
+        console.print(f"[red]{directory} already holds a run: continue it with `rig resume {directory}` or choose another --out[/]")
+        raise typer.Exit(2)
+    if unit:
+        from . import campaign
+
+        try:
+            seed, from_campaign, unit_args = campaign.unit_replay(unit, plan, directory)
+        except campaign.CampaignError as err:
+            console.print(f"[red]{err}[/]")
+            raise typer.Exit(2)
+        given, plant_sim_arg = from_campaign | given, [*plant_sim_arg, *unit_args]
     try:
         options = runner.plan_options(plan, given)
         where = Station.load(station) if station else Station(simulator_args=tuple(plant_sim_arg))
     except (runner.RunError, StationError) as err:
         console.print(f"[red]{err}[/]")
         raise typer.Exit(2)
-    mode, url = _rerun_mode(rerun)
-    directory = out or runner.new_run_directory(Path("runs"), plan)
-    if (directory / "run.json").exists():
-        console.print(f"[red]{directory} already holds a run: continue it with `rig resume {directory}` or choose another --out[/]")
-        raise typer.Exit(2)
     spec = runner.RunSpec(plan=plan, controllers=controllers, seed=seed, options=options,
                           station=where.describe() | {"simulator_args": list(where.simulator_args)})
     summary = _execute(lambda progress: runner.run(spec, where, directory, mode, url, progress), directory)
     raise typer.Exit(0 if summary["verdict"] == "pass" else 1)
+
+
+@app.command("campaign")
+def campaign_command(
+    spec: Path = typer.Argument(..., help="the campaign spec (TOML, see docs/campaign.md)"),
+    out: Optional[Path] = typer.Option(None, help="campaign directory (default campaigns/<spec name>/); an existing one is continued"),
+    scheduler: Optional[str] = typer.Option(None, help="a running Dask scheduler, tcp://HOST:8786 (default: a cluster of this machine's cores)"),
+    workers: Optional[int] = typer.Option(None, help="workers of the embedded cluster (default: one per core)"),
+):
+    """Run the plans on many simulated units (parameters within tolerance) on Dask; yield per controller."""
+    from . import campaign
+
+    raise typer.Exit(campaign.main(spec, out, scheduler, workers, console))
 
 
 @app.command("resume")
