@@ -1,0 +1,266 @@
+"""rig campaign: units reproducible from (seed, n), the same results on an embedded
+cluster, on a real `dask scheduler` + `dask worker`s, with a worker killed mid-task, and
+when replayed over the bus."""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+from distributed import Client
+
+from rig import campaign
+from rig.campaign import CampaignError, CampaignSpec
+from rig.results import read_results
+
+from tests.conftest import ENV, ROOT, rig
+
+SPEC = """
+seed = 11
+units = 2
+controllers = ["smc-ft"]
+[plans.fig11]
+max_multiple = 2
+[vary]
+"friction.Fc" = { dist = "normal", mean = 1.34, std = 0.1, low = 1.0 }
+"motor.R" = { dist = "tolerance", pct = 5 }
+"firmware.fine_tune_threshold_counts" = [9]
+"""
+PHYSICS = ["target_mm", "encoder_mm", "settle_time_s", "fine_tune_loops", "pass"]
+TIMING = ["reference_mm", "error_um", "tick"]  # keyed to absolute stage time (see the bus test)
+NOT_RESULTS = ["wall_time_s", "worker"]  # where and how fast, not what was measured
+
+
+def write_spec(tmp: Path, text: str = SPEC, name: str = "tiny.toml") -> Path:
+    path = tmp / name
+    path.write_text(text)
+    return path
+
+
+# ---- the spec and its units -------------------------------------------------------------
+def test_a_unit_is_reproducible_from_the_campaign_seed_and_its_index(tmp_path):
+    spec = CampaignSpec.load(write_spec(tmp_path))
+    spec = CampaignSpec.load(write_spec(tmp_path, SPEC.replace("units = 2", "units = 3"), "three.toml"))
+    again = CampaignSpec.load(write_spec(tmp_path, SPEC.replace("units = 2", "units = 50"), "more.toml"))
+    assert [spec.unit(n) for n in range(3)] == [again.unit(n) for n in range(3)]  # the count does not matter
+    units = [spec.unit(n) for n in range(3)]
+    assert len({u["seed"] for u in units}) == 3 and len({u["friction.Fc"] for u in units}) == 3
+    assert all(abs(u["motor.R"] - 11.0) <= 0.55 and u["friction.Fc"] >= 1.0 for u in units)
+    other = CampaignSpec.load(write_spec(tmp_path, SPEC.replace("seed = 11", "seed = 12"), "other.toml"))
+    assert other.unit(0) != spec.unit(0)
+
+
+def test_grids_multiply_the_units_and_cycle(tmp_path):
+    spec = CampaignSpec.load(write_spec(tmp_path, SPEC.replace("= [9]", "= [7, 9]") + '"smc.d" = [10e-6, 20e-6, 40e-6]\n'))
+    assert spec.n_units == 2 * 6
+    points = [(spec.unit(n)["firmware.fine_tune_threshold_counts"], spec.unit(n)["smc.d"]) for n in range(6)]
+    assert len(set(points)) == 6 and spec.unit(6)["smc.d"] == spec.unit(0)["smc.d"]
+    with pytest.raises(CampaignError, match="units 0..11"):
+        spec.unit(12)
+
+
+@pytest.mark.parametrize("bad, message", [
+    ('[vary]\n"friction.nope" = [1]', "not a stage parameter"),
+    ('[vary]\n"motor.R" = { dist = "gauss" }', "dist must be one of"),
+    ('[vary]\n"motor.R" = { dist = "uniform", low = 2.0, high = 1.0 }', "low <= high"),
+    ('[plans.fig11]\nmax_multipl = 2', "has no option max_multipl"),
+    ('controllers = ["lqr"]', "is not one of"),
+    ('units = 0', "units >= 1"),
+    ('units = ', "campaign spec"),
+])
+def test_a_bad_spec_is_one_clear_line(tmp_path, bad, message):
+    with pytest.raises(CampaignError, match=message):
+        CampaignSpec.load(write_spec(tmp_path, bad))
+
+
+def test_rig_campaign_refuses_a_bad_spec_with_exit_code_2(tmp_path):
+    done = rig("campaign", str(write_spec(tmp_path, 'controllers = ["lqr"]')), "--out", str(tmp_path / "c"))
+    assert done.returncode == 2, done.stderr
+    assert "is not one of" in done.stderr and "Traceback" not in done.stderr
+
+
+def test_wilson_interval():
+    assert campaign.wilson(0, 10) == pytest.approx((0.0, 0.2775), abs=1e-4)
+    assert campaign.wilson(10, 10) == pytest.approx((0.7225, 1.0), abs=1e-4)
+    low, high = campaign.wilson(50, 100)
+    assert low == pytest.approx(0.4038, abs=1e-4) and high == pytest.approx(0.5962, abs=1e-4)
+
+
+# ---- the campaign on Dask ----------------------------------------------------------------
+def comparable(directory: Path) -> tuple[pd.DataFrame, pd.DataFrame]:
+    return campaign.read_targets(directory), campaign.read_summary(directory).drop(columns=NOT_RESULTS)
+
+
+@pytest.fixture(scope="module")
+def embedded(tmp_path_factory):
+    """The tiny campaign on an embedded LocalCluster of 2 worker processes."""
+    tmp = tmp_path_factory.mktemp("campaign")
+    spec = CampaignSpec.load(write_spec(tmp))
+    client = campaign.open_client(workers=2)
+    try:
+        seen = []
+        summary = campaign.execute(spec, tmp / "out", client, lambda done, total: seen.append((done, total)))
+    finally:
+        campaign.close_client(client)
+    return spec, tmp / "out", summary, seen
+
+
+def test_a_small_campaign_on_the_embedded_cluster(embedded):
+    spec, out, summary, seen = embedded
+    assert seen[0] == (0, 2) and seen[-1] == (2, 2)
+    targets = pd.read_parquet(out / "targets")  # the one line a notebook needs
+    assert len(targets) == 2 * 2 * 1500 and set(targets["unit"]) == {0, 1}
+    assert {"friction.Fc", "motor.R", "seed", "error_um", "plan", "controller"} <= set(targets.columns)
+    assert list(summary["unit"]) == [0, 1] and (summary["targets"] == 3000).all()
+    for row in summary.itertuples():  # each unit ran with its own parameters and rod
+        assert row.seed == spec.unit(row.unit)["seed"]
+        mine = targets[targets["unit"] == row.unit]
+        assert row.worst_error_um == pytest.approx(mine["error_um"].abs().max())
+        assert row.passed == bool(mine["pass"].all())
+    assert not list(out.rglob(".*.tmp"))
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@contextlib.contextmanager
+def dask_cluster(workers: int = 2):
+    """`dask scheduler` and `dask worker` processes on 127.0.0.1; yields (address, worker pids)."""
+    port = free_port()
+    address = f"tcp://127.0.0.1:{port}"
+    dask = [str(Path(sys.executable).with_name("dask"))]  # the venv's `dask` command
+    procs = [subprocess.Popen([*dask, "scheduler", "--host", "127.0.0.1", "--port", str(port), "--no-dashboard"],
+                              env=ENV, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]
+    try:
+        for _ in range(workers):
+            procs.append(subprocess.Popen([*dask, "worker", address, "--host", "127.0.0.1", "--nthreads", "1",
+                                           "--no-nanny", "--no-dashboard"],
+                                          env=ENV, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+        with Client(address, timeout="30s") as client:
+            client.wait_for_workers(workers, timeout=60)
+        yield address, [p.pid for p in procs[1:]]
+    finally:
+        for p in reversed(procs):
+            if p.poll() is None:
+                p.terminate()
+        for p in procs:
+            try:
+                p.wait(10)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait(5)
+
+
+@pytest.fixture(scope="module")
+def real_cluster():
+    with dask_cluster(2) as (address, _):
+        yield address
+
+
+def test_a_real_scheduler_and_two_workers_give_identical_results(embedded, real_cluster, tmp_path):
+    spec, out, _, _ = embedded
+    client = campaign.open_client(real_cluster)
+    try:
+        campaign.execute(spec, tmp_path / "real", client)
+    finally:
+        campaign.close_client(client)
+    assert all(a.equals(b) for a, b in zip(comparable(out), comparable(tmp_path / "real")))
+
+
+def test_the_campaign_resumes_without_running_finished_tasks(embedded, real_cluster, tmp_path):
+    spec, out, _, _ = embedded
+    copy = tmp_path / "copy"
+    subprocess.run(["cp", "-r", str(out), str(copy)], check=True)
+    (copy / "summary" / campaign.Task("fig11", "smc-ft", 1).file).unlink()  # as if stopped before its end
+    client = campaign.open_client(real_cluster)
+    try:
+        seen = []
+        campaign.execute(spec, copy, client, lambda done, total: seen.append(done))
+    finally:
+        campaign.close_client(client)
+    assert seen == [1, 2]
+    assert all(a.equals(b) for a, b in zip(comparable(out), comparable(copy)))
+
+
+def test_a_worker_killed_mid_task_costs_only_that_task(embedded, tmp_path):
+    spec, out, _, _ = embedded
+    with dask_cluster(2) as (address, pids):
+        killed = []
+
+        def kill_one_mid_task():
+            with Client(address, timeout="30s") as watcher:
+                pid_of = watcher.run(os.getpid)
+                deadline = time.monotonic() + 60
+                while time.monotonic() < deadline:
+                    busy = [w for w, keys in watcher.processing().items() if keys]
+                    if len(busy) == 2:  # both have started: a task is surely under way
+                        time.sleep(0.5)
+                        os.kill(pid_of[busy[0]], signal.SIGKILL)
+                        killed.append(pid_of[busy[0]])
+                        return
+                    time.sleep(0.05)
+
+        killer = threading.Thread(target=kill_one_mid_task)
+        killer.start()
+        client = campaign.open_client(address)
+        try:
+            campaign.execute(spec, tmp_path / "killed", client)
+        finally:
+            campaign.close_client(client)
+            killer.join(60)
+    assert killed and killed[0] in pids
+    assert all(a.equals(b) for a, b in zip(comparable(out), comparable(tmp_path / "killed")))
+    assert all(not w.endswith(f":{killed[0]}") for w in campaign.read_summary(tmp_path / "killed")["worker"])
+
+
+# ---- replay over the bus -------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def replayed(embedded, tmp_path_factory):
+    spec, out, _, _ = embedded
+    run_dir = tmp_path_factory.mktemp("replay") / "run"
+    done = rig("run", "fig11", "--controller", "smc-ft", "--unit", f"{spec.source}:1", "--rerun", "off",
+               "--out", str(run_dir))
+    assert done.returncode in (0, 1), done.stderr
+    keys = ["axis", "index"]
+    bus = read_results(run_dir).sort_values(keys).reset_index(drop=True)
+    targets = campaign.read_targets(out)
+    mine = targets[targets["unit"] == 1].sort_values(keys).reset_index(drop=True)
+    for column in PHYSICS + TIMING:  # as results.csv holds them (6 decimals)
+        if mine[column].dtype.kind == "f":
+            mine[column] = mine[column].round(6)
+    return run_dir, bus, mine
+
+
+def test_rig_run_unit_replays_the_units_parameters_and_options(replayed, embedded):
+    spec, *_ = embedded
+    run_dir, bus, mine = replayed
+    run = pd.read_json(run_dir / "run.json", typ="series")
+    assert run["seed"] == spec.unit(1)["seed"] and run["options"]["max_multiple"] == 2
+    assert len(bus) == len(mine) == 3000
+
+
+def test_a_replayed_unit_moves_exactly_as_in_the_campaign(replayed):
+    _, bus, mine = replayed
+    for column in PHYSICS:
+        assert np.array_equal(bus[column].to_numpy(), mine[column].to_numpy()), column
+
+
+@pytest.mark.xfail(strict=True, reason="over the bus the idle time between moves follows host timing and the "
+                                       "reference noise is keyed to absolute stage time (the 'determinism' work)")
+def test_a_replayed_unit_equals_the_campaign_bit_for_bit(replayed):
+    _, bus, mine = replayed
+    for column in TIMING:
+        assert np.array_equal(bus[column].to_numpy(), mine[column].to_numpy()), column
