@@ -89,6 +89,12 @@ def test_rig_campaign_refuses_a_bad_spec_with_exit_code_2(tmp_path):
     assert "is not one of" in done.stderr and "Traceback" not in done.stderr
 
 
+def test_the_example_spec_is_valid():
+    spec = CampaignSpec.load(ROOT / "docs" / "campaign.example.toml")
+    assert spec.n_units == 150 and len(spec.tasks()) == 150 * 2 * 2
+    assert {spec.unit(n)["firmware.fine_tune_threshold_counts"] for n in range(3)} == {7, 9, 11}
+
+
 def test_wilson_interval():
     assert campaign.wilson(0, 10) == pytest.approx((0.0, 0.2775), abs=1e-4)
     assert campaign.wilson(10, 10) == pytest.approx((0.7225, 1.0), abs=1e-4)
