@@ -37,7 +37,6 @@ import pyarrow.parquet as pq
 from distributed import Client, LocalCluster, WorkerPlugin, as_completed
 
 from test_plans import PLANS
-from test_plans.base import TS
 
 from .results import read_json, write_json
 from .runner import RunError, plan_options
@@ -443,10 +442,8 @@ def verdict(spec: CampaignSpec, summary: pd.DataFrame) -> bool:
 
 
 def replay_command(spec: CampaignSpec, plan: str, controller: str, unit: int) -> str:
-    defaults = PLANS[plan].defaults
-    options = " ".join(f"-o {k}={v}" for k, v in spec.plans[plan].items()
-                       if k in defaults and v != defaults[k])
-    return f"rig run {plan} --controller {controller} --unit {spec.source or 'SPEC.toml'}:{unit} {options}".strip()
+    """The command that replays a task over the bus (the plan's options come from the spec)."""
+    return f"rig run {plan} --controller {controller} --unit {spec.source or 'SPEC.toml'}:{unit}"
 
 
 __all__ = ["CampaignError", "CampaignSpec", "Task", "Vary", "close_client", "dashboard", "execute", "open_client", "parse_unit_ref",

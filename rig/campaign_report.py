@@ -17,6 +17,7 @@ import matplotlib
 
 matplotlib.use("Agg")  # no display: files only
 import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
 WORST_SHOWN = 10
@@ -69,9 +70,10 @@ def write_report(directory: Path, spec, summary: pd.DataFrame) -> Path:
 
     parts.append("<h2>Per unit: share within tolerance and worst error</h2>")
     fig, (left, right) = plt.subplots(1, 2, figsize=(10, 3.2))
+    bins = {c: np.histogram_bin_edges(summary[c].dropna(), bins=20) for c in ("pct_within_tol", "worst_error_um")}
     for (plan, controller), group in summary.groupby(["plan", "controller"], sort=True):
-        left.hist(group["pct_within_tol"].dropna(), bins=20, alpha=0.6, label=f"{plan} {controller}")
-        right.hist(group["worst_error_um"].dropna(), bins=20, alpha=0.6, label=f"{plan} {controller}")
+        for ax, column in ((left, "pct_within_tol"), (right, "worst_error_um")):
+            ax.hist(group[column].dropna(), bins=bins[column], alpha=0.6, label=f"{plan} {controller}")
     left.set_xlabel("targets within tolerance, %")
     right.set_xlabel("worst |error|, um")
     for ax in (left, right):
