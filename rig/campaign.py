@@ -20,6 +20,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import itertools
+import logging
 import json
 import math
 import os
@@ -370,7 +371,8 @@ def open_client(scheduler: str | None = None, workers: int | None = None) -> Cli
             raise CampaignError(f"no Dask scheduler at {scheduler}: {err}") from None
     n = workers or len(os.sched_getaffinity(0))
     cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                           dashboard_address=":0" if _has_dashboard() else None, silence_logs=40)
+                           dashboard_address=":0" if _has_dashboard() else None,
+                           silence_logs=logging.CRITICAL)  # a worker cut off by Ctrl-C is no news
     client = Client(cluster)
     client._stagerig_cluster = cluster  # closed with the client
     return client
