@@ -40,7 +40,6 @@ from distributed import Client, LocalCluster, WorkerPlugin, as_completed
 from test_plans import PLANS
 
 from .results import read_json, write_json
-from .runner import RunError, plan_options
 
 CONTROLLERS = ("pid", "smc", "smc-ft")
 DISTRIBUTIONS = ("normal", "uniform", "tolerance")
@@ -98,6 +97,8 @@ class CampaignSpec:
 
     @classmethod
     def from_dict(cls, data: dict, source: str = "") -> "CampaignSpec":
+        from .runner import RunError, plan_options  # not on the workers: it brings the bus and Rerun
+
         where = f"campaign spec {source or '(given)'}"
         known = {"seed", "units", "controllers", "plans", "vary", "required_yield", "retries", "name"}
         if set(data) - known:

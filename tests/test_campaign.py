@@ -102,6 +102,44 @@ def test_wilson_interval():
     assert low == pytest.approx(0.4038, abs=1e-4) and high == pytest.approx(0.5962, abs=1e-4)
 
 
+# ---- the direct Stage API the tasks run on ----------------------------------------------------
+def direct_stage_moving():
+    from plant_sim.direct import DirectStage
+    from plant_sim.stage import Stage
+
+    direct = DirectStage(Stage(seed=4))
+    direct.client.set_telemetry_rate(7)
+    direct.client.move("X", 1e-3)
+    direct.client.move("Y", -0.3e-3)
+    return direct
+
+
+def test_direct_telemetry_carries_what_the_uart_frames_carry():
+    from drivers.protocol.telemetry import TelemetryDecoder, encode_frames
+
+    a, b = direct_stage_moving(), direct_stage_moving()
+    a.run(3000)
+    b.run(3000)
+    frames = a.telemetry.read_batch()
+    over_the_wire = TelemetryDecoder().feed(encode_frames(b.stage.take_trace(), 0))
+    assert len(frames) == len(over_the_wire) > 400
+    assert all(np.array_equal(frames[name], over_the_wire[name]) for name in frames.dtype.names)
+
+
+def test_direct_client_answers_and_refuses_like_the_driver():
+    from drivers import CommandRejected, ErrorCode, TargetOutOfRange
+
+    direct = direct_stage_moving()
+    with pytest.raises(CommandRejected) as refused:
+        direct.client.move("X", 2e-3)  # still moving
+    assert refused.value.code == ErrorCode.BUSY
+    with pytest.raises(TargetOutOfRange):
+        direct.client.move("Y", 0.1)
+    y, x = direct.client.wait_done("Y"), direct.client.wait_done("X")  # Y ends first: its done is kept
+    assert x.tick > y.tick and x.position_m == pytest.approx(1e-3, abs=2e-6)
+    assert y.position_m == pytest.approx(-0.3e-3, abs=2e-6) and y.position_m == y.position_counts * 0.2e-6
+
+
 # ---- the campaign on Dask ----------------------------------------------------------------
 def comparable(directory: Path) -> tuple[pd.DataFrame, pd.DataFrame]:
     return campaign.read_targets(directory), campaign.read_summary(directory).drop(columns=NOT_RESULTS)
