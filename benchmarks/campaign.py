@@ -32,14 +32,14 @@ def spec(units: int, max_multiple: int, seed: int = 5) -> CampaignSpec:
     }, source="benchmark")
 
 
-def timed(client, the_spec: CampaignSpec, root: Path) -> tuple[float, float]:
-    """(stage seconds simulated, wall seconds) of one campaign on `client`."""
+def timed(client, the_spec: CampaignSpec, root: Path) -> tuple[float, float, float]:
+    """(stage seconds simulated, wall seconds, the tasks' CPU seconds) of one campaign on `client`."""
     client.register_plugin(campaign.WarmKernels())  # before the clock starts
     out = Path(tempfile.mkdtemp(dir=root))
     started = time.perf_counter()
     summary = campaign.execute(the_spec, out, client)
     wall = time.perf_counter() - started
-    return float(summary["stage_time_s"].sum()), wall
+    return float(summary["stage_time_s"].sum()), wall, float(summary["cpu_time_s"].sum())
 
 
 def main() -> None:
@@ -50,32 +50,34 @@ def main() -> None:
     args = parser.parse_args()
     cores = len(os.sched_getaffinity(0))
     print(f"machine: {cores} cores, load average {os.getloadavg()[0]:.1f} at start")
-    throughput = {}
+    throughput, per_cpu = {}, {}
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(tmp)
         for workers in (1, 2):
             client = campaign.open_client(workers=workers)
             try:
-                stage_s, wall = timed(client, spec(args.tasks_per_worker * workers, args.max_multiple), root)
-                throughput[workers] = stage_s / wall
+                stage_s, wall, cpu = timed(client, spec(args.tasks_per_worker * workers, args.max_multiple), root)
+                throughput[workers], per_cpu[workers] = stage_s / wall, stage_s / cpu
                 print(f"{workers} worker(s): {args.tasks_per_worker * workers} tasks of fig11 K={args.max_multiple}: "
-                      f"{stage_s:.0f} stage-s in {wall:.1f} s wall = {throughput[workers]:.0f} stage-s per wall s")
+                      f"{stage_s:.0f} stage-s in {wall:.1f} s wall = {throughput[workers]:.0f} stage-s per wall s "
+                      f"({per_cpu[workers]:.0f} per CPU-s of the workers; load average now {os.getloadavg()[0]:.1f})")
                 if workers == 1 and not args.no_full:
-                    full_stage, full_wall = timed(client, spec(1, 250, seed=6), root)
+                    full_stage, full_wall, full_cpu = timed(client, spec(1, 250, seed=6), root)
             finally:
                 campaign.close_client(client)
     scaling = throughput[2] / throughput[1]
     print(f"scaling 1 -> 2 workers: {scaling:.2f}x (goal >= 1.8x)")
     if args.no_full:
         return
-    per_worker = throughput[2] / 2  # each worker's rate with the machine full
-    task_wall = full_stage / per_worker
     rounds = math.ceil(FULL_UNITS / FULL_CORES)
     print(f"one unit of full fig11 (5684 targets, X and Y) with smc-ft: {full_stage:.0f} stage-s, "
-          f"{full_wall:.1f} s wall on 1 worker")
-    print(f"on paper, {FULL_UNITS} units x full fig11 x smc-ft on {FULL_CORES} cores (1 worker per core, "
-          f"{per_worker:.0f} stage-s/s each as here with both cores busy): {rounds} rounds x {task_wall:.1f} s "
-          f"= {rounds * task_wall / 60:.1f} min ({FULL_UNITS * full_stage / 3600:.0f} stage-hours)")
+          f"{full_wall:.1f} s wall, {full_cpu:.1f} CPU-s on 1 worker")
+    for what, rate in (("as measured here, both cores busy", throughput[2] / 2),
+                       ("a core to itself (CPU time)", full_stage / full_cpu)):
+        task_wall = full_stage / rate
+        print(f"on paper, {FULL_UNITS} units x full fig11 x smc-ft on {FULL_CORES} cores, 1 worker per core at "
+              f"{rate:.0f} stage-s/s ({what}): {rounds} rounds x {task_wall:.1f} s = {rounds * task_wall / 60:.1f} min "
+              f"({FULL_UNITS * full_stage / 3600:.0f} stage-hours)")
 
 
 if __name__ == "__main__":

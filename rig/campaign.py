@@ -258,7 +258,7 @@ def run_task(task: Task, unit: dict, options: dict) -> tuple[pd.DataFrame, pd.Da
 
     from .telemetry_tap import TelemetryReference, TelemetryTap, TelemetryTimeout
 
-    started = time.monotonic()
+    started, cpu_started = time.monotonic(), time.process_time()
     plan = PLANS[task.plan]
     direct = DirectStage(Stage(seed=unit["seed"], params=with_overrides(StageParams(), overrides(unit))))
     rows: list[dict] = []
@@ -277,7 +277,7 @@ def run_task(task: Task, unit: dict, options: dict) -> tuple[pd.DataFrame, pd.Da
     targets = pd.DataFrame(rows, columns=list(_TARGET_COLUMNS))
     summary = _summary_row(task, unit, options, plan, targets, extra, error)
     summary |= {"stage_time_s": direct.stage.time_s, "wall_time_s": time.monotonic() - started,
-                "worker": f"{socket.gethostname()}:{os.getpid()}"}
+                "cpu_time_s": time.process_time() - cpu_started, "worker": f"{socket.gethostname()}:{os.getpid()}"}
     targets = targets.drop(columns=["plan", "controller"]).assign(unit=task.unit, **unit)
     return targets, pd.DataFrame([summary])
 

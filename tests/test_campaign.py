@@ -38,7 +38,7 @@ max_multiple = 2
 """
 PHYSICS = ["target_mm", "encoder_mm", "settle_time_s", "fine_tune_loops", "pass"]
 TIMING = ["reference_mm", "error_um", "tick"]  # keyed to absolute stage time (see the bus test)
-NOT_RESULTS = ["wall_time_s", "worker"]  # where and how fast, not what was measured
+NOT_RESULTS = ["wall_time_s", "cpu_time_s", "worker"]  # where and how fast, not what was measured
 
 
 def write_spec(tmp: Path, text: str = SPEC, name: str = "tiny.toml") -> Path:
