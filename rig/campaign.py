@@ -50,6 +50,10 @@ class CampaignError(ValueError):
     """A spec or campaign directory that cannot be used (exit code 2)."""
 
 
+class TaskFailed(RuntimeError):
+    """Tasks that raised after their retries (a bug, not a unit that failed its plan): exit code 3."""
+
+
 # ---- the spec ---------------------------------------------------------------------
 @dataclass(frozen=True)
 class Vary:
@@ -405,14 +409,20 @@ def execute(spec: CampaignSpec, directory: Path, client: Client,
         futures = {client.submit(run_task, task, spec.unit(task.unit), spec.plans[task.plan],
                                  key=f"stagerig-{spec.digest}-{task.plan}-{task.controller}-{task.unit}",
                                  retries=spec.retries, pure=False): task for task in todo}
+        failed = []
         try:
             for future in as_completed(futures):
+                if future.status != "finished":  # raised after its retries, or its workers kept dying
+                    failed.append(f"{futures[future]}: {type(future.exception()).__name__}: {future.exception()}")
+                    continue
                 targets, summary = future.result()
                 save_result(directory, futures[future], targets, summary)
                 done += 1
                 progress(done, total)
         finally:
             client.cancel(list(futures))
+        if failed:
+            raise TaskFailed(f"{len(failed)} task(s) failed, the first: {failed[0]}")
     return read_summary(directory)
 
 
@@ -447,10 +457,6 @@ def verdict(spec: CampaignSpec, summary: pd.DataFrame) -> bool:
 def replay_command(spec: CampaignSpec, plan: str, controller: str, unit: int) -> str:
     """The command that replays a task over the bus (the plan's options come from the spec)."""
     return f"rig run {plan} --controller {controller} --unit {spec.source or 'SPEC.toml'}:{unit}"
-
-
-__all__ = ["CampaignError", "CampaignSpec", "Task", "Vary", "close_client", "dashboard", "execute", "open_client", "parse_unit_ref",
-           "read_summary", "read_targets", "replay_command", "run_task", "verdict", "wilson", "yields"]
 
 
 # ---- the command ---------------------------------------------------------------------------
@@ -515,3 +521,8 @@ def _conclude(spec: CampaignSpec, directory: Path, summary: pd.DataFrame, consol
     console.print(f"[{'green' if ok else 'red'}]campaign: {'pass' if ok else 'fail'}[/] (required yield "
                   f"{spec.required_yield:.0%}) -> {report}")
     return 0 if ok else 1
+
+
+__all__ = ["CampaignError", "CampaignSpec", "Task", "TaskFailed", "Vary", "close_client", "dashboard", "execute",
+           "main", "open_client", "parse_unit_ref", "read_summary", "read_targets", "replay_command", "run_task",
+           "unit_replay", "verdict", "wilson", "yields"]

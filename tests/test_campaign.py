@@ -239,6 +239,18 @@ def test_the_campaign_resumes_without_running_finished_tasks(embedded, real_clus
     assert all(a.equals(b) for a, b in zip(comparable(out), comparable(copy)))
 
 
+def test_a_task_that_raises_is_retried_then_reported_and_the_others_are_kept(real_cluster, tmp_path):
+    broken = CampaignSpec.from_dict({"units": 1, "retries": 1, "plans": {"fig11": {"max_multiple": 0}, "profile": {}}})
+    client = campaign.open_client(real_cluster)
+    try:
+        with pytest.raises(campaign.TaskFailed, match="1 task.*fig11"):  # no targets: the plan raises
+            campaign.execute(broken, tmp_path / "broken", client)
+    finally:
+        campaign.close_client(client)
+    kept = campaign.read_summary(tmp_path / "broken")
+    assert list(kept["plan"]) == ["profile"] and kept["passed"].all()
+
+
 def test_a_worker_killed_mid_task_costs_only_that_task(embedded, tmp_path):
     spec, out, _, _ = embedded
     with dask_cluster(2) as (address, pids):
