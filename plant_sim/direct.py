@@ -129,6 +129,14 @@ class DirectClient:
     def set_profile(self, axis: str, accel_m_s2: float, vmax_m_s: float) -> None:
         self._call(self._stage.set_profile, self._axis(axis), accel_m_s2, vmax_m_s)
 
+    def set_smc_params(self, axis: str, p1: float, p2: float, mu: float, d: float) -> None:
+        values = [_on_the_wire("SMC_PARAM", "value", v, axis=axis, param=i) for i, v in enumerate((p1, p2, mu, d))]
+        self._call(self._stage.set_smc, self._axis(axis), *values)
+
+    def set_pid_params(self, axis: str, kp: float, ki: float, kd: float) -> None:
+        values = [_on_the_wire("PID_PARAM", "value", v, axis=axis, param=i) for i, v in enumerate((kp, ki, kd))]
+        self._call(self._stage.set_pid, self._axis(axis), *values)
+
     def stop(self, axis: str | None = None) -> None:
         self._call(self._stage.stop, axis)
 

@@ -3,7 +3,7 @@ dotted path ("friction.Fc", "motor.R", "firmware.fine_tune_threshold_counts").
 
     params = with_overrides(StageParams(), {"friction.Fc": 1.41, "motor.R": 11.3})
 
-`plant-sim --params-json FILE` reads such a mapping from a JSON file.
+`plant-sim --params-json` takes such a mapping as JSON (a file, or the text itself).
 """
 
 from __future__ import annotations
@@ -48,14 +48,16 @@ def with_overrides(params: StageParams, overrides: dict[str, float]) -> StagePar
     return dataclasses.replace(params, **changed, **top)
 
 
-def load_params_json(path: str | Path) -> StageParams:
-    """StageParams with the overrides of a JSON file ({"friction.Fc": 1.41, ...})."""
+def load_params_json(given: str | Path) -> StageParams:
+    """StageParams with the overrides of a JSON object ({"friction.Fc": 1.41, ...}), given
+    as the text itself (it starts with "{") or as the path of a file holding it."""
+    text = str(given)
     try:
-        data = json.loads(Path(path).read_text())
+        data = json.loads(text if text.lstrip().startswith("{") else Path(text).read_text())
     except (OSError, json.JSONDecodeError) as err:
-        raise ValueError(f"parameter file {path}: {err}") from None
+        raise ValueError(f"stage parameters {text}: {err}") from None
     if not isinstance(data, dict) or not all(isinstance(v, (int, float)) for v in data.values()):
-        raise ValueError(f"parameter file {path}: expected an object of numbers, e.g. {{\"friction.Fc\": 1.41}}")
+        raise ValueError(f"stage parameters {text}: expected an object of numbers, e.g. {{\"friction.Fc\": 1.41}}")
     return with_overrides(StageParams(), data)
 
 

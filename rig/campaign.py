@@ -101,6 +101,8 @@ class CampaignSpec:
 
     @classmethod
     def from_dict(cls, data: dict, source: str = "") -> "CampaignSpec":
+        from test_plans.options import OptionError
+
         from .runner import RunError, plan_options  # not on the workers: it brings the bus and Rerun
 
         where = f"campaign spec {source or '(given)'}"
@@ -127,7 +129,7 @@ class CampaignSpec:
                 raise CampaignError(f"{where}: no plan {name!r}; plans: {', '.join(PLANS)}")
             try:
                 plans[name] = plan_options(name, dict(options))
-            except RunError as err:
+            except (RunError, OptionError) as err:
                 raise CampaignError(f"{where}: {err}") from None
         if not plans or not controllers:
             raise CampaignError(f"{where}: needs at least one plan and one controller")
@@ -259,6 +261,7 @@ def run_task(task: Task, unit: dict, options: dict) -> tuple[pd.DataFrame, pd.Da
     from plant_sim.params import StageParams
     from plant_sim.stage import Stage
     from test_plans.base import PlanContext
+    from test_plans.options import gains
 
     from .telemetry_tap import TelemetryReference, TelemetryTap, TelemetryTimeout
 
@@ -267,8 +270,15 @@ def run_task(task: Task, unit: dict, options: dict) -> tuple[pd.DataFrame, pd.Da
     direct = DirectStage(Stage(seed=unit["seed"], params=with_overrides(StageParams(), overrides(unit))))
     rows: list[dict] = []
     client = direct.client
+    settings = gains(options)
     for axis in AXES:  # as rig.runner does over the bus
         client.set_controller(axis, task.controller)
+        if "smc" in settings:
+            client.set_smc_params(axis, **settings["smc"])
+        if "pid" in settings:
+            client.set_pid_params(axis, **settings["pid"])
+        if "profile" in settings:
+            client.set_profile(axis, settings["profile"]["accel"], settings["profile"]["vmax"])
     client.set_telemetry_rate(int(options["telemetry_divider"]))
     tap = TelemetryTap(direct.telemetry)
     ctx = PlanContext(client=client, reference=TelemetryReference(tap), controller=task.controller, seed=unit["seed"],
@@ -460,18 +470,15 @@ def replay_command(spec: CampaignSpec, plan: str, controller: str, unit: int) ->
 
 
 # ---- the command ---------------------------------------------------------------------------
-def unit_replay(ref: str, plan: str, directory: Path) -> tuple[int, dict, list[str]]:
+def unit_replay(ref: str, plan: str) -> tuple[int, dict, list[str]]:
     """For `rig run PLAN --unit SPEC.toml:N`: the unit's seed, the campaign's options of
     PLAN, and the plant-sim arguments that give the simulated stage the unit's parameters
-    (written to DIR/unit.json)."""
+    (the JSON itself: run.json then records them with the run, for resume)."""
     spec, n = parse_unit_ref(ref)
     if plan not in spec.plans:
         raise CampaignError(f"the campaign {spec.source} has no plan {plan!r} (it has {', '.join(spec.plans)})")
     unit = spec.unit(n)
-    directory.mkdir(parents=True, exist_ok=True)
-    path = directory / "unit.json"
-    write_json(path, overrides(unit))
-    return unit["seed"], dict(spec.plans[plan]), ["--params-json", str(path.resolve())]
+    return unit["seed"], dict(spec.plans[plan]), ["--params-json", json.dumps(overrides(unit))]
 
 
 def main(spec_path: Path, out: Path | None, scheduler: str | None, workers: int | None, console) -> int:

@@ -37,19 +37,23 @@ class Limit:
         return f">= {self.low:g}" if self.low is not None else f"<= {self.high:g}"
 
 
+SPEC, PAPER = "spec", "paper"  # a limit the stage must meet (+-2 um), or one the paper's stage met
+
+
 @dataclass(frozen=True)
 class Measurement:
     name: str
     value: float
     unit: str
     limit: Limit | None = None
+    kind: str = SPEC
 
     @property
     def passed(self) -> bool:
         return self.limit is None or self.limit.holds(self.value)
 
     def as_dict(self) -> dict:
-        out = {"name": self.name, "value": self.value, "unit": self.unit, "passed": self.passed}
+        out = {"name": self.name, "value": self.value, "unit": self.unit, "passed": self.passed, "kind": self.kind}
         if self.limit is not None:
             out["limit"] = str(self.limit)
         return out
@@ -81,6 +85,7 @@ class Plan(Protocol):
     """A plan: what to do for one controller, and how to score what it recorded."""
 
     name: str
+    options: dict  # name -> test_plans.options.Option: type, default and range
     defaults: dict  # its options and their default values
 
     def total_steps(self, options: dict) -> int:
@@ -90,8 +95,9 @@ class Plan(Protocol):
         """Drive the stage; every scored target goes to ctx.record_target as it finishes.
         Returns what is not in the rows (e.g. stage time, trace figures)."""
 
-    def summarize(self, rows, extra: dict) -> dict:
-        """One controller's summary from its rows (a pandas DataFrame) and run() output."""
+    def summarize(self, rows, extra: dict, options: dict) -> dict:
+        """One controller's summary from its rows (a pandas DataFrame) and run() output,
+        scored with the run's options (its tolerance_um)."""
 
     def measurements(self, summary: dict, options: dict) -> list[Measurement]:
         """The measurements with limits that decide the controller's verdict."""

@@ -12,6 +12,7 @@ from rig.results import COLUMNS, ResultsFile, read_results, write_json
 from rig.station import Station, StationError
 from test_plans import PLANS
 from test_plans.base import Limit, Measurement
+from test_plans.options import OptionError
 from test_plans.tile_scan import tiles
 
 
@@ -73,7 +74,7 @@ def test_the_example_station_file_loads():
 
 def test_plan_options_are_checked():
     assert runner.plan_options("fig11", {"max_multiple": 3})["max_multiple"] == 3
-    with pytest.raises(runner.RunError, match="no option"):
+    with pytest.raises(OptionError, match="no option"):
         runner.plan_options("fig11", {"count": 3})
 
 
@@ -105,3 +106,15 @@ def test_report_lays_out_table2_with_the_papers_numbers():
                "measurements": {"smc": [{"name": "X within", "value": 75.0, "unit": "%", "limit": "100..100", "passed": False}]}}
     text = render(summary)
     assert "Table II" in text and "81.02" in text and "| X | SMC | 4 |" in text and "FAIL" in text
+
+
+def test_numpy_scalars_are_written_as_plain_numbers(tmp_path):
+    import numpy as np
+
+    with ResultsFile(tmp_path / "results.csv") as results:
+        results.append({"plan": "random", "controller": "pid", "axis": "X", "index": np.int64(3),
+                        "target_mm": np.float64(1.25), "error_um": np.float32(0.5), "pass": np.bool_(True)})
+    line = (tmp_path / "results.csv").read_text().splitlines()[1]
+    assert "np." not in line
+    rows = read_results(tmp_path)
+    assert rows["target_mm"].iloc[0] == 1.25 and rows["index"].iloc[0] == 3 and bool(rows["pass"].iloc[0])
