@@ -302,14 +302,18 @@ _TARGET_COLUMNS = ("plan", "controller", "axis", "index", "target_mm", "encoder_
 
 def _summary_row(task: Task, unit: dict, options: dict, plan, targets: pd.DataFrame, extra: dict, error: str) -> dict:
     errors = targets["error_um"].to_numpy(dtype=float)
-    measurements = []
-    if not error:
+    measurements, passed = [], False
+    if not error:  # judged as rig run judges (the spec limits; the paper's only where a plan has none)
+        from .paper import paper_measurements, spec_verdict
+
         try:
-            measurements = [m.as_dict() for m in plan.measurements(plan.summarize(targets, extra), options)]
+            summary = plan.summarize(targets, extra, options)
+            found = plan.measurements(summary, options) + paper_measurements(task.plan, task.controller, summary, options)
         except (KeyError, ValueError, ZeroDivisionError) as err:  # too little measured to score
             error = f"{type(err).__name__}: {err}"
+        else:
+            measurements, passed = [m.as_dict() for m in found], spec_verdict(found) == "pass"
     tolerance = float(options.get("tolerance_um", 2.0))
-    passed = not error and all(m["passed"] for m in measurements)
     return {"unit": task.unit, **unit, "passed": passed, "error": error, "targets": len(targets),
             "pct_within_tol": float(100.0 * np.mean(np.abs(errors) <= tolerance)) if errors.size else math.nan,
             "worst_error_um": float(np.max(np.abs(errors))) if errors.size else math.nan,

@@ -240,15 +240,17 @@ def test_the_campaign_resumes_without_running_finished_tasks(embedded, real_clus
 
 
 def test_a_task_that_raises_is_retried_then_reported_and_the_others_are_kept(real_cluster, tmp_path):
-    broken = CampaignSpec.from_dict({"units": 1, "retries": 1, "plans": {"fig11": {"max_multiple": 0}, "profile": {}}})
+    # unit 1 has no friction map (a grid step of 0): building its stage raises, on every try
+    broken = CampaignSpec.from_dict({"units": 1, "retries": 1, "plans": {"profile": {}},
+                                     "vary": {"friction.map_step": [0.5e-6, 0.0]}})
     client = campaign.open_client(real_cluster)
     try:
-        with pytest.raises(campaign.TaskFailed, match="1 task.*fig11"):  # no targets: the plan raises
+        with pytest.raises(campaign.TaskFailed, match="1 task.*unit=1.*ZeroDivisionError"):
             campaign.execute(broken, tmp_path / "broken", client)
     finally:
         campaign.close_client(client)
     kept = campaign.read_summary(tmp_path / "broken")
-    assert list(kept["plan"]) == ["profile"] and kept["passed"].all()
+    assert list(kept["unit"]) == [0] and kept["passed"].all()
 
 
 def test_a_worker_killed_mid_task_costs_only_that_task(embedded, tmp_path):
