@@ -1,17 +1,27 @@
-"""Cost per telemetry sample of the Rerun recording: batched send_columns vs one rr.log per sample.
+"""What the Rerun recording costs.
 
-A sample is one stage tick of one axis: position, target, profile, error and voltage,
-five scalars. Both ways write run.rrd in a temporary directory and are timed up to
-close(), when the file is complete. Median of several runs.
+1. A whole small fig11 run (`rig run fig11 --max-multiple K --controller smc-ft`, 1000
+   targets per axis for K = 1) with full-rate landings traced every Nth target
+   (`-o landing_trace=N`, 0 = none): wall time and CPU time (rig and plant-sim), and the
+   telemetry frames the recording got. The configurations take turns, so a machine
+   that gets busier in between slows them alike; medians of --plan-runs.
+2. (--micro) Cost per telemetry sample: batched send_columns vs one rr.log per sample.
+   A sample is one stage tick of one axis, five scalars; both ways write run.rrd in a
+   temporary directory and are timed up to close(), when the file is complete.
 
-    python benchmarks/rerun_logging.py [--runs 3] [--batched 1000000] [--naive 10000]
+    python benchmarks/rerun_logging.py [--landing-trace 0,50] [--max-multiple 1] [--plan-runs 2]
+    python benchmarks/rerun_logging.py --micro [--runs 3] [--batched 1000000] [--naive 10000]
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import pathlib
+import resource
 import statistics
+import subprocess
+import sys
 import tempfile
 import time
 
@@ -55,12 +65,61 @@ def naive(directory: pathlib.Path, n: int) -> float:
     return (time.perf_counter() - start) / n
 
 
+def telemetry_rows(path: pathlib.Path) -> int:
+    from rerun.chunk import RrdReader
+
+    return sum(chunk.num_rows for chunk in RrdReader(path).store().stream()
+               if chunk.entity_path.endswith("/X/position") and not chunk.is_static)
+
+
+def plan_run(directory: pathlib.Path, every: int, max_multiple: int) -> tuple[float, float, int]:
+    """(wall s, CPU s of rig and plant-sim, telemetry frames recorded) of one fig11 run."""
+    cmd = [sys.executable, "-m", "rig.cli", "run", "fig11", "--max-multiple", str(max_multiple),
+           "--controller", "smc-ft", "-o", f"landing_trace={every}", "--out", str(directory)]
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    start = time.perf_counter()
+    done = subprocess.run(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    wall = time.perf_counter() - start
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    if done.returncode not in (0, 1):
+        sys.exit(f"{' '.join(cmd)} failed ({done.returncode}):\n{done.stderr[-2000:]}")
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    json.loads((directory / "summary.json").read_text())  # the run finished
+    return wall, cpu, telemetry_rows(directory / "run.rrd")
+
+
+def plan_benchmark(args) -> None:
+    settings = [int(n) for n in args.landing_trace.split(",")]
+    found: dict[int, list[tuple[float, float, int]]] = {n: [] for n in settings}
+    with tempfile.TemporaryDirectory() as tmp:
+        for run in range(args.plan_runs):
+            for every in settings:  # taking turns
+                found[every].append(plan_run(pathlib.Path(tmp) / f"{every}-{run}", every, args.max_multiple))
+                (pathlib.Path(tmp) / f"{every}-{run}" / "run.rrd").unlink()
+    base_wall = statistics.median(w for w, _, _ in found[settings[0]])
+    base_cpu = statistics.median(c for _, c, _ in found[settings[0]])
+    print(f"rig run fig11 --max-multiple {args.max_multiple} --controller smc-ft, medians of {args.plan_runs}:")
+    for every, runs in found.items():
+        wall, cpu = statistics.median(w for w, _, _ in runs), statistics.median(c for _, c, _ in runs)
+        frames = statistics.median(f for _, _, f in runs)
+        print(f"  -o landing_trace={every:<4d}: wall {wall:6.1f} s ({wall / base_wall - 1:+6.1%}), "
+              f"CPU {cpu:6.1f} s ({cpu / base_cpu - 1:+6.1%}), {frames:,.0f} telemetry frames recorded "
+              f"(walls: {', '.join(f'{w:.1f}' for w, _, _ in runs)})")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--landing-trace", default="0,50", help="landing_trace settings, the first is the baseline")
+    parser.add_argument("--max-multiple", type=int, default=1)
+    parser.add_argument("--plan-runs", type=int, default=2)
+    parser.add_argument("--micro", action="store_true", help="the per-sample cost instead")
     parser.add_argument("--runs", type=int, default=3)
     parser.add_argument("--batched", type=int, default=1_000_000, help="samples per batched run")
     parser.add_argument("--naive", type=int, default=10_000, help="samples per naive run")
     args = parser.parse_args()
+    if not args.micro:
+        plan_benchmark(args)
+        return
     with tempfile.TemporaryDirectory() as tmp:
         results = {}
         for label, fn, n in (("send_columns", batched, args.batched), ("rr.log per sample", naive, args.naive)):

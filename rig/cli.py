@@ -4,7 +4,7 @@
     rig run random --station bench.toml          # against real hardware
     rig resume runs/20261212-101500-fig11        # finish an interrupted run
     rig report runs/...                          # rebuild summary.json and report.md
-    rig view runs/...                            # open the Rerun recording
+    rig view runs/...                            # open the Rerun recording (--web: in a browser)
 """
 
 from __future__ import annotations
@@ -22,6 +22,7 @@ from test_plans import PLANS
 
 from . import runner
 from .connection import StageDied
+from .recording import NoDisplay
 from .recording import view as view_recording
 from .simulator import SimulatorError
 from .station import Station, StationError
@@ -47,11 +48,19 @@ def _parse_options(pairs: list[str]) -> dict:
 
 
 def _rerun_mode(rerun: str) -> tuple[str, str | None]:
+    """save | spawn | serve[=HOST[:PORT]] | connect=URL | off; the second part is the
+    address to serve on (127.0.0.1:9876 unless given) or the viewer's URL."""
     mode, _, url = rerun.replace("=", " ", 1).partition(" ")
+    url = url.strip()
     if mode not in ("save", "spawn", "serve", "connect", "off"):
-        raise typer.BadParameter("--rerun is save, spawn, serve, connect URL or off")
+        raise typer.BadParameter("--rerun is save, spawn, serve[=HOST[:PORT]], connect=URL or off")
     if mode == "connect" and not url:
-        raise typer.BadParameter("--rerun connect needs a URL: --rerun 'connect rerun+http://host:9876/proxy'")
+        raise typer.BadParameter("--rerun connect needs a URL: --rerun connect=rerun+http://host:9876/proxy")
+    host, _, port = url.partition(":")
+    if mode == "serve" and url and (not host or (port and not port.isdigit())):
+        raise typer.BadParameter(f"--rerun serve takes HOST or HOST:PORT (e.g. serve=0.0.0.0:9876), not {url!r}")
+    if mode not in ("serve", "connect") and url:
+        raise typer.BadParameter(f"--rerun {mode} takes no address")
     return mode, url or None
 
 
@@ -90,7 +99,7 @@ def run_command(
     seed: int = typer.Option(0, help="seed of the simulated stage and of random targets"),
     out: Optional[Path] = typer.Option(None, help="run directory (default runs/<time>-<plan>/)"),
     station: Optional[Path] = typer.Option(None, help="station.toml of a real stage (default: the simulated one)"),
-    rerun: str = typer.Option("save", help="save | spawn | serve | 'connect URL' | off"),
+    rerun: str = typer.Option("save", help="save | spawn | serve[=HOST[:PORT]] (127.0.0.1:9876 by default) | connect=URL | off"),
     option: list[str] = typer.Option([], "--option", "-o", help="plan option KEY=VALUE, e.g. -o count=100"),
     max_multiple: Optional[int] = typer.Option(None, help="fig11: run k = 1..K only"),
     count: Optional[int] = typer.Option(None, help="random: number of targets"),
@@ -129,7 +138,7 @@ def run_command(
 def resume_command(
     directory: Path = typer.Argument(..., help="the run directory to finish"),
     station: Optional[Path] = typer.Option(None, help="station.toml, for a run on a real stage"),
-    rerun: str = typer.Option("save", help="save | spawn | serve | 'connect URL' | off"),
+    rerun: str = typer.Option("save", help="save | spawn | serve[=HOST[:PORT]] (127.0.0.1:9876 by default) | connect=URL | off"),
 ):
     """Finish an interrupted run: finished targets are kept, the rest are run."""
     mode, url = _rerun_mode(rerun)
@@ -156,13 +165,23 @@ def report_command(directory: Path = typer.Argument(..., help="a run directory")
 
 
 @app.command("view")
-def view_command(directory: Path = typer.Argument(..., help="a run directory")):
-    """Open the run's Rerun recording in the viewer."""
+def view_command(
+    directory: Path = typer.Argument(..., help="a run directory"),
+    web: bool = typer.Option(False, "--web", help="serve Rerun's web viewer on 127.0.0.1 and print its URL; "
+                                                  "runs until Ctrl-C (for a machine without a display)"),
+    port: int = typer.Option(9090, help="--web: the web viewer's HTTP port"),
+    grpc_port: int = typer.Option(9877, help="--web: the port of the gRPC server the web viewer reads from"),
+):
+    """Open the run's Rerun recording in the viewer (exit 2: no recording, or no display without --web)."""
     try:
-        view_recording(directory)
-    except FileNotFoundError as err:
+        code = view_recording(directory, web=web, web_port=port, grpc_port=grpc_port)
+    except (FileNotFoundError, NoDisplay) as err:
         console.print(f"[red]{err}[/]")
         raise typer.Exit(2)
+    except OSError as err:  # no viewer executable
+        console.print(f"[red]cannot start the Rerun viewer: {err}[/]")
+        raise typer.Exit(3)
+    raise typer.Exit(0 if code in (0, -2, 130) else 3)
 
 
 def main() -> None:

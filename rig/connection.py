@@ -1,6 +1,11 @@
 """One connection to a stage for one controller's run: the CAN client, the telemetry
-tap, the reference sensor, the CAN trace file, and (when simulated) the plant-sim
-process with a watchdog that stops the run within a second if the process dies."""
+tap, the reference sensor, the CAN trace files, and (when simulated) the plant-sim
+process with a watchdog that stops the run within a second if the process dies.
+
+The CAN traffic of each session (a run, then each resume) goes to files of its own,
+never overwritten: can-<controller>.asc and can-<controller>.log for the first,
+can-<controller>-2.asc / .log for the next, ... The .log is the candump format that
+`cantools decode` and can-utils read; the .asc is Vector's, for CANalyzer-style tools."""
 
 from __future__ import annotations
 
@@ -14,7 +19,20 @@ from drivers import StageClient, TelemetryReader
 
 from .simulator import SimulatedStage
 from .station import Station
+from .telemetry_file import TelemetryFile
 from .telemetry_tap import EncoderReference, TelemetryReference, TelemetryTap
+
+TRACE_FORMATS = (".asc", ".log")  # python-can's ASCWriter and CanutilsLogWriter (candump -L)
+
+
+def session_stem(directory: Path, stem: str, suffixes: tuple[str, ...]) -> Path:
+    """The first of stem, stem-2, stem-3, ... with no file of any of these suffixes yet."""
+    n = 1
+    while True:
+        path = Path(directory) / (stem if n == 1 else f"{stem}-{n}")
+        if not any(path.with_name(path.name + suffix).exists() for suffix in suffixes):
+            return path
+        n += 1
 
 
 class StageDied(RuntimeError):
@@ -23,11 +41,14 @@ class StageDied(RuntimeError):
 
 class Connection:
     def __init__(self, station: Station, seed: int, directory: Path, controller: str, recording=None,
-                 can_log: bool = True):
+                 can_log: bool = True, telemetry_file: bool = False):
         self.station, self.seed, self.directory = station, seed, Path(directory)
         self.controller, self.recording, self.can_log = controller, recording, can_log
+        self.save_telemetry = telemetry_file
         self.simulator: SimulatedStage | None = None
-        self.client = self.telemetry = self.tap = self.reference = self._logger = None
+        self.client = self.telemetry = self.tap = self.reference = None
+        self.telemetry_file: TelemetryFile | None = None
+        self._loggers: list[can.Listener] = []
         self._stop_watch = threading.Event()
         self._died: str | None = None
 
@@ -49,10 +70,16 @@ class Connection:
             can_config, telemetry_port = self.station.can, self.station.telemetry_port
         self.client = StageClient.open(**can_config)
         if self.can_log:
-            self._logger = can.Logger(str(self.directory / f"can-{self.controller}.asc"))
-            self.client.add_listener(self._logger)
+            stem = session_stem(self.directory, f"can-{self.controller}", TRACE_FORMATS)
+            for suffix in TRACE_FORMATS:
+                self._loggers.append(can.Logger(str(stem.with_name(stem.name + suffix))))
+                self.client.add_listener(self._loggers[-1])
         self.telemetry = TelemetryReader(telemetry_port, self.station.telemetry_baudrate) if telemetry_port else None
-        self.tap = TelemetryTap(self.telemetry, self.recording, self.controller) if self.telemetry else None
+        if self.telemetry and self.save_telemetry:
+            stem = session_stem(self.directory, f"telemetry-{self.controller}", (".parquet",))
+            self.telemetry_file = TelemetryFile(stem.with_name(stem.name + ".parquet"))
+        self.tap = TelemetryTap(self.telemetry, self.recording, self.controller,
+                                telemetry_file=self.telemetry_file) if self.telemetry else None
         if self.station.reference == "telemetry":
             self.reference = TelemetryReference(self.tap)
         else:
@@ -97,8 +124,10 @@ class Connection:
                     closer.close()
                 except Exception:
                     pass
-        if self._logger is not None:
-            self._logger.stop()
+        for logger in self._loggers:
+            logger.stop()
+        if self.telemetry_file is not None:
+            self.telemetry_file.close()
         if self.simulator is not None:
             self.simulator.stop()
         restore = getattr(self, "_restore_signal", None)

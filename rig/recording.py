@@ -1,22 +1,27 @@
 """The Rerun recording of one test-plan run.
 
 Everything goes to ``<run directory>/run.rrd``; "spawn", "serve" and "connect" also
-stream it live to a viewer. Entity paths (controller and axis as logged):
+stream it live to a viewer. One sign convention everywhere: an error is measured - target.
+Entity paths (controller and axis as logged):
 
-    telemetry/{controller}/{axis}/{position,target,profile}   mm
-    telemetry/{controller}/{axis}/error                       um (profile - position)
-    telemetry/{controller}/{axis}/voltage                     V
-    targets/{controller}/{axis}/{error,target}                um, mm  (one row per target)
-    histogram/{controller}/{axis}                             BarChart of per-target error
-    summary                                                   markdown
+    telemetry/{controller}/{axis}/{position,encoder,target,profile}   mm (position: reference sensor)
+    telemetry/{controller}/{axis}/error            um, position - target (what a target is scored by)
+    telemetry/{controller}/{axis}/tracking_error   um, position - profile (how well the profile is followed)
+    telemetry/{controller}/{axis}/{voltage,state}  V (the controller's output), AxisState number
+    events/{controller}/{axis}                     TextLog: move start, done, fine-tuning shift, fault, push
+    targets/{controller}/{axis}/{error,target}     um (reference - target), mm; one row per target
+    tolerance/{stage_time,target_index}/{upper,lower}   the +-2 um band, on each timeline
+    histogram/{controller}/{axis}                  BarChart of per-target error
+    summary                                        markdown
 
 Timelines: "stage_time" (duration since the stage clock's zero, ticks * 102 us) and,
-for per-target rows, "target_index".
+for per-target rows, "target_index". A resumed run writes a new run.rrd holding every
+per-target row so far; the earlier session's file is kept as run-<n>.rrd (its own recording).
 """
 
 from __future__ import annotations
 
-import logging
+import os
 import pathlib
 import subprocess
 import sys
@@ -25,18 +30,38 @@ from types import TracebackType
 import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
+from rerun.blueprint.archetypes import DataframeQuery
 
-__all__ = ["MODES", "RunRecording", "view"]
+from drivers.protocol import COUNT_M, AxisState
 
-log = logging.getLogger(__name__)
+__all__ = ["MODES", "NoDisplay", "RunRecording", "earlier_sessions", "has_display", "rerun_executable", "view"]
 
 MODES = ("save", "spawn", "serve", "connect", "off")
 AXES = ("X", "Y")
 TICK = np.timedelta64(102_000, "ns")  # stage clock period Ts = 102 us, exact in ns
 TARGET_FLUSH = 256  # per-target rows buffered before one send_columns
 SPAWN_PORT = 9876
-TELEMETRY_SIGNALS = ("position", "target", "profile", "error", "voltage")
-SIGNAL_UNITS = {"position": "mm", "target": "mm", "profile": "mm", "error": "um", "voltage": "V"}
+SERVE_BIND, SERVE_PORT = "127.0.0.1", 9876
+TOLERANCE_UM = 2.0
+TELEMETRY_SIGNALS = {  # entity -> series name suffix
+    "position": "position (mm)", "encoder": "encoder (mm)", "target": "target (mm)", "profile": "profile (mm)",
+    "error": "error = position - target (um)", "tracking_error": "tracking error = position - profile (um)",
+    "voltage": "drive voltage (V)", "state": "axis state",
+}
+# X in blues, Y in oranges; one shade per controller in the order first seen.
+AXIS_COLOURS = {"X": [(31, 119, 180), (23, 190, 207), (148, 103, 189)],
+                "Y": [(255, 127, 14), (214, 39, 40), (188, 189, 34)]}
+STATE_NAMES = "0 IDLE, 1 MOVING, 2 SETTLING, 3 MANUAL, 4 FAULT, 5 ESTOP, 6 OPEN_LOOP"
+_EVENTS = {  # state entered -> (text, level)
+    AxisState.MOVING: ("move start", "INFO"), AxisState.IDLE: ("done", "INFO"),
+    AxisState.SETTLING: ("profile ended: settling", "DEBUG"),
+    AxisState.MANUAL: ("pushed by hand: drive off", "WARN"), AxisState.FAULT: ("FAULT: drive off", "ERROR"),
+    AxisState.ESTOP: ("E-STOP", "ERROR"), AxisState.OPEN_LOOP: ("open-loop drive", "INFO"),
+}
+
+
+class NoDisplay(RuntimeError):
+    """No display to open a native viewer on."""
 
 
 def _path(*parts: str) -> str:
@@ -48,87 +73,124 @@ def _stage_time(ticks: np.ndarray) -> rr.TimeColumn:
     return rr.TimeColumn("stage_time", duration=np.asarray(ticks, dtype=np.int64) * TICK)
 
 
-def _blueprint(pairs: set[tuple[str, str]]) -> rrb.Blueprint:
-    """Layout for the (controller, axis) pairs seen so far.
+def rerun_executable() -> str:
+    """The viewer of the environment rig runs from (a venv's bin/ need not be on PATH)."""
+    beside = pathlib.Path(sys.executable).parent / ("rerun.exe" if os.name == "nt" else "rerun")
+    return str(beside) if beside.is_file() else "rerun"
+
+
+def has_display() -> bool:
+    if sys.platform.startswith("linux"):
+        return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+    return True
+
+
+def earlier_sessions(directory: pathlib.Path) -> list[pathlib.Path]:
+    """The recordings of earlier sessions of a resumed run, oldest first."""
+    def number(p: pathlib.Path) -> int:
+        return int(p.stem.split("-")[-1])
+    found = [p for p in pathlib.Path(directory).glob("run-*.rrd") if p.stem.split("-")[-1].isdigit()]
+    return sorted(found, key=number)
+
+
+def _blueprint(traced: list[tuple[str, str]], scored: list[tuple[str, str]],
+               histograms: list[tuple[str, str]], colour) -> rrb.Blueprint:
+    """Layout for what was logged so far: a tab per axis that has telemetry, the targets
+    tab once a target was scored (no empty views for a plan that moves one axis).
 
     View contents only accept a trailing ``/**`` wildcard, so "all controllers' X
     position" has to list each controller's entity explicitly.
     """
+    tolerance = lambda timeline: [_path("tolerance", timeline, side) for side in ("upper", "lower")]  # noqa: E731
+    um_range = rrb.ScalarAxis(range=(-3 * TOLERANCE_UM, 3 * TOLERANCE_UM))
 
-    def series(axis: str, signals: tuple[str, ...]) -> list[str]:
-        return [_path("telemetry", c, a, s) for c, a in sorted(pairs) if a == axis for s in signals]
+    def series(axis: str, *signals: str) -> list[str]:
+        return [_path("telemetry", c, a, s) for c, a in traced if a == axis for s in signals]
 
     def axis_tab(axis: str) -> rrb.Vertical:
         return rrb.Vertical(
-            rrb.TimeSeriesView(
-                name=f"{axis} position / target / profile (mm)",
-                contents=series(axis, ("position", "target", "profile")),
-            ),
-            rrb.TimeSeriesView(name=f"{axis} error (um)", contents=series(axis, ("error",))),
-            rrb.TimeSeriesView(name=f"{axis} control voltage (V)", contents=series(axis, ("voltage",))),
+            rrb.TimeSeriesView(name=f"{axis} position, encoder, profile, target (mm)",
+                               contents=series(axis, "position", "encoder", "profile", "target")),
+            rrb.TimeSeriesView(name=f"{axis} error = position - target (um), +-2 um band",
+                               contents=series(axis, "error") + tolerance("stage_time"), axis_y=um_range),
+            rrb.TimeSeriesView(name=f"{axis} tracking error = position - profile (um)",
+                               contents=series(axis, "tracking_error")),
+            rrb.TimeSeriesView(name=f"{axis} drive voltage (V)", contents=series(axis, "voltage")),
+            rrb.TimeSeriesView(name=f"{axis} axis state ({STATE_NAMES})", contents=series(axis, "state")),
+            rrb.TextLogView(name=f"{axis} events", contents=[_path("events", c, a) for c, a in traced if a == axis]),
+            row_shares=[3, 3, 2, 2, 1, 2],
             name=axis,
         )
 
-    targets = rrb.Vertical(
-        rrb.TimeSeriesView(
-            name="per-target error (um), timeline target_index",
-            contents=[_path("targets", c, a, "error") for c, a in sorted(pairs)],
-        ),
-        rrb.Grid(
-            *(
-                rrb.BarChartView(origin=_path("histogram", c, a), name=f"{c} {a} error histogram (um)")
-                for c, a in sorted(pairs)
-            )
-        ),
-        name="targets",
-    )
-    return rrb.Blueprint(
-        rrb.Tabs(
-            *(axis_tab(axis) for axis in AXES),
-            targets,
-            rrb.TextDocumentView(origin="summary", name="summary"),
-        ),
-        rrb.TimePanel(timeline="stage_time"),
-    )
+    tabs: list = [axis_tab(axis) for axis in AXES if any(a == axis for _, a in traced)]
+    if scored:
+        tabs.append(rrb.Vertical(
+            rrb.TimeSeriesView(
+                name="per-target error = reference - target (um), +-2 um band; timeline target_index",
+                contents=[_path("targets", c, a, "error") for c, a in scored] + tolerance("target_index"),
+                axis_y=um_range,
+            ),
+            rrb.DataframeView(name="per-target rows (timeline target_index)", origin="targets",
+                              query=DataframeQuery(timeline="target_index")),
+            rrb.Grid(*(rrb.BarChartView(origin=_path("histogram", c, a), name=f"{c} {a} error histogram (um)")
+                       for c, a in histograms)) if histograms else rrb.TextDocumentView(origin="summary"),
+            name="targets",
+        ))
+    tabs.append(rrb.TextDocumentView(origin="summary", name="summary"))
+    return rrb.Blueprint(rrb.Tabs(*tabs), rrb.TimePanel(timeline="stage_time"), collapse_panels=False)
 
 
 class RunRecording:
     """One run's recording, on its own ``rr.RecordingStream`` (never the global one).
 
-    All the logging methods are no-ops in mode "off" and after ``close()``.
+    All the logging methods are no-ops in mode "off" and after ``close()``. ``bind`` is
+    where "serve" listens ("HOST" or "HOST:PORT"; 127.0.0.1 unless opened up).
     """
 
     def __init__(self, mode: str, directory: pathlib.Path, plan: str, url: str | None = None):
         if mode not in MODES:
             raise ValueError(f"recording mode must be one of {', '.join(MODES)}, not {mode!r}")
-        self.path = pathlib.Path(directory) / "run.rrd"
+        directory = pathlib.Path(directory)
+        self.path = directory / "run.rrd"
         self.url: str | None = None  # where a viewer can see it live (spawn / serve / connect)
         self._rec: rr.RecordingStream | None = None
-        self._pairs: set[tuple[str, str]] = set()
+        self._traced: list[tuple[str, str]] = []  # (controller, axis) with telemetry, in order seen
+        self._scored: list[tuple[str, str]] = []  # ... with per-target rows
+        self._histograms: list[tuple[str, str]] = []
+        self._controllers: list[str] = []
         self._targets: dict[tuple[str, str], list[tuple[int, int, float, float]]] = {}
         self._n_targets = 0
+        self._last: dict[tuple[str, str], tuple[int, float]] = {}  # last frame's (state, profile) per axis
+        self._target_span = [None, None]  # target_index range the tolerance band covers
         if mode == "off":
             return
 
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        rec = rr.RecordingStream("stagerig", recording_id=self.path.parent.name)
+        directory.mkdir(parents=True, exist_ok=True)
+        session = 1 + len(earlier_sessions(directory))
+        if self.path.exists():  # a resumed run: keep the earlier session's recording
+            self.path.rename(directory / f"run-{session}.rrd")
+            session += 1
+        recording_id = directory.name if session == 1 else f"{directory.name}-session{session}"
+        rec = rr.RecordingStream("stagerig", recording_id=recording_id)
         file_sink = rr.FileSink(self.path)
         if mode == "save":
             rec.set_sinks(file_sink)
         elif mode == "spawn":
-            rec.spawn(port=SPAWN_PORT, connect=False)
+            rr.spawn(port=SPAWN_PORT, connect=False, executable_path=rerun_executable(), recording=rec)
             self.url = f"rerun+http://127.0.0.1:{SPAWN_PORT}/proxy"
             rec.set_sinks(rr.GrpcSink(self.url), file_sink)
         elif mode == "serve":
             # The server lives as long as this recording: close() shuts it down.
-            server = rr.GrpcServerSink()
+            host, _, port = (url or SERVE_BIND).partition(":")
+            server = rr.GrpcServerSink(bind_ip=host or SERVE_BIND, port=int(port or SERVE_PORT))
             self.url = server.uri
             rec.set_sinks(server, file_sink)
-            log.info("serving the recording at %s", self.url)
+            print(f"Rerun: serving the recording on {host or SERVE_BIND}; watch it live with "
+                  f"`{rerun_executable()} --connect {self.url}`", file=sys.stderr, flush=True)
         else:  # connect
-            rec.set_sinks(rr.GrpcSink(url), file_sink)
             self.url = url or "rerun+http://127.0.0.1:9876/proxy"
-        rec.send_recording_name(plan)
+            rec.set_sinks(rr.GrpcSink(self.url), file_sink)
+        rec.send_recording_name(plan if session == 1 else f"{plan} (session {session})")
         self._rec = rec
         self._send_blueprint()
 
@@ -145,26 +207,65 @@ class RunRecording:
 
     def _send_blueprint(self) -> None:
         assert self._rec is not None
-        self._rec.send_blueprint(_blueprint(self._pairs))
+        self._rec.send_blueprint(_blueprint(self._traced, self._scored, self._histograms, self._colour))
 
-    def _see(self, controller: str, axis: str) -> None:
-        """First data for a (controller, axis): name its series and add it to the layout."""
-        if (controller, axis) in self._pairs:
+    def _colour(self, controller: str, axis: str) -> tuple[int, int, int]:
+        if controller not in self._controllers:
+            self._controllers.append(controller)
+        shades = AXIS_COLOURS.get(axis, AXIS_COLOURS["X"])
+        return shades[self._controllers.index(controller) % len(shades)]
+
+    def _see_telemetry(self, controller: str, axis: str) -> None:
+        """First telemetry of a (controller, axis): name its series and add its tab."""
+        if (controller, axis) in self._traced:
             return
         assert self._rec is not None
-        for signal in TELEMETRY_SIGNALS:
-            self._rec.log(
-                _path("telemetry", controller, axis, signal),
-                rr.SeriesLines(names=f"{controller} {signal} ({SIGNAL_UNITS[signal]})"),
-                static=True,
-            )
-        self._rec.log(
-            _path("targets", controller, axis, "error"),
-            rr.SeriesPoints(names=f"{controller} {axis} (um)", marker_sizes=3.0),
-            static=True,
-        )
-        self._pairs.add((controller, axis))
+        for signal, name in TELEMETRY_SIGNALS.items():
+            style = {"colors": self._colour(controller, axis)} if "error" in signal else {}
+            self._rec.log(_path("telemetry", controller, axis, signal),
+                          rr.SeriesLines(names=f"{controller} {axis} {name}", **style), static=True)
+        for side in ("upper", "lower"):
+            self._rec.log(_path("tolerance", "stage_time", side),
+                          rr.SeriesLines(names=f"{'+' if side == 'upper' else '-'}2 um", colors=(120, 120, 120)),
+                          static=True)
+        self._traced.append((controller, axis))
         self._send_blueprint()
+
+    def _see_target(self, controller: str, axis: str) -> None:
+        if (controller, axis) in self._scored:
+            return
+        assert self._rec is not None
+        self._rec.log(_path("targets", controller, axis, "error"),
+                      rr.SeriesPoints(names=f"{controller} {axis} error (um)", marker_sizes=3.0,
+                                      colors=self._colour(controller, axis)),
+                      static=True)
+        for side in ("upper", "lower"):
+            self._rec.log(_path("tolerance", "target_index", side),
+                          rr.SeriesLines(names=f"{'+' if side == 'upper' else '-'}2 um", colors=(120, 120, 120)),
+                          static=True)
+        self._scored.append((controller, axis))
+        self._send_blueprint()
+
+    def _band(self, timeline: rr.TimeColumn, n: int, where: str) -> None:
+        """The +-2 um band at these times (two points per call: the viewer draws the line between)."""
+        assert self._rec is not None
+        for side, value in (("upper", TOLERANCE_UM), ("lower", -TOLERANCE_UM)):
+            self._rec.send_columns(_path("tolerance", where, side), indexes=[timeline],
+                                   columns=rr.Scalars.columns(scalars=np.full(n, value)), strict=True)
+
+    def log_frames(self, controller: str, columns: dict, axes=AXES) -> None:
+        """A batch of decoded telemetry frames ({"tick", "X.reference", ...}). An axis is
+        logged from the first batch in which it is not idle (a plan may move one axis only)."""
+        if self._rec is None:
+            return
+        for axis in axes:
+            state = columns[f"{axis}.state"]
+            if (controller, axis) not in self._traced and np.all(state == AxisState.IDLE):
+                continue
+            self.log_telemetry(axis, columns["tick"], position_m=columns[f"{axis}.reference"],
+                               target_m=columns[f"{axis}.target"], profile_m=columns[f"{axis}.profile"],
+                               voltage_v=columns[f"{axis}.voltage"], controller=controller,
+                               encoder_m=columns[f"{axis}.encoder"] * COUNT_M, state=state)
 
     def log_telemetry(
         self,
@@ -176,23 +277,33 @@ class RunRecording:
         profile_m: np.ndarray,
         voltage_v: np.ndarray,
         controller: str,
+        encoder_m: np.ndarray | None = None,
+        state: np.ndarray | None = None,
     ) -> None:
         """A batch of telemetry samples, one send_columns per signal (never one log per sample)."""
         if self._rec is None:
             return
         position = np.asarray(position_m, dtype=np.float64)
         profile = np.asarray(profile_m, dtype=np.float64)
+        target = np.asarray(target_m, dtype=np.float64)
         scaled = {
             "position": position * 1e3,
-            "target": np.asarray(target_m, dtype=np.float64) * 1e3,
+            "target": target * 1e3,
             "profile": profile * 1e3,
-            "error": (profile - position) * 1e6,
+            "error": (position - target) * 1e6,
+            "tracking_error": (position - profile) * 1e6,
             "voltage": np.asarray(voltage_v, dtype=np.float64),
         }
+        if encoder_m is not None:
+            scaled["encoder"] = np.asarray(encoder_m, dtype=np.float64) * 1e3
+        if state is not None:
+            scaled["state"] = np.asarray(state, dtype=np.float64)
         shapes = {name: values.shape for name, values in scaled.items()} | {"ticks": np.shape(ticks)}
         if len(set(shapes.values())) != 1:
             raise ValueError(f"telemetry arrays must all have the same length: {shapes}")
-        self._see(controller, axis)
+        if len(ticks) == 0:
+            return
+        self._see_telemetry(controller, axis)
         time = [_stage_time(ticks)]
         for signal, values in scaled.items():
             self._rec.send_columns(
@@ -201,12 +312,48 @@ class RunRecording:
                 columns=rr.Scalars.columns(scalars=values),
                 strict=True,  # raise, not just warn, on anything rerun refuses
             )
+        self._band(_stage_time(np.asarray(ticks)[[0, -1]]), 2, "stage_time")
+        if state is not None:
+            self._log_events(controller, axis, np.asarray(ticks), np.asarray(state), profile, position, target)
+
+    def _log_events(self, controller: str, axis: str, ticks: np.ndarray, state: np.ndarray,
+                    profile: np.ndarray, position: np.ndarray, target: np.ndarray) -> None:
+        """Events from the frames: a change of axis state, and a fine-tuning shift (the
+        profile setpoint moving while the axis is settling). At full telemetry rate their
+        times are exact; at a lower rate they are the first frame that shows them."""
+        key = (controller, axis)
+        before_state, before_profile = self._last.get(key, (int(state[0]), float(profile[0])))
+        prev_state = np.concatenate(([before_state], state[:-1]))
+        prev_profile = np.concatenate(([before_profile], profile[:-1]))
+        self._last[key] = (int(state[-1]), float(profile[-1]))
+        changed = np.flatnonzero(state != prev_state)
+        shifted = np.flatnonzero((state == AxisState.SETTLING) & (prev_state == AxisState.SETTLING)
+                                 & (profile != prev_profile))
+        rows = []
+        for i in changed:
+            text, level = _EVENTS.get(int(state[i]), (f"state {int(state[i])}", "INFO"))
+            if state[i] == AxisState.MOVING:
+                text += f" to {target[i] * 1e3:.4f} mm"
+            elif state[i] == AxisState.IDLE and prev_state[i] == AxisState.MANUAL:
+                text = "pushed: held where left"
+            elif state[i] == AxisState.IDLE:
+                text += f": error {(position[i] - target[i]) * 1e6:+.2f} um"
+            rows.append((int(i), text, level))
+        for i in shifted:
+            rows.append((int(i), f"fine-tuning shift {(profile[i] - prev_profile[i]) * 1e6:+.2f} um "
+                                 f"(error {(position[i] - target[i]) * 1e6:+.2f} um)", "INFO"))
+        if not rows:
+            return
+        rows.sort()
+        index, text, level = zip(*rows)
+        self._rec.send_columns(_path("events", controller, axis), indexes=[_stage_time(ticks[list(index)])],
+                               columns=rr.TextLog.columns(text=list(text), level=list(level)), strict=True)
 
     def log_target(self, *, controller: str, axis: str, index: int, target_m: float, error_um: float, tick: int) -> None:
-        """One per-target result; buffered and sent in batches of TARGET_FLUSH."""
+        """One per-target result (error = reference - target); buffered and sent in batches of TARGET_FLUSH."""
         if self._rec is None:
             return
-        self._see(controller, axis)
+        self._see_target(controller, axis)
         self._targets.setdefault((controller, axis), []).append((index, tick, target_m, error_um))
         self._n_targets += 1
         if self._n_targets >= TARGET_FLUSH:
@@ -224,6 +371,11 @@ class RunRecording:
                     columns=rr.Scalars.columns(scalars=values.astype(np.float64)),
                     strict=True,
                 )
+            low, high = int(index.min()), int(index.max())
+            span = self._target_span
+            if span[0] is None or low < span[0] or high > span[1]:
+                span[:] = [low if span[0] is None else min(low, span[0]), high if span[1] is None else max(high, span[1])]
+                self._band(rr.TimeColumn("target_index", sequence=span), 2, "target_index")
         self._targets.clear()
         self._n_targets = 0
 
@@ -231,7 +383,6 @@ class RunRecording:
         """Histogram of errors on fixed bins over -5..5 um, plus one bin each side for everything beyond."""
         if self._rec is None:
             return
-        self._see(controller, axis)
         inner = np.linspace(-5.0, 5.0, round(10.0 / bin_um) + 1)
         edges = np.concatenate(([inner[0] - bin_um], inner, [inner[-1] + bin_um]))
         errors = np.asarray(errors_um, dtype=np.float64)
@@ -240,9 +391,13 @@ class RunRecording:
         counts, _ = np.histogram(np.clip(errors, edges[0], edges[-1]), bins=edges)
         self._rec.log(
             _path("histogram", controller, axis),
-            rr.BarChart(counts, abscissa=(edges[:-1] + edges[1:]) / 2, widths=np.diff(edges)),
+            rr.BarChart(counts, abscissa=(edges[:-1] + edges[1:]) / 2, widths=np.diff(edges),
+                        color=self._colour(controller, axis)),
             static=True,  # a result of the run: visible whatever timeline the viewer shows
         )
+        if (controller, axis) not in self._histograms:
+            self._histograms.append((controller, axis))
+            self._send_blueprint()
 
     def log_summary(self, markdown: str) -> None:
         if self._rec is None:
@@ -261,9 +416,32 @@ class RunRecording:
         self._rec = None
 
 
-def view(directory: pathlib.Path) -> None:
-    """Open ``directory/run.rrd`` in the Rerun viewer (blocks until the viewer is closed)."""
-    path = pathlib.Path(directory) / "run.rrd"
+WEB_PORT, WEB_GRPC_PORT = 9090, 9877
+
+
+def view(directory: pathlib.Path, web: bool = False, bind: str = "127.0.0.1",
+         web_port: int = WEB_PORT, grpc_port: int = WEB_GRPC_PORT) -> int:
+    """Open ``directory/run.rrd`` (and an earlier session's run-<n>.rrd) in the Rerun viewer:
+    the native one (needs a display), or with ``web`` Rerun's web viewer served on `bind`
+    until Ctrl-C. Blocks; returns the viewer's exit code."""
+    directory = pathlib.Path(directory)
+    path = directory / "run.rrd"
     if not path.is_file():
-        raise FileNotFoundError(f"no recording at {path} (was the run recorded with --record off?)")
-    subprocess.run([sys.executable, "-m", "rerun", str(path)], check=True)
+        raise FileNotFoundError(f"no recording at {path} (was the run recorded with --rerun off?)")
+    files = [str(p) for p in earlier_sessions(directory)] + [str(path)]
+    if not web:
+        if not has_display():
+            raise NoDisplay("no display to open the Rerun viewer on (DISPLAY is not set); "
+                            f"use `rig view {directory} --web` and open the printed URL in a browser")
+        return subprocess.run([rerun_executable(), *files]).returncode
+    url = f"http://{bind}:{web_port}/?url=rerun%2Bhttp%3A%2F%2F{bind}%3A{grpc_port}%2Fproxy"
+    print(f"Rerun web viewer of {path}: {url}\n(Ctrl-C to stop)", file=sys.stderr, flush=True)
+    command = [rerun_executable(), "--serve-web", "--bind", bind, "--web-viewer-port", str(web_port),
+               "--port", str(grpc_port), *files]
+    process = subprocess.Popen(command)
+    try:
+        return process.wait()
+    except KeyboardInterrupt:
+        process.terminate()
+        process.wait(10)
+        return 0

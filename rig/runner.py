@@ -15,6 +15,7 @@ from test_plans import PLANS
 from test_plans.base import TS, PlanContext
 
 from .connection import Connection
+from .landing_trace import DEFAULT_EVERY, LandingTrace
 from .recording import RunRecording
 from .report import write_report
 from .results import ResultsFile, read_json, read_results, write_json
@@ -22,6 +23,9 @@ from .station import Station
 
 AXES = ("X", "Y")
 TELEMETRY_DIVIDER = 490  # 20 Hz of stage time while a plan runs; plans raise it where they need to
+RIG_OPTIONS = {"telemetry_divider": TELEMETRY_DIVIDER,  # options of the rig, not of a plan
+               "landing_trace": DEFAULT_EVERY,  # every tick around the first and every Nth landing (0: none)
+               "telemetry_file": 0}  # 1: every telemetry frame also to telemetry-<controller>.parquet
 
 
 class RunError(RuntimeError):
@@ -53,10 +57,10 @@ class RunSpec:
 
 def plan_options(plan_name: str, given: dict) -> dict:
     plan = PLANS[plan_name]
-    unknown = set(given) - set(plan.defaults) - {"telemetry_divider"}
+    unknown = set(given) - set(plan.defaults) - set(RIG_OPTIONS)
     if unknown:
         raise RunError(f"plan {plan_name} has no option {', '.join(sorted(unknown))}; it takes {', '.join(sorted(plan.defaults))}")
-    return plan.defaults | {"telemetry_divider": TELEMETRY_DIVIDER} | given
+    return plan.defaults | RIG_OPTIONS | given
 
 
 def run(spec: RunSpec, station: Station, directory: Path, rerun: str = "save", rerun_url: str | None = None,
@@ -77,6 +81,8 @@ def run(spec: RunSpec, station: Station, directory: Path, rerun: str = "save", r
     wall_before = float(extras.get("_wall_time_s", 0.0))
     with RunRecording(rerun, directory, spec.plan, url=rerun_url) as recording, \
             ResultsFile(directory / "results.csv") as results:
+        for row in previous.to_dict("records"):  # a resume: the new run.rrd holds every row so far
+            _log_target(recording, row)
         for controller in spec.controllers:
             if controller in extras:  # finished before an interruption
                 finished += per_controller
@@ -87,19 +93,22 @@ def run(spec: RunSpec, station: Station, directory: Path, rerun: str = "save", r
 
             def record(row: dict) -> None:
                 results.append(row)
-                recording.log_target(controller=controller, axis=row["axis"], index=int(row["index"]),
-                                     target_m=row["target_mm"] * 1e-3, error_um=row["error_um"], tick=int(row["tick"]))
+                _log_target(recording, row)
 
             def advance(n: int) -> None:
                 nonlocal finished
                 finished += n
                 progress(finished, total)
 
-            with Connection(station, spec.seed, directory, controller, recording) as conn:
+            options = RIG_OPTIONS | spec.options  # a run.json from before an option existed
+            with Connection(station, spec.seed, directory, controller, recording,
+                            telemetry_file=bool(options["telemetry_file"])) as conn:
                 for axis in AXES:
                     conn.client.set_controller(axis, controller)
-                conn.client.set_telemetry_rate(int(spec.options["telemetry_divider"]))
-                ctx = PlanContext(client=conn.client, reference=conn.reference, controller=controller, seed=spec.seed,
+                divider = int(options["telemetry_divider"])
+                conn.client.set_telemetry_rate(divider)
+                client = LandingTrace(conn.client, int(options["landing_trace"]), divider)
+                ctx = PlanContext(client=client, reference=client.reference(conn.reference), controller=controller, seed=spec.seed,
                                   options=spec.options, record_target=record, advance=advance, done=done,
                                   trace=conn.tap.trace if conn.tap else None)
                 try:
@@ -113,6 +122,11 @@ def run(spec: RunSpec, station: Station, directory: Path, rerun: str = "save", r
         summary = summarize(directory, spec, extras)
         _log_results(recording, directory, summary)
     return summary
+
+
+def _log_target(recording: RunRecording, row: dict) -> None:
+    recording.log_target(controller=row["controller"], axis=row["axis"], index=int(row["index"]),
+                         target_m=row["target_mm"] * 1e-3, error_um=row["error_um"], tick=int(row["tick"]))
 
 
 def _stop_quietly(conn: Connection) -> None:

@@ -24,8 +24,10 @@ class TelemetryTimeout(TimeoutError):
 
 
 class TelemetryTap:
-    def __init__(self, reader, recording=None, controller: str = "", axes=("X", "Y"), keep_ticks: int = 200_000):
+    def __init__(self, reader, recording=None, controller: str = "", axes=("X", "Y"), keep_ticks: int = 200_000,
+                 telemetry_file=None):
         self.reader, self.recording, self.controller, self.axes = reader, recording, controller, axes
+        self.telemetry_file = telemetry_file  # a TelemetryFile that every frame read also goes to
         self.keep_ticks = keep_ticks
         self._chunks: list[dict] = []
         self._unlogged: list[dict] = []
@@ -39,6 +41,8 @@ class TelemetryTap:
         cols = frame_columns(batch)
         self._chunks.append(cols)
         self.latest = int(cols["tick"][-1])
+        if self.telemetry_file is not None:
+            self.telemetry_file.write(cols)
         if self.recording is not None:
             self._unlogged.append(cols)
             self._unlogged_rows += len(cols["tick"])
@@ -48,14 +52,13 @@ class TelemetryTap:
 
     def flush(self) -> None:
         """Send what was read to the recording, as one batch (a send per poll would dominate)."""
+        if self.telemetry_file is not None:
+            self.telemetry_file.flush()
         if not self._unlogged:
             return
         cols = {k: np.concatenate([c[k] for c in self._unlogged]) for k in self._unlogged[0]}
         self._unlogged, self._unlogged_rows = [], 0
-        for axis in self.axes:
-            self.recording.log_telemetry(axis, cols["tick"], position_m=cols[f"{axis}.reference"],
-                                         target_m=cols[f"{axis}.target"], profile_m=cols[f"{axis}.profile"],
-                                         voltage_v=cols[f"{axis}.voltage"], controller=self.controller)
+        self.recording.log_frames(self.controller, cols, self.axes)
 
     def _prune(self) -> None:
         horizon = self.latest - self.keep_ticks

@@ -9,7 +9,9 @@ import pyarrow as pa
 import pytest
 from rerun.chunk import RrdReader
 
-from rig.recording import RunRecording, view
+from drivers.protocol import AxisState
+from rig import recording as recording_module
+from rig.recording import NoDisplay, RunRecording, rerun_executable, view
 
 TS_NS = 102_000
 
@@ -28,6 +30,19 @@ def scalars(table: pa.Table) -> np.ndarray:
 
 def stage_time_ns(table: pa.Table) -> np.ndarray:
     return table.column("stage_time").cast(pa.int64()).to_numpy()
+
+
+def last_blueprint(path) -> dict[str, list]:
+    """The columns of the blueprint sent last (the viewer activates them in the order sent)."""
+    reader = RrdReader(path)
+    blueprints = []
+    for entry in reader.blueprints():
+        values = defaultdict(list)
+        for chunk in reader.store(store=entry).stream():
+            for name, column in chunk.to_record_batch().to_pydict().items():
+                values[name] += column
+        blueprints.append(values)
+    return max(blueprints, key=lambda v: max(v["log_time"]))
 
 
 def telemetry(n: int, start_tick: int = 0):
@@ -58,17 +73,27 @@ def test_save_writes_a_complete_readable_rrd(tmp_path):
     assert (store.application_id, store.recording_id) == ("stagerig", directory.name)
     data = read_rrd(directory / "run.rrd")
 
-    for signal in ("position", "target", "profile", "error", "voltage"):
+    for signal in ("position", "target", "profile", "error", "tracking_error", "voltage"):
         table = data[f"/telemetry/smc-ft/X/{signal}", False]
         assert table.num_rows == 1000
         np.testing.assert_array_equal(stage_time_ns(table), ticks * TS_NS)
         assert data[f"/telemetry/pid/Y/{signal}", False].num_rows == 100
     np.testing.assert_allclose(scalars(data["/telemetry/smc-ft/X/position", False]), signals["position_m"] * 1e3)
     np.testing.assert_allclose(scalars(data["/telemetry/smc-ft/X/target", False]), 1.0)
-    np.testing.assert_allclose(scalars(data["/telemetry/smc-ft/X/error", False]), 0.5, rtol=1e-6)
+    # One convention: measured - target (here the position lags the profile by 0.5 um).
+    np.testing.assert_allclose(scalars(data["/telemetry/smc-ft/X/error", False]),
+                               (signals["position_m"] - 1e-3) * 1e6, atol=1e-6)
+    np.testing.assert_allclose(scalars(data["/telemetry/smc-ft/X/tracking_error", False]), -0.5, rtol=1e-6)
     np.testing.assert_allclose(scalars(data["/telemetry/smc-ft/X/voltage", False]), signals["voltage_v"])
     names = data["/telemetry/smc-ft/X/position", True].column("SeriesLines:names").to_pylist()
-    assert names == [["smc-ft position (mm)"]]
+    assert names == [["smc-ft X position (mm)"]]
+    names = data["/telemetry/smc-ft/X/error", True].column("SeriesLines:names").to_pylist()
+    assert names == [["smc-ft X error = position - target (um)"]]
+    # The +-2 um band spans the telemetry logged.
+    for side, value in (("upper", 2.0), ("lower", -2.0)):
+        band = data[f"/tolerance/stage_time/{side}", False]
+        np.testing.assert_allclose(scalars(band), value)
+        assert stage_time_ns(band).min() == 7 * TS_NS and stage_time_ns(band).max() == 1006 * TS_NS
 
     targets = data["/targets/smc-ft/X/error", False].sort_by("target_index")
     assert targets.num_rows == 300
@@ -98,6 +123,10 @@ def test_blueprint_lays_out_every_controller_and_axis_seen(tmp_path):
     with RunRecording("save", tmp_path / "run", plan="p") as recording:
         recording.log_telemetry("X", ticks, **signals, controller="pid")
         recording.log_telemetry("Y", ticks, **signals, controller="smc")
+        recording.log_target(controller="pid", axis="X", index=0, target_m=1e-3, error_um=0.5, tick=3)
+        recording.log_target(controller="smc", axis="Y", index=0, target_m=1e-3, error_um=-0.5, tick=3)
+        recording.log_histogram("pid", "X", np.zeros(3))
+        recording.log_histogram("smc", "Y", np.zeros(3))
 
     reader = RrdReader(tmp_path / "run" / "run.rrd")
     # One blueprint per layout change; the viewer activates them in the order sent.
@@ -109,16 +138,19 @@ def test_blueprint_lays_out_every_controller_and_axis_seen(tmp_path):
             for name, column in chunk.to_record_batch().to_pydict().items():
                 values[name] += column
         blueprints.append(values)
-    assert len(blueprints) == 3  # on creation, then on first pid/X, then on first smc/Y
+    assert len(blueprints) == 7  # on creation, then on each first telemetry, target and histogram
     values = max(blueprints, key=lambda v: max(v["log_time"]))
     queries = {q for rows in values["ViewContents:query"] for q in rows}
     assert {"telemetry/pid/X/position", "telemetry/pid/X/profile", "telemetry/smc/Y/voltage"} <= queries
     assert {"targets/pid/X/error", "targets/smc/Y/error"} <= queries
     assert values["TimePanelBlueprint:timeline"] == [["stage_time"]]
     kinds = [k for rows in values["ViewBlueprint:class_identifier"] for k in rows]
-    assert kinds.count("TimeSeries") == 2 * 3 + 1
+    assert kinds.count("TimeSeries") == 2 * 5 + 1  # five per axis tab, the per-target error
+    assert kinds.count("TextLog") == 2  # the events of each axis
+    assert kinds.count("Dataframe") == 1  # the per-target rows on the target_index timeline
     assert kinds.count("BarChart") == 2
     assert kinds.count("TextDocument") == 1
+    assert ["target_index"] in values["DataframeQuery:timeline"]
 
 
 def test_off_mode_writes_nothing(tmp_path):
@@ -143,12 +175,9 @@ def test_two_recordings_in_one_process_stay_separate(tmp_path):
     first.close()
 
     a, b = read_rrd(tmp_path / "a" / "run.rrd"), read_rrd(tmp_path / "b" / "run.rrd")
-    assert {path for path, _ in a if path.startswith("/telemetry")} == {
-        f"/telemetry/pid/X/{s}" for s in ("position", "target", "profile", "error", "voltage")
-    }
-    assert {path for path, _ in b if path.startswith("/telemetry")} == {
-        f"/telemetry/smc/Y/{s}" for s in ("position", "target", "profile", "error", "voltage")
-    }
+    signals = ("position", "target", "profile", "error", "tracking_error", "voltage", "encoder", "state")
+    assert {path for path, _ in a if path.startswith("/telemetry")} == {f"/telemetry/pid/X/{s}" for s in signals}
+    assert {path for path, _ in b if path.startswith("/telemetry")} == {f"/telemetry/smc/Y/{s}" for s in signals}
     assert b["/telemetry/smc/Y/position", False].num_rows == 20
     assert [r.recording_id for r in RrdReader(tmp_path / "b" / "run.rrd").recordings()] == ["b"]
 
@@ -194,3 +223,98 @@ def test_unknown_mode_is_refused(tmp_path):
     with pytest.raises(ValueError, match="save, spawn, serve, connect, off"):
         RunRecording("record", tmp_path / "run", plan="p")
     assert list(tmp_path.iterdir()) == []
+
+
+def frames(states: list[int], profile_um: list[float], start_tick: int = 100) -> dict:
+    """Decoded telemetry frames (drivers.protocol.telemetry) for X moving through `states`; Y idle."""
+    n = len(states)
+    cols = {"tick": np.arange(start_tick, start_tick + n, dtype=np.uint64)}
+    for axis, state, profile in (("X", states, profile_um), ("Y", [AxisState.IDLE] * n, [0.0] * n)):
+        cols[f"{axis}.state"] = np.array(state, dtype=np.uint8)
+        cols[f"{axis}.profile"] = np.array(profile) * 1e-6
+        cols[f"{axis}.target"] = np.full(n, 10e-6 if axis == "X" else 0.0)
+        cols[f"{axis}.reference"] = np.array(profile) * 1e-6 - 1e-6
+        cols[f"{axis}.encoder"] = np.round(cols[f"{axis}.reference"] / 0.2e-6).astype(np.int64)
+        cols[f"{axis}.voltage"] = np.zeros(n, dtype=np.float32)
+    return cols
+
+
+def events(data) -> list[tuple[int, str]]:
+    table = data["/events/smc-ft/X", False]
+    ticks = stage_time_ns(table) // TS_NS
+    return sorted(zip(ticks.tolist(), [t[0] for t in table.column("TextLog:text").to_pylist()]))
+
+
+def test_events_come_from_the_frames_across_batches(tmp_path):
+    I, M, S, P, F = AxisState.IDLE, AxisState.MOVING, AxisState.SETTLING, AxisState.MANUAL, AxisState.FAULT
+    states = [I, I, M, M, S, S, S, S, I, P, P, I, F]
+    profile = [0, 0, 5, 10, 10, 10, 12.5, 12.5, 12.5, 12.5, 12.5, 12.5, 12.5]  # a +2.5 um fine-tuning shift at 106
+    cols = frames(states, profile)
+    with RunRecording("save", tmp_path / "run", plan="p") as recording:
+        for part in (slice(0, 5), slice(5, 7), slice(7, None)):  # a shift and a change at batch edges
+            recording.log_frames("smc-ft", {k: v[part] for k, v in cols.items()})
+    data = read_rrd(tmp_path / "run" / "run.rrd")
+    assert events(data) == [
+        (102, "move start to 0.0100 mm"),
+        (104, "profile ended: settling"),
+        (106, "fine-tuning shift +2.50 um (error +1.50 um)"),
+        (108, "done: error +1.50 um"),
+        (109, "pushed by hand: drive off"),
+        (111, "pushed: held where left"),
+        (112, "FAULT: drive off"),
+    ]
+    levels = [level[0] for level in data["/events/smc-ft/X", False].column("TextLog:level").to_pylist()]
+    assert "ERROR" in levels and "WARN" in levels
+    np.testing.assert_array_equal(scalars(data["/telemetry/smc-ft/X/state", False].sort_by("stage_time")), states)
+    np.testing.assert_allclose(scalars(data["/telemetry/smc-ft/X/encoder", False].sort_by("stage_time")),
+                               cols["X.encoder"] * 0.2e-3)  # counts of 0.2 um, in mm
+
+
+def test_an_axis_that_never_moves_gets_no_views(tmp_path):
+    cols = frames([AxisState.IDLE, AxisState.MOVING, AxisState.IDLE], [0, 1, 2])
+    with RunRecording("save", tmp_path / "run", plan="profile") as recording:
+        recording.log_frames("smc-ft", cols)
+    data = read_rrd(tmp_path / "run" / "run.rrd")
+    assert not any(path.startswith(("/telemetry/smc-ft/Y", "/events/smc-ft/Y")) for path, _ in data)
+    values = last_blueprint(tmp_path / "run" / "run.rrd")
+    names = [n for key in ("ContainerBlueprint:display_name", "ViewBlueprint:display_name")
+             for rows in values[key] if rows for n in rows]
+    assert "X" in names and "Y" not in names and "targets" not in names  # no Y tab, no empty targets tab
+    assert not any(n.startswith("Y ") for n in names)
+
+
+def test_a_second_session_keeps_the_first_recording(tmp_path):
+    directory = tmp_path / "run"
+    for session in (1, 2, 3):
+        with RunRecording("save", directory, plan="p") as recording:
+            recording.log_target(controller="pid", axis="X", index=session, target_m=1e-3, error_um=1.0, tick=5)
+    assert sorted(p.name for p in directory.iterdir()) == ["run-1.rrd", "run-2.rrd", "run.rrd"]
+    for name, index, recording_id in (("run-1.rrd", 1, "run"), ("run-2.rrd", 2, "run-session2"),
+                                      ("run.rrd", 3, "run-session3")):
+        (store,) = RrdReader(directory / name).recordings()
+        assert store.recording_id == recording_id
+        targets = read_rrd(directory / name)["/targets/pid/X/error", False]
+        assert targets.column("target_index").to_pylist() == [index]
+
+
+def test_serve_listens_on_localhost_unless_told(tmp_path, capsys):
+    with RunRecording("serve", tmp_path / "run", plan="p", url="127.0.0.1:0") as recording:
+        assert recording.url.startswith("rerun+http://127.0.0.1:")
+    assert recording.url in capsys.readouterr().err  # the URL is printed
+
+
+def test_the_viewer_is_found_beside_the_python_that_runs_rig(monkeypatch, tmp_path):
+    bin_dir = tmp_path / "venv" / "bin"
+    bin_dir.mkdir(parents=True)
+    (bin_dir / "rerun").write_text("#!/bin/sh\n")
+    monkeypatch.setattr(recording_module.sys, "executable", str(bin_dir / "python"))
+    assert rerun_executable() == str(bin_dir / "rerun")
+
+
+def test_view_without_a_display_says_so(tmp_path, monkeypatch):
+    with RunRecording("save", tmp_path / "run", plan="p"):
+        pass
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    with pytest.raises(NoDisplay, match="--web"):
+        view(tmp_path / "run")
