@@ -176,10 +176,10 @@ def view_command(
     try:
         code = view_recording(directory, web=web, web_port=port, grpc_port=grpc_port)
     except (FileNotFoundError, NoDisplay) as err:
-        console.print(f"[red]{err}[/]")
+        console.print(f"[red]{err}[/]", soft_wrap=True)
         raise typer.Exit(2)
     except OSError as err:  # no viewer executable
-        console.print(f"[red]cannot start the Rerun viewer: {err}[/]")
+        console.print(f"[red]cannot start the Rerun viewer: {err}[/]", soft_wrap=True)
         raise typer.Exit(3)
     raise typer.Exit(0 if code in (0, -2, 130) else 3)
 
