@@ -82,7 +82,7 @@ def plan_run(directory: pathlib.Path, every: int, max_multiple: int) -> tuple[fl
     wall = time.perf_counter() - start
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     if done.returncode not in (0, 1):
-        sys.exit(f"{' '.join(cmd)} failed ({done.returncode}):\n{done.stderr[-2000:]}")
+        raise RuntimeError(f"{' '.join(cmd)} failed ({done.returncode}): {done.stderr.strip().splitlines()[-3:]}")
     cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
     json.loads((directory / "summary.json").read_text())  # the run finished
     return wall, cpu, telemetry_rows(directory / "run.rrd")
@@ -94,8 +94,15 @@ def plan_benchmark(args) -> None:
     with tempfile.TemporaryDirectory() as tmp:
         for run in range(args.plan_runs):
             for every in settings:  # taking turns
-                found[every].append(plan_run(pathlib.Path(tmp) / f"{every}-{run}", every, args.max_multiple))
-                (pathlib.Path(tmp) / f"{every}-{run}" / "run.rrd").unlink()
+                for attempt in range(3):  # a run the stage failed is not a time: run it again
+                    directory = pathlib.Path(tmp) / f"{every}-{run}-{attempt}"
+                    try:
+                        found[every].append(plan_run(directory, every, args.max_multiple))
+                        break
+                    except RuntimeError as err:
+                        print(f"  (run again) {err}", file=sys.stderr)
+                    finally:
+                        (directory / "run.rrd").unlink(missing_ok=True)
     base_wall = statistics.median(w for w, _, _ in found[settings[0]])
     base_cpu = statistics.median(c for _, c, _ in found[settings[0]])
     print(f"rig run fig11 --max-multiple {args.max_multiple} --controller smc-ft, medians of {args.plan_runs}:")

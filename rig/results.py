@@ -4,7 +4,7 @@
     DIR/results.csv    one row per scored target, appended and flushed as each finishes
     DIR/summary.json   the scores per controller and the verdict
     DIR/report.md      the tables laid out like the paper's
-    DIR/can.asc        the CAN traffic (python-can's ASC logger), one file per controller run
+    DIR/can-<controller>.asc, .log   the CAN traffic (ASC and candump), per controller and session
     DIR/run.rrd        the Rerun recording
 """
 
