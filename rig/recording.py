@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import os
 import pathlib
+import signal
 import subprocess
 import sys
 from types import TracebackType
@@ -441,15 +442,21 @@ def view(directory: pathlib.Path, web: bool = False, bind: str = "127.0.0.1",
         if not has_display():
             raise NoDisplay("no display to open the Rerun viewer on (DISPLAY is not set); "
                             f"use `rig view {directory} --web` and open the printed URL in a browser")
-        return subprocess.run([rerun_executable(), *files]).returncode
+        return _run_until_interrupted([rerun_executable(), *files])
     url = f"http://{bind}:{web_port}/?url=rerun%2Bhttp%3A%2F%2F{bind}%3A{grpc_port}%2Fproxy"
     print(f"Rerun web viewer of {path}: {url}\n(Ctrl-C to stop)", file=sys.stderr, flush=True)
     command = [rerun_executable(), "--serve-web", "--bind", bind, "--web-viewer-port", str(web_port),
                "--port", str(grpc_port), *files]
-    process = subprocess.Popen(command)
+    return _run_until_interrupted(command)
+
+
+def _run_until_interrupted(command: list[str]) -> int:
+    """Run the viewer in a process group of its own and end the whole group on Ctrl-C: the
+    `rerun` beside sys.executable is a Python wrapper whose binary would outlive it."""
+    process = subprocess.Popen(command, start_new_session=True)
     try:
         return process.wait()
     except KeyboardInterrupt:
-        process.terminate()
+        os.killpg(process.pid, signal.SIGTERM)
         process.wait(10)
         return 0

@@ -173,6 +173,8 @@ def test_rig_view_web_serves_on_localhost_until_ctrl_c(run):
         for p in (port, grpc_port):
             assert f"127.0.0.1:{p} " in listening and f"0.0.0.0:{p} " not in listening and f"*:{p} " not in listening
     finally:
-        proc.send_signal(signal.SIGINT)
+        proc.send_signal(signal.SIGINT)  # to rig alone, not its process group
         proc.wait(30)
     assert proc.returncode == 0
+    listening = subprocess.run(["ss", "-ltnH"], capture_output=True, text=True).stdout
+    assert f":{port} " not in listening and f":{grpc_port} " not in listening  # the viewer went with it

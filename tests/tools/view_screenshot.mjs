@@ -50,10 +50,16 @@ const chromium = spawn("/usr/bin/chromium", [
   "about:blank",
 ], { stdio: "ignore" });
 
-let cleanUp = () => {
+const cleanUp = () => {
   chromium.kill();
-  rig.kill("SIGINT");
+  rig.kill("SIGINT"); // rig ends the viewer's process group
 };
+for (const name of ["SIGINT", "SIGTERM"]) {
+  process.on(name, () => {
+    cleanUp();
+    process.exit(130);
+  });
+}
 try {
   let pages;
   for (let i = 0; i < 100; i++) {
@@ -75,10 +81,14 @@ try {
       waiting.delete(message.id);
     }
   });
-  const send = (method, params = {}) =>
-    new Promise((resolve) => {
+  const send = (method, params = {}, timeoutS = 120) =>
+    new Promise((resolve, reject) => {
       const id = ++nextId;
-      waiting.set(id, resolve);
+      const timer = setTimeout(() => reject(new Error(`${method}: no answer within ${timeoutS} s`)), timeoutS * 1000);
+      waiting.set(id, (message) => {
+        clearTimeout(timer);
+        resolve(message);
+      });
       ws.send(JSON.stringify({ id, method, params }));
     });
   await send("Page.enable");
