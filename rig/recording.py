@@ -44,7 +44,6 @@ TARGET_FLUSH = 256  # per-target rows buffered before one send_columns
 SPAWN_PORT = 9876
 SERVE_BIND, SERVE_PORT = "127.0.0.1", 9876
 TOLERANCE_UM = 2.0
-LANDING_VIEW_S = (1.5, 0.5)  # the axis tabs show this much stage time before and after the cursor
 TELEMETRY_SIGNALS = {  # entity -> series name suffix
     "position": "position (mm)", "encoder": "encoder (mm)", "target": "target (mm)", "profile": "profile (mm)",
     "error": "error = position - target (um)", "tracking_error": "tracking error = position - profile (um)",
@@ -109,23 +108,16 @@ def _blueprint(traced: list[tuple[str, str]], scored: list[tuple[str, str]],
     def series(axis: str, *signals: str) -> list[str]:
         return [_path("telemetry", c, a, s) for c, a in traced if a == axis for s in signals]
 
-    # An axis tab shows the stretch of stage time around the time cursor: one landing,
-    # wherever the cursor is put (an event in the log below, or the time panel).
-    around = [rrb.VisibleTimeRange("stage_time", start=rrb.TimeRangeBoundary.cursor_relative(seconds=-LANDING_VIEW_S[0]),
-                                   end=rrb.TimeRangeBoundary.cursor_relative(seconds=LANDING_VIEW_S[1]))]
-
     def axis_tab(axis: str) -> rrb.Vertical:
         return rrb.Vertical(
             rrb.TimeSeriesView(name=f"{axis} position, encoder, profile, target (mm)",
-                               contents=series(axis, "position", "encoder", "profile", "target"), time_ranges=around),
+                               contents=series(axis, "position", "encoder", "profile", "target")),
             rrb.TimeSeriesView(name=f"{axis} error = position - target (um), +-2 um band",
-                               contents=series(axis, "error") + tolerance("stage_time"), axis_y=um_range,
-                               time_ranges=around),
+                               contents=series(axis, "error") + tolerance("stage_time"), axis_y=um_range),
             rrb.TimeSeriesView(name=f"{axis} tracking error = position - profile (um)",
-                               contents=series(axis, "tracking_error"), time_ranges=around),
-            rrb.TimeSeriesView(name=f"{axis} drive voltage (V)", contents=series(axis, "voltage"), time_ranges=around),
-            rrb.TimeSeriesView(name=f"{axis} axis state ({STATE_NAMES})", contents=series(axis, "state"),
-                               time_ranges=around),
+                               contents=series(axis, "tracking_error")),
+            rrb.TimeSeriesView(name=f"{axis} drive voltage (V)", contents=series(axis, "voltage")),
+            rrb.TimeSeriesView(name=f"{axis} axis state ({STATE_NAMES})", contents=series(axis, "state")),
             rrb.TextLogView(name=f"{axis} events", contents=[_path("events", c, a) for c, a in traced if a == axis]),
             row_shares=[3, 3, 2, 2, 1, 2],
             name=axis,
