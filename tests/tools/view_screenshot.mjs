@@ -2,12 +2,11 @@
 // (not part of CI). Drives Chromium over its DevTools protocol: the viewer needs real wall
 // time to load and software GL to render (see /work/shared/notes/headless-viewer.md).
 //
-//   node --experimental-websocket tests/tools/view_screenshot.mjs RUN_DIR OUT.png [--wait 40]
-//        [--time SECONDS] [--click X,Y ...]
+//   node --experimental-websocket tests/tools/view_screenshot.mjs RUN_DIR OUT.png [--wait 40] [--click X,Y ...]
 //
-// --time puts the time cursor at that stage time (typed into the time panel's field), so the
-// axis tabs show the landing before it; --click X,Y clicks there (CSS pixels of the 1600x1000
-// window), e.g. on a tab, waiting 5 s after each. Needs /usr/bin/chromium (Debian `chromium`).
+// The viewer opens the file live, following its end. --click X,Y clicks there (CSS pixels of
+// the 1600x1000 window) after the wait, waiting 5 s after each: 328,50 is the "targets" tab.
+// Needs /usr/bin/chromium (Debian package `chromium`).
 
 import { spawn } from "node:child_process";
 import { writeFileSync } from "node:fs";
@@ -21,9 +20,6 @@ if (!runDir || !outPng) {
   process.exit(2);
 }
 const waitS = Number(args[args.indexOf("--wait") + 1]) || 40;
-const timeIndex = args.indexOf("--time");
-const cursorS = timeIndex >= 0 ? args[timeIndex + 1] : null;
-const TIME_FIELD = [409, 864]; // the current-time field of the time panel, in a 1600x1000 window
 const clicks = args.flatMap((a, i) => (a === "--click" ? [args[i + 1].split(",").map(Number)] : []));
 const sleep = (ms) => new Promise((r) => setTimeout(r, ms));
 const freePort = () =>
@@ -106,21 +102,6 @@ try {
       await send("Input.dispatchMouseEvent", { type, x, y, button: "left", clickCount: 1 });
     }
   };
-  const key = async (key, code, modifiers = 0, windowsVirtualKeyCode = 0) => {
-    for (const type of ["rawKeyDown", "keyUp"]) {
-      await send("Input.dispatchKeyEvent", { type, key, code, modifiers, windowsVirtualKeyCode });
-    }
-  };
-  if (cursorS !== null) {
-    await send("Runtime.evaluate", { expression: "document.activeElement && document.activeElement.blur()" });
-    await click(TIME_FIELD);
-    await sleep(1000);
-    await key("a", "KeyA", 2, 65); // ctrl+A: select the field's text
-    await send("Input.insertText", { text: `${cursorS}s` });
-    await key("Enter", "Enter", 0, 13);
-    console.log(`time cursor to ${cursorS} s`);
-    await sleep(10000);
-  }
   for (const xy of clicks) {
     await click(xy);
     console.log(`clicked ${xy}`);
