@@ -16,7 +16,6 @@
 from __future__ import annotations
 
 import argparse
-import json
 import pathlib
 import resource
 import statistics
@@ -84,7 +83,8 @@ def plan_run(directory: pathlib.Path, every: int, max_multiple: int) -> tuple[fl
     if done.returncode not in (0, 1):
         raise RuntimeError(f"{' '.join(cmd)} failed ({done.returncode}): {done.stderr.strip().splitlines()[-3:]}")
     cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
-    json.loads((directory / "summary.json").read_text())  # the run finished
+    if not (directory / "summary.json").exists():
+        raise RuntimeError(f"{' '.join(cmd)} left no summary.json")
     return wall, cpu, telemetry_rows(directory / "run.rrd")
 
 

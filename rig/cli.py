@@ -213,7 +213,8 @@ def view_command(
 ):
     """Open the run's Rerun recording in the viewer (exit 2: no recording, or no display without --web)."""
     try:
-        from .recording import NoDisplay, view  # rerun takes seconds to import: only for the command that needs it
+        # rerun takes seconds to import: only for the command that needs it
+        from .recording import NoDisplay, view
 
         code = view(directory, web=web, web_port=port, grpc_port=grpc_port)
     except (FileNotFoundError, NoDisplay) as err:

@@ -102,7 +102,9 @@ def _blueprint(traced: list[tuple[str, str]], scored: list[tuple[str, str]],
     View contents only accept a trailing ``/**`` wildcard, so "all controllers' X
     position" has to list each controller's entity explicitly.
     """
-    tolerance = lambda timeline: [_path("tolerance", timeline, side) for side in ("upper", "lower")]  # noqa: E731
+    def tolerance(timeline: str) -> list[str]:
+        return [_path("tolerance", timeline, side) for side in ("upper", "lower")]
+
     um_range = rrb.ScalarAxis(range=(-3 * TOLERANCE_UM, 3 * TOLERANCE_UM))
 
     def series(axis: str, *signals: str) -> list[str]:
@@ -221,9 +223,9 @@ class RunRecording:
         if (controller, axis) in self._traced:
             return
         assert self._rec is not None
-        for signal, name in TELEMETRY_SIGNALS.items():
-            style = {"colors": self._colour(controller, axis)} if "error" in signal else {}
-            self._rec.log(_path("telemetry", controller, axis, signal),
+        for quantity, name in TELEMETRY_SIGNALS.items():
+            style = {"colors": self._colour(controller, axis)} if "error" in quantity else {}
+            self._rec.log(_path("telemetry", controller, axis, quantity),
                           rr.SeriesLines(names=f"{controller} {axis} {name}", **style), static=True)
         for side in ("upper", "lower"):
             self._rec.log(_path("tolerance", "stage_time", side),
@@ -306,9 +308,9 @@ class RunRecording:
             return
         self._see_telemetry(controller, axis)
         time = [_stage_time(ticks)]
-        for signal, values in scaled.items():
+        for quantity, values in scaled.items():
             self._rec.send_columns(
-                _path("telemetry", controller, axis, signal),
+                _path("telemetry", controller, axis, quantity),
                 indexes=time,
                 columns=rr.Scalars.columns(scalars=values),
                 strict=True,  # raise, not just warn, on anything rerun refuses

@@ -10,7 +10,6 @@ import socket
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import can
 import numpy as np
@@ -19,7 +18,6 @@ import pyarrow.parquet as pq
 import pytest
 
 from drivers import protocol
-
 from tests.conftest import ENV, ROOT, rig
 from tests.test_recording import read_rrd, scalars, stage_time_ns
 
