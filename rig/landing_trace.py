@@ -10,15 +10,15 @@ scored, so the recording holds the move, the landing, each fine-tuning shift and
 at 9.8 kHz of stage time. The rest runs at the plan's rate (the runner's
 `telemetry_divider`, 20 Hz, unless the plan set its own).
 
-Full rate everywhere costs about 8x the wall time of the 20 Hz overview on a fig11 run
-(telemetry through the pty, decoding and the recording), hence the first landing and
-then every 50th by default (`-o landing_trace=N`; 1 traces every landing, 0 none).
-See benchmarks/rerun_logging.py for what it costs.
+A traced landing is 10-20 thousand frames (the simulator's clock runs on while the host
+answers), about 0.2 s of CPU for the pty, the decoder and the recording: every landing
+traced made a 1000-target fig11 run 26x slower, so by default (test_plans/options.py)
+the first landing and every 100th after it are traced (`-o landing_trace=N`; 1 every
+landing, 0 none). benchmarks/rerun_logging.py measures it.
 """
 
 from __future__ import annotations
 
-DEFAULT_EVERY = 50
 FULL_RATE = 1
 
 
