@@ -4,6 +4,7 @@
     rig run random --station bench.toml          # against real hardware
     rig resume runs/20261212-101500-fig11        # finish an interrupted run
     rig report runs/...                          # rebuild summary.json and report.md
+    rig compare runs/A runs/B [--pair smc=smc-ft] # did B's accuracy change from A's?
     rig view runs/...                            # open the Rerun recording (--web: in a browser)
 
 Exit codes: 0 pass, 1 fail, 2 bad usage (one line says what), 3 the station or stage failed or
@@ -27,8 +28,10 @@ from drivers import StageError
 from test_plans import PLANS
 from test_plans.options import OptionError
 
-from . import runner
+from . import compare, runner
 from .connection import StageDied
+from .junit import compare_junit, run_junit, stopped_junit, write_junit
+from .report import verdict_line
 from .results import RunDirectoryError
 from .simulator import SimulatorError
 from .station import Station, StationError
@@ -121,12 +124,29 @@ def _execute(call, directory: Path, discard: bool = False, remove_folder: bool =
         console.print(f"[red]{type(err).__name__}: {escape(str(err))}[/]\nFinished targets are in {directory}; "
                       f"continue with: rig resume {directory}")
         raise typer.Exit(EXIT_STAGE)
-    verdict = summary["outcome"]
-    colour = "green" if verdict == "pass" else "red"
-    console.print(f"[{colour}]{summary['plan']}: {verdict}[/] "
-                  f"({', '.join(f'{c} {v}' for c, v in summary['verdicts'].items())}); "
-                  f"stage time {summary['stage_time_s']:.1f} s, wall {summary['wall_time_s']:.1f} s -> {directory}/report.md")
+    colour = "green" if summary["outcome"] == "pass" else "red"
+    console.print(f"[{colour}]{escape(verdict_line(summary))}[/]; stage time {summary['stage_time_s']:.1f} s, "
+                  f"wall {summary['wall_time_s']:.1f} s -> {directory}/report.html")
     return summary
+
+
+def _check_junit(junit: Path | None) -> None:
+    if junit is not None and not junit.parent.is_dir():
+        raise OptionError(f"--junit {junit}: no directory {junit.parent}")
+
+
+def _run_and_finish(call, directory: Path, spec: runner.RunSpec, junit: Path | None, **kwargs) -> None:
+    """Run; JUnit if asked (also when the run stops early); exit by the outcome, which follows
+    the spec verdict (the paper verdict is information, it does not change the exit code)."""
+    try:
+        summary = _execute(call, directory, **kwargs)
+    except typer.Exit as stop:
+        if junit is not None:
+            write_junit(stopped_junit(spec.plan, spec.controllers, stop.exit_code, directory), junit)
+        raise
+    if junit is not None:
+        write_junit(run_junit(summary, spec.controllers), junit)
+    raise typer.Exit(OUTCOME_EXIT[summary["outcome"]])
 
 
 @app.command("run")
@@ -141,6 +161,7 @@ def run_command(
     max_multiple: Optional[int] = typer.Option(None, help="fig11: run k = 1..K only"),
     count: Optional[int] = typer.Option(None, help="random: number of targets"),
     plant_sim_arg: list[str] = typer.Option([], help="extra plant-sim option for the simulated stage, e.g. --plant-sim-arg=--drop-rate=0.01"),
+    junit: Optional[Path] = typer.Option(None, help="also write the verdicts as JUnit XML to this file"),
 ):
     """Run PLAN once per controller and write its results, summary, report, CAN trace and Rerun recording."""
     try:
@@ -149,6 +170,7 @@ def run_command(
         controllers = [c.strip() for c in controller.split(",") if c.strip()]
         runner.check_controllers(controllers)
         runner.check_seed(seed)
+        _check_junit(junit)
         where = Station.load(station) if station else Station(simulator_args=tuple(plant_sim_arg))
         given = dict(where.controller) | _parse_options(option)  # -o overrides the station file
         given |= {k: v for k, v in (("max_multiple", max_multiple), ("count", count)) if v is not None}
@@ -162,9 +184,8 @@ def run_command(
         raise _usage(str(err))
     if not fresh:
         console.print(f"{directory} holds this same run: continuing it")
-    summary = _execute(lambda progress: runner.run(spec, where, directory, mode, url, progress), directory,
-                       discard=fresh, remove_folder=made)
-    raise typer.Exit(OUTCOME_EXIT[summary["outcome"]])
+    _run_and_finish(lambda progress: runner.run(spec, where, directory, mode, url, progress), directory, spec, junit,
+                    discard=fresh, remove_folder=made)
 
 
 @app.command("resume")
@@ -172,9 +193,11 @@ def resume_command(
     directory: Path = typer.Argument(..., help="the run directory to finish"),
     station: Optional[Path] = typer.Option(None, help="station.toml, for a run on a real stage"),
     rerun: str = typer.Option("save", help="save | spawn | serve[=HOST[:PORT]] (127.0.0.1:9876 by default) | connect=URL | off"),
+    junit: Optional[Path] = typer.Option(None, help="also write the verdicts as JUnit XML to this file"),
 ):
     """Finish an interrupted run: finished targets are kept, the rest are run."""
     try:
+        _check_junit(junit)
         mode, url = _rerun_mode(rerun)
         spec = runner.check_run_directory(directory)
         if station is None and not spec.station.get("simulated", True):
@@ -182,13 +205,12 @@ def resume_command(
         where = Station.load(station) if station else Station(simulator_args=tuple(spec.station.get("simulator_args", ())))
     except BAD_INPUT as err:
         raise _usage(str(err))
-    summary = _execute(lambda progress: runner.run(spec, where, directory, mode, url, progress), directory)
-    raise typer.Exit(OUTCOME_EXIT[summary["outcome"]])
+    _run_and_finish(lambda progress: runner.run(spec, where, directory, mode, url, progress), directory, spec, junit)
 
 
 @app.command("report")
 def report_command(directory: Path = typer.Argument(..., help="a run directory")):
-    """Rebuild summary.json and report.md from what the run directory holds."""
+    """Rebuild summary.json, report.md and report.html from what the run directory holds."""
     try:
         summary = runner.summarize(directory, runner.check_run_directory(directory))
     except BAD_INPUT as err:
@@ -201,6 +223,31 @@ def report_command(directory: Path = typer.Argument(..., help="a run directory")
         note = f"{directory}: {summary['outcome']}{why}; no verdict. Continue with: rig resume {directory}"
         console.print(f"[yellow]{escape(note)}[/]", highlight=False)
     raise typer.Exit(OUTCOME_EXIT[summary["outcome"]])
+
+
+@app.command("compare")
+def compare_command(
+    runs: list[Path] = typer.Argument(..., help="run directories; per plan the first is the baseline A"),
+    pair: list[str] = typer.Option([], help="A_CONTROLLER=B_CONTROLLER, e.g. smc=smc-ft (default: same names)"),
+    alpha: float = typer.Option(compare.ALPHA, help="significance level of the tests"),
+    out: Optional[Path] = typer.Option(None, help="write compare.md, compare.html and compare.png to this directory"),
+    junit: Optional[Path] = typer.Option(None, help="also write the comparisons as JUnit XML to this file"),
+):
+    """Compare runs target by target: exit 1 if any accuracy regressed, 2 on bad input, else 0."""
+    try:
+        _check_junit(junit)
+        found = compare.compare_runs(runs, compare.parse_pairs(pair), alpha)
+    except (compare.CompareError, OptionError) as err:
+        raise _usage(str(err))
+    Console(width=None if sys.stdout.isatty() else 200).print(compare.rich_table(found, alpha))
+    try:
+        for path in compare.write_files(found, out, alpha) if out else []:
+            console.print(f"wrote {path}")
+        if junit is not None:
+            write_junit(compare_junit(found), junit)
+    except OSError as err:
+        raise _usage(f"cannot write the comparison: {err}")
+    raise typer.Exit(EXIT_FAIL if compare.any_regression(found) else EXIT_PASS)
 
 
 @app.command("view")

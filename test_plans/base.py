@@ -37,19 +37,23 @@ class Limit:
         return f">= {self.low:g}" if self.low is not None else f"<= {self.high:g}"
 
 
+SPEC, PAPER = "spec", "paper"  # a limit the stage must meet (+-2 um), or one the paper's stage met
+
+
 @dataclass(frozen=True)
 class Measurement:
     name: str
     value: float
     unit: str
     limit: Limit | None = None
+    kind: str = SPEC
 
     @property
     def passed(self) -> bool:
         return self.limit is None or self.limit.holds(self.value)
 
     def as_dict(self) -> dict:
-        out = {"name": self.name, "value": self.value, "unit": self.unit, "passed": self.passed}
+        out = {"name": self.name, "value": self.value, "unit": self.unit, "passed": self.passed, "kind": self.kind}
         if self.limit is not None:
             out["limit"] = str(self.limit)
         return out
@@ -133,7 +137,11 @@ def wait_until_quiet(ctx: PlanContext, axes, from_tick: int, frames: int = 3, li
 
 
 def target_row(ctx: PlanContext, plan: str, axis: str, index: int, target_m: float, result, reference_m: float) -> dict:
-    """One row of results.* for a scored target."""
+    """One row of results.* for a scored target. First makes sure the move still counts:
+    a fault or emergency stop of the axis since it began (during the dwell, say), or
+    another node answering for the stage, raises instead (StageError): no row, and a
+    resumed run measures the target again."""
+    ctx.client.check_move(axis)
     error_um = (reference_m - target_m) * 1e6
     return {
         "plan": plan, "controller": ctx.controller, "axis": axis, "index": index,
