@@ -5,7 +5,7 @@ No I/O here: the server feeds frames in at batch boundaries and sends what comes
 A refused command (wrong length, unknown axis, beyond travel, bad parameter, NaN, ...)
 is answered by a NACK, changes nothing and is counted. Retries are idempotent per axis:
 a command frame equal to the last accepted one with its ID and axis byte is re-acked,
-not done again; a MOVE frame equal to any of the last MOVES_REMEMBERED accepted for its
+not done again (but for ESTOP, which always acts); a MOVE frame equal to any of the last MOVES_REMEMBERED accepted for its
 axis too (a late resend after a newer MOVE or a SET_ZERO must not move the axis again),
 and it replays that move's MOVE_DONE if the move has ended. Every move reports its end:
 one ended by a fault, ESTOP or CLEAR with MOVE_DONE stopped=1 aborted=1.
@@ -28,6 +28,7 @@ _CONTROLLER_NAMES = {number: name for name, number in CONTROLLERS.items()}
 _SETTLE_MAX = (1 << 24) - 1
 _AXIS_COMMANDS = {i for i, m in protocol.COMMANDS.items() if any(s.name == "axis" for s in m.signals)}
 _MOVE = protocol.message("MOVE").frame_id
+_ESTOP = protocol.message("ESTOP").frame_id  # never taken for a retry: an emergency stop always acts
 MOVES_REMEMBERED = 16  # per axis: the MOVE frames a late resend is recognised by
 
 
@@ -71,7 +72,7 @@ class StageNode:
         message, fields = protocol.decode(frame, scaling=True)
         query = message.name in QUERIES
         key = (frame.arbitration_id, data[0] if frame.arbitration_id in _AXIS_COMMANDS else NO_AXIS)
-        if not query and self._is_retry(key, data):
+        if not query and frame.arbitration_id != _ESTOP and self._is_retry(key, data):
             return self._ack(frame.arbitration_id, data) + self._replay(key, data)
         try:
             out = handler(fields)

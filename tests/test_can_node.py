@@ -267,3 +267,13 @@ def test_the_driver_ends_its_wait_on_a_move_another_client_cleared():
         with pytest.raises(StageFault, match="aborted") as err:
             client.wait_done("X", 5.0)
         assert err.value.state == AxisState.IDLE
+
+
+def test_an_estop_frame_sent_again_after_a_clear_stops_the_stage_again(node):
+    estop = protocol.encode("ESTOP", seq=30)
+    assert ack_code(node, estop) == ErrorCode.OK
+    assert ack_code(node, protocol.encode("CLEAR", axis="X", seq=31)) == ErrorCode.OK
+    assert node.stage.status("X").state == AxisState.IDLE
+    replies = answers(node, estop)  # the same frame: an emergency stop is never a mere retry
+    assert [name for name, _ in replies] == ["FAULT", "FAULT", "ACK"]
+    assert node.stage.status("X").state == AxisState.ESTOP
