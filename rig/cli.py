@@ -5,7 +5,7 @@
     rig resume runs/20261212-101500-fig11        # finish an interrupted run
     rig report runs/...                          # rebuild summary.json and report.md
     rig compare runs/A runs/B [--pair smc=smc-ft] # did B's accuracy change from A's?
-    rig view runs/...                            # open the Rerun recording
+    rig view runs/...                            # open the Rerun recording (--web: in a browser)
 
 Exit codes: 0 pass, 1 fail, 2 bad usage (one line says what), 3 the station or stage failed or
 died, 4 no verdict (`rig report` of a run that is incomplete or was aborted), 130 interrupted
@@ -54,7 +54,7 @@ class Terminated(KeyboardInterrupt):
 
 
 def _usage(message: str) -> typer.Exit:
-    console.print(f"[red]rig: {escape(message)}[/]", highlight=False)
+    console.print(f"[red]rig: {escape(message)}[/]", highlight=False, soft_wrap=True)  # one line, unwrapped
     return typer.Exit(EXIT_USAGE)
 
 
@@ -70,11 +70,19 @@ def _parse_options(pairs: list[str]) -> dict[str, str]:
 
 
 def _rerun_mode(rerun: str) -> tuple[str, str | None]:
+    """save | spawn | serve[=HOST[:PORT]] | connect=URL | off; the second part is the
+    address to serve on (127.0.0.1:9876 unless given) or the viewer's URL."""
     mode, _, url = rerun.replace("=", " ", 1).partition(" ")
+    url = url.strip()
     if mode not in ("save", "spawn", "serve", "connect", "off"):
-        raise OptionError("--rerun is save, spawn, serve, connect URL or off")
+        raise OptionError("--rerun is save, spawn, serve[=HOST[:PORT]], connect=URL or off")
     if mode == "connect" and not url:
-        raise OptionError("--rerun connect needs a URL: --rerun 'connect rerun+http://host:9876/proxy'")
+        raise OptionError("--rerun connect needs a URL: --rerun connect=rerun+http://host:9876/proxy")
+    host, _, port = url.partition(":")
+    if mode == "serve" and url and (not host or (port and not port.isdigit())):
+        raise OptionError(f"--rerun serve takes HOST or HOST:PORT (e.g. serve=0.0.0.0:9876), not {url!r}")
+    if mode not in ("serve", "connect") and url:
+        raise OptionError(f"--rerun {mode} takes no address")
     return mode, url or None
 
 
@@ -157,7 +165,7 @@ def run_command(
     seed: int = typer.Option(0, help="seed of the simulated stage and of random targets"),
     out: Optional[Path] = typer.Option(None, help="run directory (default runs/<time>-<plan>/)"),
     station: Optional[Path] = typer.Option(None, help="station.toml of a real stage (default: the simulated one)"),
-    rerun: str = typer.Option("save", help="save | spawn | serve | 'connect URL' | off"),
+    rerun: str = typer.Option("save", help="save | spawn | serve[=HOST[:PORT]] (127.0.0.1:9876 by default) | connect=URL | off"),
     option: list[str] = typer.Option([], "--option", "-o", help="plan option KEY=VALUE, e.g. -o count=100"),
     max_multiple: Optional[int] = typer.Option(None, help="fig11: run k = 1..K only"),
     count: Optional[int] = typer.Option(None, help="random: number of targets"),
@@ -211,7 +219,7 @@ def campaign_command(
 def resume_command(
     directory: Path = typer.Argument(..., help="the run directory to finish"),
     station: Optional[Path] = typer.Option(None, help="station.toml, for a run on a real stage"),
-    rerun: str = typer.Option("save", help="save | spawn | serve | 'connect URL' | off"),
+    rerun: str = typer.Option("save", help="save | spawn | serve[=HOST[:PORT]] (127.0.0.1:9876 by default) | connect=URL | off"),
     junit: Optional[Path] = typer.Option(None, help="also write the verdicts as JUnit XML to this file"),
 ):
     """Finish an interrupted run: finished targets are kept, the rest are run."""
@@ -270,14 +278,25 @@ def compare_command(
 
 
 @app.command("view")
-def view_command(directory: Path = typer.Argument(..., help="a run directory")):
-    """Open the run's Rerun recording in the viewer."""
+def view_command(
+    directory: Path = typer.Argument(..., help="a run directory"),
+    web: bool = typer.Option(False, "--web", help="serve Rerun's web viewer on 127.0.0.1 and print its URL; "
+                                                  "runs until Ctrl-C (for a machine without a display)"),
+    port: int = typer.Option(9090, help="--web: the web viewer's HTTP port"),
+    grpc_port: int = typer.Option(9877, help="--web: the port of the gRPC server the web viewer reads from"),
+):
+    """Open the run's Rerun recording in the viewer (exit 2: no recording, or no display without --web)."""
     try:
-        from .recording import view  # rerun takes seconds to import: only for the command that needs it
+        # rerun takes seconds to import: only for the command that needs it
+        from .recording import NoDisplay, view
 
-        view(directory)
-    except FileNotFoundError as err:
+        code = view(directory, web=web, web_port=port, grpc_port=grpc_port)
+    except (FileNotFoundError, NoDisplay) as err:
         raise _usage(str(err))
+    except OSError as err:  # no viewer executable
+        console.print(f"[red]rig: cannot start the Rerun viewer: {escape(str(err))}[/]", highlight=False, soft_wrap=True)
+        raise typer.Exit(EXIT_STAGE)
+    raise typer.Exit(0 if code in (0, -2, 130) else EXIT_STAGE)
 
 
 def _on_sigterm(signum, frame):

@@ -24,6 +24,7 @@ from test_plans.options import OptionError, gains, parse_options
 from .connection import Connection
 from .figures import draw_figures
 from .html_report import write_html_report
+from .landing_trace import LandingTrace
 from .paper import overall_paper_verdict, paper_measurements, paper_settings_note, paper_verdict, spec_verdict
 from .report import write_report
 from .results import ResultsFile, RunDirectoryError, read_json, read_results, write_json
@@ -216,6 +217,8 @@ def _run(spec, station, directory, rerun, rerun_url, progress, plan, extras, pre
 
     with RunRecording(rerun, directory, spec.plan, url=rerun_url) as recording, \
             ResultsFile(directory / "results.csv") as results:
+        for row in previous.to_dict("records"):  # a resume: the new run.rrd holds every row so far
+            _log_target(recording, row)
         for controller in spec.controllers:
             if controller in extras:  # finished before an interruption
                 finished += per_controller
@@ -226,8 +229,7 @@ def _run(spec, station, directory, rerun, rerun_url, progress, plan, extras, pre
 
             def record(row: dict) -> None:
                 results.append(row)
-                recording.log_target(controller=controller, axis=row["axis"], index=int(row["index"]),
-                                     target_m=row["target_mm"] * 1e-3, error_um=row["error_um"], tick=int(row["tick"]))
+                _log_target(recording, row)
 
             def advance(n: int) -> None:
                 nonlocal finished
@@ -235,7 +237,8 @@ def _run(spec, station, directory, rerun, rerun_url, progress, plan, extras, pre
                 progress(finished, total)
 
             with contextlib.ExitStack() as stack:
-                conn = _connect(stack, station, spec.seed, directory, controller, recording)
+                conn = _connect(stack, station, spec.seed, directory, controller, recording,
+                                telemetry_file=bool(spec.options.get("telemetry_file", 0)))
                 settings = gains(spec.options)
                 for axis in AXES:
                     conn.client.set_controller(axis, controller)
@@ -245,8 +248,11 @@ def _run(spec, station, directory, rerun, rerun_url, progress, plan, extras, pre
                         conn.client.set_pid_params(axis, **settings["pid"])
                     if "profile" in settings:
                         conn.client.set_profile(axis, settings["profile"]["accel"], settings["profile"]["vmax"])
-                conn.client.set_telemetry_rate(int(spec.options["telemetry_divider"]))
-                ctx = PlanContext(client=conn.client, reference=conn.reference, controller=controller, seed=spec.seed,
+                divider = int(spec.options["telemetry_divider"])
+                conn.client.set_telemetry_rate(divider)
+                client = LandingTrace(conn.client, int(spec.options.get("landing_trace", 0)), divider)
+                ctx = PlanContext(client=client, reference=client.reference(conn.reference), controller=controller,
+                                  seed=spec.seed,
                                   options=spec.options, record_target=record, advance=advance, done=done,
                                   trace=conn.tap.trace if conn.tap else None)
                 try:
@@ -263,10 +269,11 @@ def _run(spec, station, directory, rerun, rerun_url, progress, plan, extras, pre
 
 
 def _connect(stack: contextlib.ExitStack, station: Station, seed: int, directory: Path, controller: str,
-             recording) -> Connection:
+             recording, telemetry_file: bool = False) -> Connection:
     """Open the connection; a CAN adapter or telemetry port that is not there is StationUnreachable."""
     try:
-        return stack.enter_context(Connection(station, seed, directory, controller, recording))
+        return stack.enter_context(Connection(station, seed, directory, controller, recording,
+                                              telemetry_file=telemetry_file))
     except (can.CanError, OSError) as err:
         where = f"CAN {station.can}" if not station.simulated else "the simulated stage"
         raise StationUnreachable(f"cannot reach the stage ({where}, telemetry {station.telemetry_port}): "
@@ -310,6 +317,11 @@ def _record_abort(directory: Path, spec: RunSpec, extras: dict, err: BaseExcepti
         summarize(directory, spec, extras)
     except Exception:
         pass  # the run's own error is the one to report
+
+
+def _log_target(recording, row: dict) -> None:
+    recording.log_target(controller=row["controller"], axis=row["axis"], index=int(row["index"]),
+                         target_m=row["target_mm"] * 1e-3, error_um=row["error_um"], tick=int(row["tick"]))
 
 
 def _stop_quietly(conn: Connection) -> None:

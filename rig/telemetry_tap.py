@@ -8,10 +8,13 @@ import time
 
 import numpy as np
 
+from drivers import StageError
 from drivers.protocol import TICK_S
 
 TS = TICK_S
 LOG_BATCH_ROWS = 20_000
+MAX_WAIT_S = 60.0  # the longest wait for telemetry, however far ahead the tick asked for
+NEAR_PERIODS = 2  # a reading comes from frames at most this many frame periods from its tick
 
 
 def frame_columns(batch: np.ndarray) -> dict:
@@ -23,9 +26,17 @@ class TelemetryTimeout(TimeoutError):
     pass
 
 
+class TelemetryGap(StageError):
+    """No telemetry frame near enough to the stage tick asked for: frames were lost or
+    dropped there (the reader's counters say how many). A reading from further off could
+    be anything."""
+
+
 class TelemetryTap:
-    def __init__(self, reader, recording=None, controller: str = "", axes=("X", "Y"), keep_ticks: int = 200_000):
+    def __init__(self, reader, recording=None, controller: str = "", axes=("X", "Y"), keep_ticks: int = 200_000,
+                 telemetry_file=None):
         self.reader, self.recording, self.controller, self.axes = reader, recording, controller, axes
+        self.telemetry_file = telemetry_file  # a TelemetryFile that every frame read also goes to
         self.keep_ticks = keep_ticks
         self._chunks: list[dict] = []
         self._unlogged: list[dict] = []
@@ -39,6 +50,8 @@ class TelemetryTap:
         cols = frame_columns(batch)
         self._chunks.append(cols)
         self.latest = int(cols["tick"][-1])
+        if self.telemetry_file is not None:
+            self.telemetry_file.write(cols)
         if self.recording is not None:
             self._unlogged.append(cols)
             self._unlogged_rows += len(cols["tick"])
@@ -48,14 +61,13 @@ class TelemetryTap:
 
     def flush(self) -> None:
         """Send what was read to the recording, as one batch (a send per poll would dominate)."""
+        if self.telemetry_file is not None:
+            self.telemetry_file.flush()
         if not self._unlogged:
             return
         cols = {k: np.concatenate([c[k] for c in self._unlogged]) for k in self._unlogged[0]}
         self._unlogged, self._unlogged_rows = [], 0
-        for axis in self.axes:
-            self.recording.log_telemetry(axis, cols["tick"], position_m=cols[f"{axis}.reference"],
-                                         target_m=cols[f"{axis}.target"], profile_m=cols[f"{axis}.profile"],
-                                         voltage_v=cols[f"{axis}.voltage"], controller=self.controller)
+        self.recording.log_frames(self.controller, cols, self.axes)
 
     def _prune(self) -> None:
         horizon = self.latest - self.keep_ticks
@@ -63,6 +75,8 @@ class TelemetryTap:
             self._chunks.pop(0)
 
     def wait_for(self, tick: int, timeout_s: float) -> None:
+        """Poll until a frame at or after stage tick `tick` has come (at most MAX_WAIT_S)."""
+        timeout_s = min(timeout_s, MAX_WAIT_S)
         deadline = time.monotonic() + timeout_s
         while self.latest < tick:
             if time.monotonic() > deadline:
@@ -71,16 +85,41 @@ class TelemetryTap:
             self.poll()
 
     def _timeout(self, tick: int) -> float:
-        return 5.0 + max(0, tick - self.latest) * TS  # a real stage runs in real time
+        return min(MAX_WAIT_S, 5.0 + max(0, tick - self.latest) * TS)  # a real stage runs in real time
+
+    def _near(self, tick: int, n: int = 3) -> tuple[dict, int] | None:
+        """The frames around stage tick `tick` (up to n either side, from its chunk and the
+        ones next to it) as columns, and the index among them of the first at or after it;
+        None if no frame is that late."""
+        j = next((j for j, c in enumerate(self._chunks) if c["tick"][-1] >= tick), None)
+        if j is None:
+            return None
+        parts = self._chunks[max(0, j - 1):j + 2]
+        k = int(np.searchsorted(np.concatenate([p["tick"] for p in parts]), tick))
+        lo = max(0, k - n)
+        return {name: np.concatenate([p[name] for p in parts])[lo:k + n] for name in parts[0]}, k - lo
+
+    def _near_enough(self, tick: int, frame_tick: int, window: dict) -> None:
+        ticks = window["tick"]
+        period = int(np.diff(ticks).min()) if len(ticks) > 1 else 0
+        if abs(frame_tick - tick) > NEAR_PERIODS * max(period, 1):
+            raise TelemetryGap(f"no telemetry near stage tick {tick}: the nearest frame is at tick {frame_tick}, "
+                               f"{abs(frame_tick - tick)} ticks away (frames every {period}); frames were lost or "
+                               f"dropped there (reader counters: {self._counters()})")
+
+    def _counters(self):
+        return getattr(self.reader, "counters", "n/a")
 
     def sample(self, tick: int) -> dict:
-        """The first frame at or after stage tick `tick`, as {column: value}."""
+        """The first frame at or after stage tick `tick`, as {column: value}. TelemetryGap
+        if it is further than NEAR_PERIODS frame periods from the tick."""
         self.wait_for(tick, self._timeout(tick))
-        for cols in self._chunks:
-            if cols["tick"][-1] >= tick:
-                i = int(np.searchsorted(cols["tick"], tick))
-                return {k: v[i] for k, v in cols.items()}
-        raise TelemetryTimeout(f"telemetry for stage tick {tick} is no longer kept")
+        found = self._near(tick)
+        if found is None:
+            raise TelemetryTimeout(f"telemetry for stage tick {tick} is no longer kept")
+        window, k = found
+        self._near_enough(tick, int(window["tick"][k]), window)
+        return {name: v[k] for name, v in window.items()}
 
     def trace(self, start_tick: int, end_tick: int) -> dict:
         """All frames from start_tick to end_tick, as {column: array} (empty over a gap)."""
@@ -100,13 +139,13 @@ class TelemetryTap:
         after = self.sample(tick)
         if after["tick"] == tick:
             return float(after[column])
-        for cols in reversed(self._chunks):
-            i = int(np.searchsorted(cols["tick"], tick)) - 1
-            if i >= 0:
-                t0, t1 = float(cols["tick"][i]), float(after["tick"])
-                w = (tick - t0) / (t1 - t0)
-                return float(cols[column][i] * (1.0 - w) + after[column] * w)
-        return float(after[column])
+        window, k = self._near(tick)
+        if k == 0:  # the first frame kept, and near (sample says so)
+            return float(after[column])
+        t0, t1 = int(window["tick"][k - 1]), int(after["tick"])
+        self._near_enough(tick, t0, window)
+        w = (tick - t0) / (t1 - t0)
+        return float(window[column][k - 1] * (1.0 - w) + after[column] * w)
 
 
 class TelemetryReference:
