@@ -92,7 +92,8 @@ class DirectClient:
         direct = self._direct
         while axis not in direct.done:
             if axis in direct.faults:
-                raise StageFault(axis, Fault(int(direct.faults[axis].faults)), self.status(axis).state)
+                raise StageFault(axis, Fault(int(direct.faults[axis].faults)), self.status(axis).state,
+                                 tick=direct.faults[axis].tick)
             if self._stage.tick >= deadline:
                 raise StageTimeout(f"axis {axis}: move (seq {self._moves[axis]}) not done within {timeout_s:g} s of stage time")
             direct.run(deadline - self._stage.tick, stop_on_event=True)
@@ -101,6 +102,13 @@ class DirectClient:
                           position_m=done.position_counts * COUNT_M, settle_ticks=done.settle_ticks,
                           settle_time_s=done.settle_ticks * TICK_S, fine_tune_loops=done.fine_tune_loops,
                           stopped=done.stopped, tick=done.tick)
+
+    def check_move(self, axis: str) -> None:
+        """Before the last move of `axis` is scored: StageFault if the axis faulted (or was
+        emergency-stopped) since the move began."""
+        fault = self._direct.faults.get(axis)
+        if axis in self._moves and fault is not None:
+            raise StageFault(axis, Fault(int(fault.faults)), self.status(axis).state, tick=fault.tick)
 
     def move_and_wait(self, axis: str, target_m: float, timeout_s: float = 30.0) -> MoveResult:
         self.move(axis, target_m)
