@@ -17,6 +17,7 @@ import signal
 import sys
 import threading
 
+from .overrides import load_params_json
 from .pacing import parse_speed
 from .server import Server
 from .stage import Stage
@@ -36,6 +37,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--drop-rate", type=float, default=0.0, help="fault injection: drop this fraction of CAN frames")
     p.add_argument("--telemetry", action=argparse.BooleanOptionalAction, default=True,
                    help="serve telemetry on a pseudo-tty")
+    p.add_argument("--params-json", default=None, metavar="FILE|JSON",
+                   help="stage parameters to change, a file or the object itself: {\"friction.Fc\": 1.41} (a campaign's unit)")
     p.add_argument("--exit-with-parent", nargs="?", type=int, const=0, default=None, metavar="PID",
                    help="end when the process that started plant-sim ends (however it ends, SIGKILL too); "
                         "its PID, if given, also catches a parent that ended while plant-sim was starting")
@@ -101,7 +104,11 @@ def main(argv: list[str] | None = None) -> int:
     if args.exit_with_parent is not None:
         exit_with_parent(stop, args.exit_with_parent)
 
-    stage = Stage(seed=args.seed)
+    try:
+        params = load_params_json(args.params_json) if args.params_json else None
+    except ValueError as err:
+        raise SystemExit(f"plant-sim: {err}") from None
+    stage = Stage(seed=args.seed, params=params)
     transport = _transport(args)
     if args.drop_rate:
         transport = LossyTransport(transport, args.drop_rate, args.seed)

@@ -5,7 +5,7 @@
     DIR/extras.json    per finished controller what its plan returned besides rows; _aborted if it stopped early
     DIR/summary.json   the scores per controller and the verdict
     DIR/report.md      the tables laid out like the paper's
-    DIR/can.asc        the CAN traffic (python-can's ASC logger), one file per controller run
+    DIR/can-<controller>.asc, .log   the CAN traffic (ASC and candump), per controller and session
     DIR/run.rrd        the Rerun recording
 """
 
