@@ -8,6 +8,7 @@ import os
 import random
 import signal
 import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -15,7 +16,7 @@ import numpy as np
 import pandas as pd
 
 from drivers.protocol.telemetry import encode_frames
-from tests.conftest import rig
+from tests.conftest import ENV, ROOT, rig
 from tests.hostile import (
     PLAN,
     Intruder,
@@ -257,8 +258,12 @@ def with_suppress(f, *args):
 
 # --- careless command lines and files -----------------------------------------------------
 
-def _bad_usage(label: str, *args: str, expect=(2,), cls="command line") -> Outcome:
-    done = rig(*args)
+def _bad_usage(label: str, *args: str, expect=(2,), cls="command line", timeout: float = 600) -> Outcome:
+    try:
+        done = subprocess.run([sys.executable, "-m", "rig.cli", *args], env=ENV, cwd=ROOT, text=True,
+                              capture_output=True, timeout=timeout, check=False)
+    except subprocess.TimeoutExpired:
+        return Outcome(cls, label, None, "", hang=True, note=f"no answer in {timeout:.0f} s")
     text = done.stdout + done.stderr
     o = Outcome(cls, label, done.returncode, last_line(text),
                 traceback="Traceback (most recent call last)" in text)
@@ -356,6 +361,13 @@ def files_attacks(quick: bool) -> list:
     text = (d / "results.csv").read_text().splitlines()
     (d / "results.csv").write_text("\n".join(text + [text[1]]) + "\n")
     res.append(_bad_usage("rig report with a duplicated row", "report", str(d), cls="run folders"))
+    d = copy("far-miss")  # one target missed by 12 mm (a move stopped short), consistently
+    df = pd.read_csv(d / "results.csv")
+    df.loc[0, ["encoder_mm", "reference_mm"]] = df.loc[0, "target_mm"] - 11.694
+    df.loc[0, ["error_um", "pass"]] = (-11694.0, False)
+    df.to_csv(d / "results.csv", index=False)
+    res.append(_bad_usage("rig report of a run with a target missed by 12 mm", "report", str(d), expect=(1,),
+                          cls="run folders", timeout=60))
     d = copy("reseeded")
     meta = json.loads((d / "run.json").read_text())
     meta["seed"] = 99
