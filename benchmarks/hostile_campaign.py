@@ -95,6 +95,20 @@ def _command(name: str, times: int = 1, gap: float = 0.2, **signals):
     return act
 
 
+def _stop_on_move(n: int = 3):
+    """STOP (all axes) the moment the rig's next MOVE is seen on the bus, n times: a move cut short."""
+    def act(intruder: Intruder) -> None:
+        left = [n]
+
+        def on_move(f):
+            if left[0] > 0:
+                left[0] -= 1
+                intruder.send("STOP", axis=255, seq=random.randrange(1 << 16))
+        intruder.on_move = on_move
+        time.sleep(3)
+    return act
+
+
 def _forge(name: str, times: int = 3, **signals):
     def act(intruder: Intruder) -> None:
         for _ in range(times):
@@ -110,7 +124,7 @@ def bus_attacks(quick: bool) -> list:
         ("forged MOVE_DONE at the target, plausible seq and clock", _forge_done()),
         ("forged MOVE_DONE 5 um off target", _forge_done(5e-6)),
         ("a second ACK for every MOVE", _forge_ack),
-        ("another host: STOP all axes (x8)", _command("STOP", times=8, gap=0.05, axis=255)),
+        ("another host: STOP all axes as the rig's MOVE goes out (x3)", _stop_on_move()),
         ("another host: ESTOP", _command("ESTOP")),
         ("another host: SET_ZERO X (x5)", _command("SET_ZERO", times=5, axis=0)),
         ("another host: MOVE X to +5 mm (x8)", _command("MOVE", times=8, gap=0.05, axis=0, target=5e-3)),
@@ -398,6 +412,4 @@ def files_attacks(quick: bool) -> list:
         o.silent_wrong = True
         o.note = f"exits {ra}/{rb}, {n} rows"
     res.append(o)
-    if quick:
-        res = res[::2]
     return res
