@@ -408,8 +408,9 @@ def files_attacks(quick: bool) -> list:
     n = len(pd.read_csv(both / "results.csv")) if (both / "results.csv").exists() else 0
     o = Outcome("run folders", "two runs at once into one --out", ra if ra else rb, last_line(tb if ra in (0, 1) else ta),
                 hang=ha or hb, traceback="Traceback (most recent" in ta + tb)
-    if ra in (0, 1) and rb in (0, 1) or n != 8:
-        o.silent_wrong = True
+    if n != 8:  # both wrote into one results.csv
+        o.silent_wrong = ra in (0, 1) or rb in (0, 1)  # a verdict on the mixed rows
+        o.lost = int(not o.silent_wrong)  # else the folder's results cannot be read any more
         o.note = f"exits {ra}/{rb}, {n} rows"
     res.append(o)
     return res
