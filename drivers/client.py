@@ -16,6 +16,7 @@ import math
 import random
 import threading
 import time
+from typing import Callable
 
 import can
 from cantools.database.errors import EncodeError
@@ -51,10 +52,15 @@ class _Serialised(can.Listener):
 
 
 class StageClient:
-    def __init__(self, bus: can.BusABC, *, timeout: float = 1.0, retries: int = 3):
+    def __init__(self, bus: can.BusABC, *, timeout: float = 1.0, retries: int = 3,
+                 before_blocking: Callable[[float], bool] | None = None):
         self.bus = bus
         self.timeout = timeout  # s to wait for each answer
         self.retries = retries  # sends after the first when no answer comes
+        # called with the wait's timeout (s) before waiting for the stage to act by itself (a move
+        # to end); True when the stage may have said something meanwhile (look again at once).
+        # A stage whose clock runs only when told to (a simulator in lockstep) is told here.
+        self.before_blocking = before_blocking
         self.travel_limits_m = (-SOFT_LIMIT_M, SOFT_LIMIT_M)  # targets outside are refused before sending
         self._router = FrameRouter()
         self._notifier = can.Notifier(bus, [self._router], timeout=0.1)
@@ -204,6 +210,9 @@ class StageClient:
 
         while True:
             left = deadline - time.monotonic()
+            if self.before_blocking is not None and left > 0 and router.wait(ended, 0.0) is None \
+                    and self.before_blocking(left):
+                continue
             outcome = router.wait(ended, max(0.0, min(left, self.timeout)))
             if isinstance(outcome, MoveResult):
                 return outcome

@@ -5,9 +5,12 @@ the stage is busy, and while it is quiescent (nothing but the clock changes) at 
 than `idle_speed` times real time, so a host that waits does not send stage time and
 telemetry running away; once the host has said nothing for IDLE_HOLD_S, a quiescent
 stage goes at real time (an idle simulator at 1000x would keep a core busy).
+In lockstep (see server.py) the host's grants replace all of this.
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 from .params import TS
 
@@ -60,4 +63,13 @@ class Pacer:
         return 0, (tick + step - tick0) / rate - (now - wall0)
 
 
-__all__ = ["FLAT_OUT", "Pacer", "parse_speed"]
+@dataclass(frozen=True)
+class Grant:
+    """Lockstep: the host lets the clock run up to tick `until` (or to the next event)."""
+
+    until: int
+    stop_on_event: bool
+    seq: int  # of the SIM_CONTROL that granted it, for the answer
+
+
+__all__ = ["FLAT_OUT", "Grant", "Pacer", "parse_speed"]

@@ -2,10 +2,12 @@
 came in at the batch boundaries, sends what the firmware says (acks, events as soon as
 they happen, periodic status) and streams the telemetry.
 
-Everything is stamped with the stage clock. Commands are applied between batches; a
-command that finds the stage quiescent (at rest, nothing but the clock changing) gives
-the same result whenever it arrives, so the same seed gives the same results over any
-transport and however busy the host is.
+Everything is stamped with the stage clock. Commands are applied between batches. Free
+running (the default), a command lands at whatever tick the stage has reached when it
+comes, which depends on the host's timing. In lockstep (simulator.dbc, the rig's own
+runs) the clock runs only as far as the host grants, so every command lands at a tick
+fixed by the command sequence alone: the same seed gives the same results, ticks
+included, over any transport and however busy the host is.
 """
 
 from __future__ import annotations
@@ -15,8 +17,9 @@ import threading
 import time
 from concurrent.futures import Future
 
+from . import sim_protocol
 from .can_node import StageNode
-from .pacing import Pacer, parse_speed
+from .pacing import Grant, Pacer, parse_speed
 from .stage import Stage, load_kernels
 from .telemetry_port import TelemetryPort
 
@@ -44,6 +47,9 @@ class Server:
         self._status_sent = float("-inf")
         self._telemetry_sent = float("-inf")
         self._calls: queue.SimpleQueue = queue.SimpleQueue()
+        self.lockstep = False  # the host grants the clock (SIM_CONTROL)
+        self._grant: Grant | None = None  # in lockstep: how far it may run now, None when stopped
+        self._last_control: tuple[bytes, list] | None = None  # the last SIM_CONTROL and its answer
 
     def serve(self, stop: threading.Event) -> None:
         while not stop.is_set():
@@ -66,8 +72,11 @@ class Server:
                 future.set_exception(err)
         now = time.monotonic()
         self._busy = not self.stage.is_quiescent()
-        budget, wait = self.pacer.budget(self.stage.tick, self._busy, now)
-        if budget and self.flat_out and self.telemetry is not None and self.telemetry.holding(now):
+        if self.lockstep:
+            budget, wait = (self._grant.until - self.stage.tick, 0.0) if self._grant else (0, MAX_WAIT_S)
+        else:
+            budget, wait = self.pacer.budget(self.stage.tick, self._busy, now)
+        if budget and (self.flat_out or self.lockstep) and self.telemetry is not None and self.telemetry.holding(now):
             budget, wait = 0, 0.2e-3  # let the telemetry reader catch up
         if not budget and now < self._reply_until:
             wait = 0.0  # the host's answer to an event is due: poll for it (a sleeping server wakes late)
@@ -77,13 +86,61 @@ class Server:
         if frames:
             self.pacer.heard(now)
             self._reply_until = float("-inf")
-            self.transport.send([reply for frame in frames for reply in self.node.handle(frame)])
+            self.transport.send([reply for frame in frames for reply in self._handle(frame)])
             self._busy = True  # a command may have set something going
+            if self.lockstep:  # granted (or stopped) just now
+                budget = self._grant.until - self.stage.tick if self._grant else 0
         if budget:
-            self._run(budget, now)
+            events = self._run(budget, now)
             self._send_telemetry(now, force=False)
+            if self._grant is not None and (self.stage.tick >= self._grant.until or (events and self._grant.stop_on_event)):
+                self._stopped(bool(events))
 
-    def _run(self, budget: int, now: float) -> None:
+    def _handle(self, frame) -> list:
+        control = sim_protocol.decode(frame)
+        if control is None or frame.arbitration_id != sim_protocol.CONTROL.frame_id:
+            return self.node.handle(frame)
+        data = bytes(frame.data)
+        if self._last_control is not None and self._last_control[0] == data:
+            return self._last_control[1]  # a retry: the answer again (none yet while still running)
+        self._last_control = (data, [])
+        if control["reset"]:
+            self._reset()
+        self.lockstep = bool(control["lockstep"])
+        self._grant = None
+        if self.lockstep:
+            until = control["until"]
+            divider = self.stage.trace_decimation
+            if control["to_trace_row"] and divider:
+                until = -(-until // divider) * divider + 1  # just past the sample that logs that row
+            if until > self.stage.tick:
+                self._grant = Grant(until, bool(control["stop_on_event"]), control["seq"])
+                return []
+        return self._clock_frames(control["seq"], event=False)
+
+    def _stopped(self, event: bool) -> None:
+        """The granted time has run (or an event stopped it): the telemetry up to here, then the answer."""
+        seq, self._grant = self._grant.seq, None
+        self._send_telemetry(time.monotonic(), force=True)
+        self.transport.send(self._clock_frames(seq, event))
+
+    def _clock_frames(self, seq: int, event: bool) -> list:
+        answer = [sim_protocol.encode(sim_protocol.CLOCK, seq=seq, lockstep=int(self.lockstep), event=int(event),
+                                      tick=min(self.stage.tick, sim_protocol.UNTIL_MAX))]
+        if self._last_control is not None:
+            self._last_control = (self._last_control[0], answer)
+        return answer
+
+    def _reset(self) -> None:
+        """Back to the seed's power-up state: a new stage and firmware, telemetry not yet sent dropped."""
+        old = self.stage
+        self.stage = Stage(seed=old.seed, params=old.params, axes=old.axis_names)
+        self.node = StageNode(self.stage, telemetry=self.telemetry is not None)
+        self._status_tick = None
+        if self.telemetry is not None:
+            self.telemetry.discard()
+
+    def _run(self, budget: int, now: float) -> list:
         n = min(budget, REPLY_BATCH_TICKS if now < self._reply_until else BATCH_TICKS if self._busy else IDLE_BATCH_TICKS)
         divider = self.node.status_divider
         if divider:
@@ -99,6 +156,7 @@ class Server:
             if now - self._status_sent >= STATUS_EVERY_S:
                 self._status_sent = now
                 self.transport.send(self.node.status_frames())
+        return events
 
     def _send_telemetry(self, now: float, force: bool) -> None:
         """The stage's trace rows to the port (with a port, the trace is the port's): when

@@ -21,14 +21,19 @@ class SimulatedStage:
     def __init__(self, channel: str = "stagerig", seed: int = 0, *, speed: str = "max", idle_speed: float = 1000.0,
                  drop_rate: float = 0.0, telemetry: bool = False, stage: Stage | None = None):
         self.channel = channel
-        self.stage = stage or Stage(seed=seed)
+        stage = stage or Stage(seed=seed)
         transport = BusTransport(can.Bus(interface="virtual", channel=channel), channel)
         self.transport = LossyTransport(transport, drop_rate, seed) if drop_rate else transport
-        self.telemetry = TelemetryPort(self.stage.axis_names) if telemetry else None
-        self.server = Server(self.stage, self.transport, speed=speed, idle_speed=idle_speed, telemetry=self.telemetry)
+        self.telemetry = TelemetryPort(stage.axis_names) if telemetry else None
+        self.server = Server(stage, self.transport, speed=speed, idle_speed=idle_speed, telemetry=self.telemetry)
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self.server.serve, args=(self._stop,), name=f"plant-sim {channel}",
                                         daemon=True)
+
+    @property
+    def stage(self) -> Stage:
+        """The server's stage (a new one after a reset): touch it only through call()."""
+        return self.server.stage
 
     @property
     def node(self):

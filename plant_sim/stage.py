@@ -215,6 +215,11 @@ class Stage:
         self._trace_decimation = int(decimation)
         self._trace_buf = np.zeros((buffer_rows if decimation else 1, 1 + TRACE_PER_AXIS * len(self.axis_names)))
 
+    @property
+    def trace_decimation(self) -> int:
+        """A trace row every this many ticks (at ticks that are multiples of it); 0 = off."""
+        return self._trace_decimation
+
     def run(self, n_ticks: int, stop_on_event: bool = False) -> list[Event]:
         """Advance the stage clock by up to n_ticks; returns the events, in order."""
         events: list[Event] = []

@@ -48,6 +48,10 @@ class TelemetryPort:
         if self.port.flush():
             self._taken_at = now
 
+    def discard(self) -> None:
+        """Drop what waits in the backlog (the stage it came from was reset)."""
+        self.port.backlog.clear()
+
     def holding(self, now: float) -> bool:
         """True while the backlog is past its high-water mark and the reader is taking it."""
         self.flush(now)

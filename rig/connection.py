@@ -1,6 +1,10 @@
 """One connection to a stage for one controller's run: the CAN client, the telemetry
 tap, the reference sensor, the CAN trace file, and (when simulated) the plant-sim
-process with a watchdog that stops the run within a second if the process dies."""
+process with a watchdog that stops the run within a second if the process dies.
+
+A simulated stage (the rig's own, or a station's plant-sim) is reset to its seed's
+power-up state and run in lockstep (rig/lockstep.py): each controller's run then gives
+the same results whatever ran before it and however busy the host is."""
 
 from __future__ import annotations
 
@@ -12,6 +16,7 @@ import can
 
 from drivers import StageClient, TelemetryReader
 
+from .lockstep import LockstepClock
 from .simulator import SimulatedStage
 from .station import Station
 from .telemetry_tap import EncoderReference, TelemetryReference, TelemetryTap
@@ -28,6 +33,7 @@ class Connection:
         self.controller, self.recording, self.can_log = controller, recording, can_log
         self.simulator: SimulatedStage | None = None
         self.client = self.telemetry = self.tap = self.reference = self._logger = None
+        self.clock: LockstepClock | None = None
         self._stop_watch = threading.Event()
         self._died: str | None = None
 
@@ -48,11 +54,17 @@ class Connection:
         else:
             can_config, telemetry_port = self.station.can, self.station.telemetry_port
         self.client = StageClient.open(**can_config)
+        if self.station.simulated or self.station.plant_sim:
+            self.clock = LockstepClock(self.client)
+            self.clock.start()  # before the telemetry reader opens: it drops what came before
+            self.client.before_blocking = self.clock.run_to_event
         if self.can_log:
             self._logger = can.Logger(str(self.directory / f"can-{self.controller}.asc"))
             self.client.add_listener(self._logger)
         self.telemetry = TelemetryReader(telemetry_port, self.station.telemetry_baudrate) if telemetry_port else None
-        self.tap = TelemetryTap(self.telemetry, self.recording, self.controller) if self.telemetry else None
+        self.tap = TelemetryTap(self.telemetry, self.recording, self.controller,
+                                before_blocking=self.clock.run_to_trace_row if self.clock else None) \
+            if self.telemetry else None
         if self.station.reference == "telemetry":
             self.reference = TelemetryReference(self.tap)
         else:
@@ -83,6 +95,11 @@ class Connection:
 
         threading.Thread(target=watch, name="plant-sim watchdog", daemon=True).start()
 
+    @property
+    def deterministic(self) -> bool:
+        """Whether the same commands give the same results, bit for bit (a simulated stage in lockstep)."""
+        return self.clock is not None
+
     def check(self) -> None:
         if self._died:
             raise StageDied(self._died)
@@ -91,6 +108,11 @@ class Connection:
         self._stop_watch.set()
         if self.tap is not None:
             self.tap.flush()
+        if self.clock is not None and self.simulator is None:
+            try:
+                self.clock.release()  # a station's plant-sim: free running again for whoever comes next
+            except Exception:
+                pass
         for closer in (self.client, self.telemetry):
             if closer is not None:
                 try:

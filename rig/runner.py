@@ -83,7 +83,8 @@ def run(spec: RunSpec, station: Station, directory: Path, rerun: str = "save", r
                 progress(finished, total)
                 continue
             mine = previous[previous["controller"] == controller]
-            done = set(zip(mine["axis"], mine["index"]))
+            done = {(axis, int(index)): int(round(settle / TS))
+                    for axis, index, settle in zip(mine["axis"], mine["index"], mine["settle_time_s"])}
 
             def record(row: dict) -> None:
                 results.append(row)
@@ -101,7 +102,7 @@ def run(spec: RunSpec, station: Station, directory: Path, rerun: str = "save", r
                 conn.client.set_telemetry_rate(int(spec.options["telemetry_divider"]))
                 ctx = PlanContext(client=conn.client, reference=conn.reference, controller=controller, seed=spec.seed,
                                   options=spec.options, record_target=record, advance=advance, done=done,
-                                  trace=conn.tap.trace if conn.tap else None)
+                                  trace=conn.tap.trace if conn.tap else None, replay=conn.deterministic)
                 try:
                     extra = plan.run(ctx)
                 except KeyboardInterrupt:

@@ -2,6 +2,7 @@
 stage or a real one; only this differs.
 
     # station.toml (see docs/station.example.toml)
+    plant_sim = false           # true for a plant-sim started by hand: the rig holds its clock
     [can]
     interface = "pcan"          # any python-can interface; omit to use python-can's own config
     channel = "PCAN_USBBUS1"
@@ -33,6 +34,7 @@ class Station:
     telemetry_baudrate: int = 3_000_000
     reference: str = "telemetry"
     simulator_args: tuple[str, ...] = ()  # extra plant-sim options (e.g. --drop-rate 0.01)
+    plant_sim: bool = False  # the stage on this station's bus is a plant-sim: lockstep and reset per run
 
     @classmethod
     def load(cls, path: str | Path) -> "Station":
@@ -52,8 +54,9 @@ class Station:
             raise StationError(f"station file {path}: [telemetry] port is needed for the reference sensor")
         return cls(name=data.get("name", path.stem), simulated=False, can=can_section,
                    telemetry_port=telemetry.get("port"), telemetry_baudrate=int(telemetry.get("baudrate", 3_000_000)),
-                   reference=reference)
+                   reference=reference, plant_sim=bool(data.get("plant_sim", False)))
 
     def describe(self) -> dict:
         return {"name": self.name, "simulated": self.simulated, "can": self.can,
-                "telemetry_port": self.telemetry_port, "reference": self.reference}
+                "telemetry_port": self.telemetry_port, "reference": self.reference,
+                "plant_sim": self.plant_sim}

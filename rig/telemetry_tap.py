@@ -24,8 +24,10 @@ class TelemetryTimeout(TimeoutError):
 
 
 class TelemetryTap:
-    def __init__(self, reader, recording=None, controller: str = "", axes=("X", "Y"), keep_ticks: int = 200_000):
+    def __init__(self, reader, recording=None, controller: str = "", axes=("X", "Y"), keep_ticks: int = 200_000,
+                 before_blocking=None):
         self.reader, self.recording, self.controller, self.axes = reader, recording, controller, axes
+        self.before_blocking = before_blocking  # tick -> None: have the stage run to a frame at or after it
         self.keep_ticks = keep_ticks
         self._chunks: list[dict] = []
         self._unlogged: list[dict] = []
@@ -63,6 +65,8 @@ class TelemetryTap:
             self._chunks.pop(0)
 
     def wait_for(self, tick: int, timeout_s: float) -> None:
+        if self.latest < tick and self.before_blocking is not None:
+            self.before_blocking(tick)
         deadline = time.monotonic() + timeout_s
         while self.latest < tick:
             if time.monotonic() > deadline:

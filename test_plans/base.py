@@ -73,8 +73,15 @@ class PlanContext:
     options: dict
     record_target: Callable[[dict], None]  # one finished target -> results (written at once)
     advance: Callable[[int], None] = lambda n: None  # progress
-    done: set = field(default_factory=set)  # (axis, index) already in the results (resume)
+    done: dict = field(default_factory=dict)  # (axis, index) already in the results (resume) -> its settle ticks
     trace: Callable[[int, int], dict] | None = None  # telemetry between two ticks: {"tick", "X.reference", ...}
+    # on resume: drive the finished targets again (a deterministic simulator, where only the replay
+    # reproduces the stage's state exactly, and it is fast), or skip them (a real stage)
+    replay: bool = True
+
+    def skips(self, index: int, axes) -> bool:
+        """On resume without replay: whether target `index` is finished on every axis and skipped."""
+        return not self.replay and all((axis, index) in self.done for axis in axes)
 
 
 class Plan(Protocol):
@@ -102,6 +109,12 @@ def move_and_wait(ctx: PlanContext, targets: dict[str, float], timeout_s: float 
     for axis, target in targets.items():
         ctx.client.move(axis, target)
     return {axis: ctx.client.wait_done(axis, timeout_s) for axis in targets}
+
+
+def return_to(ctx: PlanContext, targets: dict[str, float]) -> None:
+    """Resumed without replay: go to where the last finished target left the stage, and come to rest."""
+    results = move_and_wait(ctx, targets)
+    wait_until_quiet(ctx, results, max(r.tick for r in results.values()))
 
 
 def reference_after_dwell(ctx: PlanContext, results: dict, dwell_s: float = DWELL_S) -> tuple[int, dict]:

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from .base import Limit, Measurement, PlanContext, move_and_wait, reference_after_dwell, target_row
+from .base import DWELL_S, TS, Limit, Measurement, PlanContext, move_and_wait, return_to, reference_after_dwell, target_row
 from .scoring import error_stats, failures
 from .targets import random_targets
 
@@ -19,7 +19,14 @@ class RandomPositions:
 
     def run(self, ctx: PlanContext) -> dict:
         stage_ticks = 0
-        for index, target in enumerate(self.targets(ctx.options, ctx.seed)):
+        targets = self.targets(ctx.options, ctx.seed)
+        for index, target in enumerate(targets):
+            if ctx.skips(index, ("X",)):
+                stage_ticks += max(ctx.done[(axis, index)] for axis in ("X",)) + int(round(DWELL_S / TS))
+                ctx.advance(1)
+                continue
+            if index and ctx.skips(index - 1, ("X",)):  # resumed: from where the last finished target left it
+                return_to(ctx, {"X": float(targets[index - 1])})
             results = move_and_wait(ctx, {"X": float(target)})
             ticks, reference = reference_after_dwell(ctx, results)
             stage_ticks += ticks

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from .base import Limit, Measurement, PlanContext, move_and_wait, reference_after_dwell, target_row
+from .base import DWELL_S, TS, Limit, Measurement, PlanContext, move_and_wait, return_to, reference_after_dwell, target_row
 from .scoring import error_stats, failures
 from .targets import fig11_targets
 
@@ -23,7 +23,14 @@ class StepSweep:
         ctx.client.move_and_wait("X", 0.0)  # Step 1: zero, then sweep from there
         ctx.client.move_and_wait("Y", 0.0)
         stage_ticks = 0
-        for index, target in enumerate(self.targets(ctx.options)):
+        targets = self.targets(ctx.options)
+        for index, target in enumerate(targets):
+            if ctx.skips(index, AXES):
+                stage_ticks += max(ctx.done[(axis, index)] for axis in AXES) + int(round(DWELL_S / TS))
+                ctx.advance(1)
+                continue
+            if index and ctx.skips(index - 1, AXES):  # resumed: from where the last finished target left it
+                return_to(ctx, {axis: float(targets[index - 1]) for axis in AXES})
             results = move_and_wait(ctx, {axis: float(target) for axis in AXES})
             ticks, reference = reference_after_dwell(ctx, results)
             stage_ticks += ticks

@@ -1,0 +1,85 @@
+"""The rig's hold on a simulated stage's clock (plant_sim/simulator.dbc): in lockstep the
+stage runs only while the rig is waiting on it, up to the next event or the tick the
+rig waits for, so every command lands at a tick fixed by the command sequence alone and
+the same seed gives the same results, ticks included, however busy the host is.
+
+    clock = LockstepClock(client)
+    clock.start()                       # power-up state of the seed, tick 0, held
+    client.before_blocking = clock.run_to_event
+    tap.before_blocking = clock.run_to_trace_row
+"""
+
+from __future__ import annotations
+
+import random
+import threading
+
+import can
+
+from drivers.errors import StageTimeout
+from drivers.protocol import TICK_S
+from plant_sim import sim_protocol
+
+ANSWER_S = 1.0  # resend a request not answered within this (a lost frame)
+SPAN_S = 30.0  # at most this much stage time per grant to the next event
+
+
+class LockstepClock(can.Listener):
+    def __init__(self, client, answer_timeout_s: float = 120.0):
+        self.client, self.answer_timeout_s = client, answer_timeout_s
+        self.tick = 0  # where the stage clock stands (it moves only when granted)
+        self._seq = random.randrange(1 << 16)
+        self._answers: dict[int, dict] = {}
+        self._changed = threading.Condition()
+        client.add_listener(self)
+
+    def on_message_received(self, msg: can.Message) -> None:
+        if msg.arbitration_id != sim_protocol.CLOCK.frame_id or not msg.is_rx:
+            return
+        fields = sim_protocol.decode(msg)
+        if fields is not None:
+            with self._changed:
+                self._answers[fields["seq"]] = fields
+                self._changed.notify_all()
+
+    def _request(self, **fields) -> dict:
+        """Send a SIM_CONTROL, resending it until its SIM_CLOCK comes; returns that."""
+        self._seq = (self._seq + 1) & 0xFFFF
+        seq = self._seq
+        frame = sim_protocol.encode(sim_protocol.CONTROL, seq=seq, **fields)
+        waited = 0.0
+        with self._changed:
+            self._answers.pop(seq, None)
+            while seq not in self._answers:
+                if waited >= self.answer_timeout_s:
+                    raise StageTimeout(f"the simulated stage did not answer SIM_CONTROL {fields} "
+                                       f"within {self.answer_timeout_s:g} s")
+                try:
+                    self.client.bus.send(frame)
+                except can.CanError:
+                    pass  # as if lost: sent again
+                self._changed.wait_for(lambda: seq in self._answers, ANSWER_S)
+                waited += ANSWER_S
+            answer = self._answers.pop(seq)
+        self.tick = answer["tick"]
+        return answer
+
+    def start(self) -> int:
+        """Reset the stage to its seed's power-up state and hold its clock there."""
+        return self._request(lockstep=1, reset=1, until=0)["tick"]
+
+    def run_to_event(self, timeout_s: float = SPAN_S) -> bool:
+        """Let the stage run to its next event (at most timeout_s of stage time); True if one came."""
+        span = int(min(timeout_s, SPAN_S) / TICK_S) + 1
+        return bool(self._request(lockstep=1, stop_on_event=1, until=self.tick + span)["event"])
+
+    def run_to_trace_row(self, tick: int) -> None:
+        """Let the stage run until it has sent the telemetry frame at or after `tick`."""
+        self._request(lockstep=1, to_trace_row=1, until=max(int(tick), self.tick))
+
+    def release(self) -> None:
+        """Back to free running (the stage stays as it is)."""
+        self._request(lockstep=0)
+
+    def stop(self) -> None:
+        pass

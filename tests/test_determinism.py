@@ -1,0 +1,238 @@
+"""Same seed, same results.csv, byte for byte (the stage ticks included): over repeated
+runs, with both cores busy, over the virtual bus, slcan and vcan0, on a station's one
+plant-sim for every controller as on a fresh one per controller, and after a kill and
+`rig resume`. And the lockstep clock itself, frame by frame."""
+
+from __future__ import annotations
+
+import contextlib
+import filecmp
+import itertools
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import can
+import pandas as pd
+import pytest
+
+from drivers import StageClient, protocol
+from plant_sim import Stage, sim_protocol
+from plant_sim.simulated_stage import SimulatedStage
+from rig import runner
+from rig.station import Station
+from tests.conftest import ENV, ROOT, plant_sim, rig
+from tests.test_vcan import vcan0_up
+
+PLAN = ("random", "--count", "16", "--controller", "pid,smc-ft", "--seed", "3", "--rerun", "off")
+_channels = itertools.count()
+
+
+def _spec() -> runner.RunSpec:
+    return runner.RunSpec(plan="random", controllers=["pid", "smc-ft"], seed=3,
+                          options=runner.plan_options("random", {"count": 16}))
+
+
+def same_bytes(a: Path, b: Path) -> bool:
+    return filecmp.cmp(a / "results.csv", b / "results.csv", shallow=False)
+
+
+@pytest.fixture(scope="module")
+def reference_run(tmp_path_factory) -> Path:
+    """The plan run the default way: a fresh plant-sim process per controller, idle host."""
+    out = tmp_path_factory.mktemp("det") / "reference"
+    done = rig("run", *PLAN, "--out", str(out))
+    assert done.returncode in (0, 1), done.stderr
+    assert len(pd.read_csv(out / "results.csv")) == 32
+    return out
+
+
+@pytest.fixture(scope="module")
+def virtual_run(tmp_path_factory) -> Path:
+    """The same plan on one in-process plant-sim on python-can's virtual bus, as a station
+    (one stage for every controller)."""
+    out = tmp_path_factory.mktemp("det") / "virtual"
+    channel = f"det-{next(_channels)}"
+    with SimulatedStage(channel=channel, seed=3, telemetry=True) as sim:
+        station = Station(name="virtual", simulated=False, plant_sim=True,
+                          can={"interface": "virtual", "channel": channel}, telemetry_port=sim.telemetry.path)
+        runner.run(_spec(), station, out, rerun="off")
+    return out
+
+
+def test_repeated_runs_give_the_same_bytes(reference_run, tmp_path):
+    again = tmp_path / "again"
+    assert rig("run", *PLAN, "--out", str(again)).returncode in (0, 1)
+    assert same_bytes(reference_run, again)
+
+
+@contextlib.contextmanager
+def both_cores_busy():
+    spinners = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(os.cpu_count() or 2)]
+    try:
+        yield
+    finally:
+        for proc in spinners:
+            proc.kill()
+            proc.wait()
+
+
+def test_a_busy_host_gives_the_same_bytes(reference_run, tmp_path):
+    loaded = tmp_path / "loaded"
+    with both_cores_busy():
+        assert rig("run", *PLAN, "--out", str(loaded)).returncode in (0, 1)
+    assert same_bytes(reference_run, loaded)
+
+
+def test_one_station_stage_for_every_controller_on_the_virtual_bus_gives_the_same_bytes(reference_run, virtual_run):
+    assert same_bytes(reference_run, virtual_run)
+
+
+def test_a_station_file_naming_a_plant_sim_on_slcan_gives_the_same_bytes(reference_run, tmp_path):
+    with plant_sim("--transport", "slcan", "--slcan-ports", "1", "--speed", "max", "--seed", "3") as endpoints:
+        station = tmp_path / "station.toml"
+        station.write_text(f'plant_sim = true\n[can]\ninterface = "slcan"\nchannel = "{endpoints["can"][0]}"\n'
+                           f'bitrate = 1000000\nsleep_after_open = 0\n[telemetry]\nport = "{endpoints["telemetry"]}"\n')
+        out = tmp_path / "station"
+        done = rig("run", *PLAN, "--out", str(out), "--station", str(station))
+        assert done.returncode in (0, 1), done.stderr
+        # the rig let go of the clock: a plain client finds the stage free running again
+        bus = can.Bus(interface="slcan", channel=endpoints["can"][0], bitrate=1_000_000, sleep_after_open=0)
+        with StageClient(bus) as client:
+            first = client.ping()
+            deadline = time.monotonic() + 10
+            while client.ping() == first and time.monotonic() < deadline:
+                time.sleep(0.01)
+            assert client.ping() > first
+        bus.shutdown()
+    assert same_bytes(reference_run, out)
+
+
+@pytest.mark.vcan
+def test_vcan0_gives_the_same_bytes_as_the_virtual_bus(virtual_run, tmp_path):
+    if not vcan0_up():
+        if os.environ.get("STAGERIG_REQUIRE_VCAN") == "1":
+            pytest.fail("STAGERIG_REQUIRE_VCAN=1 but vcan0 is not up")
+        pytest.skip("no vcan0 on this kernel")
+    out = tmp_path / "vcan"
+    done = rig("run", *PLAN, "--out", str(out))  # the rig's plant-sim takes vcan0 where it is up
+    assert done.returncode in (0, 1), done.stderr
+    assert same_bytes(virtual_run, out)
+
+
+def _children(pid: int) -> list[int]:
+    path = Path(f"/proc/{pid}/task/{pid}/children")
+    return [int(p) for p in path.read_text().split()] if path.exists() else []
+
+
+def test_resume_after_the_stage_is_killed_gives_the_same_bytes(reference_run, tmp_path):
+    cut = tmp_path / "cut"
+    proc = subprocess.Popen([sys.executable, "-m", "rig.cli", "run", *PLAN, "--out", str(cut)], env=ENV, cwd=ROOT,
+                            text=True, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    deadline = time.monotonic() + 120
+    while not (cut / "results.csv").exists() or len((cut / "results.csv").read_text().splitlines()) <= 16 + 5:
+        assert proc.poll() is None and time.monotonic() < deadline, "the run did not get going"
+        time.sleep(0.02)
+    for pid in _children(proc.pid):  # the plant-sim of the second controller
+        os.kill(pid, signal.SIGKILL)
+    _, err = proc.communicate(timeout=30)
+    assert proc.returncode == 3, err
+    assert 21 <= len(pd.read_csv(cut / "results.csv")) < 32
+    done = rig("resume", str(cut), "--rerun", "off")
+    assert done.returncode in (0, 1), done.stderr
+    assert same_bytes(reference_run, cut)
+
+
+def test_resume_on_a_real_stage_goes_straight_to_the_first_unfinished_target(tmp_path):
+    """Without lockstep (a real stage), finished targets are not driven again: the stage goes
+    to where the last finished one left it, then on with the rest."""
+    spec = runner.RunSpec(plan="random", controllers=["smc-ft"], seed=1, options=runner.plan_options("random", {"count": 6}))
+    channel = f"det-{next(_channels)}"
+    out = tmp_path / "real"
+    with SimulatedStage(channel=channel, seed=1, telemetry=True) as sim:
+        station = Station(name="bench", simulated=False, can={"interface": "virtual", "channel": channel},
+                          telemetry_port=sim.telemetry.path)
+        runner.run(spec, station, out, rerun="off")
+        lines = (out / "results.csv").read_text().splitlines(keepends=True)
+        (out / "results.csv").write_text("".join(lines[:4]))  # as if it died after 3 targets
+        (out / "extras.json").unlink()
+        runner.run(spec, station, out, rerun="off")
+    frames = list(can.LogReader(str(out / "can-smc-ft.asc")))
+    moves = [protocol.decode(f, scaling=True)[1]["target"] for f in frames
+             if f.arbitration_id == protocol.message("MOVE").frame_id and not f.is_rx]
+    targets = pd.read_csv(out / "results.csv")["target_mm"].tolist()
+    assert len(targets) == 6 and (out / "results.csv").read_text().startswith("".join(lines[:4]))
+    assert [round(m * 1e3, 4) for m in moves] == [round(t, 4) for t in targets[2:]]
+
+
+# ---- the lockstep clock, frame by frame ----------------------------------------
+
+@pytest.fixture
+def raw_stage():
+    channel = f"det-raw-{next(_channels)}"
+    with SimulatedStage(channel=channel, seed=0) as sim:
+        bus = can.Bus(interface="virtual", channel=channel)
+        try:
+            yield sim, bus
+        finally:
+            bus.shutdown()
+
+
+def _control(bus: can.BusABC, **fields) -> can.Message:
+    frame = sim_protocol.encode(sim_protocol.CONTROL, **fields)
+    bus.send(frame)
+    return frame
+
+
+def _answer(bus: can.BusABC, seq: int, timeout: float = 10.0, seen: list | None = None) -> dict:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        frame = bus.recv(0.5)
+        if frame is None:
+            continue
+        if seen is not None:
+            seen.append(frame)
+        fields = sim_protocol.decode(frame)
+        if fields is not None and frame.arbitration_id == sim_protocol.CLOCK.frame_id and fields["seq"] == seq:
+            return fields
+    raise AssertionError(f"no SIM_CLOCK seq {seq}")
+
+
+def test_lockstep_holds_the_clock_runs_to_the_grant_or_the_next_event_and_answers_a_retry_again(raw_stage):
+    sim, bus = raw_stage
+    _control(bus, seq=1, lockstep=1, reset=1, until=0)
+    assert _answer(bus, 1) == {"seq": 1, "lockstep": 1, "event": 0, "tick": 0}
+    time.sleep(0.05)  # free running, an idle stage would have run ~500 ticks by now
+    assert sim.call(lambda stage: stage.tick) == 0
+    _control(bus, seq=2, lockstep=1, until=1000)
+    assert _answer(bus, 2)["tick"] == 1000
+    move = protocol.encode("MOVE", axis="X", seq=9, target=2e-3)
+    bus.send(move)
+    seen: list = []
+    again = _control(bus, seq=3, lockstep=1, stop_on_event=1, until=10**9)
+    answer = _answer(bus, 3, seen=seen)
+    done = [protocol.decode(f)[1] for f in seen if f.arbitration_id == protocol.message("MOVE_DONE_TIME").frame_id]
+    assert answer["event"] == 1 and len(done) == 1 and done[0]["tick"] == answer["tick"] - 1  # stopped right after it
+    bus.send(again)  # a retry: the same answer, the clock not run again
+    assert _answer(bus, 3) == answer
+    assert sim.call(lambda stage: stage.tick) == answer["tick"]
+    _control(bus, seq=4, lockstep=0)
+    assert _answer(bus, 4)["lockstep"] == 0
+    deadline = time.monotonic() + 5
+    while sim.call(lambda stage: stage.tick) == answer["tick"]:  # free running again
+        assert time.monotonic() < deadline
+        time.sleep(0.01)
+
+
+def test_reset_gives_the_power_up_state_of_the_seed(raw_stage):
+    sim, bus = raw_stage
+    bus.send(protocol.encode("MOVE", axis="X", seq=1, target=3e-3))
+    _control(bus, seq=5, lockstep=1, stop_on_event=1, until=10**9)
+    _answer(bus, 5)
+    assert sim.call(lambda stage: stage.encoder_counts("X")) != 0
+    _control(bus, seq=6, lockstep=1, reset=1, until=0)
+    assert _answer(bus, 6)["tick"] == 0
+    assert sim.call(lambda stage: stage._axes.tobytes()) == Stage(seed=0)._axes.tobytes()
