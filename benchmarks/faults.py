@@ -38,6 +38,16 @@ def compare(a: pd.DataFrame, b: pd.DataFrame) -> tuple[int, int, float]:
     return missing, differ, float((both["error_um"] - both["error_um_a"]).abs().max())
 
 
+def same_bytes(a: Path, b: Path) -> bool:
+    """cmp: the two results.csv are byte for byte the same (no tolerance)."""
+    return subprocess.run(["cmp", "-s", str(a / "results.csv"), str(b / "results.csv")]).returncode == 0
+
+
+def children(pid: int) -> list[int]:
+    path = Path(f"/proc/{pid}/task/{pid}/children")
+    return [int(p) for p in path.read_text().split()] if path.exists() else []
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--fuzz-frames", type=int, default=50_000)
@@ -62,6 +72,20 @@ def main() -> None:
 
     plan = ("random", "--count", str(args.count), "--controller", "pid,smc-ft", "--seed", "0", "--rerun", "off")
     rig("run", *plan, "--out", str(tmp / "clean"))
+    rig("run", *plan, "--out", str(tmp / "again"))
+    same = same_bytes(tmp / "clean", tmp / "again")
+    rows.append(("repeated run", f"full random plan twice, {args.count} targets x 2 controllers",
+                 f"results.csv {'identical (cmp)' if same else 'DIFFERENT (cmp)'}", "1/1" if same else "0/1", 0))
+    spinners = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(os.cpu_count() or 2)]
+    try:
+        rig("run", *plan, "--out", str(tmp / "loaded"))
+    finally:
+        for spinner in spinners:
+            spinner.kill()
+            spinner.wait()
+    same = same_bytes(tmp / "clean", tmp / "loaded")
+    rows.append(("busy host", f"the same with {len(spinners)} busy loops on the cores",
+                 f"results.csv {'identical (cmp)' if same else 'DIFFERENT (cmp)'}", "1/1" if same else "0/1", 0))
     lossy = rig("run", *plan, "--out", str(tmp / "lossy"), "--plant-sim-arg=--drop-rate=0.01")
     clean_rows = pd.read_csv(tmp / "clean" / "results.csv")
     missing, differ, ref = compare(pd.read_csv(tmp / "lossy" / "results.csv"), clean_rows)
@@ -74,20 +98,20 @@ def main() -> None:
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     while not (cut / "results.csv").exists() or len((cut / "results.csv").read_text().splitlines()) < args.count // 2:
         time.sleep(0.05)
-    sims = subprocess.run(["pgrep", "-f", "plant_sim.cli.*--seed 0"], capture_output=True, text=True).stdout.split()
     killed = time.monotonic()
-    for pid in sims:
-        os.kill(int(pid), signal.SIGKILL)
+    for pid in children(proc.pid):  # the rig's plant-sim
+        os.kill(pid, signal.SIGKILL)
     _, err = proc.communicate()
     exit_s = time.monotonic() - killed
     before = pd.read_csv(cut / "results.csv")
     rig("resume", str(cut), "--rerun", "off")
-    missing, differ, ref = compare(pd.read_csv(cut / "results.csv"), clean_rows)
+    missing = compare(pd.read_csv(cut / "results.csv"), clean_rows)[0]
     kept = compare(pd.read_csv(cut / "results.csv"), before)[0]
+    same = same_bytes(tmp / "clean", cut)
     rows.append(("dead stage", f"plant-sim SIGKILLed after {len(before)} targets",
                  f"rig exited {proc.returncode} after {exit_s:.2f} s ({'says the stage died' if 'died' in err else 'no reason given'}); resumed: "
-                 f"{differ} rows behave differently, reference within {ref:.3f} um of the uninterrupted run",
-                 "1/1" if proc.returncode == 3 and exit_s < 5 else "0/1", missing + kept))
+                 f"results.csv {'identical (cmp)' if same else 'DIFFERENT (cmp)'} to the uninterrupted run",
+                 "1/1" if proc.returncode == 3 and exit_s < 5 and same else "0/1", missing + kept))
 
     with SimulatedStage(channel="estop-campaign", seed=0) as sim:
         with StageClient.open(interface="virtual", channel="estop-campaign") as client:

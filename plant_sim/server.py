@@ -20,7 +20,7 @@ from concurrent.futures import Future
 from . import sim_protocol
 from .can_node import StageNode
 from .pacing import Grant, Pacer, parse_speed
-from .stage import Stage, load_kernels
+from .stage import AxisState, MoveDone, Stage, load_kernels
 from .telemetry_port import TelemetryPort
 
 BATCH_TICKS = 1024  # while busy: ~0.3 ms of wall time, the command latency then
@@ -93,7 +93,8 @@ class Server:
         if budget:
             events = self._run(budget, now)
             self._send_telemetry(now, force=False)
-            if self._grant is not None and (self.stage.tick >= self._grant.until or (events and self._grant.stop_on_event)):
+            if self._grant is not None and (self.stage.tick >= self._grant.until or (
+                    events and self._grant.stop_on_event and self._worth_stopping(events))):
                 self._stopped(bool(events))
 
     def _handle(self, frame) -> list:
@@ -117,6 +118,12 @@ class Server:
                 self._grant = Grant(until, bool(control["stop_on_event"]), control["seq"])
                 return []
         return self._clock_frames(control["seq"], event=False)
+
+    def _worth_stopping(self, events) -> bool:
+        """An event the host waits for: anything but a move's end while another axis still moves
+        (a host waiting for both would only ask to run on)."""
+        return not all(isinstance(e, MoveDone) for e in events) or not any(
+            self.stage.status(axis).state in (AxisState.MOVING, AxisState.SETTLING) for axis in self.stage.axis_names)
 
     def _stopped(self, event: bool) -> None:
         """The granted time has run (or an event stopped it): the telemetry up to here, then the answer."""

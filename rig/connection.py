@@ -28,8 +28,9 @@ class StageDied(RuntimeError):
 
 class Connection:
     def __init__(self, station: Station, seed: int, directory: Path, controller: str, recording=None,
-                 can_log: bool = True):
+                 can_log: bool = True, lockstep: bool = True):
         self.station, self.seed, self.directory = station, seed, Path(directory)
+        self.lockstep = lockstep  # hold a simulated stage's clock (off: it runs free, as for a plain client)
         self.controller, self.recording, self.can_log = controller, recording, can_log
         self.simulator: SimulatedStage | None = None
         self.client = self.telemetry = self.tap = self.reference = self._logger = None
@@ -54,7 +55,7 @@ class Connection:
         else:
             can_config, telemetry_port = self.station.can, self.station.telemetry_port
         self.client = StageClient.open(**can_config)
-        if self.station.simulated or self.station.plant_sim:
+        if self.lockstep and (self.station.simulated or self.station.plant_sim):
             self.clock = LockstepClock(self.client)
             self.clock.start()  # before the telemetry reader opens: it drops what came before
             self.client.before_blocking = self.clock.run_to_event

@@ -69,7 +69,8 @@ class LockstepClock(can.Listener):
         return self._request(lockstep=1, reset=1, until=0)["tick"]
 
     def run_to_event(self, timeout_s: float = SPAN_S) -> bool:
-        """Let the stage run to its next event (at most timeout_s of stage time); True if one came."""
+        """Let the stage run to its next event that leaves no move under way (at most timeout_s of
+        stage time); True if one came."""
         span = int(min(timeout_s, SPAN_S) / TICK_S) + 1
         return bool(self._request(lockstep=1, stop_on_event=1, until=self.tick + span)["event"])
 

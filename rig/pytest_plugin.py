@@ -31,6 +31,8 @@ def stage(request, tmp_path):
 
     path = request.config.getoption("--station")
     station = Station.load(path) if path else Station()
-    with Connection(station, request.config.getoption("--stage-seed"), tmp_path, "test", can_log=False) as conn:
+    # free running: a user's test may poll the stage (lockstep runs it only while the rig waits on it)
+    with Connection(station, request.config.getoption("--stage-seed"), tmp_path, "test", can_log=False,
+                    lockstep=False) as conn:
         conn.client.set_telemetry_rate(98)
         yield conn

@@ -122,8 +122,8 @@ def reference_after_dwell(ctx: PlanContext, results: dict, dwell_s: float = DWEL
     Returns the stage ticks the step took (longest move + dwell) and the readings."""
     dwell = int(round(dwell_s / TS))
     at_tick = max(r.tick for r in results.values()) + dwell
+    wait_until_quiet(ctx, results, at_tick)  # first: the telemetry it waits for holds the reading too
     reference = {axis: ctx.reference.read(axis, at_tick) for axis in results}
-    wait_until_quiet(ctx, results, at_tick)
     return max(r.settle_ticks for r in results.values()) + dwell, reference
 
 

@@ -3,7 +3,7 @@
 
 from __future__ import annotations
 
-from .base import TS, Limit, Measurement, PlanContext, move_and_wait, target_row
+from .base import TS, Limit, Measurement, PlanContext, move_and_wait, return_to, target_row
 
 # case: (FOV x, FOV y, scan area x, scan area y) in mm, and the paper's times (PID, SMC) in s
 CASES = {
@@ -42,8 +42,17 @@ class TileScan:
             move_and_wait(ctx, {"X": scan[0][0], "Y": scan[0][1]})
             here = scan[0]
             ticks = 0
+            behind = False  # resumed without replay: tiles skipped, the stage not where the next one starts
             for x, y in scan:
                 wanted = {axis: t for axis, t, now in (("X", x, here[0]), ("Y", y, here[1])) if t != now}
+                if ctx.skips(index, wanted):
+                    ticks += max((ctx.done[(axis, index)] for axis in wanted), default=0) + exposure
+                    behind, here, index = True, (x, y), index + 1
+                    ctx.advance(1)
+                    continue
+                if behind:
+                    return_to(ctx, {"X": here[0], "Y": here[1]})
+                    behind = False
                 results = move_and_wait(ctx, wanted) if wanted else {}
                 # the scan's time is the stage's: each move from command to done, then the exposure
                 ticks += max((r.settle_ticks for r in results.values()), default=0) + exposure

@@ -71,7 +71,9 @@ def test_repeated_runs_give_the_same_bytes(reference_run, tmp_path):
 
 @contextlib.contextmanager
 def both_cores_busy():
-    spinners = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(os.cpu_count() or 2)]
+    # niced, so the machine's other work goes on; every core is still kept busy
+    spinners = [subprocess.Popen([sys.executable, "-c", "import os; os.nice(10)\nwhile True: pass"])
+                for _ in range(os.cpu_count() or 2)]
     try:
         yield
     finally:
