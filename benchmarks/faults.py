@@ -29,7 +29,8 @@ from tests.test_faults import can_fuzz, estop_stopping_distance, telemetry_fuzz 
 
 def compare(a: pd.DataFrame, b: pd.DataFrame) -> tuple[int, int, float]:
     """Rows of b missing from a; rows whose stage behaviour differs (encoder position, settle
-    time, fine-tune loops, pass); the largest difference of the reference reading (um)."""
+    time, fine-tune loops, pass); the largest difference of the reference reading (um).
+    (Where the rows must be the same, same_bytes says so without a tolerance.)"""
     keys = ["controller", "axis", "index"]
     merged = b.merge(a, on=keys, how="left", suffixes=("", "_a"), indicator=True)
     missing = int((merged["_merge"] == "left_only").sum())
@@ -40,7 +41,7 @@ def compare(a: pd.DataFrame, b: pd.DataFrame) -> tuple[int, int, float]:
 
 def same_bytes(a: Path, b: Path) -> bool:
     """cmp: the two results.csv are byte for byte the same (no tolerance)."""
-    return subprocess.run(["cmp", "-s", str(a / "results.csv"), str(b / "results.csv")]).returncode == 0
+    return subprocess.run(["cmp", "-s", str(a / "results.csv"), str(b / "results.csv")], check=False).returncode == 0
 
 
 def children(pid: int) -> list[int]:
@@ -88,10 +89,11 @@ def main() -> None:
                  f"results.csv {'identical (cmp)' if same else 'DIFFERENT (cmp)'}", "1/1" if same else "0/1", 0))
     lossy = rig("run", *plan, "--out", str(tmp / "lossy"), "--plant-sim-arg=--drop-rate=0.01")
     clean_rows = pd.read_csv(tmp / "clean" / "results.csv")
-    missing, differ, ref = compare(pd.read_csv(tmp / "lossy" / "results.csv"), clean_rows)
+    missing = compare(pd.read_csv(tmp / "lossy" / "results.csv"), clean_rows)[0]
+    same = same_bytes(tmp / "clean", tmp / "lossy")
     rows.append(("lost CAN frames", f"full random plan, {len(clean_rows)} targets", f"1 % of frames dropped both ways; "
-                 f"{differ} rows behave differently, reference within {ref:.3f} um of the run without loss",
-                 "1/1" if lossy.returncode in (0, 1) else "0/1", missing))
+                 f"results.csv {'identical (cmp)' if same else 'DIFFERENT (cmp)'} to the run without loss",
+                 "1/1" if lossy.returncode in (0, 1) and same else "0/1", missing))
 
     cut = tmp / "cut"
     proc = subprocess.Popen([sys.executable, "-m", "rig.cli", "run", *plan, "--out", str(cut)], env=ENV, cwd=ROOT,

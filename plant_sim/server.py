@@ -114,7 +114,7 @@ class Server:
             divider = self.stage.trace_decimation
             if control["to_trace_row"] and divider:
                 until = -(-until // divider) * divider + 1  # just past the sample that logs that row
-            if until > self.stage.tick:
+            if until > self.stage.tick and not (control["stop_on_event"] and not self._moving()):
                 self._grant = Grant(until, bool(control["stop_on_event"]), control["seq"])
                 return []
         return self._clock_frames(control["seq"], event=False)
@@ -122,8 +122,10 @@ class Server:
     def _worth_stopping(self, events) -> bool:
         """An event the host waits for: anything but a move's end while another axis still moves
         (a host waiting for both would only ask to run on)."""
-        return not all(isinstance(e, MoveDone) for e in events) or not any(
-            self.stage.status(axis).state in (AxisState.MOVING, AxisState.SETTLING) for axis in self.stage.axis_names)
+        return not all(isinstance(e, MoveDone) for e in events) or not self._moving()
+
+    def _moving(self) -> bool:
+        return any(self.stage.status(axis).state in (AxisState.MOVING, AxisState.SETTLING) for axis in self.stage.axis_names)
 
     def _stopped(self, event: bool) -> None:
         """The granted time has run (or an event stopped it): the telemetry up to here, then the answer."""

@@ -1,7 +1,7 @@
 """Same seed, same results.csv, byte for byte (the stage ticks included): over repeated
-runs, with both cores busy, over the virtual bus, slcan and vcan0, on a station's one
-plant-sim for every controller as on a fresh one per controller, and after a kill and
-`rig resume`. And the lockstep clock itself, frame by frame."""
+runs, with both cores busy, over the virtual bus, slcan and vcan0, with CAN frames lost,
+on a station's one plant-sim for every controller as on a fresh one per controller, and
+after a kill and `rig resume`. And the lockstep clock itself, frame by frame."""
 
 from __future__ import annotations
 
@@ -221,6 +221,8 @@ def test_lockstep_holds_the_clock_runs_to_the_grant_or_the_next_event_and_answer
     bus.send(again)  # a retry: the same answer, the clock not run again
     assert _answer(bus, 3) == answer
     assert sim.call(lambda stage: stage.tick) == answer["tick"]
+    _control(bus, seq=7, lockstep=1, stop_on_event=1, until=10**9)  # no move under way: nothing to run to
+    assert _answer(bus, 7) == answer | {"seq": 7, "event": 0}
     _control(bus, seq=4, lockstep=0)
     assert _answer(bus, 4)["lockstep"] == 0
     deadline = time.monotonic() + 5
@@ -238,3 +240,11 @@ def test_reset_gives_the_power_up_state_of_the_seed(raw_stage):
     _control(bus, seq=6, lockstep=1, reset=1, until=0)
     assert _answer(bus, 6)["tick"] == 0
     assert sim.call(lambda stage: stage._axes.tobytes()) == Stage(seed=0)._axes.tobytes()
+
+
+def test_lost_can_frames_give_the_same_bytes(reference_run, tmp_path):
+    """Retries re-send what was lost while the clock is held, so even a lossy bus changes nothing."""
+    lossy = tmp_path / "lossy"
+    done = rig("run", *PLAN, "--out", str(lossy), "--plant-sim-arg=--drop-rate=0.01")
+    assert done.returncode in (0, 1), done.stderr
+    assert same_bytes(reference_run, lossy)
