@@ -93,9 +93,10 @@ class Server:
         if budget:
             events = self._run(budget, now)
             self._send_telemetry(now, force=False)
-            if self._grant is not None and (self.stage.tick >= self._grant.until or (
-                    events and self._grant.stop_on_event and self._worth_stopping(events))):
-                self._stopped(bool(events))
+            if self._grant is not None:
+                stop_event = bool(events) and self._grant.stop_on_event and self._worth_stopping(events)
+                if stop_event or self.stage.tick >= self._grant.until:
+                    self._stopped(stop_event)
 
     def _handle(self, frame) -> list:
         control = sim_protocol.decode(frame)

@@ -81,6 +81,3 @@ class LockstepClock(can.Listener):
     def release(self) -> None:
         """Back to free running (the stage stays as it is)."""
         self._request(lockstep=0)
-
-    def stop(self) -> None:
-        pass
