@@ -23,6 +23,7 @@ from drivers import StageClient, protocol
 from plant_sim import Stage, sim_protocol
 from plant_sim.simulated_stage import SimulatedStage
 from rig import runner
+from rig.simulator import best_transport
 from rig.station import Station
 from tests.conftest import ENV, ROOT, plant_sim, rig
 from tests.test_vcan import vcan0_up
@@ -31,9 +32,17 @@ PLAN = ("random", "--count", "16", "--controller", "pid,smc-ft", "--seed", "3", 
 _channels = itertools.count()
 
 
-def _spec() -> runner.RunSpec:
-    return runner.RunSpec(plan="random", controllers=["pid", "smc-ft"], seed=3,
-                          options=runner.plan_options("random", {"count": 16}))
+def run_on_the_virtual_bus(out: Path, count: int = 16, controllers: tuple[str, ...] = ("pid", "smc-ft")) -> Path:
+    """PLAN on one in-process plant-sim on python-can's virtual bus, as a station (one stage
+    for every controller)."""
+    spec = runner.RunSpec(plan="random", controllers=list(controllers), seed=3,
+                          options=runner.plan_options("random", {"count": count}))
+    channel = f"det-{next(_channels)}"
+    with SimulatedStage(channel=channel, seed=3, telemetry=True) as sim:
+        station = Station(name="virtual", simulated=False, plant_sim=True,
+                          can={"interface": "virtual", "channel": channel}, telemetry_port=sim.telemetry.path)
+        runner.run(spec, station, out, rerun="off")
+    return out
 
 
 def same_bytes(a: Path, b: Path) -> bool:
@@ -54,13 +63,7 @@ def reference_run(tmp_path_factory) -> Path:
 def virtual_run(tmp_path_factory) -> Path:
     """The same plan on one in-process plant-sim on python-can's virtual bus, as a station
     (one stage for every controller)."""
-    out = tmp_path_factory.mktemp("det") / "virtual"
-    channel = f"det-{next(_channels)}"
-    with SimulatedStage(channel=channel, seed=3, telemetry=True) as sim:
-        station = Station(name="virtual", simulated=False, plant_sim=True,
-                          can={"interface": "virtual", "channel": channel}, telemetry_port=sim.telemetry.path)
-        runner.run(_spec(), station, out, rerun="off")
-    return out
+    return run_on_the_virtual_bus(tmp_path_factory.mktemp("det") / "virtual")
 
 
 def test_repeated_runs_give_the_same_bytes(reference_run, tmp_path):
@@ -114,15 +117,17 @@ def test_a_station_file_naming_a_plant_sim_on_slcan_gives_the_same_bytes(referen
 
 
 @pytest.mark.vcan
-def test_vcan0_gives_the_same_bytes_as_the_virtual_bus(virtual_run, tmp_path):
+def test_vcan0_gives_the_same_bytes_as_the_virtual_bus(tmp_path):
     if not vcan0_up():
         if os.environ.get("STAGERIG_REQUIRE_VCAN") == "1":
             pytest.fail("STAGERIG_REQUIRE_VCAN=1 but vcan0 is not up")
         pytest.skip("no vcan0 on this kernel")
-    out = tmp_path / "vcan"
-    done = rig("run", *PLAN, "--out", str(out))  # the rig's plant-sim takes vcan0 where it is up
+    assert best_transport() == "socketcan"  # what the rig picks for its plant-sim
+    out = tmp_path / "vcan"  # small: code in the CI's emulated guest runs 15-50x slower
+    done = rig("run", "random", "--count", "4", "--controller", "smc-ft", "--seed", "3", "--rerun", "off",
+               "--out", str(out))  # the rig's plant-sim takes vcan0 where it is up
     assert done.returncode in (0, 1), done.stderr
-    assert same_bytes(virtual_run, out)
+    assert same_bytes(run_on_the_virtual_bus(tmp_path / "virtual", count=4, controllers=("smc-ft",)), out)
 
 
 def _children(pid: int) -> list[int]:
