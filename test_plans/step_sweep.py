@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from .base import DWELL_S, TS, Limit, Measurement, PlanContext, move_and_wait, return_to, reference_after_dwell, target_row
+from .base import DWELL_S, TS, Limit, Measurement, PlanContext, move_and_wait, reference_after_dwell, return_to, target_row
+from .options import Option, tolerance
 from .scoring import error_stats, failures
 from .targets import fig11_targets
 
@@ -11,7 +12,8 @@ AXES = ("X", "Y")
 
 class StepSweep:
     name = "fig11"
-    defaults = {"max_multiple": 250, "tolerance_um": 2.0}
+    options = {"max_multiple": Option(250, int, 1, 250), "tolerance_um": tolerance()}  # k > 250: no step fits in 20 mm
+    defaults = {name: option.default for name, option in options.items()}
 
     def targets(self, options: dict):
         return fig11_targets(int(options["max_multiple"]))
@@ -40,11 +42,11 @@ class StepSweep:
             ctx.advance(1)
         return {"stage_ticks": stage_ticks}
 
-    def summarize(self, rows, extra: dict) -> dict:
-        out = {}
+    def summarize(self, rows, extra: dict, options: dict) -> dict:
+        tol, out = float(options["tolerance_um"]), {}
         for axis in AXES:
             mine = rows[rows["axis"] == axis]
-            out[axis] = error_stats(mine["error_um"]) | {"failures": failures(mine["target_mm"] / 1e3, mine["error_um"])}
+            out[axis] = error_stats(mine["error_um"], tol) | {"failures": failures(mine["target_mm"] / 1e3, mine["error_um"], tol)}
         return out
 
     def measurements(self, summary: dict, options: dict) -> list[Measurement]:
