@@ -100,7 +100,7 @@ def test_a_station_file_naming_a_plant_sim_on_slcan_gives_the_same_bytes(referen
     with plant_sim("--transport", "slcan", "--slcan-ports", "1", "--speed", "max", "--seed", "3") as endpoints:
         station = tmp_path / "station.toml"
         station.write_text(f'plant_sim = true\n[can]\ninterface = "slcan"\nchannel = "{endpoints["can"][0]}"\n'
-                           f'bitrate = 1000000\nsleep_after_open = 0\n[telemetry]\nport = "{endpoints["telemetry"]}"\n')
+                           f'bitrate = 1000000\n[can.options]\nsleep_after_open = 0\n[telemetry]\nport = "{endpoints["telemetry"]}"\n')
         out = tmp_path / "station"
         done = rig("run", *PLAN, "--out", str(out), "--station", str(station))
         assert done.returncode in (0, 1), done.stderr
