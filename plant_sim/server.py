@@ -106,8 +106,9 @@ class Server:
         if control is None or frame.arbitration_id != sim_protocol.CONTROL.frame_id:
             return self.node.handle(frame)
         data = bytes(frame.data)
-        if self._last_control is not None and self._last_control[0] == data:
-            return self._last_control[1]  # a retry: the answer again (none yet while still running)
+        if self._last_control is not None and self._last_control[0] == data:  # a retry: the answer again
+            return self._last_control[1] or [sim_protocol.encode(
+                sim_protocol.CLOCK, seq=control["seq"], lockstep=1, running=1, tick=min(self.stage.tick, sim_protocol.UNTIL_MAX))]
         self._last_control = (data, [])
         if control["reset"]:
             self._reset()

@@ -20,13 +20,12 @@ from drivers.errors import StageTimeout
 from drivers.protocol import TICK_S
 from plant_sim import sim_protocol
 
-ANSWER_S = 1.0  # resend a request not answered within this (a lost frame)
 SPAN_S = 30.0  # at most this much stage time per grant to the next event
 
 
 class LockstepClock(can.Listener):
-    def __init__(self, client, answer_timeout_s: float = 120.0):
-        self.client, self.answer_timeout_s = client, answer_timeout_s
+    def __init__(self, client):
+        self.client = client  # its timeout and retries are ours too
         self.tick = 0  # where the stage clock stands (it moves only when granted)
         self._seq = random.randrange(1 << 16)
         self._answers: dict[int, dict] = {}
@@ -43,24 +42,28 @@ class LockstepClock(can.Listener):
                 self._changed.notify_all()
 
     def _request(self, **fields) -> dict:
-        """Send a SIM_CONTROL, resending it until its SIM_CLOCK comes; returns that."""
+        """Send a SIM_CONTROL until its SIM_CLOCK comes, resending it after each silence of the
+        client's timeout (a retry is answered "still running" while the clock runs to it); returns it.
+        StageTimeout after as many silent tries as the client allows a command."""
         self._seq = (self._seq + 1) & 0xFFFF
         seq = self._seq
         frame = sim_protocol.encode(sim_protocol.CONTROL, seq=seq, **fields)
-        waited = 0.0
+        silent = 0
         with self._changed:
             self._answers.pop(seq, None)
-            while seq not in self._answers:
-                if waited >= self.answer_timeout_s:
-                    raise StageTimeout(f"the simulated stage did not answer SIM_CONTROL {fields} "
-                                       f"within {self.answer_timeout_s:g} s")
+            while True:
                 try:
                     self.client.bus.send(frame)
                 except can.CanError:
                     pass  # as if lost: sent again
-                self._changed.wait_for(lambda: seq in self._answers, ANSWER_S)
-                waited += ANSWER_S
-            answer = self._answers.pop(seq)
+                self._changed.wait_for(lambda: seq in self._answers, self.client.timeout)
+                answer = self._answers.pop(seq, None)
+                if answer is not None and not answer["running"]:
+                    break
+                silent = 0 if answer is not None else silent + 1
+                if silent > self.client.retries:
+                    raise StageTimeout(f"no answer from the simulated stage to SIM_CONTROL (seq {seq}) after "
+                                       f"{silent} tries of {self.client.timeout:g} s")
         self.tick = answer["tick"]
         return answer
 

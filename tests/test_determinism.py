@@ -211,7 +211,7 @@ def _answer(bus: can.BusABC, seq: int, timeout: float = 10.0, seen: list | None 
 def test_lockstep_holds_the_clock_runs_to_the_grant_or_the_next_event_and_answers_a_retry_again(raw_stage):
     sim, bus = raw_stage
     _control(bus, seq=1, lockstep=1, reset=1, until=0)
-    assert _answer(bus, 1) == {"seq": 1, "lockstep": 1, "event": 0, "tick": 0}
+    assert _answer(bus, 1) == {"seq": 1, "lockstep": 1, "event": 0, "running": 0, "tick": 0}
     time.sleep(0.05)  # free running, an idle stage would have run ~500 ticks by now
     assert sim.call(lambda stage: stage.tick) == 0
     _control(bus, seq=2, lockstep=1, until=1000)
@@ -228,7 +228,11 @@ def test_lockstep_holds_the_clock_runs_to_the_grant_or_the_next_event_and_answer
     assert sim.call(lambda stage: stage.tick) == answer["tick"]
     _control(bus, seq=7, lockstep=1, stop_on_event=1, until=10**9)  # no move under way: nothing to run to
     assert _answer(bus, 7) == answer | {"seq": 7, "event": 0}
-    _control(bus, seq=4, lockstep=0)
+    long = _control(bus, seq=8, lockstep=1, until=answer["tick"] + 10**8)  # hours of stage time
+    bus.send(long)  # a retry while it runs: "still running", so a busy simulator is not taken for a frozen one
+    running = _answer(bus, 8)
+    assert running["running"] == 1 and answer["tick"] <= running["tick"] < answer["tick"] + 10**8
+    _control(bus, seq=4, lockstep=0)  # a new request ends the grant
     assert _answer(bus, 4)["lockstep"] == 0
     deadline = time.monotonic() + 5
     while sim.call(lambda stage: stage.tick) == answer["tick"]:  # free running again
