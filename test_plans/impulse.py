@@ -9,7 +9,7 @@ import numpy as np
 
 from drivers import AxisState
 
-from .base import TS, Limit, Measurement, PlanContext
+from .base import PAPER, TS, Limit, Measurement, PlanContext
 from .options import TRAVEL_MM, Option
 
 # Table I: what Eq. (7)'s frictionless response is computed from
@@ -74,6 +74,7 @@ class Impulse:
         return {k: extra[k] for k in keys if k in extra}
 
     def measurements(self, summary: dict, options: dict) -> list[Measurement]:
-        return [Measurement("frictionless final (Eq. 7)", summary["frictionless_final_um"], "um", Limit(145, 155)),
-                Measurement("final with friction (median)", summary["friction_final_um"], "um", Limit(4.5, 7.5)),
-                Measurement("peak with friction (median)", summary["friction_peak_um"], "um", Limit(10, 14))]
+        # Fig. 9 identifies the plant: every limit is the paper's figure, none a spec
+        return [Measurement("frictionless final (Eq. 7)", summary["frictionless_final_um"], "um", Limit(145, 155), PAPER),
+                Measurement("final with friction (median)", summary["friction_final_um"], "um", Limit(4.5, 7.5), PAPER),
+                Measurement("peak with friction (median)", summary["friction_peak_um"], "um", Limit(10, 14), PAPER)]
