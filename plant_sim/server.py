@@ -117,8 +117,8 @@ class Server:
         if self.lockstep:
             until = control["until"]
             divider = self.stage.trace_decimation
-            if control["to_trace_row"] and divider:
-                until = -(-until // divider) * divider + 1  # just past the sample that logs that row
+            if control["trace_rows"] and divider:  # just past the sample that logs the last of those rows
+                until = -(-until // divider) * divider + (control["trace_rows"] - 1) * divider + 1
             if until > self.stage.tick and not (control["stop_on_event"] and not self._moving()):
                 self._grant = Grant(until, bool(control["stop_on_event"]), control["seq"])
                 return []

@@ -78,8 +78,9 @@ class LockstepClock(can.Listener):
         return bool(self._request(lockstep=1, stop_on_event=1, until=self.tick + span)["event"])
 
     def run_to_trace_row(self, tick: int) -> None:
-        """Let the stage run until it has sent the telemetry frame at or after `tick`."""
-        self._request(lockstep=1, to_trace_row=1, until=max(int(tick), self.tick))
+        """Let the stage run until it has sent the telemetry frame at or after `tick`, and the one
+        after it: the reader hands a frame out only once the next one shows that its tick fits."""
+        self._request(lockstep=1, trace_rows=2, until=max(int(tick), self.tick))
 
     def release(self) -> None:
         """Back to free running (the stage stays as it is)."""

@@ -23,7 +23,6 @@ from drivers import StageClient, protocol
 from plant_sim import Stage, sim_protocol
 from plant_sim.simulated_stage import SimulatedStage
 from rig import runner
-from rig.simulator import best_transport
 from rig.station import Station
 from tests.conftest import ENV, ROOT, plant_sim, rig
 from tests.test_vcan import vcan0_up
@@ -122,11 +121,16 @@ def test_vcan0_gives_the_same_bytes_as_the_virtual_bus(tmp_path):
         if os.environ.get("STAGERIG_REQUIRE_VCAN") == "1":
             pytest.fail("STAGERIG_REQUIRE_VCAN=1 but vcan0 is not up")
         pytest.skip("no vcan0 on this kernel")
-    assert best_transport() == "socketcan"  # what the rig picks for its plant-sim
-    out = tmp_path / "vcan"  # small: code in the CI's emulated guest runs 15-50x slower
-    done = rig("run", "random", "--count", "4", "--controller", "smc-ft", "--seed", "3", "--rerun", "off",
-               "--out", str(out))  # the rig's plant-sim takes vcan0 where it is up
-    assert done.returncode in (0, 1), done.stderr
+    # small, and a plant-sim given time to start: code in the CI's emulated guest runs 15-50x slower
+    with plant_sim("--transport", "socketcan", "--channel", "vcan0", "--speed", "max", "--seed", "3",
+                   timeout_s=600) as endpoints:
+        station = tmp_path / "station.toml"
+        station.write_text(f'plant_sim = true\n[can]\ninterface = "socketcan"\nchannel = "vcan0"\n'
+                           f'[telemetry]\nport = "{endpoints["telemetry"]}"\n')
+        out = tmp_path / "vcan"
+        done = rig("run", "random", "--count", "4", "--controller", "smc-ft", "--seed", "3", "--rerun", "off",
+                   "--out", str(out), "--station", str(station))
+        assert done.returncode in (0, 1), done.stderr
     assert same_bytes(run_on_the_virtual_bus(tmp_path / "virtual", count=4, controllers=("smc-ft",)), out)
 
 
