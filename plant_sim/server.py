@@ -146,9 +146,8 @@ class Server:
         return answer
 
     def _reset(self) -> None:
-        """Back to the seed's power-up state: a new stage and firmware, telemetry not yet sent dropped."""
-        old = self.stage
-        self.stage = Stage(seed=old.seed, params=old.params, axes=old.axis_names)
+        """Back to the seed's power-up state: the stage and the firmware's memory, telemetry not yet sent dropped."""
+        self.stage.reset()
         self.node = StageNode(self.stage, telemetry=self.telemetry is not None)
         self._status_tick = None
         if self.telemetry is not None:

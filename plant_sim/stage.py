@@ -117,6 +117,17 @@ class Stage:
         self._trace_decimation = 0
         self._trace_rows = 0  # rows of _trace_buf filled since they were last taken
         self._trace_chunks: list[np.ndarray] = []  # full buffers set aside, oldest first
+        self._power_up = self._axes.copy()
+
+    def reset(self) -> None:
+        """Back to the seed's power-up state: tick 0, firmware defaults, trace off and emptied
+        (the friction maps are the seed's and never change, so they are kept: much quicker
+        than a new Stage)."""
+        self.tick = 0
+        self._axes[:] = self._power_up
+        self._events[:] = 0
+        self.enable_trace(0)
+        self._trace_chunks, self._trace_rows = [], 0
 
     # ---- commands -------------------------------------------------------------
     def _index(self, axis: str) -> int:
