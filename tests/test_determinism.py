@@ -171,7 +171,7 @@ def test_resume_on_a_real_stage_goes_straight_to_the_first_unfinished_target(tmp
         (out / "results.csv").write_text("".join(lines[:4]))  # as if it died after 3 targets
         (out / "extras.json").unlink()
         runner.run(spec, station, out, rerun="off")
-    frames = list(can.LogReader(str(out / "can-smc-ft.asc")))
+    frames = list(can.LogReader(str(out / "can-smc-ft-2.asc")))  # the resume's own CAN trace
     moves = [protocol.decode(f, scaling=True)[1]["target"] for f in frames
              if f.arbitration_id == protocol.message("MOVE").frame_id and not f.is_rx]
     targets = pd.read_csv(out / "results.csv")["target_mm"].tolist()
