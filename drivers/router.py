@@ -87,8 +87,10 @@ class FrameRouter(can.Listener):
 
     # ---- the Notifier's side ----------------------------------------------------
     def on_message_received(self, msg: can.Message) -> None:
-        if msg.is_extended_id or msg.is_remote_frame or msg.is_error_frame or not msg.is_rx:
-            return  # not the stage's protocol, or a frame this host sent (logged back to us)
+        # (not is_rx: SocketCAN marks every frame made on this host so, a vcan0 stage's answers too;
+        # the client's own sends never reach the router, they go to its loggers only)
+        if msg.is_extended_id or msg.is_remote_frame or msg.is_error_frame:
+            return  # not the stage's protocol
         if msg.arbitration_id in COMMAND_RANGE:
             self.sent(msg)  # another host's command: the stage will answer it too
             return

@@ -33,7 +33,7 @@ class LockstepClock(can.Listener):
         client.add_listener(self)
 
     def on_message_received(self, msg: can.Message) -> None:
-        if msg.arbitration_id != sim_protocol.CLOCK.frame_id or not msg.is_rx:
+        if msg.arbitration_id != sim_protocol.CLOCK.frame_id:  # (is_rx is False for a vcan0 stage's frames)
             return
         fields = sim_protocol.decode(msg)
         if fields is not None:
