@@ -2,10 +2,12 @@
 came in at the batch boundaries, sends what the firmware says (acks, events as soon as
 they happen, periodic status) and streams the telemetry.
 
-Everything is stamped with the stage clock. Commands are applied between batches; a
-command that finds the stage quiescent (at rest, nothing but the clock changing) gives
-the same result whenever it arrives, so the same seed gives the same results over any
-transport and however busy the host is.
+Everything is stamped with the stage clock. Commands are applied between batches. Free
+running (the default), a command lands at whatever tick the stage has reached when it
+comes, which depends on the host's timing. In lockstep (simulator.dbc, the rig's own
+runs) the clock runs only as far as the host grants, so every command lands at a tick
+fixed by the command sequence alone: the same seed gives the same results, ticks
+included, over any transport and however busy the host is.
 """
 
 from __future__ import annotations
@@ -15,9 +17,10 @@ import threading
 import time
 from concurrent.futures import Future
 
+from . import sim_protocol
 from .can_node import StageNode
-from .pacing import Pacer, parse_speed
-from .stage import Stage, load_kernels
+from .pacing import Grant, Pacer, parse_speed
+from .stage import AxisState, MoveDone, Stage, load_kernels
 from .telemetry_port import TelemetryPort
 
 BATCH_TICKS = 1024  # while busy: ~0.3 ms of wall time, the command latency then
@@ -47,6 +50,9 @@ class Server:
         self._status_sent = float("-inf")
         self._telemetry_sent = float("-inf")
         self._calls: queue.SimpleQueue = queue.SimpleQueue()
+        self.lockstep = False  # the host grants the clock (SIM_CONTROL)
+        self._grant: Grant | None = None  # in lockstep: how far it may run now, None when stopped
+        self._last_control: tuple[bytes, list] | None = None  # the last SIM_CONTROL and its answer
 
     def serve(self, stop: threading.Event) -> None:
         while not stop.is_set():
@@ -69,8 +75,11 @@ class Server:
                 future.set_exception(err)
         now = time.monotonic()
         self._busy = not self.stage.is_quiescent()
-        budget, wait = self.pacer.budget(self.stage.tick, self._busy, now)
-        if budget and self.flat_out and self.telemetry is not None and self.telemetry.holding(now):
+        if self.lockstep:
+            budget, wait = (self._grant.until - self.stage.tick, 0.0) if self._grant else (0, MAX_WAIT_S)
+        else:
+            budget, wait = self.pacer.budget(self.stage.tick, self._busy, now)
+        if budget and (self.flat_out or self.lockstep) and self.telemetry is not None and self.telemetry.holding(now):
             budget, wait = 0, 0.2e-3  # let the telemetry reader catch up
         if not budget and now < self._reply_until:
             wait = 0.0  # the host's answer to an event is due: poll for it (a sleeping server wakes late)
@@ -80,13 +89,71 @@ class Server:
         if frames:
             self.pacer.heard(now)
             self._reply_until = float("-inf")
-            self.transport.send([reply for frame in frames for reply in self.node.handle(frame)])
+            self.transport.send([reply for frame in frames for reply in self._handle(frame)])
             self._busy = True  # a command may have set something going
+            if self.lockstep:  # granted (or stopped) just now
+                budget = self._grant.until - self.stage.tick if self._grant else 0
         if budget:
-            self._run(budget, now)
+            events = self._run(budget, now)
             self._send_telemetry(now, force=False)
+            if self._grant is not None:
+                stop_event = bool(events) and self._grant.stop_on_event and self._worth_stopping(events)
+                if stop_event or self.stage.tick >= self._grant.until:
+                    self._stopped(stop_event)
 
-    def _run(self, budget: int, now: float) -> None:
+    def _handle(self, frame) -> list:
+        control = sim_protocol.decode(frame)
+        if control is None or frame.arbitration_id != sim_protocol.CONTROL.frame_id:
+            return self.node.handle(frame)
+        data = bytes(frame.data)
+        if self._last_control is not None and self._last_control[0] == data:  # a retry: the answer again
+            return self._last_control[1] or [sim_protocol.encode(
+                sim_protocol.CLOCK, seq=control["seq"], lockstep=1, running=1, tick=min(self.stage.tick, sim_protocol.UNTIL_MAX))]
+        self._last_control = (data, [])
+        if control["reset"]:
+            self._reset()
+        self.lockstep = bool(control["lockstep"])
+        self._grant = None
+        if self.lockstep:
+            until = control["until"]
+            divider = self.stage.trace_decimation
+            if control["trace_rows"] and divider:  # just past the sample that logs the last of those rows
+                until = -(-until // divider) * divider + (control["trace_rows"] - 1) * divider + 1
+            if until > self.stage.tick and not (control["stop_on_event"] and not self._moving()):
+                self._grant = Grant(until, bool(control["stop_on_event"]), control["seq"])
+                return []
+        return self._clock_frames(control["seq"], event=False)
+
+    def _worth_stopping(self, events) -> bool:
+        """An event the host waits for: anything but a move's end while another axis still moves
+        (a host waiting for both would only ask to run on)."""
+        return not all(isinstance(e, MoveDone) for e in events) or not self._moving()
+
+    def _moving(self) -> bool:
+        return any(self.stage.status(axis).state in (AxisState.MOVING, AxisState.SETTLING) for axis in self.stage.axis_names)
+
+    def _stopped(self, event: bool) -> None:
+        """The granted time has run (or an event stopped it): the telemetry up to here, then the answer."""
+        seq, self._grant = self._grant.seq, None
+        self._send_telemetry(time.monotonic(), force=True)
+        self.transport.send(self._clock_frames(seq, event))
+
+    def _clock_frames(self, seq: int, event: bool) -> list:
+        answer = [sim_protocol.encode(sim_protocol.CLOCK, seq=seq, lockstep=int(self.lockstep), event=int(event),
+                                      tick=min(self.stage.tick, sim_protocol.UNTIL_MAX))]
+        if self._last_control is not None:
+            self._last_control = (self._last_control[0], answer)
+        return answer
+
+    def _reset(self) -> None:
+        """Back to the seed's power-up state: the stage and the firmware's memory, telemetry not yet sent dropped."""
+        self.stage.reset()
+        self.node = StageNode(self.stage, telemetry=self.telemetry is not None)
+        self._status_tick = None
+        if self.telemetry is not None:
+            self.telemetry.discard()
+
+    def _run(self, budget: int, now: float) -> list:
         n = min(budget, REPLY_BATCH_TICKS if now < self._reply_until else BATCH_TICKS if self._busy else IDLE_BATCH_TICKS)
         divider = self.node.status_divider
         if divider:
@@ -102,6 +169,7 @@ class Server:
             if not self._status_capped or now - self._status_sent >= STATUS_EVERY_S:
                 self._status_sent = now
                 self.transport.send(self.node.status_frames())
+        return events
 
     def _send_telemetry(self, now: float, force: bool) -> None:
         """The stage's trace rows to the port (with a port, the trace is the port's): when

@@ -117,6 +117,17 @@ class Stage:
         self._trace_decimation = 0
         self._trace_rows = 0  # rows of _trace_buf filled since they were last taken
         self._trace_chunks: list[np.ndarray] = []  # full buffers set aside, oldest first
+        self._power_up = self._axes.copy()
+
+    def reset(self) -> None:
+        """Back to the seed's power-up state: tick 0, firmware defaults, trace off and emptied
+        (the friction maps are the seed's and never change, so they are kept: much quicker
+        than a new Stage)."""
+        self.tick = 0
+        self._axes[:] = self._power_up
+        self._events[:] = 0
+        self.enable_trace(0)
+        self._trace_chunks, self._trace_rows = [], 0
 
     # ---- commands -------------------------------------------------------------
     def _index(self, axis: str) -> int:
@@ -228,6 +239,11 @@ class Stage:
         self._set_trace_aside()
         self._trace_decimation = int(decimation)
         self._trace_buf = np.zeros((buffer_rows if decimation else 1, 1 + TRACE_PER_AXIS * len(self.axis_names)))
+
+    @property
+    def trace_decimation(self) -> int:
+        """A trace row every this many ticks (at ticks that are multiples of it); 0 = off."""
+        return self._trace_decimation
 
     def run(self, n_ticks: int, stop_on_event: bool = False) -> list[Event]:
         """Advance the stage clock by up to n_ticks; returns the events, in order."""

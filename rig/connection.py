@@ -5,7 +5,11 @@ process with a watchdog that stops the run within a second if the process dies.
 The CAN traffic of each session (a run, then each resume) goes to files of its own,
 never overwritten: can-<controller>.asc and can-<controller>.log for the first,
 can-<controller>-2.asc / .log for the next, ... The .log is the candump format that
-`cantools decode` and can-utils read; the .asc is Vector's, for CANalyzer-style tools."""
+`cantools decode` and can-utils read; the .asc is Vector's, for CANalyzer-style tools.
+
+A simulated stage (the rig's own, or a station's plant-sim) is reset to its seed's
+power-up state and run in lockstep (rig/lockstep.py): each controller's run then gives
+the same results whatever ran before it and however busy the host is."""
 
 from __future__ import annotations
 
@@ -18,6 +22,7 @@ import can
 from drivers import StageClient, TelemetryReader
 from drivers.errors import StageTimeout
 
+from .lockstep import LockstepClock
 from .simulator import SimulatedStage, SimulatorError
 from .station import Station
 from .telemetry_file import TelemetryFile
@@ -51,14 +56,16 @@ class StageFrozen(SimulatorError):
 
 class Connection:
     def __init__(self, station: Station, seed: int, directory: Path, controller: str, recording=None,
-                 can_log: bool = True, telemetry_file: bool = False):
+                 can_log: bool = True, telemetry_file: bool = False, lockstep: bool = True):
         self.station, self.seed, self.directory = station, seed, Path(directory)
+        self.lockstep = lockstep  # hold a simulated stage's clock (off: it runs free, as for a plain client)
         self.controller, self.recording, self.can_log = controller, recording, can_log
         self.save_telemetry = telemetry_file
         self.simulator: SimulatedStage | None = None
         self.client = self.telemetry = self.tap = self.reference = None
         self.telemetry_file: TelemetryFile | None = None
         self._loggers: list[can.Listener] = []
+        self.clock: LockstepClock | None = None
         self._stop_watch = threading.Event()
         self._died: str | None = None
 
@@ -79,6 +86,10 @@ class Connection:
         else:
             can_config, telemetry_port = self.station.can, self.station.telemetry_port
         self.client = StageClient.open(**can_config)
+        if self.lockstep and (self.station.simulated or self.station.plant_sim):
+            self.clock = LockstepClock(self.client)
+            self.clock.start()  # before the telemetry reader opens: it drops what came before
+            self.client.before_blocking = self.clock.run_to_event
         if self.can_log:
             stem = session_stem(self.directory, f"can-{self.controller}", TRACE_FORMATS)
             for suffix in TRACE_FORMATS:
@@ -88,8 +99,9 @@ class Connection:
         if self.telemetry and self.save_telemetry:
             stem = session_stem(self.directory, f"telemetry-{self.controller}", (".parquet",))
             self.telemetry_file = TelemetryFile(stem.with_name(stem.name + ".parquet"))
-        self.tap = TelemetryTap(self.telemetry, self.recording, self.controller,
-                                telemetry_file=self.telemetry_file) if self.telemetry else None
+        self.tap = TelemetryTap(self.telemetry, self.recording, self.controller, telemetry_file=self.telemetry_file,
+                                before_blocking=self.clock.run_to_trace_row if self.clock else None) \
+            if self.telemetry else None
         if self.station.reference == "telemetry":
             self.reference = TelemetryReference(self.tap)
         else:
@@ -120,6 +132,11 @@ class Connection:
 
         threading.Thread(target=watch, name="plant-sim watchdog", daemon=True).start()
 
+    @property
+    def deterministic(self) -> bool:
+        """Whether the same commands give the same results, bit for bit (a simulated stage in lockstep)."""
+        return self.clock is not None
+
     def check(self) -> None:
         if self._died:
             raise StageDied(self._died)
@@ -128,6 +145,11 @@ class Connection:
         self._stop_watch.set()
         if self.tap is not None:
             self.tap.flush()
+        if self.clock is not None and self.simulator is None:
+            try:
+                self.clock.release()  # a station's plant-sim: free running again for whoever comes next
+            except Exception:
+                pass
         for closer in (self.client, self.telemetry):
             if closer is not None:
                 try:

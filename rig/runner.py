@@ -225,7 +225,8 @@ def _run(spec, station, directory, rerun, rerun_url, progress, plan, extras, pre
                 progress(finished, total)
                 continue
             mine = previous[previous["controller"] == controller]
-            done = set(zip(mine["axis"], mine["index"]))
+            done = {(axis, int(index)): int(round(settle / TS))
+                    for axis, index, settle in zip(mine["axis"], mine["index"], mine["settle_time_s"])}
 
             def record(row: dict) -> None:
                 results.append(row)
@@ -254,7 +255,7 @@ def _run(spec, station, directory, rerun, rerun_url, progress, plan, extras, pre
                 ctx = PlanContext(client=client, reference=client.reference(conn.reference), controller=controller,
                                   seed=spec.seed,
                                   options=spec.options, record_target=record, advance=advance, done=done,
-                                  trace=conn.tap.trace if conn.tap else None)
+                                  trace=conn.tap.trace if conn.tap else None, replay=conn.deterministic)
                 try:
                     extra = plan.run(ctx)
                 except KeyboardInterrupt:

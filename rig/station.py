@@ -3,6 +3,7 @@ stage or a real one; only this differs.
 
     # station.toml (see docs/station.example.toml)
     name = "bench-2"
+    plant_sim = false           # true for a plant-sim started by hand: the rig holds its clock
     [can]
     interface = "pcan"          # any python-can interface; omit the section to use python-can's own config
     channel = "PCAN_USBBUS1"
@@ -37,7 +38,7 @@ class StationError(ValueError):
 
 # section -> key -> the types its value may have
 SCHEMA: dict[str, dict[str, tuple[type, ...]]] = {
-    "": {"name": (str,)},
+    "": {"name": (str,), "plant_sim": (bool,)},
     "can": {"interface": (str,), "channel": (str, int), "bitrate": (int,), "data_bitrate": (int,), "fd": (bool,),
             "options": (dict,)},
     "telemetry": {"port": (str,), "baudrate": (int,)},
@@ -57,6 +58,7 @@ class Station:
     reference: str = "telemetry"
     simulator_args: tuple[str, ...] = ()  # extra plant-sim options (e.g. --drop-rate 0.01)
     controller: dict = field(default_factory=dict)  # {"smc.mu": 1.1, ...}: plan options the station sets
+    plant_sim: bool = False  # the stage on this station's bus is a plant-sim: lockstep and reset per run
 
     @classmethod
     def load(cls, path: str | Path) -> "Station":
@@ -90,11 +92,13 @@ class Station:
             raise StationError(f"station file {path}: [telemetry] port is needed for the reference sensor")
         return cls(name=data.get("name", path.stem), simulated=False, can=can_section,
                    telemetry_port=telemetry.get("port"), telemetry_baudrate=baudrate,
-                   reference=reference, controller=_controller(path, data.get("controller", {})))
+                   reference=reference, controller=_controller(path, data.get("controller", {})),
+                   plant_sim=data.get("plant_sim", False))
 
     def describe(self) -> dict:
         return {"name": self.name, "simulated": self.simulated, "can": self.can,
-                "telemetry_port": self.telemetry_port, "reference": self.reference, "controller": self.controller}
+                "telemetry_port": self.telemetry_port, "reference": self.reference, "controller": self.controller,
+                "plant_sim": self.plant_sim}
 
 
 def _check_schema(path: Path, data: dict) -> None:

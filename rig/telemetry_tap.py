@@ -34,8 +34,9 @@ class TelemetryGap(StageError):
 
 class TelemetryTap:
     def __init__(self, reader, recording=None, controller: str = "", axes=("X", "Y"), keep_ticks: int = 200_000,
-                 telemetry_file=None):
+                 before_blocking=None, telemetry_file=None):
         self.reader, self.recording, self.controller, self.axes = reader, recording, controller, axes
+        self.before_blocking = before_blocking  # tick -> None: have the stage run to a frame at or after it
         self.telemetry_file = telemetry_file  # a TelemetryFile that every frame read also goes to
         self.keep_ticks = keep_ticks
         self._chunks: list[dict] = []
@@ -76,6 +77,8 @@ class TelemetryTap:
 
     def wait_for(self, tick: int, timeout_s: float) -> None:
         """Poll until a frame at or after stage tick `tick` has come (at most MAX_WAIT_S)."""
+        if self.latest < tick and self.before_blocking is not None:
+            self.before_blocking(tick)
         timeout_s = min(timeout_s, MAX_WAIT_S)
         deadline = time.monotonic() + timeout_s
         while self.latest < tick:
