@@ -32,7 +32,7 @@ from . import compare, runner
 from .connection import StageDied
 from .junit import compare_junit, run_junit, stopped_junit, write_junit
 from .report import verdict_line
-from .results import RunDirectoryError
+from .results import RunDirectoryError, RunFolderLock
 from .simulator import SimulatorError
 from .station import Station, StationError
 from .telemetry_tap import TelemetryTimeout
@@ -239,7 +239,9 @@ def resume_command(
 def report_command(directory: Path = typer.Argument(..., help="a run directory")):
     """Rebuild summary.json, report.md and report.html from what the run directory holds."""
     try:
-        summary = runner.summarize(directory, runner.check_run_directory(directory))
+        runner.check_run_directory(directory)  # first: a folder that is no run gets no lock file
+        with RunFolderLock(directory):  # not while another rig writes in it
+            summary = runner.summarize(directory, runner.check_run_directory(directory))
     except BAD_INPUT as err:
         raise _usage(str(err))
     except OSError as err:

@@ -7,11 +7,14 @@
     DIR/report.md      the tables laid out like the paper's
     DIR/can-<controller>.asc, .log   the CAN traffic (ASC and candump), per controller and session
     DIR/run.rrd        the Rerun recording
+    DIR/run.sha256     the digest of what run.json said when the run began (so a later edit is seen)
+    DIR/rig.lock       flock'ed by the rig working in DIR (run, resume, report); holds its pid
 """
 
 from __future__ import annotations
 
 import csv
+import fcntl
 import io
 import json
 import math
@@ -28,6 +31,39 @@ class RunDirectoryError(ValueError):
 
 COLUMNS = ("plan", "controller", "axis", "index", "case", "target_mm", "encoder_mm", "reference_mm",
            "error_um", "settle_time_s", "fine_tune_loops", "pass", "tick")
+
+
+LOCK_NAME = "rig.lock"
+
+
+class RunFolderLock:
+    """DIR/rig.lock, flock'ed while one rig works in DIR: a second rig is refused at once
+    (RunDirectoryError naming the holder's pid) instead of writing into the same files."""
+
+    def __init__(self, directory: Path):
+        self.directory = Path(directory)
+        self._file = None
+
+    def __enter__(self):
+        try:
+            self._file = open(self.directory / LOCK_NAME, "a+")
+        except OSError as err:
+            raise RunDirectoryError(f"cannot lock the run folder {self.directory}: {err.strerror or err}") from None
+        try:
+            fcntl.flock(self._file, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            self._file.seek(0)
+            pid = self._file.read().strip() or "unknown"
+            self._file.close()
+            raise RunDirectoryError(f"{self.directory} is in use by another rig (pid {pid})") from None
+        self._file.seek(0)
+        self._file.truncate()
+        self._file.write(f"{os.getpid()}\n")
+        self._file.flush()
+        return self
+
+    def __exit__(self, *exc):
+        self._file.close()  # releases the lock; the file stays (unlinking it would race a waiting rig)
 
 
 class ResultsFile:
@@ -108,8 +144,32 @@ def read_results(directory: Path) -> pd.DataFrame:
         raise RunDirectoryError(f"{path} holds a row with a missing plan, controller, axis, index or pass")
     rows = rows.dropna(subset=["error_um"])
     rows["index"] = rows["index"].astype(int)
+    _check_rows(path, rows)
     rows["pass"] = rows["pass"].eq("True")
     return rows
+
+
+# error_um is (reference_mm - target_mm) * 1000; each of the three is written rounded to 6 decimals,
+# so they may disagree by 2 * 0.5e-6 mm (1e-3 um) plus 0.5e-6 um, and no more.
+ROUNDING_UM = 1e-3 + 1e-6 + 1e-9
+
+
+def _check_rows(path: Path, rows: pd.DataFrame) -> None:
+    """Refuse rows that the rig cannot have written: an error that its target and reference do not
+    give (a hand edit), or a target scored twice."""
+    line = rows.index + 2  # the header is line 1
+    implied = (rows["reference_mm"] - rows["target_mm"]) * 1000
+    wrong = ~((rows["error_um"] - implied).abs() <= ROUNDING_UM)
+    if wrong.any():
+        i = wrong.to_numpy().argmax()
+        row = rows[wrong].iloc[0]
+        raise RunDirectoryError(f"{path} line {line[i]}: error_um {row['error_um']} is not what its reference_mm and "
+                                f"target_mm give ({implied[wrong].iloc[0]:.6f} um): the row was changed")
+    twice = rows.duplicated(["controller", "axis", "index"])
+    if twice.any():
+        row = rows[twice].iloc[0]
+        raise RunDirectoryError(f"{path} line {line[twice.to_numpy().argmax()]}: {row['controller']} {row['axis']} "
+                                f"target {row['index']} is recorded twice")
 
 
 def write_json(path: Path, data: dict) -> None:

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import contextlib
 import datetime as dt
+import hashlib
 import json
 import subprocess
 import time
@@ -27,10 +28,11 @@ from .html_report import write_html_report
 from .landing_trace import LandingTrace
 from .paper import overall_paper_verdict, paper_measurements, paper_settings_note, paper_verdict, spec_verdict
 from .report import write_report
-from .results import ResultsFile, RunDirectoryError, read_json, read_results, write_json
+from .results import LOCK_NAME, ResultsFile, RunDirectoryError, RunFolderLock, read_json, read_results, write_json
 from .station import Station
 
 AXES = ("X", "Y")
+DIGEST_NAME = "run.sha256"
 SEED_RANGE = (0, 2**32 - 1)
 
 
@@ -81,11 +83,29 @@ class RunSpec:
             options = plan_options(data["plan"], data["options"])
         except (OptionError, TypeError) as err:
             raise RunDirectoryError(f"{path}: {err}") from None
-        return cls(plan=data["plan"], controllers=list(data["controllers"]), seed=data["seed"], options=options,
+        spec = cls(plan=data["plan"], controllers=list(data["controllers"]), seed=data["seed"], options=options,
                    station=data["station"], **{k: str(data.get(k, "")) for k in ("created", "version", "git_revision")})
+        digest_path = Path(directory) / DIGEST_NAME
+        try:
+            began = digest_path.read_text().strip()
+        except FileNotFoundError:
+            raise RunDirectoryError(f"{directory} has no {DIGEST_NAME} (the digest of run.json when the run began): "
+                                    f"run.json cannot be trusted") from None
+        except (OSError, UnicodeDecodeError) as err:
+            raise RunDirectoryError(f"{digest_path} cannot be read: {err}") from None
+        if began != spec.digest():
+            raise RunDirectoryError(f"{path}: run.json was changed after the run began (it no longer matches {DIGEST_NAME})")
+        return spec
 
     def save(self, directory: Path) -> None:
+        """run.json and its digest, written once when the run begins."""
+        (Path(directory) / DIGEST_NAME).write_text(self.digest() + "\n")
         write_json(Path(directory) / "run.json", self.as_dict() | {"params_version": PARAMS_VERSION})
+
+    def digest(self) -> str:
+        """sha256 of what makes the run (WHAT), as run.json holds it."""
+        what = json.dumps({k: getattr(self, k) for k in self.WHAT}, sort_keys=True, default=str)
+        return hashlib.sha256(what.encode()).hexdigest()
 
     def as_dict(self) -> dict:
         return {k: getattr(self, k) for k in (*self.WHAT, "created", "version", "git_revision")}
@@ -151,24 +171,32 @@ def claim_run_directory(out: Path | None, spec: RunSpec, root: Path = Path("runs
         directory = Path(out)
         if directory.exists() and not directory.is_dir():
             raise RunDirectoryError(f"--out {directory} is a file, not a folder")
+        if directory.exists() and not (directory / "run.json").exists() \
+                and any(p.name != LOCK_NAME for p in directory.iterdir()):
+            raise RunDirectoryError(f"--out {directory} is not empty and holds no run: choose a new or empty folder")
+        try:
+            directory.mkdir(parents=True, exist_ok=True)
+        except OSError as err:
+            raise RunDirectoryError(f"cannot make the run folder {directory}: {err.strerror or err}") from None
+    with RunFolderLock(directory):  # another rig claiming the same --out waits its turn or is refused
         if (directory / "run.json").exists():
             held = check_run_directory(directory)
             if not held.same_run(spec):
                 raise RunDirectoryError(f"{directory} already holds another run ({held.plan}, seed {held.seed}): "
                                         f"continue it with `rig resume {directory}` or choose another --out")
             return directory, held, False
-        if directory.exists() and any(directory.iterdir()):
+        if any(p.name != LOCK_NAME for p in directory.iterdir()):
             raise RunDirectoryError(f"--out {directory} is not empty and holds no run: choose a new or empty folder")
-        try:
-            directory.mkdir(parents=True, exist_ok=True)
-        except OSError as err:
-            raise RunDirectoryError(f"cannot make the run folder {directory}: {err.strerror or err}") from None
+        return directory, _save_stamped(spec, directory), True
+
+
+def _save_stamped(spec: RunSpec, directory: Path) -> RunSpec:
     spec = spec.stamped()
     try:
         spec.save(directory)
     except OSError as err:
         raise RunDirectoryError(f"cannot write in the run folder {directory}: {err.strerror or err}") from None
-    return directory, spec, True
+    return spec
 
 
 def discard_unused(directory: Path, remove_folder: bool) -> bool:
@@ -192,18 +220,32 @@ def run(spec: RunSpec, station: Station, directory: Path, rerun: str = "save", r
         progress: Callable[[int, int], None] = lambda done, total: None) -> dict:
     """Run (or continue) the plan for every controller; returns the summary."""
     directory = Path(directory)
-    if not (directory / "run.json").exists():
-        directory.mkdir(parents=True, exist_ok=True)
-        spec.save(directory)
-    plan = PLANS[spec.plan]
-    extras = read_extras(directory)
-    extras.pop("_aborted", None)  # going on again
-    previous = read_results(directory)
-    try:
-        return _run(spec, station, directory, rerun, rerun_url, progress, plan, extras, previous)
-    except BaseException as err:
-        _record_abort(directory, spec, extras, err)
-        raise
+    directory.mkdir(parents=True, exist_ok=True)
+    with RunFolderLock(directory):  # held to the end: a second rig in this folder is refused (exit 2)
+        if not (directory / "run.json").exists():
+            spec.save(directory)
+        plan = PLANS[spec.plan]
+        extras = read_extras(directory)
+        extras.pop("_aborted", None)  # going on again
+        previous = read_results(directory)
+        _forget_cut_controllers(extras, previous)
+        try:
+            return _run(spec, station, directory, rerun, rerun_url, progress, plan, extras, previous)
+        except BaseException as err:
+            _record_abort(directory, spec, extras, err)
+            raise
+
+
+def _forget_cut_controllers(extras: dict, rows) -> None:
+    """A controller that finished with more rows than results.csv now holds (its file was cut
+    short) is not finished: its missing targets are measured again."""
+    for controller in [c for c in extras if c in CONTROLLERS]:
+        if _rows_of(rows, controller) < extras.get("_rows", {}).get(controller, 0):
+            del extras[controller]
+
+
+def _rows_of(rows, controller: str) -> int:
+    return int((rows["controller"] == controller).sum())
 
 
 def _run(spec, station, directory, rerun, rerun_url, progress, plan, extras, previous) -> dict:
@@ -262,6 +304,7 @@ def _run(spec, station, directory, rerun, rerun_url, progress, plan, extras, pre
                     _stop_quietly(conn)
                     raise
             extras[controller] = extra
+            extras.setdefault("_rows", {})[controller] = _rows_of(read_results(directory), controller)
             extras["_wall_time_s"] = wall_before + time.monotonic() - started
             write_json(extras_path, extras)
         summary = summarize(directory, spec, extras)
@@ -288,9 +331,12 @@ def read_extras(directory: Path) -> dict:
         return {}
     extras = read_json(path)
     for key, value in extras.items():
-        kind = {"_wall_time_s": (int, float), "_aborted": (dict,)}.get(key, (dict,) if key in CONTROLLERS else None)
+        kind = {"_wall_time_s": (int, float), "_aborted": (dict,), "_rows": (dict,)}.get(key, (dict,) if key in CONTROLLERS else None)
         if kind is None or not isinstance(value, kind) or isinstance(value, bool):
             raise RunDirectoryError(f"{path}: {key!r} is not what the rig writes there")
+    counts = extras.get("_rows", {})
+    if any(c not in CONTROLLERS or isinstance(n, bool) or not isinstance(n, int) or n < 0 for c, n in counts.items()):
+        raise RunDirectoryError(f"{path}: '_rows' is not what the rig writes there")
     return extras
 
 
@@ -356,6 +402,8 @@ def score(directory: Path, spec: RunSpec, extras: dict | None = None) -> dict:
         if controller not in extras:
             continue
         mine = rows[rows["controller"] == controller]
+        if len(mine) < extras.get("_rows", {}).get(controller, 0):
+            continue  # it finished with more rows than results.csv now holds: not finished (resume measures the rest)
         try:
             controllers[controller] = plan.summarize(mine, extras[controller], spec.options)
             found = plan.measurements(controllers[controller], spec.options)

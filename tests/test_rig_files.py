@@ -113,7 +113,7 @@ def test_numpy_scalars_are_written_as_plain_numbers(tmp_path):
 
     with ResultsFile(tmp_path / "results.csv") as results:
         results.append({"plan": "random", "controller": "pid", "axis": "X", "index": np.int64(3),
-                        "target_mm": np.float64(1.25), "error_um": np.float32(0.5), "pass": np.bool_(True)})
+                        "target_mm": np.float64(1.25), "reference_mm": np.float64(1.2505), "error_um": np.float32(0.5), "pass": np.bool_(True)})
     line = (tmp_path / "results.csv").read_text().splitlines()[1]
     assert "np." not in line
     rows = read_results(tmp_path)

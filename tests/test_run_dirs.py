@@ -130,7 +130,7 @@ def test_a_torn_last_row_is_cut_before_appending(tmp_path):
     with open(tmp_path / "results.csv", "a") as f:
         f.write("random,smc-ft,X,2,,0.16")  # the crash in the middle of a row
     with ResultsFile(tmp_path / "results.csv") as results:
-        results.append({"plan": "random", "controller": "smc-ft", "axis": "X", "index": 2, "error_um": 0.3, "pass": True})
+        results.append({"plan": "random", "controller": "smc-ft", "axis": "X", "index": 2, "target_mm": 2.0, "reference_mm": 2.0003, "error_um": 0.3, "pass": True})
     assert read_results(tmp_path)["index"].tolist() == [0, 1, 2]
 
 
