@@ -17,7 +17,7 @@ import pytest
 
 from drivers import protocol
 from rig import runner
-from rig.results import ResultsFile, RunDirectoryError, read_results, write_json
+from rig.results import ResultsFile, RunDirectoryError, RunFolderLock, read_results, write_json
 from test_plans.scoring import error_stats
 from tests.conftest import ROOT, rig
 from tests.test_cli_inputs import run_rig
@@ -39,7 +39,8 @@ def random_run_dir(path, errors=ERRORS, tolerance=2.0, controllers=("smc-ft",), 
                                 "target_mm": float(i), "encoder_mm": float(i), "reference_mm": i + e * 1e-3,
                                 "error_um": e, "settle_time_s": 0.1, "fine_tune_loops": 0,
                                 "pass": abs(e) <= tolerance, "tick": 100 * i})
-    write_json(path / "extras.json", {c: {"stage_ticks": 1000} for c in finished} | {"_wall_time_s": 1.0})
+    write_json(path / "extras.json", {c: {"stage_ticks": 1000} for c in finished}
+               | {"_rows": {c: len(errors) for c in finished}, "_wall_time_s": 1.0})
     return path
 
 
@@ -76,6 +77,7 @@ def test_an_aborted_run_says_so_and_why(capsys, tmp_path):
 def test_a_plan_that_scored_nothing_never_passes(capsys, tmp_path):
     path = random_run_dir(tmp_path / "a", errors=[0.1])
     (path / "results.csv").unlink()  # finished, but no target was recorded
+    write_json(path / "extras.json", {"smc-ft": {"stage_ticks": 1000}, "_rows": {"smc-ft": 0}})
     code, summary = report(capsys, path)
     assert (code, summary["outcome"]) == (1, "fail")
 
@@ -138,6 +140,70 @@ def test_a_results_file_of_something_else_is_refused(tmp_path):
     (tmp_path / "results.csv").write_text("a,b\n1,2\n")
     with pytest.raises(RunDirectoryError, match="not a results file"):
         read_results(tmp_path)
+
+
+# folders tampered with, cut short or shared
+
+def test_a_hand_edited_error_is_refused_naming_its_row(capsys, tmp_path):
+    path = random_run_dir(tmp_path / "a", errors=[0.1, -0.06, 0.2])
+    lines = (path / "results.csv").read_text().splitlines(keepends=True)
+    lines[2] = lines[2].replace(",-0.06,", ",50.0,")  # target 1 mm, reference 0.99994 mm: -0.06 um, not 50
+    (path / "results.csv").write_text("".join(lines))
+    code, err = run_rig(capsys, "report", path)
+    assert code == 2 and len(err) == 1 and "line 3" in err[0] and "error_um 50.0" in err[0], err
+
+
+def test_errors_written_rounded_are_not_taken_for_edits(tmp_path):
+    with ResultsFile(tmp_path / "results.csv") as results:  # what the plans write: error from the unrounded mm
+        for i, (target_m, reference_m) in enumerate([(0.0123456789, 0.0123456781), (0.0999999994, 0.1000000005)]):
+            results.append({"plan": "random", "controller": "pid", "axis": "X", "index": i, "target_mm": target_m * 1e3,
+                            "reference_mm": reference_m * 1e3, "error_um": (reference_m - target_m) * 1e6, "pass": True})
+    assert len(read_results(tmp_path)) == 2
+
+
+def test_a_duplicated_row_is_refused(capsys, tmp_path):
+    path = random_run_dir(tmp_path / "a")
+    lines = (path / "results.csv").read_text().splitlines(keepends=True)
+    (path / "results.csv").write_text("".join(lines[:3] + lines[2:]))
+    code, err = run_rig(capsys, "report", path)
+    assert code == 2 and len(err) == 1 and "smc-ft X target 1 is recorded twice" in err[0], err
+
+
+def test_a_finished_controller_whose_rows_were_cut_is_not_finished(capsys, tmp_path):
+    path = random_run_dir(tmp_path / "a", errors=[0.1, -0.4, 1.9])
+    text = (path / "results.csv").read_text()
+    (path / "results.csv").write_text(text[:-15])  # the last row torn off
+    code, summary = report(capsys, path)
+    assert (code, summary["outcome"], summary["targets_recorded"]) == (4, "incomplete", {"smc-ft": 2})
+    extras = runner.read_extras(path)
+    runner._forget_cut_controllers(extras, read_results(path))
+    assert "smc-ft" not in extras  # so resume runs it again; its plan skips the two targets it has
+
+
+def test_run_json_edited_after_the_run_began_is_refused(capsys, tmp_path):
+    path = random_run_dir(tmp_path / "a")
+    run = json.loads((path / "run.json").read_text())
+    write_json(path / "run.json", run | {"seed": 2})
+    for command in (["report"], ["resume", "--rerun", "off"]):
+        code, err = run_rig(capsys, *command, path)
+        assert code == 2 and len(err) == 1 and "run.json was changed after the run began" in err[0], err
+    (path / "run.sha256").unlink()
+    code, err = run_rig(capsys, "report", path)
+    assert code == 2 and len(err) == 1 and "run.sha256" in err[0], err
+
+
+@pytest.mark.parametrize("command", [["report"], ["resume", "--rerun", "off"], ["run", "random", "--count", "5", "--out"]])
+def test_a_folder_another_rig_works_in_is_refused(capsys, tmp_path, command):
+    import os
+
+    path = random_run_dir(tmp_path / "a", finished=())
+    before = {p.name: p.read_bytes() for p in path.iterdir()}
+    with RunFolderLock(path):
+        code, err = run_rig(capsys, *command, path, *(["--rerun", "off"] if command[0] == "run" else []))
+    assert code == 2 and len(err) == 1 and f"{path} is in use by another rig (pid {os.getpid()})" in err[0], err
+    assert {p.name: p.read_bytes() for p in path.iterdir() if p.name in before} == before  # nothing written
+    with RunFolderLock(path):  # and let go of once the other rig is done
+        pass
 
 
 # folders
