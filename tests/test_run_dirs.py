@@ -279,3 +279,17 @@ def test_gains_and_profile_from_the_command_line_reach_the_stage_and_the_summary
     profiles = {protocol.AXES[s["axis"]]: (s["accel"], s["vmax"]) for m, s in sent if m.name == "PROFILE"}
     assert smc[("X", "mu")] == pytest.approx(1.1) and smc[("Y", "d")] == pytest.approx(2e-5)  # float32 on the wire
     assert profiles == {"X": pytest.approx((0.3, 0.02)), "Y": pytest.approx((0.3, 0.02))}
+
+
+def test_resume_measures_again_the_row_cut_off_a_finished_run(tmp_path):
+    out = tmp_path / "cut"
+    done = rig("run", "random", "--count", "3", "--controller", "smc-ft", "--seed", "2", "--rerun", "off", "--out", str(out))
+    assert done.returncode in (0, 1), done.stderr
+    kept = pd.read_csv(out / "results.csv")
+    (out / "results.csv").write_text((out / "results.csv").read_text()[:-15])
+    done = rig("resume", str(out), "--rerun", "off")
+    assert done.returncode in (0, 1), done.stderr
+    again = pd.read_csv(out / "results.csv")
+    assert again["index"].tolist() == [0, 1, 2] and again.iloc[:2].equals(kept.iloc[:2])  # target 2 measured again
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["complete"] and summary["targets_recorded"] == {"smc-ft": 3}
