@@ -23,7 +23,7 @@ import can
 from cantools.database.errors import EncodeError
 
 from . import protocol
-from .errors import CommandRejected, StageError, StageFault, StageTimeout, TargetOutOfRange
+from .errors import CommandRejected, MoveStopped, StageError, StageFault, StageTimeout, TargetOutOfRange
 from .protocol import AXES, CONTROLLERS, NO_AXIS, PID_PARAMS, SMC_PARAMS, AxisState, ErrorCode
 from .results import AxisStatus, MoveResult
 from .router import FrameRouter
@@ -36,6 +36,7 @@ _BUSY = (AxisState.MOVING, AxisState.SETTLING)
 class _Move:
     def __init__(self, frame: can.Message, seq: int, target_m: float, arrival: int):
         self.frame, self.seq, self.target_m, self.arrival = frame, seq, target_m, arrival
+        self.stop_sent = False  # whether this client asked for it to stop
 
 
 class _Serialised(can.Listener):
@@ -232,6 +233,10 @@ class StageClient:
                                                       f"{move.target_m * 1e3:.4f} mm was aborted ({state.name}, {faults!r}) "
                                                       f"at stage tick {tick}", tick=tick)
             if isinstance(outcome, MoveResult):
+                if outcome.stopped and not move.stop_sent:
+                    raise MoveStopped(f"axis {axis}: the move (seq {move.seq}) to {move.target_m * 1e3:.4f} mm was "
+                                      f"stopped at stage tick {outcome.tick} by a STOP this rig did not send "
+                                      f"(another host commands the stage)")
                 return self._confirmed(axis, outcome)
             if outcome is not None:
                 _, faults, state, tick = outcome
@@ -309,6 +314,9 @@ class StageClient:
 
     def stop(self, axis: str | None = None) -> None:
         """Stop the move of one axis, or of every axis, on its deceleration ramp."""
+        for name, move in self._moves.items():
+            if axis is None or name == axis:
+                move.stop_sent = True
         if axis is None:
             self._command("STOP", axis=NO_AXIS)
         else:

@@ -49,8 +49,13 @@ class ForeignNode(ProtocolError):
         super().__init__(self.PREFIX + seen)
 
 
+class MoveStopped(StageError):
+    """A move ended stopped short of its target by a STOP this client did not send (another
+    host on the bus): it was not a measurement of the stage."""
+
+
 class TargetOutOfRange(StageError, ValueError):
     """The driver refused a target beyond travel before sending it."""
 
 
-__all__ = ["CommandRejected", "ForeignNode", "ProtocolError", "StageError", "StageFault", "StageTimeout", "TargetOutOfRange"]
+__all__ = ["CommandRejected", "ForeignNode", "MoveStopped", "ProtocolError", "StageError", "StageFault", "StageTimeout", "TargetOutOfRange"]

@@ -91,6 +91,9 @@ def fig11_errors(rows, summary: dict, extras: dict) -> Figure | None:
     return figure
 
 
+MAX_BINS = 400
+
+
 def _histograms(rows, summary: dict, axes_names: tuple[str, ...], label: str, log: bool = False) -> Figure | None:
     """One panel per axis (rows) and controller (columns): before / after fine tuning side by side."""
     controllers = _controllers(rows, summary)
@@ -100,7 +103,10 @@ def _histograms(rows, summary: dict, axes_names: tuple[str, ...], label: str, lo
     panels = figure.subplots(len(axes_names), len(controllers), sharex=True, squeeze=False)
     errors = rows["error_um"].to_numpy(dtype=float)
     reach = max(5.0, float(np.ceil(np.nanmax(np.abs(errors))))) if log else 5.0
-    bins = np.arange(-reach - 0.1, reach + 0.1 + 1e-9, 0.2)  # one bin per encoder count (0.2 um)
+    # one bin per encoder count (0.2 um), but never more than MAX_BINS (a miss by millimetres would
+    # otherwise ask matplotlib for a hundred thousand bins)
+    width = max(0.2, 0.2 * np.ceil(2 * reach / 0.2 / MAX_BINS))
+    bins = np.arange(-reach - width / 2, reach + width / 2 + 1e-9, width)
     for i, axis in enumerate(axes_names):
         for j, controller in enumerate(controllers):
             ax = panels[i][j]

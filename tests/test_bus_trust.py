@@ -313,3 +313,24 @@ def test_a_reading_never_comes_from_a_frame_far_from_its_tick():
     with pytest.raises(TelemetryGap):
         tap.at(3500, "X.reference")
     assert tap.at(4900 + 49 * 3 + 7, "X.reference") == pytest.approx((4900 + 49 * 3 + 7) * 1e-9)
+
+
+# ---- another host commanding the stage ---------------------------------------------
+def test_a_move_another_host_stopped_is_no_measurement(bench):
+    from drivers import MoveStopped
+
+    _, client, _, other_host = bench
+    client.set_profile("X", 0.5, 1e-3)  # a long move: the STOP surely lands in it
+    seq = client.move("X", 20e-3)
+    other_host.send(protocol.encode("STOP", axis=protocol.NO_AXIS, seq=4321))
+    with pytest.raises(MoveStopped) as err:
+        client.wait_done("X")
+    assert f"seq {seq}" in str(err.value) and "did not send" in str(err.value)
+
+
+def test_a_move_this_client_stopped_ends_as_stopped(bench):
+    _, client, _, _ = bench
+    client.set_profile("X", 0.5, 1e-3)
+    client.move("X", 20e-3)
+    client.stop("X")
+    assert client.wait_done("X").stopped

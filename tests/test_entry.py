@@ -1,0 +1,28 @@
+"""The `rig` console script as a user runs it: a SIGTERM at any moment of start-up is
+one line and exit 130, never a silent death."""
+
+from __future__ import annotations
+
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+RIG = Path(sys.executable).with_name("rig")
+
+
+@pytest.mark.skipif(not RIG.exists(), reason="the rig console script is not installed beside this python")
+@pytest.mark.parametrize("delay_s", [0.05, 0.3, 0.8])
+def test_sigterm_during_start_up_is_one_line_and_exit_130(tmp_path, delay_s):
+    out = tmp_path / "run"
+    proc = subprocess.Popen([str(RIG), "run", "random", "--count", "2", "--rerun", "off", "--out", str(out)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    time.sleep(delay_s)
+    proc.send_signal(signal.SIGTERM)
+    stdout, stderr = proc.communicate(timeout=60)
+    assert proc.returncode == 130, (proc.returncode, stderr[-2000:])
+    assert "Traceback" not in stderr + stdout
+    assert "terminated (SIGTERM)" in stderr
