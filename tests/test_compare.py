@@ -80,7 +80,7 @@ def write_run(directory, controllers: dict[str, np.ndarray], plan: str = "random
         for controller, errs in controllers.items():
             for i, e in enumerate(errs):
                 results.append({"plan": plan, "controller": controller, "axis": "X", "index": i, "target_mm": 1.0,
-                                "encoder_mm": 1.0, "reference_mm": 1.0, "error_um": float(e), "settle_time_s": 0.1,
+                                "encoder_mm": 1.0, "reference_mm": 1.0 + float(e) * 1e-3, "error_um": float(e), "settle_time_s": 0.1,
                                 "fine_tune_loops": 0, "pass": abs(e) <= 2, "tick": i})
 
 
