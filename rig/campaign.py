@@ -26,7 +26,6 @@ import math
 import os
 import socket
 import time
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
@@ -40,6 +39,7 @@ from distributed import Client, LocalCluster, WorkerPlugin, as_completed
 from test_plans import PLANS
 
 from .results import read_json, write_json
+from .station import read_toml
 
 CONTROLLERS = ("pid", "smc", "smc-ft")
 DISTRIBUTIONS = ("normal", "uniform", "tolerance")
@@ -90,14 +90,7 @@ class CampaignSpec:
 
     @classmethod
     def load(cls, path: str | Path) -> "CampaignSpec":
-        path = Path(path)
-        try:
-            data = tomllib.loads(path.read_text())
-        except FileNotFoundError:
-            raise CampaignError(f"campaign spec {path} does not exist") from None
-        except (tomllib.TOMLDecodeError, UnicodeDecodeError) as err:
-            raise CampaignError(f"campaign spec {path}: {err}") from None
-        return cls.from_dict(data, source=str(path))
+        return cls.from_dict(read_toml(path, "campaign spec", CampaignError), source=str(path))
 
     @classmethod
     def from_dict(cls, data: dict, source: str = "") -> "CampaignSpec":

@@ -48,6 +48,18 @@ SCHEMA: dict[str, dict[str, tuple[type, ...]]] = {
 TYPE_NAMES = {str: "text", int: "an integer", bool: "true or false", dict: "a table", float: "a number"}
 
 
+def read_toml(path: Path, what: str, error: type[Exception]) -> dict:
+    """A TOML file's contents, or `error` with one line saying what is wrong with it."""
+    try:
+        return tomllib.loads(Path(path).read_text())
+    except FileNotFoundError:
+        raise error(f"{what} {path} does not exist") from None
+    except (OSError, UnicodeDecodeError) as err:
+        raise error(f"{what} {path} cannot be read: {err}") from None
+    except tomllib.TOMLDecodeError as err:
+        raise error(f"{what} {path}: {err}") from None
+
+
 @dataclass(frozen=True)
 class Station:
     name: str = "simulated"
@@ -63,14 +75,7 @@ class Station:
     @classmethod
     def load(cls, path: str | Path) -> "Station":
         path = Path(path)
-        try:
-            data = tomllib.loads(path.read_text())
-        except FileNotFoundError:
-            raise StationError(f"station file {path} does not exist") from None
-        except (OSError, UnicodeDecodeError) as err:
-            raise StationError(f"station file {path} cannot be read: {err}") from None
-        except tomllib.TOMLDecodeError as err:
-            raise StationError(f"station file {path}: {err}") from None
+        data = read_toml(path, "station file", StationError)
         _check_schema(path, data)
         can_section = dict(data.get("can", {}))
         can_section |= can_section.pop("options", {})
