@@ -2,14 +2,14 @@
 any python-can bus, and the UART telemetry reader. They know nothing of the simulator."""
 
 from .client import SOFT_LIMIT_M, StageClient
-from .errors import CommandRejected, ForeignNode, MoveStopped, ProtocolError, StageError, StageFault, StageTimeout, TargetOutOfRange
+from .errors import CommandRejected, ForeignCommand, ForeignNode, MoveStopped, ProtocolError, StageError, StageFault, StageTimeout, TargetOutOfRange
 from .protocol import AxisState, ErrorCode, Fault
 from .protocol.telemetry import TelemetryCounters
 from .results import AxisStatus, MoveResult
 from .telemetry_reader import TelemetryReader
 
 __all__ = [
-    "AxisState", "AxisStatus", "CommandRejected", "ErrorCode", "Fault", "ForeignNode", "MoveResult", "MoveStopped", "ProtocolError",
+    "AxisState", "AxisStatus", "CommandRejected", "ErrorCode", "ForeignCommand", "Fault", "ForeignNode", "MoveResult", "MoveStopped", "ProtocolError",
     "SOFT_LIMIT_M", "StageClient", "StageError", "StageFault", "StageTimeout", "TargetOutOfRange",
     "TelemetryCounters", "TelemetryReader",
 ]

@@ -23,7 +23,7 @@ import can
 from cantools.database.errors import EncodeError
 
 from . import protocol
-from .errors import CommandRejected, MoveStopped, StageError, StageFault, StageTimeout, TargetOutOfRange
+from .errors import CommandRejected, ForeignCommand, MoveStopped, StageError, StageFault, StageTimeout, TargetOutOfRange
 from .protocol import AXES, CONTROLLERS, NO_AXIS, PID_PARAMS, SMC_PARAMS, AxisState, ErrorCode
 from .results import AxisStatus, MoveResult
 from .router import FrameRouter
@@ -280,6 +280,10 @@ class StageClient:
         if move is not None and fault is not None and fault[0] > move.arrival:
             _, faults, state, tick = fault
             raise StageFault(axis, faults, state, tick=tick)
+        other = self._router.other_host.get(axis)
+        if move is not None and other is not None and other[0] > move.arrival:
+            raise ForeignCommand(f"axis {axis}: another host sent {other[1]} while this rig measured the move "
+                                 f"(seq {move.seq}) to {move.target_m * 1e3:.4f} mm: not scored")
 
     def move_and_wait(self, axis: str, target_m: float, timeout_s: float = 30.0) -> MoveResult:
         self.move(axis, target_m)

@@ -49,7 +49,12 @@ class ForeignNode(ProtocolError):
         super().__init__(self.PREFIX + seen)
 
 
-class MoveStopped(StageError):
+class ForeignCommand(StageError):
+    """Another host commanded the stage while this client measured it (a MOVE, STOP, CLEAR,
+    SET_ZERO, a parameter...): what was measured is not the stage's doing alone."""
+
+
+class MoveStopped(ForeignCommand):
     """A move ended stopped short of its target by a STOP this client did not send (another
     host on the bus): it was not a measurement of the stage."""
 
@@ -58,4 +63,4 @@ class TargetOutOfRange(StageError, ValueError):
     """The driver refused a target beyond travel before sending it."""
 
 
-__all__ = ["CommandRejected", "ForeignNode", "MoveStopped", "ProtocolError", "StageError", "StageFault", "StageTimeout", "TargetOutOfRange"]
+__all__ = ["CommandRejected", "ForeignCommand", "ForeignNode", "MoveStopped", "ProtocolError", "StageError", "StageFault", "StageTimeout", "TargetOutOfRange"]

@@ -36,6 +36,7 @@ MAX_CLOCK_RATE = 20_000
 CLOCK_SLACK_TICKS = 1 << 28
 ANSWER_GRACE_S = 0.25
 _COMMANDS_KEPT = 1 << 16  # commands whose answers are still tracked
+_HARMLESS = protocol.QUERIES | {"ESTOP", "STATUS_RATE"}  # other hosts' commands that change no measurement
 _MOVES_KEPT = 1024  # moves (axis, seq) whose done is checked
 _SETTLE_MAX = (1 << 24) - 1  # settle_ticks saturates
 MOVE_HISTORY = 16  # the firmware re-acks (and replays the done of) any of the last 16 MOVEs of an axis
@@ -62,6 +63,7 @@ class FrameRouter(can.Listener):
         self.done: dict[str, MoveResult] = {}  # latest per axis
         self.done_arrival: dict[str, int] = {}  # axis -> arrival of its latest done
         self.moved: dict[str, int] = {}  # axis -> arrival of the last MOVE frame for it on the bus
+        self.other_host: dict[str, tuple[int, str]] = {}  # axis -> (arrival, what) of another host's last command
         self.faults: dict[str, tuple[int, Fault, AxisState, int]] = {}  # axis -> (arrival, bits, state, tick)
         self.status: dict[str, AxisStatus] = {}  # latest per axis
         self.status_count = dict.fromkeys(AXES, 0)
@@ -92,6 +94,7 @@ class FrameRouter(can.Listener):
         if msg.is_extended_id or msg.is_remote_frame or msg.is_error_frame:
             return  # not the stage's protocol
         if msg.arbitration_id in COMMAND_RANGE:
+            self._note_other_host(msg)
             self.sent(msg)  # another host's command: the stage will answer it too
             return
         handler = self._handlers.get(msg.arbitration_id)
@@ -111,6 +114,20 @@ class FrameRouter(can.Listener):
         with self.changed:
             self.error = StageError(f"receiving from the CAN bus failed: {exc}")
             self.changed.notify_all()
+
+    def _note_other_host(self, msg: can.Message) -> None:
+        """Remember another host's command that changes the stage (not a query, not ESTOP, which
+        the stage reports as a fault, not a resend of a MOVE the stage has already done)."""
+        message = protocol.COMMANDS.get(msg.arbitration_id)
+        data = bytes(msg.data)
+        if message is None or message.name in _HARMLESS or len(data) != 8:
+            return  # a query, or a frame the stage refuses anyway
+        axes = AXES if "axis" not in {sig.name for sig in message.signals} or data[0] >= len(AXES) else (AXES[data[0]],)
+        if message.name == "MOVE" and data in self._move_history.get(axes[0], ()):
+            return
+        with self.changed:
+            for axis in axes:
+                self.other_host[axis] = (self.arrivals + 1, f"{message.name} (seq {int.from_bytes(data[1:3], 'little')})")
 
     def sent(self, msg: can.Message) -> None:
         """A command went on the bus (call it before sending): the stage owes it an answer."""

@@ -334,3 +334,16 @@ def test_a_move_this_client_stopped_ends_as_stopped(bench):
     client.move("X", 20e-3)
     client.stop("X")
     assert client.wait_done("X").stopped
+
+
+def test_another_hosts_move_during_the_dwell_is_not_scored(bench):
+    from drivers import ForeignCommand
+
+    _, client, reader, other_host = bench
+    client.move_and_wait("X", 1e-3)
+    other_host.send(frame("MOVE", axis=0, seq=999, target=5e-3))
+    wait_for_frame(reader, "ACK")
+    with pytest.raises(ForeignCommand) as err:
+        client.check_move("X")
+    assert "MOVE (seq 999)" in str(err.value)
+    client.check_move("Y")  # the other axis was not touched
