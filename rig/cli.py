@@ -14,6 +14,11 @@ died, 4 no verdict (`rig report` of a run that is incomplete or was aborted), 13
 
 from __future__ import annotations
 
+if __name__ == "__main__":  # `python -m rig.cli`: SIGTERM handled during the imports too, as by rig.entry
+    from rig.entry import handle_sigterm_until_started
+
+    handle_sigterm_until_started()
+
 import signal
 import sys
 from pathlib import Path

@@ -13,8 +13,12 @@ def _terminated_before_start(signum, frame) -> None:
     os._exit(130)
 
 
-def main() -> None:
+def handle_sigterm_until_started() -> None:
     signal.signal(signal.SIGTERM, _terminated_before_start)
+
+
+def main() -> None:
+    handle_sigterm_until_started()
     from rig.cli import main as cli_main  # installs the handler that stops a run cleanly
 
     cli_main()
