@@ -227,10 +227,7 @@ class RunRecording:
             style = {"colors": self._colour(controller, axis)} if "error" in quantity else {}
             self._rec.log(_path("telemetry", controller, axis, quantity),
                           rr.SeriesLines(names=f"{controller} {axis} {name}", **style), static=True)
-        for side in ("upper", "lower"):
-            self._rec.log(_path("tolerance", "stage_time", side),
-                          rr.SeriesLines(names=f"{'+' if side == 'upper' else '-'}2 um", colors=(120, 120, 120)),
-                          static=True)
+        self._band_style("stage_time")
         self._traced.append((controller, axis))
         self._send_blueprint()
 
@@ -242,12 +239,16 @@ class RunRecording:
                       rr.SeriesPoints(names=f"{controller} {axis} error (um)", marker_sizes=3.0,
                                       colors=self._colour(controller, axis)),
                       static=True)
-        for side in ("upper", "lower"):
-            self._rec.log(_path("tolerance", "target_index", side),
-                          rr.SeriesLines(names=f"{'+' if side == 'upper' else '-'}2 um", colors=(120, 120, 120)),
-                          static=True)
+        self._band_style("target_index")
         self._scored.append((controller, axis))
         self._send_blueprint()
+
+    def _band_style(self, timeline: str) -> None:
+        """The grey +-2 um lines' names and colour, beside the plots of `timeline`."""
+        for side in ("upper", "lower"):
+            self._rec.log(_path("tolerance", timeline, side),
+                          rr.SeriesLines(names=f"{'+' if side == 'upper' else '-'}2 um", colors=(120, 120, 120)),
+                          static=True)
 
     def _band(self, timeline: rr.TimeColumn, n: int, where: str) -> None:
         """The +-2 um band at these times (two points per call: the viewer draws the line between)."""
