@@ -32,8 +32,8 @@ sys.path.insert(0, str(ROOT))
 
 from drivers import StageClient, TelemetryReader  # noqa: E402
 from drivers.protocol.telemetry import TelemetryDecoder, encode_frames  # noqa: E402
-from plant_sim import TS, Stage  # noqa: E402
-from plant_sim.simulated_stage import SimulatedStage  # noqa: E402
+from plant_sim.bench.simulated_stage import SimulatedStage  # noqa: E402
+from plant_sim.model import TS, Stage  # noqa: E402
 from test_plans.targets import random_targets  # noqa: E402
 
 RIG_TELEMETRY_DIVIDER = 490  # rig/runner.py: 20 Hz of stage time while a plan runs
@@ -42,7 +42,7 @@ RIG_TELEMETRY_DIVIDER = 490  # rig/runner.py: 20 Hz of stage time while a plan r
 class PlantSim:
     def __init__(self, *args: str):
         env = dict(os.environ, PYTHONPATH=str(ROOT))
-        self.proc = subprocess.Popen([sys.executable, "-m", "plant_sim.cli", *args], stdout=subprocess.PIPE,
+        self.proc = subprocess.Popen([sys.executable, "-m", "plant_sim.bench.cli", *args], stdout=subprocess.PIPE,
                                      text=True, env=env, cwd=ROOT)
         self.endpoints = json.loads(self.proc.stdout.readline())
 

@@ -29,7 +29,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from benchmarks import hostile_campaign
 from drivers import StageClient
-from plant_sim.simulated_stage import SimulatedStage
+from plant_sim.bench.simulated_stage import SimulatedStage
 from tests.conftest import ENV, ROOT, rig
 from tests.test_faults import can_fuzz, estop_stopping_distance, telemetry_fuzz
 

@@ -13,8 +13,8 @@ import json
 from concurrent.futures import ProcessPoolExecutor
 
 
-from plant_sim import StageParams
-from plant_sim.calibration import fig9, fig13, scored_moves
+from plant_sim.model import StageParams
+from plant_sim.model.calibration import fig9, fig13, scored_moves
 from test_plans.scoring import error_stats, failures
 from test_plans.targets import fig11_targets, random_targets
 

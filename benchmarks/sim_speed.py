@@ -14,7 +14,7 @@ import argparse
 import statistics
 import time
 
-from plant_sim import Stage
+from plant_sim.model import Stage
 from test_plans.targets import fig11_targets
 
 

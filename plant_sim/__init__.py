@@ -1,17 +1,8 @@
-"""The simulated stage: DC motor, LuGre friction, encoder and the firmware, fast."""
+"""The simulated stage, in two parts (light to import: neither is loaded here).
 
-from ._numba_cache import use_source_keyed_cache
-
-use_source_keyed_cache()  # before any kernel is compiled
-
-from .params import PARAMS_VERSION, TS, StageParams
-from .stage import (
-    AXIS_NAMES, AxisState, AxisStatus, CommandRejected, Controller, Event, Fault, FaultRaised,
-    MoveDone, Pushed, RejectCode, Stage, StageError,
-)
-
-__all__ = [
-    "AXIS_NAMES", "AxisState", "AxisStatus", "CommandRejected", "Controller", "Event", "Fault",
-    "FaultRaised", "MoveDone", "PARAMS_VERSION", "Pushed", "RejectCode", "Stage", "StageError",
-    "StageParams", "TS",
-]
+- `plant_sim.model`: the stage itself (DC motor, LuGre friction, encoder and the firmware),
+  pure and deterministic, numba-fast; no bus, no pty, no wall clock.
+- `plant_sim.bench`: what holds the model to the outside world: the CAN node, the server and
+  its pacing, the transports (slcan over a pty, socketcan, python-can's virtual bus), the
+  telemetry pty, the `plant-sim` CLI, and the no-bus adapter for campaigns (`direct`).
+"""

@@ -10,7 +10,7 @@ replays it over the bus.
     DIR/summary/plan=P/controller=C/unit-N.parquet   one row per task (its verdict, % within, worst error)
     DIR/report.html                            yield, distributions, sensitivity, worst units
 
-Each task (unit x controller x plan) runs on the direct Stage API (plant_sim.direct, no
+Each task (unit x controller x plan) runs on the direct Stage API (plant_sim.bench.direct, no
 bus) in a Dask worker; the client writes its files, atomically, as each one finishes, so
 an interrupted campaign resumes where it was and a lost worker costs one task.
 """
@@ -166,7 +166,7 @@ class CampaignSpec:
 
 
 def _vary(name: str, given, where: str) -> Vary:
-    from plant_sim.overrides import tunable  # rig only launches the simulator: imported when needed
+    from plant_sim.model.overrides import tunable  # rig only launches the simulator: imported when needed
 
     defaults = tunable() | {"seed": 0}
     if name not in defaults:
@@ -228,7 +228,7 @@ def parse_unit_ref(ref: str) -> tuple[CampaignSpec, int]:
 
 
 def overrides(unit: dict) -> dict:
-    """The stage parameters of a unit (without its seed), for plant_sim.overrides."""
+    """The stage parameters of a unit (without its seed), for plant_sim.model.overrides."""
     return {k: v for k, v in unit.items() if k != "seed"}
 
 
@@ -239,7 +239,7 @@ class WarmKernels(WorkerPlugin):
     name = "stagerig-warm-kernels"
 
     def setup(self, worker) -> None:
-        from plant_sim.stage import load_kernels
+        from plant_sim.model.stage import load_kernels
 
         load_kernels()
 
@@ -249,10 +249,10 @@ def run_task(task: Task, unit: dict, options: dict) -> tuple[pd.DataFrame, pd.Da
     target rows and its summary row. A unit that faults or stalls is a failed unit, with
     the error in its summary row (and what it scored before)."""
     from drivers import StageError
-    from plant_sim.direct import DirectStage
-    from plant_sim.overrides import with_overrides
-    from plant_sim.params import StageParams
-    from plant_sim.stage import Stage
+    from plant_sim.bench.direct import DirectStage
+    from plant_sim.model.overrides import with_overrides
+    from plant_sim.model.params import StageParams
+    from plant_sim.model.stage import Stage
     from test_plans.base import PlanContext
     from test_plans.options import gains
 
@@ -334,7 +334,7 @@ def prepare(spec: CampaignSpec, directory: Path) -> list[Task]:
         if read_json(saved).get("digest") != spec.digest:
             raise CampaignError(f"{directory} holds a different campaign (see its campaign.json): choose another --out")
     else:
-        from plant_sim import PARAMS_VERSION
+        from plant_sim.model import PARAMS_VERSION
 
         directory.mkdir(parents=True, exist_ok=True)
         write_json(saved, spec.as_dict() | {"source": spec.source, "digest": spec.digest, "params_version": PARAMS_VERSION})

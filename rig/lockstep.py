@@ -18,7 +18,7 @@ import can
 
 from drivers.errors import StageTimeout
 from drivers.protocol import TICK_S
-from plant_sim import sim_protocol
+from plant_sim.bench import sim_protocol
 
 SPAN_S = 30.0  # at most this much stage time per grant to the next event
 

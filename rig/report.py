@@ -162,7 +162,7 @@ def _controllers(summary: dict) -> str:
 def _simulated_gains() -> dict:
     """The simulated firmware's defaults, as Section IV gives them."""
     try:  # the rig launches plant-sim: these are its gains unless the run sets them
-        from plant_sim.params import StageParams
+        from plant_sim.model.params import StageParams
     except ImportError:
         return {}
     p = StageParams()

@@ -17,7 +17,7 @@ from typing import Callable
 import can
 
 from drivers.protocol import CONTROLLERS
-from plant_sim import PARAMS_VERSION
+from plant_sim.model import PARAMS_VERSION
 from test_plans import PLANS
 from test_plans.base import TS, PlanContext
 from test_plans.options import OptionError, gains, parse_options

@@ -116,7 +116,7 @@ def best_transport(channel: str = "vcan0") -> str:
 
 
 class SimulatedStage:
-    """A `plant-sim` process; its endpoints once started (see plant_sim.cli)."""
+    """A `plant-sim` process; its endpoints once started (see plant_sim.bench.cli)."""
 
     def __init__(self, seed: int = 0, transport: str | None = None, speed: str = "max", extra_args=(),
                  log_path: Path | None = None, channel: str = "vcan0"):
@@ -144,7 +144,7 @@ class SimulatedStage:
 
     def start(self, timeout_s: float = 120.0) -> "SimulatedStage":
         self.transport = self._claim_transport()
-        cmd = [sys.executable, "-m", "plant_sim.cli", "--transport", self.transport, "--seed", str(self.seed),
+        cmd = [sys.executable, "-m", "plant_sim.bench.cli", "--transport", self.transport, "--seed", str(self.seed),
                "--speed", self.speed, f"--exit-with-parent={os.getpid()}", *self.extra_args]
         if self.transport == "socketcan":
             cmd += ["--channel", self.channel]

@@ -1,4 +1,4 @@
-"""A plant-sim process for the end-to-end tests (started as `python -m plant_sim.cli`,
+"""A plant-sim process for the end-to-end tests (started as `python -m plant_sim.bench.cli`,
 so the tests need no installed entry point)."""
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ import pandas as pd
 import pytest
 
 from drivers import StageClient
-from plant_sim.simulated_stage import SimulatedStage
+from plant_sim.bench.simulated_stage import SimulatedStage
 
 ROOT = Path(__file__).resolve().parents[1]
 pytest_plugins = ["pytester"]  # for testing the stagerig pytest plugin
@@ -29,7 +29,7 @@ pytest_plugins = ["pytester"]  # for testing the stagerig pytest plugin
 def plant_sim(*args: str, timeout_s: float = 120.0):
     """Start plant-sim with these options; yields its endpoints; stops it with SIGTERM."""
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(filter(None, [str(ROOT), os.environ.get("PYTHONPATH")])))
-    proc = subprocess.Popen([sys.executable, "-m", "plant_sim.cli", *args], stdout=subprocess.PIPE, text=True,
+    proc = subprocess.Popen([sys.executable, "-m", "plant_sim.bench.cli", *args], stdout=subprocess.PIPE, text=True,
                             env=env, cwd=ROOT)
     try:
         ready, _, _ = select.select([proc.stdout], [], [], timeout_s)

@@ -57,7 +57,7 @@ class Outcome:
 @contextlib.contextmanager
 def bench(seed: int = 0, *extra: str):
     """A plant-sim process (slcan, 2 ports, telemetry, --speed max); yields its endpoints."""
-    proc = subprocess.Popen([sys.executable, "-m", "plant_sim.cli", "--transport", "slcan", "--slcan-ports", "2",
+    proc = subprocess.Popen([sys.executable, "-m", "plant_sim.bench.cli", "--transport", "slcan", "--slcan-ports", "2",
                              "--speed", "max", "--seed", str(seed), *extra], stdout=subprocess.PIPE, text=True,
                             env=ENV, cwd=ROOT)
     try:

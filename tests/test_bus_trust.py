@@ -15,7 +15,7 @@ import serial
 from drivers import AxisState, ForeignNode, StageFault, TelemetryReader, protocol
 from drivers.protocol.telemetry import encode_frames
 from drivers.router import FrameRouter
-from plant_sim.simulated_stage import SimulatedStage
+from plant_sim.bench.simulated_stage import SimulatedStage
 from rig.telemetry_tap import MAX_WAIT_S, TelemetryGap, TelemetryTap
 from test_plans.base import PlanContext
 from test_plans.random_positions import RandomPositions

@@ -104,8 +104,8 @@ def test_wilson_interval():
 
 # ---- the direct Stage API the tasks run on ----------------------------------------------------
 def direct_stage_moving():
-    from plant_sim.direct import DirectStage
-    from plant_sim.stage import Stage
+    from plant_sim.bench.direct import DirectStage
+    from plant_sim.model.stage import Stage
 
     direct = DirectStage(Stage(seed=4))
     direct.client.set_telemetry_rate(7)

@@ -9,8 +9,8 @@ import pytest
 
 from drivers import protocol
 from drivers.protocol import ErrorCode
-from plant_sim import AxisState, Stage
-from plant_sim.can_node import StageNode
+from plant_sim.bench.can_node import StageNode
+from plant_sim.model import AxisState, Stage
 
 
 @pytest.fixture
@@ -235,7 +235,7 @@ def test_status_cycle_numbers_the_period_so_a_skipped_one_shows(node):
 def test_periodic_status_at_realtime_sends_every_period():
     import time
 
-    from plant_sim.simulated_stage import SimulatedStage
+    from plant_sim.bench.simulated_stage import SimulatedStage
 
     with SimulatedStage(channel="status-realtime", speed="realtime"):
         bus = can.Bus(interface="virtual", channel="status-realtime")

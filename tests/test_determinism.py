@@ -20,8 +20,9 @@ import pandas as pd
 import pytest
 
 from drivers import StageClient, protocol
-from plant_sim import Stage, sim_protocol
-from plant_sim.simulated_stage import SimulatedStage
+from plant_sim.bench import sim_protocol
+from plant_sim.bench.simulated_stage import SimulatedStage
+from plant_sim.model import Stage
 from rig import runner
 from rig.station import Station
 from tests.conftest import ENV, ROOT, plant_sim, rig

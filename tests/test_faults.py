@@ -18,7 +18,7 @@ from drivers import (
     SOFT_LIMIT_M, AxisState, CommandRejected, ErrorCode, StageClient, StageFault, TargetOutOfRange, protocol,
 )
 from drivers.protocol.telemetry import TelemetryDecoder, encode_frames, wire_dtype
-from plant_sim.simulated_stage import SimulatedStage
+from plant_sim.bench.simulated_stage import SimulatedStage
 
 from tests.conftest import rig, same_results, virtual_stage
 

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from plant_sim.pacing import FLAT_OUT, IDLE_HOLD_S, Pacer, parse_speed
-from plant_sim.params import TS
+from plant_sim.bench.pacing import FLAT_OUT, IDLE_HOLD_S, Pacer, parse_speed
+from plant_sim.model.params import TS
 
 
 def test_speeds():

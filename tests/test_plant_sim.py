@@ -7,8 +7,8 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from plant_sim.calibration import fig9, fig13, impulse, scored_moves
-from plant_sim import (
+from plant_sim.model.calibration import fig9, fig13, impulse, scored_moves
+from plant_sim.model import (
     AxisState, CommandRejected, Fault, FaultRaised, MoveDone, Pushed, RejectCode, Stage,
     StageParams, TS,
 )

@@ -79,7 +79,7 @@ def test_a_frozen_stage_is_reported_as_not_answering_not_as_killed(tmp_path):
         while not (out / "results.csv").exists() or len((out / "results.csv").read_text().splitlines()) < 3:
             assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()
             time.sleep(0.05)
-        sims = [pid for pid in children(proc.pid) if "plant_sim.cli" in Path(f"/proc/{pid}/cmdline").read_text()]
+        sims = [pid for pid in children(proc.pid) if "plant_sim.bench.cli" in Path(f"/proc/{pid}/cmdline").read_text()]
         assert len(sims) == 1
         os.kill(sims[0], signal.SIGSTOP)
         _, err = proc.communicate(timeout=120)  # its ACK or telemetry timeout, then 5 s for SIGTERM
@@ -149,7 +149,7 @@ def test_a_second_run_on_a_held_vcan_falls_back_to_slcan(channel, monkeypatch):
 def test_plant_sim_whose_parent_ended_before_it_was_up_stops_at_once(tmp_path):
     gone = subprocess.Popen([sys.executable, "-c", "pass"])
     gone.wait()  # a pid that is not our parent (any more): as if the rig died while plant-sim started
-    done = subprocess.run([sys.executable, "-m", "plant_sim.cli", "--transport", "slcan", "--no-telemetry",
+    done = subprocess.run([sys.executable, "-m", "plant_sim.bench.cli", "--transport", "slcan", "--no-telemetry",
                            f"--exit-with-parent={gone.pid}"], env=ENV, cwd=ROOT, text=True,
                           capture_output=True, timeout=120, check=False)
     assert done.returncode == 0 and f"(pid {gone.pid}) has ended: stopping" in done.stderr

@@ -9,9 +9,9 @@ import sys
 import numpy as np
 import pytest
 
-import plant_sim
 from drivers import protocol
 from drivers.protocol import DATABASE
+from plant_sim import model as sim
 
 
 def test_the_dbc_is_classic_can_with_11_bit_ids_and_8_byte_frames():
@@ -64,17 +64,17 @@ def test_physical_values_scale_as_documented():
     assert f["volts"] == -12_000 and f["ticks"] == 3
     _, f = protocol.decode(protocol.encode("PROFILE", axis="X", seq=1, accel=0.5, vmax=24e-3))
     assert f["accel"] == 5000 and f["vmax"] == 2_400_000
-    assert protocol.COUNT_M == pytest.approx(0.2e-6) and protocol.TICK_S == plant_sim.TS
+    assert protocol.COUNT_M == pytest.approx(0.2e-6) and protocol.TICK_S == sim.TS
 
 
 def test_the_enums_are_the_firmwares():
-    assert {s.name: s.value for s in protocol.AxisState} == {s.name: s.value for s in plant_sim.AxisState}
-    assert {f.name: f.value for f in protocol.Fault} == {f.name: f.value for f in plant_sim.Fault if f.value}
+    assert {s.name: s.value for s in protocol.AxisState} == {s.name: s.value for s in sim.AxisState}
+    assert {f.name: f.value for f in protocol.Fault} == {f.name: f.value for f in sim.Fault if f.value}
     codes = {c.name: c.value for c in protocol.ErrorCode}
     assert codes.pop("OK") == 0
-    assert codes == {c.name: c.value for c in plant_sim.RejectCode}
-    assert protocol.AXES == plant_sim.AXIS_NAMES
-    from plant_sim.axis_state import CONTROLLER_NAMES
+    assert codes == {c.name: c.value for c in sim.RejectCode}
+    assert protocol.AXES == sim.AXIS_NAMES
+    from plant_sim.model.axis_state import CONTROLLER_NAMES
     assert protocol.CONTROLLERS == {k: int(v) for k, v in CONTROLLER_NAMES.items()}
 
 

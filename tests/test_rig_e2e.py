@@ -113,7 +113,7 @@ def test_ctrl_c_keeps_what_is_done_and_resume_finishes_like_an_uninterrupted_run
 
 def test_a_dead_stage_stops_the_run_within_5s_and_resume_completes_it(tmp_path):
     whole, cut, proc = _whole_run_and_one_under_way(tmp_path, seed=5, rows=10)
-    sim = [int(p) for p in subprocess.run(["pgrep", "-f", "plant_sim.cli.*--seed 5"], capture_output=True,
+    sim = [int(p) for p in subprocess.run(["pgrep", "-f", "plant_sim.bench.cli.*--seed 5"], capture_output=True,
                                           text=True).stdout.split()]
     assert sim
     killed = time.monotonic()

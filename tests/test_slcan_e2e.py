@@ -13,8 +13,8 @@ import serial
 from drivers import AxisState, StageClient, TelemetryReader
 from drivers.protocol import message
 from drivers.protocol.telemetry import TelemetryDecoder
-from plant_sim import Stage
-from plant_sim.telemetry_port import TelemetryPort
+from plant_sim.bench.telemetry_port import TelemetryPort
+from plant_sim.model import Stage
 from tests.conftest import plant_sim
 
 DWELL = 4902  # 500 ms of stage time

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from drivers.protocol.telemetry import TelemetryDecoder, crc16, encode_frames, frame_columns, wire_dtype
-from plant_sim import Stage
+from plant_sim.model import Stage
 
 SIZE = wire_dtype().itemsize
 

@@ -10,8 +10,8 @@ import pytest
 from drivers import (
     AxisState, CommandRejected, ErrorCode, StageClient, StageFault, StageTimeout, TargetOutOfRange, protocol,
 )
-from plant_sim import Stage
-from plant_sim.simulated_stage import SimulatedStage
+from plant_sim.bench.simulated_stage import SimulatedStage
+from plant_sim.model import Stage
 from tests.conftest import virtual_stage
 
 

@@ -23,8 +23,8 @@ from drivers.protocol import AXES, COUNT_M, TICK_S, AxisState, Fault
 from drivers.protocol.telemetry import NM, frame_dtype, wire_dtype
 from drivers.results import AxisStatus, MoveResult
 
-from . import stage as sim
-from .stage import FaultRaised, MoveDone, Stage
+from ..model import stage as sim
+from ..model.stage import FaultRaised, MoveDone, Stage
 
 BATCH_TICKS = 1024  # how far the clock runs on while the host waits for telemetry (the server's batch)
 SOFT_LIMIT_M = 39.5e-3

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from .params import TS
+from ..model.params import TS
 
 FLAT_OUT = 1 << 62
 MAX_LAG_S = 0.1  # further behind than this (a pause, a slow host), the debt is forgiven

@@ -11,8 +11,8 @@ import threading
 
 import can
 
+from ..model.stage import Stage
 from .server import Server
-from .stage import Stage
 from .telemetry_port import TelemetryPort
 from .transports import BusTransport, LossyTransport
 

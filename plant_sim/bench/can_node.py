@@ -21,7 +21,7 @@ import can
 from drivers import protocol
 from drivers.protocol import CLOCK_MASK, CONTROLLERS, COUNT_M, NO_AXIS, PID_PARAMS, QUERIES, SMC_PARAMS, ErrorCode
 
-from .stage import CommandRejected, FaultRaised, MoveDone, Pushed, RejectCode, Stage
+from ..model.stage import CommandRejected, FaultRaised, MoveDone, Pushed, RejectCode, Stage
 
 log = logging.getLogger(__name__)
 _CONTROLLER_NAMES = {number: name for name, number in CONTROLLERS.items()}

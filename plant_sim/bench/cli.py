@@ -17,10 +17,10 @@ import signal
 import sys
 import threading
 
-from .overrides import load_params_json
+from ..model.overrides import load_params_json
+from ..model.stage import Stage
 from .pacing import parse_speed
 from .server import Server
-from .stage import Stage
 from .telemetry_port import TelemetryPort
 from .transports import BusTransport, LossyTransport, SlcanTransport
 

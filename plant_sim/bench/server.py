@@ -17,10 +17,10 @@ import threading
 import time
 from concurrent.futures import Future
 
+from ..model.stage import AxisState, MoveDone, Stage, load_kernels
 from . import sim_protocol
 from .can_node import StageNode
 from .pacing import Grant, Pacer, parse_speed
-from .stage import AxisState, MoveDone, Stage, load_kernels
 from .telemetry_port import TelemetryPort
 
 BATCH_TICKS = 1024  # while busy: ~0.3 ms of wall time, the command latency then
