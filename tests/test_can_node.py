@@ -197,6 +197,25 @@ def test_an_estop_ends_the_move_with_an_aborted_move_done_and_the_recovery_recip
     assert node.stage.status("X").state == AxisState.IDLE
 
 
+def test_a_single_parameter_write_keeps_the_gains_set_by_a_server_call():
+    """The node holds no copy of the gains: one SMC_PARAM or PID_PARAM changes that one only."""
+    from plant_sim.bench.simulated_stage import SimulatedStage
+
+    with SimulatedStage(channel="gains-kept") as sim:
+        sim.call(lambda stage: stage.set_smc("X", 1.5, 0.01, 2.0, 30e-6))
+        sim.call(lambda stage: stage.set_pid("X", 0.5, 0.002, 0.9))
+        with can.Bus(interface="virtual", channel="gains-kept") as bus:
+            for frame in (protocol.encode("SMC_PARAM", axis="X", seq=1, param="mu", value=3.0),
+                          protocol.encode("PID_PARAM", axis="X", seq=2, param="kd", value=0.4)):
+                bus.send(frame)
+                while not ((reply := bus.recv(10.0)) and protocol.decode(reply)[0].name == "ACK"):
+                    assert reply is not None, "no ACK"
+                assert protocol.decode(reply)[1] == {"command": frame.arbitration_id, "seq": frame.data[1],
+                                                     "code": 0, "axis": 0}
+        smc, pid = sim.call(lambda stage: (stage.smc_gains("X"), stage.pid_gains("X")))
+    assert smc == pytest.approx((1.5, 0.01, 3.0, 30e-6)) and pid == pytest.approx((0.5, 0.002, 0.4))
+
+
 def test_a_clear_during_a_move_ends_it_aborted(node):
     start_long_move(node, seq=31, axis="Y")
     replies = answers(node, protocol.encode("CLEAR", axis="Y", seq=32))

@@ -46,9 +46,6 @@ class StageNode:
         self._accepted: dict[tuple[int, int], bytes] = {}  # (command ID, axis byte) -> data of the last frame done
         # axis -> its last accepted MOVE frames (oldest first) -> their MOVE_DONE frames ([] while under way)
         self._moves: dict[str, OrderedDict[bytes, list[can.Message]]] = {a: OrderedDict() for a in stage.axis_names}
-        self._smc = {a: [stage.params.smc.p1, stage.params.smc.p2, stage.params.smc.mu, stage.params.smc.d]
-                     for a in stage.axis_names}
-        self._pid = {a: [stage.params.pid.kp, stage.params.pid.ki, stage.params.pid.kd] for a in stage.axis_names}
         self._handlers = {protocol.message(name).frame_id: handler for name, handler in (
             ("ESTOP", self._estop), ("STOP", self._stop), ("CLEAR", self._clear), ("MOVE", self._move),
             ("OPEN_LOOP", self._open_loop), ("SET_ZERO", self._set_zero), ("PROFILE", self._profile),
@@ -165,21 +162,21 @@ class StageNode:
         self.stage.set_controller(axis, _CONTROLLER_NAMES[f["controller"]])
         return []
 
-    def _set_one(self, f, names, values, apply):
+    def _set_one(self, f, names, current, apply):
+        """One gain of a set: the others as the stage has them now."""
         axis = self._axis(f["axis"])
         if not 0 <= f["param"] < len(names):
             raise CommandRejected(RejectCode.BAD_PARAMETER, f"no parameter number {f['param']}")
-        wanted = list(values[axis])
+        wanted = list(current(axis))
         wanted[f["param"]] = float(f["value"])
         apply(axis, *wanted)  # refuses NaN and out-of-range values
-        values[axis] = wanted
         return []
 
     def _smc_param(self, f):
-        return self._set_one(f, SMC_PARAMS, self._smc, self.stage.set_smc)
+        return self._set_one(f, SMC_PARAMS, self.stage.smc_gains, self.stage.set_smc)
 
     def _pid_param(self, f):
-        return self._set_one(f, PID_PARAMS, self._pid, self.stage.set_pid)
+        return self._set_one(f, PID_PARAMS, self.stage.pid_gains, self.stage.set_pid)
 
     def _telemetry_rate(self, f):
         self.telemetry_divider = f["divider"]

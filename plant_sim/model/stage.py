@@ -334,6 +334,16 @@ class Stage:
         then time can pass without anything changing but the clock and sensor noise."""
         return quiescent(self._axes)
 
+    def smc_gains(self, axis: str) -> tuple[float, float, float, float]:
+        """(p1, p2, mu, d) as the firmware has them."""
+        rec = self._rec(axis)
+        return float(rec["p1"]), float(rec["p2"]), float(rec["mu"]), float(rec["d"])
+
+    def pid_gains(self, axis: str) -> tuple[float, float, float]:
+        """(kp, ki, kd) as the firmware has them."""
+        rec = self._rec(axis)
+        return float(rec["kp"]), float(rec["ki"]), float(rec["kd"])
+
     def voltage(self, axis: str) -> float:
         return float(self._rec(axis)["u"])
 
