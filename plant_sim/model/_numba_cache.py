@@ -13,7 +13,8 @@ from pathlib import Path
 
 import numba
 
-KERNEL_SOURCES = ("params.py", "axis_state.py", "physics.py", "profile.py", "firmware.py", "kernel.py")
+KERNEL_SOURCES = ("params.py", "axis_state.py", "physics.py", "profile.py", "firmware.py", "kernel.py",
+                  "stepper_params.py", "stepper_kernel.py")
 
 
 def use_source_keyed_cache() -> None:

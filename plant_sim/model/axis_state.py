@@ -28,6 +28,7 @@ class Controller(enum.IntEnum):
     PID = 0
     SMC = 1
     SMC_FT = 2
+    STEPPER = 3  # the stepper stage's one (open-loop) mode; the DC stage refuses it
 
 
 CONTROLLER_NAMES = {"pid": Controller.PID, "smc": Controller.SMC, "smc-ft": Controller.SMC_FT}
