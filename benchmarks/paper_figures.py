@@ -1,9 +1,10 @@
 """The paper's experiments on the simulated stage through its direct API (no bus):
 Fig. 9 impulse, Table II (Fig. 11 sweep), Table III (1000 random targets),
-Fig. 13 (profile following) and the integration step check. Prints what the
-simulated stage issue asks to be shown.
+Fig. 13 (profile following), the integration step check, and the stepper stage's
+Table III row and Table IV case IV (benchmarks/stepper.py). Prints what the simulated
+stage issues ask to be shown.
 
-    python benchmarks/paper_figures.py [--max-multiple 250] [--count 1000] [--only fig9,table2,...]
+    python benchmarks/paper_figures.py [--max-multiple 250] [--count 1000] [--only fig9,table2,...,stepper]
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ import json
 from concurrent.futures import ProcessPoolExecutor
 
 
+import stepper
 from plant_sim.model import StageParams
 from plant_sim.model.calibration import fig9, fig13, scored_moves
 from test_plans.scoring import error_stats, failures
@@ -37,7 +39,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--max-multiple", type=int, default=250)
     parser.add_argument("--count", type=int, default=1000)
-    parser.add_argument("--only", default="fig9,table2,table3,fig13,step")
+    parser.add_argument("--only", default="fig9,table2,table3,fig13,step,stepper")
     parser.add_argument("--json", action="store_true", help="print the raw numbers as JSON")
     args = parser.parse_args()
     parts = args.only.split(",")
@@ -59,6 +61,10 @@ def main() -> None:
                     for c in ("smc", "smc-ft")}
         if "table3" in parts:
             out["table3"] = dict(pool.map(_table3_cell, [("pid", args.count), ("smc-ft", args.count)]))
+        if "stepper" in parts:
+            stepper_table3 = pool.submit(stepper.table3, args.count)
+            out["stepper_table4"] = stepper.table4_case4()
+            out["stepper_table3"] = stepper_table3.result()
         if "fig13" in parts:
             out["fig13"] = [fig13(c) for c in ("pid", "smc-ft")]
     if args.json:
@@ -96,6 +102,7 @@ def report(out: dict) -> None:
             print(f"Table III [{_check(ok)}] pid    {len(fails)} of {s['n']} fail ({pct:.1f} %){span}   goal 0.5-3 %, 7-17 um")
         else:
             print(f"Table III [{_check(not fails)}] {c} {len(fails)} of {s['n']} fail   goal 0")
+    stepper.report(out)
     for r in out.get("fig13", []):
         print(f"Fig. 13  {r['controller']:6s} peak tracking error {r['peak_tracking_error_um']:.1f} um, rms {r['rms_tracking_error_um']:.1f} um, "
               f"speed ripple at cruise {r['speed_ripple_mm_s']:.2f} mm/s, settled after {r['settle_time_s']:.3f} s")

@@ -166,10 +166,11 @@ def _campaign_unit(ref: str, plan: str) -> tuple[int, dict, list[str]]:
 @app.command("run")
 def run_command(
     plan: str = typer.Argument(..., help=f"one of: {', '.join(PLANS)}"),
-    controller: str = typer.Option("smc-ft", help="pid, smc, smc-ft, or a comma list: the plan runs once per controller"),
+    controller: Optional[str] = typer.Option(None, help="pid, smc, smc-ft (the default), stepper (the stepper stage's one, "
+                                             "its default), or a comma list: the plan runs once per controller"),
     seed: int = typer.Option(0, help="seed of the simulated stage and of random targets"),
     out: Optional[Path] = typer.Option(None, help="run directory (default runs/<time>-<plan>/)"),
-    station: Optional[Path] = typer.Option(None, help="station.toml of a real stage (default: the simulated one)"),
+    station: Optional[Path] = typer.Option(None, help="station.toml of a real stage or of a simulated one ([simulator] stage = \"stepper\"); default: the simulated DC stage"),
     rerun: str = typer.Option("save", help="save | spawn | serve[=HOST[:PORT]] (127.0.0.1:9876 by default) | connect=URL | off"),
     option: list[str] = typer.Option([], "--option", "-o", help="plan option KEY=VALUE, e.g. -o count=100"),
     max_multiple: Optional[int] = typer.Option(None, help="fig11: run k = 1..K only"),
@@ -182,8 +183,6 @@ def run_command(
     try:
         if plan not in PLANS:
             raise OptionError(f"no plan {plan!r}; plans: {', '.join(PLANS)}")
-        controllers = [c.strip() for c in controller.split(",") if c.strip()]
-        runner.check_controllers(controllers)
         runner.check_seed(seed)
         _check_junit(junit)
         from_campaign: dict = {}
@@ -191,6 +190,9 @@ def run_command(
             seed, from_campaign, unit_args = _campaign_unit(unit, plan)
             plant_sim_arg = [*plant_sim_arg, *unit_args]
         where = Station.load(station) if station else Station(simulator_args=tuple(plant_sim_arg))
+        controllers = [c.strip() for c in (controller or where.default_controller).split(",") if c.strip()]
+        runner.check_controllers(controllers)
+        where.check_controllers(controllers)
         given = dict(where.controller) | from_campaign | _parse_options(option)  # -o overrides the station file
         given |= {k: v for k, v in (("max_multiple", max_multiple), ("count", count)) if v is not None}
         options = runner.plan_options(plan, given)

@@ -17,7 +17,7 @@ from .results import read_json, read_results
 
 TOLERANCE_UM = 2.0
 COLOURS = {"pid": "tab:red", "smc": "tab:orange", "smc-ft": "tab:blue"}
-LABELS = {"pid": "PID (original)", "smc": "SMC", "smc-ft": "SMC + fine tuning"}
+LABELS = {"pid": "PID (original)", "smc": "SMC", "smc-ft": "SMC + fine tuning", "stepper": "stepper (open loop)"}
 
 
 def draw_figures(directory: Path, summary: dict) -> dict[str, bytes]:
@@ -165,7 +165,7 @@ def table4_bars(rows, summary: dict, extras: dict) -> Figure | None:
     controllers = list(summary.get("controllers", {}))
     series = [(LABELS.get(c, c), [case["time_s"].get(c, np.nan) for case in cases], _colour(c, i), None)
               for i, c in enumerate(controllers)]
-    series += [("paper PID", [PAPER_TABLE4.get(case["case"], (0,) * 5)[3] for case in cases], "tab:red", "//"),
+    series += [("paper counterpart (PID; IV: stepper)", [PAPER_TABLE4.get(case["case"], (0,) * 5)[3] for case in cases], "tab:red", "//"),
                ("paper SMC", [PAPER_TABLE4.get(case["case"], (0,) * 5)[4] for case in cases], "tab:blue", "//")]
     figure = Figure(figsize=(8, 4), layout="constrained", label="table4-bars")
     ax = figure.subplots()

@@ -16,17 +16,21 @@ PAPER_TABLE2 = {("X", "smc"): (-0.0331, 1.7486, 4605, 81.02), ("X", "smc-ft"): (
                 ("Y", "smc"): (0.2947, 1.5438, 4856, 85.43), ("Y", "smc-ft"): (0.2153, 1.1228, 5684, 100.0)}
 PAPER_TABLE2_N, PAPER_FIG11_MAX_MULTIPLE = 5684, 250
 # Table III: failures of 1000 random X targets (count, %)
-PAPER_TABLE3 = {"pid": (12, 1.2), "smc-ft": (0, 0.0)}
+PAPER_TABLE3 = {"pid": (12, 1.2), "smc-ft": (0, 0.0), "stepper": (1, 0.1)}  # stepper: the Keyence VHX-6000
 PAPER_TABLE3_N = 1000
-# Table IV: case: zoom, FOV X x Y (mm), scan area (mm), PID time (s), SMC time (s)
+# Table IV: case: zoom, FOV X x Y (mm), scan area (mm), counterpart's time (s), SMC time (s); the
+# counterpart is the DVM6's original PID in cases I-III, the stepper stage (Keyence VHX-6000) in case IV
 PAPER_TABLE4 = {"I": ("10x", "1 x 0.75", "10 x 7.5", 98, 51), "II": ("5x", "2 x 1.5", "20 x 15", 96, 58),
-                "III": ("2x", "5 x 3.75", "50 x 37.5", 100, 67)}
+                "III": ("2x", "5 x 3.75", "50 x 37.5", 100, 67), "IV": ("2.93x", "3.4 x 2.5", "14 x 15", 31, 37)}
+PAPER_TABLE4_COUNTERPART = {"I": "pid", "II": "pid", "III": "pid", "IV": "stepper"}
 PAPER_FIG9 = {"frictionless_final_um": 150, "friction_final_um": 6, "friction_peak_um": 12}
 
 # How close "reproduces" is: the bands benchmarks/paper_figures.py checks the simulator against
 TABLE2_BANDS = {"smc": {"pct": Limit(70.0, 90.0), "std": Limit(1.2, 2.2)},
                 "smc-ft": {"pct": Limit(100.0, 100.0), "std": Limit(0.0, 1.3)}}
-TABLE3_BANDS = {"pid": Limit(0.5, 3.0), "smc-ft": Limit(0.0, 0.0)}  # % of targets failed
+TABLE3_BANDS = {"pid": Limit(0.5, 3.0), "smc-ft": Limit(0.0, 0.0), "stepper": Limit(0.0, 0.3)}  # % of targets failed
+# Table IV case IV: the stepper stage's scan time over the SMC stage's (31 s / 37 s = 0.84 in the paper)
+TABLE4_STEPPER_RATIO = Limit(0.74, 0.94)
 
 
 def paper_settings_note(plan: str, options: dict) -> str | None:

@@ -10,7 +10,7 @@ import importlib.metadata
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from .paper import PAPER_FIG9, PAPER_TABLE2, PAPER_TABLE2_N, PAPER_TABLE3, PAPER_TABLE4
+from .paper import PAPER_FIG9, PAPER_TABLE2, PAPER_TABLE2_N, PAPER_TABLE3, PAPER_TABLE4, PAPER_TABLE4_COUNTERPART
 from .results import read_json
 
 CONTROLLER_LABEL = {"pid": "PID (original)", "smc": "SMC", "smc-ft": "SMC + fine tuning"}
@@ -226,10 +226,11 @@ def _table4(summary: dict) -> list:
     rows = []
     for case in summary.get("cases", []):
         zoom, fov, area, p_pid, p_smc = PAPER_TABLE4.get(case["case"], ("", "", "", "", ""))
+        counterpart = PAPER_TABLE4_COUNTERPART.get(case["case"])
         rows.append([case["case"], zoom, fov, area, *(f"{case['time_s'].get(c, float('nan')):.1f}" for c in controllers),
-                     str(p_pid), str(p_smc)])
+                     f"{p_pid} ({label(counterpart)})" if counterpart else "", str(p_smc)])
     header = ["case", "zoom", "FOV X x Y (mm)", "scan area (mm)", *(f"{label(c)} (s)" for c in controllers),
-              "paper PID (s)", "paper SMC (s)"]
+              "paper counterpart (s)", "paper SMC (s)"]
     return [(2, "Table IV: tile scan time (stage time)"), Table(header, rows)]
 
 

@@ -17,6 +17,10 @@ stage or a real one; only this differs.
     [controller]                # optional: gains and profile sent before every plan (see README)
     smc = { p1 = 1.0, p2 = 1.0, mu = 1.0, d = 1.0 }
 
+    # or a stage the rig simulates itself (docs/station.stepper.toml): no [can], [telemetry], plant_sim
+    [simulator]
+    stage = "stepper"           # plant-sim --stage: "dc" (the paper's DC stage) or "stepper"
+
 Every key is checked against the schema below: a wrong type or an unknown key is an error
 naming it, never silently ignored.
 """
@@ -44,7 +48,10 @@ SCHEMA: dict[str, dict[str, tuple[type, ...]]] = {
     "telemetry": {"port": (str,), "baudrate": (int,)},
     "reference": {"source": (str,)},
     "controller": {group: (dict,) for group in GAIN_GROUPS},
+    "simulator": {"stage": (str,)},
 }
+SIMULATED_STAGES = {"dc": "smc-ft", "stepper": "stepper"}  # plant-sim --stage -> the controller a run uses by default
+STAGE_CONTROLLERS = {"dc": ("pid", "smc", "smc-ft"), "stepper": ("stepper",)}
 TYPE_NAMES = {str: "text", int: "an integer", bool: "true or false", dict: "a table", float: "a number"}
 
 
@@ -77,6 +84,8 @@ class Station:
         path = Path(path)
         data = read_toml(path, "station file", StationError)
         _check_schema(path, data)
+        if "simulator" in data:
+            return cls._simulated(path, data)
         can_section = dict(data.get("can", {}))
         can_section |= can_section.pop("options", {})
         interface = can_section.get("interface")
@@ -99,6 +108,51 @@ class Station:
                    telemetry_port=telemetry.get("port"), telemetry_baudrate=baudrate,
                    reference=reference, controller=_controller(path, data.get("controller", {})),
                    plant_sim=data.get("plant_sim", False))
+
+    @classmethod
+    def _simulated(cls, path: Path, data: dict) -> "Station":
+        """A station whose stage the rig starts itself (plant-sim --stage ...)."""
+        clash = [f"[{key}]" if isinstance(data[key], dict) else key for key in ("can", "telemetry", "plant_sim", "reference")
+                 if key in data]
+        if clash:
+            raise StationError(f"station file {path}: a [simulator] station is started by the rig, so it takes no "
+                               f"{', '.join(clash)}")
+        stage = data["simulator"].get("stage", "dc")
+        if stage not in SIMULATED_STAGES:
+            raise StationError(f"station file {path}: [simulator] stage must be one of {', '.join(SIMULATED_STAGES)}, "
+                               f"not {stage!r}")
+        return cls(name=data.get("name", path.stem), simulator_args=("--stage", stage),
+                   controller=_controller(path, data.get("controller", {})))
+
+    @property
+    def simulated_stage(self) -> str | None:
+        """Which stage the rig's plant-sim simulates ("dc", "stepper"); None for a stage the rig does not start."""
+        if not self.simulated:
+            return None
+        stage, args = "dc", list(self.simulator_args)
+        for i, arg in enumerate(args):
+            if arg == "--stage" and i + 1 < len(args):
+                stage = args[i + 1]
+            elif arg.startswith("--stage="):
+                stage = arg.split("=", 1)[1]
+        return stage
+
+    @property
+    def default_controller(self) -> str:
+        """The controller a run uses when none is named: the one of the stage the rig simulates, else smc-ft."""
+        return SIMULATED_STAGES.get(self.simulated_stage or "dc", "smc-ft")
+
+    def check_controllers(self, controllers) -> None:
+        """StationError when the rig's own simulated stage has no such controller (the stepper stage runs
+        open loop: 'stepper' only; the DC stage has no 'stepper'). A stage the rig does not start answers
+        for itself (a NACK)."""
+        stage = self.simulated_stage
+        if stage not in STAGE_CONTROLLERS:
+            return
+        wrong = [c for c in controllers if c not in STAGE_CONTROLLERS[stage]]
+        if wrong:
+            raise StationError(f"the simulated {stage} stage has no controller {', '.join(wrong)}: it takes "
+                               f"{', '.join(STAGE_CONTROLLERS[stage])}")
 
     def describe(self) -> dict:
         return {"name": self.name, "simulated": self.simulated, "can": self.can,

@@ -1,27 +1,40 @@
-"""tile-scan: the tile scans of Table IV, cases I-III: FOV steps over the scan area, settle,
-5 ms exposure per tile; total scan time per controller in stage time."""
+"""tile-scan: the tile scans of Table IV, cases I-IV: FOV steps over the scan area, settle,
+5 ms exposure per tile; total scan time per controller in stage time. Case IV is the one the
+paper timed on the stepper stage (Keyence VHX-6000) against the SMC stage."""
 
 from __future__ import annotations
+
+import math
 
 from .base import TS, Limit, Measurement, PlanContext, move_and_wait, return_to, target_row
 from .options import Option, tolerance
 
-# case: (FOV x, FOV y, scan area x, scan area y) in mm, and the paper's times (PID, SMC) in s
+# case: (FOV x, FOV y, scan area x, scan area y) in mm, and the paper's times (counterpart, SMC) in s
 CASES = {
     "I": ((1.0, 0.75, 10.0, 7.5), (98.0, 51.0)),
     "II": ((2.0, 1.5, 20.0, 15.0), (96.0, 58.0)),
     "III": ((5.0, 3.75, 50.0, 37.5), (100.0, 67.0)),
+    "IV": ((3.4, 2.5, 14.0, 15.0), (31.0, 37.0)),  # its counterpart is the stepper stage, not the PID
 }
 
+
+def _centres(fov: float, area: float) -> list[float]:
+    """Tile centres along one axis (mm): as many tiles as cover the area; where the FOV does not
+    divide it (case IV: 14 mm with 3.4 mm), spaced evenly so that neighbours overlap."""
+    n = math.ceil(area / fov - 1e-9)
+    if math.isclose(n * fov, area):
+        return [-area / 2 + fov * (i + 0.5) for i in range(n)]
+    pitch = (area - fov) / (n - 1)
+    return [-area / 2 + fov / 2 + pitch * i for i in range(n)]
 
 def tiles(case: str):
     """Tile centres (x, y) in metres, serpentine, centred on the origin."""
     (fx, fy, ax, ay), _ = CASES[case]
-    nx, ny = round(ax / fx), round(ay / fy)
+    xs, ys = _centres(fx, ax), _centres(fy, ay)
     out = []
-    for j in range(ny):
-        row = range(nx) if j % 2 == 0 else range(nx - 1, -1, -1)
-        out += [((-ax / 2 + fx * (i + 0.5)) * 1e-3, (-ay / 2 + fy * (j + 0.5)) * 1e-3) for i in row]
+    for j, y in enumerate(ys):
+        row = xs if j % 2 == 0 else xs[::-1]
+        out += [(x * 1e-3, y * 1e-3) for x in row]
     return out
 
 
@@ -38,7 +51,7 @@ def _bad_cases(text: str) -> str | None:
 
 class TileScan:
     name = "tile-scan"
-    options = {"cases": Option("I,II,III", str, check=_bad_cases, help="a comma list out of I, II, III"),
+    options = {"cases": Option("I,II,III", str, check=_bad_cases, help="a comma list out of I, II, III, IV"),
                "exposure_ms": Option(5.0, float, 0.0, 1000.0), "tolerance_um": tolerance()}
     defaults = {name: option.default for name, option in options.items()}
 

@@ -1,6 +1,7 @@
 """`plant-sim`: the simulated stage as a process.
 
     plant-sim --transport slcan --slcan-ports 2 --seed 0 --speed max
+    plant-sim --stage stepper ...      # the open-loop stepper stage instead (docs/stepper.md)
     {"transport": "slcan", "can": ["/dev/pts/5", "/dev/pts/6"], "telemetry": "/dev/pts/7", ...}
 
 It prints its endpoints as one JSON line on stdout, then serves until SIGTERM or SIGINT,
@@ -19,10 +20,13 @@ import threading
 
 from ..model.overrides import load_params_json
 from ..model.stage import Stage
+from ..model.stepper import StepperStage
 from .pacing import parse_speed
 from .server import Server
 from .telemetry_port import TelemetryPort
 from .transports import BusTransport, LossyTransport, SlcanTransport
+
+STAGES = ("dc", "stepper")  # --stage: which simulated stage answers
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -30,6 +34,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--transport", choices=("socketcan", "slcan", "virtual"), default="slcan")
     p.add_argument("--channel", default=None, help="socketcan interface (default vcan0) or virtual channel")
     p.add_argument("--slcan-ports", type=int, default=2, help="slcan adapters on pseudo-ttys, on one bus")
+    p.add_argument("--stage", choices=STAGES, default="dc",
+                   help="dc: the paper's DC stage (closed loop, the default); stepper: the open-loop stepper stage "
+                        "(Keyence VHX-6000-like, docs/stepper.md)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--speed", default="realtime", help="realtime, max, or a factor of real time")
     p.add_argument("--idle-speed", type=float, default=1000.0,
@@ -108,14 +115,19 @@ def main(argv: list[str] | None = None) -> int:
         params = load_params_json(args.params_json) if args.params_json else None
     except ValueError as err:
         raise SystemExit(f"plant-sim: {err}") from None
-    stage = Stage(seed=args.seed, params=params)
+    if args.stage == "stepper":
+        if params is not None:
+            raise SystemExit("plant-sim: --params-json changes the dc stage's parameters; the stepper stage has none to change")
+        stage = StepperStage(seed=args.seed)
+    else:
+        stage = Stage(seed=args.seed, params=params)
     transport = _transport(args)
     if args.drop_rate:
         transport = LossyTransport(transport, args.drop_rate, args.seed)
     telemetry = TelemetryPort(stage.axis_names) if args.telemetry else None
     server = Server(stage, transport, speed=args.speed, idle_speed=args.idle_speed, telemetry=telemetry)
     endpoints = {"transport": args.transport, "can": transport.endpoints,
-                 "telemetry": telemetry.path if telemetry else None, "seed": args.seed, "speed": args.speed,
+                 "telemetry": telemetry.path if telemetry else None, "stage": args.stage, "seed": args.seed, "speed": args.speed,
                  "drop_rate": args.drop_rate, "pid": os.getpid()}
     print(json.dumps(endpoints), flush=True)
     try:
