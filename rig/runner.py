@@ -18,9 +18,11 @@ import can
 
 from drivers.protocol import CONTROLLERS
 from plant_sim.model import PARAMS_VERSION
+from plant_sim.model.stepper_params import STEPPER_PARAMS_VERSION
 from test_plans import PLANS
 from test_plans.base import TS, PlanContext
 from test_plans.options import OptionError, gains, parse_options
+from test_plans.tile_scan import CASES as TILE_CASES
 
 from .connection import Connection
 from .figures import draw_figures
@@ -100,7 +102,7 @@ class RunSpec:
     def save(self, directory: Path) -> None:
         """run.json and its digest, written once when the run begins."""
         (Path(directory) / DIGEST_NAME).write_text(self.digest() + "\n")
-        write_json(Path(directory) / "run.json", self.as_dict() | {"params_version": PARAMS_VERSION})
+        write_json(Path(directory) / "run.json", self.as_dict() | {"params_version": params_version(self.station)})
 
     def digest(self) -> str:
         """sha256 of what makes the run (WHAT), as run.json holds it."""
@@ -139,6 +141,13 @@ def _git_revision() -> str:
     except (OSError, subprocess.SubprocessError):
         return ""
     return head.stdout.strip() + ("+dirty" if dirty else "")
+
+
+def params_version(station: dict) -> str:
+    """The version of the simulated stage's parameters the run used (the stepper stage has its own)."""
+    args = list(station.get("simulator_args", ()))
+    stepper = any(a == "--stage=stepper" or (a == "--stage" and args[i + 1:i + 2] == ["stepper"]) for i, a in enumerate(args))
+    return STEPPER_PARAMS_VERSION if stepper else PARAMS_VERSION
 
 
 def check_controllers(controllers) -> None:
@@ -427,14 +436,14 @@ def score(directory: Path, spec: RunSpec, extras: dict | None = None) -> dict:
         "stage_time_s": stage_ticks * TS,
         "wall_time_s": float(extras.get("_wall_time_s", 0.0)),
         "seed": spec.seed, "options": spec.options, "gains": gains(spec.options), "station": spec.station,
-        "params_version": PARAMS_VERSION, "created": spec.created, "version": spec.version,
+        "params_version": params_version(spec.station), "created": spec.created, "version": spec.version,
         "git_revision": spec.git_revision,
         "controllers": controllers, "verdicts": verdicts, "measurements": measurements,
         "paper_verdicts": paper_verdicts, "paper_verdict": overall_paper_verdict(paper_verdicts),
         "paper_note": paper_settings_note(spec.plan, spec.options),
     }
     if spec.plan == "tile-scan":
-        cases = sorted({c for s in controllers.values() for c in s["case_times_s"]}, key=["I", "II", "III"].index)
+        cases = sorted({c for s in controllers.values() for c in s["case_times_s"]}, key=list(TILE_CASES).index)
         summary["cases"] = [{"case": c, "time_s": {k: s["case_times_s"][c] for k, s in controllers.items()}} for c in cases]
     if spec.plan == "impulse" and controllers:
         first = next(iter(controllers.values()))
