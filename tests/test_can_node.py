@@ -1,4 +1,6 @@
-"""The simulated firmware's CAN interface, frame by frame (no bus, no threads)."""
+"""The simulated firmware's CAN interface, frame by frame (no bus, no threads). The protocol's
+rules hold for both simulated stages (the DC one and the stepper one): `node` is each in turn;
+tests of what only the DC stage has (its controllers' gains, the open-loop drive) take "dc" only."""
 
 from __future__ import annotations
 
@@ -11,11 +13,15 @@ from drivers import protocol
 from drivers.protocol import ErrorCode
 from plant_sim.bench.can_node import StageNode
 from plant_sim.model import AxisState, Stage
+from plant_sim.model.stepper import StepperStage
+
+STAGES = {"dc": Stage, "stepper": StepperStage}
+DC_ONLY = pytest.mark.parametrize("node", ["dc"], indirect=True)
 
 
-@pytest.fixture
-def node():
-    return StageNode(Stage(seed=0))
+@pytest.fixture(params=list(STAGES))
+def node(request):
+    return StageNode(STAGES[request.param](seed=0))
 
 
 def answers(node, frame):
@@ -58,6 +64,7 @@ def test_a_move_is_acked_then_reported_done_in_two_frames(node):
     (protocol.encode("OPEN_LOOP", axis="X", seq=1, volts=1.0, ticks=0), ErrorCode.BAD_PARAMETER),
     (can.Message(arbitration_id=0x07F, data=bytes(8), is_extended_id=False), ErrorCode.UNKNOWN_COMMAND),
 ])
+@DC_ONLY
 def test_bad_commands_are_nacked_counted_and_change_nothing(node, frame, code):
     before = node.stage.status("X")
     rec_before = node.stage._axes.copy()
@@ -108,6 +115,7 @@ def test_status_request_answers_before_its_ack_and_ping_gets_the_clock(node):
     assert name == "PONG" and fields == {"seq": 5, "tick": 1234}
 
 
+@DC_ONLY
 def test_parameters_reach_the_stage(node):
     for param, value in zip(protocol.SMC_PARAMS, (1.5, 0.01, 2.0, 30e-6)):
         assert ack_code(node, protocol.encode("SMC_PARAM", axis="Y", seq=1 + len(param), param=param, value=value)) == 0
@@ -224,6 +232,7 @@ def test_a_clear_during_a_move_ends_it_aborted(node):
     assert node.stage.status("Y").state == AxisState.IDLE
 
 
+@DC_ONLY
 def test_a_fault_ends_the_move_with_the_fault_then_an_aborted_move_done(node):
     # a PID without gain cannot follow: more than 2 mm behind the profile is a following error
     for seq, (param, value) in enumerate([("kp", 0.0), ("ki", 1e-9), ("kd", 0.0)], start=40):
