@@ -3,13 +3,17 @@ stepper stage through its direct API (no bus): Table III's VHX-6000 row (1000 ra
 read 500 ms after each move) and Table IV case IV (the 14 x 15 mm tile scan, stepper against
 the SMC stage with fine tuning). benchmarks/paper_figures.py prints these too.
 
-    python benchmarks/stepper.py [--count 1000] [--seed 0] [--json]
+    python benchmarks/stepper.py [--count 1000] [--seed 0] [--seeds 10] [--json]
+
+--seeds N also runs Table III for seeds 0..N-1 (other stages: other tight spots on the screws),
+to show that one failure in 1000 is the stage's rate, not one seed's luck.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+from concurrent.futures import ProcessPoolExecutor
 
 from plant_sim.model import Stage
 from plant_sim.model.stage import MoveDone
@@ -90,6 +94,13 @@ def report(out: dict) -> None:
               f"{s['failures_short']} short in the direction of travel; lost steps {s['lost_steps']}; "
               f"mean {s['mean_um']:+.3f} std {s['std_um']:.3f} um   "
               f"goal {TABLE3_BANDS['stepper']} % (paper {paper[0]} of 1000, {paper[1]} %, -5 um)")
+    if "stepper_table3_seeds" in out:
+        runs = out["stepper_table3_seeds"]
+        counts = [len(r["failures"]) for r in runs]
+        sizes = [abs(f["error_um"]) for r in runs for f in r["failures"]]
+        span = f", {min(sizes):.1f}..{max(sizes):.1f} um" if sizes else ""
+        print(f"          stepper over seeds 0..{len(runs) - 1}: failures {counts}, mean {sum(counts) / len(counts):.1f} "
+              f"per {out['stepper_table3']['n']}{span}; lost steps {sum(r['lost_steps'] for r in runs)}")
     if "stepper_table4" in out:
         t = out["stepper_table4"]
         _, _, _, paper_stepper, paper_smc = PAPER_TABLE4["IV"]
@@ -103,9 +114,15 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--count", type=int, default=1000)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--seeds", type=int, default=10, help="Table III for seeds 0..N-1 too (0: not)")
     parser.add_argument("--json", action="store_true", help="print the raw numbers as JSON")
     args = parser.parse_args()
     out = {"stepper_table3": table3(args.count, args.seed), "stepper_table4": table4_case4(args.seed)}
+    if args.seeds:
+        with ProcessPoolExecutor(2) as pool:
+            runs = list(pool.map(table3, [args.count] * args.seeds, range(args.seeds)))
+        out["stepper_table3_seeds"] = [{"seed": seed, "failures": r["failures"], "lost_steps": r["lost_steps"]}
+                                       for seed, r in enumerate(runs)]
     if args.json:
         print(json.dumps(out, indent=1))
     else:

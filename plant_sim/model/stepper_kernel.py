@@ -4,12 +4,14 @@ microstep into where the carriage really is. Open loop: nothing flows back.
 
     carriage = motor - dir * backlash(x) - lag + microstep_error(motor) + pitch_error(x)
     motor    = commanded + dir * compensation + slip
-    lag      = (2/pi) asin(f) * full_step     f = dir * drag(x) + inertia * a   (of the pull-out force)
+    lag      = (2/pi) asin(f) * full_step + compliance * f
+    f        = dir * drag(x) + inertia * a          (the force the motor delivers, of its pull-out force)
 
 `commanded` is the firmware's microstep count (the protocol's encoder field), `dir` the
 direction of the last move (the firmware adds `compensation` steps when it reverses, its
-backlash compensation), `lag` the rotor's load angle on the torque-angle curve of a
-two-phase hybrid motor (a full step behind at pull-out). Past pull-out (|f| > 1) the rotor
+backlash and lost-motion compensation), `lag` the rotor's load angle on the torque-angle
+curve of a two-phase hybrid motor (a full step behind at pull-out) plus the drive's axial
+windup under the same force. Past pull-out (|f| > 1) the rotor
 stalls; once the load drops again it re-locks a whole electrical period (4 full steps) from
 where the firmware thinks it is: a missed step, kept in `slip` (the firmware never knows).
 """
@@ -38,7 +40,7 @@ STEPPER_DTYPE = np.dtype([
     # mechanics
     ("x", "f8"), ("slip", "f8"), ("slip_locked", "f8"), ("dir", "f8"), ("stalled", "i8"), ("lost_steps", "i8"),
     ("full_step", "f8"), ("ms_a1", "f8"), ("ms_a2", "f8"), ("ms_ph1", "f8"), ("ms_ph2", "f8"),
-    ("pitch_a", "f8"), ("pitch_ph", "f8"), ("lead", "f8"), ("comp", "f8"), ("inertia", "f8"), ("sync_period", "f8"),
+    ("pitch_a", "f8"), ("pitch_ph", "f8"), ("lead", "f8"), ("comp", "f8"), ("compliance", "f8"), ("inertia", "f8"), ("sync_period", "f8"),
     ("resolution", "f8"), ("hard_limit", "f8"),
     # firmware
     ("state", "i8"), ("ctrl", "i8"), ("faults", "i8"), ("enc", "i8"), ("target", "f8"),
@@ -61,7 +63,8 @@ def new_stepper_axes(params: StepperParams, n: int, seed: int) -> np.ndarray:
         rec["ms_a1"], rec["ms_a2"] = m.microstep_error
         rec["ms_ph1"], rec["ms_ph2"], rec["pitch_ph"] = rng.uniform(0.0, 2.0 * np.pi, 3)
         rec["pitch_a"] = m.pitch_per_turn
-        rec["comp"] = m.backlash + lag(m.drag_ratio, m.full_step)  # the factory's lost-motion compensation
+        rec["compliance"] = m.axial_compliance
+        rec["comp"] = m.backlash + lag(m.drag_ratio, m.full_step, m.axial_compliance)  # the factory's lost-motion compensation
         rec["inertia"] = m.inertia_ratio
         rec["sync_period"] = m.lost_sync_steps * m.full_step
         rec["dir"] = 1.0
@@ -99,9 +102,11 @@ def _correlated(rng, n: int, correlation_samples: float) -> np.ndarray:
 
 
 @njit(cache=True)
-def lag(f, full_step):
-    """The rotor's load angle as a distance: a full step behind at pull-out (f = 1)."""
-    return 2.0 / math.pi * math.asin(max(-1.0, min(1.0, f))) * full_step
+def lag(f, full_step, compliance):
+    """How far the carriage trails the commanded microstep under force f (of the pull-out force):
+    the rotor's load angle (a full step at pull-out) and the drive's axial windup."""
+    f = max(-1.0, min(1.0, f))
+    return 2.0 / math.pi * math.asin(f) * full_step + compliance * f
 
 
 @njit(cache=True)
@@ -191,7 +196,7 @@ def mechanics_step(rec, fmaps, x0, inv_dx):
     ms = rec.ms_a1 * math.sin(phase + rec.ms_ph1) + rec.ms_a2 * math.sin(2.0 * phase + rec.ms_ph2)
     turn = rec.pitch_a * math.sin(2.0 * math.pi * motor / rec.lead + rec.pitch_ph)
     rec.x = (motor + ms + turn + interpolate(fmaps[MAP_PITCH], x0, inv_dx, commanded)
-             - rec.dir * interpolate(fmaps[MAP_BACKLASH], x0, inv_dx, commanded) - lag(f, rec.full_step))
+             - rec.dir * interpolate(fmaps[MAP_BACKLASH], x0, inv_dx, commanded) - lag(f, rec.full_step, rec.compliance))
 
 
 @njit(cache=True)

@@ -32,11 +32,13 @@ class StepperMechanics:
     drag_variation: float = 0.2  # std of its variation along travel, fraction of it
     drag_correlation: float = 1e-3  # m
     # ... rare tight spots of guide and nut (dents, debris): a bump of extra drag
-    tight_spot_density: float = 60.0  # per m of travel (Poisson)
-    tight_spot_width: float = 20e-6  # Gaussian half-width, m
+    tight_spot_density: float = 50.0  # per m of travel (Poisson)
+    tight_spot_width: float = 10e-6  # Gaussian half-width, m
     tight_spot_height: tuple[float, float] = (0.45, 0.74)  # extra drag (uniform), fraction of the pull-out force
     # ... and the ramps: reflected inertia of rotor and carriage over the pull-out force
     inertia_ratio: float = 0.175  # s^2/m: 0.4 m/s^2 asks for 7 % of the pull-out force
+    # the drive's axial compliance (nut, screw, bearings) under that force: pull-out force / axial stiffness
+    axial_compliance: float = 3.0e-6  # m at pull-out (~500 N over ~170 N/um)
     lost_sync_steps: int = 4  # a rotor that falls out of step re-locks a whole electrical period (4 full steps) off
     map_step: float = 2e-6  # grid of the tabulated maps, m
 
