@@ -59,7 +59,7 @@ BAD_RUNS = {
     "tolerance 0": (["random", "-o", "tolerance_um=0"], "tolerance_um"),
     "tolerance nan": (["random", "-o", "tolerance_um=nan"], "tolerance_um"),
     "no cases": (["tile-scan", "-o", "cases=,"], "cases"),
-    "case IV": (["tile-scan", "-o", "cases=I,IV"], "IV"),
+    "case V": (["tile-scan", "-o", "cases=I,V"], "'I,V'"),  # there are cases I-IV
     "option of another plan": (["fig11", "-o", "count=3"], "no option count"),
     "option without a value": (["random", "-o", "count"], "KEY=VALUE"),
     "option without a key": (["random", "-o", "=3"], "KEY=VALUE"),

@@ -75,7 +75,9 @@ def test_the_enums_are_the_firmwares():
     assert codes == {c.name: c.value for c in sim.RejectCode}
     assert protocol.AXES == sim.AXIS_NAMES
     from plant_sim.model.axis_state import CONTROLLER_NAMES
-    assert protocol.CONTROLLERS == {k: int(v) for k, v in CONTROLLER_NAMES.items()}
+    from plant_sim.model.stepper import STEPPER, STEPPER_CONTROLLER
+    # the DC stage's controllers, and the stepper stage's one
+    assert protocol.CONTROLLERS == {k: int(v) for k, v in CONTROLLER_NAMES.items()} | {STEPPER: STEPPER_CONTROLLER}
 
 
 def test_the_drivers_do_not_import_the_simulator():
