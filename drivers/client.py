@@ -9,6 +9,11 @@ none comes (`retries` times): the stage re-acks a repeated frame without doing i
 A NACK raises CommandRejected. Timeouts are wall-clock seconds; the stage's own times
 (ticks, settle times) are stage clock. Answers one stage could not have sent (see
 drivers.router) raise ForeignNode from then on: no result is returned past them.
+
+python-can gives a bus one Notifier: a program that has one on the bus already hands it
+over (`StageClient(bus, notifier=notifier)`); the client adds its listeners to it and takes
+them off again on close(), leaving the notifier running. Without one the client makes its
+own and stops it on close().
 """
 
 from __future__ import annotations
@@ -55,7 +60,7 @@ class _Serialised(can.Listener):
 
 class StageClient:
     def __init__(self, bus: can.BusABC, *, timeout: float = 1.0, retries: int = 3,
-                 before_blocking: Callable[[float], bool] | None = None):
+                 before_blocking: Callable[[float], bool] | None = None, notifier: can.Notifier | None = None):
         self.bus = bus
         self.timeout = timeout  # s to wait for each answer
         self.retries = retries  # sends after the first when no answer comes
@@ -65,7 +70,12 @@ class StageClient:
         self.before_blocking = before_blocking
         self.travel_limits_m = (-SOFT_LIMIT_M, SOFT_LIMIT_M)  # targets outside are refused before sending
         self._router = FrameRouter()
-        self._notifier = can.Notifier(bus, [self._router], timeout=0.1)
+        if notifier is not None and bus not in (notifier.bus if isinstance(notifier.bus, tuple) else (notifier.bus,)):
+            raise ValueError("the notifier given does not serve this client's bus")
+        self._owns_notifier = notifier is None
+        self._notifier = can.Notifier(bus, [self._router], timeout=0.1) if notifier is None else notifier
+        if notifier is not None:
+            notifier.add_listener(self._router)
         self._seq = random.randrange(1 << 16)  # a fresh client should not repeat the last one's seq
         self._last_seq: dict[int, int] = {}  # per command ID: never send the same seq twice in a row
         self._moves: dict[str, _Move] = {}
@@ -113,7 +123,12 @@ class StageClient:
         if self._closed:
             return
         self._closed = True
-        self._notifier.stop()
+        if self._owns_notifier:
+            self._notifier.stop()
+        else:  # someone else's: it goes on without this client
+            for listener in [self._router, *self._sent_listeners.values()]:
+                self._notifier.remove_listener(listener)
+            self._sent_listeners.clear()
         if self._owns_bus:
             self.bus.shutdown()
 

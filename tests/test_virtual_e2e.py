@@ -177,3 +177,41 @@ def test_realtime_speed_paces_the_stage_clock_to_wall_time():
             elapsed = time.monotonic() - start
             assert ticks == pytest.approx(elapsed / 102e-6, rel=0.15)
             client.bus.shutdown()
+
+
+def test_a_client_joins_the_notifier_the_bus_has_and_leaves_it_running():
+    with SimulatedStage(channel="given-notifier", seed=0):
+        bus = can.Bus(interface="virtual", channel="given-notifier")
+        heard = can.BufferedReader()
+        notifier = can.Notifier(bus, [heard], timeout=0.05)  # python-can: one Notifier per bus
+        try:
+            with pytest.raises(ValueError):
+                can.Notifier(bus, [])  # why the client cannot make its own
+            with StageClient(bus, notifier=notifier) as client:
+                assert client.ping() >= 0
+                assert client.move_and_wait("X", 1e-3).position_m == pytest.approx(1e-3, abs=2e-6)
+            assert not notifier.stopped and notifier.listeners == [heard]  # the client's listener is off it again
+            with StageClient(bus, notifier=notifier) as again:  # and a second client on it later works too
+                assert again.ping() >= 0
+            assert heard.get_message(0) is not None  # the other listener heard it all along
+        finally:
+            notifier.stop()
+            bus.shutdown()
+
+
+def test_a_client_without_a_notifier_makes_its_own_and_stops_it_on_close():
+    with SimulatedStage(channel="own-notifier", seed=0):
+        bus = can.Bus(interface="virtual", channel="own-notifier")
+        try:
+            with StageClient(bus) as client:
+                assert client.ping() >= 0
+                (own,) = can.Notifier.find_instances(bus)
+            assert own.stopped and can.Notifier.find_instances(bus) == ()
+        finally:
+            bus.shutdown()
+
+
+def test_a_notifier_of_another_bus_is_refused():
+    with can.Bus(interface="virtual", channel="one") as bus, can.Bus(interface="virtual", channel="other") as other:
+        with can.Notifier(other, [], timeout=0.05) as notifier, pytest.raises(ValueError, match="does not serve"):
+            StageClient(bus, notifier=notifier)
