@@ -34,12 +34,11 @@ from test_plans import PLANS
 from test_plans.options import OptionError
 
 from . import compare, runner
-from .connection import StageDied
+from .errors import EXIT_STAGE, EXIT_USAGE, BadInput, RigError, RunDirectoryError, StageDied, StationUnreachable
 from .junit import compare_junit, run_junit, stopped_junit, write_junit
 from .report import verdict_line
-from .results import RunDirectoryError, RunFolderLock
-from .simulator import SimulatorError
-from .station import Station, StationError
+from .results import RunFolderLock
+from .station import Station
 from .telemetry_tap import TelemetryTimeout
 
 try:  # typer >= 0.20 carries its own copy of click
@@ -49,9 +48,9 @@ except ImportError:
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, help=__doc__.splitlines()[0])
 console = Console(stderr=True, soft_wrap=True)  # a message is one line, whatever the terminal width
-EXIT_PASS, EXIT_FAIL, EXIT_USAGE, EXIT_STAGE, EXIT_NO_VERDICT, EXIT_INTERRUPTED = 0, 1, 2, 3, 4, 130
+EXIT_PASS, EXIT_FAIL, EXIT_NO_VERDICT, EXIT_INTERRUPTED = 0, 1, 4, 130  # EXIT_USAGE 2, EXIT_STAGE 3: rig.errors
 OUTCOME_EXIT = {"pass": EXIT_PASS, "fail": EXIT_FAIL, "incomplete": EXIT_NO_VERDICT, "aborted": EXIT_NO_VERDICT}
-BAD_INPUT = (OptionError, StationError, RunDirectoryError)  # each means exit 2 and one line
+BAD_INPUT = (OptionError, BadInput)  # exit 2 and one line (a plan's options are checked in test_plans)
 
 
 class Terminated(KeyboardInterrupt):
@@ -115,20 +114,20 @@ def _execute(call, directory: Path, discard: bool = False, remove_folder: bool =
         console.print(f"[yellow]{how}: the stage was stopped; what finished is in {directory}.[/]\n"
                       f"continue with: rig resume {directory}")
         raise typer.Exit(EXIT_INTERRUPTED)
-    except runner.StationUnreachable as err:
+    except StationUnreachable as err:
         kept = "" if discard and runner.discard_unused(directory, remove_folder) else f"; {directory} is kept"
         console.print(f"[red]rig: {escape(str(err))}{escape(kept)}[/]", highlight=False)
-        raise typer.Exit(EXIT_STAGE)
+        raise typer.Exit(err.exit_code)
     except BAD_INPUT as err:
         raise _usage(str(err))
     except StageDied as err:
         console.print(f"[red]the stage died: {escape(str(err))}.[/] Finished targets are in {directory}/results.csv; "
                       f"continue with: rig resume {directory}")
-        raise typer.Exit(EXIT_STAGE)
-    except (StageError, SimulatorError, TelemetryTimeout, StationError, runner.RunError) as err:
+        raise typer.Exit(err.exit_code)
+    except (RigError, StageError, TelemetryTimeout) as err:  # the drivers' errors are the stage's: exit 3
         console.print(f"[red]{type(err).__name__}: {escape(str(err))}[/]\nFinished targets are in {directory}; "
                       f"continue with: rig resume {directory}")
-        raise typer.Exit(EXIT_STAGE)
+        raise typer.Exit(getattr(err, "exit_code", EXIT_STAGE))
     colour = "green" if summary["outcome"] == "pass" else "red"
     console.print(f"[{colour}]{escape(verdict_line(summary))}[/]; stage time {summary['stage_time_s']:.1f} s, "
                   f"wall {summary['wall_time_s']:.1f} s -> {directory}/report.html")

@@ -22,8 +22,9 @@ import can
 from drivers import StageClient, TelemetryReader
 from drivers.errors import StageTimeout
 
+from .errors import StageDied, StageFrozen
 from .lockstep import LockstepClock
-from .simulator import SimulatedStage, SimulatorError
+from .simulator import SimulatedStage
 from .station import Station
 from .telemetry_file import TelemetryFile
 from .telemetry_tap import (
@@ -44,14 +45,6 @@ def session_stem(directory: Path, stem: str, suffixes: tuple[str, ...]) -> Path:
         if not any(path.with_name(path.name + suffix).exists() for suffix in suffixes):
             return path
         n += 1
-
-
-class StageDied(RuntimeError):
-    """The stage (the plant-sim process) went away in the middle of a run."""
-
-
-class StageFrozen(SimulatorError):
-    """The plant-sim process was alive but stopped answering; the rig's clean-up killed it."""
 
 
 class Connection:

@@ -24,9 +24,7 @@ from pathlib import Path
 
 import pandas as pd
 
-
-class RunDirectoryError(ValueError):
-    """A run folder (or one of its files) the rig cannot use or trust."""
+from .errors import RunDirectoryError
 
 
 COLUMNS = ("plan", "controller", "axis", "index", "case", "target_mm", "encoder_mm", "reference_mm",

@@ -23,25 +23,18 @@ from test_plans.base import TS, PlanContext
 from test_plans.options import OptionError, gains, parse_options
 
 from .connection import Connection
+from .errors import RunDirectoryError, RunError, StationUnreachable
 from .figures import draw_figures
 from .html_report import write_html_report
 from .landing_trace import LandingTrace
 from .paper import overall_paper_verdict, paper_measurements, paper_settings_note, paper_verdict, spec_verdict
 from .report import write_report
-from .results import LOCK_NAME, ResultsFile, RunDirectoryError, RunFolderLock, read_json, read_results, write_json
+from .results import LOCK_NAME, ResultsFile, RunFolderLock, read_json, read_results, write_json
 from .station import Station
 
 AXES = ("X", "Y")
 DIGEST_NAME = "run.sha256"
 SEED_RANGE = (0, 2**32 - 1)
-
-
-class RunError(RuntimeError):
-    """The run cannot go on: the station or the stage failed."""
-
-
-class StationUnreachable(RunError):
-    """The CAN adapter or the telemetry port could not be opened."""
 
 
 @dataclass

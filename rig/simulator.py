@@ -23,11 +23,9 @@ import time
 from pathlib import Path
 from typing import TextIO
 
+from .errors import SimulatorError
+
 STOP_WAIT_S = 5.0  # for plant-sim to end on SIGTERM before it is killed
-
-
-class SimulatorError(RuntimeError):
-    pass
 
 
 def _process_state(pid: int) -> str:

@@ -31,9 +31,7 @@ import can
 
 from test_plans.options import GAIN_GROUPS, GAINS, OptionError
 
-
-class StationError(ValueError):
-    pass
+from .errors import StationError
 
 
 # section -> key -> the types its value may have

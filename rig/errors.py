@@ -1,0 +1,60 @@
+"""What the rig raises. Every error is a RigError and carries the code `rig` exits with
+(rig/cli.py maps by class); the drivers' errors (drivers.errors.StageError: a timeout, a
+fault, a gap in the telemetry...) exit 3 as the stage's.
+
+    RigError
+    ├── BadInput                exit 2: what the user gave cannot be used
+    │   ├── StationError        a station file
+    │   └── RunDirectoryError   a run folder or one of its files
+    ├── RunError                exit 3: the run cannot go on, the station or the stage failed
+    │   └── StationUnreachable  the CAN adapter or the telemetry port could not be opened
+    ├── SimulatorError          exit 3: plant-sim could not start (or its channel is taken)
+    │   └── StageFrozen         plant-sim was alive but stopped answering (the rig killed it)
+    └── StageDied               exit 3: the stage went away in the middle of a run
+"""
+
+from __future__ import annotations
+
+EXIT_USAGE, EXIT_STAGE = 2, 3
+
+
+class RigError(Exception):
+    exit_code = EXIT_STAGE
+
+
+class BadInput(RigError, ValueError):
+    """Something the user gave (a file, a folder, an option) that the rig cannot use."""
+
+    exit_code = EXIT_USAGE
+
+
+class StationError(BadInput):
+    """A station file the rig cannot use."""
+
+
+class RunDirectoryError(BadInput):
+    """A run folder (or one of its files) the rig cannot use or trust."""
+
+
+class RunError(RigError):
+    """The run cannot go on: the station or the stage failed."""
+
+
+class StationUnreachable(RunError):
+    """The CAN adapter or the telemetry port could not be opened."""
+
+
+class SimulatorError(RigError):
+    """The simulated stage (a plant-sim process) could not be started or used."""
+
+
+class StageFrozen(SimulatorError):
+    """The plant-sim process was alive but stopped answering; the rig's clean-up killed it."""
+
+
+class StageDied(RigError):
+    """The stage (the plant-sim process) went away in the middle of a run."""
+
+
+__all__ = ["EXIT_STAGE", "EXIT_USAGE", "BadInput", "RigError", "RunDirectoryError", "RunError", "SimulatorError",
+           "StageDied", "StageFrozen", "StationError", "StationUnreachable"]
