@@ -11,6 +11,16 @@ class StageTimeout(StageError, TimeoutError):
     """No answer, or not done, in time; the message says what was waited for."""
 
 
+class TelemetryTimeout(StageTimeout):
+    """No telemetry frame up to the stage tick waited for, in time."""
+
+
+class TelemetryGap(StageError):
+    """No telemetry frame near enough to the stage tick asked for: frames were lost or
+    dropped there (the reader's counters say how many), or the tick is no longer kept.
+    A reading from further off could be anything."""
+
+
 class StageFault(StageError):
     """The stage reported a fault (or an emergency stop) on an axis; `tick` is the stage
     clock of the report when known."""
@@ -63,4 +73,5 @@ class TargetOutOfRange(StageError, ValueError):
     """The driver refused a target beyond travel before sending it."""
 
 
-__all__ = ["CommandRejected", "ForeignCommand", "ForeignNode", "MoveStopped", "ProtocolError", "StageError", "StageFault", "StageTimeout", "TargetOutOfRange"]
+__all__ = ["CommandRejected", "ForeignCommand", "ForeignNode", "MoveStopped", "ProtocolError", "StageError", "StageFault", "StageTimeout", "TargetOutOfRange",
+           "TelemetryGap", "TelemetryTimeout"]

@@ -248,7 +248,7 @@ def run_task(task: Task, unit: dict, options: dict) -> tuple[pd.DataFrame, pd.Da
     """Run one plan for one controller on one unit, on the direct Stage API. Returns its
     target rows and its summary row. A unit that faults or stalls is a failed unit, with
     the error in its summary row (and what it scored before)."""
-    from drivers import StageError
+    from drivers import StageError, TelemetryHistory
     from plant_sim.direct import DirectStage
     from plant_sim.overrides import with_overrides
     from plant_sim.params import StageParams
@@ -256,7 +256,7 @@ def run_task(task: Task, unit: dict, options: dict) -> tuple[pd.DataFrame, pd.Da
     from test_plans.base import PlanContext
     from test_plans.options import gains
 
-    from .telemetry_tap import TelemetryReference, TelemetryTap, TelemetryTimeout
+    from .reference_sensor import TelemetryReference
 
     started, cpu_started = time.monotonic(), time.process_time()
     plan = PLANS[task.plan]
@@ -273,13 +273,13 @@ def run_task(task: Task, unit: dict, options: dict) -> tuple[pd.DataFrame, pd.Da
         if "profile" in settings:
             client.set_profile(axis, settings["profile"]["accel"], settings["profile"]["vmax"])
     client.set_telemetry_rate(int(options["telemetry_divider"]))
-    tap = TelemetryTap(direct.telemetry)
-    ctx = PlanContext(client=client, reference=TelemetryReference(tap), controller=task.controller, seed=unit["seed"],
-                      options=options, record_target=rows.append, trace=tap.trace)
+    telemetry = TelemetryHistory(direct.telemetry.dtype, pull=direct.telemetry.read_batch)  # no thread: pulled as waited for
+    ctx = PlanContext(client=client, reference=TelemetryReference(telemetry), controller=task.controller,
+                      seed=unit["seed"], options=options, record_target=rows.append, trace=telemetry.between)
     error, extra = "", {}
     try:
         extra = plan.run(ctx)
-    except (StageError, TelemetryTimeout) as err:
+    except StageError as err:  # TelemetryTimeout and TelemetryGap are StageErrors
         error = f"{type(err).__name__}: {err}"
     targets = pd.DataFrame(rows, columns=list(_TARGET_COLUMNS))
     summary = _summary_row(task, unit, options, plan, targets, extra, error)

@@ -39,7 +39,6 @@ from .junit import compare_junit, run_junit, stopped_junit, write_junit
 from .report import verdict_line
 from .results import RunFolderLock
 from .station import Station
-from .telemetry_tap import TelemetryTimeout
 
 try:  # typer >= 0.20 carries its own copy of click
     from typer._click import exceptions as click_exceptions
@@ -124,7 +123,7 @@ def _execute(call, directory: Path, discard: bool = False, remove_folder: bool =
         console.print(f"[red]the stage died: {escape(str(err))}.[/] Finished targets are in {directory}/results.csv; "
                       f"continue with: rig resume {directory}")
         raise typer.Exit(err.exit_code)
-    except (RigError, StageError, TelemetryTimeout) as err:  # the drivers' errors are the stage's: exit 3
+    except (RigError, StageError) as err:  # the drivers' errors are the stage's: exit 3
         console.print(f"[red]{type(err).__name__}: {escape(str(err))}[/]\nFinished targets are in {directory}; "
                       f"continue with: rig resume {directory}")
         raise typer.Exit(getattr(err, "exit_code", EXIT_STAGE))

@@ -1,5 +1,6 @@
 """One connection to a stage for one controller's run: the CAN client, the telemetry
-tap, the reference sensor, the CAN trace files, and (when simulated) the plant-sim
+reader (its history feeds the reference sensor and the plans' traces, and a sink sends it
+to the recording), the reference sensor, the CAN trace files, and (when simulated) the plant-sim
 process with a watchdog that stops the run within a second if the process dies.
 
 The CAN traffic of each session (a run, then each resume) goes to files of its own,
@@ -20,19 +21,15 @@ from pathlib import Path
 import can
 
 from drivers import StageClient, TelemetryReader
-from drivers.errors import StageTimeout
+from drivers.errors import StageTimeout, TelemetryTimeout
 
 from .errors import StageDied, StageFrozen
 from .lockstep import LockstepClock
+from .reference_sensor import EncoderReference, TelemetryReference
 from .simulator import SimulatedStage
 from .station import Station
 from .telemetry_file import TelemetryFile
-from .telemetry_tap import (
-    EncoderReference,
-    TelemetryReference,
-    TelemetryTap,
-    TelemetryTimeout,
-)
+from .telemetry_sink import RecordingSink
 
 TRACE_FORMATS = (".asc", ".log")  # python-can's ASCWriter and CanutilsLogWriter (candump -L)
 
@@ -55,7 +52,7 @@ class Connection:
         self.controller, self.recording, self.can_log = controller, recording, can_log
         self.save_telemetry = telemetry_file
         self.simulator: SimulatedStage | None = None
-        self.client = self.telemetry = self.tap = self.reference = None
+        self.client = self.telemetry = self.sink = self.reference = None
         self.telemetry_file: TelemetryFile | None = None
         self._loggers: list[can.Listener] = []
         self.clock: LockstepClock | None = None
@@ -92,13 +89,15 @@ class Connection:
         if self.telemetry and self.save_telemetry:
             stem = session_stem(self.directory, f"telemetry-{self.controller}", (".parquet",))
             self.telemetry_file = TelemetryFile(stem.with_name(stem.name + ".parquet"))
-        self.tap = TelemetryTap(self.telemetry, self.recording, self.controller, telemetry_file=self.telemetry_file,
-                                before_blocking=self.clock.run_to_trace_row if self.clock else None) \
-            if self.telemetry else None
+        if self.telemetry:
+            self.sink = RecordingSink(self.recording, self.controller, telemetry_file=self.telemetry_file)
+            self.telemetry.add_sink(self.sink)
+            if self.clock:
+                self.telemetry.before_blocking = self.clock.run_to_trace_row
         if self.station.reference == "telemetry":
-            self.reference = TelemetryReference(self.tap)
+            self.reference = TelemetryReference(self.telemetry)
         else:
-            self.reference = EncoderReference(self.tap)
+            self.reference = EncoderReference(self.telemetry)
 
     def _watch(self) -> None:
         """Turn the death of plant-sim into StageDied in the main thread, whatever it waits on."""
@@ -136,8 +135,6 @@ class Connection:
 
     def close(self) -> None:
         self._stop_watch.set()
-        if self.tap is not None:
-            self.tap.flush()
         if self.clock is not None and self.simulator is None:
             try:
                 self.clock.release()  # a station's plant-sim: free running again for whoever comes next
@@ -149,6 +146,12 @@ class Connection:
                     closer.close()
                 except Exception:
                     pass
+        unsent = None
+        if self.sink is not None:
+            try:
+                self.sink.close()  # after the reader: nothing comes in any more
+            except Exception as err:  # raised once the rest is closed too
+                unsent = err
         for logger in self._loggers:
             logger.stop()
         if self.telemetry_file is not None:
@@ -158,15 +161,17 @@ class Connection:
         restore = getattr(self, "_restore_signal", None)
         if restore:
             restore()
+        if unsent is not None:
+            raise unsent
 
     def __exit__(self, kind, error, tb):
         self.close()
         if error is None or isinstance(error, (StageDied, KeyboardInterrupt)) or self.simulator is None:
             return
-        if self.simulator.killed and isinstance(error, (StageTimeout, TelemetryTimeout)):
+        if self.simulator.killed and isinstance(error, StageTimeout):  # TelemetryTimeout is one too
             # it was alive but frozen; our own kill ended it, which is no death to report
             waited = self.client.timeout * (1 + self.client.retries) if self.client else 0.0
-            what = f"no ACK within {waited:g} s" if isinstance(error, StageTimeout) else "no telemetry"
+            what = "no telemetry" if isinstance(error, TelemetryTimeout) else f"no ACK within {waited:g} s"
             raise StageFrozen(f"the stage stopped answering: {what} ({error}); {self.simulator.death_note()}") from error
         if self._simulator_died():
             raise StageDied(self.simulator.death_note()) from error

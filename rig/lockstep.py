@@ -6,7 +6,7 @@ the same seed gives the same results, ticks included, however busy the host is.
     clock = LockstepClock(client)
     clock.start()                       # power-up state of the seed, tick 0, held
     client.before_blocking = clock.run_to_event
-    tap.before_blocking = clock.run_to_trace_row
+    telemetry.before_blocking = clock.run_to_trace_row   # a drivers.TelemetryReader
 """
 
 from __future__ import annotations

@@ -25,7 +25,7 @@ def pytest_addoption(parser):
 
 @pytest.fixture
 def stage(request, tmp_path):
-    """A connection to a stage: .client (drivers.StageClient), .reference (reference sensor), .tap (telemetry)."""
+    """A connection to a stage: .client (drivers.StageClient), .reference (reference sensor), .telemetry (drivers.TelemetryReader)."""
     from .connection import Connection
     from .station import Station
 

@@ -26,6 +26,8 @@ import pathlib
 import signal
 import subprocess
 import sys
+import threading
+from functools import wraps
 from types import TracebackType
 
 import numpy as np
@@ -143,11 +145,22 @@ def _blueprint(traced: list[tuple[str, str]], scored: list[tuple[str, str]],
     return rrb.Blueprint(rrb.Tabs(*tabs), rrb.TimePanel(timeline="stage_time"), collapse_panels=False)
 
 
+def _one_at_a_time(method):
+    """Telemetry is logged from the telemetry sink's thread, the rest from the run's: one
+    call at a time keeps the series, tabs and blueprint consistent."""
+    @wraps(method)
+    def locked(self, *args, **kwargs):
+        with self._lock:
+            return method(self, *args, **kwargs)
+    return locked
+
+
 class RunRecording:
     """One run's recording, on its own ``rr.RecordingStream`` (never the global one).
 
-    All the logging methods are no-ops in mode "off" and after ``close()``. ``bind`` is
-    where "serve" listens ("HOST" or "HOST:PORT"; 127.0.0.1 unless opened up).
+    All the logging methods are no-ops in mode "off" and after ``close()``, and may be
+    called from any thread. ``bind`` is where "serve" listens ("HOST" or "HOST:PORT";
+    127.0.0.1 unless opened up).
     """
 
     def __init__(self, mode: str, directory: pathlib.Path, plan: str, url: str | None = None):
@@ -157,6 +170,7 @@ class RunRecording:
         self.path = directory / "run.rrd"
         self.url: str | None = None  # where a viewer can see it live (spawn / serve / connect)
         self._rec: rr.RecordingStream | None = None
+        self._lock = threading.RLock()
         self._traced: list[tuple[str, str]] = []  # (controller, axis) with telemetry, in order seen
         self._scored: list[tuple[str, str]] = []  # ... with per-target rows
         self._histograms: list[tuple[str, str]] = []
@@ -257,6 +271,7 @@ class RunRecording:
             self._rec.send_columns(_path("tolerance", where, side), indexes=[timeline],
                                    columns=rr.Scalars.columns(scalars=np.full(n, value)), strict=True)
 
+    @_one_at_a_time
     def log_frames(self, controller: str, columns: dict, axes=AXES) -> None:
         """A batch of decoded telemetry frames ({"tick", "X.reference", ...}). An axis is
         logged from the first batch in which it is not idle (a plan may move one axis only)."""
@@ -271,6 +286,7 @@ class RunRecording:
                                voltage_v=columns[f"{axis}.voltage"], controller=controller,
                                encoder_m=columns[f"{axis}.encoder"] * COUNT_M, state=state)
 
+    @_one_at_a_time
     def log_telemetry(
         self,
         axis: str,
@@ -353,6 +369,7 @@ class RunRecording:
         self._rec.send_columns(_path("events", controller, axis), indexes=[_stage_time(ticks[list(index)])],
                                columns=rr.TextLog.columns(text=list(text), level=list(level)), strict=True)
 
+    @_one_at_a_time
     def log_target(self, *, controller: str, axis: str, index: int, target_m: float, error_um: float, tick: int) -> None:
         """One per-target result (error = reference - target); buffered and sent in batches of TARGET_FLUSH."""
         if self._rec is None:
@@ -383,6 +400,7 @@ class RunRecording:
         self._targets.clear()
         self._n_targets = 0
 
+    @_one_at_a_time
     def log_histogram(self, controller: str, axis: str, errors_um: np.ndarray, bin_um: float = 0.25) -> None:
         """Histogram of errors on fixed bins over -5..5 um, plus one bin each side for everything beyond."""
         if self._rec is None:
@@ -403,11 +421,13 @@ class RunRecording:
             self._histograms.append((controller, axis))
             self._send_blueprint()
 
+    @_one_at_a_time
     def log_summary(self, markdown: str) -> None:
         if self._rec is None:
             return
         self._rec.log("summary", rr.TextDocument(markdown, media_type=rr.MediaType.MARKDOWN), static=True)
 
+    @_one_at_a_time
     def close(self) -> None:
         """Send what is buffered, then close every sink: run.rrd is then complete (footer written)."""
         if self._rec is None:

@@ -290,7 +290,7 @@ def _run(spec, station, directory, rerun, rerun_url, progress, plan, extras, pre
                 ctx = PlanContext(client=client, reference=client.reference(conn.reference), controller=controller,
                                   seed=spec.seed,
                                   options=spec.options, record_target=record, advance=advance, done=done,
-                                  trace=conn.tap.trace if conn.tap else None, replay=conn.deterministic)
+                                  trace=conn.telemetry.between if conn.telemetry else None, replay=conn.deterministic)
                 try:
                     extra = plan.run(ctx)
                 except KeyboardInterrupt:

@@ -12,11 +12,11 @@ import numpy as np
 import pytest
 import serial
 
-from drivers import AxisState, ForeignNode, StageFault, TelemetryReader, protocol
+from drivers import AxisState, ForeignNode, StageFault, TelemetryGap, TelemetryHistory, TelemetryReader, protocol
 from drivers.protocol.telemetry import encode_frames
 from drivers.router import FrameRouter
 from plant_sim.simulated_stage import SimulatedStage
-from rig.telemetry_tap import MAX_WAIT_S, TelemetryGap, TelemetryTap
+from drivers.telemetry import MAX_WAIT_S
 from test_plans.base import PlanContext
 from test_plans.random_positions import RandomPositions
 from tests.conftest import virtual_stage
@@ -170,9 +170,7 @@ def test_a_far_future_pong_is_refused_and_no_wait_grows_with_it(bench):
         client.check()
     assert_foreign(err, "a second PONG")
     assert client._router.clock < 2 ** 40  # the stage clock the drivers know did not jump with it
-    tap = TelemetryTap(reader=None)
-    tap.latest = 0
-    assert tap._timeout(2 ** 47) <= MAX_WAIT_S
+    assert TelemetryHistory().timeout_for(2 ** 47) <= MAX_WAIT_S
 
 
 def test_the_clock_may_not_jump_further_than_wall_time_explains_nor_run_back():
@@ -284,16 +282,13 @@ def test_a_telemetry_frame_whose_tick_does_not_fit_is_dropped_and_counted(teleme
     frame = reader.sample_at(49 * 30, timeout_s=5)
     assert frame["tick"] == 49 * 30
     assert reader.counters.ticks_rejected == 2 and reader.counters.frames_lost == 0
-    tap = TelemetryTap(reader)
-    assert tap.at(49 * 10 + 20, "X.reference") == pytest.approx((49 * 10 + 20) * 1e-9)  # from its neighbours
+    assert reader.at(49 * 10 + 20, "X.reference") == pytest.approx((49 * 10 + 20) * 1e-9)  # from its neighbours
 
 
-class FakeReader:
-    def __init__(self, *batches):
-        self.batches = list(batches)
-
-    def read_batch(self, timeout_s):
-        return self.batches.pop(0) if self.batches else None
+def history_of(frames: np.ndarray) -> TelemetryHistory:
+    history = TelemetryHistory()
+    history.add(frames)
+    return history
 
 
 def decoded(ticks) -> np.ndarray:
@@ -304,15 +299,15 @@ def decoded(ticks) -> np.ndarray:
 
 def test_a_reading_never_comes_from_a_frame_far_from_its_tick():
     ticks = list(range(0, 4900, 49)) + [2 ** 40]  # a glitch no reader filtered: the last frame
-    tap = TelemetryTap(FakeReader(decoded(ticks)))
-    assert tap.at(980, "X.reference") == pytest.approx(980e-9)
+    telemetry = history_of(decoded(ticks))
+    assert telemetry.at(980, "X.reference") == pytest.approx(980e-9)
     with pytest.raises(TelemetryGap, match="no telemetry near stage tick 9800"):
-        tap.at(9800, "X.reference")  # would have been the glitch's, 2**40 ticks off
+        telemetry.at(9800, "X.reference")  # would have been the glitch's, 2**40 ticks off
     lost = list(range(0, 2450, 49)) + list(range(4900, 9800, 49))  # 50 frames lost in between
-    tap = TelemetryTap(FakeReader(decoded(lost)))
+    telemetry = history_of(decoded(lost))
     with pytest.raises(TelemetryGap):
-        tap.at(3500, "X.reference")
-    assert tap.at(4900 + 49 * 3 + 7, "X.reference") == pytest.approx((4900 + 49 * 3 + 7) * 1e-9)
+        telemetry.at(3500, "X.reference")
+    assert telemetry.at(4900 + 49 * 3 + 7, "X.reference") == pytest.approx((4900 + 49 * 3 + 7) * 1e-9)
 
 
 # ---- another host commanding the stage ---------------------------------------------

@@ -1,6 +1,6 @@
 """One error tree for the rig (rig/errors.py): each error carries its exit code and `rig`
-exits with it, by class, with one line and no traceback; the drivers' errors are the
-stage's, exit 3."""
+exits with it, by class, with one line and no traceback; the drivers' errors (the
+telemetry's too) are the stage's, exit 3."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import inspect
 
 import pytest
 
-from drivers import StageTimeout
+from drivers import StageError, StageTimeout, TelemetryGap, TelemetryTimeout
 from rig import errors, runner
 from tests.test_cli_inputs import run_rig
 
@@ -22,6 +22,7 @@ def test_every_rig_error_is_a_rig_error_with_the_exit_code_of_its_kind():
     for cls in TREE:
         assert issubclass(cls, errors.RigError)
         assert cls.exit_code == (errors.EXIT_USAGE if issubclass(cls, errors.BadInput) else errors.EXIT_STAGE), cls
+    assert issubclass(TelemetryTimeout, StageTimeout) and issubclass(TelemetryGap, StageError)
 
 
 def test_the_old_homes_still_name_the_same_classes():
@@ -42,6 +43,8 @@ def test_the_old_homes_still_name_the_same_classes():
     (errors.StageFrozen("the stage stopped answering: no telemetry"), 3, "StageFrozen: the stage stopped"),
     (errors.StageDied("plant-sim was killed (SIGKILL)"), 3, "the stage died: plant-sim was killed"),
     (StageTimeout("no answer from the stage to PING after 4 tries of 1 s"), 3, "StageTimeout: no answer"),
+    (TelemetryTimeout("no telemetry up to stage tick 9 within 5.0 s"), 3, "TelemetryTimeout: no telemetry"),
+    (TelemetryGap("no telemetry near stage tick 9"), 3, "TelemetryGap: no telemetry near"),
 ])
 def test_a_run_that_ends_in_an_error_exits_with_its_code_and_says_why_in_one_line(
         capsys, tmp_path, monkeypatch, error, code, says):

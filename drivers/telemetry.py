@@ -1,0 +1,304 @@
+"""The stage's UART telemetry on the host: one history of decoded frames with its queries
+(TelemetryHistory), and the reader that fills it from a serial port (TelemetryReader).
+
+    reader = TelemetryReader("/dev/ttyUSB0")
+    frame = reader.sample_at(done.tick + 4902)       # the first frame at or after a stage tick
+    frame["X.reference"]
+    x = reader.at(done.tick + 4902, "X.reference")  # interpolated between the frames either side
+    trace = reader.between(start, done.tick)         # every frame from one tick to another
+    batch = reader.read_batch(timeout=0.5)           # the frames since the last read_batch
+    reader.add_sink(write)                           # write(frames) for every batch as it comes
+
+The history keeps the last `keep_ticks` of stage time (KEEP_TICKS: 20 s, about 19 MB at one
+frame per tick), whoever reads it. A reading is refused (TelemetryGap) when its frame is
+more than NEAR_PERIODS frame periods from the tick asked for (frames lost or dropped there)
+or no longer kept; a wait that sees no frame late enough raises TelemetryTimeout.
+
+The stage clock only goes forward, so a frame whose tick does not lie between the frame
+kept before it and the one after it (a tick far ahead, or back) is dropped and counted
+(counters.ticks_rejected), however good its CRC. So each frame is given out once the next
+one has come.
+"""
+
+from __future__ import annotations
+
+import bisect
+import dataclasses
+import threading
+import time
+from typing import Callable
+
+import numpy as np
+import serial
+import serial.threaded
+
+from .errors import StageError, TelemetryGap, TelemetryTimeout
+from .protocol import AXES, TICK_S
+from .protocol.telemetry import TelemetryCounters, TelemetryDecoder, frame_dtype
+
+KEEP_TICKS = 200_000  # about 20 s of stage time: more than any plan looks back (a dwell, a move's trace)
+MAX_WAIT_S = 60.0  # the longest wait for telemetry, however far ahead the tick asked for
+NEAR_PERIODS = 2  # a reading comes from frames at most this many frame periods from its tick
+NEIGHBOURS = 3  # frames either side of a reading that tell the frame period there
+
+Sink = Callable[[np.ndarray], None]
+
+
+class TelemetryHistory:
+    """Decoded telemetry frames (drivers.protocol.telemetry.frame_dtype), oldest first, ticks
+    rising, and the queries a test asks of them. Frames come in with add() (from a reader's
+    thread), or, for a source with no thread of its own, are pulled by whoever waits:
+    `pull(timeout_s)` returns the next frames (maybe none)."""
+
+    def __init__(self, dtype: np.dtype | None = None, keep_ticks: int = KEEP_TICKS,
+                 pull: Callable[[float], np.ndarray] | None = None, name: str = "telemetry"):
+        self.dtype = frame_dtype() if dtype is None else dtype
+        self.keep_ticks = keep_ticks
+        self.name = name  # for messages: "telemetry port /dev/ttyUSB0"
+        self.before_blocking: Callable[[int], None] | None = None  # tick -> None: have the stage run there (lockstep)
+        self.latest = -1  # tick of the newest frame
+        self._pull = pull
+        self._sinks: list[Sink] = []
+        self._batches: list[np.ndarray] = []  # as they came
+        self._starts: list[int] = []  # stream index of each batch's first frame
+        self._last_ticks: list[int] = []  # each batch's last tick (rising: bisect finds a tick's batch)
+        self._end = 0  # stream index after the newest frame
+        self._cursor = 0  # stream index of the next frame read_batch returns
+        self._dropped_tick = -1  # the last tick that fell out of the history
+        self._error: Exception | None = None
+        self._changed = threading.Condition()
+
+    # ---- filling it -----------------------------------------------------------------
+    def add_sink(self, sink: Sink) -> None:
+        """sink(frames) is called with every batch added from now on, in the adding thread."""
+        self._sinks.append(sink)
+
+    def add(self, frames: np.ndarray) -> None:
+        if frames is None or not len(frames):
+            return
+        with self._changed:
+            self._batches.append(frames)
+            self._starts.append(self._end)
+            self._last_ticks.append(int(frames["tick"][-1]))
+            self._end += len(frames)
+            self.latest = self._last_ticks[-1]
+            old = bisect.bisect_left(self._last_ticks, self.latest - self.keep_ticks, 0, len(self._batches) - 1)
+            if old:
+                self._dropped_tick = self._last_ticks[old - 1]
+                del self._batches[:old], self._starts[:old], self._last_ticks[:old]
+            self._changed.notify_all()
+        for sink in self._sinks:
+            sink(frames)
+
+    def fail(self, error: Exception) -> None:
+        """The source is gone (a dead port): every wait and query raises it from now on."""
+        with self._changed:
+            self._error = error
+            self._changed.notify_all()
+
+    def _check(self) -> None:
+        if self._error is not None:
+            raise StageError(f"{self.name}: {self._error}")
+
+    # ---- waiting --------------------------------------------------------------------
+    def timeout_for(self, tick: int) -> float:
+        """How long to wait for `tick`: a real stage runs in real time (at most MAX_WAIT_S)."""
+        return min(MAX_WAIT_S, 5.0 + max(0, tick - self.latest) * TICK_S)
+
+    def wait_for(self, tick: int, timeout_s: float | None = None) -> None:
+        """Until a frame at or after stage tick `tick` has come (at most MAX_WAIT_S of wall time)."""
+        if self.latest < tick and self.before_blocking is not None:
+            self.before_blocking(tick)
+        timeout_s = min(self.timeout_for(tick) if timeout_s is None else timeout_s, MAX_WAIT_S)
+        deadline = time.monotonic() + timeout_s
+        while True:
+            with self._changed:
+                self._check()
+                left = deadline - time.monotonic()
+                if self.latest >= tick:
+                    return
+                if left <= 0:
+                    raise TelemetryTimeout(f"no telemetry up to stage tick {tick} within {timeout_s:.1f} s "
+                                           f"(last frame at tick {self.latest})")
+                if self._pull is None:
+                    self._changed.wait(left)
+                    continue
+            self.add(self._pull(min(left, 0.05)))
+
+    # ---- the queries ----------------------------------------------------------------
+    def _index(self, tick: int) -> int:
+        """Stream index of the first frame kept at or after `tick` (self._end if none)."""
+        j = bisect.bisect_left(self._last_ticks, tick)
+        if j == len(self._batches):
+            return self._end
+        return self._starts[j] + int(np.searchsorted(self._batches[j]["tick"], tick))
+
+    def _slice(self, start: int, stop: int) -> np.ndarray:
+        """The frames kept from stream index start up to stop."""
+        if not self._batches:
+            return np.zeros(0, self.dtype)
+        start = max(start, self._starts[0])
+        parts = []
+        j = max(0, bisect.bisect_right(self._starts, start) - 1)
+        while j < len(self._batches) and self._starts[j] < stop:
+            first = self._starts[j]
+            parts.append(self._batches[j][max(0, start - first):stop - first])
+            j += 1
+        return np.concatenate(parts) if len(parts) > 1 else parts[0] if parts else np.zeros(0, self.dtype)
+
+    def _kept(self, tick: int, what: str) -> None:
+        if self._dropped_tick >= tick:
+            raise TelemetryGap(f"{what} stage tick {tick} is no longer kept (the last {self.keep_ticks} ticks are)")
+
+    def _near(self, tick: int) -> tuple[np.ndarray, int]:
+        """The frames around stage tick `tick` (NEIGHBOURS either side) and the index among
+        them of the first at or after it. Only once a frame that late has come."""
+        self._kept(tick, "telemetry of")
+        i = self._index(tick)
+        lo = max(self._starts[0], i - NEIGHBOURS)
+        return self._slice(lo, i + NEIGHBOURS), i - lo
+
+    def _near_enough(self, tick: int, frame_tick: int, window: np.ndarray) -> None:
+        ticks = window["tick"]
+        period = int(np.diff(ticks).min()) if len(ticks) > 1 else 0
+        if abs(frame_tick - tick) > NEAR_PERIODS * max(period, 1):
+            raise TelemetryGap(f"no telemetry near stage tick {tick}: the nearest frame is at tick {frame_tick}, "
+                               f"{abs(frame_tick - tick)} ticks away (frames every {period}); frames were lost or "
+                               f"dropped there (counters: {self.describe_losses()})")
+
+    def describe_losses(self) -> str:
+        return "n/a"
+
+    def sample_at(self, tick: int, timeout_s: float | None = None) -> np.void:
+        """The first frame at or after stage tick `tick`, waiting for it (timeout_for(tick)
+        unless given). TelemetryGap if it is more than NEAR_PERIODS frame periods from the tick."""
+        self.wait_for(tick, timeout_s)
+        with self._changed:
+            window, k = self._near(tick)
+            self._near_enough(tick, int(window["tick"][k]), window)
+            return window[k]
+
+    def at(self, tick: int, column: str, timeout_s: float | None = None) -> float:
+        """`column` at stage tick `tick`, interpolated between the frames either side of it
+        (frames come every `divider` ticks: which ones bracket a tick depends on when the
+        run started, the value between them should not)."""
+        after = self.sample_at(tick, timeout_s)
+        if after["tick"] == tick:
+            return float(after[column])
+        with self._changed:
+            window, k = self._near(tick)
+        if k == 0:  # the first frame kept, and near (sample_at says so)
+            return float(after[column])
+        t0, t1 = int(window["tick"][k - 1]), int(after["tick"])
+        self._near_enough(tick, t0, window)
+        w = (tick - t0) / (t1 - t0)
+        return float(window[column][k - 1] * (1.0 - w) + after[column] * w)
+
+    def between(self, start_tick: int, end_tick: int, timeout_s: float | None = None) -> np.ndarray:
+        """Every frame from start_tick to end_tick (both included), once a frame at or after
+        end_tick has come; empty over a gap. TelemetryGap if start_tick is no longer kept."""
+        self.wait_for(end_tick, timeout_s)
+        with self._changed:
+            self._kept(start_tick, "the trace from")
+            return self._slice(self._index(start_tick), self._index(end_tick + 1))
+
+    def read_batch(self, timeout: float = 1.0) -> np.ndarray:
+        """Every frame since the last call (waiting up to `timeout` s for one); maybe empty.
+        Frames that fell out of the history before being read are skipped."""
+        if self._pull is not None and self._end <= self._cursor:
+            self.add(self._pull(timeout))
+        with self._changed:
+            self._changed.wait_for(lambda: self._end > self._cursor or self._error, timeout)
+            self._check()
+            start, self._cursor = self._cursor, self._end
+            return self._slice(start, self._end)
+
+
+class TelemetryReader(TelemetryHistory):
+    """A TelemetryHistory filled from a serial port by pyserial's ReaderThread."""
+
+    def __init__(self, port: str | serial.Serial, baudrate: int = 3_000_000, *, axes=AXES,
+                 keep_ticks: int = KEEP_TICKS):
+        self.serial = port if isinstance(port, serial.Serial) else serial.Serial(port, baudrate)
+        self._decoder = TelemetryDecoder(axes)
+        super().__init__(self._decoder.dtype, keep_ticks, name=f"telemetry port {self.serial.port}")
+        self._held = np.zeros(0, self.dtype)  # the newest frame, until the next shows it fits
+        self._last_tick = -1  # of the last frame given out
+        self._ticks_rejected = 0
+        self._closing = False
+        self.serial.reset_input_buffer()
+        self._thread = _PortReader(self.serial, lambda: _Frames(self))
+        self._thread.name = "telemetry reader"
+        self._thread.start()
+
+    def _received(self, data: bytes) -> None:
+        self.add(self._in_order(self._decoder.feed(data)))
+
+    def _lost(self, error: Exception | None) -> None:
+        if not self._closing:
+            self.fail(error or serial.SerialException("the port was closed"))
+
+    def _in_order(self, frames: np.ndarray) -> np.ndarray:
+        """The frames whose ticks fit: each after the last given out, and before the next
+        frame (unless that one is the misfit, back before the last given out)."""
+        if not len(frames):
+            return frames
+        frames = np.concatenate([self._held, frames])
+        ticks = frames["tick"]
+        if ticks[0] > self._last_tick and np.all(np.diff(ticks) > 0):  # the common case, no per-frame Python
+            self._held, out = frames[-1:], frames[:-1]
+        else:
+            keep, last = np.zeros(len(frames) - 1, bool), self._last_tick
+            for i in range(len(frames) - 1):
+                t, following = int(ticks[i]), int(ticks[i + 1])
+                if t > last and (t < following or following <= last):
+                    keep[i], last = True, t
+            self._ticks_rejected += int((~keep).sum())
+            self._held, out = frames[-1:], frames[:-1][keep]
+        if len(out):
+            self._last_tick = int(out["tick"][-1])
+        return out
+
+    @property
+    def counters(self) -> TelemetryCounters:
+        """frames, crc_errors, bytes_discarded, frames_lost (sequence gaps), ticks_rejected."""
+        return dataclasses.replace(self._decoder.counters, ticks_rejected=self._ticks_rejected)
+
+    def describe_losses(self) -> str:
+        return str(self.counters)
+
+    def close(self) -> None:
+        self._closing = True
+        self._thread.close()  # stops the thread (cancel_read wakes it), then closes the port
+
+    def __enter__(self) -> "TelemetryReader":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+class _Frames(serial.threaded.Protocol):
+    """What the read loop hears, handed to the reader."""
+
+    def __init__(self, reader: TelemetryReader):
+        self.reader = reader
+
+    def data_received(self, data: bytes) -> None:
+        self.reader._received(data)
+
+    def connection_lost(self, exc: Exception | None) -> None:
+        self.reader._lost(exc)
+
+
+class _PortReader(serial.threaded.ReaderThread):
+    def run(self) -> None:
+        try:
+            super().run()
+        except Exception as err:  # an OSError pyserial let through (in_waiting on a vanished port)
+            self.alive = False
+            if self.protocol is not None:
+                self.protocol.connection_lost(err)
+
+
+__all__ = ["KEEP_TICKS", "MAX_WAIT_S", "NEAR_PERIODS", "TelemetryHistory", "TelemetryReader"]
