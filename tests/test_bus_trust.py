@@ -15,8 +15,8 @@ import serial
 from drivers import AxisState, ForeignNode, StageFault, TelemetryGap, TelemetryHistory, TelemetryReader, protocol
 from drivers.protocol.telemetry import encode_frames
 from drivers.router import FrameRouter
-from plant_sim.simulated_stage import SimulatedStage
 from drivers.telemetry import MAX_WAIT_S
+from plant_sim.bench.simulated_stage import SimulatedStage
 from test_plans.base import PlanContext
 from test_plans.random_positions import RandomPositions
 from tests.conftest import virtual_stage
