@@ -51,14 +51,14 @@ class TelemetryHistory:
     `pull(timeout_s)` returns the next frames (maybe none)."""
 
     def __init__(self, dtype: np.dtype | None = None, keep_ticks: int = KEEP_TICKS,
-                 pull: Callable[[float], np.ndarray] | None = None, name: str = "telemetry"):
+                 pull: Callable[[float], np.ndarray] | None = None, name: str = "telemetry", sinks: tuple = ()):
         self.dtype = frame_dtype() if dtype is None else dtype
         self.keep_ticks = keep_ticks
         self.name = name  # for messages: "telemetry port /dev/ttyUSB0"
         self.before_blocking: Callable[[int], None] | None = None  # tick -> None: have the stage run there (lockstep)
         self.latest = -1  # tick of the newest frame
         self._pull = pull
-        self._sinks: list[Sink] = []
+        self._sinks: list[Sink] = list(sinks)
         self._batches: list[np.ndarray] = []  # as they came
         self._starts: list[int] = []  # stream index of each batch's first frame
         self._last_ticks: list[int] = []  # each batch's last tick (rising: bisect finds a tick's batch)
@@ -218,10 +218,11 @@ class TelemetryReader(TelemetryHistory):
     """A TelemetryHistory filled from a serial port by pyserial's ReaderThread."""
 
     def __init__(self, port: str | serial.Serial, baudrate: int = 3_000_000, *, axes=AXES,
-                 keep_ticks: int = KEEP_TICKS):
+                 keep_ticks: int = KEEP_TICKS, sinks: tuple = ()):
+        """`sinks`: as add_sink, from the first frame on."""
         self.serial = port if isinstance(port, serial.Serial) else serial.Serial(port, baudrate)
         self._decoder = TelemetryDecoder(axes)
-        super().__init__(self._decoder.dtype, keep_ticks, name=f"telemetry port {self.serial.port}")
+        super().__init__(self._decoder.dtype, keep_ticks, name=f"telemetry port {self.serial.port}", sinks=sinks)
         self._held = np.zeros(0, self.dtype)  # the newest frame, until the next shows it fits
         self._last_tick = -1  # of the last frame given out
         self._ticks_rejected = 0

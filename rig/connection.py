@@ -85,13 +85,12 @@ class Connection:
             for suffix in TRACE_FORMATS:
                 self._loggers.append(can.Logger(str(stem.with_name(stem.name + suffix))))
                 self.client.add_listener(self._loggers[-1])
-        self.telemetry = TelemetryReader(telemetry_port, self.station.telemetry_baudrate) if telemetry_port else None
-        if self.telemetry and self.save_telemetry:
-            stem = session_stem(self.directory, f"telemetry-{self.controller}", (".parquet",))
-            self.telemetry_file = TelemetryFile(stem.with_name(stem.name + ".parquet"))
-        if self.telemetry:
+        if telemetry_port:
+            if self.save_telemetry:
+                stem = session_stem(self.directory, f"telemetry-{self.controller}", (".parquet",))
+                self.telemetry_file = TelemetryFile(stem.with_name(stem.name + ".parquet"))
             self.sink = RecordingSink(self.recording, self.controller, telemetry_file=self.telemetry_file)
-            self.telemetry.add_sink(self.sink)
+            self.telemetry = TelemetryReader(telemetry_port, self.station.telemetry_baudrate, sinks=(self.sink,))
             if self.clock:
                 self.telemetry.before_blocking = self.clock.run_to_trace_row
         if self.station.reference == "telemetry":

@@ -140,6 +140,19 @@ def test_the_reader_finds_the_frames_again_after_garbage(pty_reader):
     assert counters.bytes_discarded == len(b"\x00\xa5\x5a\x13garbage") + 1 + 37 and counters.frames == 40
 
 
+def test_a_sink_given_to_the_reader_gets_every_frame_from_the_first():
+    master, slave = os.openpty()
+    seen = []
+    try:
+        with TelemetryReader(serial.Serial(os.ttyname(slave)), sinks=(lambda batch: seen.append(batch["tick"]),)) as reader:
+            os.write(master, encode_frames(telemetry_columns(range(0, 49 * 30, 49)), first_seq=0))
+            reader.wait_for(49 * 28, timeout_s=10)
+        assert list(np.concatenate(seen)) == list(range(0, 49 * 29, 49))  # the last waits for the one after it
+    finally:
+        os.close(master)
+        os.close(slave)
+
+
 def test_a_dead_port_stops_every_wait_with_one_clear_error(pty_reader):
     reader, port = pty_reader
     os.write(port, encode_frames(telemetry_columns(range(0, 49 * 10, 49)), first_seq=0))
