@@ -55,7 +55,7 @@ class RecordingSink:
 
     def _send(self, batch: list[np.ndarray]) -> None:
         frames = np.concatenate(batch)
-        columns = {name: np.ascontiguousarray(frames[name]) for name in frames.dtype.names}
+        columns = {name: np.ascontiguousarray(frames[name]) for name in frames.dtype.names or ()}
         if self.telemetry_file is not None:
             self.telemetry_file.write(columns)
         if self.recording is not None:
