@@ -31,7 +31,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 
 from drivers import StageError
 from test_plans import PLANS
-from test_plans.options import OptionError
+from test_plans.options import OptionError, gains
 
 from . import compare, runner
 from .errors import EXIT_STAGE, EXIT_USAGE, BadInput, RigError, RunDirectoryError, StageDied, StationUnreachable
@@ -194,6 +194,7 @@ def run_command(
         given = dict(where.controller) | from_campaign | _parse_options(option)  # -o overrides the station file
         given |= {k: v for k, v in (("max_multiple", max_multiple), ("count", count)) if v is not None}
         options = runner.plan_options(plan, given)
+        where.check_settings(gains(options))
         mode, url = _rerun_mode(rerun)
         spec = runner.RunSpec(plan=plan, controllers=controllers, seed=seed, options=options,
                               station=where.describe() | {"simulator_args": list(where.simulator_args)})

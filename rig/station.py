@@ -145,12 +145,22 @@ class Station:
         open loop: 'stepper' only; the DC stage has no 'stepper'). A stage the rig does not start answers
         for itself (a NACK)."""
         stage = self.simulated_stage
-        if stage not in STAGE_CONTROLLERS:
+        if stage is None:
             return
+        if stage not in STAGE_CONTROLLERS:
+            raise StationError(f"plant-sim has no stage {stage!r} (--stage takes {', '.join(STAGE_CONTROLLERS)})")
         wrong = [c for c in controllers if c not in STAGE_CONTROLLERS[stage]]
         if wrong:
             raise StationError(f"the simulated {stage} stage has no controller {', '.join(wrong)}: it takes "
                                f"{', '.join(STAGE_CONTROLLERS[stage])}")
+
+    def check_settings(self, groups) -> None:
+        """StationError when the rig's own simulated stepper stage is sent gains it has not got
+        (`groups`: "smc", "pid", "profile" of the run's settings): it takes a profile only."""
+        extra = sorted(set(groups) - {"profile"})
+        if self.simulated_stage == "stepper" and extra:
+            raise StationError(f"the simulated stepper stage runs open loop: it has no {' or '.join(extra)} gains "
+                               f"(only profile.accel and profile.vmax apply)")
 
     def describe(self) -> dict:
         return {"name": self.name, "simulated": self.simulated, "can": self.can,

@@ -194,12 +194,26 @@ def test_a_simulator_station_selects_the_stepper_stage_and_its_controller(tmp_pa
             Station.load(path)
 
 
-def test_rig_refuses_a_controller_the_stepper_stage_does_not_have(tmp_path):
-    done = rig("run", "random", "--station", "docs/station.stepper.toml", "--controller", "smc-ft", "--count", "3",
-               "--out", str(tmp_path / "run"), "--rerun", "off")
-    assert done.returncode == 2, done.stderr
-    assert "has no controller smc-ft" in done.stdout + done.stderr and "Traceback" not in done.stdout + done.stderr
+@pytest.mark.parametrize("args, why", [
+    (["--station", "docs/station.stepper.toml", "--controller", "smc-ft"], "has no controller smc-ft"),
+    (["--controller", "stepper"], "has no controller stepper"),  # the DC stage
+    (["--station", "docs/station.stepper.toml", "-o", "pid.kp=1", "-o", "pid.ki=1", "-o", "pid.kd=1"], "no pid gains"),
+    (["--plant-sim-arg=--stage=piezo"], "no stage 'piezo'"),
+])
+def test_rig_refuses_what_the_simulated_stage_does_not_have_in_one_line(tmp_path, args, why):
+    done = rig("run", "random", *args, "--count", "3", "--out", str(tmp_path / "run"), "--rerun", "off")
+    assert done.returncode == 2, done.stdout + done.stderr
+    assert why in done.stderr and "Traceback" not in done.stdout + done.stderr
     assert not (tmp_path / "run").exists()
+
+
+def test_rig_gives_the_same_results_from_the_station_file_and_from_plant_sim_arg(tmp_path):
+    runs = []
+    for name, where in (("station", ["--station", "docs/station.stepper.toml"]), ("arg", ["--plant-sim-arg=--stage=stepper"])):
+        done = rig("run", "random", *where, "--count", "40", "--out", str(tmp_path / name), "--rerun", "off")
+        assert done.returncode in (0, 1), done.stdout + done.stderr
+        runs.append((tmp_path / name / "results.csv").read_bytes())
+    assert runs[0] == runs[1] and runs[0].count(b"\nrandom,stepper,X,") == 40
 
 
 def test_rig_tile_scan_case_iv_on_the_stepper_station_in_its_time_band_and_the_same_twice(tmp_path):
