@@ -87,10 +87,10 @@ def report(out: dict) -> None:
         s = out["stepper_table3"]
         fails = s["failures"]
         pct = 100.0 * len(fails) / s["n"]
-        sizes = ", ".join(f"{f['error_um']:+.1f} um at {f['target_mm']:.3f} mm" for f in fails) or "none"
+        where = ", ".join(f"{f['error_um']:+.1f} um at {f['target_mm']:.3f} mm" for f in fails) or "none"
         ok = TABLE3_BANDS["stepper"].holds(pct) and all(abs(f["error_um"]) <= 5.5 for f in fails) and s["lost_steps"] == 0
         paper = PAPER_TABLE3["stepper"]
-        print(f"Table III [{'ok ' if ok else 'OFF'}] stepper {len(fails)} of {s['n']} fail ({pct:.1f} %): {sizes}; "
+        print(f"Table III [{'ok ' if ok else 'OFF'}] stepper {len(fails)} of {s['n']} fail ({pct:.1f} %): {where}; "
               f"{s['failures_short']} short in the direction of travel; lost steps {s['lost_steps']}; "
               f"mean {s['mean_um']:+.3f} std {s['std_um']:.3f} um   "
               f"goal {TABLE3_BANDS['stepper']} % (paper {paper[0]} of 1000, {paper[1]} %, -5 um)")
@@ -117,7 +117,7 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, default=10, help="Table III for seeds 0..N-1 too (0: not)")
     parser.add_argument("--json", action="store_true", help="print the raw numbers as JSON")
     args = parser.parse_args()
-    out = {"stepper_table3": table3(args.count, args.seed), "stepper_table4": table4_case4(args.seed)}
+    out: dict = {"stepper_table3": table3(args.count, args.seed), "stepper_table4": table4_case4(args.seed)}
     if args.seeds:
         with ProcessPoolExecutor(2) as pool:
             runs = list(pool.map(table3, [args.count] * args.seeds, range(args.seeds)))

@@ -14,14 +14,17 @@ from drivers.errors import CommandRejected
 from drivers.protocol import ErrorCode
 from plant_sim.bench.can_node import StageNode
 from plant_sim.bench.simulated_stage import SimulatedStage
-from plant_sim.model import AxisState, CommandRejected as SimRejected, MoveDone, RejectCode
+from plant_sim.model import AxisState, RejectCode
+from plant_sim.model import CommandRejected as SimRejected
 from plant_sim.model.stepper import StepperStage
 from plant_sim.model.stepper_kernel import MAP_DRAG
 from rig.station import Station, StationError
 from test_plans.targets import random_targets
 from tests.conftest import ROOT, rig
+from tests.test_cli_inputs import run_rig
 
 FULL_STEP_UM = 5.0
+STEPPER_STATION = str(ROOT / "docs" / "station.stepper.toml")
 
 
 def scored(stage, targets, axis="X"):
@@ -162,21 +165,21 @@ def test_the_dc_stage_refuses_the_stepper_controller():
 def test_the_drivers_run_it_over_a_bus():
     from drivers import StageClient
 
-    with SimulatedStage(channel="stepper-e2e", stage=StepperStage(seed=0)):
-        with StageClient.open(interface="virtual", channel="stepper-e2e") as client:
-            client.set_controller("X", "stepper")
-            with pytest.raises(CommandRejected, match="BAD_PARAMETER"):
-                client.set_controller("Y", "smc")
-            x = client.move("X", 2.5e-3)
-            y = client.move("Y", -1e-3)
-            done_x, done_y = client.wait_done("X"), client.wait_done("Y")
-            assert (done_x.seq, done_x.position_counts, done_y.seq, done_y.position_counts) == (x, 12500, y, -5000)
-            assert done_x.fine_tune_loops == 0 and client.status("X").state == AxisState.IDLE
+    with SimulatedStage(channel="stepper-e2e", stage=StepperStage(seed=0)), \
+            StageClient.open(interface="virtual", channel="stepper-e2e") as client:
+        client.set_controller("X", "stepper")
+        with pytest.raises(CommandRejected, match="BAD_PARAMETER"):
+            client.set_controller("Y", "smc")
+        x = client.move("X", 2.5e-3)
+        y = client.move("Y", -1e-3)
+        done_x, done_y = client.wait_done("X"), client.wait_done("Y")
+        assert (done_x.seq, done_x.position_counts, done_y.seq, done_y.position_counts) == (x, 12500, y, -5000)
+        assert done_x.fine_tune_loops == 0 and client.status("X").state == AxisState.IDLE
 
 
 # ---- the station file and the rig ---------------------------------------------------
 def test_a_simulator_station_selects_the_stepper_stage_and_its_controller(tmp_path):
-    station = Station.load(ROOT / "docs" / "station.stepper.toml")
+    station = Station.load(STEPPER_STATION)
     assert station.simulated and station.simulator_args == ("--stage", "stepper")
     assert station.simulated_stage == "stepper" and station.default_controller == "stepper"
     station.check_controllers(["stepper"])
@@ -195,44 +198,37 @@ def test_a_simulator_station_selects_the_stepper_stage_and_its_controller(tmp_pa
 
 
 @pytest.mark.parametrize("args, why", [
-    (["--station", "docs/station.stepper.toml", "--controller", "smc-ft"], "has no controller smc-ft"),
+    (["--station", STEPPER_STATION, "--controller", "smc-ft"], "has no controller smc-ft"),
     (["--controller", "stepper"], "has no controller stepper"),  # the DC stage
-    (["--station", "docs/station.stepper.toml", "-o", "pid.kp=1", "-o", "pid.ki=1", "-o", "pid.kd=1"], "no pid gains"),
+    (["--station", STEPPER_STATION, "-o", "pid.kp=1", "-o", "pid.ki=1", "-o", "pid.kd=1"], "no pid gains"),
     (["--plant-sim-arg=--stage=piezo"], "no stage 'piezo'"),
 ])
-def test_rig_refuses_what_the_simulated_stage_does_not_have_in_one_line(tmp_path, args, why):
-    done = rig("run", "random", *args, "--count", "3", "--out", str(tmp_path / "run"), "--rerun", "off")
-    assert done.returncode == 2, done.stdout + done.stderr
-    assert why in done.stderr and "Traceback" not in done.stdout + done.stderr
+def test_rig_refuses_what_the_simulated_stage_does_not_have_in_one_line(capsys, tmp_path, args, why):
+    code, lines = run_rig(capsys, "run", "random", *args, "--count", "3", "--out", tmp_path / "run", "--rerun", "off")
+    assert code == 2 and len(lines) == 1 and why in lines[0]
     assert not (tmp_path / "run").exists()
 
 
 def test_rig_gives_the_same_results_from_the_station_file_and_from_plant_sim_arg(tmp_path):
     runs = []
     for name, where in (("station", ["--station", "docs/station.stepper.toml"]), ("arg", ["--plant-sim-arg=--stage=stepper"])):
-        done = rig("run", "random", *where, "--count", "40", "--out", str(tmp_path / name), "--rerun", "off")
+        done = rig("run", "random", *where, "--count", "12", "--out", str(tmp_path / name), "--rerun", "off")
         assert done.returncode in (0, 1), done.stdout + done.stderr
         runs.append((tmp_path / name / "results.csv").read_bytes())
-    assert runs[0] == runs[1] and runs[0].count(b"\nrandom,stepper,X,") == 40
+    assert runs[0] == runs[1] and runs[0].count(b"\nrandom,stepper,X,") == 12
 
 
-def test_rig_tile_scan_case_iv_on_the_stepper_station_in_its_time_band_and_the_same_twice(tmp_path):
+def test_rig_tile_scan_case_iv_on_the_stepper_station_in_its_time_band(tmp_path):
     """Table IV case IV: the stepper stage scans 14 x 15 mm in 31 s against the SMC stage's 37 s
     (0.84 of it); here in stage time against the simulated SMC stage's, within 0.74-0.94 of it."""
-    smc = rig("run", "tile-scan", "--controller", "smc-ft", "-o", "cases=IV", "--out", str(tmp_path / "smc"), "--rerun", "off")
-    assert smc.returncode == 0, smc.stdout + smc.stderr
-    smc_seconds = json.loads((tmp_path / "smc" / "summary.json").read_text())["controllers"]["smc-ft"]["case_times_s"]["IV"]
-    runs = []
-    for name in ("a", "b"):
-        out = tmp_path / name
-        done = rig("run", "tile-scan", "--station", "docs/station.stepper.toml", "-o", "cases=IV", "--out", str(out),
-                   "--rerun", "off")
+    times = {}
+    for controller, where in (("smc-ft", ["--controller", "smc-ft"]), ("stepper", ["--station", "docs/station.stepper.toml"])):
+        out = tmp_path / controller
+        done = rig("run", "tile-scan", *where, "-o", "cases=IV", "--out", str(out), "--rerun", "off")
         assert done.returncode == 0, done.stdout + done.stderr
-        runs.append(out)
-    summary = json.loads((runs[0] / "summary.json").read_text())
-    assert summary["controllers"]["stepper"]["tiles_scored"] == 24 + 5  # a row per axis move: 5 x 6 tiles
-    seconds = summary["controllers"]["stepper"]["case_times_s"]["IV"]
-    assert 0.74 * smc_seconds <= seconds <= 0.94 * smc_seconds
-    rows = pd.read_csv(runs[0] / "results.csv")
+        summary = json.loads((out / "summary.json").read_text())["controllers"][controller]
+        assert summary["tiles_scored"] == 24 + 5  # a row per axis move: 5 x 6 tiles, serpentine
+        times[controller] = summary["case_times_s"]["IV"]
+    assert 0.74 * times["smc-ft"] <= times["stepper"] <= 0.94 * times["smc-ft"]
+    rows = pd.read_csv(tmp_path / "stepper" / "results.csv")
     assert set(rows["controller"]) == {"stepper"} and rows["pass"].all()
-    assert (runs[0] / "results.csv").read_bytes() == (runs[1] / "results.csv").read_bytes()

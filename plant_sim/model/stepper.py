@@ -24,11 +24,20 @@ import functools
 
 import numpy as np
 
+from . import stepper_kernel as kernel
 from .axis_state import EVENT_COLUMNS, AxisState, Controller, EventKind, Fault
 from .kernel import TRACE_FIELDS, TRACE_PER_AXIS, reference_noise
 from .params import TS
-from .stage import AXIS_NAMES, AxisStatus, CommandRejected, Event, FaultRaised, MoveDone, RejectCode, StageError
-from . import stepper_kernel as kernel
+from .stage import (
+    AXIS_NAMES,
+    AxisStatus,
+    CommandRejected,
+    Event,
+    FaultRaised,
+    MoveDone,
+    RejectCode,
+    StageError,
+)
 from .stepper_params import StepperParams
 
 STEPPER = "stepper"  # the one controller (CONTROLLER number 3 in stage.dbc)
