@@ -47,8 +47,6 @@ _STOPPED = (int(AxisState.FAULT), int(AxisState.ESTOP))
 
 
 class StepperStage:
-    kind = STEPPER
-
     def __init__(self, seed: int = 0, params: StepperParams | None = None, axes: tuple[str, ...] = AXIS_NAMES):
         load_stepper_kernels()
         self.params = params or StepperParams()
@@ -62,7 +60,6 @@ class StepperStage:
         self._axes = kernel.new_stepper_axes(self.params, len(axes), self.seed)
         for i in range(len(axes)):  # where the carriage sits at power-up
             kernel.mechanics_step(self._axes[i], self._maps[i], self._map_x0, self._map_inv_dx)
-        self._axes["ctrl"] = STEPPER_CONTROLLER
         self._power_up = self._axes.copy()
         self._events = np.zeros((64, EVENT_COLUMNS))
         self._trace_decimation = 0

@@ -43,7 +43,7 @@ STEPPER_DTYPE = np.dtype([
     ("pitch_a", "f8"), ("pitch_ph", "f8"), ("lead", "f8"), ("comp", "f8"), ("compliance", "f8"), ("inertia", "f8"), ("sync_period", "f8"),
     ("resolution", "f8"), ("hard_limit", "f8"),
     # firmware
-    ("state", "i8"), ("ctrl", "i8"), ("faults", "i8"), ("enc", "i8"), ("target", "f8"),
+    ("state", "i8"), ("faults", "i8"), ("enc", "i8"), ("target", "f8"),
     ("p_start", "f8"), ("p_dir", "f8"), ("p_v0", "f8"), ("p_vpk", "f8"),
     ("p_t1", "f8"), ("p_t2", "f8"), ("p_t3", "f8"), ("p_acc", "f8"), ("p_ticks", "i8"),
     ("yr", "f8"), ("vr", "f8"), ("ar", "f8"), ("stopped", "i8"),
