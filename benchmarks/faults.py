@@ -82,7 +82,7 @@ def main() -> None:
                  f"{bad_in} corrupted accepted, lost counted {t['counters'].frames_lost} of {len(t['damaged'])}",
                  "1/1" if bad_in == 0 and t["counters"].frames == len(good) else "0/1", 0))
 
-    plan = ("random", "--count", str(args.count), "--controller", "pid,smc-ft", "--seed", "0", "--rerun", "off")
+    plan = ("random", "-o", f"count={args.count}", "--controller", "pid,smc-ft", "--seed", "0", "--rerun", "off")
     rig("run", *plan, "--out", str(tmp / "clean"))
     rig("run", *plan, "--out", str(tmp / "again"))
     same = same_bytes(tmp / "clean", tmp / "again")

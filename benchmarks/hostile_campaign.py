@@ -42,7 +42,7 @@ def clean_run() -> pd.DataFrame:
     tmp = tempdir()
     with bench() as ep:
         st = station_file(tmp, ep["can"][0], ep["telemetry"])
-        done = rig("run", *PLAN, "--count", str(COUNT), "--station", str(st), "--out", str(tmp / "run"))
+        done = rig("run", *PLAN, "-o", f"count={COUNT}", "--station", str(st), "--out", str(tmp / "run"))
     assert done.returncode in (0, 1), done.stderr
     return pd.read_csv(tmp / "run" / "results.csv")
 
@@ -55,7 +55,7 @@ def _bus_attack(name: str, clean: pd.DataFrame, act, after_rows: int = 5) -> Out
         intruder = Intruder(ep["can"][1])
         try:
             out = tmp / "run"
-            proc = start_rig("run", *PLAN, "--count", str(COUNT), "--station", str(st), "--out", str(out))
+            proc = start_rig("run", *PLAN, "-o", f"count={COUNT}", "--station", str(st), "--out", str(out))
             wait_rows(out, after_rows, proc)
             before = rows(out)
             act(intruder)
@@ -148,7 +148,7 @@ def _telemetry_attack(name: str, clean: pd.DataFrame, mangle_factory, after_rows
         try:
             st = station_file(tmp, ep["can"][0], tap.port)
             out = tmp / "run"
-            proc = start_rig("run", *PLAN, "--count", str(COUNT), "--station", str(st), "--out", str(out))
+            proc = start_rig("run", *PLAN, "-o", f"count={COUNT}", "--station", str(st), "--out", str(out))
             wait_rows(out, after_rows, proc)
             before = rows(out)
             tap.mangle = mangle_factory()
@@ -205,7 +205,7 @@ def _children(pid: int) -> list[int]:
 
 def process_attacks(quick: bool) -> list:
     res = []
-    plan = (*PLAN, "--count", str(COUNT))
+    plan = (*PLAN, "-o", f"count={COUNT}")
 
     # plant-sim frozen (SIGSTOP) mid-run for 15 s, then let go
     tmp = tempdir()
@@ -299,12 +299,12 @@ def cli_attacks(quick: bool) -> list:
     missing_tty = tmp / "missing.toml"
     missing_tty.write_text('[can]\ninterface = "slcan"\nchannel = "/dev/nonexistent-tty"\n'
                            '[telemetry]\nport = "/dev/nonexistent-tty2"\n')
-    p = ("random", "--count", "3", "--rerun", "off")
+    p = ("random", "-o", "count=3", "--rerun", "off")
     res = [
         _bad_usage("--seed -1", "run", *p, "--seed", "-1", "--out", str(tmp / "s1")),
         _bad_usage("--seed 2^32", "run", *p, "--seed", "4294967296", "--out", str(tmp / "s2")),
-        _bad_usage("--count 0", "run", "random", "--count", "0", "--rerun", "off", "--out", str(tmp / "c0")),
-        _bad_usage("--count nan", "run", "random", "--count", "nan", "--rerun", "off", "--out", str(tmp / "cn")),
+        _bad_usage("-o count=0", "run", "random", "-o", "count=0", "--rerun", "off", "--out", str(tmp / "c0")),
+        _bad_usage("-o count=nan", "run", "random", "-o", "count=nan", "--rerun", "off", "--out", str(tmp / "cn")),
         _bad_usage("--controller pid,,pid", "run", *p, "--controller", "pid,,pid", "--out", str(tmp / "k1")),
         _bad_usage("--controller nope", "run", *p, "--controller", "nope", "--out", str(tmp / "k2")),
         _bad_usage("-o span_mm=inf", "run", *p, "-o", "span_mm=inf", "--out", str(tmp / "o1")),
@@ -332,12 +332,12 @@ def files_attacks(quick: bool) -> list:
     """Run folders from last week, hand-edited or corrupt, a full disk, two runs at once."""
     tmp = tempdir()
     base = tmp / "base"
-    p = ("random", "--count", "8", "--seed", "2", "--rerun", "off")
+    p = ("random", "-o", "count=8", "--seed", "2", "--rerun", "off")
     first = rig("run", *p, "--out", str(base))
     assert first.returncode in (0, 1), first.stderr
     res = [
         _bad_usage("--out a run of another plan", "run", "profile", "--rerun", "off", "--out", str(base), cls="run folders"),
-        _bad_usage("--out a run of another seed", "run", "random", "--count", "8", "--seed", "3", "--rerun", "off",
+        _bad_usage("--out a run of another seed", "run", "random", "-o", "count=8", "--seed", "3", "--rerun", "off",
                    "--out", str(base), cls="run folders"),
     ]
 
@@ -396,7 +396,7 @@ def files_attacks(quick: bool) -> list:
 
     full = Path("/tmp/brk/full")
     if os.path.ismount(full):
-        res.append(_bad_usage("--out on a full disk (48 KiB tmpfs)", "run", "random", "--count", "200", "--rerun", "off",
+        res.append(_bad_usage("--out on a full disk (48 KiB tmpfs)", "run", "random", "-o", "count=200", "--rerun", "off",
                               "--out", str(full / f"run-{time.time_ns()}"), expect=(2, 3), cls="run folders"))
 
     # two runs at once into one folder

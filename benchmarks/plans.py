@@ -35,8 +35,8 @@ def main() -> None:
     parser.add_argument("--max-multiple", type=int, default=250)
     parser.add_argument("--count", type=int, default=1000)
     args = parser.parse_args()
-    jobs = {"fig11": ("smc,smc-ft", ["--max-multiple", str(args.max_multiple)]),
-            "random": ("pid,smc-ft", ["--count", str(args.count)])}
+    jobs = {"fig11": ("smc,smc-ft", ["-o", f"max_multiple={args.max_multiple}"]),
+            "random": ("pid,smc-ft", ["-o", f"count={args.count}"])}
     for plan in args.only.split(","):
         controllers, extra = jobs[plan]
         wall, summary = run_plan(plan, controllers, extra)

@@ -1,6 +1,6 @@
 """What the Rerun recording costs.
 
-1. A whole small fig11 run (`rig run fig11 --max-multiple K --controller smc-ft`, 1000
+1. A whole small fig11 run (`rig run fig11 -o max_multiple=K --controller smc-ft`, 1000
    targets per axis for K = 1) with full-rate landings traced every Nth target
    (`-o landing_trace=N`, 0 = none): wall time and CPU time (rig and plant-sim), and the
    telemetry frames the recording got. The configurations take turns, so a machine
@@ -73,7 +73,7 @@ def telemetry_rows(path: pathlib.Path) -> int:
 
 def plan_run(directory: pathlib.Path, every: int, max_multiple: int) -> tuple[float, float, int]:
     """(wall s, CPU s of rig and plant-sim, telemetry frames recorded) of one fig11 run."""
-    cmd = [sys.executable, "-m", "rig.cli", "run", "fig11", "--max-multiple", str(max_multiple),
+    cmd = [sys.executable, "-m", "rig.cli", "run", "fig11", "-o", f"max_multiple={max_multiple}",
            "--controller", "smc-ft", "-o", f"landing_trace={every}", "--out", str(directory)]
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     start = time.perf_counter()
@@ -105,7 +105,7 @@ def plan_benchmark(args) -> None:
                         (directory / "run.rrd").unlink(missing_ok=True)
     base_wall = statistics.median(w for w, _, _ in found[settings[0]])
     base_cpu = statistics.median(c for _, c, _ in found[settings[0]])
-    print(f"rig run fig11 --max-multiple {args.max_multiple} --controller smc-ft, medians of {args.plan_runs}:")
+    print(f"rig run fig11 -o max_multiple={args.max_multiple} --controller smc-ft, medians of {args.plan_runs}:")
     for every, runs in found.items():
         wall, cpu = statistics.median(w for w, _, _ in runs), statistics.median(c for _, c, _ in runs)
         frames = statistics.median(f for _, _, f in runs)

@@ -36,7 +36,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 from distributed import Client, LocalCluster, WorkerPlugin, as_completed
 
-from test_plans import PLANS
+from test_plans import find_plan
 
 from .results import read_json, write_json
 from .station import read_toml
@@ -118,8 +118,6 @@ class CampaignSpec:
             plans_given = {name: {} for name in plans_given}
         plans = {}
         for name, options in plans_given.items():
-            if name not in PLANS:
-                raise CampaignError(f"{where}: no plan {name!r}; plans: {', '.join(PLANS)}")
             try:
                 plans[name] = plan_options(name, dict(options))
             except (RunError, OptionError) as err:
@@ -259,7 +257,7 @@ def run_task(task: Task, unit: dict, options: dict) -> tuple[pd.DataFrame, pd.Da
     from .telemetry_tap import TelemetryReference, TelemetryTap, TelemetryTimeout
 
     started, cpu_started = time.monotonic(), time.process_time()
-    plan = PLANS[task.plan]
+    plan = find_plan(task.plan)
     direct = DirectStage(Stage(seed=unit["seed"], params=with_overrides(StageParams(), overrides(unit))))
     rows: list[dict] = []
     client = direct.client
@@ -297,11 +295,11 @@ def _summary_row(task: Task, unit: dict, options: dict, plan, targets: pd.DataFr
     errors = targets["error_um"].to_numpy(dtype=float)
     measurements, passed = [], False
     if not error:  # judged as rig run judges (the spec limits; the paper's only where a plan has none)
-        from .paper import paper_measurements, spec_verdict
+        from .paper import measurements_of, spec_verdict
 
         try:
             summary = plan.summarize(targets, extra, options)
-            found = plan.measurements(summary, options) + paper_measurements(task.plan, task.controller, summary, options)
+            found = measurements_of(plan, task.controller, summary, options)
         except (KeyError, ValueError, ZeroDivisionError) as err:  # too little measured to score
             error = f"{type(err).__name__}: {err}"
         else:

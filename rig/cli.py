@@ -2,6 +2,7 @@
 
     rig run fig11 --controller smc,smc-ft        # against the simulated stage
     rig run random --station bench.toml          # against real hardware
+    rig run random -o count=100                  # a plan's options: `rig plans` lists them
     rig resume runs/20261212-101500-fig11        # finish an interrupted run
     rig report runs/...                          # rebuild summary.json and report.md
     rig compare runs/A runs/B [--pair smc=smc-ft] # did B's accuracy change from A's?
@@ -30,8 +31,8 @@ from rich.markup import escape
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
 from drivers import StageError
-from test_plans import PLANS
-from test_plans.options import OptionError
+from test_plans import OptionError, installed_plans, plan_names
+from test_plans.options import COMMON, GAINS
 
 from . import compare, runner
 from .connection import StageDied
@@ -165,23 +166,19 @@ def _campaign_unit(ref: str, plan: str) -> tuple[int, dict, list[str]]:
 
 @app.command("run")
 def run_command(
-    plan: str = typer.Argument(..., help=f"one of: {', '.join(PLANS)}"),
+    plan: str = typer.Argument(..., help=f"one of: {', '.join(plan_names())} (`rig plans` lists their options)"),
     controller: str = typer.Option("smc-ft", help="pid, smc, smc-ft, or a comma list: the plan runs once per controller"),
     seed: int = typer.Option(0, help="seed of the simulated stage and of random targets"),
     out: Optional[Path] = typer.Option(None, help="run directory (default runs/<time>-<plan>/)"),
     station: Optional[Path] = typer.Option(None, help="station.toml of a real stage (default: the simulated one)"),
     rerun: str = typer.Option("save", help="save | spawn | serve[=HOST[:PORT]] (127.0.0.1:9876 by default) | connect=URL | off"),
-    option: list[str] = typer.Option([], "--option", "-o", help="plan option KEY=VALUE, e.g. -o count=100"),
-    max_multiple: Optional[int] = typer.Option(None, help="fig11: run k = 1..K only"),
-    count: Optional[int] = typer.Option(None, help="random: number of targets"),
+    option: list[str] = typer.Option([], "--option", "-o", help="plan option KEY=VALUE, e.g. -o count=100 (`rig plans` lists them)"),
     plant_sim_arg: list[str] = typer.Option([], help="extra plant-sim option for the simulated stage, e.g. --plant-sim-arg=--drop-rate=0.01"),
     junit: Optional[Path] = typer.Option(None, help="also write the verdicts as JUnit XML to this file"),
     unit: Optional[str] = typer.Option(None, help="replay unit N of a campaign, SPEC.toml:N: its parameters, seed and plan options"),
 ):
     """Run PLAN once per controller and write its results, summary, report, CAN trace and Rerun recording."""
     try:
-        if plan not in PLANS:
-            raise OptionError(f"no plan {plan!r}; plans: {', '.join(PLANS)}")
         controllers = [c.strip() for c in controller.split(",") if c.strip()]
         runner.check_controllers(controllers)
         runner.check_seed(seed)
@@ -192,7 +189,6 @@ def run_command(
             plant_sim_arg = [*plant_sim_arg, *unit_args]
         where = Station.load(station) if station else Station(simulator_args=tuple(plant_sim_arg))
         given = dict(where.controller) | from_campaign | _parse_options(option)  # -o overrides the station file
-        given |= {k: v for k, v in (("max_multiple", max_multiple), ("count", count)) if v is not None}
         options = runner.plan_options(plan, given)
         mode, url = _rerun_mode(rerun)
         spec = runner.RunSpec(plan=plan, controllers=controllers, seed=seed, options=options,
@@ -205,6 +201,26 @@ def run_command(
         console.print(f"{directory} holds this same run: continuing it")
     _run_and_finish(lambda progress: runner.run(spec, where, directory, mode, url, progress), directory, spec, junit,
                     discard=fresh, remove_folder=made)
+
+
+@app.command("plans")
+def plans_command():
+    """List the installed plans (the `stagerig.plans` entry points) and their -o options; exit 2 if one cannot be loaded."""
+    out = Console(width=None if sys.stdout.isatty() else 200, highlight=False)
+    broken = []
+    for name, plan in installed_plans().items():
+        if isinstance(plan, Exception):
+            broken.append(str(plan))
+            continue
+        out.print(f"[bold]{escape(name)}[/]: {escape(plan.description)}")
+        for key, option in plan.options.items():
+            out.print(f"  -o {escape(key)}=...  {escape(option.summary_line())}")
+    out.print("[bold]every plan[/] also takes:")
+    for key, option in (COMMON | GAINS).items():
+        out.print(f"  -o {escape(key)}=...  {escape(option.summary_line())}")
+    for why in broken:
+        console.print(f"[red]rig: {escape(why)}[/]", highlight=False)
+    raise typer.Exit(EXIT_USAGE if broken else EXIT_PASS)
 
 
 @app.command("campaign")

@@ -8,6 +8,7 @@ import html
 import re
 from pathlib import Path
 
+from .figures import DrawnFigure
 from .report import Document, Figure, Table, document, run_info
 
 STYLE = """body{font-family:system-ui,sans-serif;max-width:1100px;margin:2em auto;padding:0 1em;color:#222}
@@ -16,9 +17,12 @@ th{background:#f3f3f3}td.bad{color:#b00;font-weight:bold}td.good{color:#070}
 figure{margin:1em 0}figure img{max-width:100%}figcaption{font-style:italic;color:#555}"""
 
 
-def write_html_report(directory: Path, summary: dict, figures: dict[str, bytes] | None = None) -> Path:
+def write_html_report(directory: Path, summary: dict, figures: dict[str, DrawnFigure] | None = None) -> Path:
+    """report.html, with the figures the plan drew (rig/figures.py) embedded."""
+    figures = figures or {}
+    doc = document(summary, run_info(directory), {name: drawn.caption for name, drawn in figures.items()})
     path = Path(directory) / "report.html"
-    path.write_text(render_html(document(summary, run_info(directory), list(figures or {})), figures or {}))
+    path.write_text(render_html(doc, {name: drawn.png for name, drawn in figures.items()}))
     return path
 
 

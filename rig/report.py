@@ -10,22 +10,17 @@ import importlib.metadata
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from .paper import PAPER_FIG9, PAPER_TABLE2, PAPER_TABLE2_N, PAPER_TABLE3, PAPER_TABLE4
+from test_plans import TOLERANCE_UM, Table, find_plan, label
+
 from .results import read_json
 
-CONTROLLER_LABEL = {"pid": "PID (original)", "smc": "SMC", "smc-ft": "SMC + fine tuning"}
 STAGE_TIME = ("stage time is the stage's own clock (its 102 us ticks): how long the moves, settling and "
               "dwells take on the stage; a simulated stage runs faster than that, wall time is what the run took here")
-VERDICTS = ("**spec**: every limit the stage must meet (targets within +-2 um of the reference sensor, all targets "
+BAND = f"+-{TOLERANCE_UM:g} um"
+VERDICTS = (f"**spec**: every limit the stage must meet (targets within {BAND} of the reference sensor, all targets "
             "scored); the exit code follows it. **paper**: whether the figures are within the bands of the paper's "
-            "stage (Lim & Yang); SMC alone missing +-2 um on ~20 % of targets *is* the paper's result, so "
+            f"stage (Lim & Yang); SMC alone missing {BAND} on ~20 % of targets *is* the paper's result, so "
             "`fig11` with `smc` fails the spec and reproduces the paper.")
-
-
-@dataclass
-class Table:
-    header: list[str]
-    rows: list[list[str]]
 
 
 @dataclass
@@ -47,8 +42,8 @@ def installed_version() -> str:
         return "unknown"
 
 
-def write_report(directory: Path, summary: dict, figures: list[str] | None = None) -> Path:
-    """report.md; `figures` are the names of the PNGs drawn under DIR/figures/ (linked)."""
+def write_report(directory: Path, summary: dict, figures: dict[str, str] | None = None) -> Path:
+    """report.md; `figures` are the PNGs drawn under DIR/figures/ (linked): name -> caption."""
     path = Path(directory) / "report.md"
     path.write_text(render(summary, run_info(directory), figures))
     return path
@@ -67,13 +62,9 @@ def run_info(directory: Path) -> dict:
     return run
 
 
-def render(summary: dict, run: dict | None = None, figures: list[str] | None = None) -> str:
-    """report.md's text; `figures` are the names under figures/ that exist (linked)."""
+def render(summary: dict, run: dict | None = None, figures: dict[str, str] | None = None) -> str:
+    """report.md's text; `figures` are those under figures/ (linked): name -> caption."""
     return to_markdown(document(summary, run or {}, figures))
-
-
-def label(controller: str) -> str:
-    return CONTROLLER_LABEL.get(controller, controller)
 
 
 def verdict_line(summary: dict) -> str:
@@ -90,21 +81,20 @@ def _outcome(summary: dict) -> str:
     return summary.get("outcome") or summary["verdict"]
 
 
-def document(summary: dict, run: dict, figures: list[str] | None = None) -> Document:
+def document(summary: dict, run: dict, figures: dict[str, str] | None = None) -> Document:
+    """The report: what every run has, with the plan's own sections and figures (name -> caption) in between."""
     plan = summary["plan"]
     paper = summary.get("paper_verdict", "not compared")
     outcome = _outcome(summary)
     doc = Document(f"{plan}: {outcome.upper()} (no verdict)" if outcome in ("incomplete", "aborted")
-                   else f"{plan}: {outcome.upper()} (spec, +-2 um); paper {paper}")
+                   else f"{plan}: {outcome.upper()} (spec, {BAND}); paper {paper}")
     doc.blocks += [_about(summary, run), VERDICTS, _verdict_table(summary)]
     if summary.get("paper_note"):
         doc.blocks.append(f"Paper comparison: {summary['paper_note']}.")
-    body = {"fig11": _table2, "random": _table3, "tile-scan": _table4, "impulse": _fig9, "profile": _fig13}.get(plan)
-    if body and summary.get("controllers"):
-        doc.blocks += body(summary)
-    for name, caption in FIGURE_CAPTIONS.get(plan, []):
-        if figures is not None and name in figures:
-            doc.blocks.append(Figure(name, caption))
+    if summary.get("controllers"):
+        for section in find_plan(plan).report_sections(summary):
+            doc.blocks += [(2, section.heading), *section.blocks]
+    doc.blocks += [Figure(name, caption) for name, caption in (figures or {}).items()]
     doc.blocks += [(2, "Measurements"), _measurement_table(summary)]
     return doc
 
@@ -175,7 +165,7 @@ def _simulated_gains() -> dict:
 def _verdict_table(summary: dict) -> Table:
     rows = [[label(c), v, summary.get("paper_verdicts", {}).get(c, "not compared")]
             for c, v in summary.get("verdicts", {}).items()]
-    return Table(["controller", "spec (+-2 um)", "paper"], rows)
+    return Table(["controller", f"spec ({BAND})", "paper"], rows)
 
 
 def _measurement_table(summary: dict) -> Table:
@@ -187,76 +177,6 @@ def _measurement_table(summary: dict) -> Table:
             rows.append([controller, m.get("kind", "spec"), m["name"], f"{value} {m['unit']}".strip(),
                          m.get("limit", ""), result])
     return Table(["controller", "kind", "measurement", "value", "limit", "result"], rows)
-
-
-def _table2(summary: dict) -> list:
-    n_paper = f"paper (n = {PAPER_TABLE2_N}, k = 1..250)"
-    rows = []
-    for axis in ("X", "Y"):
-        for controller, per_axis in summary["controllers"].items():
-            s = per_axis.get(axis)
-            if not s:
-                continue
-            p = PAPER_TABLE2.get((axis, controller))
-            paper = [f"{p[0]:+.4f}", f"{p[1]:.4f}", str(p[2]), f"{p[3]:.2f}"] if p else ["-"] * 4
-            rows.append([axis, label(controller), str(s["n"]), f"{s['mean_um']:+.4f}", f"{s['std_um']:.4f}",
-                         str(s["within_2um"]), f"{s['pct_within_2um']:.2f}", *paper])
-    header = ["stage", "controller", "n", "mean (um)", "std (um)", "within +-2 um", "%",
-              f"{n_paper} mean", "paper std", "paper within", "paper %"]
-    return [(2, "Table II: Fig. 11 step sweep"), Table(header, rows)]
-
-
-def _table3(summary: dict) -> list:
-    rows, details = [], []
-    for controller, per_axis in summary["controllers"].items():
-        s = per_axis["X"]
-        fails = s["failures"]
-        p = PAPER_TABLE3.get(controller)
-        rows.append([label(controller), str(s["n"]), str(len(fails)), f"{100.0 * len(fails) / max(s['n'], 1):.1f}",
-                     *([str(p[0]), f"{p[1]:.1f}"] if p else ["-", "-"])])
-        if fails:
-            details += [f"{label(controller)}: failed targets",
-                        Table(["target (mm)", "error (um)"], [[f"{f['target_mm']:.3f}", f"{f['error_um']:+.1f}"] for f in fails])]
-    return [(2, "Table III: failures of random X movements"),
-            Table(["controller", "n", "failures", "%", "paper failures (of 1000)", "paper %"], rows), *details]
-
-
-def _table4(summary: dict) -> list:
-    controllers = list(summary["controllers"])
-    rows = []
-    for case in summary.get("cases", []):
-        zoom, fov, area, p_pid, p_smc = PAPER_TABLE4.get(case["case"], ("", "", "", "", ""))
-        rows.append([case["case"], zoom, fov, area, *(f"{case['time_s'].get(c, float('nan')):.1f}" for c in controllers),
-                     str(p_pid), str(p_smc)])
-    header = ["case", "zoom", "FOV X x Y (mm)", "scan area (mm)", *(f"{label(c)} (s)" for c in controllers),
-              "paper PID (s)", "paper SMC (s)"]
-    return [(2, "Table IV: tile scan time (stage time)"), Table(header, rows)]
-
-
-def _fig9(summary: dict) -> list:
-    rows = [[label, f"{summary.get(key, float('nan')):.2f}", str(PAPER_FIG9[key])]
-            for key, label in (("frictionless_final_um", "final, frictionless (Eq. 7)"),
-                               ("friction_final_um", "final, with friction (median of places)"),
-                               ("friction_peak_um", "peak, with friction (median of places)"))]
-    return [(2, "Fig. 9: open-loop impulse (12 V for one Ts)"), Table(["figure", "ours (um)", "paper (um)"], rows)]
-
-
-def _fig13(summary: dict) -> list:
-    rows = [[label(c), f"{s.get('peak_tracking_error_um', float('nan')):.2f}", f"{s.get('rms_tracking_error_um', float('nan')):.2f}",
-             f"{s.get('speed_ripple_mm_s', float('nan')):.2f}", f"{s['X']['mean_um']:+.2f}"]
-            for c, s in summary["controllers"].items()]
-    return [(2, "Fig. 13: following the trapezoid profile, 0 -> 20 mm"),
-            Table(["controller", "peak tracking error (um)", "rms (um)", "speed ripple at cruise (mm/s)", "final error (um)"], rows)]
-
-
-FIGURE_CAPTIONS = {
-    "fig11": [("fig11-errors", "Fig. 11/12: the error of every target of the sweep, per axis and controller; the band is +-2 um"),
-              ("fig11-histograms", ("Fig. 12: the error histograms without and with fine tuning, one bin per encoder count "
-                                   "(errors beyond +-5 um in the end bins); dashed: +-2 um"))],
-    "random": [("random-histograms", "Table III: the error histograms of the random targets; dashed: +-2 um")],
-    "profile": [("fig13-tracking", "Fig. 13: the profile, the reference sensor's position and the tracking error while moving")],
-    "tile-scan": [("table4-bars", "Table IV: scan time per case, ours (stage time) beside the paper's")],
-}
 
 
 def to_markdown(doc: Document) -> str:

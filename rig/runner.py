@@ -18,15 +18,14 @@ import can
 
 from drivers.protocol import CONTROLLERS
 from plant_sim import PARAMS_VERSION
-from test_plans import PLANS
-from test_plans.base import TS, PlanContext
+from test_plans import TS, PlanContext, find_plan
 from test_plans.options import OptionError, gains, parse_options
 
 from .connection import Connection
 from .figures import draw_figures
 from .html_report import write_html_report
 from .landing_trace import LandingTrace
-from .paper import overall_paper_verdict, paper_measurements, paper_settings_note, paper_verdict, spec_verdict
+from .paper import measurements_of, overall_paper_verdict, paper_verdict, spec_verdict
 from .report import write_report
 from .results import LOCK_NAME, ResultsFile, RunDirectoryError, RunFolderLock, read_json, read_results, write_json
 from .station import Station
@@ -74,8 +73,8 @@ class RunSpec:
         try:
             check_controllers(data["controllers"])
             check_seed(data["seed"])
-            if data["plan"] not in PLANS:
-                raise OptionError(f"no plan {data['plan']!r}")
+            if not isinstance(data["plan"], str):
+                raise OptionError("plan is not a name")
             if not isinstance(data["station"], dict):
                 raise OptionError("station is not a table")
             if not isinstance(data["options"], dict):
@@ -158,7 +157,7 @@ def check_seed(seed) -> None:
 
 def plan_options(plan_name: str, given: dict) -> dict:
     """The plan's options with `given` (text or typed values) checked against their types and ranges."""
-    return parse_options(plan_name, PLANS[plan_name].options, given)
+    return parse_options(plan_name, find_plan(plan_name).options, given)
 
 
 def claim_run_directory(out: Path | None, spec: RunSpec, root: Path = Path("runs")) -> tuple[Path, RunSpec, bool]:
@@ -224,7 +223,7 @@ def run(spec: RunSpec, station: Station, directory: Path, rerun: str = "save", r
     with RunFolderLock(directory):  # held to the end: a second rig in this folder is refused (exit 2)
         if not (directory / "run.json").exists():
             spec.save(directory)
-        plan = PLANS[spec.plan]
+        plan = find_plan(spec.plan)
         extras = read_extras(directory)
         extras.pop("_aborted", None)  # going on again
         previous = read_results(directory)
@@ -383,8 +382,8 @@ def summarize(directory: Path, spec: RunSpec, extras: dict | None = None) -> dic
     """summary.json and report.md from results.csv and extras.json (all that a run leaves)."""
     summary = score(directory, spec, extras)
     write_json(Path(directory) / "summary.json", summary)
-    figures = draw_figures(directory, summary)
-    write_report(directory, summary, list(figures))
+    figures = draw_figures(directory, summary, find_plan(spec.plan))
+    write_report(directory, summary, {name: drawn.caption for name, drawn in figures.items()})
     write_html_report(directory, summary, figures)
     return summary
 
@@ -394,7 +393,7 @@ def score(directory: Path, spec: RunSpec, extras: dict | None = None) -> dict:
     directory = Path(directory)
     if extras is None:
         extras = read_extras(directory)
-    plan = PLANS[spec.plan]
+    plan = find_plan(spec.plan)
     rows = read_results(directory)
     controllers, measurements, verdicts, paper_verdicts = {}, {}, {}, {}
     stage_ticks = 0
@@ -406,8 +405,7 @@ def score(directory: Path, spec: RunSpec, extras: dict | None = None) -> dict:
             continue  # it finished with more rows than results.csv now holds: not finished (resume measures the rest)
         try:
             controllers[controller] = plan.summarize(mine, extras[controller], spec.options)
-            found = plan.measurements(controllers[controller], spec.options)
-            found += paper_measurements(spec.plan, controller, controllers[controller], spec.options)
+            found = measurements_of(plan, controller, controllers[controller], spec.options)
             stage_ticks += int(extras[controller].get("stage_ticks", 0))
         except (KeyError, TypeError, ValueError) as err:
             raise RunDirectoryError(f"{directory / 'extras.json'}: the {controller} entry cannot be scored ({err!r})") from None
@@ -431,15 +429,13 @@ def score(directory: Path, spec: RunSpec, extras: dict | None = None) -> dict:
         "git_revision": spec.git_revision,
         "controllers": controllers, "verdicts": verdicts, "measurements": measurements,
         "paper_verdicts": paper_verdicts, "paper_verdict": overall_paper_verdict(paper_verdicts),
-        "paper_note": paper_settings_note(spec.plan, spec.options),
+        "paper_note": plan.paper_note(spec.options),
     }
-    if spec.plan == "tile-scan":
-        cases = sorted({c for s in controllers.values() for c in s["case_times_s"]}, key=["I", "II", "III"].index)
-        summary["cases"] = [{"case": c, "time_s": {k: s["case_times_s"][c] for k, s in controllers.items()}} for c in cases]
-    if spec.plan == "impulse" and controllers:
-        first = next(iter(controllers.values()))
-        summary |= {k: first[k] for k in ("frictionless_final_um", "friction_final_um", "friction_peak_um")}
-    return summary
+    try:
+        added = plan.extra_summary(controllers)
+    except (KeyError, TypeError, ValueError) as err:
+        raise RunDirectoryError(f"{directory / 'extras.json'}: the {spec.plan} summary cannot be made ({err!r})") from None
+    return summary | {k: v for k, v in added.items() if k not in summary}  # the plan adds keys, never replaces the rig's
 
 
 def _log_results(recording, directory: Path, summary: dict) -> None:

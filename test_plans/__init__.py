@@ -1,12 +1,15 @@
 """The paper's tests, automated: each plan moves the stage through the drivers only and
-scores what it measures against its limits."""
+scores what it measures against its limits. What a plan is made of (and what a plan of
+your own, registered under the `stagerig.plans` entry points, imports) is here."""
 
-from .impulse import Impulse
-from .profile_following import ProfileFollowing
-from .random_positions import RandomPositions
-from .step_sweep import StepSweep
-from .tile_scan import TileScan
+from .base import DWELL_S, PAPER, SPEC, TS, Limit, Measurement, Plan, PlanContext, move_and_wait, \
+    reference_after_dwell, return_to, settings_note, target_row
+from .options import Option, OptionError, tolerance
+from .registry import PlanError, find_plan, installed_plans, plan_names
+from .report import PlanFigure, Section, Table, label
+from .scoring import TOLERANCE_UM, error_stats, failures
 
-PLANS = {plan.name: plan for plan in (StepSweep(), RandomPositions(), ProfileFollowing(), TileScan(), Impulse())}
-
-__all__ = ["PLANS"]
+__all__ = ["DWELL_S", "PAPER", "SPEC", "TOLERANCE_UM", "TS", "Limit", "Measurement", "Option", "OptionError", "Plan",
+           "PlanContext", "PlanError", "PlanFigure", "Section", "Table", "error_stats", "failures", "find_plan",
+           "installed_plans", "label", "move_and_wait", "plan_names", "reference_after_dwell", "return_to",
+           "settings_note", "target_row", "tolerance"]

@@ -16,9 +16,11 @@ import numpy as np
 
 from drivers.protocol import TICK_S
 
+from .report import PlanFigure, Section
+from .scoring import TOLERANCE_UM
+
 TS = TICK_S  # the stage clock's tick, s (from the protocol)
 DWELL_S = 0.5  # the paper reads the steady state 500 ms after the move stops
-TOLERANCE_UM = 2.0
 
 
 @dataclass(frozen=True)
@@ -88,26 +90,79 @@ class PlanContext:
         return not self.replay and all((axis, index) in self.done for axis in axes)
 
 
-class Plan(Protocol):
-    """A plan: what to do for one controller, and how to score what it recorded."""
+class Plan:
+    """A plan: what to do for one controller, and how to score and report what it recorded.
 
-    name: str
-    options: dict  # name -> test_plans.options.Option: type, default and range
-    defaults: dict  # its options and their default values
+    Subclass it, give `name`, `options` and the four steps (`total_steps`, `run`, `summarize`,
+    `measurements`), and register the class under the `stagerig.plans` entry-point group; the
+    hooks below it (the paper's figures, the report's sections and figures) default to none.
+    """
+
+    name: str = ""
+    options: dict = {}  # name -> test_plans.options.Option: type, default, range and help
+
+    @property
+    def defaults(self) -> dict:
+        """Its options and their default values."""
+        return {name: option.default for name, option in self.options.items()}
+
+    @property
+    def description(self) -> str:
+        """One line for `rig plans`: the first line of the plan's docstring."""
+        doc = (type(self).__doc__ or "").strip()
+        return doc.splitlines()[0] if doc else ""
 
     def total_steps(self, options: dict) -> int:
         """Progress units of one controller's run."""
+        raise NotImplementedError
 
     def run(self, ctx: PlanContext) -> dict:
         """Drive the stage; every scored target goes to ctx.record_target as it finishes.
-        Returns what is not in the rows (e.g. stage time, trace figures)."""
+        Returns what is not in the rows (e.g. stage time, trace figures): extras.json keeps it."""
+        raise NotImplementedError
 
     def summarize(self, rows, extra: dict, options: dict) -> dict:
         """One controller's summary from its rows (a pandas DataFrame) and run() output,
         scored with the run's options (its tolerance_um)."""
+        raise NotImplementedError
 
     def measurements(self, summary: dict, options: dict) -> list[Measurement]:
         """The measurements with limits that decide the controller's verdict."""
+        raise NotImplementedError
+
+    # -- the paper's figures: what "paper reproduced" compares with (none by default)
+
+    def paper_note(self, options: dict) -> str | None:
+        """Why a run with these options is not compared with the paper's figures, or None."""
+        return None
+
+    def paper_measurements(self, controller: str, summary: dict, options: dict) -> list[Measurement]:
+        """Comparisons (kind PAPER) of this controller's summary with the paper's stage."""
+        return []
+
+    # -- the report
+
+    def extra_summary(self, controllers: dict) -> dict:
+        """Keys the plan adds to summary.json from every finished controller's summary."""
+        return {}
+
+    def report_sections(self, summary: dict) -> list[Section]:
+        """What the plan adds to report.md / report.html (after the verdicts, before the figures)."""
+        return []
+
+    def figures(self, rows, summary: dict, extras: dict) -> list[PlanFigure]:
+        """The figures it draws from the run's rows, summary and extras.json."""
+        return []
+
+
+def settings_note(options: dict) -> str | None:
+    """For plans compared with the paper's Section IV runs: why these options are not those."""
+    set_here = sorted({key.split(".")[0] for key in options if "." in key})
+    if set_here:
+        return f"this run sets its own {', '.join(set_here)} settings; the paper's tables are for its Section IV ones"
+    if float(options.get("tolerance_um", TOLERANCE_UM)) != TOLERANCE_UM:
+        return f"this run scores against +-{options.get('tolerance_um')} um; the paper's tables are for +-{TOLERANCE_UM:g} um"
+    return None
 
 
 def move_and_wait(ctx: PlanContext, targets: dict[str, float], timeout_s: float = 30.0) -> dict:

@@ -9,12 +9,18 @@ import numpy as np
 
 from drivers import AxisState
 
-from .base import PAPER, TS, Limit, Measurement, PlanContext
+from .base import PAPER, TS, Limit, Measurement, Plan, PlanContext
 from .options import TRAVEL_MM, Option
+from .report import Section, Table
 
 # Table I: what Eq. (7)'s frictionless response is computed from
 R, KT, KE, J, WHEEL_R = 11.0, 12.7e-3, 1.3e-3 * 60 / (2 * math.pi), 1.1e-7, 1.542e-3
 PULSE_V = 12.0
+# Fig. 9: where the paper's stage ended and peaked (um)
+PAPER_FIG9 = {"frictionless_final_um": 150, "friction_final_um": 6, "friction_peak_um": 12}
+FIG9_ROWS = (("frictionless_final_um", "final, frictionless (Eq. 7)"),
+             ("friction_final_um", "final, with friction (median of places)"),
+             ("friction_peak_um", "peak, with friction (median of places)"))
 
 
 def frictionless_final_m(volts: float = PULSE_V, ticks: int = 1) -> float:
@@ -26,11 +32,13 @@ def frictionless_final_m(volts: float = PULSE_V, ticks: int = 1) -> float:
     return x_end + v_end / rate
 
 
-class Impulse:
+class Impulse(Plan):
+    """Fig. 9: the open-loop impulse (12 V for one Ts), with friction as measured and without as Eq. (7) predicts."""
+
     name = "impulse"
-    options = {"places": Option(21, int, 1, 1000), "span_mm": Option(10.0, float, 0.0, TRAVEL_MM - 1.0),
-               "record_s": Option(0.15, float, 0.005, 1.0)}
-    defaults = {name: option.default for name, option in options.items()}
+    options = {"places": Option(21, int, 1, 1000, help="spots of the rod shot at; the figures are their medians"),
+               "span_mm": Option(10.0, float, 0.0, TRAVEL_MM - 1.0, help="the spots spread over +-span_mm"),
+               "record_s": Option(0.15, float, 0.005, 1.0, help="how long after the pulse the response is read")}
 
     def places(self, options: dict) -> np.ndarray:
         """One shot samples one spot of the rod; the figure is the median over several."""
@@ -78,3 +86,13 @@ class Impulse:
         return [Measurement("frictionless final (Eq. 7)", summary["frictionless_final_um"], "um", Limit(145, 155), PAPER),
                 Measurement("final with friction (median)", summary["friction_final_um"], "um", Limit(4.5, 7.5), PAPER),
                 Measurement("peak with friction (median)", summary["friction_peak_um"], "um", Limit(10, 14), PAPER)]
+
+    def extra_summary(self, controllers: dict) -> dict:
+        if not controllers:
+            return {}
+        first = next(iter(controllers.values()))
+        return {k: first[k] for k, _ in FIG9_ROWS}
+
+    def report_sections(self, summary: dict) -> list[Section]:
+        rows = [[name, f"{summary.get(key, float('nan')):.2f}", str(PAPER_FIG9[key])] for key, name in FIG9_ROWS]
+        return [Section("Fig. 9: open-loop impulse (12 V for one Ts)", [Table(["figure", "ours (um)", "paper (um)"], rows)])]

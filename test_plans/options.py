@@ -11,6 +11,8 @@ from typing import Callable
 from drivers import SOFT_LIMIT_M
 from drivers.protocol import PID_PARAMS, SMC_PARAMS
 
+from .scoring import TOLERANCE_UM
+
 TRAVEL_MM = SOFT_LIMIT_M * 1e3
 _INTEGER = re.compile(r"[+-]?\d+")
 
@@ -27,6 +29,13 @@ class Option:
     high: float | None = None
     check: Callable[[str], str | None] | None = None  # str options: returns why the value is bad, or None
     help: str = ""
+
+    def summary_line(self) -> str:
+        """What `rig plans` says of it: the help, the default and the range."""
+        facts = [f"default {self.default}"] if self.default is not None else []
+        if self.kind is not str:
+            facts.append(self.describe())
+        return f"{self.help} ({'; '.join(facts)})" if self.help else "; ".join(facts)
 
     def describe(self) -> str:
         if self.kind is str:
@@ -64,24 +73,27 @@ class Option:
 # Options every plan takes. The controller gains and the motion profile are sent to both axes
 # before the plan starts; left out, the stage keeps its own.
 COMMON = {
-    # 20 Hz of stage time while a plan runs; plans raise the rate where they need to
-    "telemetry_divider": Option(490, int, 1, 65535),
-    # every telemetry frame around the first landing and every Nth after it (rig/landing_trace.py); 0: none
-    "landing_trace": Option(100, int, 0, 1_000_000),
-    "telemetry_file": Option(0, int, 0, 1),  # 1: every frame also to telemetry-<controller>.parquet
+    "telemetry_divider": Option(490, int, 1, 65535, help="a telemetry frame every N ticks (490: 20 Hz of stage time); "
+                                                         "plans raise the rate where they need to"),
+    "landing_trace": Option(100, int, 0, 1_000_000, help="every telemetry frame around the first landing and every "
+                                                         "Nth after it into the recording (rig/landing_trace.py); 0: none"),
+    "telemetry_file": Option(0, int, 0, 1, help="1: every telemetry frame also to telemetry-<controller>.parquet"),
 }
 GAINS = {
-    **{f"smc.{p}": Option(None, float, -1e9, 1e9) for p in SMC_PARAMS},
-    **{f"pid.{p}": Option(None, float, -1e9, 1e9) for p in PID_PARAMS},
-    "profile.accel": Option(None, float, 0.001, 6.5535),  # m/s^2, the PROFILE frame's range
-    "profile.vmax": Option(None, float, 1e-6, 0.16777215),  # m/s
+    **{f"smc.{p}": Option(None, float, -1e9, 1e9, help="SMC gain, sent to both axes (the smc group goes together)")
+       for p in SMC_PARAMS},
+    **{f"pid.{p}": Option(None, float, -1e9, 1e9, help="PID gain, sent to both axes (the pid group goes together)")
+       for p in PID_PARAMS},
+    "profile.accel": Option(None, float, 0.001, 6.5535, help="m/s^2, the PROFILE frame's range (with profile.vmax)"),
+    "profile.vmax": Option(None, float, 1e-6, 0.16777215, help="m/s (with profile.accel)"),
 }
 GAIN_GROUPS = {"smc": SMC_PARAMS, "pid": PID_PARAMS, "profile": ("accel", "vmax")}
 
 
 def tolerance() -> Option:
     """The +- band a target must land in; one value for the rows, the statistics and the verdict."""
-    return Option(2.0, float, 0.001, 1000.0)
+    return Option(TOLERANCE_UM, float, 0.001, 1000.0, help="um: the +- band a target must land in "
+                                                          "(rows, statistics and verdict)")
 
 
 def parse_options(plan_name: str, own: dict[str, Option], given: dict) -> dict:

@@ -6,16 +6,20 @@ import numpy as np
 
 from drivers import AxisState
 
-from .base import TS, Limit, Measurement, PlanContext, reference_after_dwell, target_row
+from .base import TS, Limit, Measurement, Plan, PlanContext, reference_after_dwell, target_row
+from .drawing import colour, new_figure
 from .options import TRAVEL_MM, Option, tolerance
+from .report import PlanFigure, Section, Table, label
 from .scoring import error_stats
 
 
-class ProfileFollowing:
+class ProfileFollowing(Plan):
+    """Fig. 13: X from 0 on the trapezoid profile, the tracking error against the profile."""
+
     name = "profile"
-    options = {"distance_mm": Option(20.0, float, 0.001, TRAVEL_MM), "max_tracking_error_um": Option(15.0, float, 0.001, 1e4),
+    options = {"distance_mm": Option(20.0, float, 0.001, TRAVEL_MM, help="the move's length from 0"),
+               "max_tracking_error_um": Option(15.0, float, 0.001, 1e4, help="the limit on the peak tracking error"),
                "tolerance_um": tolerance()}
-    defaults = {name: option.default for name, option in options.items()}
 
     def total_steps(self, options: dict) -> int:
         return 1
@@ -59,3 +63,34 @@ class ProfileFollowing:
         return [Measurement("peak tracking error", summary.get("peak_tracking_error_um", float("nan")), "um",
                             Limit(0.0, float(options["max_tracking_error_um"]))),
                 Measurement("final error", abs(summary["X"]["mean_um"]), "um", Limit(0.0, float(options["tolerance_um"])))]
+
+    def report_sections(self, summary: dict) -> list[Section]:
+        nan = float("nan")
+        rows = [[label(c), f"{s.get('peak_tracking_error_um', nan):.2f}", f"{s.get('rms_tracking_error_um', nan):.2f}",
+                 f"{s.get('speed_ripple_mm_s', nan):.2f}", f"{s['X']['mean_um']:+.2f}"]
+                for c, s in summary["controllers"].items()]
+        header = ["controller", "peak tracking error (um)", "rms (um)", "speed ripple at cruise (mm/s)", "final error (um)"]
+        return [Section("Fig. 13: following the trapezoid profile, 0 -> 20 mm", [Table(header, rows)])]
+
+    def figures(self, rows, summary: dict, extras: dict) -> list[PlanFigure]:
+        traces = {c: extras[c]["trace"] for c in summary.get("controllers", {}) if isinstance(extras.get(c), dict)
+                  and extras[c].get("trace")}
+        if not traces:
+            return []
+        figure = new_figure("fig13-tracking", figsize=(9, 6))
+        top, bottom = figure.subplots(2, 1, sharex=True)
+        for j, (controller, trace) in enumerate(traces.items()):
+            t = np.asarray(trace["t_s"])
+            profile, reference = np.asarray(trace["profile_mm"]), np.asarray(trace["reference_mm"])
+            if j == 0:
+                top.plot(t, profile, color="black", ls="--", lw=1, label="profile")
+            top.plot(t, reference, color=colour(controller, j), lw=1, label=label(controller))
+            bottom.plot(t, (reference - profile) * 1e3, color=colour(controller, j), lw=1, label=label(controller))
+        top.set_ylabel("position (mm)")
+        top.legend(fontsize=8)
+        top.set_title("Fig. 13: following the trapezoid profile", fontsize=10)
+        bottom.set_ylabel("reference - profile (um)")
+        bottom.set_xlabel("stage time from the move's start (s)")
+        bottom.legend(fontsize=8)
+        caption = "Fig. 13: the profile, the reference sensor's position and the tracking error while moving"
+        return [PlanFigure("fig13-tracking", caption, figure)]

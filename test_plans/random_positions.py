@@ -2,17 +2,27 @@
 
 from __future__ import annotations
 
-from .base import DWELL_S, TS, Limit, Measurement, PlanContext, move_and_wait, reference_after_dwell, return_to, target_row
+from .base import DWELL_S, PAPER, TS, Limit, Measurement, Plan, PlanContext, move_and_wait, reference_after_dwell, \
+    return_to, settings_note, target_row
+from .drawing import histograms
 from .options import TRAVEL_MM, Option, tolerance
-from .scoring import error_stats, failures
+from .report import PlanFigure, Section, Table, label
+from .scoring import TOLERANCE_UM, error_stats, failures
 from .targets import random_targets
 
+# Table III: failures of 1000 random X targets (count, %)
+PAPER_TABLE3 = {"pid": (12, 1.2), "smc-ft": (0, 0.0)}
+PAPER_TABLE3_N = 1000
+TABLE3_BANDS = {"pid": Limit(0.5, 3.0), "smc-ft": Limit(0.0, 0.0)}  # % of targets failed, as close as "reproduces" is
 
-class RandomPositions:
+
+class RandomPositions(Plan):
+    """Table III: random X targets, the steady state 500 ms after each move stops."""
+
     name = "random"
-    options = {"count": Option(1000, int, 1, 100_000), "span_mm": Option(38.0, float, 0.001, TRAVEL_MM),
+    options = {"count": Option(1000, int, 1, 100_000, help="number of targets"),
+               "span_mm": Option(38.0, float, 0.001, TRAVEL_MM, help="targets uniform in +-span_mm"),
                "tolerance_um": tolerance()}
-    defaults = {name: option.default for name, option in options.items()}
 
     def targets(self, options: dict, seed: int):
         return random_targets(int(options["count"]), seed=seed, span=float(options["span_mm"]) * 1e-3)
@@ -46,3 +56,37 @@ class RandomPositions:
         s = summary["X"]
         return [Measurement("X targets scored", s["n"], "", Limit(int(options["count"]), int(options["count"]))),
                 Measurement("X failures", len(s["failures"]), "", Limit(0, 0))]
+
+    def paper_note(self, options: dict) -> str | None:
+        if note := settings_note(options):
+            return note
+        if int(options.get("count", 0)) != PAPER_TABLE3_N:
+            return (f"this run has {options.get('count')} targets; the paper's Table III has {PAPER_TABLE3_N}, "
+                    f"so its columns are shown for reference, not compared")
+        return None
+
+    def paper_measurements(self, controller: str, summary: dict, options: dict) -> list[Measurement]:
+        if controller not in TABLE3_BANDS:
+            return []
+        s = summary["X"]
+        pct = 100.0 * len(s["failures"]) / max(s["n"], 1)
+        return [Measurement("X % failed like Table III", pct, "%", TABLE3_BANDS[controller], PAPER)]
+
+    def report_sections(self, summary: dict) -> list[Section]:
+        rows, details = [], []
+        for controller, per_axis in summary["controllers"].items():
+            s = per_axis["X"]
+            fails = s["failures"]
+            p = PAPER_TABLE3.get(controller)
+            rows.append([label(controller), str(s["n"]), str(len(fails)), f"{100.0 * len(fails) / max(s['n'], 1):.1f}",
+                         *([str(p[0]), f"{p[1]:.1f}"] if p else ["-", "-"])])
+            if fails:
+                details += [f"{label(controller)}: failed targets",
+                            Table(["target (mm)", "error (um)"], [[f"{f['target_mm']:.3f}", f"{f['error_um']:+.1f}"] for f in fails])]
+        header = ["controller", "n", "failures", "%", f"paper failures (of {PAPER_TABLE3_N})", "paper %"]
+        return [Section("Table III: failures of random X movements", [Table(header, rows), *details])]
+
+    def figures(self, rows, summary: dict, extras: dict) -> list[PlanFigure]:
+        spread = histograms(rows, summary, ("X",), "random-histograms", log=True)
+        caption = f"Table III: the error histograms of the random targets; dashed: +-{TOLERANCE_UM:g} um"
+        return [PlanFigure("random-histograms", caption, spread)] if spread is not None else []

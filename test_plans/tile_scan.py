@@ -3,20 +3,23 @@
 
 from __future__ import annotations
 
-from .base import TS, Limit, Measurement, PlanContext, move_and_wait, return_to, target_row
-from .options import Option, tolerance
+import numpy as np
 
-# case: (FOV x, FOV y, scan area x, scan area y) in mm, and the paper's times (PID, SMC) in s
-CASES = {
-    "I": ((1.0, 0.75, 10.0, 7.5), (98.0, 51.0)),
-    "II": ((2.0, 1.5, 20.0, 15.0), (96.0, 58.0)),
-    "III": ((5.0, 3.75, 50.0, 37.5), (100.0, 67.0)),
-}
+from .base import TS, Limit, Measurement, Plan, PlanContext, move_and_wait, return_to, target_row
+from .drawing import colour, new_figure
+from .options import Option, tolerance
+from .report import PlanFigure, Section, Table, label
+
+# case: (FOV x, FOV y, scan area x, scan area y) in mm
+CASES = {"I": (1.0, 0.75, 10.0, 7.5), "II": (2.0, 1.5, 20.0, 15.0), "III": (5.0, 3.75, 50.0, 37.5)}
+# Table IV as the paper prints it: case: zoom, FOV X x Y (mm), scan area (mm), PID time (s), SMC time (s)
+PAPER_TABLE4 = {"I": ("10x", "1 x 0.75", "10 x 7.5", 98, 51), "II": ("5x", "2 x 1.5", "20 x 15", 96, 58),
+                "III": ("2x", "5 x 3.75", "50 x 37.5", 100, 67)}
 
 
 def tiles(case: str):
     """Tile centres (x, y) in metres, serpentine, centred on the origin."""
-    (fx, fy, ax, ay), _ = CASES[case]
+    fx, fy, ax, ay = CASES[case]
     nx, ny = round(ax / fx), round(ay / fy)
     out = []
     for j in range(ny):
@@ -36,11 +39,13 @@ def _bad_cases(text: str) -> str | None:
     return None
 
 
-class TileScan:
+class TileScan(Plan):
+    """Table IV: tile scans of cases I-III (FOV steps, settle, exposure), total scan time in stage time."""
+
     name = "tile-scan"
     options = {"cases": Option("I,II,III", str, check=_bad_cases, help="a comma list out of I, II, III"),
-               "exposure_ms": Option(5.0, float, 0.0, 1000.0), "tolerance_um": tolerance()}
-    defaults = {name: option.default for name, option in options.items()}
+               "exposure_ms": Option(5.0, float, 0.0, 1000.0, help="the exposure of each tile"),
+               "tolerance_um": tolerance()}
 
     def cases(self, options: dict) -> list[str]:
         return case_list(options["cases"])
@@ -92,3 +97,41 @@ class TileScan:
         out = [Measurement(f"case {c} scan time", t, "s") for c, t in summary["case_times_s"].items()]
         out.append(Measurement("tiles within tolerance", summary["pct_within_2um"], "%", Limit(100.0, 100.0)))
         return out
+
+    def extra_summary(self, controllers: dict) -> dict:
+        cases = sorted({c for s in controllers.values() for c in s["case_times_s"]}, key=list(CASES).index)
+        return {"cases": [{"case": c, "time_s": {k: s["case_times_s"][c] for k, s in controllers.items()}} for c in cases]}
+
+    def report_sections(self, summary: dict) -> list[Section]:
+        controllers = list(summary["controllers"])
+        rows = []
+        for case in summary.get("cases", []):
+            zoom, fov, area, p_pid, p_smc = PAPER_TABLE4.get(case["case"], ("", "", "", "", ""))
+            rows.append([case["case"], zoom, fov, area, *(f"{case['time_s'].get(c, float('nan')):.1f}" for c in controllers),
+                         str(p_pid), str(p_smc)])
+        header = ["case", "zoom", "FOV X x Y (mm)", "scan area (mm)", *(f"{label(c)} (s)" for c in controllers),
+                  "paper PID (s)", "paper SMC (s)"]
+        return [Section("Table IV: tile scan time (stage time)", [Table(header, rows)])]
+
+    def figures(self, rows, summary: dict, extras: dict) -> list[PlanFigure]:
+        cases = summary.get("cases", [])
+        if not cases:
+            return []
+        controllers = list(summary.get("controllers", {}))
+        series = [(label(c), [case["time_s"].get(c, np.nan) for case in cases], colour(c, i), None)
+                  for i, c in enumerate(controllers)]
+        series += [("paper PID", [PAPER_TABLE4.get(case["case"], (0,) * 5)[3] for case in cases], "tab:red", "//"),
+                   ("paper SMC", [PAPER_TABLE4.get(case["case"], (0,) * 5)[4] for case in cases], "tab:blue", "//")]
+        figure = new_figure("table4-bars", figsize=(8, 4))
+        ax = figure.subplots()
+        width = 0.8 / len(series)
+        x = np.arange(len(cases))
+        for k, (name, values, hue, hatch) in enumerate(series):
+            bars = ax.bar(x + (k - (len(series) - 1) / 2) * width, values, width, label=name, color=hue,
+                          alpha=0.35 if hatch else 0.85, hatch=hatch, edgecolor=hue)
+            ax.bar_label(bars, fmt="%.0f", fontsize=7)
+        ax.set_xticks(x, [f"case {case['case']}" for case in cases])
+        ax.set_ylabel("scan time (s, stage time)")
+        ax.set_title("Table IV: tile scan time", fontsize=10)
+        ax.legend(fontsize=8)
+        return [PlanFigure("table4-bars", "Table IV: scan time per case, ours (stage time) beside the paper's", figure)]

@@ -15,7 +15,7 @@ from hypothesis import strategies as st
 
 from rig import cli, runner
 from rig.station import Station, StationError
-from test_plans import PLANS
+from test_plans import find_plan, installed_plans
 from test_plans.options import COMMON, GAINS, OptionError
 from tests.conftest import ROOT, rig
 
@@ -42,17 +42,17 @@ def station_file(tmp_path, text: str):
 GOOD_STATION = '[can]\ninterface = "slcan"\nchannel = "/dev/rig-no-such-adapter"\n[telemetry]\nport = "/dev/rig-no-such-port"\n'
 
 BAD_RUNS = {
-    "count 0": (["random", "--count", "0"], "count"),
-    "count -5": (["random", "--count", "-5"], "count"),
+    "count 0": (["random", "-o", "count=0"], "count"),
+    "count -5": (["random", "-o", "count=-5"], "count"),
     "count abc": (["random", "-o", "count=abc"], "count"),
     "count 1e9": (["random", "-o", "count=1e9"], "1..100000"),
     "count huge": (["random", "-o", "count=1000000000"], "1..100000"),
     "no such plan": (["nosuchplan"], "nosuchplan"),
-    "seed -1": (["random", "--seed", "-1", "--count", "2"], "seed"),
+    "seed -1": (["random", "--seed", "-1", "-o", "count=2"], "seed"),
     "seed 2**64 as text": (["random", "--seed", "2**64"], "--seed"),
     "seed 2**64": (["random", "--seed", str(2**64)], "seed"),
-    "max-multiple 0": (["fig11", "--max-multiple", "0"], "max_multiple"),
-    "max-multiple 251": (["fig11", "--max-multiple", "251"], "1..250"),
+    "max-multiple 0": (["fig11", "-o", "max_multiple=0"], "max_multiple"),
+    "max-multiple 251": (["fig11", "-o", "max_multiple=251"], "1..250"),
     "no controller": (["random", "--controller", ","], "controller"),
     "controller twice": (["random", "--controller", "smc,smc"], "twice"),
     "unknown controller": (["random", "--controller", "lqr"], "lqr"),
@@ -121,7 +121,7 @@ def test_the_station_file_sets_typed_fields_and_gains(tmp_path):
 @pytest.mark.parametrize("out", [None, "new"])
 def test_an_unreachable_station_is_one_line_exit_3_and_leaves_no_run_folder(capsys, tmp_path, monkeypatch, out):
     monkeypatch.chdir(tmp_path)
-    args = ["run", "random", "--count", "2", "--rerun", "off", "--station", station_file(tmp_path, GOOD_STATION)]
+    args = ["run", "random", "-o", "count=2", "--rerun", "off", "--station", station_file(tmp_path, GOOD_STATION)]
     code, lines = run_rig(capsys, *args, *(["--out", tmp_path / out] if out else []))
     assert code == 3
     assert len(lines) == 1 and "cannot reach the stage" in lines[0] and "rig-no-such-adapter" in lines[0], lines
@@ -130,7 +130,7 @@ def test_an_unreachable_station_is_one_line_exit_3_and_leaves_no_run_folder(caps
 
 
 def test_the_shipped_example_station_without_its_adapter_is_one_line_and_exit_3(tmp_path):
-    done = rig("run", "random", "--count", "2", "--rerun", "off", "--station", "docs/station.example.toml",
+    done = rig("run", "random", "-o", "count=2", "--rerun", "off", "--station", "docs/station.example.toml",
                "--out", str(tmp_path / "out"))
     assert done.returncode == 3, done.stderr
     assert len(done.stderr.strip().splitlines()) == 1 and "Traceback" not in done.stderr
@@ -138,7 +138,7 @@ def test_the_shipped_example_station_without_its_adapter_is_one_line_and_exit_3(
 
 
 def test_bad_input_exits_2_in_a_real_process_too(tmp_path):
-    done = rig("run", "random", "--count", "0", "--rerun", "off", "--out", str(tmp_path / "o"))
+    done = rig("run", "random", "-o", "count=0", "--rerun", "off", "--out", str(tmp_path / "o"))
     assert done.returncode == 2 and "Traceback" not in done.stderr and len(done.stderr.strip().splitlines()) == 1
 
 
@@ -146,7 +146,7 @@ def test_bad_input_exits_2_in_a_real_process_too(tmp_path):
 
 def test_out_at_a_regular_file(capsys, tmp_path):
     (tmp_path / "f").write_text("mine")
-    code, lines = run_rig(capsys, "run", "random", "--count", "2", "--out", tmp_path / "f")
+    code, lines = run_rig(capsys, "run", "random", "-o", "count=2", "--out", tmp_path / "f")
     assert code == 2 and len(lines) == 1 and "is a file" in lines[0]
     assert (tmp_path / "f").read_text() == "mine"
 
@@ -154,7 +154,7 @@ def test_out_at_a_regular_file(capsys, tmp_path):
 @pytest.mark.parametrize("where", ["under-a-file/run", "/proc/rig-cannot-write-here"])
 def test_out_where_no_folder_can_be_made(capsys, tmp_path, where):
     (tmp_path / "under-a-file").write_text("")
-    code, lines = run_rig(capsys, "run", "random", "--count", "2", "--out", tmp_path / where)
+    code, lines = run_rig(capsys, "run", "random", "-o", "count=2", "--out", tmp_path / where)
     assert code == 2 and len(lines) == 1 and "cannot make the run folder" in lines[0]
 
 
@@ -162,7 +162,7 @@ def test_out_holding_stale_results_but_no_run_is_refused(capsys, tmp_path):
     stale = tmp_path / "stale"
     stale.mkdir()
     (stale / "results.csv").write_text("plan,controller\nrandom,smc-ft\n")
-    code, lines = run_rig(capsys, "run", "random", "--count", "2", "--seed", "1", "--out", stale)
+    code, lines = run_rig(capsys, "run", "random", "-o", "count=2", "--seed", "1", "--out", stale)
     assert code == 2 and len(lines) == 1 and "not empty" in lines[0]
     assert sorted(p.name for p in stale.iterdir()) == ["results.csv"]
 
@@ -171,7 +171,7 @@ def test_out_holding_another_run_is_refused(capsys, tmp_path):
     spec = runner.RunSpec("random", ["smc-ft"], 0, runner.plan_options("random", {"count": 3}))
     spec.save(tmp_path)
     before = (tmp_path / "run.json").read_text()
-    code, lines = run_rig(capsys, "run", "random", "--count", "3", "--seed", "1", "--out", tmp_path)
+    code, lines = run_rig(capsys, "run", "random", "-o", "count=3", "--seed", "1", "--out", tmp_path)
     assert code == 2 and len(lines) == 1 and "rig resume" in lines[0]
     assert (tmp_path / "run.json").read_text() == before
 
@@ -179,7 +179,7 @@ def test_out_holding_another_run_is_refused(capsys, tmp_path):
 # the options, property-based: they parse to valid typed values or raise the rig's clean error
 
 def _check_parsed(plan: str, options: dict) -> None:
-    known = PLANS[plan].options | GAINS
+    known = find_plan(plan).options | GAINS
     for name, value in options.items():
         spec = known.get(name) or COMMON[name]
         assert isinstance(value, spec.kind) and not isinstance(value, bool)
@@ -187,13 +187,13 @@ def _check_parsed(plan: str, options: dict) -> None:
             assert spec.low <= value <= spec.high and math.isfinite(value)
 
 
-KEYS = st.sampled_from(sorted({k for p in PLANS.values() for k in p.options} | set(GAINS) | {"telemetry_divider", "x"}))
+KEYS = st.sampled_from(sorted({k for p in installed_plans().values() for k in p.options} | set(GAINS) | {"telemetry_divider", "x"}))
 VALUES = st.one_of(st.text(alphabet=string.printable, max_size=12), st.integers().map(str),
                    st.floats(allow_nan=True, allow_infinity=True).map(repr), st.integers(), st.floats(), st.booleans())
 
 
 @settings(max_examples=400, deadline=None)
-@given(plan=st.sampled_from(sorted(PLANS)), pairs=st.dictionaries(KEYS, VALUES, max_size=4))
+@given(plan=st.sampled_from(sorted(installed_plans())), pairs=st.dictionaries(KEYS, VALUES, max_size=4))
 def test_any_option_values_parse_to_valid_typed_options_or_a_clean_error(plan, pairs):
     try:
         options = runner.plan_options(plan, pairs)
@@ -201,7 +201,7 @@ def test_any_option_values_parse_to_valid_typed_options_or_a_clean_error(plan, p
         assert str(err) and "\n" not in str(err)
         return
     _check_parsed(plan, options)
-    assert PLANS[plan].total_steps(options) >= 1  # never a vacuous plan
+    assert find_plan(plan).total_steps(options) >= 1  # never a vacuous plan
 
 
 @settings(max_examples=200, deadline=None)

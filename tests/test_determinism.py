@@ -27,7 +27,7 @@ from rig.station import Station
 from tests.conftest import ENV, ROOT, plant_sim, rig
 from tests.test_vcan import vcan0_up
 
-PLAN = ("random", "--count", "16", "--controller", "pid,smc-ft", "--seed", "3", "--rerun", "off")
+PLAN = ("random", "-o", "count=16", "--controller", "pid,smc-ft", "--seed", "3", "--rerun", "off")
 _channels = itertools.count()
 
 
@@ -128,7 +128,7 @@ def test_vcan0_gives_the_same_bytes_as_the_virtual_bus(tmp_path):
         station.write_text(f'plant_sim = true\n[can]\ninterface = "socketcan"\nchannel = "vcan0"\n'
                            f'[telemetry]\nport = "{endpoints["telemetry"]}"\n')
         out = tmp_path / "vcan"
-        done = rig("run", "random", "--count", "4", "--controller", "smc-ft", "--seed", "3", "--rerun", "off",
+        done = rig("run", "random", "-o", "count=4", "--controller", "smc-ft", "--seed", "3", "--rerun", "off",
                    "--out", str(out), "--station", str(station))
         assert done.returncode in (0, 1), done.stderr
     assert same_bytes(run_on_the_virtual_bus(tmp_path / "virtual", count=4, controllers=("smc-ft",)), out)

@@ -19,7 +19,7 @@ RIG = Path(sys.executable).with_name("rig")
 @pytest.mark.parametrize("delay_s", [0.05, 0.3, 0.8])
 def test_sigterm_during_start_up_is_one_line_and_exit_130(tmp_path, command, delay_s):
     out = tmp_path / "run"
-    proc = subprocess.Popen([*command, "run", "random", "--count", "2", "--rerun", "off", "--out", str(out)],
+    proc = subprocess.Popen([*command, "run", "random", "-o", "count=2", "--rerun", "off", "--out", str(out)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     time.sleep(delay_s)
     proc.send_signal(signal.SIGTERM)

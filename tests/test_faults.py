@@ -170,7 +170,7 @@ def test_telemetry_fuzz_accepts_no_corrupted_frame_and_counts_what_it_dropped():
 
 def test_lost_can_frames_change_no_result(tmp_path):
     """1 % of CAN frames dropped both ways: the idempotent retries carry the plan through."""
-    plan = ("random", "--count", "40", "--controller", "smc-ft", "--seed", "3", "--rerun", "off")
+    plan = ("random", "-o", "count=40", "--controller", "smc-ft", "--seed", "3", "--rerun", "off")
     clean, lossy = tmp_path / "clean", tmp_path / "lossy"
     assert rig("run", *plan, "--out", str(clean)).returncode == 0
     done = rig("run", *plan, "--out", str(lossy), "--plant-sim-arg=--drop-rate=0.01")

@@ -69,7 +69,7 @@ def test_rig_run_writes_junit_when_the_stage_fails_to_start(tmp_path):
     from tests.conftest import rig
 
     junit = tmp_path / "dead.xml"
-    done = rig("run", "random", "--count", "2", "--out", str(tmp_path / "dead"), "--rerun", "off",
+    done = rig("run", "random", "-o", "count=2", "--out", str(tmp_path / "dead"), "--rerun", "off",
                "--plant-sim-arg=--no-such-option", "--junit", str(junit))
     assert done.returncode == 3
     (error,) = ET.parse(junit).getroot().iter("error")

@@ -70,7 +70,7 @@ def children(pid: int) -> list[int]:
 
 def test_a_frozen_stage_is_reported_as_not_answering_not_as_killed(tmp_path):
     out = tmp_path / "frozen"
-    proc = subprocess.Popen([sys.executable, "-m", "rig.cli", "run", "random", "--count", "30", "--seed", "6",
+    proc = subprocess.Popen([sys.executable, "-m", "rig.cli", "run", "random", "-o", "count=30", "--seed", "6",
                              "--controller", "smc-ft", "--out", str(out), "--rerun", "off"],
                             env=ENV, cwd=ROOT, text=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     sims: list[int] = []

@@ -12,9 +12,9 @@ import numpy as np
 import pytest
 
 from rig import runner
-from rig.paper import paper_measurements, paper_verdict, spec_verdict
+from rig.paper import paper_verdict, spec_verdict
 from rig.results import ResultsFile, write_json
-from test_plans.base import PAPER, Limit, Measurement
+from test_plans import PAPER, Limit, Measurement, find_plan
 from test_plans.targets import fig11_targets
 from tests.conftest import rig
 
@@ -90,7 +90,7 @@ def test_the_whole_sweep_is_judged_against_table2(tmp_path):
 
 def test_an_smc_that_never_misses_does_not_reproduce_the_paper():
     perfect = {a: {"n": 5684, "mean_um": 0.0, "std_um": 0.5, "within_2um": 5684, "pct_within_2um": 100.0} for a in "XY"}
-    found = paper_measurements("fig11", "smc", perfect, {"max_multiple": 250})
+    found = find_plan("fig11").paper_measurements("smc", perfect, {"max_multiple": 250})
     assert paper_verdict(found) == "not reproduced" and spec_verdict(found) == "fail"  # only paper limits here
     assert [m.passed for m in found] == [False, False, False, False]
 
@@ -120,16 +120,16 @@ def test_profile_and_tile_scan_figures(tmp_path):
     t = np.linspace(0, 1, 200)
     trace = {"t_s": t.tolist(), "profile_mm": (20 * t).tolist(), "reference_mm": (20 * t - 0.005).tolist()}
     write_json(tmp_path / "extras.json", {"smc-ft": {"trace": trace}})
-    drawn = draw_figures(tmp_path, {"plan": "profile", "controllers": {"smc-ft": {}}})
+    drawn = draw_figures(tmp_path, {"plan": "profile", "controllers": {"smc-ft": {}}}, find_plan("profile"))
     assert list(drawn) == ["fig13-tracking"] and (tmp_path / "figures" / "fig13-tracking.png").exists()
     tiles = {"plan": "tile-scan", "controllers": {"pid": {}, "smc-ft": {}},
              "cases": [{"case": "I", "time_s": {"pid": 90.0, "smc-ft": 50.0}}]}
-    assert list(draw_figures(tmp_path, tiles)) == ["table4-bars"]
+    assert list(draw_figures(tmp_path, tiles, find_plan("tile-scan"))) == ["table4-bars"]
 
 
 def test_a_tiny_real_run_ends_with_both_verdicts_and_junit(tmp_path):
     out, junit = tmp_path / "tiny", tmp_path / "tiny.xml"
-    done = rig("run", "random", "--count", "6", "--controller", "smc,smc-ft", "--out", str(out),
+    done = rig("run", "random", "-o", "count=6", "--controller", "smc,smc-ft", "--out", str(out),
                "--rerun", "off", "--junit", str(junit))
     assert done.returncode in (0, 1), done.stderr
     summary = json.loads((out / "summary.json").read_text())

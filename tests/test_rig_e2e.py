@@ -23,7 +23,7 @@ from tests.conftest import ENV, ROOT, rig, same_results
 @pytest.fixture(scope="module")
 def random_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("runs") / "random"
-    done = rig("run", "random", "--count", "12", "--controller", "pid,smc-ft", "--out", str(out))
+    done = rig("run", "random", "-o", "count=12", "--controller", "pid,smc-ft", "--out", str(out))
     return out, done
 
 
@@ -62,7 +62,7 @@ def test_report_rebuilds_the_same_summary(random_run):
 
 def test_run_refuses_an_existing_run_directory(random_run):
     out, _ = random_run
-    done = rig("run", "random", "--count", "3", "--out", str(out))
+    done = rig("run", "random", "-o", "count=3", "--out", str(out))
     assert done.returncode == 2 and "rig resume" in done.stderr
 
 
@@ -90,7 +90,7 @@ def _start_and_wait_for_rows(out: Path, rows: int, *args) -> subprocess.Popen:
 def _whole_run_and_one_under_way(tmp_path: Path, seed: int, rows: int) -> tuple[Path, Path, subprocess.Popen]:
     """A random plan run whole, and the same plan started again and at least `rows` rows
     into its results: (the whole run's folder, the second's, the second's process)."""
-    plan = ("random", "--count", "30", "--controller", "smc-ft", "--seed", str(seed))
+    plan = ("random", "-o", "count=30", "--controller", "smc-ft", "--seed", str(seed))
     whole = tmp_path / "whole"
     assert rig("run", *plan, "--out", str(whole), "--rerun", "off").returncode in (0, 1)
     cut = tmp_path / "cut"

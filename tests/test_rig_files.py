@@ -10,7 +10,7 @@ from rig import runner
 from rig.report import render
 from rig.results import COLUMNS, ResultsFile, read_results, write_json
 from rig.station import Station, StationError
-from test_plans import PLANS
+from test_plans import find_plan
 from test_plans.base import Limit, Measurement
 from test_plans.options import OptionError
 from test_plans.tile_scan import tiles
@@ -79,9 +79,9 @@ def test_plan_options_are_checked():
 
 
 def test_every_plan_counts_its_steps():
-    assert PLANS["fig11"].total_steps(PLANS["fig11"].defaults) == 5684
-    assert PLANS["random"].total_steps(PLANS["random"].defaults) == 1000
-    assert PLANS["tile-scan"].total_steps(PLANS["tile-scan"].defaults) == 300
+    assert find_plan("fig11").total_steps(find_plan("fig11").defaults) == 5684
+    assert find_plan("random").total_steps(find_plan("random").defaults) == 1000
+    assert find_plan("tile-scan").total_steps(find_plan("tile-scan").defaults) == 300
 
 
 def test_tile_scans_cover_their_area_in_a_serpentine():

@@ -192,7 +192,7 @@ def test_run_json_edited_after_the_run_began_is_refused(capsys, tmp_path):
     assert code == 2 and len(err) == 1 and "run.sha256" in err[0], err
 
 
-@pytest.mark.parametrize("command", [["report"], ["resume", "--rerun", "off"], ["run", "random", "--count", "5", "--out"]])
+@pytest.mark.parametrize("command", [["report"], ["resume", "--rerun", "off"], ["run", "random", "-o", "count=5", "--out"]])
 def test_a_folder_another_rig_works_in_is_refused(capsys, tmp_path, command):
     import os
 
@@ -246,7 +246,7 @@ def test_the_same_run_in_its_folder_is_continued_not_refused(tmp_path):
 
 def test_sigterm_stops_like_ctrl_c_and_the_run_is_aborted_then_resumed(capsys, tmp_path):
     out = tmp_path / "cut"
-    proc = _start_and_wait_for_rows(out, 3, "random", "--count", "25", "--controller", "smc-ft", "--seed", "7")
+    proc = _start_and_wait_for_rows(out, 3, "random", "-o", "count=25", "--controller", "smc-ft", "--seed", "7")
     proc.send_signal(signal.SIGTERM)
     _, err = proc.communicate(timeout=30)
     assert proc.returncode == 130 and "SIGTERM" in err and "the stage was stopped" in err and f"rig resume {out}" in err
@@ -266,7 +266,7 @@ def test_gains_and_profile_from_the_command_line_reach_the_stage_and_the_summary
     out = tmp_path / "gains"
     gains = ["-o", "smc.p1=1.0", "-o", "smc.p2=0.0077", "-o", "smc.mu=1.1", "-o", "smc.d=2e-5",
              "-o", "profile.accel=0.3", "-o", "profile.vmax=0.02"]
-    done = rig("run", "random", "--count", "3", "--controller", "smc-ft", *gains, "-o", "tolerance_um=0.01",
+    done = rig("run", "random", "-o", "count=3", "--controller", "smc-ft", *gains, "-o", "tolerance_um=0.01",
                "--rerun", "off", "--out", str(out))
     assert done.returncode == 1, done.stderr  # nothing lands within 10 nm: the verdict follows the tolerance
     summary = json.loads((out / "summary.json").read_text())
@@ -283,7 +283,7 @@ def test_gains_and_profile_from_the_command_line_reach_the_stage_and_the_summary
 
 def test_resume_measures_again_the_row_cut_off_a_finished_run(tmp_path):
     out = tmp_path / "cut"
-    done = rig("run", "random", "--count", "3", "--controller", "smc-ft", "--seed", "2", "--rerun", "off", "--out", str(out))
+    done = rig("run", "random", "-o", "count=3", "--controller", "smc-ft", "--seed", "2", "--rerun", "off", "--out", str(out))
     assert done.returncode in (0, 1), done.stderr
     kept = pd.read_csv(out / "results.csv")
     (out / "results.csv").write_text((out / "results.csv").read_text()[:-15])

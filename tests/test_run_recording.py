@@ -27,7 +27,7 @@ DWELL_TICKS = 4902  # the 0.5 s the plans wait before reading the reference
 @pytest.fixture(scope="module")
 def run(tmp_path_factory):
     out = tmp_path_factory.mktemp("runs") / "random"
-    done = rig("run", "random", "--count", "8", "--controller", "pid,smc-ft", "-o", "landing_trace=4",
+    done = rig("run", "random", "-o", "count=8", "--controller", "pid,smc-ft", "-o", "landing_trace=4",
                "-o", "telemetry_file=1", "--out", str(out))
     assert done.returncode in (0, 1), done.stderr
     return out, read_rrd(out / "run.rrd"), pd.read_csv(out / "results.csv")
@@ -100,7 +100,7 @@ def _children(pid: int) -> list[int]:
 
 def test_a_resume_after_a_dead_stage_keeps_every_trace_and_records_every_row(tmp_path):
     out = tmp_path / "cut"
-    proc = subprocess.Popen([sys.executable, "-m", "rig.cli", "run", "random", "--count", "24", "--controller",
+    proc = subprocess.Popen([sys.executable, "-m", "rig.cli", "run", "random", "-o", "count=24", "--controller",
                              "smc-ft", "--seed", "3", "--out", str(out)],
                             env=ENV, cwd=ROOT, text=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     deadline = time.monotonic() + 120

@@ -57,7 +57,7 @@ def test_rig_picks_vcan0_and_runs_a_plan_over_it(tmp_path):
     assert best_transport() == "socketcan"
     out = tmp_path / "run"
     root = Path(__file__).resolve().parents[1]
-    done = subprocess.run([sys.executable, "-m", "rig.cli", "run", "random", "--count", "3", "--controller", "smc-ft",
+    done = subprocess.run([sys.executable, "-m", "rig.cli", "run", "random", "-o", "count=3", "--controller", "smc-ft",
                            "--out", str(out), "--rerun", "off"], cwd=root, capture_output=True, text=True, timeout=900)
     assert done.returncode == 0, done.stderr
     summary = json.loads((out / "summary.json").read_text())

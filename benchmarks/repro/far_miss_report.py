@@ -14,7 +14,7 @@ import pandas as pd
 root = Path(__file__).resolve().parents[2]
 out = Path(tempfile.mkdtemp(prefix="far-miss-")) / "run"
 rig = [sys.executable, "-m", "rig.cli"]
-subprocess.run([*rig, "run", "random", "--count", "8", "--seed", "2", "--rerun", "off", "--out", str(out)], cwd=root,
+subprocess.run([*rig, "run", "random", "-o", "count=8", "--seed", "2", "--rerun", "off", "--out", str(out)], cwd=root,
                capture_output=True, check=False)
 df = pd.read_csv(out / "results.csv")
 df.loc[0, ["encoder_mm", "reference_mm"]] = df.loc[0, "target_mm"] - 11.694

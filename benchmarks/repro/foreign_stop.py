@@ -26,7 +26,7 @@ with bench() as ep:
     st = station_file(tmp, ep["can"][0], ep["telemetry"])
     intruder = Intruder(ep["can"][1])
     out = tmp / "run"
-    proc = start_rig("run", *PLAN, "--count", "30", "--station", str(st), "--out", str(out))
+    proc = start_rig("run", *PLAN, "-o", "count=30", "--station", str(st), "--out", str(out))
     wait_rows(out, 5, proc)
     t0 = time.monotonic()
     left = [3]

@@ -10,7 +10,7 @@ from pathlib import Path
 
 root = Path(__file__).resolve().parents[2]
 out = Path(tempfile.mkdtemp(prefix="two-runs-")) / "run"
-cmd = [sys.executable, "-m", "rig.cli", "run", "random", "--count", "8", "--seed", "2", "--rerun", "off", "--out", str(out)]
+cmd = [sys.executable, "-m", "rig.cli", "run", "random", "-o", "count=8", "--seed", "2", "--rerun", "off", "--out", str(out)]
 a, b = (subprocess.Popen(cmd, cwd=root, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True) for _ in range(2))
 for p in (a, b):
     text = p.communicate(timeout=300)[0]

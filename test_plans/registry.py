@@ -1,0 +1,68 @@
+"""The installed plans: each entry point of the `stagerig.plans` group names a Plan class
+(the built-in ones in stagerig's pyproject.toml, a user's in their own package's), so
+`rig run NAME` finds a plan without the rig knowing it."""
+
+from __future__ import annotations
+
+from functools import cache
+from importlib.metadata import EntryPoint, entry_points
+
+from .base import Plan
+from .options import Option, OptionError
+
+GROUP = "stagerig.plans"
+REQUIRED = ("total_steps", "run", "summarize", "measurements")
+
+
+class PlanError(OptionError):
+    """A plan that is not installed, or whose entry point does not give a usable Plan."""
+
+
+def _entry_points() -> dict[str, EntryPoint]:
+    found: dict[str, EntryPoint] = {}
+    for point in entry_points(group=GROUP):
+        found.setdefault(point.name, point)  # the first on sys.path wins, as for imports
+    return found
+
+
+def plan_names() -> list[str]:
+    """The installed plans' names, without importing them."""
+    return list(_entry_points())
+
+
+@cache
+def find_plan(name: str) -> Plan:
+    """The plan registered as `name`, loaded and checked; PlanError (one line) if it cannot be used."""
+    points = _entry_points()
+    if not points:
+        raise PlanError(f"no plans are installed (no {GROUP!r} entry points): reinstall stagerig (pip install -e .)")
+    if name not in points:
+        raise PlanError(f"no plan {name!r}; plans: {', '.join(points)}")
+    where = f"plan {name} ({points[name].value})"
+    try:
+        loaded = points[name].load()
+        plan = loaded() if isinstance(loaded, type) else loaded
+    except Exception as err:  # a third-party plan may fail in any way: one line, not a traceback
+        why = str(err).splitlines()[0] if str(err) else ""
+        raise PlanError(f"{where} cannot be loaded: {type(err).__name__}{': ' + why if why else ''}") from None
+    if not isinstance(plan, Plan):
+        raise PlanError(f"{where} is not a test_plans.Plan")
+    missing = [step for step in REQUIRED if getattr(type(plan), step) is getattr(Plan, step)]
+    if missing:
+        raise PlanError(f"{where} does not define {', '.join(missing)}")
+    if plan.name != name:
+        raise PlanError(f"{where} calls itself {plan.name!r}: the entry point's name and the plan's must be the same")
+    if not isinstance(plan.options, dict) or not all(isinstance(o, Option) for o in plan.options.values()):
+        raise PlanError(f"{where}: its options are not a dict of test_plans.Option")
+    return plan
+
+
+def installed_plans() -> dict[str, Plan | PlanError]:
+    """Every installed plan, or why it cannot be used."""
+    out: dict[str, Plan | PlanError] = {}
+    for name in plan_names():
+        try:
+            out[name] = find_plan(name)
+        except PlanError as err:
+            out[name] = err
+    return out
