@@ -252,7 +252,7 @@ def run_task(task: Task, unit: dict, options: dict) -> tuple[pd.DataFrame, pd.Da
     from plant_sim.params import StageParams
     from plant_sim.stage import Stage
     from test_plans.base import PlanContext
-    from test_plans.options import gains
+    from test_plans.options import send_settings
 
     from .telemetry_tap import TelemetryReference, TelemetryTap, TelemetryTimeout
 
@@ -261,15 +261,7 @@ def run_task(task: Task, unit: dict, options: dict) -> tuple[pd.DataFrame, pd.Da
     direct = DirectStage(Stage(seed=unit["seed"], params=with_overrides(StageParams(), overrides(unit))))
     rows: list[dict] = []
     client = direct.client
-    settings = gains(options)
-    for axis in AXES:  # as rig.runner does over the bus
-        client.set_controller(axis, task.controller)
-        if "smc" in settings:
-            client.set_smc_params(axis, **settings["smc"])
-        if "pid" in settings:
-            client.set_pid_params(axis, **settings["pid"])
-        if "profile" in settings:
-            client.set_profile(axis, settings["profile"]["accel"], settings["profile"]["vmax"])
+    send_settings(client, AXES, task.controller, options)  # as rig.runner does over the bus
     client.set_telemetry_rate(int(options["telemetry_divider"]))
     tap = TelemetryTap(direct.telemetry)
     ctx = PlanContext(client=client, reference=TelemetryReference(tap), controller=task.controller, seed=unit["seed"],

@@ -19,7 +19,7 @@ import can
 from drivers.protocol import CONTROLLERS
 from plant_sim import PARAMS_VERSION
 from test_plans import TS, PlanContext, find_plan
-from test_plans.options import OptionError, gains, parse_options
+from test_plans.options import OptionError, gains, parse_options, send_settings
 
 from .connection import Connection
 from .figures import draw_figures
@@ -281,15 +281,7 @@ def _run(spec, station, directory, rerun, rerun_url, progress, plan, extras, pre
             with contextlib.ExitStack() as stack:
                 conn = _connect(stack, station, spec.seed, directory, controller, recording,
                                 telemetry_file=bool(spec.options.get("telemetry_file", 0)))
-                settings = gains(spec.options)
-                for axis in AXES:
-                    conn.client.set_controller(axis, controller)
-                    if "smc" in settings:
-                        conn.client.set_smc_params(axis, **settings["smc"])
-                    if "pid" in settings:
-                        conn.client.set_pid_params(axis, **settings["pid"])
-                    if "profile" in settings:
-                        conn.client.set_profile(axis, settings["profile"]["accel"], settings["profile"]["vmax"])
+                send_settings(conn.client, AXES, controller, spec.options)
                 divider = int(spec.options["telemetry_divider"])
                 conn.client.set_telemetry_rate(divider)
                 client = LandingTrace(conn.client, int(spec.options.get("landing_trace", 0)), divider)

@@ -117,3 +117,16 @@ def gains(options: dict) -> dict[str, dict[str, float]]:
     """{"smc": {"p1": ..}, "pid": {..}, "profile": {"accel": .., "vmax": ..}}: only the groups given."""
     return {group: {p: options[f"{group}.{p}"] for p in params}
             for group, params in GAIN_GROUPS.items() if f"{group}.{params[0]}" in options}
+
+
+def send_settings(client, axes, controller: str, options: dict) -> None:
+    """Before a plan: the controller on every axis, then the gain groups and profile the options give."""
+    settings = gains(options)
+    for axis in axes:
+        client.set_controller(axis, controller)
+        if "smc" in settings:
+            client.set_smc_params(axis, **settings["smc"])
+        if "pid" in settings:
+            client.set_pid_params(axis, **settings["pid"])
+        if "profile" in settings:
+            client.set_profile(axis, settings["profile"]["accel"], settings["profile"]["vmax"])
