@@ -36,7 +36,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 from distributed import Client, LocalCluster, WorkerPlugin, as_completed
 
-from test_plans import find_plan
+from test_plans import TOLERANCE_UM, find_plan
 
 from .results import read_json, write_json
 from .station import read_toml
@@ -296,7 +296,7 @@ def _summary_row(task: Task, unit: dict, options: dict, plan, targets: pd.DataFr
             error = f"{type(err).__name__}: {err}"
         else:
             measurements, passed = [m.as_dict() for m in found], spec_verdict(found) == "pass"
-    tolerance = float(options.get("tolerance_um", 2.0))
+    tolerance = float(options.get("tolerance_um", TOLERANCE_UM))
     return {"unit": task.unit, **unit, "passed": passed, "error": error, "targets": len(targets),
             "pct_within_tol": float(100.0 * np.mean(np.abs(errors) <= tolerance)) if errors.size else math.nan,
             "worst_error_um": float(np.max(np.abs(errors))) if errors.size else math.nan,

@@ -20,6 +20,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
+from test_plans import TOLERANCE_UM  # noqa: E402
+
 WORST_SHOWN = 10
 
 
@@ -79,7 +81,7 @@ def write_report(directory: Path, spec, summary: pd.DataFrame) -> Path:
     for ax in (left, right):
         ax.set_ylabel("units")
         ax.legend(fontsize=7)
-    right.axvline(2.0, color="k", linestyle=":")
+    right.axvline(TOLERANCE_UM, color="k", linestyle=":")
     parts.append(_figure(fig))
 
     parts.append("<h2>Sensitivity of the margin (tolerance - worst error) to each varied parameter</h2>")

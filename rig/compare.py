@@ -23,6 +23,8 @@ from pathlib import Path
 
 import numpy as np
 
+from test_plans import TOLERANCE_UM
+
 from .report import Document, Table
 from .results import read_json, read_results
 
@@ -71,7 +73,7 @@ def load_run(directory: Path) -> Run:
             pass
     finished = bool(summary.get("complete", False)) and summary.get("outcome", "pass") not in ("incomplete", "aborted")
     options = {k: v for k, v in run.get("options", {}).items() if k != "telemetry_divider"}
-    return Run(directory, run.get("plan", "?"), controllers, float(options.get("tolerance_um", 2.0)), rows, options,
+    return Run(directory, run.get("plan", "?"), controllers, float(options.get("tolerance_um", TOLERANCE_UM)), rows, options,
                finished)
 
 
@@ -147,7 +149,7 @@ def _judge(significant: bool, change: float, margin: float, better_when_up: bool
     return IMPROVED if (change > 0) == better_when_up else REGRESSED
 
 
-def compare_errors(a: np.ndarray, b: np.ndarray, tolerance_um: float = 2.0, alpha: float = ALPHA) -> dict:
+def compare_errors(a: np.ndarray, b: np.ndarray, tolerance_um: float = TOLERANCE_UM, alpha: float = ALPHA) -> dict:
     """Every metric of B against A, with its test and verdict, and the overall verdict."""
     a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
     if a.size < 2 or b.size < 2:
@@ -275,7 +277,7 @@ def write_files(comparisons: list[dict], out: Path, alpha: float = ALPHA) -> lis
     if figure is not None:
         figures["compare"] = png(figure)
         (out / "compare.png").write_bytes(figures["compare"])
-        doc.blocks.append(Figure("compare", "error histograms of run A (grey) and run B (blue); dashed: +-2 um"))
+        doc.blocks.append(Figure("compare", f"error histograms of run A (grey) and run B (blue); dashed: +-{TOLERANCE_UM:g} um"))
     (out / "compare.md").write_text(to_markdown(doc).replace("](figures/compare.png)", "](compare.png)"))
     (out / "compare.html").write_text(render_html(doc, figures))
     return [out / "compare.md", out / "compare.html"] + ([out / "compare.png"] if figures else [])

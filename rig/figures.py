@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from test_plans import Plan
+from test_plans import Plan, call_hook
 from test_plans.drawing import band, new_figure
 
 from .results import read_json, read_results
@@ -26,8 +26,9 @@ def draw_figures(directory: Path, summary: dict, plan: Plan) -> dict[str, DrawnF
     directory = Path(directory)
     extras_path = directory / "extras.json"
     extras = read_json(extras_path) if extras_path.exists() else {}
-    out = {drawn.name: DrawnFigure(drawn.caption, png(drawn.figure))
-           for drawn in plan.figures(read_results(directory), summary, extras)}
+    rows = read_results(directory)
+    out = call_hook(plan, "figures", lambda: {drawn.name: DrawnFigure(drawn.caption, png(drawn.figure))
+                                              for drawn in plan.figures(rows, summary, extras)})
     if out:
         (directory / "figures").mkdir(exist_ok=True)
         for name, drawn in out.items():

@@ -10,7 +10,7 @@ import importlib.metadata
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from test_plans import TOLERANCE_UM, Table, find_plan, label
+from test_plans import TOLERANCE_UM, Table, call_hook, find_plan, label
 
 from .results import read_json
 
@@ -92,8 +92,9 @@ def document(summary: dict, run: dict, figures: dict[str, str] | None = None) ->
     if summary.get("paper_note"):
         doc.blocks.append(f"Paper comparison: {summary['paper_note']}.")
     if summary.get("controllers"):
-        for section in find_plan(plan).report_sections(summary):
-            doc.blocks += [(2, section.heading), *section.blocks]
+        owner = find_plan(plan)
+        doc.blocks += call_hook(owner, "report_sections", lambda: [
+            block for section in owner.report_sections(summary) for block in [(2, section.heading), *section.blocks]])
     doc.blocks += [Figure(name, caption) for name, caption in (figures or {}).items()]
     doc.blocks += [(2, "Measurements"), _measurement_table(summary)]
     return doc

@@ -6,12 +6,14 @@ from __future__ import annotations
 
 from functools import cache
 from importlib.metadata import EntryPoint, entry_points
+from typing import Callable, TypeVar
 
 from .base import Plan
 from .options import Option, OptionError
 
 GROUP = "stagerig.plans"
 REQUIRED = ("total_steps", "run", "summarize", "measurements")
+T = TypeVar("T")
 
 
 class PlanError(OptionError):
@@ -55,6 +57,16 @@ def find_plan(name: str) -> Plan:
     if not isinstance(plan.options, dict) or not all(isinstance(o, Option) for o in plan.options.values()):
         raise PlanError(f"{where}: its options are not a dict of test_plans.Option")
     return plan
+
+
+def call_hook(plan: Plan, hook: str, work: Callable[[], T]) -> T:
+    """work(), which calls plan.<hook> and uses what it gives: a plan's own bug there is
+    PlanError (one line), not a traceback after its run."""
+    try:
+        return work()
+    except Exception as err:
+        why = str(err).splitlines()[0] if str(err) else ""
+        raise PlanError(f"plan {plan.name}: its {hook} failed ({type(err).__name__}{': ' + why if why else ''})") from None
 
 
 def installed_plans() -> dict[str, Plan | PlanError]:

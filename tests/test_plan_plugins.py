@@ -36,7 +36,7 @@ def install(site: Path, distribution: str, entry_points: dict[str, str], package
     (info / "entry_points.txt").write_text("[stagerig.plans]\n" + "".join(f"{k} = {v}\n" for k, v in entry_points.items()))
 
 
-def rig_with(site: Path, *args: str) -> subprocess.CompletedProcess:
+def rig_with(site: Path | str, *args: str) -> subprocess.CompletedProcess:
     path = os.pathsep.join(filter(None, [str(site), str(ROOT), os.environ.get("PYTHONPATH")]))
     return subprocess.run([sys.executable, "-m", "rig.cli", *args], env=dict(os.environ, PYTHONPATH=path), cwd=ROOT,
                           text=True, capture_output=True, timeout=600)
@@ -126,3 +126,29 @@ def test_the_rigs_generic_parts_name_no_plan(name):
     tree = ast.parse((ROOT / "rig" / name).read_text())
     named = {node.value for node in ast.walk(tree) if isinstance(node, ast.Constant) and node.value in plans}
     assert not named, f"rig/{name} names the plans {named}"
+
+
+BAD_REPORT = '''from repeatability_plan import Repeatability
+
+
+class BadReport(Repeatability):
+    """Repeatability whose report section has a bug."""
+
+    name = "bad-report"
+
+    def report_sections(self, summary):
+        return [summary["no such key"]]
+'''
+
+
+def test_a_plan_whose_report_fails_keeps_its_rows_and_says_so_in_one_line(example_site, tmp_path):
+    site = tmp_path / "site"
+    install(site, "bad-report", {"bad-report": "bad_report:BadReport"})
+    (site / "bad_report.py").write_text(BAD_REPORT)
+    out = tmp_path / "run"
+    done = rig_with(os.pathsep.join([str(site), str(example_site)]), "run", "bad-report", "-o", "count=2",
+                    "--controller", "smc-ft", "--rerun", "off", "--out", str(out))
+    lines = [line for line in done.stderr.splitlines() if line.strip() and "━" not in line]
+    assert done.returncode == 2 and "Traceback" not in done.stderr, done.stderr
+    assert lines == ["rig: plan bad-report: its report_sections failed (KeyError: 'no such key')"]
+    assert len(pd.read_csv(out / "results.csv")) == 2  # what it measured is kept
