@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
-from .base import DWELL_S, PAPER, TS, Limit, Measurement, Plan, PlanContext, move_and_wait, reference_after_dwell, \
-    return_to, settings_note, target_row
+from .base import (DWELL_S, PAPER, TS, Limit, Measurement, Plan, PlanContext, move_and_wait, reference_after_dwell,
+                   return_to, settings_note, target_row)
 from .drawing import histograms
 from .options import TRAVEL_MM, Option, tolerance
 from .report import PlanFigure, Section, Table, label
@@ -81,8 +81,8 @@ class RandomPositions(Plan):
             rows.append([label(controller), str(s["n"]), str(len(fails)), f"{100.0 * len(fails) / max(s['n'], 1):.1f}",
                          *([str(p[0]), f"{p[1]:.1f}"] if p else ["-", "-"])])
             if fails:
-                details += [f"{label(controller)}: failed targets",
-                            Table(["target (mm)", "error (um)"], [[f"{f['target_mm']:.3f}", f"{f['error_um']:+.1f}"] for f in fails])]
+                missed = [[f"{f['target_mm']:.3f}", f"{f['error_um']:+.1f}"] for f in fails]
+                details += [f"{label(controller)}: failed targets", Table(["target (mm)", "error (um)"], missed)]
         header = ["controller", "n", "failures", "%", f"paper failures (of {PAPER_TABLE3_N})", "paper %"]
         return [Section("Table III: failures of random X movements", [Table(header, rows), *details])]
 

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .base import DWELL_S, PAPER, TS, Limit, Measurement, Plan, PlanContext, move_and_wait, reference_after_dwell, \
-    return_to, settings_note, target_row
+from .base import (DWELL_S, PAPER, TS, Limit, Measurement, Plan, PlanContext, move_and_wait, reference_after_dwell,
+                   return_to, settings_note, target_row)
 from .drawing import band, colour, controllers_drawn, histograms, new_figure
 from .options import Option, tolerance
 from .report import PlanFigure, Section, Table, label
