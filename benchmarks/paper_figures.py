@@ -15,7 +15,9 @@ from concurrent.futures import ProcessPoolExecutor
 
 from plant_sim import StageParams
 from plant_sim.calibration import fig9, fig13, scored_moves
+from test_plans.random_positions import TABLE3_BANDS
 from test_plans.scoring import error_stats, failures
+from test_plans.step_sweep import TABLE2_BANDS
 from test_plans.targets import fig11_targets, random_targets
 
 
@@ -80,8 +82,9 @@ def report(out: dict) -> None:
         print(f"        [{_check(abs(f['friction_peak_um'] - 12) <= 2)}] with friction peak {f['friction_peak_um']:.2f} um (goal 12 +- 2)")
     for key, s in out.get("table2", {}).items():
         ft = key.startswith("smc-ft")
-        ok = (s["pct_within_2um"] == 100 and s["std_um"] <= 1.3) if ft else (70 <= s["pct_within_2um"] <= 90 and 1.2 <= s["std_um"] <= 2.2)
-        goal = "100 %, std <= 1.3" if ft else "70-90 %, std 1.2-2.2"
+        bands = TABLE2_BANDS["smc-ft" if ft else "smc"]  # the bands `rig run fig11` judges "paper reproduced" by
+        ok = bands["pct"].holds(s["pct_within_2um"]) and bands["std"].holds(s["std_um"])
+        goal = f"{bands['pct']} %, std {bands['std']} um"
         print(f"Table II [{_check(ok)}] {key:9s} n {s['n']}  mean {s['mean_um']:+.3f}  std {s['std_um']:.3f} um  "
               f"within +-2 um {s['within_2um']} ({s['pct_within_2um']:.2f} %)   goal {goal}")
     for c, d in out.get("step_halving", {}).items():
@@ -91,9 +94,10 @@ def report(out: dict) -> None:
         pct = 100.0 * len(fails) / s["n"]
         if c == "pid":
             misses = sorted(abs(f["error_um"]) for f in fails)
-            ok = 0.5 <= pct <= 3 and all(7 <= m <= 17 for m in misses)
+            ok = TABLE3_BANDS["pid"].holds(pct) and all(7 <= m <= 17 for m in misses)
             span = f", misses {misses[0]:.1f}..{misses[-1]:.1f} um" if misses else ""
-            print(f"Table III [{_check(ok)}] pid    {len(fails)} of {s['n']} fail ({pct:.1f} %){span}   goal 0.5-3 %, 7-17 um")
+            print(f"Table III [{_check(ok)}] pid    {len(fails)} of {s['n']} fail ({pct:.1f} %){span}   "
+                  f"goal {TABLE3_BANDS['pid']} %, 7-17 um")
         else:
             print(f"Table III [{_check(not fails)}] {c} {len(fails)} of {s['n']} fail   goal 0")
     for r in out.get("fig13", []):
