@@ -1,6 +1,6 @@
 """DIR/report.md: a document to hand on. What was run, when, with which software, on which
-station; the two verdicts; the paper's tables with ours beside them; the figures; every
-measurement. The document is built once as blocks, written as Markdown here and as
+station; the two verdicts; what the plan adds (the paper's tables with ours beside them,
+its figures); every measurement. The document is built once as blocks, written as Markdown here and as
 self-contained HTML by html_report.py."""
 
 from __future__ import annotations
@@ -19,8 +19,8 @@ STAGE_TIME = ("stage time is the stage's own clock (its 102 us ticks): how long 
 BAND = f"+-{TOLERANCE_UM:g} um"
 VERDICTS = (f"**spec**: every limit the stage must meet (targets within {BAND} of the reference sensor, all targets "
             "scored); the exit code follows it. **paper**: whether the figures are within the bands of the paper's "
-            f"stage (Lim & Yang); SMC alone missing {BAND} on ~20 % of targets *is* the paper's result, so "
-            "`fig11` with `smc` fails the spec and reproduces the paper.")
+            f"stage (Lim & Yang); SMC alone missing {BAND} on ~20 % of the Fig. 11 targets *is* the paper's result, "
+            "so that run fails the spec and reproduces the paper.")
 
 
 @dataclass

@@ -152,3 +152,11 @@ def test_a_plan_whose_report_fails_keeps_its_rows_and_says_so_in_one_line(exampl
     assert done.returncode == 2 and "Traceback" not in done.stderr, done.stderr
     assert lines == ["rig: plan bad-report: its report_sections failed (KeyError: 'no such key')"]
     assert len(pd.read_csv(out / "results.csv")) == 2  # what it measured is kept
+
+
+def test_loading_every_plan_stays_light():
+    """Plans draw with matplotlib only when asked for figures, and never reach into the rig or the simulator."""
+    code = ("import sys; from test_plans import find_plan, plan_names; [find_plan(n) for n in plan_names()]; "
+            "print(sorted(m for m in ('matplotlib', 'rig', 'plant_sim', 'numba') if m in sys.modules))")
+    done = subprocess.run([sys.executable, "-c", code], cwd=ROOT, text=True, capture_output=True, timeout=60)
+    assert done.returncode == 0 and done.stdout.strip() == "[]", done.stderr
