@@ -52,6 +52,6 @@ def test_a_run_that_ends_in_an_error_exits_with_its_code_and_says_why_in_one_lin
         raise error
 
     monkeypatch.setattr(runner, "run", run)
-    exit_code, lines = run_rig(capsys, "run", "random", "--count", "2", "--rerun", "off", "--out", tmp_path / "run")
+    exit_code, lines = run_rig(capsys, "run", "random", "-o", "count=2", "--rerun", "off", "--out", tmp_path / "run")
     assert exit_code == code
     assert lines[0].startswith(says), lines
