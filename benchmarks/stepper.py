@@ -18,11 +18,11 @@ from concurrent.futures import ProcessPoolExecutor
 from plant_sim.model import Stage
 from plant_sim.model.stage import MoveDone
 from plant_sim.model.stepper import StepperStage
-from rig.paper import PAPER_TABLE3, PAPER_TABLE4, TABLE3_BANDS, TABLE4_STEPPER_RATIO
 from test_plans.base import DWELL_S
+from test_plans.random_positions import PAPER_TABLE3, TABLE3_BANDS
 from test_plans.scoring import error_stats, failures
 from test_plans.targets import random_targets
-from test_plans.tile_scan import tiles
+from test_plans.tile_scan import PAPER_TABLE4, TABLE4_STEPPER_RATIO, tiles
 
 EXPOSURE_S = 5e-3
 

@@ -2,6 +2,7 @@
 
     rig run fig11 --controller smc,smc-ft        # against the simulated stage
     rig run random --station bench.toml          # against real hardware
+    rig run random -o count=100                  # a plan's options: `rig plans` lists them
     rig resume runs/20261212-101500-fig11        # finish an interrupted run
     rig report runs/...                          # rebuild summary.json and report.md
     rig compare runs/A runs/B [--pair smc=smc-ft] # did B's accuracy change from A's?
@@ -30,8 +31,8 @@ from rich.markup import escape
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
 from drivers import StageError
-from test_plans import PLANS
-from test_plans.options import OptionError, gains
+from test_plans import OptionError, installed_plans, plan_names
+from test_plans.options import COMMON, GAINS, gains
 
 from . import compare, runner
 from .errors import EXIT_STAGE, EXIT_USAGE, BadInput, RigError, RunDirectoryError, StageDied, StationUnreachable
@@ -163,24 +164,21 @@ def _campaign_unit(ref: str, plan: str) -> tuple[int, dict, list[str]]:
 
 @app.command("run")
 def run_command(
-    plan: str = typer.Argument(..., help=f"one of: {', '.join(PLANS)}"),
+    plan: str = typer.Argument(..., help=f"one of: {', '.join(plan_names())} (`rig plans` lists their options)"),
     controller: Optional[str] = typer.Option(None, help="pid, smc, smc-ft (the default), stepper (the stepper stage's one, "
                                              "its default), or a comma list: the plan runs once per controller"),
     seed: int = typer.Option(0, help="seed of the simulated stage and of random targets"),
     out: Optional[Path] = typer.Option(None, help="run directory (default runs/<time>-<plan>/)"),
-    station: Optional[Path] = typer.Option(None, help="station.toml of a real stage or of a simulated one ([simulator] stage = \"stepper\"); default: the simulated DC stage"),
+    station: Optional[Path] = typer.Option(None, help="station.toml of a real stage or of a simulated one ([simulator] "
+                                           "stage = \"stepper\"); default: the simulated DC stage"),
     rerun: str = typer.Option("save", help="save | spawn | serve[=HOST[:PORT]] (127.0.0.1:9876 by default) | connect=URL | off"),
-    option: list[str] = typer.Option([], "--option", "-o", help="plan option KEY=VALUE, e.g. -o count=100"),
-    max_multiple: Optional[int] = typer.Option(None, help="fig11: run k = 1..K only"),
-    count: Optional[int] = typer.Option(None, help="random: number of targets"),
+    option: list[str] = typer.Option([], "--option", "-o", help="plan option KEY=VALUE, e.g. -o count=100 (`rig plans` lists them)"),
     plant_sim_arg: list[str] = typer.Option([], help="extra plant-sim option for the simulated stage, e.g. --plant-sim-arg=--drop-rate=0.01"),
     junit: Optional[Path] = typer.Option(None, help="also write the verdicts as JUnit XML to this file"),
     unit: Optional[str] = typer.Option(None, help="replay unit N of a campaign, SPEC.toml:N: its parameters, seed and plan options"),
 ):
     """Run PLAN once per controller and write its results, summary, report, CAN trace and Rerun recording."""
     try:
-        if plan not in PLANS:
-            raise OptionError(f"no plan {plan!r}; plans: {', '.join(PLANS)}")
         runner.check_seed(seed)
         _check_junit(junit)
         from_campaign: dict = {}
@@ -192,7 +190,6 @@ def run_command(
         runner.check_controllers(controllers)
         where.check_controllers(controllers)
         given = dict(where.controller) | from_campaign | _parse_options(option)  # -o overrides the station file
-        given |= {k: v for k, v in (("max_multiple", max_multiple), ("count", count)) if v is not None}
         options = runner.plan_options(plan, given)
         where.check_settings(gains(options))
         mode, url = _rerun_mode(rerun)
@@ -206,6 +203,26 @@ def run_command(
         console.print(f"{directory} holds this same run: continuing it")
     _run_and_finish(lambda progress: runner.run(spec, where, directory, mode, url, progress), directory, spec, junit,
                     discard=fresh, remove_folder=made)
+
+
+@app.command("plans")
+def plans_command():
+    """List the installed plans (the `stagerig.plans` entry points) and their -o options; exit 2 if one cannot be loaded."""
+    out = Console(width=None if sys.stdout.isatty() else 200, highlight=False)
+    broken = []
+    for name, plan in installed_plans().items():
+        if isinstance(plan, Exception):
+            broken.append(str(plan))
+            continue
+        out.print(f"[bold]{escape(name)}[/]: {escape(plan.description)}")
+        for key, option in plan.options.items():
+            out.print(f"  -o {escape(key)}=...  {escape(option.summary_line())}")
+    out.print("[bold]every plan[/] also takes:")
+    for key, option in (COMMON | GAINS).items():
+        out.print(f"  -o {escape(key)}=...  {escape(option.summary_line())}")
+    for why in broken:
+        console.print(f"[red]rig: {escape(why)}[/]", highlight=False)
+    raise typer.Exit(EXIT_USAGE if broken else EXIT_PASS)
 
 
 @app.command("campaign")

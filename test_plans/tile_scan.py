@@ -6,16 +6,24 @@ from __future__ import annotations
 
 import math
 
-from .base import TS, Limit, Measurement, PlanContext, move_and_wait, return_to, target_row
-from .options import Option, tolerance
+import numpy as np
 
-# case: (FOV x, FOV y, scan area x, scan area y) in mm, and the paper's times (counterpart, SMC) in s
-CASES = {
-    "I": ((1.0, 0.75, 10.0, 7.5), (98.0, 51.0)),
-    "II": ((2.0, 1.5, 20.0, 15.0), (96.0, 58.0)),
-    "III": ((5.0, 3.75, 50.0, 37.5), (100.0, 67.0)),
-    "IV": ((3.4, 2.5, 14.0, 15.0), (31.0, 37.0)),  # its counterpart is the stepper stage, not the PID
-}
+from .base import TS, Limit, Measurement, Plan, PlanContext, move_and_wait, return_to, target_row
+from .drawing import colour, new_figure
+from .options import Option, tolerance
+from .report import PlanFigure, Section, Table, label
+
+# case: (FOV x, FOV y, scan area x, scan area y) in mm
+CASES = {"I": (1.0, 0.75, 10.0, 7.5), "II": (2.0, 1.5, 20.0, 15.0), "III": (5.0, 3.75, 50.0, 37.5),
+         "IV": (3.4, 2.5, 14.0, 15.0)}
+# Table IV as the paper prints it: case: zoom, FOV X x Y (mm), scan area (mm), the counterpart's time (s), SMC
+# time (s). The counterpart is the DVM6's original PID in cases I-III, the stepper stage (VHX-6000) in case IV.
+PAPER_TABLE4 = {"I": ("10x", "1 x 0.75", "10 x 7.5", 98, 51), "II": ("5x", "2 x 1.5", "20 x 15", 96, 58),
+                "III": ("2x", "5 x 3.75", "50 x 37.5", 100, 67), "IV": ("2.93x", "3.4 x 2.5", "14 x 15", 31, 37)}
+PAPER_TABLE4_COUNTERPART = {"I": "pid", "II": "pid", "III": "pid", "IV": "stepper"}
+# case IV: the stepper stage's scan time over the SMC stage's (31 s / 37 s = 0.84 in the paper), as close as
+# "reproduces" is (benchmarks/stepper.py)
+TABLE4_STEPPER_RATIO = Limit(0.74, 0.94)
 
 
 def _centres(fov: float, area: float) -> list[float]:
@@ -27,9 +35,10 @@ def _centres(fov: float, area: float) -> list[float]:
     pitch = (area - fov) / (n - 1)
     return [-area / 2 + fov / 2 + pitch * i for i in range(n)]
 
+
 def tiles(case: str):
     """Tile centres (x, y) in metres, serpentine, centred on the origin."""
-    (fx, fy, ax, ay), _ = CASES[case]
+    fx, fy, ax, ay = CASES[case]
     xs, ys = _centres(fx, ax), _centres(fy, ay)
     out = []
     for j, y in enumerate(ys):
@@ -49,11 +58,13 @@ def _bad_cases(text: str) -> str | None:
     return None
 
 
-class TileScan:
+class TileScan(Plan):
+    """Table IV: tile scans of cases I-IV (FOV steps, settle, exposure), total scan time in stage time."""
+
     name = "tile-scan"
-    options = {"cases": Option("I,II,III", str, check=_bad_cases, help="a comma list out of I, II, III, IV"),
-               "exposure_ms": Option(5.0, float, 0.0, 1000.0), "tolerance_um": tolerance()}
-    defaults = {name: option.default for name, option in options.items()}
+    options = {"cases": Option("I,II,III", str, check=_bad_cases, help="a comma list out of I, II, III, IV (IV: the paper's stepper-stage case)"),
+               "exposure_ms": Option(5.0, float, 0.0, 1000.0, help="the exposure of each tile"),
+               "tolerance_um": tolerance()}
 
     def cases(self, options: dict) -> list[str]:
         return case_list(options["cases"])
@@ -105,3 +116,42 @@ class TileScan:
         out = [Measurement(f"case {c} scan time", t, "s") for c, t in summary["case_times_s"].items()]
         out.append(Measurement("tiles within tolerance", summary["pct_within_2um"], "%", Limit(100.0, 100.0)))
         return out
+
+    def extra_summary(self, controllers: dict) -> dict:
+        cases = sorted({c for s in controllers.values() for c in s["case_times_s"]}, key=list(CASES).index)
+        return {"cases": [{"case": c, "time_s": {k: s["case_times_s"][c] for k, s in controllers.items()}} for c in cases]}
+
+    def report_sections(self, summary: dict) -> list[Section]:
+        controllers = list(summary["controllers"])
+        rows = []
+        for case in summary.get("cases", []):
+            zoom, fov, area, p_other, p_smc = PAPER_TABLE4.get(case["case"], ("", "", "", "", ""))
+            counterpart = PAPER_TABLE4_COUNTERPART.get(case["case"])
+            rows.append([case["case"], zoom, fov, area, *(f"{case['time_s'].get(c, float('nan')):.1f}" for c in controllers),
+                         f"{p_other} ({label(counterpart)})" if counterpart else "", str(p_smc)])
+        header = ["case", "zoom", "FOV X x Y (mm)", "scan area (mm)", *(f"{label(c)} (s)" for c in controllers),
+                  "paper counterpart (s)", "paper SMC (s)"]
+        return [Section("Table IV: tile scan time (stage time)", [Table(header, rows)])]
+
+    def figures(self, rows, summary: dict, extras: dict) -> list[PlanFigure]:
+        cases = summary.get("cases", [])
+        if not cases:
+            return []
+        controllers = list(summary.get("controllers", {}))
+        series = [(label(c), [case["time_s"].get(c, np.nan) for case in cases], colour(c, i), None)
+                  for i, c in enumerate(controllers)]
+        series += [("paper counterpart (PID; IV: stepper)", [PAPER_TABLE4.get(case["case"], (0,) * 5)[3] for case in cases], "tab:red", "//"),
+                   ("paper SMC", [PAPER_TABLE4.get(case["case"], (0,) * 5)[4] for case in cases], "tab:blue", "//")]
+        figure = new_figure("table4-bars", figsize=(8, 4))
+        ax = figure.subplots()
+        width = 0.8 / len(series)
+        x = np.arange(len(cases))
+        for k, (name, values, hue, hatch) in enumerate(series):
+            bars = ax.bar(x + (k - (len(series) - 1) / 2) * width, values, width, label=name, color=hue,
+                          alpha=0.35 if hatch else 0.85, hatch=hatch, edgecolor=hue)
+            ax.bar_label(bars, fmt="%.0f", fontsize=7)
+        ax.set_xticks(x, [f"case {case['case']}" for case in cases])
+        ax.set_ylabel("scan time (s, stage time)")
+        ax.set_title("Table IV: tile scan time", fontsize=10)
+        ax.legend(fontsize=8)
+        return [PlanFigure("table4-bars", "Table IV: scan time per case, ours (stage time) beside the paper's", figure)]

@@ -204,7 +204,7 @@ def test_a_simulator_station_selects_the_stepper_stage_and_its_controller(tmp_pa
     (["--plant-sim-arg=--stage=piezo"], "no stage 'piezo'"),
 ])
 def test_rig_refuses_what_the_simulated_stage_does_not_have_in_one_line(capsys, tmp_path, args, why):
-    code, lines = run_rig(capsys, "run", "random", *args, "--count", "3", "--out", tmp_path / "run", "--rerun", "off")
+    code, lines = run_rig(capsys, "run", "random", *args, "-o", "count=3", "--out", tmp_path / "run", "--rerun", "off")
     assert code == 2 and len(lines) == 1 and why in lines[0]
     assert not (tmp_path / "run").exists()
 
@@ -212,7 +212,7 @@ def test_rig_refuses_what_the_simulated_stage_does_not_have_in_one_line(capsys, 
 def test_rig_gives_the_same_results_from_the_station_file_and_from_plant_sim_arg(tmp_path):
     runs = []
     for name, where in (("station", ["--station", "docs/station.stepper.toml"]), ("arg", ["--plant-sim-arg=--stage=stepper"])):
-        done = rig("run", "random", *where, "--count", "12", "--out", str(tmp_path / name), "--rerun", "off")
+        done = rig("run", "random", *where, "-o", "count=12", "--out", str(tmp_path / name), "--rerun", "off")
         assert done.returncode in (0, 1), done.stdout + done.stderr
         runs.append((tmp_path / name / "results.csv").read_bytes())
     assert runs[0] == runs[1] and runs[0].count(b"\nrandom,stepper,X,") == 12
