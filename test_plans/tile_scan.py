@@ -20,7 +20,7 @@ CASES = {"I": (1.0, 0.75, 10.0, 7.5), "II": (2.0, 1.5, 20.0, 15.0), "III": (5.0,
 # time (s). The counterpart is the DVM6's original PID in cases I-III, the stepper stage (VHX-6000) in case IV.
 PAPER_TABLE4 = {"I": ("10x", "1 x 0.75", "10 x 7.5", 98, 51), "II": ("5x", "2 x 1.5", "20 x 15", 96, 58),
                 "III": ("2x", "5 x 3.75", "50 x 37.5", 100, 67), "IV": ("2.93x", "3.4 x 2.5", "14 x 15", 31, 37)}
-PAPER_TABLE4_COUNTERPART = {"I": "pid", "II": "pid", "III": "pid", "IV": "stepper"}
+PAPER_TABLE4_COUNTERPART = {"I": "PID", "II": "PID", "III": "PID", "IV": "VHX-6000 stepper"}
 # case IV: the stepper stage's scan time over the SMC stage's (31 s / 37 s = 0.84 in the paper), as close as
 # "reproduces" is (benchmarks/stepper.py)
 TABLE4_STEPPER_RATIO = Limit(0.74, 0.94)
@@ -128,7 +128,7 @@ class TileScan(Plan):
             zoom, fov, area, p_other, p_smc = PAPER_TABLE4.get(case["case"], ("", "", "", "", ""))
             counterpart = PAPER_TABLE4_COUNTERPART.get(case["case"])
             rows.append([case["case"], zoom, fov, area, *(f"{case['time_s'].get(c, float('nan')):.1f}" for c in controllers),
-                         f"{p_other} ({label(counterpart)})" if counterpart else "", str(p_smc)])
+                         f"{p_other} ({counterpart})" if counterpart else "", str(p_smc)])
         header = ["case", "zoom", "FOV X x Y (mm)", "scan area (mm)", *(f"{label(c)} (s)" for c in controllers),
                   "paper counterpart (s)", "paper SMC (s)"]
         return [Section("Table IV: tile scan time (stage time)", [Table(header, rows)])]
