@@ -30,8 +30,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from benchmarks import hostile_campaign
 from drivers import StageClient
 from plant_sim.simulated_stage import SimulatedStage
-from tests.conftest import ENV, ROOT, rig
-from tests.test_faults import can_fuzz, estop_stopping_distance, telemetry_fuzz
+from rig.testing import ENV, ROOT, run_rig
+from rig.testing.faults import can_fuzz, estop_stopping_distance, telemetry_fuzz
 
 
 def compare(a: pd.DataFrame, b: pd.DataFrame) -> tuple[int, int, float]:
@@ -83,14 +83,14 @@ def main() -> None:
                  "1/1" if bad_in == 0 and t["counters"].frames == len(good) else "0/1", 0))
 
     plan = ("random", "--count", str(args.count), "--controller", "pid,smc-ft", "--seed", "0", "--rerun", "off")
-    rig("run", *plan, "--out", str(tmp / "clean"))
-    rig("run", *plan, "--out", str(tmp / "again"))
+    run_rig("run", *plan, "--out", str(tmp / "clean"))
+    run_rig("run", *plan, "--out", str(tmp / "again"))
     same = same_bytes(tmp / "clean", tmp / "again")
     rows.append(("repeated run", f"full random plan twice, {args.count} targets x 2 controllers",
                  f"results.csv {'identical (cmp)' if same else 'DIFFERENT (cmp)'}", "1/1" if same else "0/1", 0))
     spinners = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(os.cpu_count() or 2)]
     try:
-        rig("run", *plan, "--out", str(tmp / "loaded"))
+        run_rig("run", *plan, "--out", str(tmp / "loaded"))
     finally:
         for spinner in spinners:
             spinner.kill()
@@ -98,7 +98,7 @@ def main() -> None:
     same = same_bytes(tmp / "clean", tmp / "loaded")
     rows.append(("busy host", f"the same with {len(spinners)} busy loops on the cores",
                  f"results.csv {'identical (cmp)' if same else 'DIFFERENT (cmp)'}", "1/1" if same else "0/1", 0))
-    lossy = rig("run", *plan, "--out", str(tmp / "lossy"), "--plant-sim-arg=--drop-rate=0.01")
+    lossy = run_rig("run", *plan, "--out", str(tmp / "lossy"), "--plant-sim-arg=--drop-rate=0.01")
     clean_rows = pd.read_csv(tmp / "clean" / "results.csv")
     missing = compare(pd.read_csv(tmp / "lossy" / "results.csv"), clean_rows)[0]
     same = same_bytes(tmp / "clean", tmp / "lossy")
@@ -117,7 +117,7 @@ def main() -> None:
     _, err = proc.communicate()
     exit_s = time.monotonic() - killed
     before = pd.read_csv(cut / "results.csv")
-    rig("resume", str(cut), "--rerun", "off")
+    run_rig("resume", str(cut), "--rerun", "off")
     missing = compare(pd.read_csv(cut / "results.csv"), clean_rows)[0]
     kept = compare(pd.read_csv(cut / "results.csv"), before)[0]
     same = same_bytes(tmp / "clean", cut)

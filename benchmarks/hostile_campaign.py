@@ -16,8 +16,8 @@ import numpy as np
 import pandas as pd
 
 from drivers.protocol.telemetry import encode_frames
-from tests.conftest import ENV, ROOT, rig
-from tests.hostile import (
+from rig.testing import ENV, ROOT, run_rig
+from rig.testing.hostile import (
     PLAN,
     Intruder,
     Outcome,
@@ -26,7 +26,7 @@ from tests.hostile import (
     finish,
     judge,
     last_line,
-    rows,
+    rows_written,
     start_rig,
     station_file,
     tempdir,
@@ -42,7 +42,7 @@ def clean_run() -> pd.DataFrame:
     tmp = tempdir()
     with bench() as ep:
         st = station_file(tmp, ep["can"][0], ep["telemetry"])
-        done = rig("run", *PLAN, "--count", str(COUNT), "--station", str(st), "--out", str(tmp / "run"))
+        done = run_rig("run", *PLAN, "--count", str(COUNT), "--station", str(st), "--out", str(tmp / "run"))
     assert done.returncode in (0, 1), done.stderr
     return pd.read_csv(tmp / "run" / "results.csv")
 
@@ -57,7 +57,7 @@ def _bus_attack(name: str, clean: pd.DataFrame, act, after_rows: int = 5) -> Out
             out = tmp / "run"
             proc = start_rig("run", *PLAN, "--count", str(COUNT), "--station", str(st), "--out", str(out))
             wait_rows(out, after_rows, proc)
-            before = rows(out)
+            before = rows_written(out)
             act(intruder)
             rc, text, hung = finish(proc)
         finally:
@@ -150,7 +150,7 @@ def _telemetry_attack(name: str, clean: pd.DataFrame, mangle_factory, after_rows
             out = tmp / "run"
             proc = start_rig("run", *PLAN, "--count", str(COUNT), "--station", str(st), "--out", str(out))
             wait_rows(out, after_rows, proc)
-            before = rows(out)
+            before = rows_written(out)
             tap.mangle = mangle_factory()
             rc, text, hung = finish(proc)
         finally:
@@ -212,7 +212,7 @@ def process_attacks(quick: bool) -> list:
     out = tmp / "run"
     proc = start_rig("run", *plan, "--out", str(out))
     wait_rows(out, 5, proc)
-    before = rows(out)
+    before = rows_written(out)
     sims = _children(proc.pid)
     for p in sims:
         os.kill(p, signal.SIGSTOP)
@@ -230,7 +230,7 @@ def process_attacks(quick: bool) -> list:
     proc.kill()
     proc.communicate()
     before_df = pd.read_csv(out / "results.csv")
-    done = rig("resume", str(out), "--rerun", "off")
+    done = run_rig("resume", str(out), "--rerun", "off")
     o = judge("processes and signals", "rig SIGKILLed mid-run, then `rig resume`", out, None, done.returncode,
               done.stdout + done.stderr, False, len(before_df))
     after = pd.read_csv(out / "results.csv")
@@ -252,7 +252,7 @@ def process_attacks(quick: bool) -> list:
             time.sleep(0.5)
         else:
             wait_rows(out, wait, proc)
-        before = rows(out)
+        before = rows_written(out)
         proc.send_signal(sig)
         rc, text, hung = finish(proc)
         o = judge("processes and signals", label, out, None, rc, text, hung, before)
@@ -333,7 +333,7 @@ def files_attacks(quick: bool) -> list:
     tmp = tempdir()
     base = tmp / "base"
     p = ("random", "--count", "8", "--seed", "2", "--rerun", "off")
-    first = rig("run", *p, "--out", str(base))
+    first = run_rig("run", *p, "--out", str(base))
     assert first.returncode in (0, 1), first.stderr
     res = [
         _bad_usage("--out a run of another plan", "run", "profile", "--rerun", "off", "--out", str(base), cls="run folders"),

@@ -24,6 +24,7 @@ from pathlib import Path
 from typing import TextIO
 
 STOP_WAIT_S = 5.0  # for plant-sim to end on SIGTERM before it is killed
+ENDPOINTS_PREFIX = "plant-sim endpoints: "  # its endpoints line (with its pid), copied into its log
 
 
 class SimulatorError(RuntimeError):
@@ -158,6 +159,8 @@ class SimulatedStage:
                 self.endpoints = json.loads(line)
             except json.JSONDecodeError:
                 raise SimulatorError(f"plant-sim printed {line!r} instead of its endpoints") from None
+            with open(self.log_path, "a") as log:
+                log.write(ENDPOINTS_PREFIX + line)  # so whoever must kill it (a test) kills this one
         except BaseException:
             self.stop()  # and let the channel go
             raise

@@ -19,7 +19,7 @@ from plant_sim.simulated_stage import SimulatedStage
 from rig.telemetry_tap import MAX_WAIT_S, TelemetryGap, TelemetryTap
 from test_plans.base import PlanContext
 from test_plans.random_positions import RandomPositions
-from tests.conftest import virtual_stage
+from rig.testing.virtual import virtual_stage
 
 FORGED_UM = 5091.0
 
@@ -138,7 +138,7 @@ def test_another_hosts_commands_and_their_answers_are_no_forgery(bench):
     stage itself: answers to frames someone did send."""
     _, client, reader, other = bench
     done = client.move_and_wait("X", 1e-3)
-    other.send(client._moves["X"].frame)
+    other.send(protocol.encode("MOVE", axis="X", seq=done.seq, target=1e-3))  # the client's MOVE again
     other.send(frame("PING", seq=77))
     other.send(frame("STATUS_REQUEST", axis=1, seq=78))
     wait_for_frame(reader, "PONG")

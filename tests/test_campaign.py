@@ -11,7 +11,6 @@ import socket
 import subprocess
 import sys
 import threading
-import time
 from pathlib import Path
 
 import numpy as np
@@ -23,7 +22,7 @@ from rig import campaign
 from rig.campaign import CampaignError, CampaignSpec
 from rig.results import read_results
 
-from tests.conftest import ENV, ROOT, rig
+from rig.testing import ENV, ROOT, run_rig, wait_for
 
 SPEC = """
 seed = 11
@@ -84,7 +83,7 @@ def test_a_bad_spec_is_one_clear_line(tmp_path, bad, message):
 
 
 def test_rig_campaign_refuses_a_bad_spec_with_exit_code_2(tmp_path):
-    done = rig("campaign", str(write_spec(tmp_path, 'controllers = ["lqr"]')), "--out", str(tmp_path / "c"))
+    done = run_rig("campaign", str(write_spec(tmp_path, 'controllers = ["lqr"]')), "--out", str(tmp_path / "c"))
     assert done.returncode == 2, done.stderr
     assert "is not one of" in done.stderr and "Traceback" not in done.stderr
 
@@ -261,15 +260,15 @@ def test_a_worker_killed_mid_task_costs_only_that_task(embedded, tmp_path):
         def kill_one_mid_task():
             with Client(address, timeout="30s") as watcher:
                 pid_of = watcher.run(os.getpid)
-                deadline = time.monotonic() + 60
-                while time.monotonic() < deadline:
-                    busy = [w for w, keys in watcher.processing().items() if keys]
-                    if len(busy) == 2:  # both have started: a task is surely under way
-                        time.sleep(0.5)
-                        os.kill(pid_of[busy[0]], signal.SIGKILL)
-                        killed.append(pid_of[busy[0]])
-                        return
-                    time.sleep(0.05)
+
+                def both_executing() -> list[str] | None:  # the workers, once both run a task
+                    counts = watcher.run(lambda dask_worker: dask_worker.state.executing_count)
+                    busy = [worker for worker, count in counts.items() if count]
+                    return busy if len(busy) == 2 else None
+
+                busy = wait_for(both_executing, 60, "both workers running a task")
+                os.kill(pid_of[busy[0]], signal.SIGKILL)
+                killed.append(pid_of[busy[0]])
 
         killer = threading.Thread(target=kill_one_mid_task)
         killer.start()
@@ -289,9 +288,9 @@ def test_a_worker_killed_mid_task_costs_only_that_task(embedded, tmp_path):
 def replayed(embedded, tmp_path_factory):
     spec, out, _, _ = embedded
     run_dir = tmp_path_factory.mktemp("replay") / "run"
-    done = rig("run", "fig11", "--controller", "smc-ft", "--unit", f"{spec.source}:1", "--rerun", "off",
+    done = run_rig("run", "fig11", "--controller", "smc-ft", "--unit", f"{spec.source}:1", "--rerun", "off",
                "--out", str(run_dir))
-    assert done.returncode in (0, 1), done.stderr
+    assert done.returncode == 0, done.stderr
     keys = ["axis", "index"]
     bus = read_results(run_dir).sort_values(keys).reset_index(drop=True)
     targets = campaign.read_targets(out)

@@ -258,7 +258,7 @@ def test_periodic_status_at_realtime_sends_every_period():
 
 def test_the_driver_ends_its_wait_on_a_move_another_client_cleared():
     from drivers.errors import StageFault
-    from tests.conftest import virtual_stage
+    from rig.testing.virtual import virtual_stage
 
     with virtual_stage("cleared") as (_, client, _, bus):
         client.set_profile("X", 0.5, 1e-3)

@@ -17,10 +17,10 @@ from rig import cli, runner
 from rig.station import Station, StationError
 from test_plans import PLANS
 from test_plans.options import COMMON, GAINS, OptionError
-from tests.conftest import ROOT, rig
+from rig.testing import ROOT, run_rig
 
 
-def run_rig(capsys, *args) -> tuple[int, list[str]]:
+def rig_in_process(capsys, *args) -> tuple[int, list[str]]:
     """`rig ARGS` in this process: (exit code, the lines it printed to stderr)."""
     previous = signal.getsignal(signal.SIGTERM)
     try:
@@ -72,7 +72,7 @@ BAD_RUNS = {
 
 @pytest.mark.parametrize("args, says", BAD_RUNS.values(), ids=BAD_RUNS)
 def test_bad_run_arguments_are_one_line_and_exit_2(capsys, tmp_path, args, says):
-    code, lines = run_rig(capsys, "run", *args, "--out", tmp_path / "out")
+    code, lines = rig_in_process(capsys, "run", *args, "--out", tmp_path / "out")
     assert code == 2
     assert len(lines) == 1 and says in lines[0], lines
     assert not (tmp_path / "out").exists()
@@ -98,14 +98,14 @@ BAD_STATIONS = {
 
 @pytest.mark.parametrize("text, says", BAD_STATIONS.values(), ids=BAD_STATIONS)
 def test_bad_station_files_are_one_line_naming_the_key_and_exit_2(capsys, tmp_path, text, says):
-    code, lines = run_rig(capsys, "run", "random", "--station", station_file(tmp_path, text), "--out", tmp_path / "out")
+    code, lines = rig_in_process(capsys, "run", "random", "--station", station_file(tmp_path, text), "--out", tmp_path / "out")
     assert code == 2
     assert len(lines) == 1 and says in lines[0], lines
     assert not (tmp_path / "out").exists()
 
 
 def test_a_missing_station_file_is_bad_usage(capsys, tmp_path):
-    code, lines = run_rig(capsys, "run", "random", "--station", tmp_path / "none.toml")
+    code, lines = rig_in_process(capsys, "run", "random", "--station", tmp_path / "none.toml")
     assert code == 2 and len(lines) == 1 and "does not exist" in lines[0]
 
 
@@ -122,7 +122,7 @@ def test_the_station_file_sets_typed_fields_and_gains(tmp_path):
 def test_an_unreachable_station_is_one_line_exit_3_and_leaves_no_run_folder(capsys, tmp_path, monkeypatch, out):
     monkeypatch.chdir(tmp_path)
     args = ["run", "random", "--count", "2", "--rerun", "off", "--station", station_file(tmp_path, GOOD_STATION)]
-    code, lines = run_rig(capsys, *args, *(["--out", tmp_path / out] if out else []))
+    code, lines = rig_in_process(capsys, *args, *(["--out", tmp_path / out] if out else []))
     assert code == 3
     assert len(lines) == 1 and "cannot reach the stage" in lines[0] and "rig-no-such-adapter" in lines[0], lines
     assert not (tmp_path / "new").exists()
@@ -130,7 +130,7 @@ def test_an_unreachable_station_is_one_line_exit_3_and_leaves_no_run_folder(caps
 
 
 def test_the_shipped_example_station_without_its_adapter_is_one_line_and_exit_3(tmp_path):
-    done = rig("run", "random", "--count", "2", "--rerun", "off", "--station", "docs/station.example.toml",
+    done = run_rig("run", "random", "--count", "2", "--rerun", "off", "--station", "docs/station.example.toml",
                "--out", str(tmp_path / "out"))
     assert done.returncode == 3, done.stderr
     assert len(done.stderr.strip().splitlines()) == 1 and "Traceback" not in done.stderr
@@ -138,7 +138,7 @@ def test_the_shipped_example_station_without_its_adapter_is_one_line_and_exit_3(
 
 
 def test_bad_input_exits_2_in_a_real_process_too(tmp_path):
-    done = rig("run", "random", "--count", "0", "--rerun", "off", "--out", str(tmp_path / "o"))
+    done = run_rig("run", "random", "--count", "0", "--rerun", "off", "--out", str(tmp_path / "o"))
     assert done.returncode == 2 and "Traceback" not in done.stderr and len(done.stderr.strip().splitlines()) == 1
 
 
@@ -146,7 +146,7 @@ def test_bad_input_exits_2_in_a_real_process_too(tmp_path):
 
 def test_out_at_a_regular_file(capsys, tmp_path):
     (tmp_path / "f").write_text("mine")
-    code, lines = run_rig(capsys, "run", "random", "--count", "2", "--out", tmp_path / "f")
+    code, lines = rig_in_process(capsys, "run", "random", "--count", "2", "--out", tmp_path / "f")
     assert code == 2 and len(lines) == 1 and "is a file" in lines[0]
     assert (tmp_path / "f").read_text() == "mine"
 
@@ -154,7 +154,7 @@ def test_out_at_a_regular_file(capsys, tmp_path):
 @pytest.mark.parametrize("where", ["under-a-file/run", "/proc/rig-cannot-write-here"])
 def test_out_where_no_folder_can_be_made(capsys, tmp_path, where):
     (tmp_path / "under-a-file").write_text("")
-    code, lines = run_rig(capsys, "run", "random", "--count", "2", "--out", tmp_path / where)
+    code, lines = rig_in_process(capsys, "run", "random", "--count", "2", "--out", tmp_path / where)
     assert code == 2 and len(lines) == 1 and "cannot make the run folder" in lines[0]
 
 
@@ -162,7 +162,7 @@ def test_out_holding_stale_results_but_no_run_is_refused(capsys, tmp_path):
     stale = tmp_path / "stale"
     stale.mkdir()
     (stale / "results.csv").write_text("plan,controller\nrandom,smc-ft\n")
-    code, lines = run_rig(capsys, "run", "random", "--count", "2", "--seed", "1", "--out", stale)
+    code, lines = rig_in_process(capsys, "run", "random", "--count", "2", "--seed", "1", "--out", stale)
     assert code == 2 and len(lines) == 1 and "not empty" in lines[0]
     assert sorted(p.name for p in stale.iterdir()) == ["results.csv"]
 
@@ -171,7 +171,7 @@ def test_out_holding_another_run_is_refused(capsys, tmp_path):
     spec = runner.RunSpec("random", ["smc-ft"], 0, runner.plan_options("random", {"count": 3}))
     spec.save(tmp_path)
     before = (tmp_path / "run.json").read_text()
-    code, lines = run_rig(capsys, "run", "random", "--count", "3", "--seed", "1", "--out", tmp_path)
+    code, lines = rig_in_process(capsys, "run", "random", "--count", "3", "--seed", "1", "--out", tmp_path)
     assert code == 2 and len(lines) == 1 and "rig resume" in lines[0]
     assert (tmp_path / "run.json").read_text() == before
 

@@ -19,7 +19,7 @@ from rig.compare import (
     proportion_test,
 )
 from rig.results import ResultsFile, write_json
-from tests.conftest import rig
+from rig.testing import run_rig
 
 
 def errors(std: float, n: int = 3000, mean: float = 0.0, seed: int = 0) -> np.ndarray:
@@ -110,10 +110,10 @@ def test_controllers_pair_by_name_by_position_or_as_asked(runs):
 
 
 def test_compare_exit_codes_files_and_junit(runs, tmp_path):
-    done = rig("compare", str(runs / "base"), str(runs / "same"))
+    done = run_rig("compare", str(runs / "base"), str(runs / "same"))
     assert done.returncode == 0 and "no change" in done.stdout and "regressed" not in done.stdout
     junit = tmp_path / "compare.xml"
-    done = rig("compare", str(runs / "base"), str(runs / "worse"), "--out", str(tmp_path / "report"), "--junit", str(junit))
+    done = run_rig("compare", str(runs / "base"), str(runs / "worse"), "--out", str(tmp_path / "report"), "--junit", str(junit))
     assert done.returncode == 1 and "regressed" in done.stdout
     assert {p.name for p in (tmp_path / "report").iterdir()} == {"compare.md", "compare.html", "compare.png"}
     assert "| random | base -> worse | smc-ft | X |" in (tmp_path / "report" / "compare.md").read_text()
@@ -131,5 +131,5 @@ def test_compare_exit_codes_files_and_junit(runs, tmp_path):
     (["compare", "{base}", "{same}", "--pair", "smc"], "--pair takes"),
 ])
 def test_bad_input_is_one_line_and_exit_2(runs, args, says):
-    done = rig(*[a.format(**{p.name: p for p in runs.iterdir()}) for a in args])
+    done = run_rig(*[a.format(**{p.name: p for p in runs.iterdir()}) for a in args])
     assert done.returncode == 2 and says in done.stderr and "Traceback" not in done.stderr

@@ -24,7 +24,9 @@ from plant_sim import Stage, sim_protocol
 from plant_sim.simulated_stage import SimulatedStage
 from rig import runner
 from rig.station import Station
-from tests.conftest import ENV, ROOT, plant_sim, rig
+from rig.testing import (
+    ENV, ROOT, plant_sim_process, recorded_plant_sim_pid, run_rig, wait_for, wait_for_rows,
+)
 from tests.test_vcan import vcan0_up
 
 PLAN = ("random", "--count", "16", "--controller", "pid,smc-ft", "--seed", "3", "--rerun", "off")
@@ -52,8 +54,8 @@ def same_bytes(a: Path, b: Path) -> bool:
 def reference_run(tmp_path_factory) -> Path:
     """The plan run the default way: a fresh plant-sim process per controller, idle host."""
     out = tmp_path_factory.mktemp("det") / "reference"
-    done = rig("run", *PLAN, "--out", str(out))
-    assert done.returncode in (0, 1), done.stderr
+    done = run_rig("run", *PLAN, "--out", str(out))
+    assert done.returncode == 0, done.stderr
     assert len(pd.read_csv(out / "results.csv")) == 32
     return out
 
@@ -67,7 +69,7 @@ def virtual_run(tmp_path_factory) -> Path:
 
 def test_repeated_runs_give_the_same_bytes(reference_run, tmp_path):
     again = tmp_path / "again"
-    assert rig("run", *PLAN, "--out", str(again)).returncode in (0, 1)
+    assert run_rig("run", *PLAN, "--out", str(again)).returncode == 0
     assert same_bytes(reference_run, again)
 
 
@@ -87,7 +89,7 @@ def both_cores_busy():
 def test_a_busy_host_gives_the_same_bytes(reference_run, tmp_path):
     loaded = tmp_path / "loaded"
     with both_cores_busy():
-        assert rig("run", *PLAN, "--out", str(loaded)).returncode in (0, 1)
+        assert run_rig("run", *PLAN, "--out", str(loaded)).returncode == 0
     assert same_bytes(reference_run, loaded)
 
 
@@ -96,21 +98,18 @@ def test_one_station_stage_for_every_controller_on_the_virtual_bus_gives_the_sam
 
 
 def test_a_station_file_naming_a_plant_sim_on_slcan_gives_the_same_bytes(reference_run, tmp_path):
-    with plant_sim("--transport", "slcan", "--slcan-ports", "1", "--speed", "max", "--seed", "3") as endpoints:
+    with plant_sim_process("--transport", "slcan", "--slcan-ports", "1", "--speed", "max", "--seed", "3") as endpoints:
         station = tmp_path / "station.toml"
         station.write_text(f'plant_sim = true\n[can]\ninterface = "slcan"\nchannel = "{endpoints["can"][0]}"\n'
                            f'bitrate = 1000000\n[can.options]\nsleep_after_open = 0\n[telemetry]\nport = "{endpoints["telemetry"]}"\n')
         out = tmp_path / "station"
-        done = rig("run", *PLAN, "--out", str(out), "--station", str(station))
-        assert done.returncode in (0, 1), done.stderr
+        done = run_rig("run", *PLAN, "--out", str(out), "--station", str(station))
+        assert done.returncode == 0, done.stderr
         # the rig let go of the clock: a plain client finds the stage free running again
         bus = can.Bus(interface="slcan", channel=endpoints["can"][0], bitrate=1_000_000, sleep_after_open=0)
         with StageClient(bus) as client:
             first = client.ping()
-            deadline = time.monotonic() + 10
-            while client.ping() == first and time.monotonic() < deadline:
-                time.sleep(0.01)
-            assert client.ping() > first
+            wait_for(lambda: client.ping() > first, 10, "the stage clock running free")
         bus.shutdown()
     assert same_bytes(reference_run, out)
 
@@ -122,38 +121,29 @@ def test_vcan0_gives_the_same_bytes_as_the_virtual_bus(tmp_path):
             pytest.fail("STAGERIG_REQUIRE_VCAN=1 but vcan0 is not up")
         pytest.skip("no vcan0 on this kernel")
     # small, and a plant-sim given time to start: code in the CI's emulated guest runs 15-50x slower
-    with plant_sim("--transport", "socketcan", "--channel", "vcan0", "--speed", "max", "--seed", "3",
+    with plant_sim_process("--transport", "socketcan", "--channel", "vcan0", "--speed", "max", "--seed", "3",
                    timeout_s=600) as endpoints:
         station = tmp_path / "station.toml"
         station.write_text(f'plant_sim = true\n[can]\ninterface = "socketcan"\nchannel = "vcan0"\n'
                            f'[telemetry]\nport = "{endpoints["telemetry"]}"\n')
         out = tmp_path / "vcan"
-        done = rig("run", "random", "--count", "4", "--controller", "smc-ft", "--seed", "3", "--rerun", "off",
+        done = run_rig("run", "random", "--count", "4", "--controller", "smc-ft", "--seed", "3", "--rerun", "off",
                    "--out", str(out), "--station", str(station))
-        assert done.returncode in (0, 1), done.stderr
+        assert done.returncode == 0, done.stderr
     assert same_bytes(run_on_the_virtual_bus(tmp_path / "virtual", count=4, controllers=("smc-ft",)), out)
-
-
-def _children(pid: int) -> list[int]:
-    path = Path(f"/proc/{pid}/task/{pid}/children")
-    return [int(p) for p in path.read_text().split()] if path.exists() else []
 
 
 def test_resume_after_the_stage_is_killed_gives_the_same_bytes(reference_run, tmp_path):
     cut = tmp_path / "cut"
     proc = subprocess.Popen([sys.executable, "-m", "rig.cli", "run", *PLAN, "--out", str(cut)], env=ENV, cwd=ROOT,
                             text=True, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-    deadline = time.monotonic() + 120
-    while not (cut / "results.csv").exists() or len((cut / "results.csv").read_text().splitlines()) <= 16 + 5:
-        assert proc.poll() is None and time.monotonic() < deadline, "the run did not get going"
-        time.sleep(0.02)
-    for pid in _children(proc.pid):  # the plant-sim of the second controller
-        os.kill(pid, signal.SIGKILL)
+    wait_for_rows(proc, cut, 16 + 5)
+    os.kill(recorded_plant_sim_pid(cut), signal.SIGKILL)  # the plant-sim of the second controller
     _, err = proc.communicate(timeout=30)
     assert proc.returncode == 3, err
     assert 21 <= len(pd.read_csv(cut / "results.csv")) < 32
-    done = rig("resume", str(cut), "--rerun", "off")
-    assert done.returncode in (0, 1), done.stderr
+    done = run_rig("resume", str(cut), "--rerun", "off")
+    assert done.returncode == 0, done.stderr
     assert same_bytes(reference_run, cut)
 
 
@@ -216,8 +206,8 @@ def test_lockstep_holds_the_clock_runs_to_the_grant_or_the_next_event_and_answer
     sim, bus = raw_stage
     _control(bus, seq=1, lockstep=1, reset=1, until=0)
     assert _answer(bus, 1) == {"seq": 1, "lockstep": 1, "event": 0, "running": 0, "tick": 0}
-    time.sleep(0.05)  # free running, an idle stage would have run ~500 ticks by now
-    assert sim.call(lambda stage: stage.tick) == 0
+    # ten of the server's steps (a call runs between two): free running, each would run the clock
+    assert {sim.call(lambda stage: stage.tick) for _ in range(10)} == {0}
     _control(bus, seq=2, lockstep=1, until=1000)
     assert _answer(bus, 2)["tick"] == 1000
     move = protocol.encode("MOVE", axis="X", seq=9, target=2e-3)
@@ -238,10 +228,7 @@ def test_lockstep_holds_the_clock_runs_to_the_grant_or_the_next_event_and_answer
     assert running["running"] == 1 and answer["tick"] <= running["tick"] < answer["tick"] + 10**8
     _control(bus, seq=4, lockstep=0)  # a new request ends the grant
     assert _answer(bus, 4)["lockstep"] == 0
-    deadline = time.monotonic() + 5
-    while sim.call(lambda stage: stage.tick) == answer["tick"]:  # free running again
-        assert time.monotonic() < deadline
-        time.sleep(0.01)
+    wait_for(lambda: sim.call(lambda stage: stage.tick) != answer["tick"], 5, "the clock running free again")
 
 
 def test_reset_gives_the_power_up_state_of_the_seed(raw_stage):
@@ -258,6 +245,6 @@ def test_reset_gives_the_power_up_state_of_the_seed(raw_stage):
 def test_lost_can_frames_give_the_same_bytes(reference_run, tmp_path):
     """Retries re-send what was lost while the clock is held, so even a lossy bus changes nothing."""
     lossy = tmp_path / "lossy"
-    done = rig("run", *PLAN, "--out", str(lossy), "--plant-sim-arg=--drop-rate=0.01")
-    assert done.returncode in (0, 1), done.stderr
+    done = run_rig("run", *PLAN, "--out", str(lossy), "--plant-sim-arg=--drop-rate=0.01")
+    assert done.returncode == 0, done.stderr
     assert same_bytes(reference_run, lossy)

@@ -66,10 +66,10 @@ def test_a_run_that_stopped_early_is_an_error_per_controller(tmp_path):
 
 
 def test_rig_run_writes_junit_when_the_stage_fails_to_start(tmp_path):
-    from tests.conftest import rig
+    from rig.testing import run_rig
 
     junit = tmp_path / "dead.xml"
-    done = rig("run", "random", "--count", "2", "--out", str(tmp_path / "dead"), "--rerun", "off",
+    done = run_rig("run", "random", "--count", "2", "--out", str(tmp_path / "dead"), "--rerun", "off",
                "--plant-sim-arg=--no-such-option", "--junit", str(junit))
     assert done.returncode == 3
     (error,) = ET.parse(junit).getroot().iter("error")

@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 
 from rig.simulator import ChannelLock, SimulatedStage, SimulatorError
-from tests.conftest import ENV, ROOT
+from rig.testing import ENV, ROOT, recorded_plant_sim_pid, wait_for, wait_for_rows
 
 PARENT = """
 import sys
@@ -34,12 +34,10 @@ def state(pid: int) -> str:
 
 def wait_ended(pid: int, timeout_s: float) -> bool:
     """Gone, or a zombie (reparented to an init that may not reap it): it ran its last."""
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if state(pid) in ("", "Z", "X"):
-            return True
-        time.sleep(0.05)
-    return False
+    try:
+        return wait_for(lambda: state(pid) in ("", "Z", "X"), timeout_s, f"the end of pid {pid}", poll_s=0.05)
+    except TimeoutError:
+        return False
 
 
 @pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGTERM])
@@ -61,13 +59,6 @@ def test_plant_sim_ends_when_the_process_that_started_it_is_killed(tmp_path, sig
             os.kill(sim_pid, signal.SIGKILL)
 
 
-def children(pid: int) -> list[int]:
-    out = []
-    for task in Path(f"/proc/{pid}/task").iterdir():
-        out += [int(c) for c in (task / "children").read_text().split()]
-    return out
-
-
 def test_a_frozen_stage_is_reported_as_not_answering_not_as_killed(tmp_path):
     out = tmp_path / "frozen"
     proc = subprocess.Popen([sys.executable, "-m", "rig.cli", "run", "random", "--count", "30", "--seed", "6",
@@ -75,12 +66,8 @@ def test_a_frozen_stage_is_reported_as_not_answering_not_as_killed(tmp_path):
                             env=ENV, cwd=ROOT, text=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     sims: list[int] = []
     try:
-        deadline = time.monotonic() + 300
-        while not (out / "results.csv").exists() or len((out / "results.csv").read_text().splitlines()) < 3:
-            assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()
-            time.sleep(0.05)
-        sims = [pid for pid in children(proc.pid) if "plant_sim.cli" in Path(f"/proc/{pid}/cmdline").read_text()]
-        assert len(sims) == 1
+        wait_for_rows(proc, out, 2, timeout_s=300)
+        sims = [recorded_plant_sim_pid(out)]  # the plant-sim this rig started
         os.kill(sims[0], signal.SIGSTOP)
         _, err = proc.communicate(timeout=120)  # its ACK or telemetry timeout, then 5 s for SIGTERM
     finally:

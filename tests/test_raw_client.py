@@ -9,7 +9,7 @@ import time
 import can
 import cantools
 
-from tests.conftest import ROOT, plant_sim
+from rig.testing import ROOT, plant_sim_process
 
 
 def the_documented_example(channel: str, target: float) -> None:
@@ -53,6 +53,6 @@ def the_documented_example(channel: str, target: float) -> None:
 
 
 def test_a_move_with_python_can_and_cantools_only():
-    with plant_sim("--transport", "slcan", "--slcan-ports", "1", "--speed", "max") as endpoints:
+    with plant_sim_process("--transport", "slcan", "--slcan-ports", "1", "--speed", "max") as endpoints:
         the_documented_example(endpoints["can"][0], 0.005)  # 5 mm
         the_documented_example(endpoints["can"][0], -0.003)  # a second run of the script: a move again

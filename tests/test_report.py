@@ -16,7 +16,7 @@ from rig.paper import paper_measurements, paper_verdict, spec_verdict
 from rig.results import ResultsFile, write_json
 from test_plans.base import PAPER, Limit, Measurement
 from test_plans.targets import fig11_targets
-from tests.conftest import rig
+from rig.testing import run_rig
 
 
 def fig11_run(directory, max_multiple: int, spreads: dict[str, tuple[float, float]], seed: int = 0) -> runner.RunSpec:
@@ -129,9 +129,9 @@ def test_profile_and_tile_scan_figures(tmp_path):
 
 def test_a_tiny_real_run_ends_with_both_verdicts_and_junit(tmp_path):
     out, junit = tmp_path / "tiny", tmp_path / "tiny.xml"
-    done = rig("run", "random", "--count", "6", "--controller", "smc,smc-ft", "--out", str(out),
+    done = run_rig("run", "random", "--count", "6", "--controller", "smc,smc-ft", "--out", str(out),
                "--rerun", "off", "--junit", str(junit))
-    assert done.returncode in (0, 1), done.stderr
+    assert done.returncode == 0, done.stderr
     summary = json.loads((out / "summary.json").read_text())
     assert done.returncode == (0 if summary["verdict"] == "pass" else 1)
     assert f"random: spec {summary['verdict']}" in done.stderr and "paper not compared" in done.stderr

@@ -17,19 +17,19 @@ import pytest
 
 from drivers import protocol
 
-from tests.conftest import ENV, ROOT, rig, same_results
+from rig.testing import recorded_plant_sim_pid, run_rig, same_results, start_rig, wait_for_rows
 
 
 @pytest.fixture(scope="module")
 def random_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("runs") / "random"
-    done = rig("run", "random", "--count", "12", "--controller", "pid,smc-ft", "--out", str(out))
+    done = run_rig("run", "random", "--count", "12", "--controller", "pid,smc-ft", "--out", str(out))
     return out, done
 
 
 def test_rig_run_writes_every_file_of_the_run(random_run):
     out, done = random_run
-    assert done.returncode in (0, 1), done.stderr
+    assert done.returncode == 0, done.stderr
     rows = pd.read_csv(out / "results.csv")
     assert len(rows) == 24 and set(rows["controller"]) == {"pid", "smc-ft"}
     assert list(rows.columns[:4]) == ["plan", "controller", "axis", "index"]
@@ -54,37 +54,33 @@ def test_the_can_trace_is_a_standard_log_of_the_real_traffic(random_run):
 def test_report_rebuilds_the_same_summary(random_run):
     out, _ = random_run
     before = json.loads((out / "summary.json").read_text())
-    done = rig("report", str(out))
+    done = run_rig("report", str(out))
     after = json.loads((out / "summary.json").read_text())
-    assert done.returncode in (0, 1) and "Table III" in done.stdout
+    assert done.returncode == 0 and "Table III" in done.stdout
     assert before["controllers"] == after["controllers"]
 
 
 def test_run_refuses_an_existing_run_directory(random_run):
     out, _ = random_run
-    done = rig("run", "random", "--count", "3", "--out", str(out))
+    done = run_rig("run", "random", "--count", "3", "--out", str(out))
     assert done.returncode == 2 and "rig resume" in done.stderr
 
 
 def test_bad_usage_is_reported_clearly(tmp_path):
-    done = rig("run", "random", "--controller", "lqr", "--out", str(tmp_path / "x"))
+    done = run_rig("run", "random", "--controller", "lqr", "--out", str(tmp_path / "x"))
     assert done.returncode == 2 and "lqr" in done.stderr
-    done = rig("run", "fig11", "-o", "count=3", "--out", str(tmp_path / "y"))
+    done = run_rig("run", "fig11", "-o", "count=3", "--out", str(tmp_path / "y"))
     assert done.returncode == 2 and "no option count" in done.stderr
 
 
-def _start_and_wait_for_rows(out: Path, rows: int, *args) -> subprocess.Popen:
-    proc = subprocess.Popen([sys.executable, "-m", "rig.cli", "run", *args, "--out", str(out), "--rerun", "off"],
-                            env=ENV, cwd=ROOT, text=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
-    deadline = time.monotonic() + 120
-    while time.monotonic() < deadline:
-        path = out / "results.csv"
-        if path.exists() and len(path.read_text().splitlines()) > rows:
-            return proc
-        assert proc.poll() is None, proc.communicate()
-        time.sleep(0.05)
-    proc.kill()
-    raise AssertionError("the run did not get going")
+def _start_and_wait_for_rows(out: Path, n: int, *args) -> subprocess.Popen:
+    proc = start_rig("run", *args, "--out", str(out), "--rerun", "off")
+    try:
+        wait_for_rows(proc, out, n)
+    except TimeoutError:
+        proc.kill()
+        raise
+    return proc
 
 
 def _whole_run_and_one_under_way(tmp_path: Path, seed: int, rows: int) -> tuple[Path, Path, subprocess.Popen]:
@@ -92,7 +88,7 @@ def _whole_run_and_one_under_way(tmp_path: Path, seed: int, rows: int) -> tuple[
     into its results: (the whole run's folder, the second's, the second's process)."""
     plan = ("random", "--count", "30", "--controller", "smc-ft", "--seed", str(seed))
     whole = tmp_path / "whole"
-    assert rig("run", *plan, "--out", str(whole), "--rerun", "off").returncode in (0, 1)
+    assert run_rig("run", *plan, "--out", str(whole), "--rerun", "off").returncode == 0
     cut = tmp_path / "cut"
     return whole, cut, _start_and_wait_for_rows(cut, rows, *plan)
 
@@ -104,8 +100,8 @@ def test_ctrl_c_keeps_what_is_done_and_resume_finishes_like_an_uninterrupted_run
     assert proc.returncode == 130 and "rig resume" in err
     kept = pd.read_csv(cut / "results.csv")
     assert 8 <= len(kept) < 30
-    done = rig("resume", str(cut), "--rerun", "off")
-    assert done.returncode in (0, 1), done.stderr
+    done = run_rig("resume", str(cut), "--rerun", "off")
+    assert done.returncode == 0, done.stderr
     resumed = pd.read_csv(cut / "results.csv")
     assert resumed.iloc[: len(kept)].equals(kept)  # nothing finished was lost or rewritten
     same_results(resumed, pd.read_csv(whole / "results.csv"))
@@ -113,24 +109,22 @@ def test_ctrl_c_keeps_what_is_done_and_resume_finishes_like_an_uninterrupted_run
 
 def test_a_dead_stage_stops_the_run_within_5s_and_resume_completes_it(tmp_path):
     whole, cut, proc = _whole_run_and_one_under_way(tmp_path, seed=5, rows=10)
-    sim = [int(p) for p in subprocess.run(["pgrep", "-f", "plant_sim.cli.*--seed 5"], capture_output=True,
-                                          text=True).stdout.split()]
-    assert sim
+    sim = recorded_plant_sim_pid(cut)  # the plant-sim of this run, none of another's
+    assert sim is not None
     killed = time.monotonic()
-    for pid in sim:
-        os.kill(pid, signal.SIGKILL)
+    os.kill(sim, signal.SIGKILL)
     _, err = proc.communicate(timeout=30)
     assert time.monotonic() - killed < 5.0
     assert proc.returncode == 3 and "died" in err and "SIGKILL" in err
     kept = pd.read_csv(cut / "results.csv")
     assert len(kept) >= 10
-    assert rig("resume", str(cut), "--rerun", "off").returncode in (0, 1)
+    assert run_rig("resume", str(cut), "--rerun", "off").returncode == 0
     same_results(pd.read_csv(cut / "results.csv"), pd.read_csv(whole / "results.csv"))
 
 
 def test_profile_plan_smc_follows_better_than_pid(tmp_path):
     out = tmp_path / "profile"
-    done = rig("run", "profile", "--controller", "pid,smc-ft", "--out", str(out), "--rerun", "off")
+    done = run_rig("run", "profile", "--controller", "pid,smc-ft", "--out", str(out), "--rerun", "off")
     summary = json.loads((out / "summary.json").read_text())
     pid, smc = summary["controllers"]["pid"], summary["controllers"]["smc-ft"]
     assert pid["samples"] > 5000 and smc["samples"] > 5000  # traced at every sample of the move
@@ -140,7 +134,7 @@ def test_profile_plan_smc_follows_better_than_pid(tmp_path):
 
 def test_impulse_plan_reproduces_fig9(tmp_path):
     out = tmp_path / "impulse"
-    done = rig("run", "impulse", "-o", "places=9", "--out", str(out), "--rerun", "off")
+    done = run_rig("run", "impulse", "-o", "places=9", "--out", str(out), "--rerun", "off")
     summary = json.loads((out / "summary.json").read_text())
     assert summary["frictionless_final_um"] == pytest.approx(152.0, abs=0.5)
     assert summary["friction_final_um"] == pytest.approx(6, abs=1.5)
@@ -150,18 +144,9 @@ def test_impulse_plan_reproduces_fig9(tmp_path):
 
 def test_tile_scan_case_one_smc_ft_is_a_third_faster_than_pid(tmp_path):
     out = tmp_path / "tiles"
-    rig("run", "tile-scan", "-o", "cases=I", "--controller", "pid,smc-ft", "--out", str(out), "--rerun", "off")
+    run_rig("run", "tile-scan", "-o", "cases=I", "--controller", "pid,smc-ft", "--out", str(out), "--rerun", "off")
     summary = json.loads((out / "summary.json").read_text())
     (case,) = summary["cases"]
     assert case["case"] == "I"
     assert case["time_s"]["smc-ft"] <= 0.67 * case["time_s"]["pid"]
 
-
-def test_the_stage_fixture_of_the_pytest_plugin(pytester):
-    pytester.makepyfile("""
-        def test_move(stage):
-            done = stage.client.move_and_wait("X", 2e-3)
-            assert abs(stage.reference.read("X", done.tick + 4902) - 2e-3) <= 2e-6
-    """)
-    result = pytester.runpytest_subprocess()
-    result.assert_outcomes(passed=1)

@@ -19,9 +19,8 @@ from drivers import protocol
 from rig import runner
 from rig.results import ResultsFile, RunDirectoryError, RunFolderLock, read_results, write_json
 from test_plans.scoring import error_stats
-from tests.conftest import ROOT, rig
-from tests.test_cli_inputs import run_rig
-from tests.test_rig_e2e import _start_and_wait_for_rows
+from rig.testing import ROOT, run_rig, start_rig, wait_for_rows
+from tests.test_cli_inputs import rig_in_process
 
 ERRORS = [0.1, -0.4, 0.9, 1.5, -2.5]  # um: 1 outside 2 um, 3 outside 0.3 um
 
@@ -45,7 +44,7 @@ def random_run_dir(path, errors=ERRORS, tolerance=2.0, controllers=("smc-ft",), 
 
 
 def report(capsys, path) -> tuple[int, dict]:
-    code, _ = run_rig(capsys, "report", path)
+    code, _ = rig_in_process(capsys, "report", path)
     return code, json.loads((path / "summary.json").read_text())
 
 
@@ -71,7 +70,7 @@ def test_an_aborted_run_says_so_and_why(capsys, tmp_path):
     write_json(path / "extras.json", {"_aborted": {"reason": "StageDied: plant-sim was killed", "at": "now"}})
     code, summary = report(capsys, path)
     assert (code, summary["outcome"], summary["aborted"]) == (4, "aborted", "StageDied: plant-sim was killed")
-    assert capsys.readouterr().out == ""  # (the report went to stdout in run_rig's capture already)
+    assert capsys.readouterr().out == ""  # (the report went to stdout in rig_in_process's capture already)
 
 
 def test_a_plan_that_scored_nothing_never_passes(capsys, tmp_path):
@@ -122,7 +121,7 @@ def test_corrupt_run_files_are_one_line_and_exit_2(capsys, tmp_path, command, na
         text = "".join(lines)
     (path / name).write_text(text)
     before = {p.name: p.read_bytes() for p in path.iterdir()}
-    code, lines = run_rig(capsys, command, path, *(["--rerun", "off"] if command == "resume" else []))
+    code, lines = rig_in_process(capsys, command, path, *(["--rerun", "off"] if command == "resume" else []))
     assert code == 2 and len(lines) == 1 and name in lines[0], lines
     assert {p.name: p.read_bytes() for p in path.iterdir() if p.name in before} == before  # nothing overwritten
 
@@ -149,7 +148,7 @@ def test_a_hand_edited_error_is_refused_naming_its_row(capsys, tmp_path):
     lines = (path / "results.csv").read_text().splitlines(keepends=True)
     lines[2] = lines[2].replace(",-0.06,", ",50.0,")  # target 1 mm, reference 0.99994 mm: -0.06 um, not 50
     (path / "results.csv").write_text("".join(lines))
-    code, err = run_rig(capsys, "report", path)
+    code, err = rig_in_process(capsys, "report", path)
     assert code == 2 and len(err) == 1 and "line 3" in err[0] and "error_um 50.0" in err[0], err
 
 
@@ -165,7 +164,7 @@ def test_a_duplicated_row_is_refused(capsys, tmp_path):
     path = random_run_dir(tmp_path / "a")
     lines = (path / "results.csv").read_text().splitlines(keepends=True)
     (path / "results.csv").write_text("".join(lines[:3] + lines[2:]))
-    code, err = run_rig(capsys, "report", path)
+    code, err = rig_in_process(capsys, "report", path)
     assert code == 2 and len(err) == 1 and "smc-ft X target 1 is recorded twice" in err[0], err
 
 
@@ -185,10 +184,10 @@ def test_run_json_edited_after_the_run_began_is_refused(capsys, tmp_path):
     run = json.loads((path / "run.json").read_text())
     write_json(path / "run.json", run | {"seed": 2})
     for command in (["report"], ["resume", "--rerun", "off"]):
-        code, err = run_rig(capsys, *command, path)
+        code, err = rig_in_process(capsys, *command, path)
         assert code == 2 and len(err) == 1 and "run.json was changed after the run began" in err[0], err
     (path / "run.sha256").unlink()
-    code, err = run_rig(capsys, "report", path)
+    code, err = rig_in_process(capsys, "report", path)
     assert code == 2 and len(err) == 1 and "run.sha256" in err[0], err
 
 
@@ -199,7 +198,7 @@ def test_a_folder_another_rig_works_in_is_refused(capsys, tmp_path, command):
     path = random_run_dir(tmp_path / "a", finished=())
     before = {p.name: p.read_bytes() for p in path.iterdir()}
     with RunFolderLock(path):
-        code, err = run_rig(capsys, *command, path, *(["--rerun", "off"] if command[0] == "run" else []))
+        code, err = rig_in_process(capsys, *command, path, *(["--rerun", "off"] if command[0] == "run" else []))
     assert code == 2 and len(err) == 1 and f"{path} is in use by another rig (pid {os.getpid()})" in err[0], err
     assert {p.name: p.read_bytes() for p in path.iterdir() if p.name in before} == before  # nothing written
     with RunFolderLock(path):  # and let go of once the other rig is done
@@ -246,7 +245,9 @@ def test_the_same_run_in_its_folder_is_continued_not_refused(tmp_path):
 
 def test_sigterm_stops_like_ctrl_c_and_the_run_is_aborted_then_resumed(capsys, tmp_path):
     out = tmp_path / "cut"
-    proc = _start_and_wait_for_rows(out, 3, "random", "--count", "25", "--controller", "smc-ft", "--seed", "7")
+    proc = start_rig("run", "random", "--count", "25", "--controller", "smc-ft", "--seed", "7", "--out", str(out),
+                     "--rerun", "off")
+    wait_for_rows(proc, out, 3)
     proc.send_signal(signal.SIGTERM)
     _, err = proc.communicate(timeout=30)
     assert proc.returncode == 130 and "SIGTERM" in err and "the stage was stopped" in err and f"rig resume {out}" in err
@@ -255,8 +256,8 @@ def test_sigterm_stops_like_ctrl_c_and_the_run_is_aborted_then_resumed(capsys, t
     assert 3 <= len(kept) < 25
     code, summary = report(capsys, out)
     assert (code, summary["outcome"], summary["aborted"]) == (4, "aborted", "terminated (SIGTERM)")
-    done = rig("resume", str(out), "--rerun", "off")
-    assert done.returncode in (0, 1), done.stderr
+    done = run_rig("resume", str(out), "--rerun", "off")
+    assert done.returncode == 0, done.stderr
     summary = json.loads((out / "summary.json").read_text())
     assert summary["outcome"] in ("pass", "fail") and summary["aborted"] is None
     assert pd.read_csv(out / "results.csv").iloc[: len(kept)].equals(kept)
@@ -266,7 +267,7 @@ def test_gains_and_profile_from_the_command_line_reach_the_stage_and_the_summary
     out = tmp_path / "gains"
     gains = ["-o", "smc.p1=1.0", "-o", "smc.p2=0.0077", "-o", "smc.mu=1.1", "-o", "smc.d=2e-5",
              "-o", "profile.accel=0.3", "-o", "profile.vmax=0.02"]
-    done = rig("run", "random", "--count", "3", "--controller", "smc-ft", *gains, "-o", "tolerance_um=0.01",
+    done = run_rig("run", "random", "--count", "3", "--controller", "smc-ft", *gains, "-o", "tolerance_um=0.01",
                "--rerun", "off", "--out", str(out))
     assert done.returncode == 1, done.stderr  # nothing lands within 10 nm: the verdict follows the tolerance
     summary = json.loads((out / "summary.json").read_text())
@@ -283,12 +284,12 @@ def test_gains_and_profile_from_the_command_line_reach_the_stage_and_the_summary
 
 def test_resume_measures_again_the_row_cut_off_a_finished_run(tmp_path):
     out = tmp_path / "cut"
-    done = rig("run", "random", "--count", "3", "--controller", "smc-ft", "--seed", "2", "--rerun", "off", "--out", str(out))
-    assert done.returncode in (0, 1), done.stderr
+    done = run_rig("run", "random", "--count", "3", "--controller", "smc-ft", "--seed", "2", "--rerun", "off", "--out", str(out))
+    assert done.returncode == 0, done.stderr
     kept = pd.read_csv(out / "results.csv")
     (out / "results.csv").write_text((out / "results.csv").read_text()[:-15])
-    done = rig("resume", str(out), "--rerun", "off")
-    assert done.returncode in (0, 1), done.stderr
+    done = run_rig("resume", str(out), "--rerun", "off")
+    assert done.returncode == 0, done.stderr
     again = pd.read_csv(out / "results.csv")
     assert again["index"].tolist() == [0, 1, 2] and again.iloc[:2].equals(kept.iloc[:2])  # target 2 measured again
     summary = json.loads((out / "summary.json").read_text())

@@ -18,7 +18,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from drivers import protocol
-from tests.conftest import ENV, ROOT, rig
+from rig.testing import ENV, ROOT, recorded_plant_sim_pid, run_rig, start_rig, wait_for, wait_for_rows
 from tests.test_recording import read_rrd, scalars, stage_time_ns
 
 DWELL_TICKS = 4902  # the 0.5 s the plans wait before reading the reference
@@ -27,9 +27,9 @@ DWELL_TICKS = 4902  # the 0.5 s the plans wait before reading the reference
 @pytest.fixture(scope="module")
 def run(tmp_path_factory):
     out = tmp_path_factory.mktemp("runs") / "random"
-    done = rig("run", "random", "--count", "8", "--controller", "pid,smc-ft", "-o", "landing_trace=4",
+    done = run_rig("run", "random", "--count", "8", "--controller", "pid,smc-ft", "-o", "landing_trace=4",
                "-o", "telemetry_file=1", "--out", str(out))
-    assert done.returncode in (0, 1), done.stderr
+    assert done.returncode == 0, done.stderr
     return out, read_rrd(out / "run.rrd"), pd.read_csv(out / "results.csv")
 
 
@@ -93,22 +93,11 @@ def test_cantools_decode_reads_the_candump_trace(run):
     assert [round(m["target"] * 1e3, 4) for m in moves] == [round(t, 4) for t in targets]
 
 
-def _children(pid: int) -> list[int]:
-    found = subprocess.run(["pgrep", "-P", str(pid)], capture_output=True, text=True).stdout.split()
-    return [int(p) for p in found]
-
-
 def test_a_resume_after_a_dead_stage_keeps_every_trace_and_records_every_row(tmp_path):
     out = tmp_path / "cut"
-    proc = subprocess.Popen([sys.executable, "-m", "rig.cli", "run", "random", "--count", "24", "--controller",
-                             "smc-ft", "--seed", "3", "--out", str(out)],
-                            env=ENV, cwd=ROOT, text=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
-    deadline = time.monotonic() + 120
-    while not ((out / "results.csv").exists() and len((out / "results.csv").read_text().splitlines()) > 8):
-        assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()
-        time.sleep(0.05)
-    for pid in _children(proc.pid):  # the plant-sim this rig started
-        os.kill(pid, signal.SIGKILL)
+    proc = start_rig("run", "random", "--count", "24", "--controller", "smc-ft", "--seed", "3", "--out", str(out))
+    wait_for_rows(proc, out, 8)
+    os.kill(recorded_plant_sim_pid(out), signal.SIGKILL)  # the plant-sim this rig started
     _, err = proc.communicate(timeout=30)
     assert proc.returncode == 3 and "died" in err
     first = {name: (out / name).read_bytes() for name in ("can-smc-ft.asc", "can-smc-ft.log", "run.rrd")}
@@ -117,8 +106,8 @@ def test_a_resume_after_a_dead_stage_keeps_every_trace_and_records_every_row(tmp
                     if f.arbitration_id == protocol.message("MOVE").frame_id]
     assert len(moves_before) > len(kept)  # the frames up to the stage's death, past the last scored target
 
-    done = rig("resume", str(out))
-    assert done.returncode in (0, 1), done.stderr
+    done = run_rig("resume", str(out))
+    assert done.returncode == 0, done.stderr
     for name in ("can-smc-ft.asc", "can-smc-ft.log"):  # the first session's traces, untouched
         assert (out / name).read_bytes() == first[name]
     assert (out / "run-1.rrd").read_bytes() == first["run.rrd"]
@@ -158,15 +147,15 @@ def test_rig_view_web_serves_on_localhost_until_ctrl_c(run):
     try:
         line = proc.stderr.readline()
         assert f"http://127.0.0.1:{port}/?url=" in line
-        deadline = time.monotonic() + 60
-        while True:
+        def page_status() -> int | None:
+            assert proc.poll() is None, "rig view ended"
             try:
                 with urllib.request.urlopen(f"http://127.0.0.1:{port}/", timeout=5) as page:
-                    assert page.status == 200
-                    break
+                    return page.status
             except OSError:
-                assert time.monotonic() < deadline and proc.poll() is None
-                time.sleep(0.2)
+                return None
+
+        assert wait_for(page_status, 60, "the viewer's page", poll_s=0.2) == 200
         listening = subprocess.run(["ss", "-ltnH"], capture_output=True, text=True).stdout
         for p in (port, grpc_port):
             assert f"127.0.0.1:{p} " in listening and f"0.0.0.0:{p} " not in listening and f"*:{p} " not in listening

@@ -15,7 +15,7 @@ from drivers.protocol import message
 from drivers.protocol.telemetry import TelemetryDecoder
 from plant_sim import Stage
 from plant_sim.telemetry_port import TelemetryPort
-from tests.conftest import plant_sim
+from rig.testing import plant_sim_process, wait_for
 
 DWELL = 4902  # 500 ms of stage time
 
@@ -79,8 +79,8 @@ def test_a_second_port_sees_the_traffic(slcan_sim):
 
 def test_the_adapter_speaks_lawicel(slcan_sim):
     with serial.Serial(slcan_sim["can"][1], timeout=1) as port:
-        time.sleep(0.1)
-        port.reset_input_buffer()  # what the adapter said to the last host on this port
+        port.write(b"V\r")  # its answer comes after whatever the adapter still had for the last host on this port
+        assert port.read_until(b"V1013\r").endswith(b"V1013\r")
         def ask(command: bytes) -> bytes:
             """The adapter's answer, past any frame from the bus meanwhile."""
             port.write(command + b"\r")
@@ -101,14 +101,17 @@ def test_the_adapter_speaks_lawicel(slcan_sim):
 
 
 def test_telemetry_nobody_reads_is_dropped_and_never_blocks_the_stage():
-    with plant_sim("--transport", "slcan", "--slcan-ports", "1", "--speed", "max") as endpoints:
+    with plant_sim_process("--transport", "slcan", "--slcan-ports", "1", "--speed", "max") as endpoints:
         with open_client(endpoints["can"][0]) as client, serial.Serial(endpoints["telemetry"], timeout=0) as port:
             client.set_telemetry_rate(1)
             ticks = [client.ping()]
-            for _ in range(20):  # the stage keeps answering, and its clock keeps going
-                time.sleep(0.02)
+
+            def answered_20_pings_and_ran() -> bool:
                 ticks.append(client.ping())
-            assert all(b >= a for a, b in zip(ticks, ticks[1:])) and ticks[-1] > ticks[0]
+                return len(ticks) > 20 and ticks[-1] > ticks[0]
+
+            wait_for(answered_20_pings_and_ran, 10, "20 answers and the stage clock going on", poll_s=0.02)
+            assert all(b >= a for a, b in zip(ticks, ticks[1:]))  # the stage keeps answering, its clock going
             decoder = TelemetryDecoder()
             deadline = time.monotonic() + 10
             while decoder.counters.frames_lost == 0 and time.monotonic() < deadline:

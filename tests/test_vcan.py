@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 from drivers import StageClient
-from tests.conftest import plant_sim
+from rig.testing import plant_sim_process
 
 
 def vcan0_up() -> bool:
@@ -30,7 +30,7 @@ def test_move_both_axes_over_vcan0():
         if os.environ.get("STAGERIG_REQUIRE_VCAN") == "1":
             pytest.fail("STAGERIG_REQUIRE_VCAN=1 but vcan0 is not up")
         pytest.skip("no vcan0 on this kernel")
-    with plant_sim("--transport", "socketcan", "--channel", "vcan0", "--speed", "max", timeout_s=600) as endpoints:
+    with plant_sim_process("--transport", "socketcan", "--channel", "vcan0", "--speed", "max", timeout_s=600) as endpoints:
         assert endpoints["can"] == ["vcan0"]
         with StageClient.open(interface="socketcan", channel="vcan0") as client:
             client.timeout = 10.0  # code in the CI's emulated guest runs 15-50x slower

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import time
 
 import can
@@ -12,7 +13,7 @@ from drivers import (
 )
 from plant_sim import Stage
 from plant_sim.simulated_stage import SimulatedStage
-from tests.conftest import virtual_stage
+from rig.testing.virtual import virtual_stage
 
 
 @pytest.fixture
@@ -22,12 +23,23 @@ def rig():
         yield parts
 
 
-def frames(tap, name=None):
+_marker_seqs = itertools.count(0xF000)
+
+
+def frames(tap_bus, tap, name=None) -> list[dict]:
+    """The frames (of message `name`) the tap has seen since the last call, up to the stage's
+    answer to a PING the tap sends now: the stage answers in order, so all it sent before is in."""
+    seq = next(_marker_seqs) & 0xFFFF
+    tap_bus.send(protocol.encode("PING", seq=seq))
     out = []
-    while (msg := tap.get_message(0.05)) is not None:
+    while True:
+        msg = tap.get_message(10.0)
+        assert msg is not None, f"no PONG to the tap's PING seq {seq}"
+        fields = protocol.decode(msg)[1]
+        if msg.arbitration_id == protocol.message("PONG").frame_id and fields["seq"] == seq:
+            return out
         if name is None or msg.arbitration_id == protocol.message(name).frame_id:
-            out.append(protocol.decode(msg)[1])
-    return out
+            out.append(fields)
 
 
 def test_move_both_axes_and_wait_done_same_as_the_bare_stage(rig):
@@ -60,11 +72,9 @@ def test_a_target_beyond_travel_is_refused_before_sending_and_nacked_when_sent_r
         client.move("X", 40e-3)
     with pytest.raises(TargetOutOfRange):
         client.move("X", float("nan"))
-    time.sleep(0.1)
-    assert frames(tap, "MOVE") == []  # nothing went out
+    assert frames(tap_bus, tap, "MOVE") == []  # nothing went out
     tap_bus.send(protocol.encode("MOVE", axis="X", seq=77, target=40e-3))
-    time.sleep(0.1)
-    (ack,) = frames(tap, "ACK")
+    (ack,) = frames(tap_bus, tap, "ACK")
     assert (ack["command"], ack["seq"], ack["code"]) == (0x020, 77, ErrorCode.BEYOND_TRAVEL)
     client.travel_limits_m = (-1.0, 1.0)  # the limit is the client's to set
     with pytest.raises(CommandRejected) as err:
@@ -76,11 +86,10 @@ def test_a_target_beyond_travel_is_refused_before_sending_and_nacked_when_sent_r
 def test_a_malformed_frame_is_nacked_and_counted(rig):
     _, client, tap, tap_bus = rig
     assert client.status("Y").rejected_frames == 0
-    frames(tap)
+    frames(tap_bus, tap)
     tap_bus.send(can.Message(arbitration_id=0x020, data=b"\x01\x05\x00\x10", is_extended_id=False))
     tap_bus.send(can.Message(arbitration_id=0x031, data=bytes([1, 6, 0, 99, 0, 0, 0, 0]), is_extended_id=False))
-    time.sleep(0.1)
-    acks = frames(tap, "ACK")
+    acks = frames(tap_bus, tap, "ACK")
     assert [(a["command"], a["seq"], a["code"]) for a in acks] == [
         (0x020, 5, ErrorCode.BAD_LENGTH), (0x031, 6, ErrorCode.BAD_PARAMETER)]
     status = client.status("Y")
@@ -90,17 +99,15 @@ def test_a_malformed_frame_is_nacked_and_counted(rig):
 def test_a_duplicate_seq_is_not_executed_again(rig):
     sim, client, tap, tap_bus = rig
     done = client.move_and_wait("X", 1e-3)
-    frame = client._moves["X"].frame  # what a retry would send
+    frame = protocol.encode("MOVE", axis="X", seq=done.seq, target=1e-3)  # what a retry would send
     client.move_and_wait("Y", 1e-3)
-    frames(tap)
+    frames(tap_bus, tap)
     tap_bus.send(frame)
-    time.sleep(0.1)
-    seen = frames(tap)
+    seen = frames(tap_bus, tap)
     assert [f.get("code") for f in seen if "code" in f] == [ErrorCode.OK]
     assert [f["seq"] for f in seen if "fine_tune_loops" in f] == [done.seq]  # the done replayed
     assert client.status("X").state == AxisState.IDLE
-    time.sleep(0.1)
-    assert frames(tap, "MOVE_DONE") == []
+    assert frames(tap_bus, tap, "MOVE_DONE") == []
     assert abs(client.status("X").position_counts - done.position_counts) <= 1  # it held there (a count of dither)
 
 

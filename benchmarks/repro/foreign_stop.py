@@ -9,12 +9,12 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
-from tests.hostile import (
+from rig.testing.hostile import (
     PLAN,
     Intruder,
     bench,
     finish,
-    rows,
+    rows_written,
     start_rig,
     station_file,
     tempdir,
@@ -37,7 +37,7 @@ with bench() as ep:
             intruder.send("STOP", axis=255, seq=random.randrange(1 << 16))
     intruder.on_move = stop
     rc, text, hung = finish(proc, 90)
-    print(f"exit {rc} after {time.monotonic() - t0:.1f} s, hung={hung}, rows={rows(out)}")
+    print(f"exit {rc} after {time.monotonic() - t0:.1f} s, hung={hung}, rows={rows_written(out)}")
     print(text[-1500:])
     intruder.close()
 import pandas as pd

@@ -1,6 +1,6 @@
 """The hostile lab: attacks on a real `rig run` (a subprocess against a plant-sim on slcan
 pseudo-ttys, as a user would point the rig at a bench with a station file), and the judge of
-what the rig did. Used by benchmarks/faults.py (the campaign table).
+what the rig did. Used by benchmarks/faults.py (the campaign table) and benchmarks/repro/.
 
 Each attack returns an `Outcome`: whether the rig survived (a right verdict, or one clear
 line and the documented exit code), gave a silent wrong result (a verdict whose rows differ
@@ -12,22 +12,24 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
-import json
 import os
-import select
-import signal
 import subprocess
-import sys
 import tempfile
 import threading
-import time
+from collections.abc import Iterator
 from pathlib import Path
 
 import can
 import pandas as pd
 
 from drivers import protocol
-from tests.conftest import ENV, ROOT
+
+from .processes import plant_sim_process, start_rig
+from .results import rows_written
+from .waiting import wait_for
+
+__all__ = ["HANG_S", "PLAN", "Intruder", "Outcome", "TelemetryTap", "bench", "differs", "finish", "judge",
+           "last_line", "rows_written", "start_rig", "station_file", "tempdir", "wait_rows"]
 
 DB = protocol.DATABASE
 HANG_S = 60.0
@@ -55,26 +57,11 @@ class Outcome:
 # --- a bench: plant-sim on two slcan ports (the rig on one, the intruder on the other) -------
 
 @contextlib.contextmanager
-def bench(seed: int = 0, *extra: str):
+def bench(seed: int = 0, *extra: str) -> Iterator[dict]:
     """A plant-sim process (slcan, 2 ports, telemetry, --speed max); yields its endpoints."""
-    proc = subprocess.Popen([sys.executable, "-m", "plant_sim.cli", "--transport", "slcan", "--slcan-ports", "2",
-                             "--speed", "max", "--seed", str(seed), *extra], stdout=subprocess.PIPE, text=True,
-                            env=ENV, cwd=ROOT)
-    try:
-        ready, _, _ = select.select([proc.stdout], [], [], 120)
-        endpoints = json.loads(proc.stdout.readline()) if ready else None
-        if not endpoints:
-            raise RuntimeError("plant-sim did not start")
+    with plant_sim_process("--transport", "slcan", "--slcan-ports", "2", "--speed", "max", "--seed", str(seed),
+                           *extra, check_exit=False) as endpoints:
         yield endpoints
-    finally:
-        if proc.poll() is None:
-            proc.send_signal(signal.SIGCONT)
-            proc.terminate()
-            try:
-                proc.wait(10)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
 
 
 def station_file(folder: Path, can_port: str, telemetry_port: str) -> Path:
@@ -83,18 +70,6 @@ def station_file(folder: Path, can_port: str, telemetry_port: str) -> Path:
                     f'[can.options]\nsleep_after_open = 0\n[telemetry]\nport = "{telemetry_port}"\n'
                     f'baudrate = 3000000\n[reference]\nsource = "telemetry"\n')
     return path
-
-
-def rows(out: Path) -> int:
-    try:
-        return max(0, len((out / "results.csv").read_text().splitlines()) - 1)
-    except OSError:
-        return 0
-
-
-def start_rig(*args: str) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-m", "rig.cli", *args], env=ENV, cwd=ROOT, text=True,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
 
 
 def finish(proc: subprocess.Popen, timeout: float = HANG_S) -> tuple[int | None, str, bool]:
@@ -114,10 +89,10 @@ def last_line(text: str) -> str:
 
 
 def wait_rows(out: Path, n: int, proc: subprocess.Popen, timeout: float = 120) -> bool:
-    deadline = time.monotonic() + timeout
-    while rows(out) < n and proc.poll() is None and time.monotonic() < deadline:
-        time.sleep(0.02)
-    return rows(out) >= n
+    """Whether the rig `proc` has written n rows into `out` (False if it ended first, or timed out)."""
+    with contextlib.suppress(TimeoutError):
+        wait_for(lambda: rows_written(out) >= n or proc.poll() is not None, timeout, f"{n} rows", poll_s=0.02)
+    return rows_written(out) >= n
 
 
 def differs(out: Path, clean: pd.DataFrame) -> int:
@@ -142,7 +117,7 @@ def judge(attack_class: str, name: str, out: Path, clean: pd.DataFrame | None, r
     noticed = any(w.lower() in text.lower() for w in warned)
     return Outcome(attack_class, name, rc, last_line(text), silent_wrong=bool(wrong) and not noticed, hang=hung,
                    traceback="Traceback (most recent call last)" in text,
-                   lost=max(0, rows_before - rows(out)), note=f"{wrong} rows scored wrong" if wrong else "")
+                   lost=max(0, rows_before - rows_written(out)), note=f"{wrong} rows scored wrong" if wrong else "")
 
 
 # --- the intruder: a second node on the bus ---------------------------------------------------
