@@ -119,7 +119,9 @@ def _forge(name: str, times: int = 3, **signals):
 
 
 def bus_attacks(quick: bool) -> list:
-    tick = lambda i: (i.last_tick + 50) & 0xFFFFFFFF
+    def tick(intruder: Intruder) -> int:
+        return (intruder.last_tick + 50) & 0xFFFFFFFF
+
     attacks = [
         ("forged MOVE_DONE at the target, plausible seq and clock", _forge_done()),
         ("forged MOVE_DONE 5 um off target", _forge_done(5e-6)),

@@ -12,7 +12,6 @@ import argparse
 import json
 from concurrent.futures import ProcessPoolExecutor
 
-
 from plant_sim import StageParams
 from plant_sim.calibration import fig9, fig13, scored_moves
 from test_plans.scoring import error_stats, failures

@@ -41,7 +41,7 @@ def main() -> None:
         controllers, extra = jobs[plan]
         wall, summary = run_plan(plan, controllers, extra)
         goal = GOALS_S[plan] if (args.max_multiple, args.count) == (250, 1000) else None
-        verdict = "" if goal is None else (" (goal <= %.0f s: %s)" % (goal, "met" if wall <= goal else "MISSED"))
+        verdict = "" if goal is None else f" (goal <= {goal:.0f} s: {'met' if wall <= goal else 'MISSED'})"
         print(f"rig run {plan} --controller {controllers}: wall {wall:.1f} s{verdict}, "
               f"stage time {summary['stage_time_s']:.0f} s ({summary['stage_time_s'] / wall:.0f}x real time)")
         for controller, per_axis in summary["controllers"].items():

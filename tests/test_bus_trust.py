@@ -17,9 +17,9 @@ from drivers.protocol.telemetry import encode_frames
 from drivers.router import FrameRouter
 from plant_sim.simulated_stage import SimulatedStage
 from rig.telemetry_tap import MAX_WAIT_S, TelemetryGap, TelemetryTap
+from rig.testing.virtual import virtual_stage
 from test_plans.base import PlanContext
 from test_plans.random_positions import RandomPositions
-from rig.testing.virtual import virtual_stage
 
 FORGED_UM = 5091.0
 

@@ -21,7 +21,6 @@ from distributed import Client
 from rig import campaign
 from rig.campaign import CampaignError, CampaignSpec
 from rig.results import read_results
-
 from rig.testing import ENV, ROOT, run_rig, wait_for
 
 SPEC = """

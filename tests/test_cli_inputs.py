@@ -15,9 +15,9 @@ from hypothesis import strategies as st
 
 from rig import cli, runner
 from rig.station import Station, StationError
+from rig.testing import ROOT, run_rig
 from test_plans import PLANS
 from test_plans.options import COMMON, GAINS, OptionError
-from rig.testing import ROOT, run_rig
 
 
 def rig_in_process(capsys, *args) -> tuple[int, list[str]]:

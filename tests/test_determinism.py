@@ -25,7 +25,13 @@ from plant_sim.simulated_stage import SimulatedStage
 from rig import runner
 from rig.station import Station
 from rig.testing import (
-    ENV, ROOT, plant_sim_process, recorded_plant_sim_pid, run_rig, wait_for, wait_for_rows,
+    ENV,
+    ROOT,
+    plant_sim_process,
+    recorded_plant_sim_pid,
+    run_rig,
+    wait_for,
+    wait_for_rows,
 )
 from tests.test_vcan import vcan0_up
 

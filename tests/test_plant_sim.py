@@ -7,11 +7,19 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from plant_sim.calibration import fig9, fig13, impulse, scored_moves
 from plant_sim import (
-    AxisState, CommandRejected, Fault, FaultRaised, MoveDone, Pushed, RejectCode, Stage,
-    StageParams, TS,
+    TS,
+    AxisState,
+    CommandRejected,
+    Fault,
+    FaultRaised,
+    MoveDone,
+    Pushed,
+    RejectCode,
+    Stage,
+    StageParams,
 )
+from plant_sim.calibration import fig9, fig13, impulse, scored_moves
 from test_plans.scoring import error_stats
 from test_plans.targets import fig11_targets, random_targets
 

@@ -246,8 +246,8 @@ def events(data) -> list[tuple[int, str]]:
 
 
 def test_events_come_from_the_frames_across_batches(tmp_path):
-    I, M, S, P, F = AxisState.IDLE, AxisState.MOVING, AxisState.SETTLING, AxisState.MANUAL, AxisState.FAULT
-    states = [I, I, M, M, S, S, S, S, I, P, P, I, F]
+    I_, M, S, P, F = AxisState.IDLE, AxisState.MOVING, AxisState.SETTLING, AxisState.MANUAL, AxisState.FAULT
+    states = [I_, I_, M, M, S, S, S, S, I_, P, P, I_, F]
     profile = [0, 0, 5, 10, 10, 10, 12.5, 12.5, 12.5, 12.5, 12.5, 12.5, 12.5]  # a +2.5 um fine-tuning shift at 106
     cols = frames(states, profile)
     with RunRecording("save", tmp_path / "run", plan="p") as recording:

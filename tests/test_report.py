@@ -14,9 +14,9 @@ import pytest
 from rig import runner
 from rig.paper import paper_measurements, paper_verdict, spec_verdict
 from rig.results import ResultsFile, write_json
+from rig.testing import run_rig
 from test_plans.base import PAPER, Limit, Measurement
 from test_plans.targets import fig11_targets
-from rig.testing import run_rig
 
 
 def fig11_run(directory, max_multiple: int, spreads: dict[str, tuple[float, float]], seed: int = 0) -> runner.RunSpec:

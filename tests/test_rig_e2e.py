@@ -7,7 +7,6 @@ import json
 import os
 import signal
 import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -16,7 +15,6 @@ import pandas as pd
 import pytest
 
 from drivers import protocol
-
 from rig.testing import recorded_plant_sim_pid, run_rig, same_results, start_rig, wait_for_rows
 
 

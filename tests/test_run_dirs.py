@@ -18,8 +18,8 @@ import pytest
 from drivers import protocol
 from rig import runner
 from rig.results import ResultsFile, RunDirectoryError, RunFolderLock, read_results, write_json
-from test_plans.scoring import error_stats
 from rig.testing import ROOT, run_rig, start_rig, wait_for_rows
+from test_plans.scoring import error_stats
 from tests.test_cli_inputs import rig_in_process
 
 ERRORS = [0.1, -0.4, 0.9, 1.5, -2.5]  # um: 1 outside 2 um, 3 outside 0.3 um

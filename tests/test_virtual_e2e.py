@@ -9,7 +9,14 @@ import can
 import pytest
 
 from drivers import (
-    AxisState, CommandRejected, ErrorCode, StageClient, StageFault, StageTimeout, TargetOutOfRange, protocol,
+    AxisState,
+    CommandRejected,
+    ErrorCode,
+    StageClient,
+    StageFault,
+    StageTimeout,
+    TargetOutOfRange,
+    protocol,
 )
 from plant_sim import Stage
 from plant_sim.simulated_stage import SimulatedStage

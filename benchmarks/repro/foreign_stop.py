@@ -8,6 +8,8 @@ import sys
 import time
 from pathlib import Path
 
+import pandas as pd
+
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 from rig.testing.hostile import (
     PLAN,
@@ -40,7 +42,6 @@ with bench() as ep:
     print(f"exit {rc} after {time.monotonic() - t0:.1f} s, hung={hung}, rows={rows_written(out)}")
     print(text[-1500:])
     intruder.close()
-import pandas as pd
 
 df = pd.read_csv(out / "results.csv")
 print(df[df["error_um"].abs() > 100].to_string())
