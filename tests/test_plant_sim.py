@@ -7,7 +7,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from plant_sim import (
+from plant_sim.model import (
     TS,
     AxisState,
     CommandRejected,
@@ -19,7 +19,7 @@ from plant_sim import (
     Stage,
     StageParams,
 )
-from plant_sim.calibration import fig9, fig13, impulse, scored_moves
+from plant_sim.model.calibration import fig9, fig13, impulse, scored_moves
 from test_plans.scoring import error_stats
 from test_plans.targets import fig11_targets, random_targets
 

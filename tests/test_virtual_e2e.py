@@ -18,8 +18,8 @@ from drivers import (
     TargetOutOfRange,
     protocol,
 )
-from plant_sim import Stage
-from plant_sim.simulated_stage import SimulatedStage
+from plant_sim.bench.simulated_stage import SimulatedStage
+from plant_sim.model import Stage
 from rig.testing.virtual import virtual_stage
 
 

@@ -1,5 +1,5 @@
 """`rig` and `plant-sim` as the user runs them: subprocesses (`python -m rig.cli`,
-`python -m plant_sim.cli`, so no installed entry point is needed), and the pid a run
+`python -m plant_sim.bench.cli`, so no installed entry point is needed), and the pid a run
 recorded for the plant-sim it started (the one process a test may kill: never one found
 by a name pattern, which can be another run's)."""
 
@@ -52,7 +52,7 @@ def stop(proc: subprocess.Popen, timeout_s: float = 10.0) -> None:
 def plant_sim_process(*args: str, timeout_s: float = 120.0, check_exit: bool = True) -> Iterator[dict]:
     """plant-sim started with these options; yields its endpoints line (a dict, with its
     "pid"); stops it with SIGTERM. check_exit: it must then end with exit code 0."""
-    proc = subprocess.Popen([sys.executable, "-m", "plant_sim.cli", *args], stdout=subprocess.PIPE, text=True,
+    proc = subprocess.Popen([sys.executable, "-m", "plant_sim.bench.cli", *args], stdout=subprocess.PIPE, text=True,
                             env=ENV, cwd=ROOT)
     try:
         ready, _, _ = select.select([proc.stdout], [], [], timeout_s)

@@ -10,7 +10,7 @@ from collections.abc import Iterator
 import can
 
 from drivers import StageClient
-from plant_sim.simulated_stage import SimulatedStage
+from plant_sim.bench.simulated_stage import SimulatedStage
 
 _channels = itertools.count()
 
