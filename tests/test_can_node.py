@@ -60,11 +60,12 @@ def test_a_move_is_acked_then_reported_done_in_two_frames(node):
 ])
 def test_bad_commands_are_nacked_counted_and_change_nothing(node, frame, code):
     before = node.stage.status("X")
-    rec_before = node.stage._axes.copy()
+    rec_before = node.stage.axis_records()
     assert ack_code(node, frame) == code
     assert node.rejected == 1
     params = [n for n in rec_before.dtype.names if n in ("p1", "p2", "mu", "d", "kp", "ki", "kd", "accel", "vmax", "ctrl")]
-    assert all((node.stage._axes[n] == rec_before[n]).all() for n in params)
+    rec_after = node.stage.axis_records()
+    assert all((rec_after[n] == rec_before[n]).all() for n in params)
     node.stage.run(2000)
     status = node.stage.status("X")
     assert status.state == AxisState.IDLE and status.position_counts == before.position_counts
@@ -111,11 +112,12 @@ def test_status_request_answers_before_its_ack_and_ping_gets_the_clock(node):
 def test_parameters_reach_the_stage(node):
     for param, value in zip(protocol.SMC_PARAMS, (1.5, 0.01, 2.0, 30e-6)):
         assert ack_code(node, protocol.encode("SMC_PARAM", axis="Y", seq=1 + len(param), param=param, value=value)) == 0
-    rec = node.stage._axes[1]
+    rec = node.stage.axis_records()[1]
     assert (rec["p1"], rec["mu"]) == (1.5, 2.0) and rec["d"] == pytest.approx(30e-6)
     assert ack_code(node, protocol.encode("CONTROLLER", axis="Y", seq=20, controller="pid")) == ErrorCode.OK
     assert node.stage.status("Y").controller.name == "PID"
     assert ack_code(node, protocol.encode("PROFILE", axis="Y", seq=21, accel=0.25, vmax=0.01)) == ErrorCode.OK
+    rec = node.stage.axis_records()[1]
     assert (rec["accel"], rec["vmax"]) == pytest.approx((0.25, 0.01))
 
 

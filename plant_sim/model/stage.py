@@ -344,6 +344,11 @@ class Stage:
         rec = self._rec(axis)
         return float(rec["kp"]), float(rec["ki"]), float(rec["kd"])
 
+    def axis_records(self) -> np.ndarray:
+        """A copy of every axis' firmware record (state, profile, gains, controller memory),
+        one row per axis: to compare the state of two stages, or of one before and after."""
+        return self._axes.copy()
+
     def voltage(self, axis: str) -> float:
         return float(self._rec(axis)["u"])
 
