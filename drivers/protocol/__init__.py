@@ -9,11 +9,12 @@ from __future__ import annotations
 
 import enum
 from pathlib import Path
+from typing import cast
 
 import can
 import cantools
 
-DATABASE = cantools.database.load_file(Path(__file__).with_name("stage.dbc"))
+DATABASE = cast(cantools.database.can.Database, cantools.database.load_file(Path(__file__).with_name("stage.dbc")))
 
 TICK_S = 102e-6  # the stage clock's tick: the firmware's sample period Ts
 COUNT_M = DATABASE.get_message_by_name("MOVE").get_signal_by_name("target").scale  # 0.2 um

@@ -5,11 +5,12 @@ plant-sim answers them."""
 from __future__ import annotations
 
 from pathlib import Path
+from typing import cast
 
 import can
 import cantools
 
-DATABASE = cantools.database.load_file(Path(__file__).with_name("simulator.dbc"))
+DATABASE = cast(cantools.database.can.Database, cantools.database.load_file(Path(__file__).with_name("simulator.dbc")))
 CONTROL = DATABASE.get_message_by_name("SIM_CONTROL")
 CLOCK = DATABASE.get_message_by_name("SIM_CLOCK")
 UNTIL_MAX = (1 << 40) - 1

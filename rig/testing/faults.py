@@ -6,6 +6,7 @@ distance."""
 from __future__ import annotations
 
 import contextlib
+from typing import cast
 
 import can
 import numpy as np
@@ -27,7 +28,7 @@ def surely_malformed(frame_id: int, data: bytes) -> bool:
         return frame_id in protocol.COMMAND_RANGE  # an unassigned command ID: UNKNOWN_COMMAND
     if len(data) != msg.length:
         return True
-    fields = msg.decode(data, decode_choices=False, scaling=True)
+    fields = cast(dict[str, float], msg.decode(data, decode_choices=False, scaling=True))
     if "axis" in fields and int(fields["axis"]) not in range(len(protocol.AXES)) and not (
             msg.name == "STOP" and int(fields["axis"]) == protocol.NO_AXIS):
         return True
@@ -37,7 +38,8 @@ def surely_malformed(frame_id: int, data: bytes) -> bool:
 def random_frames(rng, n: int) -> tuple[list[can.Message], int, int]:
     """n frames with IDs in and around the stage's, every DLC, random payloads: all either
     foreign (ignored) or malformed commands (to be nacked). Returns (frames, commands, foreign)."""
-    out, commands, foreign = [], 0, 0
+    out: list[can.Message] = []
+    commands = foreign = 0
     while len(out) < n:
         frame_id = int(rng.integers(0, 0x140))
         data = bytes(rng.integers(0, 256, int(rng.integers(0, 9)), dtype=np.uint8))
@@ -99,7 +101,7 @@ def telemetry_fuzz(n_frames: int = 2000, seed: int = 2) -> dict:
     to the host's decoder in random chunks. Returns what was injected and what came out."""
     rng = np.random.default_rng(seed)
     ticks = np.arange(n_frames) * 49
-    cols = {"tick": ticks}
+    cols: dict[str, np.ndarray] = {"tick": ticks}
     for axis in ("X", "Y"):
         cols |= {f"{axis}.target": np.full(n_frames, 1e-3), f"{axis}.profile": np.linspace(0, 1e-3, n_frames),
                  f"{axis}.reference": np.linspace(0, 1e-3, n_frames) + 1e-9, f"{axis}.encoder": np.arange(n_frames),

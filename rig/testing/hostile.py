@@ -143,7 +143,7 @@ class Intruder:
             if msg is None or msg.is_extended_id:
                 continue
             with contextlib.suppress(Exception):
-                fields = DB.decode_message(msg.arbitration_id, msg.data, decode_choices=False)
+                fields = protocol.decode(msg, scaling=True)[1]
                 if "tick" in fields and msg.arbitration_id != 0xB0:
                     self.last_tick = int(fields["tick"])
                 elif msg.arbitration_id == 0xB0:

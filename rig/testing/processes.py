@@ -54,9 +54,10 @@ def plant_sim_process(*args: str, timeout_s: float = 120.0, check_exit: bool = T
     "pid"); stops it with SIGTERM. check_exit: it must then end with exit code 0."""
     proc = subprocess.Popen([sys.executable, "-m", "plant_sim.bench.cli", *args], stdout=subprocess.PIPE, text=True,
                             env=ENV, cwd=ROOT)
+    assert proc.stdout is not None  # (stdout=PIPE)
     try:
         ready, _, _ = select.select([proc.stdout], [], [], timeout_s)
-        line = proc.stdout.readline() if ready and proc.stdout else ""
+        line = proc.stdout.readline() if ready else ""
         if not line:
             raise RuntimeError(f"plant-sim {' '.join(args)} did not report its endpoints (exit code {proc.poll()})")
         endpoints = json.loads(line)
