@@ -17,7 +17,7 @@ import math
 import random
 import threading
 import time
-from typing import Callable
+from collections.abc import Callable
 
 import can
 from cantools.database.errors import EncodeError
@@ -75,7 +75,7 @@ class StageClient:
         self._sent_listeners: dict[can.Listener, _Serialised] = {}
 
     @classmethod
-    def open(cls, interface: str | None = None, channel=None, bitrate: int | None = None, **kwargs) -> "StageClient":
+    def open(cls, interface: str | None = None, channel=None, bitrate: int | None = None, **kwargs) -> StageClient:
         """can.Bus(...) with these arguments; what is None comes from python-can's own
         configuration (CAN_INTERFACE, CAN_CHANNEL, CAN_BITRATE, ~/.can). The client
         shuts that bus down on close()."""
@@ -117,7 +117,7 @@ class StageClient:
         if self._owns_bus:
             self.bus.shutdown()
 
-    def __enter__(self) -> "StageClient":
+    def __enter__(self) -> StageClient:
         return self
 
     def __exit__(self, *exc) -> None:

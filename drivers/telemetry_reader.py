@@ -156,7 +156,7 @@ class TelemetryReader:
         self._thread.join(1.0)
         self.serial.close()
 
-    def __enter__(self) -> "TelemetryReader":
+    def __enter__(self) -> TelemetryReader:
         return self
 
     def __exit__(self, *exc) -> None:

@@ -26,9 +26,9 @@ import math
 import os
 import socket
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 import pandas as pd
@@ -89,11 +89,11 @@ class CampaignSpec:
     source: str = ""  # the spec file, for the replay command
 
     @classmethod
-    def load(cls, path: str | Path) -> "CampaignSpec":
+    def load(cls, path: str | Path) -> CampaignSpec:
         return cls.from_dict(read_toml(path, "campaign spec", CampaignError), source=str(path))
 
     @classmethod
-    def from_dict(cls, data: dict, source: str = "") -> "CampaignSpec":
+    def from_dict(cls, data: dict, source: str = "") -> CampaignSpec:
         from test_plans.options import OptionError
 
         from .runner import RunError, plan_options  # not on the workers: it brings the bus and Rerun
@@ -160,7 +160,7 @@ class CampaignSpec:
         out["seed"] = int(out["seed"])
         return out
 
-    def tasks(self) -> list["Task"]:
+    def tasks(self) -> list[Task]:
         return [Task(plan, controller, n) for plan in self.plans for controller in self.controllers
                 for n in range(self.n_units)]
 

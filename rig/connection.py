@@ -69,7 +69,7 @@ class Connection:
         self._stop_watch = threading.Event()
         self._died: str | None = None
 
-    def __enter__(self) -> "Connection":
+    def __enter__(self) -> Connection:
         try:
             self._open()
         except BaseException:

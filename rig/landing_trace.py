@@ -69,7 +69,7 @@ class LandingTrace:
         self.move(axis, target_m)
         return self.wait_done(axis, timeout_s)
 
-    def reference(self, sensor) -> "_ScoredReference":
+    def reference(self, sensor) -> _ScoredReference:
         """The plan's reference sensor, telling this trace when a landing has been scored."""
         return _ScoredReference(self, sensor)
 

@@ -9,10 +9,10 @@ import hashlib
 import json
 import subprocess
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from importlib import metadata
 from pathlib import Path
-from typing import Callable
 
 import can
 
@@ -60,7 +60,7 @@ class RunSpec:
     WHAT = ("plan", "controllers", "seed", "options", "station")  # what makes two runs the same run
 
     @classmethod
-    def load(cls, directory: Path) -> "RunSpec":
+    def load(cls, directory: Path) -> RunSpec:
         """run.json, checked as strictly as the command line was: RunDirectoryError if it cannot be trusted."""
         path = Path(directory) / "run.json"
         if not Path(directory).is_dir():
@@ -110,12 +110,12 @@ class RunSpec:
     def as_dict(self) -> dict:
         return {k: getattr(self, k) for k in (*self.WHAT, "created", "version", "git_revision")}
 
-    def same_run(self, other: "RunSpec") -> bool:
+    def same_run(self, other: RunSpec) -> bool:
         def what(spec):
             return json.loads(json.dumps({k: getattr(spec, k) for k in self.WHAT}, default=str))
         return what(self) == what(other)
 
-    def stamped(self) -> "RunSpec":
+    def stamped(self) -> RunSpec:
         """This spec with the date-time, the rig's version and git revision of now."""
         return RunSpec(**{k: getattr(self, k) for k in self.WHAT}, created=dt.datetime.now().astimezone().isoformat(timespec="seconds"),
                        version=_version(), git_revision=_git_revision())

@@ -143,7 +143,7 @@ class SimulatedStage:
         raise SimulatorError(f"{self.channel} is in use by another simulated run ({self.lock.holder()}): "
                              "two stages on one bus would both answer every command")
 
-    def start(self, timeout_s: float = 120.0) -> "SimulatedStage":
+    def start(self, timeout_s: float = 120.0) -> SimulatedStage:
         self.transport = self._claim_transport()
         cmd = [sys.executable, "-m", "plant_sim.bench.cli", "--transport", self.transport, "--seed", str(self.seed),
                "--speed", self.speed, f"--exit-with-parent={os.getpid()}", *self.extra_args]

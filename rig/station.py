@@ -73,7 +73,7 @@ class Station:
     plant_sim: bool = False  # the stage on this station's bus is a plant-sim: lockstep and reset per run
 
     @classmethod
-    def load(cls, path: str | Path) -> "Station":
+    def load(cls, path: str | Path) -> Station:
         path = Path(path)
         data = read_toml(path, "station file", StationError)
         _check_schema(path, data)

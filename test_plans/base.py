@@ -9,8 +9,9 @@ writes what it measures through `ctx.record_target` / its returned measurements.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable, Protocol
+from typing import Protocol
 
 import numpy as np
 

@@ -5,8 +5,8 @@ from __future__ import annotations
 
 import math
 import re
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 from drivers import SOFT_LIMIT_M
 from drivers.protocol import PID_PARAMS, SMC_PARAMS

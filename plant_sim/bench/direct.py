@@ -169,7 +169,7 @@ class DirectClient:
     def close(self) -> None:
         pass
 
-    def __enter__(self) -> "DirectClient":
+    def __enter__(self) -> DirectClient:
         return self
 
     def __exit__(self, *exc) -> None:

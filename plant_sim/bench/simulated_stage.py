@@ -43,7 +43,7 @@ class SimulatedStage:
         """fn(stage) run by the server thread between batches; returns its result."""
         return self.server.call(fn).result(timeout_s)
 
-    def start(self) -> "SimulatedStage":
+    def start(self) -> SimulatedStage:
         self._thread.start()
         return self
 
@@ -55,7 +55,7 @@ class SimulatedStage:
         if self.telemetry is not None:
             self.telemetry.close()
 
-    def __enter__(self) -> "SimulatedStage":
+    def __enter__(self) -> SimulatedStage:
         return self.start()
 
     def __exit__(self, *exc) -> None:

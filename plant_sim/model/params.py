@@ -163,5 +163,5 @@ class StageParams:
     substeps: int = 2  # RK4 sub-steps per Ts for the physics
     friction_enabled: bool = True
 
-    def with_(self, **changes) -> "StageParams":
+    def with_(self, **changes) -> StageParams:
         return replace(self, **changes)
