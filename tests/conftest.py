@@ -1,9 +1,11 @@
 """The suite's own fixtures; the helpers are in rig.testing (tests import them from there).
 
-Every test that starts a simulator process or runs the rig end to end is marked `e2e`:
-`pytest -m "not e2e"` gives the quick feedback."""
+Every test that starts a simulator process or runs the rig end to end is marked `e2e`
+(`pytest -m "not e2e"` gives the quick feedback); an unmarked test that starts one fails."""
 
 from __future__ import annotations
+
+import subprocess
 
 import pytest
 
@@ -13,8 +15,27 @@ from rig.testing import plant_sim_process  # noqa: E402  (after the rewrite hook
 
 pytest_plugins = ["pytester"]  # for testing the stagerig pytest plugin
 
+OUR_PROCESSES = ("rig.cli", "plant_sim.bench.cli", "bin/rig")
+
 
 @pytest.fixture(scope="module")
 def slcan_sim():
     with plant_sim_process("--transport", "slcan", "--slcan-ports", "2", "--speed", "max", "--seed", "0") as endpoints:
         yield endpoints
+
+
+@pytest.fixture(autouse=True)
+def e2e_marker_is_honest(request, monkeypatch):
+    """A test not marked e2e may not start a rig or plant-sim process (directly, or through
+    an in-process rig run): it would make `-m "not e2e"` slow."""
+    if request.node.get_closest_marker("e2e"):
+        return
+    popen_init = subprocess.Popen.__init__
+
+    def refuse_ours(self, args, *more, **kwargs):
+        command = " ".join(map(str, args)) if isinstance(args, (list, tuple)) else str(args)
+        if any(name in command for name in OUR_PROCESSES):
+            raise AssertionError(f"{request.node.nodeid} starts `{command[:80]}`: mark it @pytest.mark.e2e")
+        popen_init(self, args, *more, **kwargs)
+
+    monkeypatch.setattr(subprocess.Popen, "__init__", refuse_ours)

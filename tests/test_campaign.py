@@ -81,6 +81,7 @@ def test_a_bad_spec_is_one_clear_line(tmp_path, bad, message):
         CampaignSpec.load(write_spec(tmp_path, bad))
 
 
+@pytest.mark.e2e
 def test_rig_campaign_refuses_a_bad_spec_with_exit_code_2(tmp_path):
     done = run_rig("campaign", str(write_spec(tmp_path, 'controllers = ["lqr"]')), "--out", str(tmp_path / "c"))
     assert done.returncode == 2, done.stderr
@@ -157,6 +158,7 @@ def embedded(tmp_path_factory):
     return spec, tmp / "out", summary, seen
 
 
+@pytest.mark.e2e
 def test_a_small_campaign_on_the_embedded_cluster(embedded):
     spec, out, summary, seen = embedded
     assert seen[0] == (0, 2) and seen[-1] == (2, 2)
@@ -212,6 +214,7 @@ def real_cluster():
         yield address
 
 
+@pytest.mark.e2e
 def test_a_real_scheduler_and_two_workers_give_identical_results(embedded, real_cluster, tmp_path):
     spec, out, _, _ = embedded
     client = campaign.open_client(real_cluster)
@@ -222,6 +225,7 @@ def test_a_real_scheduler_and_two_workers_give_identical_results(embedded, real_
     assert all(a.equals(b) for a, b in zip(comparable(out), comparable(tmp_path / "real")))
 
 
+@pytest.mark.e2e
 def test_the_campaign_resumes_without_running_finished_tasks(embedded, real_cluster, tmp_path):
     spec, out, _, _ = embedded
     copy = tmp_path / "copy"
@@ -237,6 +241,7 @@ def test_the_campaign_resumes_without_running_finished_tasks(embedded, real_clus
     assert all(a.equals(b) for a, b in zip(comparable(out), comparable(copy)))
 
 
+@pytest.mark.e2e
 def test_a_task_that_raises_is_retried_then_reported_and_the_others_are_kept(real_cluster, tmp_path):
     # unit 1 has no friction map (a grid step of 0): building its stage raises, on every try
     broken = CampaignSpec.from_dict({"units": 1, "retries": 1, "plans": {"profile": {}},
@@ -251,6 +256,7 @@ def test_a_task_that_raises_is_retried_then_reported_and_the_others_are_kept(rea
     assert list(kept["unit"]) == [0] and kept["passed"].all()
 
 
+@pytest.mark.e2e
 def test_a_worker_killed_mid_task_costs_only_that_task(embedded, tmp_path):
     spec, out, _, _ = embedded
     with dask_cluster(2) as (address, pids):
@@ -300,6 +306,7 @@ def replayed(embedded, tmp_path_factory):
     return run_dir, bus, mine
 
 
+@pytest.mark.e2e
 def test_rig_run_unit_replays_the_units_parameters_and_options(replayed, embedded):
     spec, *_ = embedded
     run_dir, bus, mine = replayed
@@ -308,12 +315,14 @@ def test_rig_run_unit_replays_the_units_parameters_and_options(replayed, embedde
     assert len(bus) == len(mine) == 3000
 
 
+@pytest.mark.e2e
 def test_a_replayed_unit_moves_exactly_as_in_the_campaign(replayed):
     _, bus, mine = replayed
     for column in PHYSICS:
         assert np.array_equal(bus[column].to_numpy(), mine[column].to_numpy()), column
 
 
+@pytest.mark.e2e
 @pytest.mark.xfail(strict=True, reason="over the bus the idle time between moves follows host timing and the "
                                        "reference noise is keyed to absolute stage time (the 'determinism' work)")
 def test_a_replayed_unit_equals_the_campaign_bit_for_bit(replayed):

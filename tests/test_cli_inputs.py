@@ -129,6 +129,7 @@ def test_an_unreachable_station_is_one_line_exit_3_and_leaves_no_run_folder(caps
     assert not any((tmp_path / "runs").glob("*")) if (tmp_path / "runs").exists() else True
 
 
+@pytest.mark.e2e
 def test_the_shipped_example_station_without_its_adapter_is_one_line_and_exit_3(tmp_path):
     done = run_rig("run", "random", "--count", "2", "--rerun", "off", "--station", "docs/station.example.toml",
                "--out", str(tmp_path / "out"))
@@ -137,6 +138,7 @@ def test_the_shipped_example_station_without_its_adapter_is_one_line_and_exit_3(
     assert not (tmp_path / "out").exists()
 
 
+@pytest.mark.e2e
 def test_bad_input_exits_2_in_a_real_process_too(tmp_path):
     done = run_rig("run", "random", "--count", "0", "--rerun", "off", "--out", str(tmp_path / "o"))
     assert done.returncode == 2 and "Traceback" not in done.stderr and len(done.stderr.strip().splitlines()) == 1

@@ -109,6 +109,7 @@ def test_controllers_pair_by_name_by_position_or_as_asked(runs):
         compare_runs([runs / "base", runs / "pid-only"])
 
 
+@pytest.mark.e2e
 def test_compare_exit_codes_files_and_junit(runs, tmp_path):
     done = run_rig("compare", str(runs / "base"), str(runs / "same"))
     assert done.returncode == 0 and "no change" in done.stdout and "regressed" not in done.stdout
@@ -130,6 +131,7 @@ def test_compare_exit_codes_files_and_junit(runs, tmp_path):
     (["compare", "{worse}", "{base}", "--pair", "pid=smc"], "has no results for pid"),
     (["compare", "{base}", "{same}", "--pair", "smc"], "--pair takes"),
 ])
+@pytest.mark.e2e
 def test_bad_input_is_one_line_and_exit_2(runs, args, says):
     done = run_rig(*[a.format(**{p.name: p for p in runs.iterdir()}) for a in args])
     assert done.returncode == 2 and says in done.stderr and "Traceback" not in done.stderr

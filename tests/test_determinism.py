@@ -74,6 +74,7 @@ def virtual_run(tmp_path_factory) -> Path:
     return run_on_the_virtual_bus(tmp_path_factory.mktemp("det") / "virtual")
 
 
+@pytest.mark.e2e
 def test_repeated_runs_give_the_same_bytes(reference_run, tmp_path):
     again = tmp_path / "again"
     assert run_rig("run", *PLAN, "--out", str(again)).returncode == 0
@@ -93,17 +94,21 @@ def both_cores_busy():
             proc.wait()
 
 
+@pytest.mark.e2e
 def test_a_busy_host_gives_the_same_bytes(reference_run, tmp_path):
     loaded = tmp_path / "loaded"
     with both_cores_busy():
-        assert run_rig("run", *PLAN, "--out", str(loaded)).returncode == 0
+        done = run_rig("run", *PLAN, "--out", str(loaded))
+    assert done.returncode == 0, done.stderr
     assert same_bytes(reference_run, loaded)
 
 
+@pytest.mark.e2e
 def test_one_station_stage_for_every_controller_on_the_virtual_bus_gives_the_same_bytes(reference_run, virtual_run):
     assert same_bytes(reference_run, virtual_run)
 
 
+@pytest.mark.e2e
 def test_a_station_file_naming_a_plant_sim_on_slcan_gives_the_same_bytes(reference_run, tmp_path):
     with plant_sim_process("--transport", "slcan", "--slcan-ports", "1", "--speed", "max", "--seed", "3") as endpoints:
         station = tmp_path / "station.toml"
@@ -121,6 +126,7 @@ def test_a_station_file_naming_a_plant_sim_on_slcan_gives_the_same_bytes(referen
     assert same_bytes(reference_run, out)
 
 
+@pytest.mark.e2e
 @pytest.mark.vcan
 def test_vcan0_gives_the_same_bytes_as_the_virtual_bus(tmp_path):
     if not vcan0_up():
@@ -140,6 +146,7 @@ def test_vcan0_gives_the_same_bytes_as_the_virtual_bus(tmp_path):
     assert same_bytes(run_on_the_virtual_bus(tmp_path / "virtual", count=4, controllers=("smc-ft",)), out)
 
 
+@pytest.mark.e2e
 def test_resume_after_the_stage_is_killed_gives_the_same_bytes(reference_run, tmp_path):
     cut = tmp_path / "cut"
     proc = subprocess.Popen([sys.executable, "-m", "rig.cli", "run", *PLAN, "--out", str(cut)], env=ENV, cwd=ROOT,
@@ -246,9 +253,10 @@ def test_reset_gives_the_power_up_state_of_the_seed(raw_stage):
     assert sim.call(lambda stage: stage.encoder_counts("X")) != 0
     _control(bus, seq=6, lockstep=1, reset=1, until=0)
     assert _answer(bus, 6)["tick"] == 0
-    assert sim.call(lambda stage: stage._axes.tobytes()) == Stage(seed=0)._axes.tobytes()
+    assert sim.call(lambda stage: stage.axis_records().tobytes()) == Stage(seed=0).axis_records().tobytes()
 
 
+@pytest.mark.e2e
 def test_lost_can_frames_give_the_same_bytes(reference_run, tmp_path):
     """Retries re-send what was lost while the clock is held, so even a lossy bus changes nothing."""
     lossy = tmp_path / "lossy"

@@ -11,6 +11,8 @@ from pathlib import Path
 
 import pytest
 
+pytestmark = pytest.mark.e2e  # every test here starts a simulator process or runs the rig
+
 RIG = Path(sys.executable).with_name("rig")
 
 

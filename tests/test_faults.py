@@ -47,6 +47,7 @@ def test_telemetry_fuzz_accepts_no_corrupted_frame_and_counts_what_it_dropped():
     assert counters.bytes_discarded >= r["garbage_bytes"]
 
 
+@pytest.mark.e2e
 def test_lost_can_frames_change_no_result(tmp_path):
     """1 % of CAN frames dropped both ways: the idempotent retries carry the plan through."""
     plan = ("random", "--count", "40", "--controller", "smc-ft", "--seed", "3", "--rerun", "off")

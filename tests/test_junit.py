@@ -6,6 +6,7 @@ from __future__ import annotations
 import xml.etree.ElementTree as ET
 
 import numpy as np
+import pytest
 
 from rig.compare import compare_errors
 from rig.junit import compare_junit, run_junit, write_junit
@@ -65,6 +66,7 @@ def test_a_run_that_stopped_early_is_an_error_per_controller(tmp_path):
     assert "exit code 3" in errors[0].get("message") and f"rig resume {tmp_path}" in errors[0].get("message")
 
 
+@pytest.mark.e2e
 def test_rig_run_writes_junit_when_the_stage_fails_to_start(tmp_path):
     from rig.testing import run_rig
 

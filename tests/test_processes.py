@@ -39,6 +39,7 @@ def wait_ended(pid: int, timeout_s: float) -> bool:
         return False
 
 
+@pytest.mark.e2e
 @pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGTERM])
 def test_plant_sim_ends_when_the_process_that_started_it_is_killed(tmp_path, sig):
     log = tmp_path / "plant-sim.log"
@@ -58,6 +59,7 @@ def test_plant_sim_ends_when_the_process_that_started_it_is_killed(tmp_path, sig
             os.kill(sim_pid, signal.SIGKILL)
 
 
+@pytest.mark.e2e
 def test_a_frozen_stage_is_reported_as_not_answering_not_as_killed(tmp_path):
     out = tmp_path / "frozen"
     proc = subprocess.Popen([sys.executable, "-m", "rig.cli", "run", "random", "--count", "30", "--seed", "6",
@@ -132,6 +134,7 @@ def test_a_second_run_on_a_held_vcan_falls_back_to_slcan(channel, monkeypatch):
         second.lock.release()
 
 
+@pytest.mark.e2e
 def test_plant_sim_whose_parent_ended_before_it_was_up_stops_at_once(tmp_path):
     gone = subprocess.Popen([sys.executable, "-c", "pass"])
     gone.wait()  # a pid that is not our parent (any more): as if the rig died while plant-sim started

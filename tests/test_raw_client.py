@@ -8,8 +8,11 @@ import time
 
 import can
 import cantools
+import pytest
 
 from rig.testing import ROOT, plant_sim_process
+
+pytestmark = pytest.mark.e2e  # plant-sim runs as a process
 
 
 def the_documented_example(channel: str, target: float) -> None:

@@ -127,6 +127,7 @@ def test_profile_and_tile_scan_figures(tmp_path):
     assert list(draw_figures(tmp_path, tiles)) == ["table4-bars"]
 
 
+@pytest.mark.e2e
 def test_a_tiny_real_run_ends_with_both_verdicts_and_junit(tmp_path):
     out, junit = tmp_path / "tiny", tmp_path / "tiny.xml"
     done = run_rig("run", "random", "--count", "6", "--controller", "smc,smc-ft", "--out", str(out),

@@ -17,6 +17,8 @@ import pytest
 from drivers import protocol
 from rig.testing import recorded_plant_sim_pid, run_rig, same_results, start_rig, wait_for_rows
 
+pytestmark = pytest.mark.e2e  # every test here starts a simulator process or runs the rig
+
 
 @pytest.fixture(scope="module")
 def random_run(tmp_path_factory):

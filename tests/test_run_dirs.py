@@ -243,6 +243,7 @@ def test_the_same_run_in_its_folder_is_continued_not_refused(tmp_path):
 
 # with the simulated stage
 
+@pytest.mark.e2e
 def test_sigterm_stops_like_ctrl_c_and_the_run_is_aborted_then_resumed(capsys, tmp_path):
     out = tmp_path / "cut"
     proc = start_rig("run", "random", "--count", "25", "--controller", "smc-ft", "--seed", "7", "--out", str(out),
@@ -263,6 +264,7 @@ def test_sigterm_stops_like_ctrl_c_and_the_run_is_aborted_then_resumed(capsys, t
     assert pd.read_csv(out / "results.csv").iloc[: len(kept)].equals(kept)
 
 
+@pytest.mark.e2e
 def test_gains_and_profile_from_the_command_line_reach_the_stage_and_the_summary(tmp_path):
     out = tmp_path / "gains"
     gains = ["-o", "smc.p1=1.0", "-o", "smc.p2=0.0077", "-o", "smc.mu=1.1", "-o", "smc.d=2e-5",
@@ -282,6 +284,7 @@ def test_gains_and_profile_from_the_command_line_reach_the_stage_and_the_summary
     assert profiles == {"X": pytest.approx((0.3, 0.02)), "Y": pytest.approx((0.3, 0.02))}
 
 
+@pytest.mark.e2e
 def test_resume_measures_again_the_row_cut_off_a_finished_run(tmp_path):
     out = tmp_path / "cut"
     done = run_rig("run", "random", "--count", "3", "--controller", "smc-ft", "--seed", "2", "--rerun", "off", "--out", str(out))

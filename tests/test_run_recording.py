@@ -20,6 +20,8 @@ from drivers import protocol
 from rig.testing import ENV, ROOT, recorded_plant_sim_pid, run_rig, start_rig, wait_for, wait_for_rows
 from tests.test_recording import read_rrd, scalars, stage_time_ns
 
+pytestmark = pytest.mark.e2e  # every test here starts a simulator process or runs the rig
+
 DWELL_TICKS = 4902  # the 0.5 s the plans wait before reading the reference
 
 

@@ -24,12 +24,14 @@ def open_client(port: str) -> StageClient:
     return StageClient.open(interface="slcan", channel=port, bitrate=1_000_000, sleep_after_open=0)
 
 
+@pytest.mark.e2e
 def test_the_endpoints_line(slcan_sim):
     assert slcan_sim["transport"] == "slcan" and len(slcan_sim["can"]) == 2
     assert all(p.startswith("/dev/pts/") for p in slcan_sim["can"] + [slcan_sim["telemetry"]])
     assert slcan_sim["seed"] == 0 and slcan_sim["speed"] == "max"
 
 
+@pytest.mark.e2e
 def test_move_both_axes_and_read_the_telemetry(slcan_sim):
     with open_client(slcan_sim["can"][0]) as client, TelemetryReader(slcan_sim["telemetry"]) as reader:
         client.set_telemetry_rate(49)
@@ -58,6 +60,7 @@ def test_move_both_axes_and_read_the_telemetry(slcan_sim):
                (want.position_counts, want.settle_ticks, want.fine_tune_loops)
 
 
+@pytest.mark.e2e
 def test_a_second_port_sees_the_traffic(slcan_sim):
     monitor = can.Bus(interface="slcan", channel=slcan_sim["can"][1], bitrate=1_000_000, sleep_after_open=0)
     try:
@@ -77,6 +80,7 @@ def test_a_second_port_sees_the_traffic(slcan_sim):
         monitor.shutdown()
 
 
+@pytest.mark.e2e
 def test_the_adapter_speaks_lawicel(slcan_sim):
     with serial.Serial(slcan_sim["can"][1], timeout=1) as port:
         port.write(b"V\r")  # its answer comes after whatever the adapter still had for the last host on this port
@@ -100,6 +104,7 @@ def test_the_adapter_speaks_lawicel(slcan_sim):
         assert ask(b"C") == b"\r"
 
 
+@pytest.mark.e2e
 def test_telemetry_nobody_reads_is_dropped_and_never_blocks_the_stage():
     with plant_sim_process("--transport", "slcan", "--slcan-ports", "1", "--speed", "max") as endpoints:
         with open_client(endpoints["can"][0]) as client, serial.Serial(endpoints["telemetry"], timeout=0) as port:
@@ -121,6 +126,7 @@ def test_telemetry_nobody_reads_is_dropped_and_never_blocks_the_stage():
             client.set_telemetry_rate(0)
 
 
+@pytest.mark.e2e
 def test_a_trace_of_every_tick_arrives_whole_at_max_speed(slcan_sim):
     with open_client(slcan_sim["can"][0]) as client, TelemetryReader(slcan_sim["telemetry"]) as reader:
         client.set_telemetry_rate(1)

@@ -12,6 +12,8 @@ import pytest
 from drivers import StageClient
 from rig.testing import plant_sim_process
 
+pytestmark = pytest.mark.e2e  # every test here starts a simulator process or runs the rig
+
 
 def vcan0_up() -> bool:
     if not hasattr(socket, "AF_CAN") or not Path("/sys/class/net/vcan0").exists():
