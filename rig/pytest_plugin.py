@@ -16,11 +16,13 @@ from __future__ import annotations
 
 import os
 from collections.abc import Iterator
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, cast
 
 import pytest
 
 if TYPE_CHECKING:  # the fixtures import them when used: loading the plugin costs every pytest run nothing
+    from drivers import StageClient
+
     from .connection import Connection
     from .station import Station
 
@@ -68,7 +70,6 @@ def stagerig_connection(stagerig_station: Station, pytestconfig: pytest.Config,
 
     with Connection(stagerig_station, pytestconfig.getoption("--stagerig-seed"), tmp_path_factory.mktemp("stagerig"),
                     "test", can_log=False, lockstep=False) as conn:
-        conn.client.set_telemetry_rate(TELEMETRY_DIVIDER)
         yield conn
 
 
@@ -80,7 +81,7 @@ def known_state(conn: Connection) -> None:
     from drivers.protocol import AXES
     from test_plans.options import gains
 
-    client = conn.client
+    client = cast("StageClient", conn.client)  # an open connection has its client
     conn.check()  # a stage that died in an earlier test is reported, not moved
     client.set_telemetry_rate(TELEMETRY_DIVIDER)
     settings = gains(conn.station.controller)
