@@ -4,7 +4,7 @@ inputs tried, faults injected, runs survived, results lost.
     python benchmarks/faults.py [--fuzz-frames 50000] [--count 1000] [--quick]
 
 (The fuzzers and checks are those of tests/test_faults.py and tests/test_rig_e2e.py.) Then the
-hostile lab's campaign (benchmarks/hostile_campaign.py, injectors in tests/hostile.py): another
+hostile lab's campaign (benchmarks/hostile_campaign.py, injectors in rig/testing/hostile.py): another
 node on the CAN bus, a glitching telemetry link, killed / frozen / interrupted processes,
 careless command lines and run folders; one row per attack class: attacks tried, runs survived,
 silent wrong results, hangs, tracebacks, results lost (the goal for the last four is 0).

@@ -1,5 +1,5 @@
 """The hostile lab's attacks on `rig`, one function each, grouped by class; each returns
-tests.hostile.Outcome. benchmarks/faults.py runs them and prints the campaign table."""
+rig.testing.hostile.Outcome. benchmarks/faults.py runs them and prints the campaign table."""
 
 from __future__ import annotations
 

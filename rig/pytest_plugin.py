@@ -102,7 +102,7 @@ def known_state(conn: Connection) -> None:
 def stage(stagerig_connection: Connection) -> Connection:
     """The session's connection to the stage, brought to a known state for this test
     (`known_state`): .client (drivers.StageClient), .reference (the reference sensor),
-    .tap (telemetry), .station. Function-scoped: each test gets the stage as `known_state`
+    .telemetry (drivers.TelemetryReader), .station. Function-scoped: each test gets the stage as `known_state`
     leaves it, whatever the test before did with it."""
     known_state(stagerig_connection)
     return stagerig_connection
