@@ -26,7 +26,7 @@ import bisect
 import dataclasses
 import threading
 import time
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 import serial
@@ -272,7 +272,7 @@ class TelemetryReader(TelemetryHistory):
         self._closing = True
         self._thread.close()  # stops the thread (cancel_read wakes it), then closes the port
 
-    def __enter__(self) -> "TelemetryReader":
+    def __enter__(self) -> TelemetryReader:
         return self
 
     def __exit__(self, *exc) -> None:
