@@ -10,7 +10,7 @@ import pytest
 
 from drivers import StageError, StageTimeout, TelemetryGap, TelemetryTimeout
 from rig import errors, runner
-from tests.test_cli_inputs import run_rig
+from tests.test_cli_inputs import rig_in_process
 
 TREE = [cls for _, cls in inspect.getmembers(errors, inspect.isclass) if issubclass(cls, Exception)]
 
@@ -52,6 +52,6 @@ def test_a_run_that_ends_in_an_error_exits_with_its_code_and_says_why_in_one_lin
         raise error
 
     monkeypatch.setattr(runner, "run", run)
-    exit_code, lines = run_rig(capsys, "run", "random", "--count", "2", "--rerun", "off", "--out", tmp_path / "run")
+    exit_code, lines = rig_in_process(capsys, "run", "random", "--count", "2", "--rerun", "off", "--out", tmp_path / "run")
     assert exit_code == code
     assert lines[0].startswith(says), lines
