@@ -36,7 +36,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 from distributed import Client, LocalCluster, WorkerPlugin, as_completed
 
-from test_plans import PLANS
+from test_plans import TOLERANCE_UM, find_plan
 
 from .results import read_json, write_json
 from .station import read_toml
@@ -118,8 +118,6 @@ class CampaignSpec:
             plans_given = {name: {} for name in plans_given}
         plans = {}
         for name, options in plans_given.items():
-            if name not in PLANS:
-                raise CampaignError(f"{where}: no plan {name!r}; plans: {', '.join(PLANS)}")
             try:
                 plans[name] = plan_options(name, dict(options))
             except (RunError, OptionError) as err:
@@ -254,24 +252,16 @@ def run_task(task: Task, unit: dict, options: dict) -> tuple[pd.DataFrame, pd.Da
     from plant_sim.model.params import StageParams
     from plant_sim.model.stage import Stage
     from test_plans.base import PlanContext
-    from test_plans.options import gains
+    from test_plans.options import send_settings
 
     from .reference_sensor import TelemetryReference
 
     started, cpu_started = time.monotonic(), time.process_time()
-    plan = PLANS[task.plan]
+    plan = find_plan(task.plan)
     direct = DirectStage(Stage(seed=unit["seed"], params=with_overrides(StageParams(), overrides(unit))))
     rows: list[dict] = []
     client = direct.client
-    settings = gains(options)
-    for axis in AXES:  # as rig.runner does over the bus
-        client.set_controller(axis, task.controller)
-        if "smc" in settings:
-            client.set_smc_params(axis, **settings["smc"])
-        if "pid" in settings:
-            client.set_pid_params(axis, **settings["pid"])
-        if "profile" in settings:
-            client.set_profile(axis, settings["profile"]["accel"], settings["profile"]["vmax"])
+    send_settings(client, AXES, task.controller, options)  # as rig.runner does over the bus
     client.set_telemetry_rate(int(options["telemetry_divider"]))
     telemetry = TelemetryHistory(direct.telemetry.dtype, pull=direct.telemetry.read_batch)  # no thread: pulled as waited for
     ctx = PlanContext(client=client, reference=TelemetryReference(telemetry), controller=task.controller,
@@ -297,16 +287,16 @@ def _summary_row(task: Task, unit: dict, options: dict, plan, targets: pd.DataFr
     errors = targets["error_um"].to_numpy(dtype=float)
     measurements, passed = [], False
     if not error:  # judged as rig run judges (the spec limits; the paper's only where a plan has none)
-        from .paper import paper_measurements, spec_verdict
+        from .paper import measurements_of, spec_verdict
 
         try:
             summary = plan.summarize(targets, extra, options)
-            found = plan.measurements(summary, options) + paper_measurements(task.plan, task.controller, summary, options)
+            found = measurements_of(plan, task.controller, summary, options)
         except (KeyError, ValueError, ZeroDivisionError) as err:  # too little measured to score
             error = f"{type(err).__name__}: {err}"
         else:
             measurements, passed = [m.as_dict() for m in found], spec_verdict(found) == "pass"
-    tolerance = float(options.get("tolerance_um", 2.0))
+    tolerance = float(options.get("tolerance_um", TOLERANCE_UM))
     return {"unit": task.unit, **unit, "passed": passed, "error": error, "targets": len(targets),
             "pct_within_tol": float(100.0 * np.mean(np.abs(errors) <= tolerance)) if errors.size else math.nan,
             "worst_error_um": float(np.max(np.abs(errors))) if errors.size else math.nan,

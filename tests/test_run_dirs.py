@@ -191,7 +191,7 @@ def test_run_json_edited_after_the_run_began_is_refused(capsys, tmp_path):
     assert code == 2 and len(err) == 1 and "run.sha256" in err[0], err
 
 
-@pytest.mark.parametrize("command", [["report"], ["resume", "--rerun", "off"], ["run", "random", "--count", "5", "--out"]])
+@pytest.mark.parametrize("command", [["report"], ["resume", "--rerun", "off"], ["run", "random", "-o", "count=5", "--out"]])
 def test_a_folder_another_rig_works_in_is_refused(capsys, tmp_path, command):
     import os
 
@@ -246,7 +246,7 @@ def test_the_same_run_in_its_folder_is_continued_not_refused(tmp_path):
 @pytest.mark.e2e
 def test_sigterm_stops_like_ctrl_c_and_the_run_is_aborted_then_resumed(capsys, tmp_path):
     out = tmp_path / "cut"
-    proc = start_rig("run", "random", "--count", "25", "--controller", "smc-ft", "--seed", "7", "--out", str(out),
+    proc = start_rig("run", "random", "-o", "count=25", "--controller", "smc-ft", "--seed", "7", "--out", str(out),
                      "--rerun", "off")
     wait_for_rows(proc, out, 3)
     proc.send_signal(signal.SIGTERM)
@@ -269,7 +269,7 @@ def test_gains_and_profile_from_the_command_line_reach_the_stage_and_the_summary
     out = tmp_path / "gains"
     gains = ["-o", "smc.p1=1.0", "-o", "smc.p2=0.0077", "-o", "smc.mu=1.1", "-o", "smc.d=2e-5",
              "-o", "profile.accel=0.3", "-o", "profile.vmax=0.02"]
-    done = run_rig("run", "random", "--count", "3", "--controller", "smc-ft", *gains, "-o", "tolerance_um=0.01",
+    done = run_rig("run", "random", "-o", "count=3", "--controller", "smc-ft", *gains, "-o", "tolerance_um=0.01",
                "--rerun", "off", "--out", str(out))
     assert done.returncode == 1, done.stderr  # nothing lands within 10 nm: the verdict follows the tolerance
     summary = json.loads((out / "summary.json").read_text())
@@ -287,7 +287,7 @@ def test_gains_and_profile_from_the_command_line_reach_the_stage_and_the_summary
 @pytest.mark.e2e
 def test_resume_measures_again_the_row_cut_off_a_finished_run(tmp_path):
     out = tmp_path / "cut"
-    done = run_rig("run", "random", "--count", "3", "--controller", "smc-ft", "--seed", "2", "--rerun", "off", "--out", str(out))
+    done = run_rig("run", "random", "-o", "count=3", "--controller", "smc-ft", "--seed", "2", "--rerun", "off", "--out", str(out))
     assert done.returncode == 0, done.stderr
     kept = pd.read_csv(out / "results.csv")
     (out / "results.csv").write_text((out / "results.csv").read_text()[:-15])

@@ -28,7 +28,7 @@ DWELL_TICKS = 4902  # the 0.5 s the plans wait before reading the reference
 @pytest.fixture(scope="module")
 def run(tmp_path_factory):
     out = tmp_path_factory.mktemp("runs") / "random"
-    done = run_rig("run", "random", "--count", "8", "--controller", "pid,smc-ft", "-o", "landing_trace=4",
+    done = run_rig("run", "random", "-o", "count=8", "--controller", "pid,smc-ft", "-o", "landing_trace=4",
                "-o", "telemetry_file=1", "--out", str(out))
     assert done.returncode == 0, done.stderr
     return out, read_rrd(out / "run.rrd"), pd.read_csv(out / "results.csv")
@@ -96,7 +96,7 @@ def test_cantools_decode_reads_the_candump_trace(run):
 
 def test_a_resume_after_a_dead_stage_keeps_every_trace_and_records_every_row(tmp_path):
     out = tmp_path / "cut"
-    proc = start_rig("run", "random", "--count", "24", "--controller", "smc-ft", "--seed", "3", "--out", str(out))
+    proc = start_rig("run", "random", "-o", "count=24", "--controller", "smc-ft", "--seed", "3", "--out", str(out))
     wait_for_rows(proc, out, 8)
     os.kill(recorded_plant_sim_pid(out), signal.SIGKILL)  # the plant-sim this rig started
     _, err = proc.communicate(timeout=30)
