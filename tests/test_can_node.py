@@ -8,9 +8,9 @@ import can
 import pytest
 
 from drivers import protocol
-from drivers.protocol import ErrorCode
+from drivers.protocol import AxisState, ErrorCode
 from plant_sim.bench.can_node import StageNode
-from plant_sim.model import AxisState, Stage
+from plant_sim.model import Stage
 
 
 @pytest.fixture

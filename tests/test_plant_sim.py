@@ -7,11 +7,9 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from drivers.protocol import AxisState, ErrorCode, Fault
+from plant_sim.model import TS, FaultRaised, MoveDone, Pushed, Rejected, Stage, StageParams
 from plant_sim.model.calibration import fig9, fig13, impulse, scored_moves
-from plant_sim.model import (
-    AxisState, CommandRejected, Fault, FaultRaised, MoveDone, Pushed, RejectCode, Stage,
-    StageParams, TS,
-)
 from test_plans.scoring import error_stats
 from test_plans.targets import fig11_targets, random_targets
 
@@ -130,9 +128,9 @@ def test_profile_is_triangle_for_short_moves_and_settable():
     stage.set_profile("X", accel=2.0, vmax=48e-3)
     fast = stage.move_and_wait("X", 10.2e-3)
     assert fast.settle_time_s < 10e-3 / 48e-3 + 48e-3 / 2.0 + 0.3
-    with pytest.raises(CommandRejected) as err:
+    with pytest.raises(Rejected) as err:
         stage.set_profile("X", accel=-1, vmax=1e-3)
-    assert err.value.code == RejectCode.BAD_PARAMETER
+    assert err.value.code == ErrorCode.BAD_PARAMETER
 
 
 def test_target_beyond_travel_is_refused_and_changes_nothing():
@@ -140,24 +138,24 @@ def test_target_beyond_travel_is_refused_and_changes_nothing():
     stage.move_and_wait("X", 1e-3)
     before = stage.status("X")
     for bad in (39.6e-3, -45e-3, float("nan")):
-        with pytest.raises(CommandRejected) as err:
+        with pytest.raises(Rejected) as err:
             stage.move("X", bad)
-        assert err.value.code == RejectCode.BEYOND_TRAVEL
+        assert err.value.code == ErrorCode.BEYOND_TRAVEL
     stage.run_for(0.1)
     after = stage.status("X")
     assert (after.state, after.position_counts, after.target_counts) == (before.state, before.position_counts, before.target_counts)
-    with pytest.raises(CommandRejected) as err:
+    with pytest.raises(Rejected) as err:
         stage.move("Z", 0.0)
-    assert err.value.code == RejectCode.UNKNOWN_AXIS
+    assert err.value.code == ErrorCode.UNKNOWN_AXIS
 
 
 def test_busy_axis_refuses_a_second_move():
     stage = Stage()
     stage.move("X", 5e-3)
     stage.run_for(0.01)
-    with pytest.raises(CommandRejected) as err:
+    with pytest.raises(Rejected) as err:
         stage.move("X", 1e-3)
-    assert err.value.code == RejectCode.BUSY
+    assert err.value.code == ErrorCode.BUSY
 
 
 def test_stop_decelerates_on_the_profile_and_reports_a_stopped_move():
@@ -180,9 +178,9 @@ def test_emergency_stop_halts_within_a_few_micrometres_and_latches():
     stage.run_for(0.05)
     assert abs(stage.true_position_m("X") - at_stop) < 50e-6
     assert stage.status("X").state == AxisState.ESTOP
-    with pytest.raises(CommandRejected) as err:
+    with pytest.raises(Rejected) as err:
         stage.move("X", 0.0)
-    assert err.value.code == RejectCode.FAULTED
+    assert err.value.code == ErrorCode.FAULTED
     stage.clear("X")
     stage.move_and_wait("X", 0.0)
     stage.run_for(0.5)
@@ -317,3 +315,14 @@ def test_not_quiescent_while_driven_open_loop_or_pushed():
     assert not stage.is_quiescent()
     stage.run_for(1.0)
     assert stage.is_quiescent()
+
+
+def test_the_kernel_cache_is_keyed_by_every_file_a_kernel_is_defined_in():
+    import sys
+    from pathlib import Path
+
+    from plant_sim.model.numba_cache import kernel_sources, kernels
+
+    defined_in = {Path(sys.modules[kernel.__module__].__file__) for kernel in kernels()}
+    assert len(defined_in) >= 4 and defined_in <= set(kernel_sources())  # physics, profile, control, kernel...
+    assert Path(sys.modules["drivers.protocol.vocabulary"].__file__) in kernel_sources()  # the enums they bake in

@@ -1,5 +1,5 @@
-"""The CAN protocol: stage.dbc loads, every message round-trips, and the enums derived
-from it are the simulated firmware's."""
+"""The CAN protocol: stage.dbc loads, every message round-trips, and the enums declared
+for it (drivers/protocol/vocabulary.py) are its value tables."""
 
 from __future__ import annotations
 
@@ -67,15 +67,37 @@ def test_physical_values_scale_as_documented():
     assert protocol.COUNT_M == pytest.approx(0.2e-6) and protocol.TICK_S == sim.TS
 
 
-def test_the_enums_are_the_firmwares():
-    assert {s.name: s.value for s in protocol.AxisState} == {s.name: s.value for s in sim.AxisState}
-    assert {f.name: f.value for f in protocol.Fault} == {f.name: f.value for f in sim.Fault if f.value}
-    codes = {c.name: c.value for c in protocol.ErrorCode}
-    assert codes.pop("OK") == 0
-    assert codes == {c.name: c.value for c in sim.RejectCode}
-    assert protocol.AXES == sim.AXIS_NAMES
-    from plant_sim.model.axis_state import CONTROLLER_NAMES
-    assert protocol.CONTROLLERS == {k: int(v) for k, v in CONTROLLER_NAMES.items()}
+def _value_table(enum_or_names) -> dict[int, str]:
+    if isinstance(enum_or_names, dict):
+        return {int(v): name for name, v in enum_or_names.items()}
+    if isinstance(enum_or_names, tuple):
+        return dict(enumerate(enum_or_names))
+    return {int(m.value): m.name for m in enum_or_names.__members__.values()}
+
+
+def test_the_enums_are_the_dbcs_value_tables():
+    """vocabulary.py declares every value table of stage.dbc: same numbers, same names."""
+    expected = {
+        "state": _value_table(protocol.AxisState), "faults": _value_table(protocol.Fault),
+        "code": _value_table(protocol.ErrorCode), "controller": _value_table(protocol.CONTROLLERS),
+        ("SMC_PARAM", "param"): _value_table(protocol.SMC_PARAMS),
+        ("PID_PARAM", "param"): _value_table(protocol.PID_PARAMS),
+        "command": {i: m.name for i, m in protocol.COMMANDS.items() if m.name != "PING"},  # PING's answer is PONG
+    }
+    checked = set()
+    for m in DATABASE.messages:
+        for sig in m.signals:
+            if not sig.choices:
+                continue
+            table = {int(v): str(name) for v, name in sig.choices.items()}
+            if sig.name == "axis":
+                assert {v: n for v, n in table.items() if v != protocol.NO_AXIS} == dict(enumerate(protocol.AXES))
+                continue
+            key = (m.name, sig.name) if (m.name, sig.name) in expected else sig.name
+            assert table == expected[key], f"{m.name}.{sig.name}"
+            checked.add(key)
+    assert checked == set(expected)
+    assert {c.name.lower().replace("_", "-") for c in protocol.Controller} == set(protocol.CONTROLLERS)
 
 
 def test_the_drivers_do_not_import_the_simulator():

@@ -1,5 +1,6 @@
 """The stage's CAN protocol, read from stage.dbc: the one description both the drivers
-and the simulated firmware use. Enums and constants here are derived from it.
+and the simulated firmware use. Its value tables are declared as enums in vocabulary.py
+(checked equal to the DBC's by the tests); the scales come from the DBC itself.
 
     msg = encode("MOVE", axis="X", seq=7, target=5e-3)    # physical values in (m, V, ...)
     message, fields = decode(msg)                           # raw integers out (counts, ticks)
@@ -7,32 +8,18 @@ and the simulated firmware use. Enums and constants here are derived from it.
 
 from __future__ import annotations
 
-import enum
 from pathlib import Path
 
 import can
 import cantools
 
+from .vocabulary import AXES, CONTROLLERS, PID_PARAMS, SMC_PARAMS, TICK_S, AxisState, Controller, ErrorCode, Fault
+
 DATABASE = cantools.database.load_file(Path(__file__).with_name("stage.dbc"))
 
-TICK_S = 102e-6  # the stage clock's tick: the firmware's sample period Ts
 COUNT_M = DATABASE.get_message_by_name("MOVE").get_signal_by_name("target").scale  # 0.2 um
 CLOCK_MASK = 0xFFFFFFFF  # most frames carry the low 32 bits of the stage clock
 NO_AXIS = 255  # STOP: every axis; ACK: the command had no axis
-
-
-def _choices(message: str, signal: str) -> dict[int, str]:
-    sig = DATABASE.get_message_by_name(message).get_signal_by_name(signal)
-    return {int(value): str(name) for value, name in sig.choices.items()}
-
-
-AXES = tuple(_choices("MOVE", "axis").values())  # ("X", "Y"), in axis-number order
-AxisState = enum.IntEnum("AxisState", {name: v for v, name in _choices("STATUS", "state").items()})
-Fault = enum.IntFlag("Fault", {name: v for v, name in _choices("STATUS", "faults").items()})
-ErrorCode = enum.IntEnum("ErrorCode", {name: v for v, name in _choices("ACK", "code").items()})
-CONTROLLERS = {name: v for v, name in _choices("CONTROLLER", "controller").items()}
-SMC_PARAMS = tuple(_choices("SMC_PARAM", "param").values())  # ("p1", "p2", "mu", "d")
-PID_PARAMS = tuple(_choices("PID_PARAM", "param").values())  # ("kp", "ki", "kd")
 
 COMMANDS = {m.frame_id: m for m in DATABASE.messages if m.senders == ["HOST"]}
 QUERIES = frozenset({"PING", "STATUS_REQUEST"})  # answered afresh each time; every other command is deduplicated
@@ -60,6 +47,6 @@ def decode(frame: can.Message, scaling: bool = False) -> tuple[cantools.database
 
 
 __all__ = [
-    "AXES", "AxisState", "CLOCK_MASK", "COMMANDS", "COMMAND_RANGE", "CONTROLLERS", "COUNT_M", "DATABASE",
+    "AXES", "AxisState", "CLOCK_MASK", "COMMANDS", "COMMAND_RANGE", "CONTROLLERS", "COUNT_M", "Controller", "DATABASE",
     "ErrorCode", "Fault", "NO_AXIS", "PID_PARAMS", "QUERIES", "SMC_PARAMS", "TICK_S", "decode", "encode", "message",
 ]

@@ -21,7 +21,7 @@ import can
 from drivers import protocol
 from drivers.protocol import CLOCK_MASK, CONTROLLERS, COUNT_M, NO_AXIS, PID_PARAMS, QUERIES, SMC_PARAMS, ErrorCode
 
-from ..model.stage import CommandRejected, FaultRaised, MoveDone, Pushed, RejectCode, Stage
+from ..model.stage import FaultRaised, MoveDone, Pushed, Rejected, Stage
 
 log = logging.getLogger(__name__)
 _CONTROLLER_NAMES = {number: name for name, number in CONTROLLERS.items()}
@@ -73,7 +73,7 @@ class StageNode:
             return self._ack(frame.arbitration_id, data) + self._replay(key, data)
         try:
             out = handler(fields)
-        except CommandRejected as err:
+        except Rejected as err:
             return self._nack(frame.arbitration_id, data, ErrorCode(err.code))
         except Exception:  # a bug of ours must not take the firmware down; say so and refuse
             log.exception("command %s %s failed", message.name, data.hex())
@@ -118,7 +118,7 @@ class StageNode:
         if allow_all and number == NO_AXIS:
             return None
         if not 0 <= number < len(self.stage.axis_names):
-            raise CommandRejected(RejectCode.UNKNOWN_AXIS, f"no axis number {number}")
+            raise Rejected(ErrorCode.UNKNOWN_AXIS, f"no axis number {number}")
         return self.stage.axis_names[number]
 
     def _estop(self, f):
@@ -158,7 +158,7 @@ class StageNode:
     def _controller(self, f):
         axis = self._axis(f["axis"])
         if f["controller"] not in _CONTROLLER_NAMES:
-            raise CommandRejected(RejectCode.BAD_PARAMETER, f"no controller number {f['controller']}")
+            raise Rejected(ErrorCode.BAD_PARAMETER, f"no controller number {f['controller']}")
         self.stage.set_controller(axis, _CONTROLLER_NAMES[f["controller"]])
         return []
 
@@ -166,7 +166,7 @@ class StageNode:
         """One gain of a set: the others as the stage has them now."""
         axis = self._axis(f["axis"])
         if not 0 <= f["param"] < len(names):
-            raise CommandRejected(RejectCode.BAD_PARAMETER, f"no parameter number {f['param']}")
+            raise Rejected(ErrorCode.BAD_PARAMETER, f"no parameter number {f['param']}")
         wanted = list(current(axis))
         wanted[f["param"]] = float(f["value"])
         apply(axis, *wanted)  # refuses NaN and out-of-range values

@@ -23,8 +23,7 @@ from drivers.protocol import AXES, COUNT_M, TICK_S, AxisState, Fault
 from drivers.protocol.telemetry import NM, frame_dtype, wire_dtype
 from drivers.results import AxisStatus, MoveResult
 
-from ..model import stage as sim
-from ..model.stage import FaultRaised, MoveDone, Stage
+from ..model.stage import FaultRaised, MoveDone, Rejected, Stage
 
 BATCH_TICKS = 1024  # how far the clock runs on while the host waits for telemetry (the server's batch)
 SOFT_LIMIT_M = 39.5e-3
@@ -69,8 +68,8 @@ class DirectClient:
     def _call(self, fn, *args):
         try:
             return fn(*args)
-        except sim.CommandRejected as err:  # the firmware's NACK, as the driver raises it
-            raise CommandRejected(protocol.ErrorCode(int(err.code)), str(err)) from None
+        except Rejected as err:  # the firmware's NACK, as the driver raises it
+            raise CommandRejected(err.code, str(err)) from None
 
     def move(self, axis: str, target_m: float) -> int:
         low, high = self.travel_limits_m

@@ -17,7 +17,9 @@ import threading
 import time
 from concurrent.futures import Future
 
-from ..model.stage import AxisState, MoveDone, Stage, load_kernels
+from drivers.protocol import AxisState
+
+from ..model.stage import MoveDone, Stage, load_kernels
 from . import sim_protocol
 from .can_node import StageNode
 from .pacing import Grant, Pacer, parse_speed

@@ -1,17 +1,13 @@
-"""The simulated stage's model: DC motor, LuGre friction, encoder and the firmware, fast (no I/O)."""
+"""The simulated stage's model: DC motor, LuGre friction, encoder and the firmware, fast
+(numba) and pure: no bus, no pty, no wall clock. Same seed, same results.
 
-from ._numba_cache import use_source_keyed_cache
-
-use_source_keyed_cache()  # before any kernel is compiled
+    from plant_sim.model import Stage
+"""
 
 from .params import PARAMS_VERSION, TS, StageParams
-from .stage import (
-    AXIS_NAMES, AxisState, AxisStatus, CommandRejected, Controller, Event, Fault, FaultRaised,
-    MoveDone, Pushed, RejectCode, Stage, StageError,
-)
+from .stage import AxisSnapshot, Event, FaultRaised, MoveDone, NotDone, Pushed, Rejected, Stage
 
 __all__ = [
-    "AXIS_NAMES", "AxisState", "AxisStatus", "CommandRejected", "Controller", "Event", "Fault",
-    "FaultRaised", "MoveDone", "PARAMS_VERSION", "Pushed", "RejectCode", "Stage", "StageError",
-    "StageParams", "TS",
+    "PARAMS_VERSION", "TS", "AxisSnapshot", "Event", "FaultRaised", "MoveDone", "NotDone", "Pushed", "Rejected",
+    "Stage", "StageParams",
 ]

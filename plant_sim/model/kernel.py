@@ -12,7 +12,7 @@ import math
 import numpy as np
 from numba import njit
 
-from .firmware import MANUAL, MOVING, OPEN_LOOP, SETTLING, firmware_step
+from .firmware.control import MANUAL, MOVING, OPEN_LOOP, SETTLING, firmware_step
 from .physics import at_rest, physics_step
 
 TRACE_FIELDS = ("target", "profile", "reference", "encoder", "voltage", "sigma", "state")

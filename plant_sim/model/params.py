@@ -11,9 +11,11 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field, replace
 
+from drivers.protocol.vocabulary import TICK_S
+
 PARAMS_VERSION = "2026.12-1"
 
-TS = 102e-6  # firmware sample period, s (the MC56F8335's fastest loop)
+TS = TICK_S  # firmware sample period, s (the MC56F8335's fastest loop): the protocol's tick
 
 
 @dataclass(frozen=True)

@@ -9,44 +9,26 @@
 
 Positions are metres from the zero set by `set_zero` (the centre of travel at
 start); time is the stage clock, in ticks of Ts. Same seed, same results.
-Commands that the firmware would refuse raise `CommandRejected` and change nothing.
+Commands that the firmware would refuse raise `Rejected` (firmware/commands.py, with the
+NACK's code) and change nothing. The enums are the protocol's (drivers/protocol/vocabulary.py).
 """
 
 from __future__ import annotations
 
-import enum
 import functools
 from dataclasses import dataclass
 
 import numpy as np
 
-from . import firmware
-from .axis_state import (
-    CONTROLLER_NAMES, EVENT_COLUMNS, AxisState, Controller, EventKind, Fault, new_axes,
-)
+from drivers.protocol.vocabulary import AXES, AxisState, Controller, Fault
+
+from .axis_record import EVENT_COLUMNS, EventKind, new_axes
+from .firmware import commands, control
+from .firmware.commands import Rejected
 from .friction_map import coulomb_map
 from .kernel import TRACE_FIELDS, TRACE_PER_AXIS, quiescent, reference_noise, run_ticks
+from .numba_cache import use_source_keyed_cache
 from .params import TS, StageParams
-
-AXIS_NAMES = ("X", "Y")
-
-
-class RejectCode(enum.IntEnum):
-    """Why the firmware refused a command (sent back in a nack)."""
-
-    UNKNOWN_AXIS = 1
-    BEYOND_TRAVEL = 2
-    BUSY = 3
-    BAD_PARAMETER = 4
-    FAULTED = 5
-    BAD_LENGTH = 6
-    UNKNOWN_COMMAND = 7
-
-
-class CommandRejected(ValueError):
-    def __init__(self, code: RejectCode, message: str):
-        super().__init__(f"{code.name}: {message}")
-        self.code = code
 
 
 @dataclass(frozen=True)
@@ -83,7 +65,9 @@ Event = MoveDone | FaultRaised | Pushed
 
 
 @dataclass(frozen=True)
-class AxisStatus:
+class AxisSnapshot:
+    """One axis as the firmware has it at one tick, in encoder counts from zero."""
+
     axis: str
     tick: int
     state: AxisState
@@ -93,16 +77,13 @@ class AxisStatus:
     target_counts: int
 
 
-class StageError(RuntimeError):
-    """A wait ended badly: the axis faulted or the stage clock ran out."""
-
-
-_STOPPED = (int(AxisState.FAULT), int(AxisState.ESTOP))  # plain ints: an enum member costs a lookup
-_BUSY = (int(AxisState.MOVING), int(AxisState.SETTLING))
+class NotDone(RuntimeError):
+    """run_until_done ended without the move's end: the axis faulted or the stage clock ran out."""
 
 
 class Stage:
-    def __init__(self, seed: int = 0, params: StageParams | None = None, axes: tuple[str, ...] = AXIS_NAMES):
+    def __init__(self, seed: int = 0, params: StageParams | None = None, axes: tuple[str, ...] = AXES):
+        use_source_keyed_cache()  # before its kernels first run
         self.params = params or StageParams()
         self.seed = int(seed)
         self.axis_names = tuple(axes)
@@ -129,51 +110,33 @@ class Stage:
         self.enable_trace(0)
         self._trace_chunks, self._trace_rows = [], 0
 
-    # ---- commands -------------------------------------------------------------
+    # ---- commands (the acceptance rules are the firmware's: firmware/commands.py) -------
     def _index(self, axis: str) -> int:
-        try:
-            return self.axis_names.index(axis)
-        except ValueError:
-            raise CommandRejected(RejectCode.UNKNOWN_AXIS, f"no axis {axis!r}") from None
+        return commands.axis_number(self.axis_names, axis)
 
     def _rec(self, axis: str):
         return self._axes[self._index(axis)]
 
-    def _ready(self, axis: str):
-        rec = self._rec(axis)
-        if rec["state"] in _STOPPED:
-            raise CommandRejected(RejectCode.FAULTED, f"axis {axis} is in {AxisState(rec['state']).name}")
-        return rec
-
     def move(self, axis: str, target_m: float) -> None:
-        rec = self._ready(axis)
-        if rec["state"] in _BUSY:
-            raise CommandRejected(RejectCode.BUSY, f"axis {axis} is still moving")
-        physical = float(target_m) + rec["zero"] * rec["resolution"]
-        limit = self.params.travel.soft_limit
-        if not np.isfinite(physical) or abs(physical) > limit:
-            raise CommandRejected(RejectCode.BEYOND_TRAVEL, f"target {target_m * 1e3:.4f} mm is beyond travel (+-{limit * 1e3:g} mm)")
-        i = self._index(axis)
-        firmware.start_move(self._axes[i], physical, self.tick)
+        commands.move(self._rec(axis), axis, target_m, self.params.travel.soft_limit, self.tick)
 
     def stop(self, axis: str | None = None) -> None:
         for name in [axis] if axis else self.axis_names:
-            i = self._index(name)
-            firmware.stop_move(self._axes[i])
+            commands.stop(self._rec(name))
 
     def estop(self) -> list[MoveDone]:
         """Drive off on every axis; returns the moves it ended (aborted)."""
-        ended = [self._aborted(name) for name in self.axis_names if self._rec(name)["state"] in _BUSY]
+        ended = [self._aborted(name) for name in self.axis_names if commands.is_busy(self._rec(name))]
         for i in range(len(self.axis_names)):
-            firmware.estop(self._axes[i])
+            commands.estop(self._axes[i])
         return ended
 
     def clear(self, axis: str) -> list[MoveDone]:
         """Leave any state (FAULT, ESTOP, OPEN_LOOP, even a move) and hold here; returns
         the move it ended (aborted), if one was under way."""
-        i = self._index(axis)
-        ended = [self._aborted(axis)] if self._axes[i]["state"] in _BUSY else []
-        firmware.clear(self._axes[i])
+        rec = self._rec(axis)
+        ended = [self._aborted(axis)] if commands.is_busy(rec) else []
+        commands.clear(rec)
         return ended
 
     def _aborted(self, axis: str) -> MoveDone:
@@ -183,49 +146,23 @@ class Stage:
                         int(rec["ft_loops"]), stopped=True, aborted=True)
 
     def set_zero(self, axis: str) -> None:
-        rec = self._ready(axis)
-        if rec["state"] != AxisState.IDLE:
-            raise CommandRejected(RejectCode.BUSY, f"axis {axis} is not idle")
-        rec["zero"] = rec["enc"]
-        rec["ref_zero"] = rec["x"]
+        commands.set_zero(self._rec(axis), axis)
 
     def set_profile(self, axis: str, accel: float, vmax: float) -> None:
-        rec = self._rec(axis)
-        if not (1e-3 <= accel <= 5.0 and 1e-5 <= vmax <= 0.1):
-            raise CommandRejected(RejectCode.BAD_PARAMETER, f"profile accel {accel} m/s^2, vmax {vmax} m/s out of range")
-        if rec["state"] in _BUSY:
-            raise CommandRejected(RejectCode.BUSY, f"axis {axis} is moving")
-        rec["accel"], rec["vmax"] = accel, vmax
+        commands.set_profile(self._rec(axis), axis, accel, vmax)
 
     def set_controller(self, axis: str, name: str) -> None:
-        rec = self._rec(axis)
-        if name not in CONTROLLER_NAMES:
-            raise CommandRejected(RejectCode.BAD_PARAMETER, f"controller {name!r} is not one of {sorted(CONTROLLER_NAMES)}")
-        if rec["state"] in _BUSY:
-            raise CommandRejected(RejectCode.BUSY, f"axis {axis} is moving")
-        rec["ctrl"] = CONTROLLER_NAMES[name]
-        rec["integ"] = 0.0
+        commands.set_controller(self._rec(axis), axis, name)
 
     def set_smc(self, axis: str, p1: float, p2: float, mu: float, d: float) -> None:
-        rec = self._rec(axis)
-        if not all(np.isfinite(v) and v > 0 for v in (p1, p2, mu, d)):
-            raise CommandRejected(RejectCode.BAD_PARAMETER, "SMC parameters must be positive")
-        kappa = self.params.smc.kappa
-        rec["p1"], rec["p2"], rec["mu"], rec["d"] = p1, p2, mu, d
-        rec["lam"] = kappa * d / (mu * TS)
+        commands.set_smc(self._rec(axis), p1, p2, mu, d, self.params.smc.kappa, TS)
 
     def set_pid(self, axis: str, kp: float, ki: float, kd: float) -> None:
-        rec = self._rec(axis)
-        if not all(np.isfinite(v) and v >= 0 for v in (kp, ki, kd)) or ki == 0:
-            raise CommandRejected(RejectCode.BAD_PARAMETER, "PID gains must be >= 0 (ki > 0)")
-        rec["kp"], rec["ki"], rec["kd"] = kp, ki, kd
+        commands.set_pid(self._rec(axis), kp, ki, kd)
 
     def open_loop(self, axis: str, volts: float, ticks: int) -> None:
         """Drive test: `volts` for `ticks` samples with no feedback, then 0 V until clear()."""
-        rec = self._ready(axis)
-        if rec["state"] != AxisState.IDLE or not abs(volts) <= rec["u_max"] or not 0 < ticks < 1_000_000:
-            raise CommandRejected(RejectCode.BAD_PARAMETER, "open loop needs an idle axis, |volts| <= supply, 0 < ticks")
-        firmware.open_loop(self._axes[self._index(axis)], float(volts), int(ticks))
+        commands.open_loop(self._rec(axis), axis, volts, ticks)
 
     def push(self, axis: str, force_n: float, duration_s: float) -> None:
         """A hand pushing the stage with force_n newtons for duration_s."""
@@ -268,7 +205,7 @@ class Stage:
         return self.run(int(round(seconds / TS)), stop_on_event)
 
     def run_until_done(self, axis: str, timeout_s: float = 30.0) -> MoveDone:
-        """Run until `axis` reports its move done; StageError on a fault or timeout."""
+        """Run until `axis` reports its move done; NotDone on a fault or timeout."""
         deadline = self.tick + int(timeout_s / TS)
         while self.tick < deadline:
             for event in self.run(deadline - self.tick, stop_on_event=True):
@@ -277,8 +214,8 @@ class Stage:
                 if isinstance(event, MoveDone):
                     return event
                 if isinstance(event, FaultRaised):
-                    raise StageError(f"axis {axis} faulted: {event.faults!r} at tick {event.tick}")
-        raise StageError(f"axis {axis} not done within {timeout_s} s of stage time")
+                    raise NotDone(f"axis {axis} faulted: {event.faults!r} at tick {event.tick}")
+        raise NotDone(f"axis {axis} not done within {timeout_s} s of stage time")
 
     def move_and_wait(self, axis: str, target_m: float, timeout_s: float = 30.0) -> MoveDone:
         self.move(axis, target_m)
@@ -290,9 +227,9 @@ class Stage:
             axis = self.axis_names[int(axis_i)]
             zero = int(self._axes[int(axis_i)]["zero"])
             if kind == EventKind.MOVE_DONE:
-                ended = int(d)  # firmware.REACHED, STOPPED or ABORTED
-                out.append(MoveDone(axis, int(tick), int(a) - zero, int(b), int(c), stopped=ended != firmware.REACHED,
-                                    aborted=ended == firmware.ABORTED))
+                ended = int(d)  # control.REACHED, STOPPED or ABORTED
+                out.append(MoveDone(axis, int(tick), int(a) - zero, int(b), int(c), stopped=ended != control.REACHED,
+                                    aborted=ended == control.ABORTED))
             elif kind == EventKind.FAULT:
                 out.append(FaultRaised(axis, int(tick), Fault(int(a)), int(b) - zero))
             elif kind == EventKind.PUSHED:
@@ -323,9 +260,9 @@ class Stage:
         rec = self._rec(axis)
         return float(rec["x"] - rec["ref_zero"])
 
-    def status(self, axis: str) -> AxisStatus:
+    def status(self, axis: str) -> AxisSnapshot:
         rec = self._rec(axis)
-        return AxisStatus(axis, self.tick, AxisState(int(rec["state"])), Fault(int(rec["faults"])),
+        return AxisSnapshot(axis, self.tick, AxisState(int(rec["state"])), Fault(int(rec["faults"])),
                           Controller(int(rec["ctrl"])), self.encoder_counts(axis),
                           int(round(rec["target"] / rec["resolution"])) - int(rec["zero"]))
 
@@ -397,6 +334,5 @@ def load_kernels() -> None:
 
 
 __all__ = [
-    "AXIS_NAMES", "AxisState", "AxisStatus", "CommandRejected", "Controller", "Event", "Fault",
-    "FaultRaised", "MoveDone", "Pushed", "RejectCode", "Stage", "StageError", "load_kernels",
+    "AxisSnapshot", "Event", "FaultRaised", "MoveDone", "NotDone", "Pushed", "Rejected", "Stage", "load_kernels",
 ]

@@ -1,4 +1,4 @@
-"""The state of one simulated axis as one numpy record, shared by the numba kernels.
+"""`AXIS_RECORD`: one simulated axis as one numpy record, shared by the numba kernels.
 
 A record holds the physics (position, velocity, bristle state), the firmware
 (state machine, profile, controller memory) and that axis' parameters, so the hot
@@ -11,33 +11,9 @@ import enum
 
 import numpy as np
 
+from drivers.protocol.vocabulary import AxisState, Controller
+
 from .params import TS, StageParams
-
-
-class AxisState(enum.IntEnum):
-    IDLE = 0  # holding its setpoint, ready for a move
-    MOVING = 1  # following the profile
-    SETTLING = 2  # profile done: waiting until still, fine tuning
-    MANUAL = 3  # being pushed by hand: drive off, setpoint adopted when still
-    FAULT = 4  # drive off until cleared
-    ESTOP = 5  # emergency stop: drive off until cleared
-    OPEN_LOOP = 6  # test mode: a commanded voltage for some ticks, then 0 V, no feedback
-
-
-class Controller(enum.IntEnum):
-    PID = 0
-    SMC = 1
-    SMC_FT = 2
-
-
-CONTROLLER_NAMES = {"pid": Controller.PID, "smc": Controller.SMC, "smc-ft": Controller.SMC_FT}
-
-
-class Fault(enum.IntFlag):
-    NONE = 0
-    TRAVEL_LIMIT = 1
-    STALL = 2  # did not settle within the move timeout
-    FOLLOWING_ERROR = 4
 
 
 class EventKind(enum.IntEnum):
@@ -48,7 +24,7 @@ class EventKind(enum.IntEnum):
 
 EVENT_COLUMNS = 7  # kind, axis, tick, a, b, c, d
 
-AXIS_DTYPE = np.dtype(
+AXIS_RECORD = np.dtype(
     [
         # physics
         ("x", "f8"), ("v", "f8"), ("z", "f8"),
@@ -83,7 +59,7 @@ AXIS_DTYPE = np.dtype(
 
 def new_axes(params: StageParams, n: int) -> np.ndarray:
     """n axes at rest at the centre of travel, drive on, holding 0."""
-    axes = np.zeros(n, dtype=AXIS_DTYPE)
+    axes = np.zeros(n, dtype=AXIS_RECORD)
     for i in range(n):
         _init_axis(axes[i], params)
     return axes

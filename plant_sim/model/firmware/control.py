@@ -1,5 +1,6 @@
-"""What the stage's MCU runs every Ts for one axis: profile, controller, settle
-detection, fine tuning (Fig. 10), manual-push handling and faults.
+"""The firmware's control law (numba): what the stage's MCU runs every Ts for one axis:
+profile, controller, settle detection, fine tuning (Fig. 10), manual-push handling and
+faults; and the state changes a command makes (called by commands.py once accepted).
 
 The firmware sees only what the real one sees: the encoder count, the limit
 switch and its commands; it returns the drive voltage. Positions here are raw
@@ -11,8 +12,10 @@ from __future__ import annotations
 
 from numba import njit
 
-from .axis_state import AxisState, Controller, EventKind, Fault
-from .params import TS
+from drivers.protocol.vocabulary import AxisState, Controller, Fault
+
+from ..axis_record import EventKind
+from ..params import TS
 from .profile import evaluate, plan_move, plan_stop
 
 IDLE, MOVING, SETTLING, MANUAL, FAULTED, ESTOP, OPEN_LOOP = (
