@@ -32,7 +32,7 @@ sys.path.insert(0, str(ROOT))
 
 from drivers import StageClient, TelemetryReader  # noqa: E402
 from drivers.protocol.telemetry import TelemetryDecoder, encode_frames  # noqa: E402
-from plant_sim.bench.simulated_stage import SimulatedStage  # noqa: E402
+from plant_sim.bench.in_process import InProcessStage  # noqa: E402
 from plant_sim.model import TS, Stage  # noqa: E402
 from test_plans.targets import random_targets  # noqa: E402
 
@@ -128,7 +128,7 @@ def main() -> None:
     print(f"slcan on a pty, plant-sim --speed max: {median(slcan):,.0f} command-to-ack round trips/s "
           f"(runs: {', '.join(f'{r:,.0f}' for r in slcan)}; goal >= 3,000)")
 
-    with SimulatedStage(channel="benchmark", seed=0):
+    with InProcessStage(channel="benchmark", seed=0):
         with StageClient.open(interface="virtual", channel="benchmark") as client:
             virtual = [round_trips(client, args.round_trips // 2) for _ in range(args.runs)]
     print(f"virtual bus, simulated stage in this process: {median(virtual):,.0f} round trips/s "

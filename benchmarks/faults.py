@@ -29,7 +29,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from benchmarks import hostile_campaign
 from drivers import StageClient
-from plant_sim.bench.simulated_stage import SimulatedStage
+from plant_sim.bench.in_process import InProcessStage
 from tests.conftest import ENV, ROOT, rig
 from tests.test_faults import can_fuzz, estop_stopping_distance, telemetry_fuzz
 
@@ -126,7 +126,7 @@ def main() -> None:
                  f"results.csv {'identical (cmp)' if same else 'DIFFERENT (cmp)'} to the uninterrupted run",
                  "1/1" if proc.returncode == 3 and exit_s < 5 and same else "0/1", missing + kept))
 
-    with SimulatedStage(channel="estop-campaign", seed=0) as sim:
+    with InProcessStage(channel="estop-campaign", seed=0) as sim:
         with StageClient.open(interface="virtual", channel="estop-campaign") as client:
             seconds, distance = estop_stopping_distance(sim, client)
     rows.append(("e-stop at 24 mm/s", "1 e-stop", f"still within 0.5 um after {seconds * 1e3:.1f} ms of stage time, "

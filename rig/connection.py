@@ -23,7 +23,7 @@ from drivers import StageClient, TelemetryReader
 from drivers.errors import StageTimeout
 
 from .lockstep import LockstepClock
-from .simulator import SimulatedStage, SimulatorError
+from .simulator import SimulatorError, SimulatorProcess
 from .station import Station
 from .telemetry_file import TelemetryFile
 from .telemetry_tap import (
@@ -61,7 +61,7 @@ class Connection:
         self.lockstep = lockstep  # hold a simulated stage's clock (off: it runs free, as for a plain client)
         self.controller, self.recording, self.can_log = controller, recording, can_log
         self.save_telemetry = telemetry_file
-        self.simulator: SimulatedStage | None = None
+        self.simulator: SimulatorProcess | None = None
         self.client = self.telemetry = self.tap = self.reference = None
         self.telemetry_file: TelemetryFile | None = None
         self._loggers: list[can.Listener] = []
@@ -79,7 +79,7 @@ class Connection:
 
     def _open(self) -> None:
         if self.station.simulated:
-            self.simulator = SimulatedStage(self.seed, extra_args=self.station.simulator_args,
+            self.simulator = SimulatorProcess(self.seed, extra_args=self.station.simulator_args,
                                             log_path=self.directory / "plant-sim.log").start()
             can_config, telemetry_port = self.simulator.can_config(), self.simulator.telemetry_port
             self._watch()

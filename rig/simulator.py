@@ -105,7 +105,7 @@ class ChannelLock:
 
 def best_transport(channel: str = "vcan0") -> str:
     """socketcan if `channel` is up and no run holds it now, else slcan (a look only:
-    SimulatedStage claims it)."""
+    SimulatorProcess claims it)."""
     if not vcan_available(channel):
         return "slcan"
     lock = ChannelLock(channel)
@@ -115,7 +115,7 @@ def best_transport(channel: str = "vcan0") -> str:
         lock.release()
 
 
-class SimulatedStage:
+class SimulatorProcess:
     """A `plant-sim` process; its endpoints once started (see plant_sim.bench.cli)."""
 
     def __init__(self, seed: int = 0, transport: str | None = None, speed: str = "max", extra_args=(),
@@ -142,7 +142,7 @@ class SimulatedStage:
         raise SimulatorError(f"{self.channel} is in use by another simulated run ({self.lock.holder()}): "
                              "two stages on one bus would both answer every command")
 
-    def start(self, timeout_s: float = 120.0) -> "SimulatedStage":
+    def start(self, timeout_s: float = 120.0) -> "SimulatorProcess":
         self.transport = self._claim_transport()
         cmd = [sys.executable, "-m", "plant_sim.bench.cli", "--transport", self.transport, "--seed", str(self.seed),
                "--speed", self.speed, f"--exit-with-parent={os.getpid()}", *self.extra_args]
@@ -240,4 +240,4 @@ class SimulatedStage:
 
 
 
-__all__ = ["ChannelLock", "SimulatedStage", "SimulatorError", "best_transport", "vcan_available"]
+__all__ = ["ChannelLock", "SimulatorError", "SimulatorProcess", "best_transport", "vcan_available"]

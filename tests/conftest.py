@@ -19,7 +19,7 @@ import pandas as pd
 import pytest
 
 from drivers import StageClient
-from plant_sim.bench.simulated_stage import SimulatedStage
+from plant_sim.bench.in_process import InProcessStage
 
 ROOT = Path(__file__).resolve().parents[1]
 pytest_plugins = ["pytester"]  # for testing the stagerig pytest plugin
@@ -58,7 +58,7 @@ def virtual_stage(name: str, seed: int = 0):
     """A simulated stage on a virtual channel of its own, a StageClient on it, and a second
     bus on the channel whose every frame a reader records: (sim, client, reader, bus)."""
     channel = f"{name}-{next(_virtual_channels)}"
-    with SimulatedStage(channel=channel, seed=seed) as sim:
+    with InProcessStage(channel=channel, seed=seed) as sim:
         bus = can.Bus(interface="virtual", channel=channel)
         reader = can.BufferedReader()
         notifier = can.Notifier(bus, [reader], timeout=0.05)

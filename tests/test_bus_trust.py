@@ -15,7 +15,7 @@ import serial
 from drivers import AxisState, ForeignNode, StageFault, TelemetryReader, protocol
 from drivers.protocol.telemetry import encode_frames
 from drivers.router import FrameRouter
-from plant_sim.bench.simulated_stage import SimulatedStage
+from plant_sim.bench.in_process import InProcessStage
 from rig.telemetry_tap import MAX_WAIT_S, TelemetryGap, TelemetryTap
 from test_plans.base import PlanContext
 from test_plans.random_positions import RandomPositions
@@ -148,7 +148,7 @@ def test_another_hosts_commands_and_their_answers_are_no_forgery(bench):
 
 def test_a_second_stage_on_the_bus_is_found_by_its_pongs(bench):
     sim, client, reader, _ = bench
-    with SimulatedStage(channel=sim.channel, seed=1), pytest.raises(ForeignNode) as err:
+    with InProcessStage(channel=sim.channel, seed=1), pytest.raises(ForeignNode) as err:
         client.ping()
         wait_for_frame(reader, "PONG")
         wait_for_frame(reader, "PONG")  # both stages have answered

@@ -199,9 +199,9 @@ def test_an_estop_ends_the_move_with_an_aborted_move_done_and_the_recovery_recip
 
 def test_a_single_parameter_write_keeps_the_gains_set_by_a_server_call():
     """The node holds no copy of the gains: one SMC_PARAM or PID_PARAM changes that one only."""
-    from plant_sim.bench.simulated_stage import SimulatedStage
+    from plant_sim.bench.in_process import InProcessStage
 
-    with SimulatedStage(channel="gains-kept") as sim:
+    with InProcessStage(channel="gains-kept") as sim:
         sim.call(lambda stage: stage.set_smc("X", 1.5, 0.01, 2.0, 30e-6))
         sim.call(lambda stage: stage.set_pid("X", 0.5, 0.002, 0.9))
         with can.Bus(interface="virtual", channel="gains-kept") as bus:
@@ -254,9 +254,9 @@ def test_status_cycle_numbers_the_period_so_a_skipped_one_shows(node):
 def test_periodic_status_at_realtime_sends_every_period():
     import time
 
-    from plant_sim.bench.simulated_stage import SimulatedStage
+    from plant_sim.bench.in_process import InProcessStage
 
-    with SimulatedStage(channel="status-realtime", speed="realtime"):
+    with InProcessStage(channel="status-realtime", speed="realtime"):
         bus = can.Bus(interface="virtual", channel="status-realtime")
         try:
             bus.send(protocol.encode("STATUS_RATE", seq=1, divider=10))  # every 1.02 ms

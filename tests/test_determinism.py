@@ -21,7 +21,7 @@ import pytest
 
 from drivers import StageClient, protocol
 from plant_sim.bench import sim_protocol
-from plant_sim.bench.simulated_stage import SimulatedStage
+from plant_sim.bench.in_process import InProcessStage
 from plant_sim.model import Stage
 from rig import runner
 from rig.station import Station
@@ -38,7 +38,7 @@ def run_on_the_virtual_bus(out: Path, count: int = 16, controllers: tuple[str, .
     spec = runner.RunSpec(plan="random", controllers=list(controllers), seed=3,
                           options=runner.plan_options("random", {"count": count}))
     channel = f"det-{next(_channels)}"
-    with SimulatedStage(channel=channel, seed=3, telemetry=True) as sim:
+    with InProcessStage(channel=channel, seed=3, telemetry=True) as sim:
         station = Station(name="virtual", simulated=False, plant_sim=True,
                           can={"interface": "virtual", "channel": channel}, telemetry_port=sim.telemetry.path)
         runner.run(spec, station, out, rerun="off")
@@ -164,7 +164,7 @@ def test_resume_on_a_real_stage_goes_straight_to_the_first_unfinished_target(tmp
     spec = runner.RunSpec(plan="random", controllers=["smc-ft"], seed=1, options=runner.plan_options("random", {"count": 6}))
     channel = f"det-{next(_channels)}"
     out = tmp_path / "real"
-    with SimulatedStage(channel=channel, seed=1, telemetry=True) as sim:
+    with InProcessStage(channel=channel, seed=1, telemetry=True) as sim:
         station = Station(name="bench", simulated=False, can={"interface": "virtual", "channel": channel},
                           telemetry_port=sim.telemetry.path)
         runner.run(spec, station, out, rerun="off")
@@ -185,7 +185,7 @@ def test_resume_on_a_real_stage_goes_straight_to_the_first_unfinished_target(tmp
 @pytest.fixture
 def raw_stage():
     channel = f"det-raw-{next(_channels)}"
-    with SimulatedStage(channel=channel, seed=0) as sim:
+    with InProcessStage(channel=channel, seed=0) as sim:
         bus = can.Bus(interface="virtual", channel=channel)
         try:
             yield sim, bus

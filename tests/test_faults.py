@@ -18,7 +18,7 @@ from drivers import (
     SOFT_LIMIT_M, AxisState, CommandRejected, ErrorCode, StageClient, StageFault, TargetOutOfRange, protocol,
 )
 from drivers.protocol.telemetry import TelemetryDecoder, encode_frames, wire_dtype
-from plant_sim.bench.simulated_stage import SimulatedStage
+from plant_sim.bench.in_process import InProcessStage
 
 from tests.conftest import rig, same_results, virtual_stage
 
@@ -60,7 +60,7 @@ def random_frames(rng, n: int) -> tuple[list[can.Message], int, int]:
     return out, commands, foreign
 
 
-def _settle(sim: SimulatedStage, client: StageClient, seconds: float) -> None:
+def _settle(sim: InProcessStage, client: StageClient, seconds: float) -> None:
     start = client.ping()
     while client.ping() - start < seconds / TS:
         time.sleep(0.001)
@@ -184,7 +184,7 @@ def test_lost_can_frames_change_no_result(tmp_path):
 @pytest.fixture
 def bench():
     channel = f"faults-{next(_channels)}"
-    with SimulatedStage(channel=channel, seed=0) as sim:
+    with InProcessStage(channel=channel, seed=0) as sim:
         with StageClient(can.Bus(interface="virtual", channel=channel)) as client:
             yield sim, client
 

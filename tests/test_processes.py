@@ -12,13 +12,13 @@ from pathlib import Path
 
 import pytest
 
-from rig.simulator import ChannelLock, SimulatedStage, SimulatorError
+from rig.simulator import ChannelLock, SimulatorError, SimulatorProcess
 from tests.conftest import ENV, ROOT
 
 PARENT = """
 import sys
-from rig.simulator import SimulatedStage
-sim = SimulatedStage(seed=0, speed="max", extra_args=["--no-telemetry"], log_path=sys.argv[1]).start()
+from rig.simulator import SimulatorProcess
+sim = SimulatorProcess(seed=0, speed="max", extra_args=["--no-telemetry"], log_path=sys.argv[1]).start()
 print(sim.process.pid, flush=True)
 sys.stdin.read()  # until killed
 """
@@ -131,14 +131,14 @@ def test_a_channel_lock_goes_with_every_process_holding_it(channel):
 
 def test_a_second_run_on_a_held_vcan_falls_back_to_slcan(channel, monkeypatch):
     monkeypatch.setattr("rig.simulator.vcan_available", lambda name="vcan0": True)
-    first, second = SimulatedStage(channel=channel), SimulatedStage(channel=channel)
+    first, second = SimulatorProcess(channel=channel), SimulatorProcess(channel=channel)
     try:
         assert first._claim_transport() == "socketcan"
         assert second._claim_transport() == "slcan"
         with pytest.raises(SimulatorError, match="in use by another simulated run"):
-            SimulatedStage(channel=channel, transport="socketcan")._claim_transport()
+            SimulatorProcess(channel=channel, transport="socketcan")._claim_transport()
         first.stop()  # the run is over: the channel is free again
-        third = SimulatedStage(channel=channel)
+        third = SimulatorProcess(channel=channel)
         assert third._claim_transport() == "socketcan"
         third.stop()
     finally:

@@ -10,7 +10,7 @@ import pytest
 from drivers import (
     AxisState, CommandRejected, ErrorCode, StageClient, StageFault, StageTimeout, TargetOutOfRange, protocol,
 )
-from plant_sim.bench.simulated_stage import SimulatedStage
+from plant_sim.bench.in_process import InProcessStage
 from plant_sim.model import Stage
 from tests.conftest import virtual_stage
 
@@ -140,7 +140,7 @@ def test_stop_estop_clear_zero_and_open_loop(rig):
 
 
 def test_retries_carry_moves_through_a_lossy_bus():
-    with SimulatedStage(channel="lossy", seed=1, drop_rate=0.15) as sim:
+    with InProcessStage(channel="lossy", seed=1, drop_rate=0.15) as sim:
         with StageClient(can.Bus(interface="virtual", channel="lossy"), timeout=0.1, retries=8) as client:
             for target in (2e-3, -1e-3, 3e-3, 0.0, 1e-3, -2e-3):
                 done = client.move_and_wait("X", target, timeout_s=20)
@@ -162,14 +162,14 @@ def test_no_stage_is_a_timeout_that_says_what_it_waited_for():
 def test_open_honours_python_cans_own_configuration(monkeypatch):
     monkeypatch.setenv("CAN_INTERFACE", "virtual")
     monkeypatch.setenv("CAN_CHANNEL", "from-the-environment")
-    with SimulatedStage(channel="from-the-environment", seed=0):
+    with InProcessStage(channel="from-the-environment", seed=0):
         with StageClient.open() as client:
             assert client.bus.channel_info.startswith("Virtual")
             assert client.ping() >= 0
 
 
 def test_realtime_speed_paces_the_stage_clock_to_wall_time():
-    with SimulatedStage(channel="realtime", seed=0, speed="realtime"):
+    with InProcessStage(channel="realtime", seed=0, speed="realtime"):
         with StageClient(can.Bus(interface="virtual", channel="realtime")) as client:
             first, start = client.ping(), time.monotonic()
             time.sleep(0.3)

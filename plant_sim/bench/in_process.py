@@ -1,7 +1,7 @@
 """The simulated stage on python-can's virtual bus, served by a thread of this process:
 for tests and notebooks.
 
-    with SimulatedStage(channel="bench", seed=0) as sim:
+    with InProcessStage(channel="bench", seed=0) as sim:
         client = StageClient(can.Bus(interface="virtual", channel="bench"))
 """
 
@@ -17,7 +17,7 @@ from .telemetry_port import TelemetryPort
 from .transports import BusTransport, LossyTransport
 
 
-class SimulatedStage:
+class InProcessStage:
     def __init__(self, channel: str = "stagerig", seed: int = 0, *, speed: str = "max", idle_speed: float = 1000.0,
                  drop_rate: float = 0.0, telemetry: bool = False, stage: Stage | None = None):
         self.channel = channel
@@ -43,7 +43,7 @@ class SimulatedStage:
         """fn(stage) run by the server thread between batches; returns its result."""
         return self.server.call(fn).result(timeout_s)
 
-    def start(self) -> "SimulatedStage":
+    def start(self) -> "InProcessStage":
         self._thread.start()
         return self
 
@@ -55,11 +55,11 @@ class SimulatedStage:
         if self.telemetry is not None:
             self.telemetry.close()
 
-    def __enter__(self) -> "SimulatedStage":
+    def __enter__(self) -> "InProcessStage":
         return self.start()
 
     def __exit__(self, *exc) -> None:
         self.stop()
 
 
-__all__ = ["SimulatedStage"]
+__all__ = ["InProcessStage"]
