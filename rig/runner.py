@@ -17,7 +17,6 @@ from typing import Callable
 import can
 
 from drivers.protocol import CONTROLLERS
-from plant_sim.model import PARAMS_VERSION
 from test_plans import PLANS
 from test_plans.base import TS, PlanContext
 from test_plans.options import OptionError, gains, parse_options
@@ -100,7 +99,7 @@ class RunSpec:
     def save(self, directory: Path) -> None:
         """run.json and its digest, written once when the run begins."""
         (Path(directory) / DIGEST_NAME).write_text(self.digest() + "\n")
-        write_json(Path(directory) / "run.json", self.as_dict() | {"params_version": PARAMS_VERSION})
+        write_json(Path(directory) / "run.json", self.as_dict())
 
     def digest(self) -> str:
         """sha256 of what makes the run (WHAT), as run.json holds it."""
@@ -282,6 +281,8 @@ def _run(spec, station, directory, rerun, rerun_url, progress, plan, extras, pre
             with contextlib.ExitStack() as stack:
                 conn = _connect(stack, station, spec.seed, directory, controller, recording,
                                 telemetry_file=bool(spec.options.get("telemetry_file", 0)))
+                if conn.simulator:  # the simulated stage says which parameters it runs on
+                    extras["_params_version"] = conn.simulator.endpoints.get("params_version")
                 settings = gains(spec.options)
                 for axis in AXES:
                     conn.client.set_controller(axis, controller)
@@ -427,7 +428,7 @@ def score(directory: Path, spec: RunSpec, extras: dict | None = None) -> dict:
         "stage_time_s": stage_ticks * TS,
         "wall_time_s": float(extras.get("_wall_time_s", 0.0)),
         "seed": spec.seed, "options": spec.options, "gains": gains(spec.options), "station": spec.station,
-        "params_version": PARAMS_VERSION, "created": spec.created, "version": spec.version,
+        "params_version": extras.get("_params_version"), "created": spec.created, "version": spec.version,
         "git_revision": spec.git_revision,
         "controllers": controllers, "verdicts": verdicts, "measurements": measurements,
         "paper_verdicts": paper_verdicts, "paper_verdict": overall_paper_verdict(paper_verdicts),

@@ -27,3 +27,10 @@ def test_sigterm_during_start_up_is_one_line_and_exit_130(tmp_path, command, del
     assert proc.returncode == 130, (proc.returncode, stderr[-2000:])
     assert "Traceback" not in stderr + stdout
     assert "terminated (SIGTERM)" in stderr
+
+
+def test_importing_the_rig_cli_loads_neither_numba_nor_the_simulators_model():
+    """`rig --help`, `rig report` and a real station's run pay nothing for the simulator."""
+    code = ("import sys, rig.cli; loaded = [m for m in sys.modules if m.split('.')[0] == 'numba'"
+            " or m.startswith('plant_sim.model')]; assert not loaded, loaded")
+    subprocess.run([sys.executable, "-c", code], check=True, timeout=60)

@@ -11,6 +11,7 @@ import xml.etree.ElementTree as ET
 import numpy as np
 import pytest
 
+from plant_sim.model.params import PARAMS_VERSION
 from rig import runner
 from rig.paper import paper_measurements, paper_verdict, spec_verdict
 from rig.results import ResultsFile, write_json
@@ -134,6 +135,7 @@ def test_a_tiny_real_run_ends_with_both_verdicts_and_junit(tmp_path):
     assert done.returncode in (0, 1), done.stderr
     summary = json.loads((out / "summary.json").read_text())
     assert done.returncode == (0 if summary["verdict"] == "pass" else 1)
+    assert summary["params_version"] == PARAMS_VERSION  # as the simulator's endpoints line said
     assert f"random: spec {summary['verdict']}" in done.stderr and "paper not compared" in done.stderr
     assert "report.html" in done.stderr and (out / "report.html").stat().st_size > 10_000
     assert "Table III" in (out / "report.md").read_text() and (out / "figures" / "random-histograms.png").exists()

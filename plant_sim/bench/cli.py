@@ -1,7 +1,8 @@
 """`plant-sim`: the simulated stage as a process.
 
     plant-sim --transport slcan --slcan-ports 2 --seed 0 --speed max
-    {"transport": "slcan", "can": ["/dev/pts/5", "/dev/pts/6"], "telemetry": "/dev/pts/7", ...}
+    {"transport": "slcan", "can": ["/dev/pts/5", "/dev/pts/6"], "telemetry": "/dev/pts/7", ...,
+     "pid": 4242, "params_version": "2026.12-1"}
 
 It prints its endpoints as one JSON line on stdout, then serves until SIGTERM or SIGINT,
 or, with --exit-with-parent (the rig passes it), until the process that started it ends.
@@ -18,6 +19,7 @@ import sys
 import threading
 
 from ..model.overrides import load_params_json
+from ..model.params import PARAMS_VERSION
 from ..model.stage import Stage
 from .pacing import parse_speed
 from .server import Server
@@ -116,7 +118,7 @@ def main(argv: list[str] | None = None) -> int:
     server = Server(stage, transport, speed=args.speed, idle_speed=args.idle_speed, telemetry=telemetry)
     endpoints = {"transport": args.transport, "can": transport.endpoints,
                  "telemetry": telemetry.path if telemetry else None, "seed": args.seed, "speed": args.speed,
-                 "drop_rate": args.drop_rate, "pid": os.getpid()}
+                 "drop_rate": args.drop_rate, "pid": os.getpid(), "params_version": PARAMS_VERSION}
     print(json.dumps(endpoints), flush=True)
     try:
         server.serve(stop)
