@@ -27,6 +27,7 @@ import time
 import numpy as np
 import rerun as rr
 
+from drivers.protocol import TICK_S
 from rig.recording import RunRecording
 
 
@@ -135,7 +136,7 @@ def main() -> None:
             print(f"{label:18s}: {n:>9,} samples, {results[label] * 1e6:8.3f} us/sample median "
                   f"(runs: {', '.join(f'{c * 1e6:.3f}' for c in costs)})")
     ratio = results["rr.log per sample"] / results["send_columns"]
-    rate = 1 / 102e-6  # one sample per stage tick per axis
+    rate = 1 / TICK_S  # one sample per stage tick per axis
     print(f"batching is {ratio:.0f}x cheaper; at {rate:,.0f} samples/s per axis that is "
           f"{results['send_columns'] * rate:.1%} vs {results['rr.log per sample'] * rate:.0%} of one core per axis")
 

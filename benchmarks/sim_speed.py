@@ -14,7 +14,7 @@ import argparse
 import statistics
 import time
 
-from plant_sim.model import Stage
+from plant_sim.model import TS, Stage
 from test_plans.targets import fig11_targets
 
 
@@ -27,7 +27,7 @@ def one_run(targets, dwell_s: float) -> float:
         if dwell_s:
             stage.run_for(dwell_s)
     wall = time.perf_counter() - start
-    return (stage.tick - start_tick) * 102e-6 / wall
+    return (stage.tick - start_tick) * TS / wall
 
 
 def main() -> None:

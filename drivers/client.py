@@ -28,7 +28,7 @@ from .protocol import AXES, CONTROLLERS, NO_AXIS, PID_PARAMS, SMC_PARAMS, AxisSt
 from .results import AxisStatus, MoveResult
 from .router import FrameRouter
 
-SOFT_LIMIT_M = 39.5e-3
+SOFT_LIMIT_M = 39.5e-3  # the paper's stage, from SET_ZERO; a station file's [stage] soft_limit_mm sets another
 CLOCK_STALE_S = 30.0  # 2**31 ticks pass in ~3.6 min of an idle simulator at 1000x: re-read the clock well before
 _BUSY = (AxisState.MOVING, AxisState.SETTLING)
 

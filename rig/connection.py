@@ -19,7 +19,7 @@ from pathlib import Path
 
 import can
 
-from drivers import StageClient, TelemetryReader
+from drivers import SOFT_LIMIT_M, StageClient, TelemetryReader
 from drivers.errors import StageTimeout
 
 from .lockstep import LockstepClock
@@ -86,6 +86,8 @@ class Connection:
         else:
             can_config, telemetry_port = self.station.can, self.station.telemetry_port
         self.client = StageClient.open(**can_config)
+        limit = self._soft_limit_m()
+        self.client.travel_limits_m = (-limit, limit)
         if self.lockstep and (self.station.simulated or self.station.plant_sim):
             self.clock = LockstepClock(self.client)
             self.clock.start()  # before the telemetry reader opens: it drops what came before
@@ -106,6 +108,14 @@ class Connection:
             self.reference = TelemetryReference(self.tap)
         else:
             self.reference = EncoderReference(self.tap)
+
+    def _soft_limit_m(self) -> float:
+        """The station file's, else the simulated stage's own, else the drivers' default."""
+        if self.station.soft_limit_mm is not None:
+            return self.station.soft_limit_mm * 1e-3
+        if self.simulator is not None:
+            return float(self.simulator.endpoints.get("soft_limit_m", SOFT_LIMIT_M))
+        return SOFT_LIMIT_M
 
     def _watch(self) -> None:
         """Turn the death of plant-sim into StageDied in the main thread, whatever it waits on."""

@@ -14,6 +14,8 @@ stage or a real one; only this differs.
     baudrate = 3000000
     [reference]
     source = "telemetry"        # the reference position in the telemetry frames, or "encoder"
+    [stage]
+    soft_limit_mm = 39.5        # targets beyond +-this (from SET_ZERO) are refused before sending
     [controller]                # optional: gains and profile sent before every plan (see README)
     smc = { p1 = 1.0, p2 = 1.0, mu = 1.0, d = 1.0 }
 
@@ -43,6 +45,7 @@ SCHEMA: dict[str, dict[str, tuple[type, ...]]] = {
             "options": (dict,)},
     "telemetry": {"port": (str,), "baudrate": (int,)},
     "reference": {"source": (str,)},
+    "stage": {"soft_limit_mm": (float, int)},
     "controller": {group: (dict,) for group in GAIN_GROUPS},
 }
 TYPE_NAMES = {str: "text", int: "an integer", bool: "true or false", dict: "a table", float: "a number"}
@@ -71,6 +74,9 @@ class Station:
     simulator_args: tuple[str, ...] = ()  # extra plant-sim options (e.g. --drop-rate 0.01)
     controller: dict = field(default_factory=dict)  # {"smc.mu": 1.1, ...}: plan options the station sets
     plant_sim: bool = False  # the stage on this station's bus is a plant-sim: lockstep and reset per run
+    # targets beyond +-this (SET_ZERO coordinates) are refused before sending; None: the simulated
+    # stage's own (its endpoints line), else the drivers' default (the paper's stage, SOFT_LIMIT_M)
+    soft_limit_mm: float | None = None
 
     @classmethod
     def load(cls, path: str | Path) -> "Station":
@@ -95,15 +101,20 @@ class Station:
             raise StationError(f"station file {path}: [reference] source must be 'telemetry' or 'encoder', not {reference!r}")
         if reference == "telemetry" and not telemetry.get("port"):
             raise StationError(f"station file {path}: [telemetry] port is needed for the reference sensor")
+        soft_limit = data.get("stage", {}).get("soft_limit_mm")
+        if soft_limit is not None and not 0 < soft_limit < 10_000:  # NaN too
+            raise StationError(f"station file {path}: [stage] soft_limit_mm must be more than 0 mm, not {soft_limit}")
         return cls(name=data.get("name", path.stem), simulated=False, can=can_section,
                    telemetry_port=telemetry.get("port"), telemetry_baudrate=baudrate,
                    reference=reference, controller=_controller(path, data.get("controller", {})),
-                   plant_sim=data.get("plant_sim", False))
+                   plant_sim=data.get("plant_sim", False),
+                   soft_limit_mm=float(soft_limit) if soft_limit is not None else None)
 
     def describe(self) -> dict:
+        limit = {"soft_limit_mm": self.soft_limit_mm} if self.soft_limit_mm is not None else {}
         return {"name": self.name, "simulated": self.simulated, "can": self.can,
                 "telemetry_port": self.telemetry_port, "reference": self.reference, "controller": self.controller,
-                "plant_sim": self.plant_sim}
+                "plant_sim": self.plant_sim} | limit
 
 
 def _check_schema(path: Path, data: dict) -> None:

@@ -93,6 +93,9 @@ BAD_STATIONS = {
     "unknown gain": ('[telemetry]\nport = "/dev/x"\n[controller]\npid = { kp = 0.2, ki = 0, kd = 1, kz = 3 }\n', "pid.kz"),
     "gain as text": ('[telemetry]\nport = "/dev/x"\n[controller]\npid = { kp = "a", ki = 0, kd = 1 }\n', "pid.kp"),
     "not TOML": ("[can\n", "station file"),
+    "soft limit as text": ('[telemetry]\nport = "/dev/x"\n[stage]\nsoft_limit_mm = "wide"\n', "[stage] soft_limit_mm"),
+    "soft limit 0": ('[telemetry]\nport = "/dev/x"\n[stage]\nsoft_limit_mm = 0\n', "[stage] soft_limit_mm"),
+    "soft limit nan": ('[telemetry]\nport = "/dev/x"\n[stage]\nsoft_limit_mm = nan\n', "[stage] soft_limit_mm"),
 }
 
 
@@ -116,6 +119,8 @@ def test_the_station_file_sets_typed_fields_and_gains(tmp_path):
     assert station.telemetry_baudrate == 115200
     assert station.controller == {"smc.p1": 1.0, "smc.p2": 0.0077, "smc.mu": 1.1, "smc.d": 2e-5}
     assert all(isinstance(v, float) for v in station.controller.values())
+    assert station.soft_limit_mm is None  # not given: the stage's own (see rig.connection)
+    assert Station.load(station_file(tmp_path, GOOD_STATION + "[stage]\nsoft_limit_mm = 30\n")).soft_limit_mm == 30.0
 
 
 @pytest.mark.parametrize("out", [None, "new"])

@@ -3,6 +3,7 @@ stage said to be frozen, and one simulated stage per vcan channel."""
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import signal
 import subprocess
@@ -153,3 +154,19 @@ def test_plant_sim_whose_parent_ended_before_it_was_up_stops_at_once(tmp_path):
                            f"--exit-with-parent={gone.pid}"], env=ENV, cwd=ROOT, text=True,
                           capture_output=True, timeout=120, check=False)
     assert done.returncode == 0 and f"(pid {gone.pid}) has ended: stopping" in done.stderr
+
+
+def test_the_rig_refuses_targets_beyond_the_simulated_stages_own_soft_limit_or_the_station_files(tmp_path):
+    from drivers import TargetOutOfRange
+    from rig.connection import Connection
+    from rig.station import Station
+
+    narrow = Station(simulator_args=("--no-telemetry", "--params-json", '{"travel.soft_limit": 0.02}'),
+                     reference="encoder")
+    with Connection(narrow, seed=0, directory=tmp_path, controller="smc-ft", can_log=False) as conn:
+        assert conn.client.travel_limits_m == (-0.02, 0.02)  # as plant-sim's endpoints line says
+        with pytest.raises(TargetOutOfRange):
+            conn.client.move("X", 25e-3)
+    station = dataclasses.replace(narrow, soft_limit_mm=10.0)
+    with Connection(station, seed=0, directory=tmp_path, controller="smc-ft", can_log=False) as conn:
+        assert conn.client.travel_limits_m == (-0.01, 0.01)

@@ -57,7 +57,7 @@ def test_every_fourth_landing_is_recorded_at_every_tick(run):
     seq, ticks = (frames.column(name).to_numpy().astype(np.int64) for name in ("seq", "tick"))
     mine = rows.query("controller == 'smc-ft'").sort_values("index")
     for index, done, settle_s in zip(mine["index"], mine["tick"], mine["settle_time_s"]):
-        window = (ticks >= done - 0.5 * settle_s / 102e-6) & (ticks <= done + DWELL_TICKS)
+        window = (ticks >= done - 0.5 * settle_s / protocol.TICK_S) & (ticks <= done + DWELL_TICKS)
         if index % 4 == 0:
             consecutive = np.diff(seq[window]) == 1
             assert consecutive.sum() > DWELL_TICKS / 2
@@ -65,7 +65,7 @@ def test_every_fourth_landing_is_recorded_at_every_tick(run):
             in_window = recorded[(recorded >= ticks[window][0]) & (recorded <= ticks[window][-1])]
             np.testing.assert_array_equal(in_window, ticks[window])  # all of them in run.rrd
         else:
-            assert window.sum() < (DWELL_TICKS + settle_s / 102e-6) / 490 + 3
+            assert window.sum() < (DWELL_TICKS + settle_s / protocol.TICK_S) / 490 + 3
 
 
 def test_telemetry_parquet_holds_every_frame_received(run):

@@ -47,7 +47,7 @@ def test_move_both_axes_and_wait_done_same_as_the_bare_stage(rig):
         assert (got.position_counts, got.settle_ticks, got.fine_tune_loops, got.stopped) == \
                (want.position_counts, want.settle_ticks, want.fine_tune_loops, want.stopped)
         assert got.position_m == pytest.approx(want.position_counts * 0.2e-6)
-        assert got.settle_time_s == pytest.approx(want.settle_ticks * 102e-6)
+        assert got.settle_time_s == pytest.approx(want.settle_ticks * protocol.TICK_S)
     assert abs(x.position_m - 5e-3) < 2e-6 and abs(y.position_m + 3e-3) < 2e-6
     assert x.tick < client.ping()
     status = client.status("X")
@@ -175,5 +175,5 @@ def test_realtime_speed_paces_the_stage_clock_to_wall_time():
             time.sleep(0.3)
             ticks = client.ping() - first
             elapsed = time.monotonic() - start
-            assert ticks == pytest.approx(elapsed / 102e-6, rel=0.15)
+            assert ticks == pytest.approx(elapsed / protocol.TICK_S, rel=0.15)
             client.bus.shutdown()

@@ -2,7 +2,7 @@
 
     plant-sim --transport slcan --slcan-ports 2 --seed 0 --speed max
     {"transport": "slcan", "can": ["/dev/pts/5", "/dev/pts/6"], "telemetry": "/dev/pts/7", ...,
-     "pid": 4242, "params_version": "2026.12-1"}
+     "pid": 4242, "params_version": "2026.12-1", "soft_limit_m": 0.0395}
 
 It prints its endpoints as one JSON line on stdout, then serves until SIGTERM or SIGINT,
 or, with --exit-with-parent (the rig passes it), until the process that started it ends.
@@ -118,7 +118,8 @@ def main(argv: list[str] | None = None) -> int:
     server = Server(stage, transport, speed=args.speed, idle_speed=args.idle_speed, telemetry=telemetry)
     endpoints = {"transport": args.transport, "can": transport.endpoints,
                  "telemetry": telemetry.path if telemetry else None, "seed": args.seed, "speed": args.speed,
-                 "drop_rate": args.drop_rate, "pid": os.getpid(), "params_version": PARAMS_VERSION}
+                 "drop_rate": args.drop_rate, "pid": os.getpid(), "params_version": PARAMS_VERSION,
+                 "soft_limit_m": stage.params.travel.soft_limit}
     print(json.dumps(endpoints), flush=True)
     try:
         server.serve(stop)

@@ -26,7 +26,6 @@ from drivers.results import AxisStatus, MoveResult
 from ..model.stage import FaultRaised, MoveDone, Rejected, Stage
 
 BATCH_TICKS = 1024  # how far the clock runs on while the host waits for telemetry (the server's batch)
-SOFT_LIMIT_M = 39.5e-3
 
 
 def _on_the_wire(name: str, signal: str, value: float, **fields) -> float:
@@ -61,7 +60,8 @@ class DirectClient:
 
     def __init__(self, direct: DirectStage):
         self._direct, self._stage = direct, direct.stage
-        self.travel_limits_m = (-SOFT_LIMIT_M, SOFT_LIMIT_M)
+        limit = self._stage.params.travel.soft_limit  # the firmware's own, as rig.connection takes it
+        self.travel_limits_m = (-limit, limit)
         self._seq = 0
         self._moves: dict[str, int] = {}  # axis -> seq of its last move
 
