@@ -17,13 +17,14 @@ from .params import PARAMS_VERSION, TS, StageParams
 if TYPE_CHECKING:
     from .stage import AxisSnapshot, Event, FaultRaised, MoveDone, NotDone, Pushed, Rejected, Stage
 
-_IN_STAGE = {"AxisSnapshot", "Event", "FaultRaised", "MoveDone", "NotDone", "Pushed", "Rejected", "Stage"}
+__all__ = [
+    "PARAMS_VERSION", "TS", "AxisSnapshot", "Event", "FaultRaised", "MoveDone", "NotDone", "Pushed", "Rejected",
+    "Stage", "StageParams",
+]
+_IN_STAGE = set(__all__) - {"PARAMS_VERSION", "TS", "StageParams"}
 
 
 def __getattr__(name: str):
     if name in _IN_STAGE:
         return getattr(importlib.import_module(".stage", __name__), name)
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-
-
-__all__ = ["PARAMS_VERSION", "TS", "StageParams", *sorted(_IN_STAGE)]
