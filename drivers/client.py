@@ -49,6 +49,9 @@ class _Serialised(can.Listener):
         with self._lock:
             self.listener(msg)
 
+    def on_error(self, exc: Exception) -> None:
+        self.listener.on_error(exc)  # the bus failed: a listener waiting on frames hears of it
+
     def stop(self) -> None:
         self.listener.stop()
 

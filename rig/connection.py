@@ -13,7 +13,6 @@ the same results whatever ran before it and however busy the host is."""
 
 from __future__ import annotations
 
-import signal
 import threading
 from pathlib import Path
 
@@ -118,26 +117,16 @@ class Connection:
         return SOFT_LIMIT_M
 
     def _watch(self) -> None:
-        """Turn the death of plant-sim into StageDied in the main thread, whatever it waits on."""
-        main = threading.main_thread()
-        if threading.current_thread() is not main:
-            return
-        previous = signal.getsignal(signal.SIGUSR1)
-
-        def on_signal(signum, frame):
-            if self._died:
-                raise StageDied(self._died)
-            if callable(previous):
-                previous(signum, frame)
-
-        signal.signal(signal.SIGUSR1, on_signal)
-        self._restore_signal = lambda: signal.signal(signal.SIGUSR1, previous)
+        """Turn the death of plant-sim into StageDied, whatever the rig waits on: the watchdog
+        shuts the bus down, which wakes the waiting call (the Notifier's error reaches the
+        client and the lockstep clock); __exit__ then names the death."""
 
         def watch():
             while not self._stop_watch.wait(0.2):
-                if not self.simulator.alive():
+                if self._died is None and not self.simulator.alive():
                     self._died = self.simulator.death_note()
-                    signal.pthread_kill(main.ident, signal.SIGUSR1)
+                if self._died is not None and self.client is not None:
+                    self.client.bus.shutdown()
                     return
 
         threading.Thread(target=watch, name="plant-sim watchdog", daemon=True).start()
@@ -172,9 +161,6 @@ class Connection:
             self.telemetry_file.close()
         if self.simulator is not None:
             self.simulator.stop()
-        restore = getattr(self, "_restore_signal", None)
-        if restore:
-            restore()
 
     def __exit__(self, kind, error, tb):
         self.close()

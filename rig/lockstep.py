@@ -16,7 +16,7 @@ import threading
 
 import can
 
-from drivers.errors import StageTimeout
+from drivers.errors import StageError, StageTimeout
 from drivers.protocol import TICK_S
 from plant_sim.bench import sim_protocol
 
@@ -29,8 +29,14 @@ class LockstepClock(can.Listener):
         self.tick = 0  # where the stage clock stands (it moves only when granted)
         self._seq = random.randrange(1 << 16)
         self._answers: dict[int, dict] = {}
+        self._bus_error: Exception | None = None  # receiving failed (the bus was shut down, say)
         self._changed = threading.Condition()
         client.add_listener(self)
+
+    def on_error(self, exc: Exception) -> None:
+        with self._changed:
+            self._bus_error = exc
+            self._changed.notify_all()
 
     def on_message_received(self, msg: can.Message) -> None:
         if msg.arbitration_id != sim_protocol.CLOCK.frame_id:  # (is_rx is False for a vcan0 stage's frames)
@@ -56,7 +62,9 @@ class LockstepClock(can.Listener):
                     self.client.bus.send(frame)
                 except can.CanError:
                     pass  # as if lost: sent again
-                self._changed.wait_for(lambda: seq in self._answers, self.client.timeout)
+                self._changed.wait_for(lambda: seq in self._answers or self._bus_error, self.client.timeout)
+                if self._bus_error is not None and seq not in self._answers:
+                    raise StageError(f"receiving from the CAN bus failed: {self._bus_error}")
                 answer = self._answers.pop(seq, None)
                 if answer is not None and not answer["running"]:
                     break

@@ -332,7 +332,8 @@ def read_extras(directory: Path) -> dict:
         return {}
     extras = read_json(path)
     for key, value in extras.items():
-        kind = {"_wall_time_s": (int, float), "_aborted": (dict,), "_rows": (dict,)}.get(key, (dict,) if key in CONTROLLERS else None)
+        kind = {"_wall_time_s": (int, float), "_aborted": (dict,), "_rows": (dict,), "_params_version": (str,)}.get(
+            key, (dict,) if key in CONTROLLERS else None)
         if kind is None or not isinstance(value, kind) or isinstance(value, bool):
             raise RunDirectoryError(f"{path}: {key!r} is not what the rig writes there")
     counts = extras.get("_rows", {})

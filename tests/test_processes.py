@@ -170,3 +170,23 @@ def test_the_rig_refuses_targets_beyond_the_simulated_stages_own_soft_limit_or_t
     station = dataclasses.replace(narrow, soft_limit_mm=10.0)
     with Connection(station, seed=0, directory=tmp_path, controller="smc-ft", can_log=False) as conn:
         assert conn.client.travel_limits_m == (-0.01, 0.01)
+
+
+@pytest.mark.parametrize("waiter", ["client", "lockstep clock"])
+def test_a_bus_shut_down_under_a_waiting_call_wakes_it_at_once(waiter):
+    """What the rig's watchdog does when plant-sim dies (on vcan the bus itself stays up)."""
+    import threading
+
+    import can
+
+    from drivers import StageClient, StageError
+    from rig.lockstep import LockstepClock
+
+    client = StageClient(can.Bus(interface="virtual", channel=f"wake-{waiter}"), timeout=30.0, retries=0)
+    call = client.ping if waiter == "client" else LockstepClock(client).start  # nobody answers either
+    threading.Timer(0.3, client.bus.shutdown).start()
+    began = time.monotonic()
+    with pytest.raises(StageError):
+        call()
+    assert time.monotonic() - began < 5.0  # not the 30 s timeout
+    client.close()
