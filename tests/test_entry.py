@@ -29,8 +29,11 @@ def test_sigterm_during_start_up_is_one_line_and_exit_130(tmp_path, command, del
     assert "terminated (SIGTERM)" in stderr
 
 
-def test_importing_the_rig_cli_loads_neither_numba_nor_the_simulators_model():
-    """`rig --help`, `rig report` and a real station's run pay nothing for the simulator."""
-    code = ("import sys, rig.cli; loaded = [m for m in sys.modules if m.split('.')[0] == 'numba'"
-            " or m.startswith('plant_sim.model')]; assert not loaded, loaded")
+@pytest.mark.parametrize("module, light_of", [
+    ("rig.cli", ("numba", "plant_sim.model")),  # `rig --help`, `rig report`, a real station's run
+    ("plant_sim", ("numba",)), ("plant_sim.bench.sim_protocol", ("numba",)), ("plant_sim.model.params", ("numba",)),
+])
+def test_importing_it_loads_no_numba(module, light_of):
+    code = (f"import sys, {module}; loaded = [m for m in sys.modules if m == 'numba' or m.startswith('numba.')"
+            f" or m.startswith({light_of!r})]; assert not loaded, loaded")
     subprocess.run([sys.executable, "-c", code], check=True, timeout=60)
