@@ -39,7 +39,8 @@ def fig11_run(directory, max_multiple: int, spreads: dict[str, tuple[float, floa
                                     "target_mm": float(target) * 1e3, "encoder_mm": float(target) * 1e3,
                                     "reference_mm": float(target) * 1e3 + error * 1e-3, "error_um": error,
                                     "settle_time_s": 0.1, "fine_tune_loops": 0, "pass": abs(error) <= 2, "tick": index})
-    write_json(directory / "extras.json", {c: {"stage_ticks": 1000 * len(targets)} for c in spreads} | {"_wall_time_s": 3.0})
+    write_json(directory / "extras.json", {c: {"stage_ticks": 1000 * len(targets)} for c in spreads}
+               | {"_wall_time_s": 3.0, "_params_version": PARAMS_VERSION})  # as a simulated run records it
     return spec
 
 
