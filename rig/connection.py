@@ -14,19 +14,18 @@ the same results whatever ran before it and however busy the host is."""
 
 from __future__ import annotations
 
-import signal
 import threading
 from pathlib import Path
 
 import can
 
-from drivers import StageClient, TelemetryReader
+from drivers import SOFT_LIMIT_M, StageClient, TelemetryReader
 from drivers.errors import StageTimeout, TelemetryTimeout
 
 from .errors import StageDied, StageFrozen
 from .lockstep import LockstepClock
 from .reference_sensor import EncoderReference, TelemetryReference
-from .simulator import SimulatedStage
+from .simulator import SimulatorProcess
 from .station import Station
 from .telemetry_file import TelemetryFile
 from .telemetry_sink import RecordingSink
@@ -51,7 +50,7 @@ class Connection:
         self.lockstep = lockstep  # hold a simulated stage's clock (off: it runs free, as for a plain client)
         self.controller, self.recording, self.can_log = controller, recording, can_log
         self.save_telemetry = telemetry_file
-        self.simulator: SimulatedStage | None = None
+        self.simulator: SimulatorProcess | None = None
         self.client = self.telemetry = self.sink = self.reference = None
         self.telemetry_file: TelemetryFile | None = None
         self._loggers: list[can.Listener] = []
@@ -69,13 +68,15 @@ class Connection:
 
     def _open(self) -> None:
         if self.station.simulated:
-            self.simulator = SimulatedStage(self.seed, extra_args=self.station.simulator_args,
+            self.simulator = SimulatorProcess(self.seed, extra_args=self.station.simulator_args,
                                             log_path=self.directory / "plant-sim.log").start()
             can_config, telemetry_port = self.simulator.can_config(), self.simulator.telemetry_port
             self._watch()
         else:
             can_config, telemetry_port = self.station.can, self.station.telemetry_port
         self.client = StageClient.open(**can_config)
+        limit = self._soft_limit_m()
+        self.client.travel_limits_m = (-limit, limit)
         if self.lockstep and (self.station.simulated or self.station.plant_sim):
             self.clock = LockstepClock(self.client)
             self.clock.start()  # before the telemetry reader opens: it drops what came before
@@ -98,27 +99,25 @@ class Connection:
         else:
             self.reference = EncoderReference(self.telemetry)
 
+    def _soft_limit_m(self) -> float:
+        """The station file's, else the simulated stage's own, else the drivers' default."""
+        if self.station.soft_limit_mm is not None:
+            return self.station.soft_limit_mm * 1e-3
+        if self.simulator is not None:
+            return float(self.simulator.endpoints.get("soft_limit_m", SOFT_LIMIT_M))
+        return SOFT_LIMIT_M
+
     def _watch(self) -> None:
-        """Turn the death of plant-sim into StageDied in the main thread, whatever it waits on."""
-        main = threading.main_thread()
-        if threading.current_thread() is not main:
-            return
-        previous = signal.getsignal(signal.SIGUSR1)
-
-        def on_signal(signum, frame):
-            if self._died:
-                raise StageDied(self._died)
-            if callable(previous):
-                previous(signum, frame)
-
-        signal.signal(signal.SIGUSR1, on_signal)
-        self._restore_signal = lambda: signal.signal(signal.SIGUSR1, previous)
+        """Turn the death of plant-sim into StageDied, whatever the rig waits on: the watchdog
+        shuts the bus down, which wakes the waiting call (the Notifier's error reaches the
+        client and the lockstep clock); __exit__ then names the death."""
 
         def watch():
             while not self._stop_watch.wait(0.2):
-                if not self.simulator.alive():
+                if self._died is None and not self.simulator.alive():
                     self._died = self.simulator.death_note()
-                    signal.pthread_kill(main.ident, signal.SIGUSR1)
+                if self._died is not None and self.client is not None:
+                    self.client.bus.shutdown()
                     return
 
         threading.Thread(target=watch, name="plant-sim watchdog", daemon=True).start()
@@ -157,9 +156,6 @@ class Connection:
             self.telemetry_file.close()
         if self.simulator is not None:
             self.simulator.stop()
-        restore = getattr(self, "_restore_signal", None)
-        if restore:
-            restore()
         if unsent is not None:
             raise unsent
 

@@ -14,7 +14,7 @@ import pytest
 from drivers import AxisState, CommandRejected, ErrorCode, StageClient, StageFault, TargetOutOfRange
 from rig.testing import run_rig, same_results, wait_for
 from rig.testing.faults import can_fuzz, estop_stopping_distance, run_stage_for, telemetry_fuzz
-from rig.testing.virtual import SimulatedStage, virtual_channel
+from rig.testing.virtual import InProcessStage, virtual_channel
 
 
 def test_can_fuzz_10000_frames_nacked_counted_and_the_stage_unmoved():
@@ -64,7 +64,7 @@ def test_lost_can_frames_change_no_result(tmp_path):
 @pytest.fixture
 def bench():
     channel = virtual_channel("faults")
-    with SimulatedStage(channel=channel, seed=0) as sim:
+    with InProcessStage(channel=channel, seed=0) as sim:
         with StageClient(can.Bus(interface="virtual", channel=channel)) as client:
             yield sim, client
 

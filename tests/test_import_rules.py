@@ -19,7 +19,6 @@ LAUNCHERS = {
 }
 # imports still to go (issue 10): this list only shrinks
 KNOWN_LEAKS = {
-    "rig/runner.py": "PARAMS_VERSION for run.json (the simulator can report it in its endpoints line)",
     "rig/report.py": "StageParams for the report's parameter table",
 }
 

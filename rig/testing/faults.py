@@ -14,7 +14,7 @@ import numpy as np
 from drivers import SOFT_LIMIT_M, AxisState, ErrorCode, StageClient, protocol
 from drivers.protocol.telemetry import TelemetryDecoder, encode_frames, wire_dtype
 
-from .virtual import SimulatedStage, virtual_stage
+from .virtual import InProcessStage, virtual_stage
 from .waiting import wait_for
 
 TS = protocol.TICK_S
@@ -61,7 +61,7 @@ def run_stage_for(client: StageClient, seconds: float, timeout_s: float = 60.0) 
     wait_for(lambda: client.ping() - start >= seconds / TS, timeout_s, f"{seconds:g} s of stage time", poll_s=0.001)
 
 
-def server_answers(sim: SimulatedStage, timeout_s: float = 10.0) -> bool:
+def server_answers(sim: InProcessStage, timeout_s: float = 10.0) -> bool:
     """Whether the simulator's server thread still runs: it answers a call."""
     try:
         return sim.call(lambda stage: True, timeout_s)
@@ -140,7 +140,7 @@ def telemetry_fuzz(n_frames: int = 2000, seed: int = 2) -> dict:
             "decoded": decoded, "counters": decoder.counters, "expected": cols}
 
 
-def estop_stopping_distance(sim: SimulatedStage, client: StageClient) -> tuple[float, float]:
+def estop_stopping_distance(sim: InProcessStage, client: StageClient) -> tuple[float, float]:
     """E-stop at full speed: (stage time until the axis stays within 0.5 um of where it
     comes to rest, the distance from the e-stop to there), from the stage's trace."""
     sim.call(lambda stage: stage.enable_trace(1))

@@ -10,7 +10,7 @@ from collections.abc import Iterator
 import can
 
 from drivers import StageClient
-from plant_sim.bench.simulated_stage import SimulatedStage
+from plant_sim.bench.in_process import InProcessStage
 
 _channels = itertools.count()
 
@@ -21,11 +21,11 @@ def virtual_channel(name: str) -> str:
 
 
 @contextlib.contextmanager
-def virtual_stage(name: str, seed: int = 0) -> Iterator[tuple[SimulatedStage, StageClient, can.BufferedReader, can.BusABC]]:
+def virtual_stage(name: str, seed: int = 0) -> Iterator[tuple[InProcessStage, StageClient, can.BufferedReader, can.BusABC]]:
     """A simulated stage on a virtual channel of its own, a StageClient on it, and a second
     bus on the channel whose every frame a reader records: (sim, client, reader, bus)."""
     channel = virtual_channel(name)
-    with SimulatedStage(channel=channel, seed=seed) as sim:
+    with InProcessStage(channel=channel, seed=seed) as sim:
         bus = can.Bus(interface="virtual", channel=channel)
         reader = can.BufferedReader()
         notifier = can.Notifier(bus, [reader], timeout=0.05)
