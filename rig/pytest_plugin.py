@@ -79,21 +79,14 @@ def known_state(conn: Connection) -> None:
     settled (its MOVE_DONE); the telemetry rate the reference sensor needs. What this does
     not undo stays for the next test: a SET_ZERO, or gains the station file does not set."""
     from drivers.protocol import AXES
-    from test_plans.options import gains
+    from test_plans.options import send_settings
 
     client = cast("StageClient", conn.client)  # an open connection has its client
     conn.check()  # a stage that died in an earlier test is reported, not moved
     client.set_telemetry_rate(TELEMETRY_DIVIDER)
-    settings = gains(conn.station.controller)
     for axis in AXES:
         client.clear(axis)
-        client.set_controller(axis, KNOWN_CONTROLLER)
-        if "smc" in settings:
-            client.set_smc_params(axis, **settings["smc"])
-        if "pid" in settings:
-            client.set_pid_params(axis, **settings["pid"])
-        if "profile" in settings:
-            client.set_profile(axis, settings["profile"]["accel"], settings["profile"]["vmax"])
+    send_settings(client, AXES, KNOWN_CONTROLLER, conn.station.controller)
     for axis in AXES:
         client.move_and_wait(axis, 0.0)
 
