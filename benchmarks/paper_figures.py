@@ -1,10 +1,11 @@
 """The paper's experiments on the simulated stage through its direct API (no bus):
 Fig. 9 impulse, Table II (Fig. 11 sweep), Table III (1000 random targets),
-Fig. 13 (profile following), the integration step check, and the stepper stage's
-Table III row and Table IV case IV (benchmarks/stepper.py). Prints what the simulated
-stage issues ask to be shown.
+Fig. 13 (profile following) and the integration step check. Prints what the
+simulated stage issue asks to be shown.
 
     python benchmarks/paper_figures.py [--max-multiple 250] [--count 1000] [--only fig9,table2,...,stepper]
+
+"stepper" is the stepper stage's Table III row and Table IV case IV (benchmarks/stepper.py).
 """
 
 from __future__ import annotations
@@ -12,7 +13,6 @@ from __future__ import annotations
 import argparse
 import json
 from concurrent.futures import ProcessPoolExecutor
-
 
 import stepper
 from plant_sim.model import StageParams

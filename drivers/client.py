@@ -22,7 +22,7 @@ import math
 import random
 import threading
 import time
-from typing import Callable
+from collections.abc import Callable
 
 import can
 from cantools.database.errors import EncodeError
@@ -33,7 +33,7 @@ from .protocol import AXES, CONTROLLERS, NO_AXIS, PID_PARAMS, SMC_PARAMS, AxisSt
 from .results import AxisStatus, MoveResult
 from .router import FrameRouter
 
-SOFT_LIMIT_M = 39.5e-3
+SOFT_LIMIT_M = 39.5e-3  # the paper's stage, from SET_ZERO; a station file's [stage] soft_limit_mm sets another
 CLOCK_STALE_S = 30.0  # 2**31 ticks pass in ~3.6 min of an idle simulator at 1000x: re-read the clock well before
 _BUSY = (AxisState.MOVING, AxisState.SETTLING)
 
@@ -53,6 +53,9 @@ class _Serialised(can.Listener):
     def on_message_received(self, msg: can.Message) -> None:
         with self._lock:
             self.listener(msg)
+
+    def on_error(self, exc: Exception) -> None:
+        self.listener.on_error(exc)  # the bus failed: a listener waiting on frames hears of it
 
     def stop(self) -> None:
         self.listener.stop()
@@ -85,7 +88,7 @@ class StageClient:
         self._sent_listeners: dict[can.Listener, _Serialised] = {}
 
     @classmethod
-    def open(cls, interface: str | None = None, channel=None, bitrate: int | None = None, **kwargs) -> "StageClient":
+    def open(cls, interface: str | None = None, channel=None, bitrate: int | None = None, **kwargs) -> StageClient:
         """can.Bus(...) with these arguments; what is None comes from python-can's own
         configuration (CAN_INTERFACE, CAN_CHANNEL, CAN_BITRATE, ~/.can). The client
         shuts that bus down on close()."""
@@ -132,7 +135,7 @@ class StageClient:
         if self._owns_bus:
             self.bus.shutdown()
 
-    def __enter__(self) -> "StageClient":
+    def __enter__(self) -> StageClient:
         return self
 
     def __exit__(self, *exc) -> None:

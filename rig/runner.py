@@ -9,16 +9,14 @@ import hashlib
 import json
 import subprocess
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from importlib import metadata
 from pathlib import Path
-from typing import Callable
 
 import can
 
 from drivers.protocol import CONTROLLERS
-from plant_sim.model import PARAMS_VERSION
-from plant_sim.model.stepper_params import STEPPER_PARAMS_VERSION
 from test_plans import TS, PlanContext, find_plan
 from test_plans.options import OptionError, gains, parse_options, send_settings
 
@@ -53,7 +51,7 @@ class RunSpec:
     WHAT = ("plan", "controllers", "seed", "options", "station")  # what makes two runs the same run
 
     @classmethod
-    def load(cls, directory: Path) -> "RunSpec":
+    def load(cls, directory: Path) -> RunSpec:
         """run.json, checked as strictly as the command line was: RunDirectoryError if it cannot be trusted."""
         path = Path(directory) / "run.json"
         if not Path(directory).is_dir():
@@ -93,7 +91,7 @@ class RunSpec:
     def save(self, directory: Path) -> None:
         """run.json and its digest, written once when the run begins."""
         (Path(directory) / DIGEST_NAME).write_text(self.digest() + "\n")
-        write_json(Path(directory) / "run.json", self.as_dict() | {"params_version": params_version(self.station)})
+        write_json(Path(directory) / "run.json", self.as_dict())
 
     def digest(self) -> str:
         """sha256 of what makes the run (WHAT), as run.json holds it."""
@@ -103,12 +101,12 @@ class RunSpec:
     def as_dict(self) -> dict:
         return {k: getattr(self, k) for k in (*self.WHAT, "created", "version", "git_revision")}
 
-    def same_run(self, other: "RunSpec") -> bool:
+    def same_run(self, other: RunSpec) -> bool:
         def what(spec):
             return json.loads(json.dumps({k: getattr(spec, k) for k in self.WHAT}, default=str))
         return what(self) == what(other)
 
-    def stamped(self) -> "RunSpec":
+    def stamped(self) -> RunSpec:
         """This spec with the date-time, the rig's version and git revision of now."""
         return RunSpec(**{k: getattr(self, k) for k in self.WHAT}, created=dt.datetime.now().astimezone().isoformat(timespec="seconds"),
                        version=_version(), git_revision=_git_revision())
@@ -132,13 +130,6 @@ def _git_revision() -> str:
     except (OSError, subprocess.SubprocessError):
         return ""
     return head.stdout.strip() + ("+dirty" if dirty else "")
-
-
-def params_version(station: dict) -> str:
-    """The version of the simulated stage's parameters the run used (the stepper stage has its own)."""
-    args = list(station.get("simulator_args", ()))
-    stepper = any(a == "--stage=stepper" or (a == "--stage" and args[i + 1:i + 2] == ["stepper"]) for i, a in enumerate(args))
-    return STEPPER_PARAMS_VERSION if stepper else PARAMS_VERSION
 
 
 def check_controllers(controllers) -> None:
@@ -282,6 +273,8 @@ def _run(spec, station, directory, rerun, rerun_url, progress, plan, extras, pre
             with contextlib.ExitStack() as stack:
                 conn = _connect(stack, station, spec.seed, directory, controller, recording,
                                 telemetry_file=bool(spec.options.get("telemetry_file", 0)))
+                if conn.simulator:  # the simulated stage says which parameters it runs on
+                    extras["_params_version"] = conn.simulator.endpoints.get("params_version")
                 send_settings(conn.client, AXES, controller, spec.options)
                 divider = int(spec.options["telemetry_divider"])
                 conn.client.set_telemetry_rate(divider)
@@ -323,7 +316,8 @@ def read_extras(directory: Path) -> dict:
         return {}
     extras = read_json(path)
     for key, value in extras.items():
-        kind = {"_wall_time_s": (int, float), "_aborted": (dict,), "_rows": (dict,)}.get(key, (dict,) if key in CONTROLLERS else None)
+        kind = {"_wall_time_s": (int, float), "_aborted": (dict,), "_rows": (dict,), "_params_version": (str,)}.get(
+            key, (dict,) if key in CONTROLLERS else None)
         if kind is None or not isinstance(value, kind) or isinstance(value, bool):
             raise RunDirectoryError(f"{path}: {key!r} is not what the rig writes there")
     counts = extras.get("_rows", {})
@@ -418,7 +412,7 @@ def score(directory: Path, spec: RunSpec, extras: dict | None = None) -> dict:
         "stage_time_s": stage_ticks * TS,
         "wall_time_s": float(extras.get("_wall_time_s", 0.0)),
         "seed": spec.seed, "options": spec.options, "gains": gains(spec.options), "station": spec.station,
-        "params_version": params_version(spec.station), "created": spec.created, "version": spec.version,
+        "params_version": extras.get("_params_version"), "created": spec.created, "version": spec.version,
         "git_revision": spec.git_revision,
         "controllers": controllers, "verdicts": verdicts, "measurements": measurements,
         "paper_verdicts": paper_verdicts, "paper_verdict": overall_paper_verdict(paper_verdicts),

@@ -11,6 +11,8 @@ from pathlib import Path
 
 import pytest
 
+pytestmark = pytest.mark.e2e  # every test here starts a simulator process or runs the rig
+
 RIG = Path(sys.executable).with_name("rig")
 
 
@@ -27,3 +29,13 @@ def test_sigterm_during_start_up_is_one_line_and_exit_130(tmp_path, command, del
     assert proc.returncode == 130, (proc.returncode, stderr[-2000:])
     assert "Traceback" not in stderr + stdout
     assert "terminated (SIGTERM)" in stderr
+
+
+@pytest.mark.parametrize("module, light_of", [
+    ("rig.cli", ("numba", "plant_sim.model")),  # `rig --help`, `rig report`, a real station's run
+    ("plant_sim", ("numba",)), ("plant_sim.bench.sim_protocol", ("numba",)), ("plant_sim.model.params", ("numba",)),
+])
+def test_importing_it_loads_no_numba(module, light_of):
+    code = (f"import sys, {module}; loaded = [m for m in sys.modules if m == 'numba' or m.startswith('numba.')"
+            f" or m.startswith({light_of!r})]; assert not loaded, loaded")
+    subprocess.run([sys.executable, "-c", code], check=True, timeout=60)

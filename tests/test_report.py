@@ -11,12 +11,13 @@ import xml.etree.ElementTree as ET
 import numpy as np
 import pytest
 
+from plant_sim.model.params import PARAMS_VERSION
 from rig import runner
 from rig.paper import paper_verdict, spec_verdict
 from rig.results import ResultsFile, write_json
+from rig.testing import run_rig
 from test_plans import PAPER, Limit, Measurement, find_plan
 from test_plans.targets import fig11_targets
-from tests.conftest import rig
 
 
 def fig11_run(directory, max_multiple: int, spreads: dict[str, tuple[float, float]], seed: int = 0) -> runner.RunSpec:
@@ -38,7 +39,8 @@ def fig11_run(directory, max_multiple: int, spreads: dict[str, tuple[float, floa
                                     "target_mm": float(target) * 1e3, "encoder_mm": float(target) * 1e3,
                                     "reference_mm": float(target) * 1e3 + error * 1e-3, "error_um": error,
                                     "settle_time_s": 0.1, "fine_tune_loops": 0, "pass": abs(error) <= 2, "tick": index})
-    write_json(directory / "extras.json", {c: {"stage_ticks": 1000 * len(targets)} for c in spreads} | {"_wall_time_s": 3.0})
+    write_json(directory / "extras.json", {c: {"stage_ticks": 1000 * len(targets)} for c in spreads}
+               | {"_wall_time_s": 3.0, "_params_version": PARAMS_VERSION})  # as a simulated run records it
     return spec
 
 
@@ -127,13 +129,15 @@ def test_profile_and_tile_scan_figures(tmp_path):
     assert list(draw_figures(tmp_path, tiles, find_plan("tile-scan"))) == ["table4-bars"]
 
 
+@pytest.mark.e2e
 def test_a_tiny_real_run_ends_with_both_verdicts_and_junit(tmp_path):
     out, junit = tmp_path / "tiny", tmp_path / "tiny.xml"
-    done = rig("run", "random", "-o", "count=6", "--controller", "smc,smc-ft", "--out", str(out),
+    done = run_rig("run", "random", "-o", "count=6", "--controller", "smc,smc-ft", "--out", str(out),
                "--rerun", "off", "--junit", str(junit))
-    assert done.returncode in (0, 1), done.stderr
+    assert done.returncode == 0, done.stderr
     summary = json.loads((out / "summary.json").read_text())
     assert done.returncode == (0 if summary["verdict"] == "pass" else 1)
+    assert summary["params_version"] == PARAMS_VERSION  # as the simulator's endpoints line said
     assert f"random: spec {summary['verdict']}" in done.stderr and "paper not compared" in done.stderr
     assert "report.html" in done.stderr and (out / "report.html").stat().st_size > 10_000
     assert "Table III" in (out / "report.md").read_text() and (out / "figures" / "random-histograms.png").exists()

@@ -11,17 +11,16 @@ import pytest
 
 from drivers import protocol
 from drivers.errors import CommandRejected
-from drivers.protocol import ErrorCode
+from drivers.protocol import AxisState, ErrorCode
 from plant_sim.bench.can_node import StageNode
-from plant_sim.bench.simulated_stage import SimulatedStage
-from plant_sim.model import AxisState, RejectCode
-from plant_sim.model import CommandRejected as SimRejected
+from plant_sim.bench.in_process import InProcessStage
+from plant_sim.model import Rejected
 from plant_sim.model.stepper import StepperStage
 from plant_sim.model.stepper_kernel import MAP_DRAG
 from rig.station import Station, StationError
+from rig.testing import ROOT, run_rig
 from test_plans.targets import random_targets
-from tests.conftest import ROOT, rig
-from tests.test_cli_inputs import run_rig
+from tests.test_cli_inputs import rig_in_process
 
 FULL_STEP_UM = 5.0
 STEPPER_STATION = str(ROOT / "docs" / "station.stepper.toml")
@@ -128,11 +127,11 @@ def test_the_encoder_field_is_the_commanded_microstep_and_the_reference_the_carr
 def test_its_one_controller_is_stepper_and_the_dc_commands_are_not_its_own():
     stage = StepperStage(seed=0)
     stage.set_controller("X", "stepper")
-    for call, code in ((lambda: stage.set_controller("X", "smc-ft"), RejectCode.BAD_PARAMETER),
-                       (lambda: stage.set_smc("X", 1, 1, 1, 1), RejectCode.UNKNOWN_COMMAND),
-                       (lambda: stage.set_pid("X", 1, 1, 1), RejectCode.UNKNOWN_COMMAND),
-                       (lambda: stage.open_loop("X", 1.0, 10), RejectCode.UNKNOWN_COMMAND)):
-        with pytest.raises(SimRejected) as err:
+    for call, code in ((lambda: stage.set_controller("X", "smc-ft"), ErrorCode.BAD_PARAMETER),
+                       (lambda: stage.set_smc("X", 1, 1, 1, 1), ErrorCode.UNKNOWN_COMMAND),
+                       (lambda: stage.set_pid("X", 1, 1, 1), ErrorCode.UNKNOWN_COMMAND),
+                       (lambda: stage.open_loop("X", 1.0, 10), ErrorCode.UNKNOWN_COMMAND)):
+        with pytest.raises(Rejected) as err:
             call()
         assert err.value.code == code
 
@@ -165,7 +164,7 @@ def test_the_dc_stage_refuses_the_stepper_controller():
 def test_the_drivers_run_it_over_a_bus():
     from drivers import StageClient
 
-    with SimulatedStage(channel="stepper-e2e", stage=StepperStage(seed=0)), \
+    with InProcessStage(channel="stepper-e2e", stage=StepperStage(seed=0)), \
             StageClient.open(interface="virtual", channel="stepper-e2e") as client:
         client.set_controller("X", "stepper")
         with pytest.raises(CommandRejected, match="BAD_PARAMETER"):
@@ -204,27 +203,29 @@ def test_a_simulator_station_selects_the_stepper_stage_and_its_controller(tmp_pa
     (["--plant-sim-arg=--stage=piezo"], "no stage 'piezo'"),
 ])
 def test_rig_refuses_what_the_simulated_stage_does_not_have_in_one_line(capsys, tmp_path, args, why):
-    code, lines = run_rig(capsys, "run", "random", *args, "-o", "count=3", "--out", tmp_path / "run", "--rerun", "off")
+    code, lines = rig_in_process(capsys, "run", "random", *args, "-o", "count=3", "--out", tmp_path / "run", "--rerun", "off")
     assert code == 2 and len(lines) == 1 and why in lines[0]
     assert not (tmp_path / "run").exists()
 
 
+@pytest.mark.e2e
 def test_rig_gives_the_same_results_from_the_station_file_and_from_plant_sim_arg(tmp_path):
     runs = []
     for name, where in (("station", ["--station", "docs/station.stepper.toml"]), ("arg", ["--plant-sim-arg=--stage=stepper"])):
-        done = rig("run", "random", *where, "-o", "count=12", "--out", str(tmp_path / name), "--rerun", "off")
+        done = run_rig("run", "random", *where, "-o", "count=12", "--out", str(tmp_path / name), "--rerun", "off")
         assert done.returncode in (0, 1), done.stdout + done.stderr
         runs.append((tmp_path / name / "results.csv").read_bytes())
     assert runs[0] == runs[1] and runs[0].count(b"\nrandom,stepper,X,") == 12
 
 
+@pytest.mark.e2e
 def test_rig_tile_scan_case_iv_on_the_stepper_station_in_its_time_band(tmp_path):
     """Table IV case IV: the stepper stage scans 14 x 15 mm in 31 s against the SMC stage's 37 s
     (0.84 of it); here in stage time against the simulated SMC stage's, within 0.74-0.94 of it."""
     times = {}
     for controller, where in (("smc-ft", ["--controller", "smc-ft"]), ("stepper", ["--station", "docs/station.stepper.toml"])):
         out = tmp_path / controller
-        done = rig("run", "tile-scan", *where, "-o", "cases=IV", "--out", str(out), "--rerun", "off")
+        done = run_rig("run", "tile-scan", *where, "-o", "cases=IV", "--out", str(out), "--rerun", "off")
         assert done.returncode == 0, done.stdout + done.stderr
         summary = json.loads((out / "summary.json").read_text())["controllers"][controller]
         assert summary["tiles_scored"] == 24 + 5  # a row per axis move: 5 x 6 tiles, serpentine

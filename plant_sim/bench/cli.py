@@ -2,7 +2,8 @@
 
     plant-sim --transport slcan --slcan-ports 2 --seed 0 --speed max
     plant-sim --stage stepper ...      # the open-loop stepper stage instead (docs/stepper.md)
-    {"transport": "slcan", "can": ["/dev/pts/5", "/dev/pts/6"], "telemetry": "/dev/pts/7", ...}
+    {"transport": "slcan", "can": ["/dev/pts/5", "/dev/pts/6"], "telemetry": "/dev/pts/7", ...,
+     "pid": 4242, "params_version": "2026.12-1", "soft_limit_m": 0.0395}
 
 It prints its endpoints as one JSON line on stdout, then serves until SIGTERM or SIGINT,
 or, with --exit-with-parent (the rig passes it), until the process that started it ends.
@@ -19,8 +20,10 @@ import sys
 import threading
 
 from ..model.overrides import load_params_json
+from ..model.params import PARAMS_VERSION
 from ..model.stage import Stage
 from ..model.stepper import StepperStage
+from ..model.stepper_params import STEPPER_PARAMS_VERSION
 from .pacing import parse_speed
 from .server import Server
 from .telemetry_port import TelemetryPort
@@ -118,9 +121,9 @@ def main(argv: list[str] | None = None) -> int:
     if args.stage == "stepper":
         if params is not None:
             raise SystemExit("plant-sim: --params-json changes the dc stage's parameters; the stepper stage has none to change")
-        stage = StepperStage(seed=args.seed)
+        stage, version = StepperStage(seed=args.seed), STEPPER_PARAMS_VERSION
     else:
-        stage = Stage(seed=args.seed, params=params)
+        stage, version = Stage(seed=args.seed, params=params), PARAMS_VERSION
     transport = _transport(args)
     if args.drop_rate:
         transport = LossyTransport(transport, args.drop_rate, args.seed)
@@ -128,7 +131,8 @@ def main(argv: list[str] | None = None) -> int:
     server = Server(stage, transport, speed=args.speed, idle_speed=args.idle_speed, telemetry=telemetry)
     endpoints = {"transport": args.transport, "can": transport.endpoints,
                  "telemetry": telemetry.path if telemetry else None, "stage": args.stage, "seed": args.seed, "speed": args.speed,
-                 "drop_rate": args.drop_rate, "pid": os.getpid()}
+                 "drop_rate": args.drop_rate, "pid": os.getpid(), "params_version": version,
+                 "soft_limit_m": stage.params.travel.soft_limit}
     print(json.dumps(endpoints), flush=True)
     try:
         server.serve(stop)

@@ -24,20 +24,15 @@ import functools
 
 import numpy as np
 
+from drivers.protocol.vocabulary import AXES, AxisState, Controller, ErrorCode, Fault
+
 from . import stepper_kernel as kernel
-from .axis_state import EVENT_COLUMNS, AxisState, Controller, EventKind, Fault
+from .axis_record import EVENT_COLUMNS, EventKind
+from .firmware.commands import Rejected
 from .kernel import TRACE_FIELDS, TRACE_PER_AXIS, reference_noise
+from .numba_cache import use_source_keyed_cache
 from .params import TS
-from .stage import (
-    AXIS_NAMES,
-    AxisStatus,
-    CommandRejected,
-    Event,
-    FaultRaised,
-    MoveDone,
-    RejectCode,
-    StageError,
-)
+from .stage import AxisSnapshot, Event, FaultRaised, MoveDone, NotDone
 from .stepper_params import StepperParams
 
 STEPPER = "stepper"  # the one controller (CONTROLLER number 3 in stage.dbc)
@@ -47,8 +42,8 @@ _STOPPED = (int(AxisState.FAULT), int(AxisState.ESTOP))
 
 
 class StepperStage:
-    def __init__(self, seed: int = 0, params: StepperParams | None = None, axes: tuple[str, ...] = AXIS_NAMES):
-        load_stepper_kernels()
+    def __init__(self, seed: int = 0, params: StepperParams | None = None, axes: tuple[str, ...] = AXES):
+        load_stepper_kernels()  # (and the source-keyed cache) before its kernels first run
         self.params = params or StepperParams()
         self.seed = int(seed)
         self.axis_names = tuple(axes)
@@ -80,7 +75,7 @@ class StepperStage:
         try:
             return self.axis_names.index(axis)
         except ValueError:
-            raise CommandRejected(RejectCode.UNKNOWN_AXIS, f"no axis {axis!r}") from None
+            raise Rejected(ErrorCode.UNKNOWN_AXIS, f"no axis {axis!r}") from None
 
     def _rec(self, axis: str):
         return self._axes[self._index(axis)]
@@ -88,17 +83,17 @@ class StepperStage:
     def _ready(self, axis: str):
         rec = self._rec(axis)
         if rec["state"] in _STOPPED:
-            raise CommandRejected(RejectCode.FAULTED, f"axis {axis} is in {AxisState(rec['state']).name}")
+            raise Rejected(ErrorCode.FAULTED, f"axis {axis} is in {AxisState(rec['state']).name}")
         return rec
 
     def move(self, axis: str, target_m: float) -> None:
         rec = self._ready(axis)
         if rec["state"] in _BUSY:
-            raise CommandRejected(RejectCode.BUSY, f"axis {axis} is still moving")
+            raise Rejected(ErrorCode.BUSY, f"axis {axis} is still moving")
         physical = float(target_m) + rec["zero"] * rec["resolution"]
         limit = self.params.travel.soft_limit
         if not np.isfinite(physical) or abs(physical) > limit:
-            raise CommandRejected(RejectCode.BEYOND_TRAVEL, f"target {target_m * 1e3:.4f} mm is beyond travel (+-{limit * 1e3:g} mm)")
+            raise Rejected(ErrorCode.BEYOND_TRAVEL, f"target {target_m * 1e3:.4f} mm is beyond travel (+-{limit * 1e3:g} mm)")
         kernel.start_move(self._axes[self._index(axis)], physical, self.tick)
 
     def stop(self, axis: str | None = None) -> None:
@@ -128,28 +123,28 @@ class StepperStage:
     def set_zero(self, axis: str) -> None:
         rec = self._ready(axis)
         if rec["state"] != AxisState.IDLE:
-            raise CommandRejected(RejectCode.BUSY, f"axis {axis} is not idle")
+            raise Rejected(ErrorCode.BUSY, f"axis {axis} is not idle")
         rec["zero"] = rec["enc"]
         rec["ref_zero"] = rec["x"]
 
     def set_profile(self, axis: str, accel: float, vmax: float) -> None:
         rec = self._rec(axis)
         if not (1e-3 <= accel <= 5.0 and 1e-5 <= vmax <= 0.1):
-            raise CommandRejected(RejectCode.BAD_PARAMETER, f"profile accel {accel} m/s^2, vmax {vmax} m/s out of range")
+            raise Rejected(ErrorCode.BAD_PARAMETER, f"profile accel {accel} m/s^2, vmax {vmax} m/s out of range")
         if rec["state"] in _BUSY:
-            raise CommandRejected(RejectCode.BUSY, f"axis {axis} is moving")
+            raise Rejected(ErrorCode.BUSY, f"axis {axis} is moving")
         rec["accel"], rec["vmax"] = accel, vmax
 
     def set_controller(self, axis: str, name: str) -> None:
         rec = self._rec(axis)
         if name != STEPPER:
-            raise CommandRejected(RejectCode.BAD_PARAMETER, f"the stepper stage runs open loop: its one controller is "
+            raise Rejected(ErrorCode.BAD_PARAMETER, f"the stepper stage runs open loop: its one controller is "
                                                             f"{STEPPER!r}, not {name!r}")
         if rec["state"] in _BUSY:
-            raise CommandRejected(RejectCode.BUSY, f"axis {axis} is moving")
+            raise Rejected(ErrorCode.BUSY, f"axis {axis} is moving")
 
     def _no_such_command(self, what: str):
-        raise CommandRejected(RejectCode.UNKNOWN_COMMAND, f"the stepper stage's firmware has no {what}")
+        raise Rejected(ErrorCode.UNKNOWN_COMMAND, f"the stepper stage's firmware has no {what}")
 
     def set_smc(self, axis: str, *gains) -> None:
         self._no_such_command("SMC parameters")
@@ -213,8 +208,8 @@ class StepperStage:
                 if isinstance(event, MoveDone):
                     return event
                 if isinstance(event, FaultRaised):
-                    raise StageError(f"axis {axis} faulted: {event.faults!r} at tick {event.tick}")
-        raise StageError(f"axis {axis} not done within {timeout_s} s of stage time")
+                    raise NotDone(f"axis {axis} faulted: {event.faults!r} at tick {event.tick}")
+        raise NotDone(f"axis {axis} not done within {timeout_s} s of stage time")
 
     def move_and_wait(self, axis: str, target_m: float, timeout_s: float = 30.0) -> MoveDone:
         self.move(axis, target_m)
@@ -259,9 +254,9 @@ class StepperStage:
         """Full steps the motor of `axis` has missed since power-up (the firmware cannot know)."""
         return int(self._rec(axis)["lost_steps"])
 
-    def status(self, axis: str) -> AxisStatus:
+    def status(self, axis: str) -> AxisSnapshot:
         rec = self._rec(axis)
-        return AxisStatus(axis, self.tick, AxisState(int(rec["state"])), Fault(int(rec["faults"])),
+        return AxisSnapshot(axis, self.tick, AxisState(int(rec["state"])), Fault(int(rec["faults"])),
                           Controller.STEPPER, self.encoder_counts(axis),
                           int(round(rec["target"] / rec["resolution"])) - int(rec["zero"]))
 
@@ -303,6 +298,7 @@ class StepperStage:
 @functools.cache  # once per process
 def load_stepper_kernels() -> None:
     """Load (or compile) the stepper's numba kernels now, before a server takes commands."""
+    use_source_keyed_cache()
     params = StepperParams()
     axes = kernel.new_stepper_axes(params, 1, 0)
     x0, step, maps = kernel.stepper_maps(params, 0, 0)

@@ -23,17 +23,19 @@ import math
 import numpy as np
 from numba import njit
 
-from .axis_state import AxisState, EventKind, Fault
+from drivers.protocol.vocabulary import AxisState, Fault
+
+from .axis_record import EventKind
+from .firmware.profile import evaluate, plan_move, plan_stop
 from .kernel import TRACE_PER_AXIS, interpolate, reference_noise
 from .params import TS
-from .profile import evaluate, plan_move, plan_stop
 from .stepper_params import StepperParams
 
 IDLE, MOVING, SETTLING, FAULTED, ESTOP = (int(AxisState.IDLE), int(AxisState.MOVING), int(AxisState.SETTLING),
                                           int(AxisState.FAULT), int(AxisState.ESTOP))
 MOVE_DONE, FAULT_EVENT = int(EventKind.MOVE_DONE), int(EventKind.FAULT)
 TRAVEL_LIMIT = int(Fault.TRAVEL_LIMIT)
-REACHED, STOPPED, ABORTED = 0, 1, 2  # as plant_sim.model.firmware: the MOVE_DONE event's last column
+REACHED, STOPPED, ABORTED = 0, 1, 2  # as firmware/control.py: the MOVE_DONE event's last column
 MAP_DRAG, MAP_PITCH, MAP_BACKLASH = 0, 1, 2
 
 STEPPER_DTYPE = np.dtype([
