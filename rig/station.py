@@ -118,10 +118,10 @@ class Station:
                    soft_limit_mm=float(soft_limit) if soft_limit is not None else None)
 
     @classmethod
-    def _simulated(cls, path: Path, data: dict) -> "Station":
+    def _simulated(cls, path: Path, data: dict) -> Station:
         """A station whose stage the rig starts itself (plant-sim --stage ...)."""
-        clash = [f"[{key}]" if isinstance(data[key], dict) else key for key in ("can", "telemetry", "plant_sim", "reference")
-                 if key in data]
+        own = ("can", "telemetry", "plant_sim", "reference", "stage")  # a real stage's, or the simulator's own
+        clash = [f"[{key}]" if isinstance(data[key], dict) else key for key in own if key in data]
         if clash:
             raise StationError(f"station file {path}: a [simulator] station is started by the rig, so it takes no "
                                f"{', '.join(clash)}")
