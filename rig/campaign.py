@@ -256,13 +256,18 @@ def run_task(task: Task, unit: dict, options: dict) -> tuple[pd.DataFrame, pd.Da
     from test_plans.base import PlanContext
     from test_plans.options import gains
 
+    from .landing_trace import LandingTrace
+    from .lockstep import DirectClock
     from .telemetry_tap import TelemetryReference, TelemetryTap, TelemetryTimeout
 
     started, cpu_started = time.monotonic(), time.process_time()
     plan = PLANS[task.plan]
     direct = DirectStage(Stage(seed=unit["seed"], params=with_overrides(StageParams(), overrides(unit))))
+    clock = DirectClock(direct)  # stage time advances as in rig run's lockstep: a replay gives the same rows
+    clock.start()
     rows: list[dict] = []
     client = direct.client
+    client.before_blocking = clock.run_to_event
     settings = gains(options)
     for axis in AXES:  # as rig.runner does over the bus
         client.set_controller(axis, task.controller)
@@ -272,10 +277,12 @@ def run_task(task: Task, unit: dict, options: dict) -> tuple[pd.DataFrame, pd.Da
             client.set_pid_params(axis, **settings["pid"])
         if "profile" in settings:
             client.set_profile(axis, settings["profile"]["accel"], settings["profile"]["vmax"])
-    client.set_telemetry_rate(int(options["telemetry_divider"]))
-    tap = TelemetryTap(direct.telemetry)
-    ctx = PlanContext(client=client, reference=TelemetryReference(tap), controller=task.controller, seed=unit["seed"],
-                      options=options, record_target=rows.append, trace=tap.trace)
+    divider = int(options["telemetry_divider"])
+    client.set_telemetry_rate(divider)
+    tap = TelemetryTap(direct.telemetry, before_blocking=clock.run_to_trace_row)
+    client = LandingTrace(client, int(options.get("landing_trace", 0)), divider)  # it sets the telemetry rate: the grants
+    ctx = PlanContext(client=client, reference=client.reference(TelemetryReference(tap)), controller=task.controller,
+                      seed=unit["seed"], options=options, record_target=rows.append, trace=tap.trace)
     error, extra = "", {}
     try:
         extra = plan.run(ctx)

@@ -7,6 +7,10 @@ the same seed gives the same results, ticks included, however busy the host is.
     clock.start()                       # power-up state of the seed, tick 0, held
     client.before_blocking = clock.run_to_event
     tap.before_blocking = clock.run_to_trace_row
+
+`DirectClock` asks the same of a stage with no bus (plant_sim.bench.direct, the campaigns'):
+the same grants, granted by the same rule, so a campaign's unit and its replay over the
+bus give the same rows, bit for bit.
 """
 
 from __future__ import annotations
@@ -23,10 +27,58 @@ from plant_sim.bench import sim_protocol
 SPAN_S = 30.0  # at most this much stage time per grant to the next event
 
 
-class LockstepClock(can.Listener):
+class StageClock:
+    """What the rig grants, and when; `_request` carries a SIM_CONTROL's fields to the stage
+    and returns its SIM_CLOCK answer once the granted time has run."""
+
+    tick = 0  # where the stage clock stands (it moves only when granted)
+
+    def _request(self, **fields) -> dict:
+        raise NotImplementedError
+
+    def start(self) -> int:
+        """Reset the stage to its seed's power-up state and hold its clock there."""
+        return self._request(lockstep=1, reset=1, until=0)["tick"]
+
+    def run_to_event(self, timeout_s: float = SPAN_S) -> bool:
+        """Let the stage run to its next event that leaves no move under way (at most timeout_s of
+        stage time); True if one came."""
+        span = int(min(timeout_s, SPAN_S) / TICK_S) + 1
+        return bool(self._request(lockstep=1, stop_on_event=1, until=self.tick + span)["event"])
+
+    def run_to_trace_row(self, tick: int) -> None:
+        """Let the stage run until it has sent the telemetry frame at or after `tick`, and the one
+        after it: the reader hands a frame out only once the next one shows that its tick fits."""
+        self._request(lockstep=1, trace_rows=2, until=max(int(tick), self.tick))
+
+    def release(self) -> None:
+        """Back to free running (the stage stays as it is)."""
+        self._request(lockstep=0)
+
+
+class DirectClock(StageClock):
+    """The lockstep of a stage in this process (a plant_sim.bench.direct.DirectStage)."""
+
+    def __init__(self, direct):
+        self.direct = direct
+        self.tick = direct.stage.tick
+
+    def _request(self, lockstep: int = 1, reset: int = 0, until: int = 0, stop_on_event: int = 0,
+                 trace_rows: int = 0) -> dict:
+        if reset:
+            self.direct.reset()
+        answer = self.direct.grant(until, bool(stop_on_event), trace_rows) if lockstep else \
+            {"tick": self.direct.stage.tick, "event": False}
+        self.tick = answer["tick"]
+        return answer
+
+
+class LockstepClock(StageClock, can.Listener):
+    """The lockstep of a simulated stage over the bus (SIM_CONTROL / SIM_CLOCK frames)."""
+
     def __init__(self, client):
         self.client = client  # its timeout and retries are ours too
-        self.tick = 0  # where the stage clock stands (it moves only when granted)
+        self.tick = 0
         self._seq = random.randrange(1 << 16)
         self._answers: dict[int, dict] = {}
         self._changed = threading.Condition()
@@ -66,22 +118,3 @@ class LockstepClock(can.Listener):
                                        f"{silent} tries of {self.client.timeout:g} s")
         self.tick = answer["tick"]
         return answer
-
-    def start(self) -> int:
-        """Reset the stage to its seed's power-up state and hold its clock there."""
-        return self._request(lockstep=1, reset=1, until=0)["tick"]
-
-    def run_to_event(self, timeout_s: float = SPAN_S) -> bool:
-        """Let the stage run to its next event that leaves no move under way (at most timeout_s of
-        stage time); True if one came."""
-        span = int(min(timeout_s, SPAN_S) / TICK_S) + 1
-        return bool(self._request(lockstep=1, stop_on_event=1, until=self.tick + span)["event"])
-
-    def run_to_trace_row(self, tick: int) -> None:
-        """Let the stage run until it has sent the telemetry frame at or after `tick`, and the one
-        after it: the reader hands a frame out only once the next one shows that its tick fits."""
-        self._request(lockstep=1, trace_rows=2, until=max(int(tick), self.tick))
-
-    def release(self) -> None:
-        """Back to free running (the stage stays as it is)."""
-        self._request(lockstep=0)

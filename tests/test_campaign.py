@@ -121,7 +121,7 @@ def test_direct_telemetry_carries_what_the_uart_frames_carry():
     a.run(3000)
     b.run(3000)
     frames = a.telemetry.read_batch()
-    over_the_wire = TelemetryDecoder().feed(encode_frames(b.stage.take_trace(), 0))
+    over_the_wire = TelemetryDecoder().feed(encode_frames(b.stage.take_trace(), 0))[:-1]  # the newest is held
     assert len(frames) == len(over_the_wire) > 400
     assert all(np.array_equal(frames[name], over_the_wire[name]) for name in frames.dtype.names)
 
@@ -316,8 +316,6 @@ def test_a_replayed_unit_moves_exactly_as_in_the_campaign(replayed):
         assert np.array_equal(bus[column].to_numpy(), mine[column].to_numpy()), column
 
 
-@pytest.mark.xfail(strict=True, reason="over the bus the idle time between moves follows host timing and the "
-                                       "reference noise is keyed to absolute stage time (the 'determinism' work)")
 def test_a_replayed_unit_equals_the_campaign_bit_for_bit(replayed):
     _, bus, mine = replayed
     for column in TIMING:

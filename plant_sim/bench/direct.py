@@ -3,13 +3,17 @@ telemetry port, served straight from a `Stage` in this process (for campaigns of
 simulated units, where the bus would only cost time).
 
     direct = DirectStage(Stage(seed=1, params=params))
+    clock = rig.lockstep.DirectClock(direct)        # the host's lockstep, as over the bus
+    direct.client.before_blocking = clock.run_to_event
     direct.client.move_and_wait("X", 5e-3)           # like StageClient
     frames = direct.telemetry.read_batch()           # like drivers.TelemetryReader
 
-The stage clock only advances when the host waits: for a move to end (`wait_done`) or for
-telemetry (`read_batch` runs it on by one batch when no frame is due). What crosses the
-bus crosses the same codecs here (targets and volts as CAN signals, telemetry as UART
-frames), so the numbers a plan sees are those it would see over the bus.
+The stage clock only advances when the host grants it, by the rule the bus server follows
+in lockstep (pacing.Grant, through `grant`): so a unit run here and the same unit run over
+the bus (`rig run --unit`) see every command at the same tick and give the same rows, bit
+for bit. What crosses the bus crosses the same codecs here (targets and volts as CAN
+signals, telemetry as UART frames, the newest frame held until the next as the reader
+holds it), so the numbers a plan sees are those it would see over the bus.
 Timeouts are stage time here (there is no other clock to wait on).
 """
 
@@ -25,8 +29,8 @@ from drivers.results import AxisStatus, MoveResult
 
 from ..model import stage as sim
 from ..model.stage import FaultRaised, MoveDone, Stage
+from .pacing import Grant
 
-BATCH_TICKS = 1024  # how far the clock runs on while the host waits for telemetry (the server's batch)
 SOFT_LIMIT_M = 39.5e-3
 
 
@@ -49,12 +53,31 @@ class DirectStage:
         self.done: dict[str, MoveDone] = {}
         self.faults: dict[str, FaultRaised] = {}
 
-    def run(self, n_ticks: int, stop_on_event: bool = False) -> None:
-        for event in self.stage.run(n_ticks, stop_on_event):
+    def run(self, n_ticks: int, stop_on_event: bool = False) -> list:
+        events = self.stage.run(n_ticks, stop_on_event)
+        for event in events:
             if isinstance(event, MoveDone):
                 self.done[event.axis] = event
             elif isinstance(event, FaultRaised):
                 self.faults[event.axis] = event
+        return events
+
+    def grant(self, until: int, stop_on_event: bool = False, trace_rows: int = 0) -> dict:
+        """Run the clock as the server does on a SIM_CONTROL in lockstep with these fields;
+        returns what its SIM_CLOCK answer would say: {"tick": ..., "event": ...}."""
+        grant, event = Grant.asked(self.stage, until, stop_on_event, trace_rows), False
+        while grant is not None:
+            over, event = grant.ends(self.stage, self.run(grant.until - self.stage.tick, stop_on_event=True))
+            if over:
+                break
+        return {"tick": self.stage.tick, "event": event}
+
+    def reset(self) -> None:
+        """Back to the seed's power-up state (a SIM_CONTROL with reset)."""
+        self.stage.reset()
+        self.done.clear()
+        self.faults.clear()
+        self.telemetry.discard()
 
 
 class DirectClient:
@@ -65,6 +88,7 @@ class DirectClient:
         self.travel_limits_m = (-SOFT_LIMIT_M, SOFT_LIMIT_M)
         self._seq = 0
         self._moves: dict[str, int] = {}  # axis -> seq of its last move
+        self.before_blocking = None  # as StageClient's: stage seconds left -> whether an event came
 
     def _call(self, fn, *args):
         try:
@@ -96,7 +120,10 @@ class DirectClient:
                                  tick=direct.faults[axis].tick)
             if self._stage.tick >= deadline:
                 raise StageTimeout(f"axis {axis}: move (seq {self._moves[axis]}) not done within {timeout_s:g} s of stage time")
-            direct.run(deadline - self._stage.tick, stop_on_event=True)
+            if self.before_blocking is not None:  # the host's clock (rig.lockstep.DirectClock)
+                self.before_blocking((deadline - self._stage.tick) * TICK_S)
+            else:
+                direct.run(deadline - self._stage.tick, stop_on_event=True)
         done = direct.done.pop(axis)
         return MoveResult(axis=axis, seq=self._moves[axis], position_counts=done.position_counts,
                           position_m=done.position_counts * COUNT_M, settle_ticks=done.settle_ticks,
@@ -178,21 +205,27 @@ class DirectClient:
 
 class DirectTelemetry:
     """drivers.TelemetryReader's read_batch on the stage's trace. Each value goes through
-    its wire type (reference in whole nm, voltage as float32, ...) as over the UART."""
+    its wire type (reference in whole nm, voltage as float32, ...) as over the UART, and the
+    newest frame is held until the next comes, as the reader holds it."""
 
     def __init__(self, direct: DirectStage):
         self._direct, self._stage = direct, direct.stage
         self._wire = wire_dtype(direct.stage.axis_names)
         self.dtype = frame_dtype(direct.stage.axis_names)
+        self.discard()
+
+    def discard(self) -> None:
+        """Forget what the stage recorded and not yet read (a reset)."""
+        if self._stage.trace_rows:
+            self._stage.take_trace()
         self._seq = 0
+        self._held = np.zeros(0, self.dtype)
 
     def read_batch(self, timeout: float = 1.0) -> np.ndarray:
-        """The frames recorded since the last call; when none are, the clock first runs on
-        by one batch (as a real stage's would while the host waits)."""
+        """The frames recorded since the last call but the newest (maybe none). The clock does
+        not run here: the host grants it (before_blocking of the telemetry tap)."""
         if not self._stage.trace_rows:
-            self._direct.run(BATCH_TICKS)
-        if not self._stage.trace_rows:
-            return np.zeros(0, self.dtype)
+            return self._held[:0]
         rows = self._stage.take_trace()
         n = len(rows["tick"])
         out = np.empty(n, self.dtype)
@@ -208,10 +241,12 @@ class DirectTelemetry:
             else:
                 wire[:] = rows[name]
                 out[name] = wire
-        return out
+        frames = np.concatenate([self._held, out])
+        self._held = frames[-1:]
+        return frames[:-1]
 
     def close(self) -> None:
         pass
 
 
-__all__ = ["BATCH_TICKS", "DirectClient", "DirectStage", "DirectTelemetry"]
+__all__ = ["DirectClient", "DirectStage", "DirectTelemetry"]

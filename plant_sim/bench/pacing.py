@@ -13,6 +13,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from ..model.params import TS
+from ..model.stage import AxisState, MoveDone, Stage
 
 FLAT_OUT = 1 << 62
 MAX_LAG_S = 0.1  # further behind than this (a pause, a slow host), the debt is forgiven
@@ -65,11 +66,41 @@ class Pacer:
 
 @dataclass(frozen=True)
 class Grant:
-    """Lockstep: the host lets the clock run up to tick `until` (or to the next event)."""
+    """Lockstep: the host lets the clock run up to tick `until` (or to the next event).
+    The one rule of how far a SIM_CONTROL (simulator.dbc) runs the stage: the server
+    applies it to the frames it gets, the no-bus adapter (direct.py) to its calls."""
 
     until: int
     stop_on_event: bool
-    seq: int  # of the SIM_CONTROL that granted it, for the answer
+    seq: int = 0  # of the SIM_CONTROL that granted it, for the answer
+
+    @classmethod
+    def asked(cls, stage: Stage, until: int, stop_on_event: bool = False, trace_rows: int = 0,
+              seq: int = 0) -> "Grant | None":
+        """What a SIM_CONTROL in lockstep grants: up to tick `until`, or with trace_rows, just past
+        the sample that logs the last of that many trace rows from `until` on. None when the clock
+        has nowhere to go (it is there, or it is to stop at an event and nothing moves)."""
+        divider = stage.trace_decimation
+        if trace_rows and divider:
+            until = -(-until // divider) * divider + (trace_rows - 1) * divider + 1
+        if until <= stage.tick or (stop_on_event and not moving(stage)):
+            return None
+        return cls(int(until), bool(stop_on_event), seq)
+
+    def ends(self, stage: Stage, events: list) -> tuple[bool, bool]:
+        """After a batch that brought `events`: (whether the grant is over, whether an event ended it)."""
+        event = bool(events) and self.stop_on_event and worth_stopping(stage, events)
+        return event or stage.tick >= self.until, event
 
 
-__all__ = ["FLAT_OUT", "Grant", "Pacer", "parse_speed"]
+def moving(stage: Stage) -> bool:
+    return any(stage.status(axis).state in (AxisState.MOVING, AxisState.SETTLING) for axis in stage.axis_names)
+
+
+def worth_stopping(stage: Stage, events: list) -> bool:
+    """An event the host waits for: anything but a move's end while another axis still moves
+    (a host waiting for both would only ask to run on)."""
+    return not all(isinstance(e, MoveDone) for e in events) or not moving(stage)
+
+
+__all__ = ["FLAT_OUT", "Grant", "Pacer", "moving", "parse_speed", "worth_stopping"]

@@ -17,7 +17,7 @@ import threading
 import time
 from concurrent.futures import Future
 
-from ..model.stage import AxisState, MoveDone, Stage, load_kernels
+from ..model.stage import Stage, load_kernels
 from . import sim_protocol
 from .can_node import StageNode
 from .pacing import Grant, Pacer, parse_speed
@@ -97,9 +97,9 @@ class Server:
             events = self._run(budget, now)
             self._send_telemetry(now, force=False)
             if self._grant is not None:
-                stop_event = bool(events) and self._grant.stop_on_event and self._worth_stopping(events)
-                if stop_event or self.stage.tick >= self._grant.until:
-                    self._stopped(stop_event)
+                over, event = self._grant.ends(self.stage, events)
+                if over:
+                    self._stopped(event)
 
     def _handle(self, frame) -> list:
         control = sim_protocol.decode(frame)
@@ -115,22 +115,11 @@ class Server:
         self.lockstep = bool(control["lockstep"])
         self._grant = None
         if self.lockstep:
-            until = control["until"]
-            divider = self.stage.trace_decimation
-            if control["trace_rows"] and divider:  # just past the sample that logs the last of those rows
-                until = -(-until // divider) * divider + (control["trace_rows"] - 1) * divider + 1
-            if until > self.stage.tick and not (control["stop_on_event"] and not self._moving()):
-                self._grant = Grant(until, bool(control["stop_on_event"]), control["seq"])
+            self._grant = Grant.asked(self.stage, control["until"], bool(control["stop_on_event"]),
+                                      control["trace_rows"], control["seq"])
+            if self._grant is not None:
                 return []
         return self._clock_frames(control["seq"], event=False)
-
-    def _worth_stopping(self, events) -> bool:
-        """An event the host waits for: anything but a move's end while another axis still moves
-        (a host waiting for both would only ask to run on)."""
-        return not all(isinstance(e, MoveDone) for e in events) or not self._moving()
-
-    def _moving(self) -> bool:
-        return any(self.stage.status(axis).state in (AxisState.MOVING, AxisState.SETTLING) for axis in self.stage.axis_names)
 
     def _stopped(self, event: bool) -> None:
         """The granted time has run (or an event stopped it): the telemetry up to here, then the answer."""
