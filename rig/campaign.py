@@ -30,6 +30,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
+import dask
 import numpy as np
 import pandas as pd
 import pyarrow as pa
@@ -233,12 +234,19 @@ def overrides(unit: dict) -> dict:
 
 
 # ---- one task, on a worker -----------------------------------------------------------
-class WarmKernels(WorkerPlugin):
-    """Each worker loads the numba kernels once, when it starts, not inside a task."""
+class WarmWorker(WorkerPlugin):
+    """Each worker loads what a task needs (the numba kernels, the modules run_task imports)
+    once, when it joins, not inside its first task."""
 
-    name = "stagerig-warm-kernels"
+    name = "stagerig-warm-worker"
 
     def setup(self, worker) -> None:
+        import plant_sim.bench.direct  # noqa: F401
+        import rig.landing_trace  # noqa: F401
+        import rig.lockstep  # noqa: F401
+        import rig.paper  # noqa: F401
+        import rig.telemetry_tap  # noqa: F401
+        import test_plans.base  # noqa: F401
         from plant_sim.model.stage import load_kernels
 
         load_kernels()
@@ -380,6 +388,16 @@ def _has_dashboard() -> bool:
     return True
 
 
+# An embedded cluster's own bookkeeping, off the cores its tasks need: idle, its scheduler and
+# 2 workers took 7 % of a core with Dask's defaults, 1.3 % with these (benchmarks/campaign.py).
+QUIET_CLUSTER = {
+    "distributed.worker.profile.enabled": False,  # the statistical profiler: a stack sample every 10 ms
+    "distributed.admin.tick.interval": "1s",  # event-loop health checks (20 ms)
+    "distributed.admin.system-monitor.interval": "5s",  # CPU/memory/network samples (500 ms)
+    "distributed.worker.memory.monitor-interval": "1s",  # (100 ms)
+}
+
+
 def open_client(scheduler: str | None = None, workers: int | None = None) -> Client:
     """A client of the scheduler at `scheduler`, or of an embedded LocalCluster: one
     process per core, one thread each (the numba kernels hold the GIL)."""
@@ -389,9 +407,10 @@ def open_client(scheduler: str | None = None, workers: int | None = None) -> Cli
         except (OSError, TimeoutError) as err:
             raise CampaignError(f"no Dask scheduler at {scheduler}: {err}") from None
     n = workers or len(os.sched_getaffinity(0))
-    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                           dashboard_address=":0" if _has_dashboard() else None,
-                           silence_logs=logging.CRITICAL)  # a worker cut off by Ctrl-C is no news
+    with dask.config.set(QUIET_CLUSTER):  # the workers the cluster starts take it with them
+        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                               dashboard_address=":0" if _has_dashboard() else None,
+                               silence_logs=logging.CRITICAL)  # a worker cut off by Ctrl-C is no news
     client = Client(cluster)
     client._stagerig_cluster = cluster  # closed with the client
     return client
@@ -419,7 +438,7 @@ def execute(spec: CampaignSpec, directory: Path, client: Client,
     done = total - len(todo)
     progress(done, total)
     if todo:
-        client.register_plugin(WarmKernels())
+        client.register_plugin(WarmWorker())
         futures = {client.submit(run_task, task, spec.unit(task.unit), spec.plans[task.plan],
                                  key=f"stagerig-{spec.digest}-{task.plan}-{task.controller}-{task.unit}",
                                  retries=spec.retries, pure=False): task for task in todo}
