@@ -1,32 +1,74 @@
 """Wall time of the full plans on the simulated stage, as a test engineer runs them:
 `rig run fig11 --controller smc,smc-ft` (both axes, 5684 targets each) and
-`rig run random --controller pid,smc-ft` (1000 targets each). Goals: <= 120 s and <= 60 s.
+`rig run random --controller pid,smc-ft` (1000 targets each), and of the same work on the
+direct Stage API (no bus: what a campaign task runs), one after the other in this run.
+Goals: rig run fig11 <= 30 s and its ratio to the direct API <= 1.25; random <= 60 s.
 
-    python benchmarks/plans.py [--only fig11,random] [--max-multiple K] [--count N]
+    python benchmarks/plans.py [--only fig11,random] [--max-multiple K] [--count N] [--seed S]
+
+The direct API runs each controller in turn on one core, with the rig's seed and options;
+its rows are the rig's, bit for bit (the same lockstep grants: docs/campaign.md), which
+this checks, so the two times are of the same work. Other load on the machine lowers
+every figure: the load average is printed with them.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
 
-GOALS_S = {"fig11": 120.0, "random": 60.0}
+import numpy as np
+
+GOALS_S = {"fig11": 30.0, "random": 60.0}
+GOAL_RATIO = 1.25
+SAME = ["axis", "index", "target_mm", "encoder_mm", "reference_mm", "error_um", "settle_time_s", "fine_tune_loops", "tick"]
 
 
-def run_plan(plan: str, controllers: str, extra: list[str]) -> tuple[float, dict]:
+def run_plan(plan: str, controllers: str, extra: list[str], seed: int) -> tuple[float, Path]:
     out = Path(tempfile.mkdtemp(prefix=f"bench-{plan}-"))
-    cmd = [sys.executable, "-m", "rig.cli", "run", plan, "--controller", controllers, "--out", str(out), "--rerun", "save", *extra]
+    cmd = [sys.executable, "-m", "rig.cli", "run", plan, "--controller", controllers, "--seed", str(seed),
+           "--out", str(out), "--rerun", "save", *extra]
     start = time.perf_counter()
     done = subprocess.run(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     wall = time.perf_counter() - start
     if done.returncode not in (0, 1):
         sys.exit(f"{' '.join(cmd)} failed ({done.returncode}):\n{done.stderr[-3000:]}")
-    return wall, json.loads((out / "summary.json").read_text())
+    return wall, out
+
+
+def run_direct(plan: str, controllers: str, options: dict, seed: int) -> tuple[float, dict]:
+    """The same plan and controllers on the direct Stage API in this process, one after the other."""
+    from rig import campaign
+
+    campaign.WarmWorker().setup(None)  # as a campaign's worker: the kernels loaded before the clock starts
+    start, rows = time.perf_counter(), {}
+    for controller in controllers.split(","):
+        rows[controller], _ = campaign.run_task(campaign.Task(plan, controller, 0), {"seed": seed}, options)
+    return time.perf_counter() - start, rows
+
+
+def same_rows(out: Path, direct: dict) -> bool:
+    from rig.results import read_results
+
+    bus = read_results(out)
+    for controller, mine in direct.items():
+        theirs = bus[bus["controller"] == controller].sort_values(["axis", "index"]).reset_index(drop=True)
+        mine = mine.sort_values(["axis", "index"]).reset_index(drop=True)
+        if len(theirs) != len(mine):
+            return False
+        for column in SAME:
+            a, b = theirs[column].to_numpy(), mine[column].to_numpy()
+            if b.dtype.kind == "f":
+                b = np.array([round(v, 6) for v in b.tolist()])  # as results.csv holds them (not numpy's rounding)
+            if not np.array_equal(a, b):
+                return False
+    return True
 
 
 def main() -> None:
@@ -34,16 +76,27 @@ def main() -> None:
     parser.add_argument("--only", default="fig11,random")
     parser.add_argument("--max-multiple", type=int, default=250)
     parser.add_argument("--count", type=int, default=1000)
+    parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
-    jobs = {"fig11": ("smc,smc-ft", ["--max-multiple", str(args.max_multiple)]),
-            "random": ("pid,smc-ft", ["--count", str(args.count)])}
+    from rig.runner import plan_options
+
+    jobs = {"fig11": ("smc,smc-ft", {"max_multiple": args.max_multiple}),
+            "random": ("pid,smc-ft", {"count": args.count})}
+    print(f"machine: {len(os.sched_getaffinity(0))} cores, load average {os.getloadavg()[0]:.1f} at start")
     for plan in args.only.split(","):
-        controllers, extra = jobs[plan]
-        wall, summary = run_plan(plan, controllers, extra)
-        goal = GOALS_S[plan] if (args.max_multiple, args.count) == (250, 1000) else None
-        verdict = "" if goal is None else (" (goal <= %.0f s: %s)" % (goal, "met" if wall <= goal else "MISSED"))
-        print(f"rig run {plan} --controller {controllers}: wall {wall:.1f} s{verdict}, "
-              f"stage time {summary['stage_time_s']:.0f} s ({summary['stage_time_s'] / wall:.0f}x real time)")
+        controllers, options = jobs[plan]
+        extra = [a for k, v in options.items() for a in ("-o", f"{k}={v}")]
+        wall, out = run_plan(plan, controllers, extra, args.seed)
+        direct_wall, direct_rows = run_direct(plan, controllers, plan_options(plan, options), args.seed)
+        summary = json.loads((out / "summary.json").read_text())
+        full = (args.max_multiple, args.count) == (250, 1000)
+        verdict = f" (goal <= {GOALS_S[plan]:.0f} s: {'met' if wall <= GOALS_S[plan] else 'MISSED'})" if full else ""
+        ratio = wall / direct_wall
+        print(f"rig run {plan} --controller {controllers}: wall {wall:.1f} s{verdict}, stage time "
+              f"{summary['stage_time_s']:.0f} s ({summary['stage_time_s'] / wall:.0f}x real time)")
+        print(f"    the same on the direct API: {direct_wall:.1f} s; rig / direct = {ratio:.2f} (goal <= {GOAL_RATIO}: "
+              f"{'met' if ratio <= GOAL_RATIO else 'MISSED'}); rows {'identical' if same_rows(out, direct_rows) else 'DIFFER'}; "
+              f"load average now {os.getloadavg()[0]:.1f}")
         for controller, per_axis in summary["controllers"].items():
             for axis, s in per_axis.items():
                 print(f"    {controller:6s} {axis}: n {s['n']}, mean {s['mean_um']:+.3f} um, std {s['std_um']:.3f} um, "

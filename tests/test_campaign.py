@@ -296,9 +296,9 @@ def replayed(embedded, tmp_path_factory):
     bus = read_results(run_dir).sort_values(keys).reset_index(drop=True)
     targets = campaign.read_targets(out)
     mine = targets[targets["unit"] == 1].sort_values(keys).reset_index(drop=True)
-    for column in PHYSICS + TIMING:  # as results.csv holds them (6 decimals)
+    for column in PHYSICS + TIMING:  # as results.csv holds them (Python's round to 6 decimals, not numpy's)
         if mine[column].dtype.kind == "f":
-            mine[column] = mine[column].round(6)
+            mine[column] = [round(v, 6) for v in mine[column].tolist()]
     return run_dir, bus, mine
 
 
