@@ -37,7 +37,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 from distributed import Client, LocalCluster, WorkerPlugin, as_completed
 
-from test_plans import PLANS
+from test_plans import TOLERANCE_UM, find_plan
 
 from .results import read_json, write_json
 from .station import read_toml
@@ -119,8 +119,6 @@ class CampaignSpec:
             plans_given = {name: {} for name in plans_given}
         plans = {}
         for name, options in plans_given.items():
-            if name not in PLANS:
-                raise CampaignError(f"{where}: no plan {name!r}; plans: {', '.join(PLANS)}")
             try:
                 plans[name] = plan_options(name, dict(options))
             except (RunError, OptionError) as err:
@@ -245,7 +243,7 @@ class WarmWorker(WorkerPlugin):
         import rig.landing_trace  # noqa: F401
         import rig.lockstep  # noqa: F401
         import rig.paper  # noqa: F401
-        import rig.telemetry_tap  # noqa: F401
+        import rig.reference_sensor  # noqa: F401
         import test_plans.base  # noqa: F401
         from plant_sim.model.stage import load_kernels
 
@@ -256,45 +254,38 @@ def run_task(task: Task, unit: dict, options: dict) -> tuple[pd.DataFrame, pd.Da
     """Run one plan for one controller on one unit, on the direct Stage API. Returns its
     target rows and its summary row. A unit that faults or stalls is a failed unit, with
     the error in its summary row (and what it scored before)."""
-    from drivers import StageError
+    from drivers import StageError, TelemetryHistory
     from plant_sim.bench.direct import DirectStage
     from plant_sim.model.overrides import with_overrides
     from plant_sim.model.params import StageParams
     from plant_sim.model.stage import Stage
     from test_plans.base import PlanContext
-    from test_plans.options import gains
+    from test_plans.options import send_settings
 
     from .landing_trace import LandingTrace
     from .lockstep import DirectClock
-    from .telemetry_tap import TelemetryReference, TelemetryTap, TelemetryTimeout
+    from .reference_sensor import TelemetryReference
 
     started, cpu_started = time.monotonic(), time.process_time()
-    plan = PLANS[task.plan]
+    plan = find_plan(task.plan)
     direct = DirectStage(Stage(seed=unit["seed"], params=with_overrides(StageParams(), overrides(unit))))
     clock = DirectClock(direct)  # stage time advances as in rig run's lockstep: a replay gives the same rows
     clock.start()
     rows: list[dict] = []
     client = direct.client
     client.before_blocking = clock.run_to_event
-    settings = gains(options)
-    for axis in AXES:  # as rig.runner does over the bus
-        client.set_controller(axis, task.controller)
-        if "smc" in settings:
-            client.set_smc_params(axis, **settings["smc"])
-        if "pid" in settings:
-            client.set_pid_params(axis, **settings["pid"])
-        if "profile" in settings:
-            client.set_profile(axis, settings["profile"]["accel"], settings["profile"]["vmax"])
+    send_settings(client, AXES, task.controller, options)  # as rig.runner does over the bus
     divider = int(options["telemetry_divider"])
     client.set_telemetry_rate(divider)
-    tap = TelemetryTap(direct.telemetry, before_blocking=clock.run_to_trace_row)
+    telemetry = TelemetryHistory(direct.telemetry.dtype, pull=direct.telemetry.read_batch)  # no thread: pulled as waited for
+    telemetry.before_blocking = clock.run_to_trace_row
     client = LandingTrace(client, int(options.get("landing_trace", 0)), divider)  # it sets the telemetry rate: the grants
-    ctx = PlanContext(client=client, reference=client.reference(TelemetryReference(tap)), controller=task.controller,
-                      seed=unit["seed"], options=options, record_target=rows.append, trace=tap.trace)
+    ctx = PlanContext(client=client, reference=client.reference(TelemetryReference(telemetry)), controller=task.controller,
+                      seed=unit["seed"], options=options, record_target=rows.append, trace=telemetry.between)
     error, extra = "", {}
     try:
         extra = plan.run(ctx)
-    except (StageError, TelemetryTimeout) as err:
+    except StageError as err:  # TelemetryTimeout and TelemetryGap are StageErrors
         error = f"{type(err).__name__}: {err}"
     targets = pd.DataFrame(rows, columns=list(_TARGET_COLUMNS))
     summary = _summary_row(task, unit, options, plan, targets, extra, error)
@@ -312,16 +303,16 @@ def _summary_row(task: Task, unit: dict, options: dict, plan, targets: pd.DataFr
     errors = targets["error_um"].to_numpy(dtype=float)
     measurements, passed = [], False
     if not error:  # judged as rig run judges (the spec limits; the paper's only where a plan has none)
-        from .paper import paper_measurements, spec_verdict
+        from .paper import measurements_of, spec_verdict
 
         try:
             summary = plan.summarize(targets, extra, options)
-            found = plan.measurements(summary, options) + paper_measurements(task.plan, task.controller, summary, options)
+            found = measurements_of(plan, task.controller, summary, options)
         except (KeyError, ValueError, ZeroDivisionError) as err:  # too little measured to score
             error = f"{type(err).__name__}: {err}"
         else:
             measurements, passed = [m.as_dict() for m in found], spec_verdict(found) == "pass"
-    tolerance = float(options.get("tolerance_um", 2.0))
+    tolerance = float(options.get("tolerance_um", TOLERANCE_UM))
     return {"unit": task.unit, **unit, "passed": passed, "error": error, "targets": len(targets),
             "pct_within_tol": float(100.0 * np.mean(np.abs(errors) <= tolerance)) if errors.size else math.nan,
             "worst_error_um": float(np.max(np.abs(errors))) if errors.size else math.nan,
