@@ -90,7 +90,14 @@ class StageClient:
         configuration (CAN_INTERFACE, CAN_CHANNEL, CAN_BITRATE, ~/.can). The client
         shuts that bus down on close()."""
         given = {"interface": interface, "channel": channel, "bitrate": bitrate}
-        bus = can.Bus(**{k: v for k, v in given.items() if v is not None}, **kwargs)
+        config = can.util.load_config(config={k: v for k, v in given.items() if v is not None} | kwargs)
+        if config.get("interface") == "slcan" and config.get("channel"):  # python-can's, reading whole lines
+            from .slcan import SlcanBus
+
+            config.pop("interface")
+            bus = SlcanBus(config.pop("channel"), **config)
+        else:
+            bus = can.Bus(**config)
         client = cls(bus)
         client._owns_bus = True
         return client

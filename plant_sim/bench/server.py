@@ -81,8 +81,10 @@ class Server:
             budget, wait = self.pacer.budget(self.stage.tick, self._busy, now)
         if budget and (self.flat_out or self.lockstep) and self.telemetry is not None and self.telemetry.holding(now):
             budget, wait = 0, 0.2e-3  # let the telemetry reader catch up
-        if not budget and now < self._reply_until:
+        if not budget and now < self._reply_until and not self.lockstep:
             wait = 0.0  # the host's answer to an event is due: poll for it (a sleeping server wakes late)
+            # (not in lockstep: the clock waits for the host anyway, and a spinning server takes
+            # the core the host needs to answer)
         elif not budget:
             self._send_telemetry(now, force=True)  # before waiting, not once a command has come
         frames = self.transport.receive(0.0 if budget else min(max(wait, 0.0), MAX_WAIT_S))

@@ -1,0 +1,51 @@
+"""python-can's slcan bus with a reader that takes what the port holds at once.
+
+The stock reader (can.interfaces.slcan.slcanBus._read) reads one byte per pyserial call
+and polls the port every `timeout` (1 ms): per frame some 25 select+read pairs, and a
+thousand wake-ups a second while the stage is quiet. In the rig's lockstep runs, with a
+frame exchanged every few hundred microseconds, that was the busiest thread of the rig
+(benchmarks/plans.py). This one reads everything waiting in one call, splits it into
+slcan lines, and sleeps in select() until a byte comes or the wait is over. Frames,
+errors and everything else are python-can's.
+"""
+
+from __future__ import annotations
+
+import select
+
+import serial
+from can.exceptions import error_check
+from can.interfaces.slcan import slcanBus
+
+
+class SlcanBus(slcanBus):
+    def _read(self, timeout: float | None) -> str | None:
+        """The next slcan line (up to and including its CR or BEL), or None after `timeout` s."""
+        if not hasattr(self.serialPortOrig, "fileno"):  # a pyserial URL with no file descriptor
+            return super()._read(timeout)
+        with error_check("Could not read from serial device"):
+            return self._read_line(timeout)
+
+    def _read_line(self, timeout: float | None) -> str | None:
+        deadline = serial.Timeout(timeout)
+        port = self.serialPortOrig
+        while True:
+            ends = [i for i in (self._buffer.find(self._OK), self._buffer.find(self._ERROR)) if i >= 0]
+            if ends:
+                end = min(ends) + 1
+                line = self._buffer[:end].decode()
+                del self._buffer[:end]
+                return line
+            waiting = port.in_waiting
+            if waiting:
+                self._buffer.extend(port.read(waiting))
+                continue
+            left = deadline.time_left() if timeout is not None else None
+            if left is not None and left <= 0:
+                return None
+            ready, _, _ = select.select([port.fileno()], [], [], left)
+            if ready:
+                self._buffer.extend(port.read(max(1, port.in_waiting)))
+
+
+__all__ = ["SlcanBus"]

@@ -1,0 +1,45 @@
+"""drivers.slcan.SlcanBus: python-can's slcan bus, reading whole lines at once."""
+
+from __future__ import annotations
+
+import os
+import time
+
+import pytest
+
+from drivers.slcan import SlcanBus
+
+
+@pytest.fixture
+def adapter():
+    """(the bus on a pty, the fd of the pty's other end: the adapter's side)."""
+    ours, theirs = os.openpty()
+    bus = SlcanBus(os.ttyname(theirs), bitrate=1_000_000, sleep_after_open=0)
+    os.read(ours, 1024)  # the bus's own opening commands
+    yield bus, ours
+    bus.shutdown()
+    os.close(ours)
+    os.close(theirs)
+
+
+def test_frames_that_come_together_or_in_pieces_are_each_received(adapter):
+    bus, port = adapter
+    os.write(port, b"t1232AABB\rt7FF0\r\at12")  # two frames, an error (BEL), half a frame
+    first, second = bus.recv(1.0), bus.recv(1.0)
+    assert (first.arbitration_id, bytes(first.data)) == (0x123, b"\xaa\xbb")
+    assert (second.arbitration_id, second.dlc) == (0x7FF, 0)
+    assert bus.recv(0.05) is None  # the BEL is no frame, and half a frame is not one yet
+    os.write(port, b"4411223344\r")
+    third = bus.recv(1.0)
+    assert (third.arbitration_id, bytes(third.data)) == (0x124, b"\x11\x22\x33\x44")
+
+
+def test_a_quiet_port_times_out_and_sends_still_go(adapter):
+    bus, port = adapter
+    started = time.monotonic()
+    assert bus.recv(0.2) is None
+    assert 0.15 < time.monotonic() - started < 1.0
+    import can
+
+    bus.send(can.Message(arbitration_id=0x321, data=b"\x01", is_extended_id=False))
+    assert os.read(port, 64) == b"t321101\r"
