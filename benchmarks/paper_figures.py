@@ -12,7 +12,6 @@ import argparse
 import json
 from concurrent.futures import ProcessPoolExecutor
 
-
 from plant_sim.model import StageParams
 from plant_sim.model.calibration import fig9, fig13, scored_moves
 from test_plans.random_positions import TABLE3_BANDS

@@ -6,7 +6,8 @@ from __future__ import annotations
 
 from functools import cache
 from importlib.metadata import EntryPoint, entry_points
-from typing import Callable, TypeVar
+from typing import TypeVar
+from collections.abc import Callable
 
 from .base import Plan
 from .options import Option, OptionError

@@ -16,10 +16,10 @@ from drivers import AxisState, ForeignNode, StageFault, TelemetryGap, TelemetryH
 from drivers.protocol.telemetry import encode_frames
 from drivers.router import FrameRouter
 from drivers.telemetry import MAX_WAIT_S
-from plant_sim.bench.simulated_stage import SimulatedStage
+from plant_sim.bench.in_process import InProcessStage
+from rig.testing.virtual import virtual_stage
 from test_plans.base import PlanContext
 from test_plans.random_positions import RandomPositions
-from tests.conftest import virtual_stage
 
 FORGED_UM = 5091.0
 
@@ -138,7 +138,7 @@ def test_another_hosts_commands_and_their_answers_are_no_forgery(bench):
     stage itself: answers to frames someone did send."""
     _, client, reader, other = bench
     done = client.move_and_wait("X", 1e-3)
-    other.send(client._moves["X"].frame)
+    other.send(protocol.encode("MOVE", axis="X", seq=done.seq, target=1e-3))  # the client's MOVE again
     other.send(frame("PING", seq=77))
     other.send(frame("STATUS_REQUEST", axis=1, seq=78))
     wait_for_frame(reader, "PONG")
@@ -148,7 +148,7 @@ def test_another_hosts_commands_and_their_answers_are_no_forgery(bench):
 
 def test_a_second_stage_on_the_bus_is_found_by_its_pongs(bench):
     sim, client, reader, _ = bench
-    with SimulatedStage(channel=sim.channel, seed=1), pytest.raises(ForeignNode) as err:
+    with InProcessStage(channel=sim.channel, seed=1), pytest.raises(ForeignNode) as err:
         client.ping()
         wait_for_frame(reader, "PONG")
         wait_for_frame(reader, "PONG")  # both stages have answered

@@ -21,11 +21,19 @@ import pytest
 
 from drivers import StageClient, protocol
 from plant_sim.bench import sim_protocol
-from plant_sim.bench.simulated_stage import SimulatedStage
+from plant_sim.bench.in_process import InProcessStage
 from plant_sim.model import Stage
 from rig import runner
 from rig.station import Station
-from tests.conftest import ENV, ROOT, plant_sim, rig
+from rig.testing import (
+    ENV,
+    ROOT,
+    plant_sim_process,
+    recorded_plant_sim_pid,
+    run_rig,
+    wait_for,
+    wait_for_rows,
+)
 from tests.test_vcan import vcan0_up
 
 PLAN = ("random", "-o", "count=16", "--controller", "pid,smc-ft", "--seed", "3", "--rerun", "off")
@@ -38,7 +46,7 @@ def run_on_the_virtual_bus(out: Path, count: int = 16, controllers: tuple[str, .
     spec = runner.RunSpec(plan="random", controllers=list(controllers), seed=3,
                           options=runner.plan_options("random", {"count": count}))
     channel = f"det-{next(_channels)}"
-    with SimulatedStage(channel=channel, seed=3, telemetry=True) as sim:
+    with InProcessStage(channel=channel, seed=3, telemetry=True) as sim:
         station = Station(name="virtual", simulated=False, plant_sim=True,
                           can={"interface": "virtual", "channel": channel}, telemetry_port=sim.telemetry.path)
         runner.run(spec, station, out, rerun="off")
@@ -53,8 +61,8 @@ def same_bytes(a: Path, b: Path) -> bool:
 def reference_run(tmp_path_factory) -> Path:
     """The plan run the default way: a fresh plant-sim process per controller, idle host."""
     out = tmp_path_factory.mktemp("det") / "reference"
-    done = rig("run", *PLAN, "--out", str(out))
-    assert done.returncode in (0, 1), done.stderr
+    done = run_rig("run", *PLAN, "--out", str(out))
+    assert done.returncode == 0, done.stderr
     assert len(pd.read_csv(out / "results.csv")) == 32
     return out
 
@@ -66,9 +74,10 @@ def virtual_run(tmp_path_factory) -> Path:
     return run_on_the_virtual_bus(tmp_path_factory.mktemp("det") / "virtual")
 
 
+@pytest.mark.e2e
 def test_repeated_runs_give_the_same_bytes(reference_run, tmp_path):
     again = tmp_path / "again"
-    assert rig("run", *PLAN, "--out", str(again)).returncode in (0, 1)
+    assert run_rig("run", *PLAN, "--out", str(again)).returncode == 0
     assert same_bytes(reference_run, again)
 
 
@@ -85,37 +94,39 @@ def both_cores_busy():
             proc.wait()
 
 
+@pytest.mark.e2e
 def test_a_busy_host_gives_the_same_bytes(reference_run, tmp_path):
     loaded = tmp_path / "loaded"
     with both_cores_busy():
-        assert rig("run", *PLAN, "--out", str(loaded)).returncode in (0, 1)
+        done = run_rig("run", *PLAN, "--out", str(loaded))
+    assert done.returncode == 0, done.stderr
     assert same_bytes(reference_run, loaded)
 
 
+@pytest.mark.e2e
 def test_one_station_stage_for_every_controller_on_the_virtual_bus_gives_the_same_bytes(reference_run, virtual_run):
     assert same_bytes(reference_run, virtual_run)
 
 
+@pytest.mark.e2e
 def test_a_station_file_naming_a_plant_sim_on_slcan_gives_the_same_bytes(reference_run, tmp_path):
-    with plant_sim("--transport", "slcan", "--slcan-ports", "1", "--speed", "max", "--seed", "3") as endpoints:
+    with plant_sim_process("--transport", "slcan", "--slcan-ports", "1", "--speed", "max", "--seed", "3") as endpoints:
         station = tmp_path / "station.toml"
         station.write_text(f'plant_sim = true\n[can]\ninterface = "slcan"\nchannel = "{endpoints["can"][0]}"\n'
                            f'bitrate = 1000000\n[can.options]\nsleep_after_open = 0\n[telemetry]\nport = "{endpoints["telemetry"]}"\n')
         out = tmp_path / "station"
-        done = rig("run", *PLAN, "--out", str(out), "--station", str(station))
-        assert done.returncode in (0, 1), done.stderr
+        done = run_rig("run", *PLAN, "--out", str(out), "--station", str(station))
+        assert done.returncode == 0, done.stderr
         # the rig let go of the clock: a plain client finds the stage free running again
         bus = can.Bus(interface="slcan", channel=endpoints["can"][0], bitrate=1_000_000, sleep_after_open=0)
         with StageClient(bus) as client:
             first = client.ping()
-            deadline = time.monotonic() + 10
-            while client.ping() == first and time.monotonic() < deadline:
-                time.sleep(0.01)
-            assert client.ping() > first
+            wait_for(lambda: client.ping() > first, 10, "the stage clock running free")
         bus.shutdown()
     assert same_bytes(reference_run, out)
 
 
+@pytest.mark.e2e
 @pytest.mark.vcan
 def test_vcan0_gives_the_same_bytes_as_the_virtual_bus(tmp_path):
     if not vcan0_up():
@@ -123,38 +134,30 @@ def test_vcan0_gives_the_same_bytes_as_the_virtual_bus(tmp_path):
             pytest.fail("STAGERIG_REQUIRE_VCAN=1 but vcan0 is not up")
         pytest.skip("no vcan0 on this kernel")
     # small, and a plant-sim given time to start: code in the CI's emulated guest runs 15-50x slower
-    with plant_sim("--transport", "socketcan", "--channel", "vcan0", "--speed", "max", "--seed", "3",
+    with plant_sim_process("--transport", "socketcan", "--channel", "vcan0", "--speed", "max", "--seed", "3",
                    timeout_s=600) as endpoints:
         station = tmp_path / "station.toml"
         station.write_text(f'plant_sim = true\n[can]\ninterface = "socketcan"\nchannel = "vcan0"\n'
                            f'[telemetry]\nport = "{endpoints["telemetry"]}"\n')
         out = tmp_path / "vcan"
-        done = rig("run", "random", "-o", "count=4", "--controller", "smc-ft", "--seed", "3", "--rerun", "off",
+        done = run_rig("run", "random", "-o", "count=4", "--controller", "smc-ft", "--seed", "3", "--rerun", "off",
                    "--out", str(out), "--station", str(station))
-        assert done.returncode in (0, 1), done.stderr
+        assert done.returncode == 0, done.stderr
     assert same_bytes(run_on_the_virtual_bus(tmp_path / "virtual", count=4, controllers=("smc-ft",)), out)
 
 
-def _children(pid: int) -> list[int]:
-    path = Path(f"/proc/{pid}/task/{pid}/children")
-    return [int(p) for p in path.read_text().split()] if path.exists() else []
-
-
+@pytest.mark.e2e
 def test_resume_after_the_stage_is_killed_gives_the_same_bytes(reference_run, tmp_path):
     cut = tmp_path / "cut"
     proc = subprocess.Popen([sys.executable, "-m", "rig.cli", "run", *PLAN, "--out", str(cut)], env=ENV, cwd=ROOT,
                             text=True, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-    deadline = time.monotonic() + 120
-    while not (cut / "results.csv").exists() or len((cut / "results.csv").read_text().splitlines()) <= 16 + 5:
-        assert proc.poll() is None and time.monotonic() < deadline, "the run did not get going"
-        time.sleep(0.02)
-    for pid in _children(proc.pid):  # the plant-sim of the second controller
-        os.kill(pid, signal.SIGKILL)
+    wait_for_rows(proc, cut, 16 + 5)
+    os.kill(recorded_plant_sim_pid(cut), signal.SIGKILL)  # the plant-sim of the second controller
     _, err = proc.communicate(timeout=30)
     assert proc.returncode == 3, err
     assert 21 <= len(pd.read_csv(cut / "results.csv")) < 32
-    done = rig("resume", str(cut), "--rerun", "off")
-    assert done.returncode in (0, 1), done.stderr
+    done = run_rig("resume", str(cut), "--rerun", "off")
+    assert done.returncode == 0, done.stderr
     assert same_bytes(reference_run, cut)
 
 
@@ -164,7 +167,7 @@ def test_resume_on_a_real_stage_goes_straight_to_the_first_unfinished_target(tmp
     spec = runner.RunSpec(plan="random", controllers=["smc-ft"], seed=1, options=runner.plan_options("random", {"count": 6}))
     channel = f"det-{next(_channels)}"
     out = tmp_path / "real"
-    with SimulatedStage(channel=channel, seed=1, telemetry=True) as sim:
+    with InProcessStage(channel=channel, seed=1, telemetry=True) as sim:
         station = Station(name="bench", simulated=False, can={"interface": "virtual", "channel": channel},
                           telemetry_port=sim.telemetry.path)
         runner.run(spec, station, out, rerun="off")
@@ -185,7 +188,7 @@ def test_resume_on_a_real_stage_goes_straight_to_the_first_unfinished_target(tmp
 @pytest.fixture
 def raw_stage():
     channel = f"det-raw-{next(_channels)}"
-    with SimulatedStage(channel=channel, seed=0) as sim:
+    with InProcessStage(channel=channel, seed=0) as sim:
         bus = can.Bus(interface="virtual", channel=channel)
         try:
             yield sim, bus
@@ -217,8 +220,8 @@ def test_lockstep_holds_the_clock_runs_to_the_grant_or_the_next_event_and_answer
     sim, bus = raw_stage
     _control(bus, seq=1, lockstep=1, reset=1, until=0)
     assert _answer(bus, 1) == {"seq": 1, "lockstep": 1, "event": 0, "running": 0, "tick": 0}
-    time.sleep(0.05)  # free running, an idle stage would have run ~500 ticks by now
-    assert sim.call(lambda stage: stage.tick) == 0
+    # ten of the server's steps (a call runs between two): free running, each would run the clock
+    assert {sim.call(lambda stage: stage.tick) for _ in range(10)} == {0}
     _control(bus, seq=2, lockstep=1, until=1000)
     assert _answer(bus, 2)["tick"] == 1000
     move = protocol.encode("MOVE", axis="X", seq=9, target=2e-3)
@@ -239,10 +242,7 @@ def test_lockstep_holds_the_clock_runs_to_the_grant_or_the_next_event_and_answer
     assert running["running"] == 1 and answer["tick"] <= running["tick"] < answer["tick"] + 10**8
     _control(bus, seq=4, lockstep=0)  # a new request ends the grant
     assert _answer(bus, 4)["lockstep"] == 0
-    deadline = time.monotonic() + 5
-    while sim.call(lambda stage: stage.tick) == answer["tick"]:  # free running again
-        assert time.monotonic() < deadline
-        time.sleep(0.01)
+    wait_for(lambda: sim.call(lambda stage: stage.tick) != answer["tick"], 5, "the clock running free again")
 
 
 def test_reset_gives_the_power_up_state_of_the_seed(raw_stage):
@@ -253,12 +253,13 @@ def test_reset_gives_the_power_up_state_of_the_seed(raw_stage):
     assert sim.call(lambda stage: stage.encoder_counts("X")) != 0
     _control(bus, seq=6, lockstep=1, reset=1, until=0)
     assert _answer(bus, 6)["tick"] == 0
-    assert sim.call(lambda stage: stage._axes.tobytes()) == Stage(seed=0)._axes.tobytes()
+    assert sim.call(lambda stage: stage.axis_records().tobytes()) == Stage(seed=0).axis_records().tobytes()
 
 
+@pytest.mark.e2e
 def test_lost_can_frames_give_the_same_bytes(reference_run, tmp_path):
     """Retries re-send what was lost while the clock is held, so even a lossy bus changes nothing."""
     lossy = tmp_path / "lossy"
-    done = rig("run", *PLAN, "--out", str(lossy), "--plant-sim-arg=--drop-rate=0.01")
-    assert done.returncode in (0, 1), done.stderr
+    done = run_rig("run", *PLAN, "--out", str(lossy), "--plant-sim-arg=--drop-rate=0.01")
+    assert done.returncode == 0, done.stderr
     assert same_bytes(reference_run, lossy)

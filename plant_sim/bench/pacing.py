@@ -12,8 +12,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from drivers.protocol import AxisState
+
 from ..model.params import TS
-from ..model.stage import AxisState, MoveDone, Stage
+from ..model.stage import MoveDone, Stage
 
 FLAT_OUT = 1 << 62
 MAX_LAG_S = 0.1  # further behind than this (a pause, a slow host), the debt is forgiven
