@@ -94,6 +94,7 @@ class StageClient:
         shuts that bus down on close()."""
         given = {"interface": interface, "channel": channel, "bitrate": bitrate}
         config = can.util.load_config(config={k: v for k, v in given.items() if v is not None} | kwargs)
+        bus: can.BusABC
         if config.get("interface") == "slcan" and config.get("channel"):  # python-can's, reading whole lines
             from .slcan import SlcanBus
 

@@ -279,8 +279,8 @@ def run_task(task: Task, unit: dict, options: dict) -> tuple[pd.DataFrame, pd.Da
     client.set_telemetry_rate(divider)
     telemetry = TelemetryHistory(direct.telemetry.dtype, pull=direct.telemetry.read_batch)  # no thread: pulled as waited for
     telemetry.before_blocking = clock.run_to_trace_row
-    client = LandingTrace(client, int(options.get("landing_trace", 0)), divider)  # it sets the telemetry rate: the grants
-    ctx = PlanContext(client=client, reference=client.reference(TelemetryReference(telemetry)), controller=task.controller,
+    traced = LandingTrace(client, int(options.get("landing_trace", 0)), divider)  # it sets the telemetry rate: the grants
+    ctx = PlanContext(client=traced, reference=traced.reference(TelemetryReference(telemetry)), controller=task.controller,
                       seed=unit["seed"], options=options, record_target=rows.append, trace=telemetry.between)
     error, extra = "", {}
     try:

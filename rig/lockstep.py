@@ -63,12 +63,11 @@ class DirectClock(StageClock):
         self.direct = direct
         self.tick = direct.stage.tick
 
-    def _request(self, lockstep: int = 1, reset: int = 0, until: int = 0, stop_on_event: int = 0,
-                 trace_rows: int = 0) -> dict:
-        if reset:
+    def _request(self, **fields) -> dict:
+        if fields.get("reset"):
             self.direct.reset()
-        answer = self.direct.grant(until, bool(stop_on_event), trace_rows) if lockstep else \
-            {"tick": self.direct.stage.tick, "event": False}
+        answer = self.direct.grant(fields.get("until", 0), bool(fields.get("stop_on_event")), fields.get("trace_rows", 0)) \
+            if fields.get("lockstep") else {"tick": self.direct.stage.tick, "event": False}
         self.tick = answer["tick"]
         return answer
 

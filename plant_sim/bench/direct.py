@@ -19,6 +19,8 @@ Timeouts are stage time here (there is no other clock to wait on).
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 
 from drivers import protocol
@@ -86,7 +88,7 @@ class DirectClient:
         self.travel_limits_m = (-limit, limit)
         self._seq = 0
         self._moves: dict[str, int] = {}  # axis -> seq of its last move
-        self.before_blocking = None  # as StageClient's: stage seconds left -> whether an event came
+        self.before_blocking: Callable[[float], bool] | None = None  # as StageClient's: stage s left -> an event came
 
     def _call(self, fn, *args):
         try:

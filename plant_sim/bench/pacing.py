@@ -78,7 +78,7 @@ class Grant:
 
     @classmethod
     def asked(cls, stage: Stage, until: int, stop_on_event: bool = False, trace_rows: int = 0,
-              seq: int = 0) -> "Grant | None":
+              seq: int = 0) -> Grant | None:
         """What a SIM_CONTROL in lockstep grants: up to tick `until`, or with trace_rows, just past
         the sample that logs the last of that many trace rows from `until` on. None when the clock
         has nowhere to go (it is there, or it is to stop at an event and nothing moves)."""
