@@ -354,9 +354,11 @@ class StageClient:
         """Drive test: `volts` for `ticks` samples with no feedback, then 0 V until clear()."""
         self._command("OPEN_LOOP", axis, volts=volts, ticks=int(ticks))
 
-    def set_telemetry_rate(self, divider_ticks: int) -> None:
-        """A telemetry frame every divider_ticks of stage clock; 0 = off."""
-        self._command("TELEMETRY_RATE", divider=int(divider_ticks))
+    def set_telemetry_rate(self, divider_ticks: int, landing_ticks: int = 0) -> None:
+        """A telemetry frame every divider_ticks of stage clock; 0 = off. While an axis lands
+        (from the end of its profile to its MOVE_DONE) one every landing_ticks too (1: every
+        tick; 0: no more often)."""
+        self._command("TELEMETRY_RATE", divider=int(divider_ticks), landing_divider=int(landing_ticks))
 
     def set_status_rate(self, divider_ticks: int) -> None:
         """Periodic STATUS of every axis every divider_ticks of stage clock; 0 = off."""

@@ -1,20 +1,20 @@
-"""Telemetry at every stage tick around some landings, a light overview elsewhere.
+"""Telemetry at every stage tick around the landings, a light overview elsewhere.
 
-The plans drive the stage through ctx.client and score it through ctx.reference; the
-runner hands them this wrapper and its `reference()` instead. A *step* starts with the
-first move() after the previous step's moves were waited for (fig11 moves X and Y
-together: one step); it is scored once the reference sensor has read every axis it
-moved. For the first scored step and every `every`-th after it, the telemetry rate goes
-to one frame per tick as soon as the stage has taken its first move and back once it is
-scored, so the recording holds the move, the landing, each fine-tuning shift and the dwell up to the score
-at 9.8 kHz of stage time. The rest runs at the plan's rate (the runner's
-`telemetry_divider`, 20 Hz, unless the plan set its own).
+The firmware times it: TELEMETRY_RATE's landing divider makes it send a frame every
+tick while an axis lands (from the end of its profile to its MOVE_DONE: the settling
+and each fine-tuning shift), and the plan's overview rate (the runner's
+`telemetry_divider`, 20 Hz, unless the plan set its own) the rest of the time. The
+frames of the overview still come at the same ticks, so what the rig waits for and
+scores by (the reference 0.5 s after the move, read from the overview frames either
+side) is the same with or without the landings: a landing trace never changes a result.
 
-A traced landing is 10-20 thousand frames (the simulator's clock runs on while the host
-answers), about 0.2 s of CPU for the pty, the decoder and the recording: every landing
-traced made a 1000-target fig11 run 26x slower, so by default (test_plans/options.py)
-the first landing and every 100th after it are traced (`-o landing_trace=N`; 1 every
-landing, 0 none). benchmarks/rerun_logging.py measures it.
+`every` (`-o landing_trace=N`, test_plans/options.py): 1 traces every landing (the
+default); N the first scored step and every Nth after it; 0 none. The plans drive the
+stage through ctx.client and score it through ctx.reference; the runner hands them this
+wrapper and its `reference()` instead. A *step* starts with the first move() after the
+previous step's moves were waited for (fig11 moves X and Y together: one step); it is
+scored once the reference sensor has read every axis it moved. benchmarks/rerun_logging.py
+measures what the landings cost.
 """
 
 from __future__ import annotations
@@ -26,38 +26,32 @@ class LandingTrace:
     def __init__(self, client, every: int, divider: int):
         self.client = client
         self.every = max(0, int(every))
-        self.plan_rate = int(divider)  # the rate the plan wants outside traced landings
-        self.rate = int(divider)  # the rate the stage was last set to
+        self.plan_rate = int(divider)  # the overview rate the plan wants
+        self.landing = FULL_RATE if self.every else 0  # the landing divider the stage was last set to
         self.scored_steps = 0  # steps whose every axis the reference has read since
         self._waiting: set[str] = set()  # axes moved in this step and not waited for yet
         self._unscored: set[str] = set()  # axes moved in this step and not read by the reference yet
+        self.client.set_telemetry_rate(self.plan_rate, self.landing)
 
     def __getattr__(self, name):  # everything else is the client's
         return getattr(self.client, name)
 
-    def _set_rate(self, divider: int) -> None:
-        if divider != self.rate:
-            self.client.set_telemetry_rate(divider)
-            self.rate = divider
-
-    def set_telemetry_rate(self, divider_ticks: int) -> None:
+    def set_telemetry_rate(self, divider_ticks: int, landing_ticks: int | None = None) -> None:
+        """A plan's own overview rate; the landings stay traced as this trace decides."""
         self.plan_rate = int(divider_ticks)
-        self.client.set_telemetry_rate(divider_ticks)
-        self.rate = int(divider_ticks)
+        self.client.set_telemetry_rate(self.plan_rate, self.landing)
 
     def move(self, axis: str, target_m: float) -> int:
-        new_step = not self._waiting
-        if new_step:
+        if not self._waiting:  # a new step: traced if it is the first landing or an Nth
             self._unscored = set()
+            traced = self.every > 0 and self.scored_steps % self.every == 0
+            landing = FULL_RATE if traced else 0
+            if landing != self.landing:  # before the move: the firmware traces from its profile's end
+                self.client.set_telemetry_rate(self.plan_rate, landing)
+                self.landing = landing
         self._waiting.add(axis)
         self._unscored.add(axis)
-        seq = self.client.move(axis, target_m)
-        if new_step:  # traced until the first landing is scored, then every Nth
-            traced = self.every > 0 and self.scored_steps % self.every == 0
-            # Raised once the stage has taken the move: while it idles before a command the
-            # simulator runs its clock ahead, and every tick of that would be a frame.
-            self._set_rate(FULL_RATE if traced and self.plan_rate != 0 else self.plan_rate)
-        return seq
+        return self.client.move(axis, target_m)
 
     def wait_done(self, axis: str, timeout_s: float = 30.0):
         try:
@@ -76,9 +70,8 @@ class LandingTrace:
     def _scored(self, axis: str) -> None:
         if axis in self._unscored:
             self._unscored.discard(axis)
-            if not self._unscored:  # the step is scored: back to the overview rate
+            if not self._unscored:
                 self.scored_steps += 1
-                self._set_rate(self.plan_rate)
 
 
 class _ScoredReference:

@@ -284,9 +284,8 @@ def _run(spec, station, directory, rerun, rerun_url, progress, plan, extras, pre
                         conn.client.set_pid_params(axis, **settings["pid"])
                     if "profile" in settings:
                         conn.client.set_profile(axis, settings["profile"]["accel"], settings["profile"]["vmax"])
-                divider = int(spec.options["telemetry_divider"])
-                conn.client.set_telemetry_rate(divider)
-                client = LandingTrace(conn.client, int(spec.options.get("landing_trace", 0)), divider)
+                client = LandingTrace(conn.client, int(spec.options.get("landing_trace", 0)),  # sets the rates
+                                      int(spec.options["telemetry_divider"]))
                 ctx = PlanContext(client=client, reference=client.reference(conn.reference), controller=controller,
                                   seed=spec.seed,
                                   options=spec.options, record_target=record, advance=advance, done=done,

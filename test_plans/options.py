@@ -66,8 +66,9 @@ class Option:
 COMMON = {
     # 20 Hz of stage time while a plan runs; plans raise the rate where they need to
     "telemetry_divider": Option(490, int, 1, 65535),
-    # every telemetry frame around the first landing and every Nth after it (rig/landing_trace.py); 0: none
-    "landing_trace": Option(100, int, 0, 1_000_000),
+    # a telemetry frame every tick while a landing settles: 1 every landing, N the first and every Nth
+    # after it, 0 none (rig/landing_trace.py)
+    "landing_trace": Option(1, int, 0, 1_000_000),
     "telemetry_file": Option(0, int, 0, 1),  # 1: every frame also to telemetry-<controller>.parquet
 }
 GAINS = {

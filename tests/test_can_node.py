@@ -296,3 +296,13 @@ def test_an_estop_frame_sent_again_after_a_clear_stops_the_stage_again(node):
     replies = answers(node, estop)  # the same frame: an emergency stop is never a mere retry
     assert [name for name, _ in replies] == ["FAULT", "FAULT", "ACK"]
     assert node.stage.status("X").state == AxisState.ESTOP
+
+
+def test_telemetry_rate_sets_the_overview_and_the_landing_rate(node):
+    frame = protocol.encode("TELEMETRY_RATE", seq=3, divider=490, landing_divider=1)
+    assert bytes(frame.data)[3:7] == bytes([0xEA, 0x01, 0x01, 0x00])  # u16 490, u16 1
+    assert ack_code(node, frame) == ErrorCode.OK
+    assert (node.stage.trace_decimation, node.stage.landing_decimation) == (490, 1)
+    # a host that knows only the divider (landing bits 0) gets the overview alone
+    assert ack_code(node, protocol.encode("TELEMETRY_RATE", seq=4, divider=98, landing_divider=0)) == ErrorCode.OK
+    assert (node.stage.trace_decimation, node.stage.landing_decimation) == (98, 0)

@@ -1,4 +1,4 @@
-"""rig.landing_trace: which steps get full-rate telemetry, and when the rate changes;
+"""rig.landing_trace: which landings the firmware traces at every tick, and when the rig says so;
 rig.telemetry_file: frames appended in row groups."""
 
 from __future__ import annotations
@@ -23,8 +23,8 @@ class FakeClient:
     def wait_done(self, axis, timeout_s=30.0):
         self.calls.append(("done", axis))
 
-    def set_telemetry_rate(self, divider):
-        self.calls.append(("rate", divider))
+    def set_telemetry_rate(self, divider, landing=0):
+        self.calls.append(("rate", divider, landing))
 
     def ping(self):
         return 42
@@ -45,43 +45,53 @@ def step(trace: LandingTrace, reference, axes=("X", "Y")) -> None:
         reference.read(axis, 100)
 
 
-def test_the_first_and_every_nth_landing_are_traced_from_the_move_to_the_score():
+def test_every_landing_is_traced_by_the_firmware_with_one_command():
+    client = FakeClient()
+    trace = LandingTrace(client, every=1, divider=490)
+    reference = trace.reference(FakeSensor())
+    trace.move_and_wait("X", 0.0)
+    for _ in range(5):
+        step(trace, reference)
+    rates = [c for c in client.calls if c[0] == "rate"]
+    assert rates == [("rate", 490, 1)]  # the overview, and every tick while a landing settles
+    assert client.calls[0] == ("rate", 490, 1)  # before the first move
+    assert trace.ping() == 42  # everything else is the client's
+
+
+def test_the_first_and_every_nth_landing_are_traced():
     client = FakeClient()
     trace = LandingTrace(client, every=3, divider=490)
     reference = trace.reference(FakeSensor())
     trace.move_and_wait("X", 0.0)  # a zeroing move, never scored: traced, as the next one is the first landing
-    assert client.calls == [("move", "X"), ("rate", 1), ("done", "X")]
+    assert client.calls == [("rate", 490, 1), ("move", "X"), ("done", "X")]
     client.calls.clear()
     for _ in range(7):
         step(trace, reference)
-    rates = [(i, c[1]) for i, c in enumerate(client.calls) if c[0] == "rate"]
-    # step 0 (still at full rate from the zeroing move) back to 490 after its two scores;
-    # steps 3 and 6 raised right after their first move and lowered after their last score
-    assert [r for _, r in rates] == [490, 1, 490, 1, 490]
+    rates = [(i, c[2]) for i, c in enumerate(client.calls) if c[0] == "rate"]
+    assert [landing for _, landing in rates] == [0, 1, 0, 1]
     steps_begun = [client.calls[:i].count(("move", "X")) for i, _ in rates]
-    assert steps_begun == [1, 4, 4, 7, 7]  # steps 0, 3 and 6 (counting from 0)
-    assert client.calls[rates[1][0] - 1] == ("move", "X") and client.calls[rates[1][0] + 1] == ("move", "Y")
-    assert client.calls[rates[2][0] - 1] == ("done", "Y")  # lowered on the score, before the next step's move
-    assert trace.ping() == 42  # everything else is the client's
+    assert steps_begun == [1, 3, 4, 6]  # step 0 on from the start, off for 1, on for 3, off for 4, on for 6
+    for i, _ in rates:  # each set before the step's first move, never between its moves
+        assert client.calls[i + 1] == ("move", "X") and client.calls[i - 1] == ("done", "Y")
 
 
-def test_a_plan_that_sets_its_own_rate_keeps_it():
+def test_a_plan_that_sets_its_own_rate_keeps_the_landings_traced():
     client = FakeClient()
     trace = LandingTrace(client, every=1, divider=490)
     reference = trace.reference(FakeSensor())
     trace.set_telemetry_rate(1)  # the profile plan: every sample while it moves
     step(trace, reference, axes=("X",))
     trace.set_telemetry_rate(490)
-    assert client.calls == [("rate", 1), ("move", "X"), ("done", "X"), ("rate", 490)]
+    assert client.calls == [("rate", 490, 1), ("rate", 1, 1), ("move", "X"), ("done", "X"), ("rate", 490, 1)]
 
 
-def test_landing_trace_zero_never_changes_the_rate():
+def test_landing_trace_zero_never_traces_a_landing():
     client = FakeClient()
     trace = LandingTrace(client, every=0, divider=490)
     reference = trace.reference(FakeSensor())
     for _ in range(3):
         step(trace, reference)
-    assert not any(c[0] == "rate" for c in client.calls)
+    assert [c for c in client.calls if c[0] == "rate"] == [("rate", 490, 0)]
 
 
 def test_telemetry_file_appends_row_groups_as_frames_come(tmp_path):

@@ -265,6 +265,31 @@ def test_trace_records_every_decimated_tick():
     assert stage.take_trace()["tick"].size == 0
 
 
+def test_a_landing_is_traced_at_every_tick_from_the_profile_end_to_move_done():
+    def run(landing: int):
+        stage = Stage(seed=3)
+        stage.enable_trace(490, landing=landing)
+        stage.move("X", 1e-3)
+        done = stage.run_until_done("X")
+        stage.run(4902)
+        return done, stage.take_trace()
+
+    done, tr = run(1)
+    plain_done, plain = run(0)
+    assert done == plain_done  # the trace changes nothing the stage does
+    overview = tr["tick"] % 490 == 0
+    for name in plain:  # the overview frames are those of a stage tracing no landing
+        np.testing.assert_array_equal(tr[name][overview], plain[name])
+    settling = np.flatnonzero(tr["X.state"] == AxisState.SETTLING)
+    first, last = tr["tick"][settling[0]], done.tick
+    assert tr["X.state"][settling[0] - 1] == AxisState.MOVING  # no frame of the profile but the overview's
+    np.testing.assert_array_equal(tr["tick"][(tr["tick"] >= first) & (tr["tick"] <= last)], np.arange(first, last + 1))
+    assert tr["X.state"][tr["tick"] == last] == AxisState.IDLE  # the MOVE_DONE tick, then the overview again
+    assert np.all(tr["tick"][tr["tick"] > last] % 490 == 0)
+    assert first - tr["tick"][settling[0] - 1] > 1  # the profile's end: the first settling tick of the stage
+    assert done.settle_ticks >= last - first
+
+
 def test_trace_is_whole_across_full_buffers_takes_and_rate_changes():
     stage = Stage()
     stage.enable_trace(1, buffer_rows=7)  # fills (and is set aside) every 7 ticks

@@ -18,10 +18,10 @@ import pyarrow.parquet as pq
 import pytest
 
 from drivers import protocol
+from drivers.protocol import AxisState
 from tests.conftest import ENV, ROOT, rig
 from tests.test_recording import read_rrd, scalars, stage_time_ns
 
-DWELL_TICKS = 4902  # the 0.5 s the plans wait before reading the reference
 
 
 @pytest.fixture(scope="module")
@@ -49,23 +49,34 @@ def test_run_rrd_holds_every_row_of_results_csv(run):
 
 
 def test_every_fourth_landing_is_recorded_at_every_tick(run):
-    """From the middle of the move to the score at every tick (where the simulator dropped
-    frames for a reader too slow to take them, the gap shows in seq), else 20 Hz."""
+    """From the end of the profile to MOVE_DONE at every tick (the firmware times it), else 20 Hz."""
     out, data, rows = run
     recorded = np.sort(stage_time_ns(data["/telemetry/smc-ft/X/position", False]) // 102_000)
-    frames = pq.read_table(out / "telemetry-smc-ft.parquet", columns=["seq", "tick"])
-    seq, ticks = (frames.column(name).to_numpy().astype(np.int64) for name in ("seq", "tick"))
+    frames = pq.read_table(out / "telemetry-smc-ft.parquet", columns=["seq", "tick", "X.state"])
+    seq, ticks, state = (frames.column(name).to_numpy().astype(np.int64) for name in ("seq", "tick", "X.state"))
+    assert np.all(np.diff(seq) == 1)  # no frame lost: the simulator waits for the reader
     mine = rows.query("controller == 'smc-ft'").sort_values("index")
     for index, done, settle_s in zip(mine["index"], mine["tick"], mine["settle_time_s"]):
-        window = (ticks >= done - 0.5 * settle_s / 102e-6) & (ticks <= done + DWELL_TICKS)
+        move = (ticks > done - round(settle_s / 102e-6)) & (ticks <= done)  # from the MOVE command to its done
         if index % 4 == 0:
-            consecutive = np.diff(seq[window]) == 1
-            assert consecutive.sum() > DWELL_TICKS / 2
-            assert np.all(np.diff(ticks[window])[consecutive] == 1)
-            in_window = recorded[(recorded >= ticks[window][0]) & (recorded <= ticks[window][-1])]
-            np.testing.assert_array_equal(in_window, ticks[window])  # all of them in run.rrd
+            landing = move & (ticks >= ticks[move & (state == AxisState.SETTLING)][0])
+            np.testing.assert_array_equal(ticks[landing], np.arange(ticks[landing][0], done + 1))
+            assert landing.sum() > 50 and state[ticks == done] == AxisState.IDLE
+            assert np.all(np.diff(ticks[move & ~landing]) > 1)  # the profile at the overview rate
+            in_window = recorded[(recorded >= ticks[landing][0]) & (recorded <= done)]
+            np.testing.assert_array_equal(in_window, ticks[landing])  # all of them in run.rrd
         else:
-            assert window.sum() < (DWELL_TICKS + settle_s / 102e-6) / 490 + 3
+            assert np.all(np.diff(ticks[move]) >= 490) and move.sum() <= settle_s / 102e-6 / 490 + 1
+
+
+def test_landing_traces_change_no_result(run, tmp_path):
+    """The overview frames the rig waits for and scores by come at the same ticks either way."""
+    out, _, rows = run
+    plain = tmp_path / "plain"
+    done = rig("run", "random", "--count", "8", "--controller", "smc-ft", "-o", "landing_trace=0", "--out", str(plain))
+    assert done.returncode in (0, 1), done.stderr
+    pd.testing.assert_frame_equal(pd.read_csv(plain / "results.csv"),
+                                  rows.query("controller == 'smc-ft'").reset_index(drop=True))
 
 
 def test_telemetry_parquet_holds_every_frame_received(run):
@@ -78,7 +89,7 @@ def test_telemetry_parquet_holds_every_frame_received(run):
         assert np.all(np.diff(ticks.astype(np.int64)) > 0)
         recorded = stage_time_ns(data[f"/telemetry/{controller}/X/position", False]) // 102_000
         assert set(recorded.tolist()) <= set(ticks.tolist())  # the recording's frames are among them
-        assert np.sum(np.diff(ticks) == 1) > DWELL_TICKS  # full-rate landings too
+        assert np.sum(np.diff(ticks) == 1) > 100  # full-rate landings too
 
 
 def test_cantools_decode_reads_the_candump_trace(run):

@@ -181,7 +181,7 @@ class StageNode:
     def _telemetry_rate(self, f):
         self.telemetry_divider = f["divider"]
         if self.telemetry:
-            self.stage.enable_trace(self.telemetry_divider)
+            self.stage.enable_trace(self.telemetry_divider, landing=f["landing_divider"])
         return []
 
     def _status_rate(self, f):

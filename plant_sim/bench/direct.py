@@ -125,8 +125,8 @@ class DirectClient:
     def open_loop(self, axis: str, volts: float, ticks: int) -> None:
         self._call(self._stage.open_loop, self._axis(axis), _on_the_wire("OPEN_LOOP", "volts", volts, axis=axis), int(ticks))
 
-    def set_telemetry_rate(self, divider_ticks: int) -> None:
-        self._stage.enable_trace(int(divider_ticks))
+    def set_telemetry_rate(self, divider_ticks: int, landing_ticks: int = 0) -> None:
+        self._stage.enable_trace(int(divider_ticks), landing=int(landing_ticks))
 
     def set_status_rate(self, divider_ticks: int) -> None:
         pass  # nobody listens for periodic status here

@@ -32,6 +32,7 @@ TELEMETRY_FRAMES = 2048  # ... and as soon as this many are due, to stay well wi
 STATUS_EVERY_S = 1e-3  # faster than real time: periodic status at most this often in wall time (a real bus
 # could carry no more); a skipped period shows as a gap in STATUS.cycle
 MAX_WAIT_S = 0.02
+BACKLOG_POLL_S = 0.2e-3  # while telemetry waits for the pty (a landing's frames come in one burst)
 
 
 class Server:
@@ -85,6 +86,8 @@ class Server:
             wait = 0.0  # the host's answer to an event is due: poll for it (a sleeping server wakes late)
         elif not budget:
             self._send_telemetry(now, force=True)  # before waiting, not once a command has come
+            if self.telemetry is not None and self.telemetry.backlog:
+                wait = min(wait, BACKLOG_POLL_S)  # the pty takes ~20 KiB at a time: hand it the rest soon
         frames = self.transport.receive(0.0 if budget else min(max(wait, 0.0), MAX_WAIT_S))
         if frames:
             self.pacer.heard(now)

@@ -48,6 +48,11 @@ class TelemetryPort:
         if self.port.flush():
             self._taken_at = now
 
+    @property
+    def backlog(self) -> int:
+        """Bytes waiting for the pty to take them."""
+        return len(self.port.backlog)
+
     def discard(self) -> None:
         """Drop what waits in the backlog (the stage it came from was reset)."""
         self.port.backlog.clear()

@@ -58,9 +58,11 @@ def interpolate(fmap, x0, inv_dx, x):
 
 @njit(cache=True)
 def run_ticks(axes, tick0, n_ticks, fmaps, x0, inv_dx, ref_noise, seed,
-              ev, trace, decimation, stop_on_event):
+              ev, trace, decimation, landing_decimation, stop_on_event):
     """Run up to n_ticks samples from stage clock tick0.
 
+    A trace row every `decimation` ticks (0: none), and while an axis lands (SETTLING:
+    from the end of its profile to its MOVE_DONE) every `landing_decimation` ticks too.
     Returns (ticks run, events written, trace rows written). Stops early after a
     sample that emitted an event (if stop_on_event) or when a buffer is full.
     """
@@ -70,6 +72,10 @@ def run_ticks(axes, tick0, n_ticks, fmaps, x0, inv_dx, ref_noise, seed,
     for k in range(n_ticks):
         tick = tick0 + k
         log_row = decimation > 0 and tick % decimation == 0
+        if decimation > 0 and not log_row and landing_decimation > 0 and tick % landing_decimation == 0:
+            for i in range(n_axes):
+                if axes[i].state == SETTLING:
+                    log_row = True
         if log_row:
             trace[rows, 0] = tick
         before = n_ev

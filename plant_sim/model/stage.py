@@ -115,6 +115,7 @@ class Stage:
         self._events = np.zeros((64, EVENT_COLUMNS))
         self._trace_buf = np.zeros((1, 1 + TRACE_PER_AXIS * len(axes)))
         self._trace_decimation = 0
+        self._landing_decimation = 0
         self._trace_rows = 0  # rows of _trace_buf filled since they were last taken
         self._trace_chunks: list[np.ndarray] = []  # full buffers set aside, oldest first
         self._power_up = self._axes.copy()
@@ -234,16 +235,24 @@ class Stage:
         rec["push_ticks"] = max(1, int(round(duration_s / TS)))
 
     # ---- time -----------------------------------------------------------------
-    def enable_trace(self, decimation: int, buffer_rows: int = 65536) -> None:
-        """Record a trace row every `decimation` ticks (0 = off); read with take_trace()."""
+    def enable_trace(self, decimation: int, buffer_rows: int = 65536, landing: int = 0) -> None:
+        """Record a trace row every `decimation` ticks (0 = off), and while an axis lands (from
+        the end of its profile to its MOVE_DONE) every `landing` ticks too (0: no more
+        often); read with take_trace()."""
         self._set_trace_aside()
         self._trace_decimation = int(decimation)
+        self._landing_decimation = int(landing)
         self._trace_buf = np.zeros((buffer_rows if decimation else 1, 1 + TRACE_PER_AXIS * len(self.axis_names)))
 
     @property
     def trace_decimation(self) -> int:
         """A trace row every this many ticks (at ticks that are multiples of it); 0 = off."""
         return self._trace_decimation
+
+    @property
+    def landing_decimation(self) -> int:
+        """While an axis lands, a trace row every this many ticks too; 0 = no more often."""
+        return self._landing_decimation
 
     def run(self, n_ticks: int, stop_on_event: bool = False) -> list[Event]:
         """Advance the stage clock by up to n_ticks; returns the events, in order."""
@@ -253,7 +262,8 @@ class Stage:
         while remaining > 0:
             ran, n_ev, rows = run_ticks(
                 self._axes, self.tick, remaining, self._maps, self._map_x0, self._map_inv_dx, noise,
-                self.seed, self._events, self._trace_buf[self._trace_rows:], self._trace_decimation, stop_on_event)
+                self.seed, self._events, self._trace_buf[self._trace_rows:], self._trace_decimation,
+                self._landing_decimation, stop_on_event)
             self.tick += ran
             remaining -= ran
             self._trace_rows += rows
