@@ -71,7 +71,7 @@ def test_every_fourth_landing_is_recorded_at_every_tick(run):
 
 def test_landing_traces_change_no_result(run, tmp_path):
     """The overview frames the rig waits for and scores by come at the same ticks either way."""
-    out, _, rows = run
+    _, _, rows = run
     plain = tmp_path / "plain"
     done = rig("run", "random", "--count", "8", "--controller", "smc-ft", "-o", "landing_trace=0", "--out", str(plain))
     assert done.returncode in (0, 1), done.stderr
