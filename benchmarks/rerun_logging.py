@@ -1,15 +1,16 @@
 """What the Rerun recording costs.
 
-1. A whole small fig11 run (`rig run fig11 --max-multiple K --controller smc-ft`, 1000
-   targets per axis for K = 1) with full-rate landings traced every Nth target
-   (`-o landing_trace=N`, 0 = none): wall time and CPU time (rig and plant-sim), and the
-   telemetry frames the recording got. The configurations take turns, so a machine
-   that gets busier in between slows them alike; medians of --plan-runs.
+1. A whole small fig11 run (`rig run fig11 --max-multiple K --controller smc,smc-ft`,
+   1000 targets per axis and controller for K = 1) with every Nth landing at every tick
+   (`-o landing_trace=N`: 1 every landing, the default; 0 none): wall time and CPU time
+   (rig and plant-sim), the telemetry frames the recording got and run.rrd's size. The
+   configurations take turns, so a machine that gets busier in between slows them
+   alike; medians of --plan-runs.
 2. (--micro) Cost per telemetry sample: batched send_columns vs one rr.log per sample.
    A sample is one stage tick of one axis, five scalars; both ways write run.rrd in a
    temporary directory and are timed up to close(), when the file is complete.
 
-    python benchmarks/rerun_logging.py [--landing-trace 0,50] [--max-multiple 1] [--plan-runs 2]
+    python benchmarks/rerun_logging.py [--landing-trace 0,1] [--controller smc,smc-ft] [--max-multiple 1] [--plan-runs 1]
     python benchmarks/rerun_logging.py --micro [--runs 3] [--batched 1000000] [--naive 10000]
 """
 
@@ -71,10 +72,10 @@ def telemetry_rows(path: pathlib.Path) -> int:
                if chunk.entity_path.endswith("/X/position") and not chunk.is_static)
 
 
-def plan_run(directory: pathlib.Path, every: int, max_multiple: int) -> tuple[float, float, int]:
-    """(wall s, CPU s of rig and plant-sim, telemetry frames recorded) of one fig11 run."""
+def plan_run(directory: pathlib.Path, every: int, max_multiple: int, controllers: str) -> tuple[float, float, int, int]:
+    """(wall s, CPU s of rig and plant-sim, telemetry frames recorded, run.rrd bytes) of one fig11 run."""
     cmd = [sys.executable, "-m", "rig.cli", "run", "fig11", "--max-multiple", str(max_multiple),
-           "--controller", "smc-ft", "-o", f"landing_trace={every}", "--out", str(directory)]
+           "--controller", controllers, "-o", f"landing_trace={every}", "--out", str(directory)]
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     start = time.perf_counter()
     done = subprocess.run(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
@@ -85,40 +86,41 @@ def plan_run(directory: pathlib.Path, every: int, max_multiple: int) -> tuple[fl
     cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
     if not (directory / "summary.json").exists():
         raise RuntimeError(f"{' '.join(cmd)} left no summary.json")
-    return wall, cpu, telemetry_rows(directory / "run.rrd")
+    return wall, cpu, telemetry_rows(directory / "run.rrd"), (directory / "run.rrd").stat().st_size
 
 
 def plan_benchmark(args) -> None:
     settings = [int(n) for n in args.landing_trace.split(",")]
-    found: dict[int, list[tuple[float, float, int]]] = {n: [] for n in settings}
+    found: dict[int, list[tuple[float, float, int, int]]] = {n: [] for n in settings}
     with tempfile.TemporaryDirectory() as tmp:
         for run in range(args.plan_runs):
             for every in settings:  # taking turns
                 for attempt in range(3):  # a run the stage failed is not a time: run it again
                     directory = pathlib.Path(tmp) / f"{every}-{run}-{attempt}"
                     try:
-                        found[every].append(plan_run(directory, every, args.max_multiple))
+                        found[every].append(plan_run(directory, every, args.max_multiple, args.controller))
                         break
                     except RuntimeError as err:
                         print(f"  (run again) {err}", file=sys.stderr)
                     finally:
                         (directory / "run.rrd").unlink(missing_ok=True)
-    base_wall = statistics.median(w for w, _, _ in found[settings[0]])
-    base_cpu = statistics.median(c for _, c, _ in found[settings[0]])
-    print(f"rig run fig11 --max-multiple {args.max_multiple} --controller smc-ft, medians of {args.plan_runs}:")
+    base_wall = statistics.median(run[0] for run in found[settings[0]])
+    base_cpu = statistics.median(run[1] for run in found[settings[0]])
+    print(f"rig run fig11 --max-multiple {args.max_multiple} --controller {args.controller}, "
+          f"medians of {args.plan_runs}:")
     for every, runs in found.items():
-        wall, cpu = statistics.median(w for w, _, _ in runs), statistics.median(c for _, c, _ in runs)
-        frames = statistics.median(f for _, _, f in runs)
-        print(f"  -o landing_trace={every:<4d}: wall {wall:6.1f} s ({wall / base_wall - 1:+6.1%}), "
-              f"CPU {cpu:6.1f} s ({cpu / base_cpu - 1:+6.1%}), {frames:,.0f} telemetry frames recorded "
-              f"(walls: {', '.join(f'{w:.1f}' for w, _, _ in runs)})")
+        wall, cpu, frames, size = (statistics.median(run[i] for run in runs) for i in range(4))
+        print(f"  -o landing_trace={every:<4d}: wall {wall:6.1f} s ({wall / base_wall:5.2f}x), "
+              f"CPU {cpu:6.1f} s ({cpu / base_cpu:5.2f}x), {frames:,.0f} telemetry frames recorded, "
+              f"run.rrd {size / 1e6:,.0f} MB (walls: {', '.join(f'{run[0]:.1f}' for run in runs)})")
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--landing-trace", default="0,50", help="landing_trace settings, the first is the baseline")
+    parser.add_argument("--landing-trace", default="0,1", help="landing_trace settings, the first is the baseline")
+    parser.add_argument("--controller", default="smc,smc-ft")
     parser.add_argument("--max-multiple", type=int, default=1)
-    parser.add_argument("--plan-runs", type=int, default=2)
+    parser.add_argument("--plan-runs", type=int, default=1)
     parser.add_argument("--micro", action="store_true", help="the per-sample cost instead")
     parser.add_argument("--runs", type=int, default=3)
     parser.add_argument("--batched", type=int, default=1_000_000, help="samples per batched run")

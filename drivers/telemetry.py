@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import bisect
 import dataclasses
+import select
 import threading
 import time
 from typing import Callable
@@ -40,6 +41,9 @@ KEEP_TICKS = 200_000  # about 20 s of stage time: more than any plan looks back 
 MAX_WAIT_S = 60.0  # the longest wait for telemetry, however far ahead the tick asked for
 NEAR_PERIODS = 2  # a reading comes from frames at most this many frame periods from its tick
 NEIGHBOURS = 3  # frames either side of a reading that tell the frame period there
+FULL_READ = 4000  # a read this big (a pty gives at most 4095 bytes) is taken as part of a burst
+BURST_BYTES = 1 << 18  # ... read on for up to this much before decoding
+BURST_WAIT_S = 1e-3  # ... while the next piece comes within this
 
 Sink = Callable[[np.ndarray], None]
 
@@ -280,13 +284,27 @@ class TelemetryReader(TelemetryHistory):
 
 
 class _Frames(serial.threaded.Protocol):
-    """What the read loop hears, handed to the reader."""
+    """What the read loop hears, handed to the reader. A burst (a landing at every tick) is
+    handed on in pieces of up to BURST_BYTES: a pty gives at most ~4 KiB a read, and
+    decoding each alone would cost more than the bytes."""
 
     def __init__(self, reader: TelemetryReader):
         self.reader = reader
+        self.port: serial.Serial | None = None
+
+    def connection_made(self, transport) -> None:
+        self.port = transport.serial
 
     def data_received(self, data: bytes) -> None:
-        self.reader._received(data)
+        chunks, size = [data], len(data)
+        port = self.port
+        while size < BURST_BYTES and len(chunks[-1]) >= FULL_READ and port is not None and hasattr(port, "fileno"):
+            ready, _, _ = select.select([port], [], [], BURST_WAIT_S)  # more of the burst on its way?
+            if not ready:
+                break
+            chunks.append(port.read(port.in_waiting or 1))
+            size += len(chunks[-1])
+        self.reader._received(b"".join(chunks) if len(chunks) > 1 else data)
 
     def connection_lost(self, exc: Exception | None) -> None:
         self.reader._lost(exc)

@@ -153,6 +153,25 @@ def test_a_sink_given_to_the_reader_gets_every_frame_from_the_first():
         os.close(slave)
 
 
+def test_a_burst_is_decoded_in_big_pieces_not_per_pty_read():
+    """A landing at every tick comes as one burst, which a pty hands over ~4 KiB a read."""
+    master, slave = os.openpty()
+    batches = []
+    n = 20_000  # 1.3 MB: some 330 pty reads
+    data = memoryview(encode_frames(telemetry_columns(range(n)), first_seq=0))
+    try:
+        with TelemetryReader(serial.Serial(os.ttyname(slave)), sinks=(lambda batch: batches.append(len(batch)),)) as reader:
+            writer = threading.Thread(target=lambda: [os.write(master, data[i:i + 65536]) for i in range(0, len(data), 65536)])
+            writer.start()
+            reader.wait_for(n - 2, timeout_s=30)
+            writer.join()
+        assert sum(batches) == n - 1 and list(reader.between(0, n - 2)["tick"]) == list(range(n - 1))
+        assert len(batches) < n * 67 / 4096 / 4  # pieces of many pty reads each
+    finally:
+        os.close(master)
+        os.close(slave)
+
+
 def test_a_dead_port_stops_every_wait_with_one_clear_error(pty_reader):
     reader, port = pty_reader
     os.write(port, encode_frames(telemetry_columns(range(0, 49 * 10, 49)), first_seq=0))
