@@ -10,7 +10,7 @@ Entity paths (controller and axis as logged):
     telemetry/{controller}/{axis}/{voltage,state}  V (the controller's output), AxisState number
     events/{controller}/{axis}                     TextLog: move start, done, fine-tuning shift, fault, push
     targets/{controller}/{axis}/{error,target}     um (reference - target), mm; one row per target
-    tolerance/{stage_time,target_index}/{upper,lower}   the +-2 um band, on each timeline
+    tolerance/{stage_time,target_index}/{upper,lower}   the +-tolerance band (-o tolerance_um, 2 um), on each timeline
     histogram/{controller}/{axis}                  BarChart of per-target error
     summary                                        markdown
 
@@ -45,7 +45,7 @@ TICK = np.timedelta64(102_000, "ns")  # stage clock period Ts = 102 us, exact in
 TARGET_FLUSH = 256  # per-target rows buffered before one send_columns
 SPAWN_PORT = 9876
 SERVE_BIND, SERVE_PORT = "127.0.0.1", 9876
-TOLERANCE_UM = 2.0
+TOLERANCE_UM = 2.0  # the band when the plan gives none (test_plans.options.tolerance)
 TELEMETRY_SIGNALS = {  # entity -> series name suffix
     "position": "position (mm)", "encoder": "encoder (mm)", "target": "target (mm)", "profile": "profile (mm)",
     "error": "error = position - target (um)", "tracking_error": "tracking error = position - profile (um)",
@@ -97,7 +97,7 @@ def earlier_sessions(directory: pathlib.Path) -> list[pathlib.Path]:
 
 
 def _blueprint(traced: list[tuple[str, str]], scored: list[tuple[str, str]],
-               histograms: list[tuple[str, str]], colour) -> rrb.Blueprint:
+               histograms: list[tuple[str, str]], tolerance_um: float = TOLERANCE_UM) -> rrb.Blueprint:
     """Layout for what was logged so far: a tab per axis that has telemetry, the targets
     tab once a target was scored (no empty views for a plan that moves one axis).
 
@@ -107,7 +107,8 @@ def _blueprint(traced: list[tuple[str, str]], scored: list[tuple[str, str]],
     def tolerance(timeline: str) -> list[str]:
         return [_path("tolerance", timeline, side) for side in ("upper", "lower")]
 
-    um_range = rrb.ScalarAxis(range=(-3 * TOLERANCE_UM, 3 * TOLERANCE_UM))
+    um_range = rrb.ScalarAxis(range=(-3 * tolerance_um, 3 * tolerance_um))
+    band = f"+-{tolerance_um:g} um band"
 
     def series(axis: str, *signals: str) -> list[str]:
         return [_path("telemetry", c, a, s) for c, a in traced if a == axis for s in signals]
@@ -116,7 +117,7 @@ def _blueprint(traced: list[tuple[str, str]], scored: list[tuple[str, str]],
         return rrb.Vertical(
             rrb.TimeSeriesView(name=f"{axis} position, encoder, profile, target (mm)",
                                contents=series(axis, "position", "encoder", "profile", "target")),
-            rrb.TimeSeriesView(name=f"{axis} error = position - target (um), +-2 um band",
+            rrb.TimeSeriesView(name=f"{axis} error = position - target (um), {band}",
                                contents=series(axis, "error") + tolerance("stage_time"), axis_y=um_range),
             rrb.TimeSeriesView(name=f"{axis} tracking error = position - profile (um)",
                                contents=series(axis, "tracking_error")),
@@ -131,7 +132,7 @@ def _blueprint(traced: list[tuple[str, str]], scored: list[tuple[str, str]],
     if scored:
         tabs.append(rrb.Vertical(
             rrb.TimeSeriesView(
-                name="per-target error = reference - target (um), +-2 um band; timeline target_index",
+                name=f"per-target error = reference - target (um), {band}; timeline target_index",
                 contents=[_path("targets", c, a, "error") for c, a in scored] + tolerance("target_index"),
                 axis_y=um_range,
             ),
@@ -160,15 +161,18 @@ class RunRecording:
 
     All the logging methods are no-ops in mode "off" and after ``close()``, and may be
     called from any thread. ``bind`` is where "serve" listens ("HOST" or "HOST:PORT";
-    127.0.0.1 unless opened up).
+    127.0.0.1 unless opened up). ``tolerance_um``: the band marked on the error plots
+    (the run's -o tolerance_um).
     """
 
-    def __init__(self, mode: str, directory: pathlib.Path, plan: str, url: str | None = None):
+    def __init__(self, mode: str, directory: pathlib.Path, plan: str, url: str | None = None,
+                 tolerance_um: float = TOLERANCE_UM):
         if mode not in MODES:
             raise ValueError(f"recording mode must be one of {', '.join(MODES)}, not {mode!r}")
         directory = pathlib.Path(directory)
         self.path = directory / "run.rrd"
         self.url: str | None = None  # where a viewer can see it live (spawn / serve / connect)
+        self.tolerance_um = float(tolerance_um)
         self._rec: rr.RecordingStream | None = None
         self._lock = threading.RLock()
         self._traced: list[tuple[str, str]] = []  # (controller, axis) with telemetry, in order seen
@@ -224,7 +228,7 @@ class RunRecording:
 
     def _send_blueprint(self) -> None:
         assert self._rec is not None
-        self._rec.send_blueprint(_blueprint(self._traced, self._scored, self._histograms, self._colour))
+        self._rec.send_blueprint(_blueprint(self._traced, self._scored, self._histograms, self.tolerance_um))
 
     def _colour(self, controller: str, axis: str) -> tuple[int, int, int]:
         if controller not in self._controllers:
@@ -258,16 +262,17 @@ class RunRecording:
         self._send_blueprint()
 
     def _band_style(self, timeline: str) -> None:
-        """The grey +-2 um lines' names and colour, beside the plots of `timeline`."""
+        """The grey +-tolerance lines' names and colour, beside the plots of `timeline`."""
         for side in ("upper", "lower"):
             self._rec.log(_path("tolerance", timeline, side),
-                          rr.SeriesLines(names=f"{'+' if side == 'upper' else '-'}2 um", colors=(120, 120, 120)),
+                          rr.SeriesLines(names=f"{'+' if side == 'upper' else '-'}{self.tolerance_um:g} um",
+                                         colors=(120, 120, 120)),
                           static=True)
 
     def _band(self, timeline: rr.TimeColumn, n: int, where: str) -> None:
-        """The +-2 um band at these times (two points per call: the viewer draws the line between)."""
+        """The +-tolerance band at these times (two points per call: the viewer draws the line between)."""
         assert self._rec is not None
-        for side, value in (("upper", TOLERANCE_UM), ("lower", -TOLERANCE_UM)):
+        for side, value in (("upper", self.tolerance_um), ("lower", -self.tolerance_um)):
             self._rec.send_columns(_path("tolerance", where, side), indexes=[timeline],
                                    columns=rr.Scalars.columns(scalars=np.full(n, value)), strict=True)
 

@@ -19,7 +19,7 @@ import can
 from drivers.protocol import CONTROLLERS
 from plant_sim.model import PARAMS_VERSION
 from test_plans import PLANS
-from test_plans.base import TS, PlanContext
+from test_plans.base import TOLERANCE_UM, TS, PlanContext
 from test_plans.options import OptionError, gains, parse_options
 
 from .connection import Connection
@@ -250,7 +250,8 @@ def _run(spec, station, directory, rerun, rerun_url, progress, plan, extras, pre
     wall_before = float(extras.get("_wall_time_s", 0.0))
     from .recording import RunRecording  # here: rerun takes seconds to import, and bad usage needs none of it
 
-    with RunRecording(rerun, directory, spec.plan, url=rerun_url) as recording, \
+    tolerance_um = float(spec.options.get("tolerance_um", TOLERANCE_UM))  # the band the recording marks
+    with RunRecording(rerun, directory, spec.plan, url=rerun_url, tolerance_um=tolerance_um) as recording, \
             ResultsFile(directory / "results.csv") as results:
         for row in previous.to_dict("records"):  # a resume: the new run.rrd holds every row so far
             _log_target(recording, row)

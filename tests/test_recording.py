@@ -153,6 +153,25 @@ def test_blueprint_lays_out_every_controller_and_axis_seen(tmp_path):
     assert ["target_index"] in values["DataframeQuery:timeline"]
 
 
+def test_the_band_follows_the_runs_tolerance(tmp_path):
+    ticks, signals = telemetry(10)
+    with RunRecording("save", tmp_path / "run", plan="p", tolerance_um=0.5) as recording:
+        recording.log_telemetry("X", ticks, **signals, controller="pid")
+        recording.log_target(controller="pid", axis="X", index=0, target_m=1e-3, error_um=0.25, tick=3)
+    data = read_rrd(tmp_path / "run" / "run.rrd")
+    for timeline in ("stage_time", "target_index"):
+        for side, value in (("upper", 0.5), ("lower", -0.5)):
+            np.testing.assert_allclose(scalars(data[f"/tolerance/{timeline}/{side}", False]), value)
+            names = data[f"/tolerance/{timeline}/{side}", True].column("SeriesLines:names").to_pylist()
+            assert names == [[f"{value:+g} um"]]
+    values = last_blueprint(tmp_path / "run" / "run.rrd")
+    titles = [n for rows in values["ViewBlueprint:display_name"] if rows for n in rows]
+    assert "X error = position - target (um), +-0.5 um band" in titles
+    assert any(t.startswith("per-target error") and "+-0.5 um band" in t for t in titles)
+    assert not any("2 um" in t for t in titles)
+    assert [-1.5, 1.5] in [r for rows in values["ScalarAxis:range"] if rows for r in rows]  # 3x the band
+
+
 def test_off_mode_writes_nothing(tmp_path):
     ticks, signals = telemetry(100)
     with RunRecording("off", tmp_path / "run", plan="p") as recording:
