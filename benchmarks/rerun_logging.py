@@ -1,6 +1,6 @@
 """What the Rerun recording costs.
 
-1. A whole small fig11 run (`rig run fig11 --max-multiple K --controller smc,smc-ft`,
+1. A whole small fig11 run (`rig run fig11 -o max_multiple=K --controller smc,smc-ft`,
    1000 targets per axis and controller for K = 1) with every Nth landing at every tick
    (`-o landing_trace=N`: 1 every landing, the default; 0 none): wall time and CPU time
    (rig and plant-sim), the telemetry frames the recording got and run.rrd's size. The
@@ -74,7 +74,7 @@ def telemetry_rows(path: pathlib.Path) -> int:
 
 def plan_run(directory: pathlib.Path, every: int, max_multiple: int, controllers: str) -> tuple[float, float, int, int]:
     """(wall s, CPU s of rig and plant-sim, telemetry frames recorded, run.rrd bytes) of one fig11 run."""
-    cmd = [sys.executable, "-m", "rig.cli", "run", "fig11", "--max-multiple", str(max_multiple),
+    cmd = [sys.executable, "-m", "rig.cli", "run", "fig11", "-o", f"max_multiple={max_multiple}",
            "--controller", controllers, "-o", f"landing_trace={every}", "--out", str(directory)]
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     start = time.perf_counter()
@@ -106,7 +106,7 @@ def plan_benchmark(args) -> None:
                         (directory / "run.rrd").unlink(missing_ok=True)
     base_wall = statistics.median(run[0] for run in found[settings[0]])
     base_cpu = statistics.median(run[1] for run in found[settings[0]])
-    print(f"rig run fig11 --max-multiple {args.max_multiple} --controller {args.controller}, "
+    print(f"rig run fig11 -o max_multiple={args.max_multiple} --controller {args.controller}, "
           f"medians of {args.plan_runs}:")
     for every, runs in found.items():
         wall, cpu, frames, size = (statistics.median(run[i] for run in runs) for i in range(4))
