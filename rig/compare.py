@@ -196,7 +196,8 @@ def compare_runs(directories: list[Path], pairs: dict[str, str] | None = None, a
                 result = compare_errors(ea, eb, base.tolerance_um, alpha)
                 out.append({"plan": run.plan, "run_a": base.name, "run_b": run.name, "controller_a": ca,
                             "controller_b": cb, "controller": ca if ca == cb else f"{ca}->{cb}", "axis": axis,
-                            "errors_a": ea, "errors_b": eb, "notes": cautions, **result})
+                            "errors_a": ea, "errors_b": eb, "tolerance_um": base.tolerance_um, "notes": cautions,
+                            **result})
     if len(baselines) == len(runs):
         raise CompareError("give at least two runs of the same plan (the first is the baseline)")
     if not out:

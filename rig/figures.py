@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from test_plans import Plan, call_hook
+from test_plans import TOLERANCE_UM, Plan, call_hook
 from test_plans.drawing import band, new_figure
 
 from .results import read_json, read_results
@@ -55,7 +55,7 @@ def comparison_histograms(pairs: list[dict]):
         for name, errors, colour in (("A", pair["errors_a"], "tab:gray"), ("B", pair["errors_b"], "tab:blue")):
             ax.hist(np.clip(errors, -5, 5), bins=bins, histtype="stepfilled", alpha=0.45, color=colour, density=True,
                     label=f"{name}: {pair[f'run_{name.lower()}']} {pair[f'controller_{name.lower()}']}")
-        band(ax, horizontal=False)
+        band(ax, pair.get("tolerance_um", TOLERANCE_UM), horizontal=False)
         ax.set_title(f"{pair['plan']} {pair['controller']} {pair['axis']}: {pair['verdict']}", fontsize=9)
         ax.set_xlabel("error (um)")
         ax.set_ylabel("share of targets per um")

@@ -4,10 +4,10 @@ from __future__ import annotations
 
 from .base import (DWELL_S, PAPER, TS, Limit, Measurement, Plan, PlanContext, move_and_wait, reference_after_dwell,
                    return_to, settings_note, target_row)
-from .drawing import histograms
+from .drawing import histograms, tolerance_of
 from .options import TRAVEL_MM, Option, tolerance
 from .report import PlanFigure, Section, Table, label
-from .scoring import TOLERANCE_UM, error_stats, failures
+from .scoring import error_stats, failures
 from .targets import random_targets
 
 # Table III: failures of 1000 random X targets (count, %)
@@ -88,5 +88,5 @@ class RandomPositions(Plan):
 
     def figures(self, rows, summary: dict, extras: dict) -> list[PlanFigure]:
         spread = histograms(rows, summary, ("X",), "random-histograms", log=True)
-        caption = f"Table III: the error histograms of the random targets; dashed: +-{TOLERANCE_UM:g} um"
+        caption = f"Table III: the error histograms of the random targets; dashed: +-{tolerance_of(summary):g} um"
         return [PlanFigure("random-histograms", caption, spread)] if spread is not None else []

@@ -6,10 +6,10 @@ import numpy as np
 
 from .base import (DWELL_S, PAPER, TS, Limit, Measurement, Plan, PlanContext, move_and_wait, reference_after_dwell,
                    return_to, settings_note, target_row)
-from .drawing import band, colour, controllers_drawn, histograms, new_figure
+from .drawing import band, colour, controllers_drawn, histograms, new_figure, tolerance_of
 from .options import Option, tolerance
 from .report import PlanFigure, Section, Table, label
-from .scoring import TOLERANCE_UM, error_stats, failures
+from .scoring import error_stats, failures
 from .targets import fig11_targets
 
 AXES = ("X", "Y")
@@ -102,19 +102,19 @@ class StepSweep(Plan):
                 paper = [f"{p[0]:+.4f}", f"{p[1]:.4f}", str(p[2]), f"{p[3]:.2f}"] if p else ["-"] * 4
                 rows.append([axis, label(controller), str(s["n"]), f"{s['mean_um']:+.4f}", f"{s['std_um']:.4f}",
                              str(s["within_2um"]), f"{s['pct_within_2um']:.2f}", *paper])
-        header = ["stage", "controller", "n", "mean (um)", "std (um)", f"within +-{TOLERANCE_UM:g} um", "%",
+        header = ["stage", "controller", "n", "mean (um)", "std (um)", f"within +-{tolerance_of(summary):g} um", "%",
                   f"paper (n = {PAPER_TABLE2_N}, k = 1..250) mean", "paper std", "paper within", "paper %"]
         return [Section("Table II: Fig. 11 step sweep", [Table(header, rows)])]
 
     def figures(self, rows, summary: dict, extras: dict) -> list[PlanFigure]:
-        out = []
+        out, tolerance_um = [], tolerance_of(summary)
         if (errors := _errors_figure(rows, summary)) is not None:
             out.append(PlanFigure("fig11-errors", "Fig. 11/12: the error of every target of the sweep, per axis and "
-                                                  f"controller; the band is +-{TOLERANCE_UM:g} um", errors))
+                                                  f"controller; the band is +-{tolerance_um:g} um", errors))
         if (spread := histograms(rows, summary, AXES, "fig11-histograms")) is not None:
             out.append(PlanFigure("fig11-histograms", "Fig. 12: the error histograms without and with fine tuning, one "
                                   "bin per encoder count (errors beyond +-5 um in the end bins); "
-                                  f"dashed: +-{TOLERANCE_UM:g} um", spread))
+                                  f"dashed: +-{tolerance_um:g} um", spread))
         return out
 
 
@@ -124,13 +124,14 @@ def _errors_figure(rows, summary: dict):
         return None
     figure = new_figure("fig11-errors", figsize=(4.5 * len(controllers), 5.5))
     axes = figure.subplots(2, len(controllers), sharex=True, sharey=True, squeeze=False)
-    limit = max(4.0, float(np.nanpercentile(np.abs(rows["error_um"]), 99.9)) * 1.1)
+    tolerance_um = tolerance_of(summary)
+    limit = max(2 * tolerance_um, float(np.nanpercentile(np.abs(rows["error_um"]), 99.9)) * 1.1)
     for j, controller in enumerate(controllers):
         for i, axis in enumerate(AXES):
             ax = axes[i][j]
             mine = rows[(rows["controller"] == controller) & (rows["axis"] == axis)]
-            band(ax)
-            outside = mine["error_um"].abs() > TOLERANCE_UM
+            band(ax, tolerance_um)
+            outside = mine["error_um"].abs() > tolerance_um
             ax.plot(mine["index"], mine["error_um"], ".", ms=1.5, color=colour(controller, j), rasterized=True)
             ax.plot(mine["index"][outside], mine["error_um"][outside], ".", ms=2, color="black", rasterized=True)
             ax.set_ylim(-limit, limit)

@@ -13,17 +13,18 @@ import pytest
 
 from rig import runner
 from rig.paper import paper_verdict, spec_verdict
-from rig.results import ResultsFile, write_json
+from rig.results import ResultsFile, read_results, write_json
 from test_plans import PAPER, Limit, Measurement, find_plan
 from test_plans.targets import fig11_targets
 from tests.conftest import rig
 
 
-def fig11_run(directory, max_multiple: int, spreads: dict[str, tuple[float, float]], seed: int = 0) -> runner.RunSpec:
+def fig11_run(directory, max_multiple: int, spreads: dict[str, tuple[float, float]], seed: int = 0,
+              tolerance_um: float = 2.0) -> runner.RunSpec:
     """A finished fig11 run directory whose errors are normal, per controller (std, clipped at +-largest)."""
     directory.mkdir(parents=True, exist_ok=True)
     spec = runner.RunSpec(plan="fig11", controllers=list(spreads), seed=seed,
-                          options=runner.plan_options("fig11", {"max_multiple": max_multiple}),
+                          options=runner.plan_options("fig11", {"max_multiple": max_multiple, "tolerance_um": tolerance_um}),
                           station={"name": "simulated", "simulated": True, "simulator_args": []},
                           created="2026-12-15T10:00:00+00:00")
     spec.save(directory)
@@ -37,7 +38,8 @@ def fig11_run(directory, max_multiple: int, spreads: dict[str, tuple[float, floa
                     results.append({"plan": "fig11", "controller": controller, "axis": axis, "index": index,
                                     "target_mm": float(target) * 1e3, "encoder_mm": float(target) * 1e3,
                                     "reference_mm": float(target) * 1e3 + error * 1e-3, "error_um": error,
-                                    "settle_time_s": 0.1, "fine_tune_loops": 0, "pass": abs(error) <= 2, "tick": index})
+                                    "settle_time_s": 0.1, "fine_tune_loops": 0, "pass": abs(error) <= tolerance_um,
+                                    "tick": index})
     write_json(directory / "extras.json", {c: {"stage_ticks": 1000 * len(targets)} for c in spreads} | {"_wall_time_s": 3.0})
     return spec
 
@@ -112,6 +114,22 @@ def test_the_html_report_is_self_contained_with_its_figures(short_sweep):
     assert not re.search(r'(href|src)="(?!data:)', page)  # nothing fetched from elsewhere
     assert sorted(p.name for p in (out / "figures").iterdir()) == ["fig11-errors.png", "fig11-histograms.png"]
     assert "](figures/fig11-errors.png)" in (out / "report.md").read_text()
+
+
+def test_the_figures_mark_the_runs_tolerance(tmp_path):
+    out = tmp_path / "tight"
+    spec = fig11_run(out, 1, {"smc": (1.6, 9.0), "smc-ft": (0.9, 1.9)}, tolerance_um=0.5)
+    summary = runner.summarize(out, spec)
+    rows = read_results(out)
+    drawn = {f.name: f for f in find_plan("fig11").figures(rows, summary, {})}
+    assert "+-0.5 um" in drawn["fig11-errors"].caption and "+-0.5 um" in drawn["fig11-histograms"].caption
+    for name, horizontal in (("fig11-errors", True), ("fig11-histograms", False)):
+        for ax in drawn[name].figure.axes:
+            dashed = [line for line in ax.lines if line.get_linestyle() == "--"]
+            assert sorted(float((line.get_ydata() if horizontal else line.get_xdata())[0]) for line in dashed) == [-0.5, 0.5]
+    x = rows.query("controller == 'smc' and axis == 'X'")["error_um"]
+    assert f"{100 * np.mean(np.abs(x) <= 0.5):.1f} % within" in drawn["fig11-errors"].figure.axes[0].get_title()
+    assert "within +-0.5 um" in (out / "report.md").read_text()
 
 
 def test_profile_and_tile_scan_figures(tmp_path):

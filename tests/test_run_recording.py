@@ -79,6 +79,16 @@ def test_landing_traces_change_no_result(run, tmp_path):
                                   rows.query("controller == 'smc-ft'").reset_index(drop=True))
 
 
+def test_the_recording_marks_the_runs_tolerance(tmp_path):
+    out = tmp_path / "tight"
+    done = rig("run", "random", "-o", "count=2", "--controller", "smc-ft", "-o", "tolerance_um=0.5", "--out", str(out))
+    assert done.returncode in (0, 1), done.stderr
+    data = read_rrd(out / "run.rrd")
+    for timeline in ("stage_time", "target_index"):
+        np.testing.assert_allclose(scalars(data[f"/tolerance/{timeline}/upper", False]), 0.5)
+        np.testing.assert_allclose(scalars(data[f"/tolerance/{timeline}/lower", False]), -0.5)
+
+
 def test_telemetry_parquet_holds_every_frame_received(run):
     out, data, _ = run
     for controller in ("pid", "smc-ft"):
