@@ -14,6 +14,10 @@ Entity paths (controller and axis as logged):
     histogram/{controller}/{axis}                  BarChart of per-target error
     summary                                        markdown
 
+Every telemetry frame the rig gets is logged (all ticks of a landing, the overview elsewhere);
+the stepwise signals (target, profile, encoder, state) only where a run of equal values
+begins and ends, which draws the same steps with a fraction of the rows.
+
 Timelines: "stage_time" (duration since the stage clock's zero, ticks * 102 us) and,
 for per-target rows, "target_index". A resumed run writes a new run.rrd holding every
 per-target row so far; the earlier session's file is kept as run-<n>.rrd (its own recording).
@@ -51,6 +55,7 @@ TELEMETRY_SIGNALS = {  # entity -> series name suffix
     "error": "error = position - target (um)", "tracking_error": "tracking error = position - profile (um)",
     "voltage": "drive voltage (V)", "state": "axis state",
 }
+STEPWISE = ("target", "profile", "encoder", "state")  # logged at the ends of each run of equal values
 # X in blues, Y in oranges; one shade per controller in the order first seen.
 AXIS_COLOURS = {"X": [(31, 119, 180), (23, 190, 207), (148, 103, 189)],
                 "Y": [(255, 127, 14), (214, 39, 40), (188, 189, 34)]}
@@ -74,6 +79,15 @@ def _path(*parts: str) -> str:
 def _stage_time(ticks: np.ndarray) -> rr.TimeColumn:
     # Integer ns from integer ticks: no float rounding in the time column.
     return rr.TimeColumn("stage_time", duration=np.asarray(ticks, dtype=np.int64) * TICK)
+
+
+def _run_ends(values: np.ndarray) -> np.ndarray:
+    """Where a stepwise signal must be logged for the viewer to draw the same steps: the first
+    and last sample of each run of equal values (and of the batch)."""
+    keep = np.ones(len(values), dtype=bool)
+    same = values[1:] == values[:-1]
+    keep[1:-1] = ~(same[:-1] & same[1:])
+    return keep
 
 
 def rerun_executable() -> str:
@@ -329,12 +343,13 @@ class RunRecording:
         if len(ticks) == 0:
             return
         self._see_telemetry(controller, axis)
-        time = [_stage_time(ticks)]
+        ticks = np.asarray(ticks)
         for quantity, values in scaled.items():
+            kept = _run_ends(values) if quantity in STEPWISE else slice(None)
             self._rec.send_columns(
                 _path("telemetry", controller, axis, quantity),
-                indexes=time,
-                columns=rr.Scalars.columns(scalars=values),
+                indexes=[_stage_time(ticks[kept])],
+                columns=rr.Scalars.columns(scalars=values[kept]),
                 strict=True,  # raise, not just warn, on anything rerun refuses
             )
         self._band(_stage_time(np.asarray(ticks)[[0, -1]]), 2, "stage_time")

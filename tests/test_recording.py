@@ -73,11 +73,13 @@ def test_save_writes_a_complete_readable_rrd(tmp_path):
     assert (store.application_id, store.recording_id) == ("stagerig", directory.name)
     data = read_rrd(directory / "run.rrd")
 
-    for signal in ("position", "target", "profile", "error", "tracking_error", "voltage"):
+    for signal in ("position", "profile", "error", "tracking_error", "voltage"):
         table = data[f"/telemetry/smc-ft/X/{signal}", False]
         assert table.num_rows == 1000
         np.testing.assert_array_equal(stage_time_ns(table), ticks * TS_NS)
         assert data[f"/telemetry/pid/Y/{signal}", False].num_rows == 100
+    # a stepwise signal: only the ends of its runs (here one run per batch)
+    np.testing.assert_array_equal(stage_time_ns(data["/telemetry/smc-ft/X/target", False]), ticks[[0, -1]] * TS_NS)
     np.testing.assert_allclose(scalars(data["/telemetry/smc-ft/X/position", False]), signals["position_m"] * 1e3)
     np.testing.assert_allclose(scalars(data["/telemetry/smc-ft/X/target", False]), 1.0)
     # One convention: measured - target (here the position lags the profile by 0.5 um).
@@ -221,9 +223,10 @@ def test_a_large_batch_is_sent_whole(tmp_path):
     with RunRecording("save", tmp_path / "run", plan="p") as recording:
         recording.log_telemetry("X", ticks, **signals, controller="smc-ft")
     data = read_rrd(tmp_path / "run" / "run.rrd")
-    for signal in ("position", "target", "profile", "error", "voltage"):
+    for signal in ("position", "profile", "error", "voltage"):
         table = data[f"/telemetry/smc-ft/X/{signal}", False]
         assert table.num_rows == n
+    assert data["/telemetry/smc-ft/X/target", False].num_rows == 2  # stepwise: one run
     times = np.sort(stage_time_ns(data["/telemetry/smc-ft/X/error", False]))
     assert times[0] == 2**31 * TS_NS and times[-1] == (2**31 + n - 1) * TS_NS
 
@@ -284,9 +287,18 @@ def test_events_come_from_the_frames_across_batches(tmp_path):
     ]
     levels = [level[0] for level in data["/events/smc-ft/X", False].column("TextLog:level").to_pylist()]
     assert "ERROR" in levels and "WARN" in levels
-    np.testing.assert_array_equal(scalars(data["/telemetry/smc-ft/X/state", False].sort_by("stage_time")), states)
-    np.testing.assert_allclose(scalars(data["/telemetry/smc-ft/X/encoder", False].sort_by("stage_time")),
-                               cols["X.encoder"] * 0.2e-3)  # counts of 0.2 um, in mm
+    ticks = cols["tick"].astype(np.int64)
+    np.testing.assert_array_equal(held(data["/telemetry/smc-ft/X/state", False], ticks), states)
+    encoder = data["/telemetry/smc-ft/X/encoder", False]
+    np.testing.assert_allclose(held(encoder, ticks), cols["X.encoder"] * 0.2e-3)  # counts of 0.2 um, in mm
+    assert encoder.num_rows < len(ticks)  # 12.5 um from tick 106 on: the ends of that run only
+
+
+def held(table, ticks: np.ndarray) -> np.ndarray:
+    """A stepwise signal at every tick, each logged value held until the next: what the viewer draws."""
+    table = table.sort_by("stage_time")
+    logged = stage_time_ns(table) // TS_NS
+    return scalars(table)[np.searchsorted(logged, ticks, side="right") - 1]
 
 
 def test_an_axis_that_never_moves_gets_no_views(tmp_path):
