@@ -33,7 +33,7 @@ from .protocol import AXES, CONTROLLERS, NO_AXIS, PID_PARAMS, SMC_PARAMS, AxisSt
 from .results import AxisStatus, MoveResult
 from .router import FrameRouter
 
-SOFT_LIMIT_M = 39.5e-3
+SOFT_LIMIT_M = 39.5e-3  # the paper's stage, from SET_ZERO; a station file's [stage] soft_limit_mm sets another
 CLOCK_STALE_S = 30.0  # 2**31 ticks pass in ~3.6 min of an idle simulator at 1000x: re-read the clock well before
 _BUSY = (AxisState.MOVING, AxisState.SETTLING)
 
@@ -53,6 +53,9 @@ class _Serialised(can.Listener):
     def on_message_received(self, msg: can.Message) -> None:
         with self._lock:
             self.listener(msg)
+
+    def on_error(self, exc: Exception) -> None:
+        self.listener.on_error(exc)  # the bus failed: a listener waiting on frames hears of it
 
     def stop(self) -> None:
         self.listener.stop()

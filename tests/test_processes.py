@@ -3,6 +3,7 @@ stage said to be frozen, and one simulated stage per vcan channel."""
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import signal
 import subprocess
@@ -12,13 +13,13 @@ from pathlib import Path
 
 import pytest
 
-from rig.simulator import ChannelLock, SimulatedStage, SimulatorError
+from rig.simulator import ChannelLock, SimulatorError, SimulatorProcess
 from tests.conftest import ENV, ROOT
 
 PARENT = """
 import sys
-from rig.simulator import SimulatedStage
-sim = SimulatedStage(seed=0, speed="max", extra_args=["--no-telemetry"], log_path=sys.argv[1]).start()
+from rig.simulator import SimulatorProcess
+sim = SimulatorProcess(seed=0, speed="max", extra_args=["--no-telemetry"], log_path=sys.argv[1]).start()
 print(sim.process.pid, flush=True)
 sys.stdin.read()  # until killed
 """
@@ -131,14 +132,14 @@ def test_a_channel_lock_goes_with_every_process_holding_it(channel):
 
 def test_a_second_run_on_a_held_vcan_falls_back_to_slcan(channel, monkeypatch):
     monkeypatch.setattr("rig.simulator.vcan_available", lambda name="vcan0": True)
-    first, second = SimulatedStage(channel=channel), SimulatedStage(channel=channel)
+    first, second = SimulatorProcess(channel=channel), SimulatorProcess(channel=channel)
     try:
         assert first._claim_transport() == "socketcan"
         assert second._claim_transport() == "slcan"
         with pytest.raises(SimulatorError, match="in use by another simulated run"):
-            SimulatedStage(channel=channel, transport="socketcan")._claim_transport()
+            SimulatorProcess(channel=channel, transport="socketcan")._claim_transport()
         first.stop()  # the run is over: the channel is free again
-        third = SimulatedStage(channel=channel)
+        third = SimulatorProcess(channel=channel)
         assert third._claim_transport() == "socketcan"
         third.stop()
     finally:
@@ -153,3 +154,39 @@ def test_plant_sim_whose_parent_ended_before_it_was_up_stops_at_once(tmp_path):
                            f"--exit-with-parent={gone.pid}"], env=ENV, cwd=ROOT, text=True,
                           capture_output=True, timeout=120, check=False)
     assert done.returncode == 0 and f"(pid {gone.pid}) has ended: stopping" in done.stderr
+
+
+def test_the_rig_refuses_targets_beyond_the_simulated_stages_own_soft_limit_or_the_station_files(tmp_path):
+    from drivers import TargetOutOfRange
+    from rig.connection import Connection
+    from rig.station import Station
+
+    narrow = Station(simulator_args=("--no-telemetry", "--params-json", '{"travel.soft_limit": 0.02}'),
+                     reference="encoder")
+    with Connection(narrow, seed=0, directory=tmp_path, controller="smc-ft", can_log=False) as conn:
+        assert conn.client.travel_limits_m == (-0.02, 0.02)  # as plant-sim's endpoints line says
+        with pytest.raises(TargetOutOfRange):
+            conn.client.move("X", 25e-3)
+    station = dataclasses.replace(narrow, soft_limit_mm=10.0)
+    with Connection(station, seed=0, directory=tmp_path, controller="smc-ft", can_log=False) as conn:
+        assert conn.client.travel_limits_m == (-0.01, 0.01)
+
+
+@pytest.mark.parametrize("waiter", ["client", "lockstep clock"])
+def test_a_bus_shut_down_under_a_waiting_call_wakes_it_at_once(waiter):
+    """What the rig's watchdog does when plant-sim dies (on vcan the bus itself stays up)."""
+    import threading
+
+    import can
+
+    from drivers import StageClient, StageError
+    from rig.lockstep import LockstepClock
+
+    client = StageClient(can.Bus(interface="virtual", channel=f"wake-{waiter}"), timeout=30.0, retries=0)
+    call = client.ping if waiter == "client" else LockstepClock(client).start  # nobody answers either
+    threading.Timer(0.3, client.bus.shutdown).start()
+    began = time.monotonic()
+    with pytest.raises(StageError):
+        call()
+    assert time.monotonic() - began < 5.0  # not the 30 s timeout
+    client.close()

@@ -57,7 +57,7 @@ def test_every_fourth_landing_is_recorded_at_every_tick(run):
     assert np.all(np.diff(seq) == 1)  # no frame lost: the simulator waits for the reader
     mine = rows.query("controller == 'smc-ft'").sort_values("index")
     for index, done, settle_s in zip(mine["index"], mine["tick"], mine["settle_time_s"]):
-        move = (ticks > done - round(settle_s / 102e-6)) & (ticks <= done)  # from the MOVE command to its done
+        move = (ticks > done - round(settle_s / protocol.TICK_S)) & (ticks <= done)  # from the MOVE command to its done
         if index % 4 == 0:
             landing = move & (ticks >= ticks[move & (state == AxisState.SETTLING)][0])
             np.testing.assert_array_equal(ticks[landing], np.arange(ticks[landing][0], done + 1))
@@ -66,7 +66,7 @@ def test_every_fourth_landing_is_recorded_at_every_tick(run):
             in_window = recorded[(recorded >= ticks[landing][0]) & (recorded <= done)]
             np.testing.assert_array_equal(in_window, ticks[landing])  # all of them in run.rrd
         else:
-            assert np.all(np.diff(ticks[move]) >= 490) and move.sum() <= settle_s / 102e-6 / 490 + 1
+            assert np.all(np.diff(ticks[move]) >= 490) and move.sum() <= settle_s / protocol.TICK_S / 490 + 1
 
 
 def test_landing_traces_change_no_result(run, tmp_path):

@@ -10,7 +10,7 @@ import pytest
 from drivers import (
     AxisState, CommandRejected, ErrorCode, StageClient, StageFault, StageTimeout, TargetOutOfRange, protocol,
 )
-from plant_sim.bench.simulated_stage import SimulatedStage
+from plant_sim.bench.in_process import InProcessStage
 from plant_sim.model import Stage
 from tests.conftest import virtual_stage
 
@@ -47,7 +47,7 @@ def test_move_both_axes_and_wait_done_same_as_the_bare_stage(rig):
         assert (got.position_counts, got.settle_ticks, got.fine_tune_loops, got.stopped) == \
                (want.position_counts, want.settle_ticks, want.fine_tune_loops, want.stopped)
         assert got.position_m == pytest.approx(want.position_counts * 0.2e-6)
-        assert got.settle_time_s == pytest.approx(want.settle_ticks * 102e-6)
+        assert got.settle_time_s == pytest.approx(want.settle_ticks * protocol.TICK_S)
     assert abs(x.position_m - 5e-3) < 2e-6 and abs(y.position_m + 3e-3) < 2e-6
     assert x.tick < client.ping()
     status = client.status("X")
@@ -140,7 +140,7 @@ def test_stop_estop_clear_zero_and_open_loop(rig):
 
 
 def test_retries_carry_moves_through_a_lossy_bus():
-    with SimulatedStage(channel="lossy", seed=1, drop_rate=0.15) as sim:
+    with InProcessStage(channel="lossy", seed=1, drop_rate=0.15) as sim:
         with StageClient(can.Bus(interface="virtual", channel="lossy"), timeout=0.1, retries=8) as client:
             for target in (2e-3, -1e-3, 3e-3, 0.0, 1e-3, -2e-3):
                 done = client.move_and_wait("X", target, timeout_s=20)
@@ -162,25 +162,25 @@ def test_no_stage_is_a_timeout_that_says_what_it_waited_for():
 def test_open_honours_python_cans_own_configuration(monkeypatch):
     monkeypatch.setenv("CAN_INTERFACE", "virtual")
     monkeypatch.setenv("CAN_CHANNEL", "from-the-environment")
-    with SimulatedStage(channel="from-the-environment", seed=0):
+    with InProcessStage(channel="from-the-environment", seed=0):
         with StageClient.open() as client:
             assert client.bus.channel_info.startswith("Virtual")
             assert client.ping() >= 0
 
 
 def test_realtime_speed_paces_the_stage_clock_to_wall_time():
-    with SimulatedStage(channel="realtime", seed=0, speed="realtime"):
+    with InProcessStage(channel="realtime", seed=0, speed="realtime"):
         with StageClient(can.Bus(interface="virtual", channel="realtime")) as client:
             first, start = client.ping(), time.monotonic()
             time.sleep(0.3)
             ticks = client.ping() - first
             elapsed = time.monotonic() - start
-            assert ticks == pytest.approx(elapsed / 102e-6, rel=0.15)
+            assert ticks == pytest.approx(elapsed / protocol.TICK_S, rel=0.15)
             client.bus.shutdown()
 
 
 def test_a_client_joins_the_notifier_the_bus_has_and_leaves_it_running():
-    with SimulatedStage(channel="given-notifier", seed=0):
+    with InProcessStage(channel="given-notifier", seed=0):
         bus = can.Bus(interface="virtual", channel="given-notifier")
         heard = can.BufferedReader()
         notifier = can.Notifier(bus, [heard], timeout=0.05)  # python-can: one Notifier per bus
@@ -200,7 +200,7 @@ def test_a_client_joins_the_notifier_the_bus_has_and_leaves_it_running():
 
 
 def test_a_client_without_a_notifier_makes_its_own_and_stops_it_on_close():
-    with SimulatedStage(channel="own-notifier", seed=0):
+    with InProcessStage(channel="own-notifier", seed=0):
         bus = can.Bus(interface="virtual", channel="own-notifier")
         try:
             with StageClient(bus) as client:
