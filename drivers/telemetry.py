@@ -41,6 +41,7 @@ KEEP_TICKS = 200_000  # about 20 s of stage time: more than any plan looks back 
 MAX_WAIT_S = 60.0  # the longest wait for telemetry, however far ahead the tick asked for
 NEAR_PERIODS = 2  # a reading comes from frames at most this many frame periods from its tick
 NEIGHBOURS = 3  # frames either side of a reading that tell the frame period there
+MAX_DIVIDER = 65535  # TELEMETRY_RATE's largest divider: no two frames in a row are further apart
 FULL_READ = 4000  # a read this big (a pty gives at most 4095 bytes) is taken as part of a burst
 BURST_BYTES = 1 << 18  # ... read on for up to this much before decoding
 BURST_WAIT_S = 1e-3  # ... while the next piece comes within this
@@ -162,9 +163,18 @@ class TelemetryHistory:
         lo = max(self._starts[0], i - NEIGHBOURS)
         return self._slice(lo, i + NEIGHBOURS), i - lo
 
-    def _near_enough(self, tick: int, frame_tick: int, window: np.ndarray) -> None:
-        ticks = window["tick"]
-        period = int(np.diff(ticks).min()) if len(ticks) > 1 else 0
+    def _near_enough(self, tick: int, frame_tick: int, window: np.ndarray, k: int) -> None:
+        """`window[k]` is the first frame at or after `tick`. Frames whose sequence numbers
+        follow each other lost nothing between them, however far apart (the stage sends at
+        two rates: every tick while a landing settles, the overview rate elsewhere); else
+        the frames either side tell the period, and a gap of more than NEAR_PERIODS of it
+        is frames lost."""
+        if 0 < k < len(window) and (int(window["seq"][k]) - int(window["seq"][k - 1])) & 0xFFFFFFFF == 1 \
+                and int(window["tick"][k]) - int(window["tick"][k - 1]) <= MAX_DIVIDER:
+            return
+        spacing = np.diff(window["tick"].astype(np.int64))
+        either_side = [int(spacing[j]) for j in (k - 2, k) if 0 <= j < len(spacing)]
+        period = max(either_side, default=0)
         if abs(frame_tick - tick) > NEAR_PERIODS * max(period, 1):
             raise TelemetryGap(f"no telemetry near stage tick {tick}: the nearest frame is at tick {frame_tick}, "
                                f"{abs(frame_tick - tick)} ticks away (frames every {period}); frames were lost or "
@@ -179,7 +189,7 @@ class TelemetryHistory:
         self.wait_for(tick, timeout_s)
         with self._changed:
             window, k = self._near(tick)
-            self._near_enough(tick, int(window["tick"][k]), window)
+            self._near_enough(tick, int(window["tick"][k]), window, k)
             return window[k]
 
     def at(self, tick: int, column: str, timeout_s: float | None = None) -> float:
@@ -194,7 +204,7 @@ class TelemetryHistory:
         if k == 0:  # the first frame kept, and near (sample_at says so)
             return float(after[column])
         t0, t1 = int(window["tick"][k - 1]), int(after["tick"])
-        self._near_enough(tick, t0, window)
+        self._near_enough(tick, t0, window, k)
         w = (tick - t0) / (t1 - t0)
         return float(window[column][k - 1] * (1.0 - w) + after[column] * w)
 

@@ -29,8 +29,8 @@ def tolerance_of(summary: dict) -> float:
     return float(summary.get("options", {}).get("tolerance_um", TOLERANCE_UM))
 
 
-def band(ax, tolerance_um: float, horizontal: bool = True) -> None:
-    """The +-tolerance band."""
+def band(ax, tolerance_um: float = TOLERANCE_UM, horizontal: bool = True) -> None:
+    """The +-tolerance band (give the run's: tolerance_of(summary))."""
     if horizontal:
         ax.axhspan(-tolerance_um, tolerance_um, color="tab:green", alpha=0.12, lw=0)
         for y in (-tolerance_um, tolerance_um):

@@ -297,14 +297,22 @@ def decoded(ticks) -> np.ndarray:
     return TelemetryDecoder().feed(encode_frames(telemetry_columns(ticks), first_seq=0))
 
 
+def test_a_gap_where_the_stage_changed_its_rate_is_no_loss():
+    """Every tick while a landing settles, the overview (here every 490) elsewhere: seq runs on.
+    Here one landing ends at 1099 and the next begins right after the overview frame at 1470."""
+    telemetry = history_of(decoded([*range(1000, 1100), 1470, *range(1471, 1500)]))
+    assert telemetry.at(1300, "X.reference") == pytest.approx(1300e-9)
+    assert telemetry.sample_at(1101)["tick"] == 1470
+
+
 def test_a_reading_never_comes_from_a_frame_far_from_its_tick():
     ticks = list(range(0, 4900, 49)) + [2 ** 40]  # a glitch no reader filtered: the last frame
     telemetry = history_of(decoded(ticks))
     assert telemetry.at(980, "X.reference") == pytest.approx(980e-9)
     with pytest.raises(TelemetryGap, match="no telemetry near stage tick 9800"):
         telemetry.at(9800, "X.reference")  # would have been the glitch's, 2**40 ticks off
-    lost = list(range(0, 2450, 49)) + list(range(4900, 9800, 49))  # 50 frames lost in between
-    telemetry = history_of(decoded(lost))
+    frames = decoded(range(0, 9800, 49))
+    telemetry = history_of(np.concatenate([frames[:50], frames[100:]]))  # 50 frames lost in between: a gap in seq
     with pytest.raises(TelemetryGap):
         telemetry.at(3500, "X.reference")
     assert telemetry.at(4900 + 49 * 3 + 7, "X.reference") == pytest.approx((4900 + 49 * 3 + 7) * 1e-9)
