@@ -168,7 +168,7 @@ class DirectClient:
     def close(self) -> None:
         pass
 
-    def __enter__(self) -> "DirectClient":
+    def __enter__(self) -> DirectClient:
         return self
 
     def __exit__(self, *exc) -> None:
