@@ -17,7 +17,7 @@ from pathlib import Path
 import can
 
 from drivers.protocol import CONTROLLERS
-from test_plans import TS, PlanContext, find_plan
+from test_plans import TOLERANCE_UM, TS, PlanContext, find_plan
 from test_plans.options import OptionError, gains, parse_options, send_settings
 
 from .connection import Connection
@@ -248,7 +248,8 @@ def _run(spec, station, directory, rerun, rerun_url, progress, plan, extras, pre
     wall_before = float(extras.get("_wall_time_s", 0.0))
     from .recording import RunRecording  # here: rerun takes seconds to import, and bad usage needs none of it
 
-    with RunRecording(rerun, directory, spec.plan, url=rerun_url) as recording, \
+    tolerance_um = float(spec.options.get("tolerance_um", TOLERANCE_UM))  # the band the recording marks
+    with RunRecording(rerun, directory, spec.plan, url=rerun_url, tolerance_um=tolerance_um) as recording, \
             ResultsFile(directory / "results.csv") as results:
         for row in previous.to_dict("records"):  # a resume: the new run.rrd holds every row so far
             _log_target(recording, row)
@@ -276,9 +277,8 @@ def _run(spec, station, directory, rerun, rerun_url, progress, plan, extras, pre
                 if conn.simulator:  # the simulated stage says which parameters it runs on
                     extras["_params_version"] = conn.simulator.endpoints.get("params_version")
                 send_settings(conn.client, AXES, controller, spec.options)
-                divider = int(spec.options["telemetry_divider"])
-                conn.client.set_telemetry_rate(divider)
-                client = LandingTrace(conn.client, int(spec.options.get("landing_trace", 0)), divider)
+                client = LandingTrace(conn.client, int(spec.options.get("landing_trace", 0)),  # sets the rates
+                                      int(spec.options["telemetry_divider"]))
                 ctx = PlanContext(client=client, reference=client.reference(conn.reference), controller=controller,
                                   seed=spec.seed,
                                   options=spec.options, record_target=record, advance=advance, done=done,

@@ -75,8 +75,9 @@ class Option:
 COMMON = {
     "telemetry_divider": Option(490, int, 1, 65535, help="a telemetry frame every N ticks (490: 20 Hz of stage time); "
                                                          "plans raise the rate where they need to"),
-    "landing_trace": Option(100, int, 0, 1_000_000, help="every telemetry frame around the first landing and every "
-                                                         "Nth after it into the recording (rig/landing_trace.py); 0: none"),
+    "landing_trace": Option(1, int, 0, 1_000_000, help="a telemetry frame every tick while a landing settles, from "
+                                                       "the end of its profile to MOVE_DONE: 1 every landing, N the "
+                                                       "first and every Nth after it, 0 none (rig/landing_trace.py)"),
     "telemetry_file": Option(0, int, 0, 1, help="1: every telemetry frame also to telemetry-<controller>.parquet"),
 }
 GAINS = {

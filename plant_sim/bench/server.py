@@ -17,9 +17,7 @@ import threading
 import time
 from concurrent.futures import Future
 
-from drivers.protocol import AxisState
-
-from ..model.stage import MoveDone, Stage, load_kernels
+from ..model.stage import Stage, load_kernels
 from . import sim_protocol
 from .can_node import StageNode
 from .pacing import Grant, Pacer, parse_speed
@@ -34,6 +32,7 @@ TELEMETRY_FRAMES = 2048  # ... and as soon as this many are due, to stay well wi
 STATUS_EVERY_S = 1e-3  # faster than real time: periodic status at most this often in wall time (a real bus
 # could carry no more); a skipped period shows as a gap in STATUS.cycle
 MAX_WAIT_S = 0.02
+BACKLOG_POLL_S = 0.2e-3  # while telemetry waits for the pty (a landing's frames come in one burst)
 
 
 class Server:
@@ -83,10 +82,14 @@ class Server:
             budget, wait = self.pacer.budget(self.stage.tick, self._busy, now)
         if budget and (self.flat_out or self.lockstep) and self.telemetry is not None and self.telemetry.holding(now):
             budget, wait = 0, 0.2e-3  # let the telemetry reader catch up
-        if not budget and now < self._reply_until:
+        if not budget and now < self._reply_until and not self.lockstep:
             wait = 0.0  # the host's answer to an event is due: poll for it (a sleeping server wakes late)
+            # (not in lockstep: the clock waits for the host anyway, and a spinning server takes
+            # the core the host needs to answer)
         elif not budget:
             self._send_telemetry(now, force=True)  # before waiting, not once a command has come
+            if self.telemetry is not None and self.telemetry.backlog:
+                wait = min(wait, BACKLOG_POLL_S)  # the pty takes ~20 KiB at a time: hand it the rest soon
         frames = self.transport.receive(0.0 if budget else min(max(wait, 0.0), MAX_WAIT_S))
         if frames:
             self.pacer.heard(now)
@@ -99,9 +102,9 @@ class Server:
             events = self._run(budget, now)
             self._send_telemetry(now, force=False)
             if self._grant is not None:
-                stop_event = bool(events) and self._grant.stop_on_event and self._worth_stopping(events)
-                if stop_event or self.stage.tick >= self._grant.until:
-                    self._stopped(stop_event)
+                over, event = self._grant.ends(self.stage, events)
+                if over:
+                    self._stopped(event)
 
     def _handle(self, frame) -> list:
         control = sim_protocol.decode(frame)
@@ -117,22 +120,11 @@ class Server:
         self.lockstep = bool(control["lockstep"])
         self._grant = None
         if self.lockstep:
-            until = control["until"]
-            divider = self.stage.trace_decimation
-            if control["trace_rows"] and divider:  # just past the sample that logs the last of those rows
-                until = -(-until // divider) * divider + (control["trace_rows"] - 1) * divider + 1
-            if until > self.stage.tick and not (control["stop_on_event"] and not self._moving()):
-                self._grant = Grant(until, bool(control["stop_on_event"]), control["seq"])
+            self._grant = Grant.asked(self.stage, control["until"], bool(control["stop_on_event"]),
+                                      control["trace_rows"], control["seq"])
+            if self._grant is not None:
                 return []
         return self._clock_frames(control["seq"], event=False)
-
-    def _worth_stopping(self, events) -> bool:
-        """An event the host waits for: anything but a move's end while another axis still moves
-        (a host waiting for both would only ask to run on)."""
-        return not all(isinstance(e, MoveDone) for e in events) or not self._moving()
-
-    def _moving(self) -> bool:
-        return any(self.stage.status(axis).state in (AxisState.MOVING, AxisState.SETTLING) for axis in self.stage.axis_names)
 
     def _stopped(self, event: bool) -> None:
         """The granted time has run (or an event stopped it): the telemetry up to here, then the answer."""
