@@ -58,6 +58,7 @@ class StepperStage:
         self._power_up = self._axes.copy()
         self._events = np.zeros((64, EVENT_COLUMNS))
         self._trace_decimation = 0
+        self._landing_decimation = 0
         self._trace_buf = np.zeros((1, 1 + TRACE_PER_AXIS * len(axes)))
         self._trace_rows = 0
         self._trace_chunks: list[np.ndarray] = []
@@ -166,14 +167,21 @@ class StepperStage:
         self._index(axis)
 
     # ---- time -----------------------------------------------------------------
-    def enable_trace(self, decimation: int, buffer_rows: int = 65536) -> None:
+    def enable_trace(self, decimation: int, buffer_rows: int = 65536, landing: int = 0) -> None:
+        """As Stage.enable_trace: a row every `decimation` ticks, and every `landing` ticks too while an
+        axis lands (here: its settle time after the last microstep)."""
         self._set_trace_aside()
         self._trace_decimation = int(decimation)
+        self._landing_decimation = int(landing)
         self._trace_buf = np.zeros((buffer_rows if decimation else 1, 1 + TRACE_PER_AXIS * len(self.axis_names)))
 
     @property
     def trace_decimation(self) -> int:
         return self._trace_decimation
+
+    @property
+    def landing_decimation(self) -> int:
+        return self._landing_decimation
 
     def run(self, n_ticks: int, stop_on_event: bool = False) -> list[Event]:
         events: list[Event] = []
@@ -185,7 +193,8 @@ class StepperStage:
                 break
             ran, n_ev, rows = kernel.run_stepper_ticks(
                 self._axes, self.tick, remaining, self._maps, self._map_x0, self._map_inv_dx, noise,
-                self.seed, self._events, self._trace_buf[self._trace_rows:], self._trace_decimation, stop_on_event)
+                self.seed, self._events, self._trace_buf[self._trace_rows:], self._trace_decimation,
+                self._landing_decimation, stop_on_event)
             self.tick += ran
             remaining -= ran
             self._trace_rows += rows
@@ -306,7 +315,7 @@ def load_stepper_kernels() -> None:
     trace = np.zeros((4, 1 + TRACE_PER_AXIS))
     kernel.mechanics_step(axes[0], maps, x0, 1.0 / step)
     kernel.start_move(axes[0], 1e-6, 0)
-    kernel.run_stepper_ticks(axes, 0, 2, maps[None], x0, 1.0 / step, 2e-9, 0, events, trace, 1, True)
+    kernel.run_stepper_ticks(axes, 0, 2, maps[None], x0, 1.0 / step, 2e-9, 0, events, trace, 1, 0, True)
     kernel.stop_move(axes[0])
     kernel.hold_here(axes[0])
     kernel.stepper_quiescent(axes)

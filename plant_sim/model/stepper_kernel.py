@@ -202,15 +202,20 @@ def mechanics_step(rec, fmaps, x0, inv_dx):
 
 
 @njit(cache=True)
-def run_stepper_ticks(axes, tick0, n_ticks, fmaps, x0, inv_dx, ref_noise, seed, ev, trace, decimation, stop_on_event):
+def run_stepper_ticks(axes, tick0, n_ticks, fmaps, x0, inv_dx, ref_noise, seed, ev, trace, decimation,
+                      landing_decimation, stop_on_event):
     """Run up to n_ticks samples from stage clock tick0: (ticks run, events written, trace rows written),
-    as plant_sim.model.kernel.run_ticks."""
+    as plant_sim.model.kernel.run_ticks (a row every `landing_decimation` ticks too while an axis settles)."""
     n_ev = 0
     rows = 0
     n_axes = axes.shape[0]
     for k in range(n_ticks):
         tick = tick0 + k
         log_row = decimation > 0 and tick % decimation == 0
+        if decimation > 0 and not log_row and landing_decimation > 0 and tick % landing_decimation == 0:
+            for i in range(n_axes):
+                if axes[i].state == SETTLING:
+                    log_row = True
         if log_row:
             trace[rows, 0] = tick
         before = n_ev
