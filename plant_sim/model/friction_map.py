@@ -11,11 +11,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from .params import FrictionParams, TravelParams
+from .params import AxisMechanics, FrictionParams, TravelParams
 
 
-def coulomb_map(friction: FrictionParams, travel: TravelParams, seed: int, axis: int):
-    """Return (grid start x0 in m, grid step in m, [Fc(x), Fs(x) - Fc(x)] in N) for one axis."""
+def coulomb_map(friction: FrictionParams, travel: TravelParams, seed: int, axis: int,
+                mechanics: AxisMechanics = AxisMechanics()):
+    """Return (grid start x0 in m, grid step in m, [Fc(x), Fs(x) - Fc(x), f_rod(x)] in N) for one axis."""
     rng = np.random.default_rng([seed, axis, 0xF1C])
     half = travel.hard_limit + 5e-3
     x = np.arange(-half, half + friction.map_step, friction.map_step)
@@ -27,9 +28,22 @@ def coulomb_map(friction: FrictionParams, travel: TravelParams, seed: int, axis:
     rough = _correlated_noise(rng, x.size, friction.roughness_correlation / friction.map_step)
     shape += friction.coulomb_roughness * rough
     shape += _rough_patches(rng, x, friction)
-    coulomb = friction.Fc * np.clip(shape, 0.2, None)
-    stiction_excess = (friction.Fs_over_Fc - 1.0) * friction.Fc * np.clip(1.0 + friction.stiction_roughness * rough, 0.0, None)
-    return float(x[0]), friction.map_step, np.stack([coulomb, stiction_excess])
+    load = mechanics.load
+    coulomb = load * friction.Fc * np.clip(shape, 0.2, None)
+    stiction_excess = load * (friction.Fs_over_Fc - 1.0) * friction.Fc * np.clip(1.0 + friction.stiction_roughness * rough, 0.0, None)
+    washboard = load * friction.washboard_force * _correlated_noise(
+        np.random.default_rng([seed, axis, 0xB0A2D]), x.size, friction.washboard_correlation / friction.map_step)
+    # a rod on which the unpowered stage would slide by itself is not fitted: slopes stay
+    # within the friction angle
+    washboard = np.clip(washboard, -friction.washboard_bound * coulomb, friction.washboard_bound * coulomb)
+    return float(x[0]), friction.map_step, np.stack([coulomb, stiction_excess, washboard + _gravity_and_cable(x, mechanics)])
+
+
+def _gravity_and_cable(x: np.ndarray, mechanics: AxisMechanics) -> np.ndarray:
+    """Gravity along a stage not quite level, and the cable, slack near the centre, that
+    pulls back towards - once the stage has gone past its slack (growing as the square)."""
+    taut = np.clip((x - mechanics.cable_slack) / (40e-3 - mechanics.cable_slack), 0.0, None)
+    return mechanics.grade_force - mechanics.cable_pull * taut**2
 
 
 def _rough_patches(rng, x: np.ndarray, friction: FrictionParams) -> np.ndarray:

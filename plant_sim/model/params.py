@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field, replace
 
-PARAMS_VERSION = "2026.12-1"
+PARAMS_VERSION = "2026.12-2"
 
 TS = 102e-6  # firmware sample period, s (the MC56F8335's fastest loop)
 
@@ -67,10 +67,24 @@ class FrictionParams:
     coulomb_roughness: float = 0.4  # std of the micro-roughness on Fc, fraction of Fc
     stiction_roughness: float = 0.5  # std of the micro-roughness on Fs - Fc, fraction of it
     roughness_correlation: float = 2e-6  # correlation length of the micro-roughness, m
-    patch_density: float = 500.0  # rough patches per m of rod (Poisson)
+    patch_density: float = 0.0  # rough patches per m of rod (Poisson); none by default since 2026.12-2
     patch_width: float = 100e-6  # their half-width, m
     patch_height: tuple[float, float] = (0.3, 1.5)  # their extra Coulomb level (uniform), fraction of Fc
     map_step: float = 0.5e-6  # grid of the tabulated Coulomb map, m
+    washboard_force: float = 0.0  # std of the rod's waviness force N*h'(x), N (at load 1)
+    washboard_correlation: float = 200e-6  # its correlation length (the wheel's contact filters shorter), m
+    washboard_bound: float = 0.7  # at most this fraction of the local Coulomb level: the unpowered stage stays put
+
+
+@dataclass(frozen=True)
+class AxisMechanics:
+    """What makes one axis differ from the other: X carries the Y stage, so its rods bear
+    more load; each has its own level and cable."""
+
+    load: float = 1.0  # normal load on the rods, relative to X (Fig. 9's axis): scales friction and washboard
+    grade_force: float = 0.0  # gravity along the axis where the stage is not level, N (+: towards +)
+    cable_pull: float = 0.0  # the cable's pull towards - at the + end of travel, N
+    cable_slack: float = 25e-3  # the cable is slack up to here, m from centre
 
 
 @dataclass(frozen=True)
@@ -129,7 +143,7 @@ class PidParams:
     kp: float = 0.28  # V/um
     ki: float = 0.001  # V/(um*sample)
     kd: float = 0.7  # V/(um/sample)
-    integral_window: float = 12e-6  # m
+    integral_window: float = 13e-6  # m
     # its settle logic: done once within the tolerance for 250 ms; else once still
     # when 0.5 s have passed since the profile ended
     in_position_counts: int = 10
@@ -160,8 +174,14 @@ class StageParams:
     smc: SmcParams = field(default_factory=SmcParams)
     pid: PidParams = field(default_factory=PidParams)
     firmware: FirmwareParams = field(default_factory=FirmwareParams)
+    x: AxisMechanics = field(default_factory=lambda: AxisMechanics(load=1.0, cable_pull=2.2, cable_slack=23e-3))
+    y: AxisMechanics = field(default_factory=lambda: AxisMechanics(load=0.96, grade_force=0.1))
     substeps: int = 2  # RK4 sub-steps per Ts for the physics
     friction_enabled: bool = True
+
+    def mechanics(self, axis: int) -> AxisMechanics:
+        """The mechanics of axis 0 (X) or 1 (Y)."""
+        return self.y if axis == 1 else self.x
 
     def with_(self, **changes) -> "StageParams":
         return replace(self, **changes)

@@ -108,7 +108,8 @@ class Stage:
         self.axis_names = tuple(axes)
         self.tick = 0
         self._axes = new_axes(self.params, len(axes))
-        maps = [coulomb_map(self.params.friction, self.params.travel, self.seed, i) for i in range(len(axes))]
+        maps = [coulomb_map(self.params.friction, self.params.travel, self.seed, i, self.params.mechanics(i))
+                for i in range(len(axes))]
         self._map_x0, step = maps[0][0], maps[0][1]
         self._map_inv_dx = 1.0 / step
         self._maps = np.ascontiguousarray(np.stack([m[2] for m in maps]))
