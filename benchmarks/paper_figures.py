@@ -14,14 +14,19 @@ from concurrent.futures import ProcessPoolExecutor
 
 
 from plant_sim.model import StageParams
-from plant_sim.model.calibration import fig9, fig13, scored_moves
+from plant_sim.model.calibration import direction_of_travel_bias, fig9, fig13, histogram_counts, scored_moves
 from test_plans.scoring import error_stats, failures
 from test_plans.targets import fig11_targets, random_targets
 
 
 def _table2_cell(args):
     axis, controller, k, substeps = args
-    return axis, controller, substeps, error_stats(scored_moves(axis, controller, fig11_targets(k), StageParams(substeps=substeps)))
+    targets = fig11_targets(k)
+    errors = scored_moves(axis, controller, targets, StageParams(substeps=substeps))
+    stats = error_stats(errors)
+    stats["direction_bias_um"] = direction_of_travel_bias(targets, errors)
+    stats["histogram"] = histogram_counts(errors)[0].tolist()
+    return axis, controller, substeps, stats
 
 
 def _table3_cell(args):
@@ -67,6 +72,9 @@ def main() -> None:
         report(out)
 
 
+PAPER_TABLE2 = {"smc X": (81.02, 1.7486), "smc-ft X": (100.0, 1.0553), "smc Y": (85.43, 1.5438), "smc-ft Y": (100.0, 1.1228)}
+
+
 def _check(ok: bool) -> str:
     return "ok " if ok else "OFF"
 
@@ -80,10 +88,23 @@ def report(out: dict) -> None:
         print(f"        [{_check(abs(f['friction_peak_um'] - 12) <= 2)}] with friction peak {f['friction_peak_um']:.2f} um (goal 12 +- 2)")
     for key, s in out.get("table2", {}).items():
         ft = key.startswith("smc-ft")
-        ok = (s["pct_within_2um"] == 100 and s["std_um"] <= 1.3) if ft else (70 <= s["pct_within_2um"] <= 90 and 1.2 <= s["std_um"] <= 2.2)
-        goal = "100 %, std <= 1.3" if ft else "70-90 %, std 1.2-2.2"
+        paper = PAPER_TABLE2[key]
+        ok = (s["pct_within_2um"] == 100 and s["std_um"] <= 1.3) if ft else (
+            abs(s["pct_within_2um"] - paper[0]) <= 3 and abs(s["std_um"] - paper[1]) <= 0.2)
+        goal = f"100 %, std <= 1.3" if ft else f"{paper[0]:.2f} +- 3 %, std {paper[1]:.2f} +- 0.2 (paper, this axis)"
         print(f"Table II [{_check(ok)}] {key:9s} n {s['n']}  mean {s['mean_um']:+.3f}  std {s['std_um']:.3f} um  "
               f"within +-2 um {s['within_2um']} ({s['pct_within_2um']:.2f} %)   goal {goal}")
+    for key, s in out.get("table2", {}).items():
+        ratio = s["direction_bias_um"] / s["std_um"]
+        print(f"Fig. 12  [{_check(abs(ratio) <= 0.3)}] {key:9s} direction-of-travel bias (mean of error x sign of the move) "
+              f"{s['direction_bias_um']:+.3f} um = {ratio:+.2f} std   goal |bias| <= 0.3 std")
+    for key, s in out.get("table2", {}).items():
+        counts = s["histogram"]
+        top = max(counts) or 1
+        print(f"Fig. 12  {key} histogram, 0.5 um bins from -4.5 um (end bins hold the outliers):")
+        for i, c in enumerate(counts):
+            lo = -4.5 + 0.5 * i
+            print(f"    {lo:+5.1f}..{lo + 0.5:+5.1f} {c:5d} {'#' * round(40 * c / top)}")
     for c, d in out.get("step_halving", {}).items():
         print(f"Step     [{_check(max(d.values()) < 0.1)}] {c:6s} substeps 2 -> 4 changes mean by {d['mean_um']:.3f} um, std by {d['std_um']:.3f} um (goal < 0.1)")
     for c, s in out.get("table3", {}).items():
@@ -94,6 +115,12 @@ def report(out: dict) -> None:
             ok = 0.5 <= pct <= 3 and all(7 <= m <= 17 for m in misses)
             span = f", misses {misses[0]:.1f}..{misses[-1]:.1f} um" if misses else ""
             print(f"Table III [{_check(ok)}] pid    {len(fails)} of {s['n']} fail ({pct:.1f} %){span}   goal 0.5-3 %, 7-17 um")
+            outer = all(abs(f["target_mm"]) >= 25 for f in fails)
+            signs = {1 if f["error_um"] > 0 else -1 for f in fails}
+            print(f"Table III [{_check(bool(fails) and outer and signs == {-1})}] pid    failures at |target| >= 25 mm: {outer}, "
+                  f"signs {sorted(signs)}   goal all outer, all negative (paper: 25.6..37.9 mm, -7..-17 um)")
+            for f in sorted(fails, key=lambda f: f["target_mm"]):
+                print(f"    target {f['target_mm']:+9.3f} mm  error {f['error_um']:+6.1f} um")
         else:
             print(f"Table III [{_check(not fails)}] {c} {len(fails)} of {s['n']} fail   goal 0")
     for r in out.get("fig13", []):

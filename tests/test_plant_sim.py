@@ -7,7 +7,8 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from plant_sim.model.calibration import fig9, fig13, impulse, scored_moves
+from plant_sim.model.calibration import direction_of_travel_bias, fig9, fig13, impulse, scored_moves
+from plant_sim.model.params import AxisMechanics
 from plant_sim.model import (
     AxisState, CommandRejected, Fault, FaultRaised, MoveDone, Pushed, RejectCode, Stage,
     StageParams, TS,
@@ -37,12 +38,18 @@ def test_frictionless_impulse_is_v0_times_tau():
 SWEEP_SUBSET = fig11_targets(250)[::6]  # every 6th Fig. 11 target: 948 moves, the same mix of step sizes
 
 
+PAPER_TABLE2_SMC = {"X": (81.02, 1.7486, -0.0331), "Y": (85.43, 1.5438, 0.2947)}  # %, std, mean
+
+
 @pytest.mark.parametrize("axis", ["X", "Y"])
 def test_table2_smc_without_fine_tuning_spreads_like_the_paper(axis):
+    """Per axis (the full sweep is within +-3 % and +-0.2 um: benchmarks/paper_figures.py;
+    this subset of a sixth gets a little more room)."""
     stats = error_stats(scored_moves(axis, "smc", SWEEP_SUBSET))
-    assert 70 <= stats["pct_within_2um"] <= 90
-    assert 1.2 <= stats["std_um"] <= 2.2
-    assert abs(stats["mean_um"]) < 0.3
+    pct, std, mean = PAPER_TABLE2_SMC[axis]
+    assert abs(stats["pct_within_2um"] - pct) <= 4
+    assert abs(stats["std_um"] - std) <= 0.25
+    assert abs(stats["mean_um"] - mean) < 0.3
 
 
 @pytest.mark.parametrize("axis", ["X", "Y"])
@@ -77,6 +84,59 @@ def test_pid_misses_come_from_integral_separation():
         stage.move_and_wait("X", float(target))
         stage.run_for(0.5)
         assert abs(stage.reference_m("X") - target) <= 2e-6
+
+
+def test_pid_misses_are_in_the_outer_travel_all_short_and_come_from_the_cable():
+    """Table III: the X cable, taut beyond 23 mm, pulls the stage back towards -: the PD part
+    leaves it stuck short (negative error) outside the integral window only out there.
+    Without the cable those targets are met."""
+    targets = random_targets(400, seed=0)
+    pid = scored_moves("X", "pid", targets)
+    missed = np.abs(pid) > 2
+    assert missed.sum() >= 2
+    assert np.all(np.abs(targets[missed]) >= 25e-3)
+    assert np.all(pid[missed] < 0)
+    base = StageParams()
+    no_cable = base.with_(x=replace(base.x, cable_pull=0.0))
+    stage = Stage(params=no_cable)
+    stage.set_controller("X", "pid")
+    for target in targets[missed]:
+        stage.move_and_wait("X", float(target) - 1e-3)
+        stage.move_and_wait("X", float(target))
+        stage.run_for(0.5)
+        assert abs(stage.reference_m("X") - target) <= 2e-6
+
+
+def test_x_carries_y_so_y_spreads_less_and_y_is_not_level():
+    """Table II per axis: Y's rods bear less load (it does not carry X) and Y is not level.
+    Give Y the X axis' mechanics and the difference is gone."""
+    x, y = (error_stats(scored_moves(a, "smc", SWEEP_SUBSET)) for a in "XY")
+    assert y["std_um"] < x["std_um"] - 0.05
+    assert y["pct_within_2um"] > x["pct_within_2um"] + 2
+    assert y["mean_um"] > x["mean_um"] + 0.15  # the grade: the paper's +0.29 vs -0.03 um
+    base = StageParams()
+    alike = base.with_(y=AxisMechanics())
+    y_alike = error_stats(scored_moves("Y", "smc", SWEEP_SUBSET, alike))
+    assert y_alike["std_um"] > y["std_um"] + 0.05
+    assert abs(y_alike["mean_um"]) < y["mean_um"] - 0.15
+
+
+def test_rod_force_of_an_axis_is_its_grade_and_its_cable():
+    stage = Stage()
+    x0 = stage._map_x0
+    inv = stage._map_inv_dx
+    at = lambda axis, pos: float(stage._maps[axis, 2][int(round((pos - x0) * inv))])
+    assert at(0, 0.0) == 0.0 and at(0, 20e-3) == 0.0  # X level, cable slack inside +-23 mm
+    assert at(0, 39e-3) < -1.5 and at(0, -39e-3) == 0.0  # ... and pulling back near + end only
+    assert at(1, 0.0) == pytest.approx(StageParams().y.grade_force)
+
+
+@pytest.mark.xfail(strict=True, reason="issue 11 Fig. 12 not reached: SMC stops short in the direction of travel "
+                   "(bias ~0.9 std, bimodal); see docs/plant-model.md 'Known differences'")
+def test_fig12_smc_stops_without_a_direction_of_travel_bias():
+    errors = scored_moves("X", "smc", SWEEP_SUBSET)
+    bias = direction_of_travel_bias(SWEEP_SUBSET, errors)
+    assert abs(bias) <= 0.3 * errors.std()
 
 
 def test_fig13_smc_follows_the_profile_better_than_pid():

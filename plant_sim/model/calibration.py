@@ -67,3 +67,18 @@ def fig13(controller: str, seed: int = 0) -> dict:
     return {"controller": controller, "peak_tracking_error_um": float(np.abs(err).max()),
             "rms_tracking_error_um": float(np.sqrt(np.mean(err ** 2))),
             "speed_ripple_mm_s": float(np.std(speed[cruise]) * 1e3), "settle_time_s": done.settle_time_s}
+
+
+def direction_of_travel_bias(targets, errors_um, start_m: float = 0.0) -> float:
+    """Mean of error x sign of the move that reached each target (um): how far the stage stops
+    beyond (+) or short of (-) its target in the direction it was travelling. Table II's mean
+    hides it when the moves alternate direction."""
+    targets = np.asarray(targets, dtype=float)
+    moves = np.diff(np.concatenate([[start_m], targets]))
+    return float(np.mean(np.asarray(errors_um) * np.sign(moves)))
+
+
+def histogram_counts(errors_um, width_um: float = 0.5, edge_um: float = 4.5) -> tuple[np.ndarray, np.ndarray]:
+    """Fig. 12's histogram: counts in bins of width_um from -edge_um to +edge_um (outliers in the end bins)."""
+    edges = np.arange(-edge_um, edge_um + width_um / 2, width_um)
+    return np.histogram(np.clip(errors_um, -edge_um, edge_um), bins=edges)[0], edges
