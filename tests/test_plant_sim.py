@@ -131,6 +131,16 @@ def test_rod_force_of_an_axis_is_its_grade_and_its_cable():
     assert at(1, 0.0) == pytest.approx(StageParams().y.grade_force)
 
 
+def test_washboard_is_off_by_default_and_bounded_by_the_friction_when_on():
+    assert np.ptp(Stage()._maps[1, 2]) == 0  # default: Y's rod force is its grade alone
+    base = StageParams()
+    on = Stage(params=base.with_(friction=replace(base.friction, washboard_force=0.5),
+                                 x=AxisMechanics(), y=AxisMechanics()))
+    coulomb, rod = on._maps[0, 0], on._maps[0, 2]
+    assert 0.4 < rod.std() < 0.5  # the 0.5 N field, its tails cut at the friction angle
+    assert np.all(np.abs(rod) <= 0.7 * coulomb + 1e-12)
+
+
 @pytest.mark.xfail(strict=True, reason="issue 11 Fig. 12 not reached: SMC stops short in the direction of travel "
                    "(bias ~0.9 std, bimodal); see docs/plant-model.md 'Known differences'")
 def test_fig12_smc_stops_without_a_direction_of_travel_bias():

@@ -53,7 +53,7 @@ class FrictionParams:
     rare rough patches (where it may stick far from its target).
     """
 
-    Fc: float = 1.34  # mean Coulomb force, N
+    Fc: float = 1.40  # mean Coulomb force on X (load 1), N
     Fs_over_Fc: float = 1.25  # stiction / Coulomb
     vs: float = 1.0e-3  # Stribeck velocity, m/s
     sigma0: float = 1.6e5  # bristle stiffness, N/m
@@ -174,8 +174,8 @@ class StageParams:
     smc: SmcParams = field(default_factory=SmcParams)
     pid: PidParams = field(default_factory=PidParams)
     firmware: FirmwareParams = field(default_factory=FirmwareParams)
-    x: AxisMechanics = field(default_factory=lambda: AxisMechanics(load=1.0, cable_pull=2.2, cable_slack=23e-3))
-    y: AxisMechanics = field(default_factory=lambda: AxisMechanics(load=0.96, grade_force=0.1))
+    x: AxisMechanics = field(default_factory=lambda: AxisMechanics(load=1.0, cable_pull=1.9, cable_slack=23e-3))
+    y: AxisMechanics = field(default_factory=lambda: AxisMechanics(load=0.87, grade_force=0.1))
     substeps: int = 2  # RK4 sub-steps per Ts for the physics
     friction_enabled: bool = True
 
