@@ -38,7 +38,7 @@ def test_frictionless_impulse_is_v0_times_tau():
 SWEEP_SUBSET = fig11_targets(250)[::6]  # every 6th Fig. 11 target: 948 moves, the same mix of step sizes
 
 
-PAPER_TABLE2_SMC = {"X": (81.02, 1.7486, -0.0331), "Y": (85.43, 1.5438, 0.2947)}  # %, std, mean
+PAPER_TABLE2_SMC = {"X": (81.02, 1.7486), "Y": (85.43, 1.5438)}  # % within +-2 um, std
 
 
 @pytest.mark.parametrize("axis", ["X", "Y"])
@@ -46,10 +46,10 @@ def test_table2_smc_without_fine_tuning_spreads_like_the_paper(axis):
     """Per axis (the full sweep is within +-3 % and +-0.2 um: benchmarks/paper_figures.py;
     this subset of a sixth gets a little more room)."""
     stats = error_stats(scored_moves(axis, "smc", SWEEP_SUBSET))
-    pct, std, mean = PAPER_TABLE2_SMC[axis]
+    pct, std = PAPER_TABLE2_SMC[axis]
     assert abs(stats["pct_within_2um"] - pct) <= 4
     assert abs(stats["std_um"] - std) <= 0.25
-    assert abs(stats["mean_um"] - mean) < 0.3
+    assert abs(stats["mean_um"]) < 0.3  # the paper's Y mean (+0.29 um) is not modelled
 
 
 @pytest.mark.parametrize("axis", ["X", "Y"])
@@ -87,9 +87,9 @@ def test_pid_misses_come_from_integral_separation():
 
 
 def test_pid_misses_are_in_the_outer_travel_all_short_and_come_from_the_cable():
-    """Table III: the X cable, taut beyond 23 mm, pulls the stage back towards -: the PD part
-    leaves it stuck short (negative error) outside the integral window only out there.
-    Without the cable those targets are met."""
+    """Table III: X's cable drags beyond +23 mm; arriving there from the centre, the PD part is
+    left stuck short (negative error) outside the integral window. Without the cable those
+    targets are met."""
     targets = random_targets(400, seed=0)
     pid = scored_moves("X", "pid", targets)
     missed = np.abs(pid) > 2
@@ -97,7 +97,7 @@ def test_pid_misses_are_in_the_outer_travel_all_short_and_come_from_the_cable():
     assert np.all(np.abs(targets[missed]) >= 25e-3)
     assert np.all(pid[missed] < 0)
     base = StageParams()
-    no_cable = base.with_(x=replace(base.x, cable_pull=0.0))
+    no_cable = base.with_(x=replace(base.x, cable_drag=0.0))
     stage = Stage(params=no_cable)
     stage.set_controller("X", "pid")
     for target in targets[missed]:
@@ -107,38 +107,25 @@ def test_pid_misses_are_in_the_outer_travel_all_short_and_come_from_the_cable():
         assert abs(stage.reference_m("X") - target) <= 2e-6
 
 
-def test_x_carries_y_so_y_spreads_less_and_y_is_not_level():
-    """Table II per axis: Y's rods bear less load (it does not carry X) and Y is not level.
-    Give Y the X axis' mechanics and the difference is gone."""
+def test_x_carries_y_so_y_spreads_less():
+    """Table II per axis: Y's rods bear less load (it does not carry X). Give Y the X axis'
+    mechanics and the difference is gone."""
     x, y = (error_stats(scored_moves(a, "smc", SWEEP_SUBSET)) for a in "XY")
-    assert y["std_um"] < x["std_um"] - 0.05
+    assert y["std_um"] < x["std_um"] - 0.1
     assert y["pct_within_2um"] > x["pct_within_2um"] + 2
-    assert y["mean_um"] > x["mean_um"] + 0.15  # the grade: the paper's +0.29 vs -0.03 um
     base = StageParams()
-    alike = base.with_(y=AxisMechanics())
-    y_alike = error_stats(scored_moves("Y", "smc", SWEEP_SUBSET, alike))
-    assert y_alike["std_um"] > y["std_um"] + 0.05
-    assert abs(y_alike["mean_um"]) < y["mean_um"] - 0.15
+    y_alike = error_stats(scored_moves("Y", "smc", SWEEP_SUBSET, base.with_(y=AxisMechanics())))
+    assert y_alike["std_um"] > y["std_um"] + 0.1
 
 
-def test_rod_force_of_an_axis_is_its_grade_and_its_cable():
-    stage = Stage()
-    x0 = stage._map_x0
-    inv = stage._map_inv_dx
-    at = lambda axis, pos: float(stage._maps[axis, 2][int(round((pos - x0) * inv))])
-    assert at(0, 0.0) == 0.0 and at(0, 20e-3) == 0.0  # X level, cable slack inside +-23 mm
-    assert at(0, 39e-3) < -1.5 and at(0, -39e-3) == 0.0  # ... and pulling back near + end only
-    assert at(1, 0.0) == pytest.approx(StageParams().y.grade_force)
-
-
-def test_washboard_is_off_by_default_and_bounded_by_the_friction_when_on():
-    assert np.ptp(Stage()._maps[1, 2]) == 0  # default: Y's rod force is its grade alone
+def test_the_cable_adds_friction_only_on_x_beyond_its_slack():
     base = StageParams()
-    on = Stage(params=base.with_(friction=replace(base.friction, washboard_force=0.5),
-                                 x=AxisMechanics(), y=AxisMechanics()))
-    coulomb, rod = on._maps[0, 0], on._maps[0, 2]
-    assert 0.4 < rod.std() < 0.5  # the 0.5 N field, its tails cut at the friction angle
-    assert np.all(np.abs(rod) <= 0.7 * coulomb + 1e-12)
+    with_cable, without = Stage(), Stage(params=base.with_(x=replace(base.x, cable_drag=0.0)))
+    extra = with_cable._maps[0, 0] - without._maps[0, 0]
+    x = with_cable._map_x0 + np.arange(extra.size) / with_cable._map_inv_dx
+    assert np.all(extra[x <= base.x.cable_slack] == 0) and np.all(np.diff(extra[x > base.x.cable_slack]) >= 0)
+    assert extra[np.argmin(np.abs(x - 40e-3))] == pytest.approx(base.x.cable_drag)
+    assert np.array_equal(with_cable._maps[1], without._maps[1])  # Y has none
 
 
 @pytest.mark.xfail(strict=True, reason="issue 11 Fig. 12 not reached: SMC stops short in the direction of travel "

@@ -1,7 +1,7 @@
 """The Coulomb friction level along each rod: the "uneven contact surface".
 
-Fc(x) = Fc * (1 + smooth harmonics + waviness), Fs(x) - Fc(x) = (Fs - Fc) * (1 +
-micro-roughness + rough patches): waviness and roughness are Gaussian random fields
+Fc(x) = load * Fc * (1 + smooth harmonics + waviness + micro-roughness + rough patches)
++ cable drag, Fs(x) - Fc(x) = load * (Fs - Fc) * (1 + micro-roughness): waviness and roughness are Gaussian random fields
 of 150 um and 2 um correlation, rough patches rare Poisson bumps ~0.2 mm wide, drawn from
 (seed, axis) so the same seed always gives the same rod. Tabulated on a fine grid
 and interpolated linearly by the kernel.
@@ -16,7 +16,7 @@ from .params import AxisMechanics, FrictionParams, TravelParams
 
 def coulomb_map(friction: FrictionParams, travel: TravelParams, seed: int, axis: int,
                 mechanics: AxisMechanics = AxisMechanics()):
-    """Return (grid start x0 in m, grid step in m, [Fc(x), Fs(x) - Fc(x), f_rod(x)] in N) for one axis."""
+    """Return (grid start x0 in m, grid step in m, [Fc(x), Fs(x) - Fc(x)] in N) for one axis."""
     rng = np.random.default_rng([seed, axis, 0xF1C])
     half = travel.hard_limit + 5e-3
     x = np.arange(-half, half + friction.map_step, friction.map_step)
@@ -29,21 +29,16 @@ def coulomb_map(friction: FrictionParams, travel: TravelParams, seed: int, axis:
     shape += friction.coulomb_roughness * rough
     shape += _rough_patches(rng, x, friction)
     load = mechanics.load
-    coulomb = load * friction.Fc * np.clip(shape, 0.2, None)
+    coulomb = load * friction.Fc * np.clip(shape, 0.2, None) + _cable_drag(x, mechanics)
     stiction_excess = load * (friction.Fs_over_Fc - 1.0) * friction.Fc * np.clip(1.0 + friction.stiction_roughness * rough, 0.0, None)
-    washboard = load * friction.washboard_force * _correlated_noise(
-        np.random.default_rng([seed, axis, 0xB0A2D]), x.size, friction.washboard_correlation / friction.map_step)
-    # a rod on which the unpowered stage would slide by itself is not fitted: slopes stay
-    # within the friction angle
-    washboard = np.clip(washboard, -friction.washboard_bound * coulomb, friction.washboard_bound * coulomb)
-    return float(x[0]), friction.map_step, np.stack([coulomb, stiction_excess, washboard + _gravity_and_cable(x, mechanics)])
+    return float(x[0]), friction.map_step, np.stack([coulomb, stiction_excess])
 
 
-def _gravity_and_cable(x: np.ndarray, mechanics: AxisMechanics) -> np.ndarray:
-    """Gravity along a stage not quite level, and the cable, slack near the centre, that
-    pulls back towards - once the stage has gone past its slack (growing as the square)."""
+def _cable_drag(x: np.ndarray, mechanics: AxisMechanics) -> np.ndarray:
+    """The cable, free near the centre, drags in its channel once the stage has gone past
+    its slack towards +, the more the further (as the square)."""
     taut = np.clip((x - mechanics.cable_slack) / (40e-3 - mechanics.cable_slack), 0.0, None)
-    return mechanics.grade_force - mechanics.cable_pull * taut**2
+    return mechanics.cable_drag * taut**2
 
 
 def _rough_patches(rng, x: np.ndarray, friction: FrictionParams) -> np.ndarray:

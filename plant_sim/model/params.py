@@ -71,20 +71,16 @@ class FrictionParams:
     patch_width: float = 100e-6  # their half-width, m
     patch_height: tuple[float, float] = (0.3, 1.5)  # their extra Coulomb level (uniform), fraction of Fc
     map_step: float = 0.5e-6  # grid of the tabulated Coulomb map, m
-    washboard_force: float = 0.0  # std of the rod's waviness force N*h'(x), N (at load 1)
-    washboard_correlation: float = 200e-6  # its correlation length (the wheel's contact filters shorter), m
-    washboard_bound: float = 0.7  # at most this fraction of the local Coulomb level: the unpowered stage stays put
 
 
 @dataclass(frozen=True)
 class AxisMechanics:
     """What makes one axis differ from the other: X carries the Y stage, so its rods bear
-    more load; each has its own level and cable."""
+    more load; X's cable drags in the outer + travel (docs/plant-model.md, "X and Y")."""
 
-    load: float = 1.0  # normal load on the rods, relative to X (Fig. 9's axis): scales friction and washboard
-    grade_force: float = 0.0  # gravity along the axis where the stage is not level, N (+: towards +)
-    cable_pull: float = 0.0  # the cable's pull towards - at the + end of travel, N
-    cable_slack: float = 25e-3  # the cable is slack up to here, m from centre
+    load: float = 1.0  # normal load on the rods, relative to X (Fig. 9's axis): scales the friction
+    cable_drag: float = 0.0  # extra Coulomb friction of the cable at the + end of travel, N
+    cable_slack: float = 23e-3  # the cable runs free up to here, m from centre
 
 
 @dataclass(frozen=True)
@@ -174,8 +170,8 @@ class StageParams:
     smc: SmcParams = field(default_factory=SmcParams)
     pid: PidParams = field(default_factory=PidParams)
     firmware: FirmwareParams = field(default_factory=FirmwareParams)
-    x: AxisMechanics = field(default_factory=lambda: AxisMechanics(load=1.0, cable_pull=1.9, cable_slack=23e-3))
-    y: AxisMechanics = field(default_factory=lambda: AxisMechanics(load=0.87, grade_force=0.1))
+    x: AxisMechanics = field(default_factory=lambda: AxisMechanics(load=1.0, cable_drag=2.05))
+    y: AxisMechanics = field(default_factory=lambda: AxisMechanics(load=0.87))
     substeps: int = 2  # RK4 sub-steps per Ts for the physics
     friction_enabled: bool = True
 
