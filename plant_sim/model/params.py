@@ -171,7 +171,7 @@ class StageParams:
     pid: PidParams = field(default_factory=PidParams)
     firmware: FirmwareParams = field(default_factory=FirmwareParams)
     x: AxisMechanics = field(default_factory=lambda: AxisMechanics(load=1.0, cable_drag=2.05))
-    y: AxisMechanics = field(default_factory=lambda: AxisMechanics(load=0.87))
+    y: AxisMechanics = field(default_factory=lambda: AxisMechanics(load=0.9))
     substeps: int = 2  # RK4 sub-steps per Ts for the physics
     friction_enabled: bool = True
 
