@@ -50,7 +50,8 @@ class FrictionParams:
     The contact varies along the rod ("uneven contact surface"), drawn per axis from
     the seed: the Coulomb level by a few smooth harmonics, a waviness field, a
     micro-roughness of a few um (which decides where a slow stage finally sticks) and
-    rare rough patches (where it may stick far from its target).
+    rare rough patches (where it may stick far from its target; none by default).
+    Each axis scales it by its load and X adds its cable (AxisMechanics).
     """
 
     Fc: float = 1.40  # mean Coulomb force on X (load 1), N
