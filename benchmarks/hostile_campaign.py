@@ -1,5 +1,5 @@
 """The hostile lab's attacks on `rig`, one function each, grouped by class; each returns
-tests.hostile.Outcome. benchmarks/faults.py runs them and prints the campaign table."""
+rig.testing.hostile.Outcome. benchmarks/faults.py runs them and prints the campaign table."""
 
 from __future__ import annotations
 
@@ -16,8 +16,8 @@ import numpy as np
 import pandas as pd
 
 from drivers.protocol.telemetry import encode_frames
-from tests.conftest import ENV, ROOT, rig
-from tests.hostile import (
+from rig.testing import ENV, ROOT, run_rig
+from rig.testing.hostile import (
     PLAN,
     Intruder,
     Outcome,
@@ -26,7 +26,7 @@ from tests.hostile import (
     finish,
     judge,
     last_line,
-    rows,
+    rows_written,
     start_rig,
     station_file,
     tempdir,
@@ -42,7 +42,7 @@ def clean_run() -> pd.DataFrame:
     tmp = tempdir()
     with bench() as ep:
         st = station_file(tmp, ep["can"][0], ep["telemetry"])
-        done = rig("run", *PLAN, "--count", str(COUNT), "--station", str(st), "--out", str(tmp / "run"))
+        done = run_rig("run", *PLAN, "-o", f"count={COUNT}", "--station", str(st), "--out", str(tmp / "run"))
     assert done.returncode in (0, 1), done.stderr
     return pd.read_csv(tmp / "run" / "results.csv")
 
@@ -55,9 +55,9 @@ def _bus_attack(name: str, clean: pd.DataFrame, act, after_rows: int = 5) -> Out
         intruder = Intruder(ep["can"][1])
         try:
             out = tmp / "run"
-            proc = start_rig("run", *PLAN, "--count", str(COUNT), "--station", str(st), "--out", str(out))
+            proc = start_rig("run", *PLAN, "-o", f"count={COUNT}", "--station", str(st), "--out", str(out))
             wait_rows(out, after_rows, proc)
-            before = rows(out)
+            before = rows_written(out)
             act(intruder)
             rc, text, hung = finish(proc)
         finally:
@@ -119,7 +119,9 @@ def _forge(name: str, times: int = 3, **signals):
 
 
 def bus_attacks(quick: bool) -> list:
-    tick = lambda i: (i.last_tick + 50) & 0xFFFFFFFF
+    def tick(intruder: Intruder) -> int:
+        return (intruder.last_tick + 50) & 0xFFFFFFFF
+
     attacks = [
         ("forged MOVE_DONE at the target, plausible seq and clock", _forge_done()),
         ("forged MOVE_DONE 5 um off target", _forge_done(5e-6)),
@@ -148,9 +150,9 @@ def _telemetry_attack(name: str, clean: pd.DataFrame, mangle_factory, after_rows
         try:
             st = station_file(tmp, ep["can"][0], tap.port)
             out = tmp / "run"
-            proc = start_rig("run", *PLAN, "--count", str(COUNT), "--station", str(st), "--out", str(out))
+            proc = start_rig("run", *PLAN, "-o", f"count={COUNT}", "--station", str(st), "--out", str(out))
             wait_rows(out, after_rows, proc)
-            before = rows(out)
+            before = rows_written(out)
             tap.mangle = mangle_factory()
             rc, text, hung = finish(proc)
         finally:
@@ -205,14 +207,14 @@ def _children(pid: int) -> list[int]:
 
 def process_attacks(quick: bool) -> list:
     res = []
-    plan = (*PLAN, "--count", str(COUNT))
+    plan = (*PLAN, "-o", f"count={COUNT}")
 
     # plant-sim frozen (SIGSTOP) mid-run for 15 s, then let go
     tmp = tempdir()
     out = tmp / "run"
     proc = start_rig("run", *plan, "--out", str(out))
     wait_rows(out, 5, proc)
-    before = rows(out)
+    before = rows_written(out)
     sims = _children(proc.pid)
     for p in sims:
         os.kill(p, signal.SIGSTOP)
@@ -230,7 +232,7 @@ def process_attacks(quick: bool) -> list:
     proc.kill()
     proc.communicate()
     before_df = pd.read_csv(out / "results.csv")
-    done = rig("resume", str(out), "--rerun", "off")
+    done = run_rig("resume", str(out), "--rerun", "off")
     o = judge("processes and signals", "rig SIGKILLed mid-run, then `rig resume`", out, None, done.returncode,
               done.stdout + done.stderr, False, len(before_df))
     after = pd.read_csv(out / "results.csv")
@@ -252,7 +254,7 @@ def process_attacks(quick: bool) -> list:
             time.sleep(0.5)
         else:
             wait_rows(out, wait, proc)
-        before = rows(out)
+        before = rows_written(out)
         proc.send_signal(sig)
         rc, text, hung = finish(proc)
         o = judge("processes and signals", label, out, None, rc, text, hung, before)
@@ -299,12 +301,12 @@ def cli_attacks(quick: bool) -> list:
     missing_tty = tmp / "missing.toml"
     missing_tty.write_text('[can]\ninterface = "slcan"\nchannel = "/dev/nonexistent-tty"\n'
                            '[telemetry]\nport = "/dev/nonexistent-tty2"\n')
-    p = ("random", "--count", "3", "--rerun", "off")
+    p = ("random", "-o", "count=3", "--rerun", "off")
     res = [
         _bad_usage("--seed -1", "run", *p, "--seed", "-1", "--out", str(tmp / "s1")),
         _bad_usage("--seed 2^32", "run", *p, "--seed", "4294967296", "--out", str(tmp / "s2")),
-        _bad_usage("--count 0", "run", "random", "--count", "0", "--rerun", "off", "--out", str(tmp / "c0")),
-        _bad_usage("--count nan", "run", "random", "--count", "nan", "--rerun", "off", "--out", str(tmp / "cn")),
+        _bad_usage("-o count=0", "run", "random", "-o", "count=0", "--rerun", "off", "--out", str(tmp / "c0")),
+        _bad_usage("-o count=nan", "run", "random", "-o", "count=nan", "--rerun", "off", "--out", str(tmp / "cn")),
         _bad_usage("--controller pid,,pid", "run", *p, "--controller", "pid,,pid", "--out", str(tmp / "k1")),
         _bad_usage("--controller nope", "run", *p, "--controller", "nope", "--out", str(tmp / "k2")),
         _bad_usage("-o span_mm=inf", "run", *p, "-o", "span_mm=inf", "--out", str(tmp / "o1")),
@@ -332,12 +334,12 @@ def files_attacks(quick: bool) -> list:
     """Run folders from last week, hand-edited or corrupt, a full disk, two runs at once."""
     tmp = tempdir()
     base = tmp / "base"
-    p = ("random", "--count", "8", "--seed", "2", "--rerun", "off")
-    first = rig("run", *p, "--out", str(base))
+    p = ("random", "-o", "count=8", "--seed", "2", "--rerun", "off")
+    first = run_rig("run", *p, "--out", str(base))
     assert first.returncode in (0, 1), first.stderr
     res = [
         _bad_usage("--out a run of another plan", "run", "profile", "--rerun", "off", "--out", str(base), cls="run folders"),
-        _bad_usage("--out a run of another seed", "run", "random", "--count", "8", "--seed", "3", "--rerun", "off",
+        _bad_usage("--out a run of another seed", "run", "random", "-o", "count=8", "--seed", "3", "--rerun", "off",
                    "--out", str(base), cls="run folders"),
     ]
 
@@ -396,7 +398,7 @@ def files_attacks(quick: bool) -> list:
 
     full = Path("/tmp/brk/full")
     if os.path.ismount(full):
-        res.append(_bad_usage("--out on a full disk (48 KiB tmpfs)", "run", "random", "--count", "200", "--rerun", "off",
+        res.append(_bad_usage("--out on a full disk (48 KiB tmpfs)", "run", "random", "-o", "count=200", "--rerun", "off",
                               "--out", str(full / f"run-{time.time_ns()}"), expect=(2, 3), cls="run folders"))
 
     # two runs at once into one folder

@@ -12,10 +12,11 @@ import argparse
 import json
 from concurrent.futures import ProcessPoolExecutor
 
-
 from plant_sim.model import StageParams
 from plant_sim.model.calibration import direction_of_travel_bias, fig9, fig13, histogram_counts, scored_moves
+from test_plans.random_positions import TABLE3_BANDS
 from test_plans.scoring import error_stats, failures
+from test_plans.step_sweep import TABLE2_BANDS
 from test_plans.targets import fig11_targets, random_targets
 
 
@@ -72,7 +73,7 @@ def main() -> None:
         report(out)
 
 
-PAPER_TABLE2 = {"smc X": (81.02, 1.7486), "smc-ft X": (100.0, 1.0553), "smc Y": (85.43, 1.5438), "smc-ft Y": (100.0, 1.1228)}
+PAPER_TABLE2 = {"smc X": (81.02, 1.7486), "smc Y": (85.43, 1.5438)}  # % within +-2 um, std: Table II without fine tuning
 
 
 def _check(ok: bool) -> str:
@@ -88,10 +89,13 @@ def report(out: dict) -> None:
         print(f"        [{_check(abs(f['friction_peak_um'] - 12) <= 2)}] with friction peak {f['friction_peak_um']:.2f} um (goal 12 +- 2)")
     for key, s in out.get("table2", {}).items():
         ft = key.startswith("smc-ft")
-        paper = PAPER_TABLE2[key]
-        ok = (s["pct_within_2um"] == 100 and s["std_um"] <= 1.3) if ft else (
-            abs(s["pct_within_2um"] - paper[0]) <= 3 and abs(s["std_um"] - paper[1]) <= 0.2)
-        goal = f"100 %, std <= 1.3" if ft else f"{paper[0]:.2f} +- 3 %, std {paper[1]:.2f} +- 0.2 (paper, this axis)"
+        bands = TABLE2_BANDS["smc-ft" if ft else "smc"]  # the bands `rig run fig11` judges "paper reproduced" by
+        ok = bands["pct"].holds(s["pct_within_2um"]) and bands["std"].holds(s["std_um"])
+        goal = f"{bands['pct']} %, std {bands['std']} um"
+        if not ft:  # and this axis' own row of the paper (issue 11)
+            paper = PAPER_TABLE2[key]
+            ok = ok and abs(s["pct_within_2um"] - paper[0]) <= 3 and abs(s["std_um"] - paper[1]) <= 0.2
+            goal += f"; this axis {paper[0]:.2f} +- 3 %, std {paper[1]:.2f} +- 0.2"
         print(f"Table II [{_check(ok)}] {key:9s} n {s['n']}  mean {s['mean_um']:+.3f}  std {s['std_um']:.3f} um  "
               f"within +-2 um {s['within_2um']} ({s['pct_within_2um']:.2f} %)   goal {goal}")
     for key, s in out.get("table2", {}).items():
@@ -112,9 +116,10 @@ def report(out: dict) -> None:
         pct = 100.0 * len(fails) / s["n"]
         if c == "pid":
             misses = sorted(abs(f["error_um"]) for f in fails)
-            ok = 0.5 <= pct <= 3 and all(7 <= m <= 17 for m in misses)
+            ok = TABLE3_BANDS["pid"].holds(pct) and all(7 <= m <= 17 for m in misses)
             span = f", misses {misses[0]:.1f}..{misses[-1]:.1f} um" if misses else ""
-            print(f"Table III [{_check(ok)}] pid    {len(fails)} of {s['n']} fail ({pct:.1f} %){span}   goal 0.5-3 %, 7-17 um")
+            print(f"Table III [{_check(ok)}] pid    {len(fails)} of {s['n']} fail ({pct:.1f} %){span}   "
+                  f"goal {TABLE3_BANDS['pid']} %, 7-17 um")
             outer = all(abs(f["target_mm"]) >= 25 for f in fails)
             signs = {1 if f["error_um"] > 0 else -1 for f in fails}
             print(f"Table III [{_check(bool(fails) and outer and signs == {-1})}] pid    failures at |target| >= 25 mm: {outer}, "

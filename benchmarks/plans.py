@@ -35,13 +35,13 @@ def main() -> None:
     parser.add_argument("--max-multiple", type=int, default=250)
     parser.add_argument("--count", type=int, default=1000)
     args = parser.parse_args()
-    jobs = {"fig11": ("smc,smc-ft", ["--max-multiple", str(args.max_multiple)]),
-            "random": ("pid,smc-ft", ["--count", str(args.count)])}
+    jobs = {"fig11": ("smc,smc-ft", ["-o", f"max_multiple={args.max_multiple}"]),
+            "random": ("pid,smc-ft", ["-o", f"count={args.count}"])}
     for plan in args.only.split(","):
         controllers, extra = jobs[plan]
         wall, summary = run_plan(plan, controllers, extra)
         goal = GOALS_S[plan] if (args.max_multiple, args.count) == (250, 1000) else None
-        verdict = "" if goal is None else (" (goal <= %.0f s: %s)" % (goal, "met" if wall <= goal else "MISSED"))
+        verdict = "" if goal is None else f" (goal <= {goal:.0f} s: {'met' if wall <= goal else 'MISSED'})"
         print(f"rig run {plan} --controller {controllers}: wall {wall:.1f} s{verdict}, "
               f"stage time {summary['stage_time_s']:.0f} s ({summary['stage_time_s'] / wall:.0f}x real time)")
         for controller, per_axis in summary["controllers"].items():

@@ -23,11 +23,10 @@ import time
 from pathlib import Path
 from typing import TextIO
 
+from .errors import SimulatorError
+
 STOP_WAIT_S = 5.0  # for plant-sim to end on SIGTERM before it is killed
-
-
-class SimulatorError(RuntimeError):
-    pass
+ENDPOINTS_PREFIX = "plant-sim endpoints: "  # its endpoints line (with its pid), copied into its log
 
 
 def _process_state(pid: int) -> str:
@@ -105,7 +104,7 @@ class ChannelLock:
 
 def best_transport(channel: str = "vcan0") -> str:
     """socketcan if `channel` is up and no run holds it now, else slcan (a look only:
-    SimulatedStage claims it)."""
+    SimulatorProcess claims it)."""
     if not vcan_available(channel):
         return "slcan"
     lock = ChannelLock(channel)
@@ -115,7 +114,7 @@ def best_transport(channel: str = "vcan0") -> str:
         lock.release()
 
 
-class SimulatedStage:
+class SimulatorProcess:
     """A `plant-sim` process; its endpoints once started (see plant_sim.bench.cli)."""
 
     def __init__(self, seed: int = 0, transport: str | None = None, speed: str = "max", extra_args=(),
@@ -142,7 +141,7 @@ class SimulatedStage:
         raise SimulatorError(f"{self.channel} is in use by another simulated run ({self.lock.holder()}): "
                              "two stages on one bus would both answer every command")
 
-    def start(self, timeout_s: float = 120.0) -> "SimulatedStage":
+    def start(self, timeout_s: float = 120.0) -> SimulatorProcess:
         self.transport = self._claim_transport()
         cmd = [sys.executable, "-m", "plant_sim.bench.cli", "--transport", self.transport, "--seed", str(self.seed),
                "--speed", self.speed, f"--exit-with-parent={os.getpid()}", *self.extra_args]
@@ -158,6 +157,8 @@ class SimulatedStage:
                 self.endpoints = json.loads(line)
             except json.JSONDecodeError:
                 raise SimulatorError(f"plant-sim printed {line!r} instead of its endpoints") from None
+            with open(self.log_path, "a") as log:
+                log.write(ENDPOINTS_PREFIX + line)  # so whoever must kill it (a test) kills this one
         except BaseException:
             self.stop()  # and let the channel go
             raise
@@ -240,4 +241,4 @@ class SimulatedStage:
 
 
 
-__all__ = ["ChannelLock", "SimulatedStage", "SimulatorError", "best_transport", "vcan_available"]
+__all__ = ["ChannelLock", "SimulatorError", "SimulatorProcess", "best_transport", "vcan_available"]

@@ -8,9 +8,9 @@ import can
 import pytest
 
 from drivers import protocol
-from drivers.protocol import ErrorCode
+from drivers.protocol import AxisState, ErrorCode
 from plant_sim.bench.can_node import StageNode
-from plant_sim.model import AxisState, Stage
+from plant_sim.model import Stage
 
 
 @pytest.fixture
@@ -60,11 +60,12 @@ def test_a_move_is_acked_then_reported_done_in_two_frames(node):
 ])
 def test_bad_commands_are_nacked_counted_and_change_nothing(node, frame, code):
     before = node.stage.status("X")
-    rec_before = node.stage._axes.copy()
+    rec_before = node.stage.axis_records()
     assert ack_code(node, frame) == code
     assert node.rejected == 1
     params = [n for n in rec_before.dtype.names if n in ("p1", "p2", "mu", "d", "kp", "ki", "kd", "accel", "vmax", "ctrl")]
-    assert all((node.stage._axes[n] == rec_before[n]).all() for n in params)
+    rec_after = node.stage.axis_records()
+    assert all((rec_after[n] == rec_before[n]).all() for n in params)
     node.stage.run(2000)
     status = node.stage.status("X")
     assert status.state == AxisState.IDLE and status.position_counts == before.position_counts
@@ -111,11 +112,12 @@ def test_status_request_answers_before_its_ack_and_ping_gets_the_clock(node):
 def test_parameters_reach_the_stage(node):
     for param, value in zip(protocol.SMC_PARAMS, (1.5, 0.01, 2.0, 30e-6)):
         assert ack_code(node, protocol.encode("SMC_PARAM", axis="Y", seq=1 + len(param), param=param, value=value)) == 0
-    rec = node.stage._axes[1]
+    rec = node.stage.axis_records()[1]
     assert (rec["p1"], rec["mu"]) == (1.5, 2.0) and rec["d"] == pytest.approx(30e-6)
     assert ack_code(node, protocol.encode("CONTROLLER", axis="Y", seq=20, controller="pid")) == ErrorCode.OK
     assert node.stage.status("Y").controller.name == "PID"
     assert ack_code(node, protocol.encode("PROFILE", axis="Y", seq=21, accel=0.25, vmax=0.01)) == ErrorCode.OK
+    rec = node.stage.axis_records()[1]
     assert (rec["accel"], rec["vmax"]) == pytest.approx((0.25, 0.01))
 
 
@@ -199,9 +201,9 @@ def test_an_estop_ends_the_move_with_an_aborted_move_done_and_the_recovery_recip
 
 def test_a_single_parameter_write_keeps_the_gains_set_by_a_server_call():
     """The node holds no copy of the gains: one SMC_PARAM or PID_PARAM changes that one only."""
-    from plant_sim.bench.simulated_stage import SimulatedStage
+    from plant_sim.bench.in_process import InProcessStage
 
-    with SimulatedStage(channel="gains-kept") as sim:
+    with InProcessStage(channel="gains-kept") as sim:
         sim.call(lambda stage: stage.set_smc("X", 1.5, 0.01, 2.0, 30e-6))
         sim.call(lambda stage: stage.set_pid("X", 0.5, 0.002, 0.9))
         with can.Bus(interface="virtual", channel="gains-kept") as bus:
@@ -254,9 +256,9 @@ def test_status_cycle_numbers_the_period_so_a_skipped_one_shows(node):
 def test_periodic_status_at_realtime_sends_every_period():
     import time
 
-    from plant_sim.bench.simulated_stage import SimulatedStage
+    from plant_sim.bench.in_process import InProcessStage
 
-    with SimulatedStage(channel="status-realtime", speed="realtime"):
+    with InProcessStage(channel="status-realtime", speed="realtime"):
         bus = can.Bus(interface="virtual", channel="status-realtime")
         try:
             bus.send(protocol.encode("STATUS_RATE", seq=1, divider=10))  # every 1.02 ms
@@ -277,7 +279,7 @@ def test_periodic_status_at_realtime_sends_every_period():
 
 def test_the_driver_ends_its_wait_on_a_move_another_client_cleared():
     from drivers.errors import StageFault
-    from tests.conftest import virtual_stage
+    from rig.testing.virtual import virtual_stage
 
     with virtual_stage("cleared") as (_, client, _, bus):
         client.set_profile("X", 0.5, 1e-3)

@@ -10,7 +10,9 @@ from pathlib import Path
 import pytest
 
 from drivers import StageClient
-from tests.conftest import plant_sim
+from rig.testing import plant_sim_process
+
+pytestmark = pytest.mark.e2e  # every test here starts a simulator process or runs the rig
 
 
 def vcan0_up() -> bool:
@@ -30,7 +32,7 @@ def test_move_both_axes_over_vcan0():
         if os.environ.get("STAGERIG_REQUIRE_VCAN") == "1":
             pytest.fail("STAGERIG_REQUIRE_VCAN=1 but vcan0 is not up")
         pytest.skip("no vcan0 on this kernel")
-    with plant_sim("--transport", "socketcan", "--channel", "vcan0", "--speed", "max", timeout_s=600) as endpoints:
+    with plant_sim_process("--transport", "socketcan", "--channel", "vcan0", "--speed", "max", timeout_s=600) as endpoints:
         assert endpoints["can"] == ["vcan0"]
         with StageClient.open(interface="socketcan", channel="vcan0") as client:
             client.timeout = 10.0  # code in the CI's emulated guest runs 15-50x slower
@@ -57,7 +59,7 @@ def test_rig_picks_vcan0_and_runs_a_plan_over_it(tmp_path):
     assert best_transport() == "socketcan"
     out = tmp_path / "run"
     root = Path(__file__).resolve().parents[1]
-    done = subprocess.run([sys.executable, "-m", "rig.cli", "run", "random", "--count", "3", "--controller", "smc-ft",
+    done = subprocess.run([sys.executable, "-m", "rig.cli", "run", "random", "-o", "count=3", "--controller", "smc-ft",
                            "--out", str(out), "--rerun", "off"], cwd=root, capture_output=True, text=True, timeout=900)
     assert done.returncode == 0, done.stderr
     summary = json.loads((out / "summary.json").read_text())

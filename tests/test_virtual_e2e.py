@@ -2,17 +2,25 @@
 
 from __future__ import annotations
 
+import itertools
 import time
 
 import can
 import pytest
 
 from drivers import (
-    AxisState, CommandRejected, ErrorCode, StageClient, StageFault, StageTimeout, TargetOutOfRange, protocol,
+    AxisState,
+    CommandRejected,
+    ErrorCode,
+    StageClient,
+    StageFault,
+    StageTimeout,
+    TargetOutOfRange,
+    protocol,
 )
-from plant_sim.bench.simulated_stage import SimulatedStage
+from plant_sim.bench.in_process import InProcessStage
 from plant_sim.model import Stage
-from tests.conftest import virtual_stage
+from rig.testing.virtual import virtual_stage
 
 
 @pytest.fixture
@@ -22,12 +30,23 @@ def rig():
         yield parts
 
 
-def frames(tap, name=None):
+_marker_seqs = itertools.count(0xF000)
+
+
+def frames(tap_bus, tap, name=None) -> list[dict]:
+    """The frames (of message `name`) the tap has seen since the last call, up to the stage's
+    answer to a PING the tap sends now: the stage answers in order, so all it sent before is in."""
+    seq = next(_marker_seqs) & 0xFFFF
+    tap_bus.send(protocol.encode("PING", seq=seq))
     out = []
-    while (msg := tap.get_message(0.05)) is not None:
+    while True:
+        msg = tap.get_message(10.0)
+        assert msg is not None, f"no PONG to the tap's PING seq {seq}"
+        fields = protocol.decode(msg)[1]
+        if msg.arbitration_id == protocol.message("PONG").frame_id and fields["seq"] == seq:
+            return out
         if name is None or msg.arbitration_id == protocol.message(name).frame_id:
-            out.append(protocol.decode(msg)[1])
-    return out
+            out.append(fields)
 
 
 def test_move_both_axes_and_wait_done_same_as_the_bare_stage(rig):
@@ -47,7 +66,7 @@ def test_move_both_axes_and_wait_done_same_as_the_bare_stage(rig):
         assert (got.position_counts, got.settle_ticks, got.fine_tune_loops, got.stopped) == \
                (want.position_counts, want.settle_ticks, want.fine_tune_loops, want.stopped)
         assert got.position_m == pytest.approx(want.position_counts * 0.2e-6)
-        assert got.settle_time_s == pytest.approx(want.settle_ticks * 102e-6)
+        assert got.settle_time_s == pytest.approx(want.settle_ticks * protocol.TICK_S)
     assert abs(x.position_m - 5e-3) < 2e-6 and abs(y.position_m + 3e-3) < 2e-6
     assert x.tick < client.ping()
     status = client.status("X")
@@ -60,11 +79,9 @@ def test_a_target_beyond_travel_is_refused_before_sending_and_nacked_when_sent_r
         client.move("X", 40e-3)
     with pytest.raises(TargetOutOfRange):
         client.move("X", float("nan"))
-    time.sleep(0.1)
-    assert frames(tap, "MOVE") == []  # nothing went out
+    assert frames(tap_bus, tap, "MOVE") == []  # nothing went out
     tap_bus.send(protocol.encode("MOVE", axis="X", seq=77, target=40e-3))
-    time.sleep(0.1)
-    (ack,) = frames(tap, "ACK")
+    (ack,) = frames(tap_bus, tap, "ACK")
     assert (ack["command"], ack["seq"], ack["code"]) == (0x020, 77, ErrorCode.BEYOND_TRAVEL)
     client.travel_limits_m = (-1.0, 1.0)  # the limit is the client's to set
     with pytest.raises(CommandRejected) as err:
@@ -76,11 +93,10 @@ def test_a_target_beyond_travel_is_refused_before_sending_and_nacked_when_sent_r
 def test_a_malformed_frame_is_nacked_and_counted(rig):
     _, client, tap, tap_bus = rig
     assert client.status("Y").rejected_frames == 0
-    frames(tap)
+    frames(tap_bus, tap)
     tap_bus.send(can.Message(arbitration_id=0x020, data=b"\x01\x05\x00\x10", is_extended_id=False))
     tap_bus.send(can.Message(arbitration_id=0x031, data=bytes([1, 6, 0, 99, 0, 0, 0, 0]), is_extended_id=False))
-    time.sleep(0.1)
-    acks = frames(tap, "ACK")
+    acks = frames(tap_bus, tap, "ACK")
     assert [(a["command"], a["seq"], a["code"]) for a in acks] == [
         (0x020, 5, ErrorCode.BAD_LENGTH), (0x031, 6, ErrorCode.BAD_PARAMETER)]
     status = client.status("Y")
@@ -90,17 +106,15 @@ def test_a_malformed_frame_is_nacked_and_counted(rig):
 def test_a_duplicate_seq_is_not_executed_again(rig):
     sim, client, tap, tap_bus = rig
     done = client.move_and_wait("X", 1e-3)
-    frame = client._moves["X"].frame  # what a retry would send
+    frame = protocol.encode("MOVE", axis="X", seq=done.seq, target=1e-3)  # what a retry would send
     client.move_and_wait("Y", 1e-3)
-    frames(tap)
+    frames(tap_bus, tap)
     tap_bus.send(frame)
-    time.sleep(0.1)
-    seen = frames(tap)
+    seen = frames(tap_bus, tap)
     assert [f.get("code") for f in seen if "code" in f] == [ErrorCode.OK]
     assert [f["seq"] for f in seen if "fine_tune_loops" in f] == [done.seq]  # the done replayed
     assert client.status("X").state == AxisState.IDLE
-    time.sleep(0.1)
-    assert frames(tap, "MOVE_DONE") == []
+    assert frames(tap_bus, tap, "MOVE_DONE") == []
     assert abs(client.status("X").position_counts - done.position_counts) <= 1  # it held there (a count of dither)
 
 
@@ -140,7 +154,7 @@ def test_stop_estop_clear_zero_and_open_loop(rig):
 
 
 def test_retries_carry_moves_through_a_lossy_bus():
-    with SimulatedStage(channel="lossy", seed=1, drop_rate=0.15) as sim:
+    with InProcessStage(channel="lossy", seed=1, drop_rate=0.15) as sim:
         with StageClient(can.Bus(interface="virtual", channel="lossy"), timeout=0.1, retries=8) as client:
             for target in (2e-3, -1e-3, 3e-3, 0.0, 1e-3, -2e-3):
                 done = client.move_and_wait("X", target, timeout_s=20)
@@ -162,18 +176,56 @@ def test_no_stage_is_a_timeout_that_says_what_it_waited_for():
 def test_open_honours_python_cans_own_configuration(monkeypatch):
     monkeypatch.setenv("CAN_INTERFACE", "virtual")
     monkeypatch.setenv("CAN_CHANNEL", "from-the-environment")
-    with SimulatedStage(channel="from-the-environment", seed=0):
+    with InProcessStage(channel="from-the-environment", seed=0):
         with StageClient.open() as client:
             assert client.bus.channel_info.startswith("Virtual")
             assert client.ping() >= 0
 
 
 def test_realtime_speed_paces_the_stage_clock_to_wall_time():
-    with SimulatedStage(channel="realtime", seed=0, speed="realtime"):
+    with InProcessStage(channel="realtime", seed=0, speed="realtime"):
         with StageClient(can.Bus(interface="virtual", channel="realtime")) as client:
             first, start = client.ping(), time.monotonic()
             time.sleep(0.3)
             ticks = client.ping() - first
             elapsed = time.monotonic() - start
-            assert ticks == pytest.approx(elapsed / 102e-6, rel=0.15)
+            assert ticks == pytest.approx(elapsed / protocol.TICK_S, rel=0.15)
             client.bus.shutdown()
+
+
+def test_a_client_joins_the_notifier_the_bus_has_and_leaves_it_running():
+    with InProcessStage(channel="given-notifier", seed=0):
+        bus = can.Bus(interface="virtual", channel="given-notifier")
+        heard = can.BufferedReader()
+        notifier = can.Notifier(bus, [heard], timeout=0.05)  # python-can: one Notifier per bus
+        try:
+            with pytest.raises(ValueError):
+                can.Notifier(bus, [])  # why the client cannot make its own
+            with StageClient(bus, notifier=notifier) as client:
+                assert client.ping() >= 0
+                assert client.move_and_wait("X", 1e-3).position_m == pytest.approx(1e-3, abs=2e-6)
+            assert not notifier.stopped and notifier.listeners == [heard]  # the client's listener is off it again
+            with StageClient(bus, notifier=notifier) as again:  # and a second client on it later works too
+                assert again.ping() >= 0
+            assert heard.get_message(0) is not None  # the other listener heard it all along
+        finally:
+            notifier.stop()
+            bus.shutdown()
+
+
+def test_a_client_without_a_notifier_makes_its_own_and_stops_it_on_close():
+    with InProcessStage(channel="own-notifier", seed=0):
+        bus = can.Bus(interface="virtual", channel="own-notifier")
+        try:
+            with StageClient(bus) as client:
+                assert client.ping() >= 0
+                (own,) = can.Notifier.find_instances(bus)
+            assert own.stopped and can.Notifier.find_instances(bus) == ()
+        finally:
+            bus.shutdown()
+
+
+def test_a_notifier_of_another_bus_is_refused():
+    with can.Bus(interface="virtual", channel="one") as bus, can.Bus(interface="virtual", channel="other") as other:
+        with can.Notifier(other, [], timeout=0.05) as notifier, pytest.raises(ValueError, match="does not serve"):
+            StageClient(bus, notifier=notifier)

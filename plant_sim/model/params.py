@@ -11,9 +11,11 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field, replace
 
+from drivers.protocol.vocabulary import TICK_S
+
 PARAMS_VERSION = "2026.12-2"
 
-TS = 102e-6  # firmware sample period, s (the MC56F8335's fastest loop)
+TS = TICK_S  # firmware sample period, s (the MC56F8335's fastest loop): the protocol's tick
 
 
 @dataclass(frozen=True)
@@ -180,5 +182,5 @@ class StageParams:
         """The mechanics of axis 0 (X) or 1 (Y)."""
         return self.y if axis == 1 else self.x
 
-    def with_(self, **changes) -> "StageParams":
+    def with_(self, **changes) -> StageParams:
         return replace(self, **changes)
