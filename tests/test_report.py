@@ -134,7 +134,7 @@ def test_a_tiny_real_run_ends_with_both_verdicts_and_junit(tmp_path):
     out, junit = tmp_path / "tiny", tmp_path / "tiny.xml"
     done = run_rig("run", "random", "-o", "count=6", "--controller", "smc,smc-ft", "--out", str(out),
                "--rerun", "off", "--junit", str(junit))
-    assert done.returncode == 0, done.stderr
+    assert done.returncode in (0, 1), done.stderr  # smc (no fine tuning) may miss one of 6: then 1
     summary = json.loads((out / "summary.json").read_text())
     assert done.returncode == (0 if summary["verdict"] == "pass" else 1)
     assert summary["params_version"] == PARAMS_VERSION  # as the simulator's endpoints line said
