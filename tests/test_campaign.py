@@ -120,7 +120,7 @@ def test_direct_telemetry_carries_what_the_uart_frames_carry():
     a.run(3000)
     b.run(3000)
     frames = a.telemetry.read_batch()
-    over_the_wire = TelemetryDecoder().feed(encode_frames(b.stage.take_trace(), 0))
+    over_the_wire = TelemetryDecoder().feed(encode_frames(b.stage.take_trace(), 0))[:-1]  # the newest is held
     assert len(frames) == len(over_the_wire) > 400
     assert all(np.array_equal(frames[name], over_the_wire[name]) for name in frames.dtype.names)
 
@@ -300,9 +300,9 @@ def replayed(embedded, tmp_path_factory):
     bus = read_results(run_dir).sort_values(keys).reset_index(drop=True)
     targets = campaign.read_targets(out)
     mine = targets[targets["unit"] == 1].sort_values(keys).reset_index(drop=True)
-    for column in PHYSICS + TIMING:  # as results.csv holds them (6 decimals)
+    for column in PHYSICS + TIMING:  # as results.csv holds them (Python's round to 6 decimals, not numpy's)
         if mine[column].dtype.kind == "f":
-            mine[column] = mine[column].round(6)
+            mine[column] = [round(v, 6) for v in mine[column].tolist()]
     return run_dir, bus, mine
 
 
@@ -323,8 +323,6 @@ def test_a_replayed_unit_moves_exactly_as_in_the_campaign(replayed):
 
 
 @pytest.mark.e2e
-@pytest.mark.xfail(strict=True, reason="over the bus the idle time between moves follows host timing and the "
-                                       "reference noise is keyed to absolute stage time (the 'determinism' work)")
 def test_a_replayed_unit_equals_the_campaign_bit_for_bit(replayed):
     _, bus, mine = replayed
     for column in TIMING:
