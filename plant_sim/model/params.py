@@ -13,7 +13,7 @@ from dataclasses import dataclass, field, replace
 
 from drivers.protocol.vocabulary import TICK_S
 
-PARAMS_VERSION = "2026.12-1"
+PARAMS_VERSION = "2026.12-2"
 
 TS = TICK_S  # firmware sample period, s (the MC56F8335's fastest loop): the protocol's tick
 
@@ -52,10 +52,11 @@ class FrictionParams:
     The contact varies along the rod ("uneven contact surface"), drawn per axis from
     the seed: the Coulomb level by a few smooth harmonics, a waviness field, a
     micro-roughness of a few um (which decides where a slow stage finally sticks) and
-    rare rough patches (where it may stick far from its target).
+    rare rough patches (where it may stick far from its target; none by default).
+    Each axis scales it by its load and X adds its cable (AxisMechanics).
     """
 
-    Fc: float = 1.34  # mean Coulomb force, N
+    Fc: float = 1.40  # mean Coulomb force on X (load 1), N
     Fs_over_Fc: float = 1.25  # stiction / Coulomb
     vs: float = 1.0e-3  # Stribeck velocity, m/s
     sigma0: float = 1.6e5  # bristle stiffness, N/m
@@ -69,10 +70,20 @@ class FrictionParams:
     coulomb_roughness: float = 0.4  # std of the micro-roughness on Fc, fraction of Fc
     stiction_roughness: float = 0.5  # std of the micro-roughness on Fs - Fc, fraction of it
     roughness_correlation: float = 2e-6  # correlation length of the micro-roughness, m
-    patch_density: float = 500.0  # rough patches per m of rod (Poisson)
+    patch_density: float = 0.0  # rough patches per m of rod (Poisson); none by default since 2026.12-2
     patch_width: float = 100e-6  # their half-width, m
     patch_height: tuple[float, float] = (0.3, 1.5)  # their extra Coulomb level (uniform), fraction of Fc
     map_step: float = 0.5e-6  # grid of the tabulated Coulomb map, m
+
+
+@dataclass(frozen=True)
+class AxisMechanics:
+    """What makes one axis differ from the other: X carries the Y stage, so its rods bear
+    more load; X's cable drags in the outer + travel (docs/plant-model.md, "X and Y")."""
+
+    load: float = 1.0  # normal load on the rods, relative to X (Fig. 9's axis): scales the friction
+    cable_drag: float = 0.0  # extra Coulomb friction of the cable at the + end of travel, N
+    cable_slack: float = 23e-3  # the cable runs free up to here, m from centre
 
 
 @dataclass(frozen=True)
@@ -131,7 +142,7 @@ class PidParams:
     kp: float = 0.28  # V/um
     ki: float = 0.001  # V/(um*sample)
     kd: float = 0.7  # V/(um/sample)
-    integral_window: float = 12e-6  # m
+    integral_window: float = 13e-6  # m
     # its settle logic: done once within the tolerance for 250 ms; else once still
     # when 0.5 s have passed since the profile ended
     in_position_counts: int = 10
@@ -162,8 +173,14 @@ class StageParams:
     smc: SmcParams = field(default_factory=SmcParams)
     pid: PidParams = field(default_factory=PidParams)
     firmware: FirmwareParams = field(default_factory=FirmwareParams)
+    x: AxisMechanics = field(default_factory=lambda: AxisMechanics(load=1.0, cable_drag=2.05))
+    y: AxisMechanics = field(default_factory=lambda: AxisMechanics(load=0.9))
     substeps: int = 2  # RK4 sub-steps per Ts for the physics
     friction_enabled: bool = True
+
+    def mechanics(self, axis: int) -> AxisMechanics:
+        """The mechanics of axis 0 (X) or 1 (Y)."""
+        return self.y if axis == 1 else self.x
 
     def with_(self, **changes) -> StageParams:
         return replace(self, **changes)
