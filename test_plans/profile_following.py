@@ -19,6 +19,9 @@ class ProfileFollowing(Plan):
     name = "profile"
     options = {"distance_mm": Option(20.0, float, 0.001, TRAVEL_MM, help="the move's length from 0"),
                "max_tracking_error_um": Option(15.0, float, 0.001, 1e4, help="the limit on the peak tracking error"),
+               # the paper's complaint about the PID is the jitter one feels while it moves (Section II)
+               "max_speed_ripple_mm_s": Option(2.0, float, 0.001, 1e4,
+                                               help="the limit on the speed's std at cruise (the jitter)"),
                "tolerance_um": tolerance()}
 
     def total_steps(self, options: dict) -> int:
@@ -62,6 +65,8 @@ class ProfileFollowing(Plan):
     def measurements(self, summary: dict, options: dict) -> list[Measurement]:
         return [Measurement("peak tracking error", summary.get("peak_tracking_error_um", float("nan")), "um",
                             Limit(0.0, float(options["max_tracking_error_um"]))),
+                Measurement("speed ripple at cruise", summary.get("speed_ripple_mm_s", float("nan")), "mm/s",
+                            Limit(0.0, float(options["max_speed_ripple_mm_s"]))),
                 Measurement("final error", abs(summary["X"]["mean_um"]), "um", Limit(0.0, float(options["tolerance_um"])))]
 
     def report_sections(self, summary: dict) -> list[Section]:

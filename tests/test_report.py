@@ -152,9 +152,10 @@ def test_a_tiny_real_run_ends_with_both_verdicts_and_junit(tmp_path):
     out, junit = tmp_path / "tiny", tmp_path / "tiny.xml"
     done = run_rig("run", "random", "-o", "count=6", "--controller", "smc,smc-ft", "--out", str(out),
                "--rerun", "off", "--junit", str(junit))
-    assert done.returncode in (0, 1), done.stderr  # smc (no fine tuning) may miss one of 6: then 1
     summary = json.loads((out / "summary.json").read_text())
-    assert done.returncode == (0 if summary["verdict"] == "pass" else 1)
+    # seed 0: smc without fine tuning misses one of the six, fine tuning brings it in
+    assert summary["verdicts"] == {"smc": "fail", "smc-ft": "pass"}
+    assert done.returncode == 1, done.stderr
     assert summary["params_version"] == PARAMS_VERSION  # as the simulator's endpoints line said
     assert f"random: spec {summary['verdict']}" in done.stderr and "paper not compared" in done.stderr
     assert "report.html" in done.stderr and (out / "report.html").stat().st_size > 10_000
