@@ -15,7 +15,7 @@ from .params import AxisMechanics, FrictionParams, TravelParams
 
 
 def coulomb_map(friction: FrictionParams, travel: TravelParams, seed: int, axis: int,
-                mechanics: AxisMechanics = AxisMechanics()):
+                mechanics: AxisMechanics):
     """Return (grid start x0 in m, grid step in m, [Fc(x), Fs(x) - Fc(x)] in N) for one axis."""
     rng = np.random.default_rng([seed, axis, 0xF1C])
     half = travel.hard_limit + 5e-3
