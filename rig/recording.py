@@ -40,6 +40,7 @@ import rerun.blueprint as rrb
 from rerun.blueprint.archetypes import DataframeQuery
 
 from drivers.protocol import COUNT_M, AxisState
+from test_plans.scoring import TOLERANCE_UM  # the band when the run gives no tolerance
 
 __all__ = ["MODES", "NoDisplay", "RunRecording", "earlier_sessions", "has_display", "rerun_executable", "view"]
 
@@ -49,7 +50,6 @@ TICK = np.timedelta64(102_000, "ns")  # stage clock period Ts = 102 us, exact in
 TARGET_FLUSH = 256  # per-target rows buffered before one send_columns
 SPAWN_PORT = 9876
 SERVE_BIND, SERVE_PORT = "127.0.0.1", 9876
-TOLERANCE_UM = 2.0  # the band when the plan gives none (test_plans.options.tolerance)
 TELEMETRY_SIGNALS = {  # entity -> series name suffix
     "position": "position (mm)", "encoder": "encoder (mm)", "target": "target (mm)", "profile": "profile (mm)",
     "error": "error = position - target (um)", "tracking_error": "tracking error = position - profile (um)",
