@@ -4,6 +4,7 @@ measured, and without friction as Eq. (7) predicts from the motor's constants.""
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -12,14 +13,27 @@ from drivers import AxisState
 from .base import PAPER, TS, Limit, Measurement, PlanContext
 from .options import TRAVEL_MM, Option
 
-# Table I: what Eq. (7)'s frictionless response is computed from
-R, KT, KE, J, WHEEL_R = 11.0, 12.7e-3, 1.3e-3 * 60 / (2 * math.pi), 1.1e-7, 1.542e-3
+
+@dataclass(frozen=True)
+class MotorConstants:
+    R: float  # armature resistance, ohm
+    Kt: float  # torque constant, N*m/A
+    Ke: float  # back-EMF constant, V*s/rad
+    J: float  # rotor inertia, kg*m^2
+    r: float  # friction-wheel radius, m
+
+
+# The paper's Table I (Namiki coreless motor, friction wheel): the figures Eq. (7)'s
+# frictionless response is predicted from. The plan's reference, not read from the stage:
+# a stage under test is checked against what the paper's stage was built from.
+PAPER_TABLE_I = MotorConstants(R=11.0, Kt=12.7e-3, Ke=1.3e-3 * 60 / (2 * math.pi), J=1.1e-7, r=1.542e-3)
 PULSE_V = 12.0
 
 
-def frictionless_final_m(volts: float = PULSE_V, ticks: int = 1) -> float:
+def frictionless_final_m(volts: float = PULSE_V, ticks: int = 1, motor: MotorConstants = PAPER_TABLE_I) -> float:
     """Eq. (7) with b = 0: where a frictionless stage ends after `volts` for `ticks` samples."""
-    accel_per_volt, rate = WHEEL_R * KT / (J * R), KE * KT / (J * R)
+    accel_per_volt = motor.r * motor.Kt / (motor.J * motor.R)
+    rate = motor.Ke * motor.Kt / (motor.J * motor.R)
     duration = ticks * TS
     v_end = volts * accel_per_volt / rate * (1 - math.exp(-rate * duration))
     x_end = volts * accel_per_volt / rate * duration - v_end / rate
