@@ -21,7 +21,6 @@ IDLE, MOVING, SETTLING, MANUAL, FAULTED, ESTOP, OPEN_LOOP = (
 )
 PID, SMC, SMC_FT = int(Controller.PID), int(Controller.SMC), int(Controller.SMC_FT)
 MOVE_DONE, FAULT_EVENT, PUSHED = int(EventKind.MOVE_DONE), int(EventKind.FAULT), int(EventKind.PUSHED)
-INTEGRAL_AFTER_STILL = 49  # samples (5 ms) within one count before the PID integrates
 TRAVEL_LIMIT, STALL, FOLLOWING = int(Fault.TRAVEL_LIMIT), int(Fault.STALL), int(Fault.FOLLOWING_ERROR)
 REACHED, STOPPED, ABORTED = 0, 1, 2  # how a move ended: the MOVE_DONE event's last column
 
@@ -34,12 +33,12 @@ def emit(ev, n_ev, kind, axis, tick, a, b, c, d):
     return n_ev + 1
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def setpoint_counts(rec):
     return round((rec.yr + rec.shift) / rec.resolution)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def smc_voltage(rec, e1):
     """Eq. (4) with the boundary layer sat(sigma/d), in its discrete reading (see SmcParams)."""
     e2 = (e1 - rec.e_prev) / TS
@@ -49,14 +48,14 @@ def smc_voltage(rec, e1):
     return (rec.ar + rec.a_emf * rec.vr + (rec.p1 / rec.p2 - rec.a_emf) * e2 + rec.mu / rec.p2 * s) / rec.b
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def pid_voltage(rec, e1):
     """The original firmware's PID, error in um: PD while moving; the integral trims
     only once the axis has come to rest after its profile, only inside the integral
     window (integral separation) and not within one count of the setpoint."""
     e_um = e1 * 1e6
-    if (rec.state != MOVING and rec.still >= INTEGRAL_AFTER_STILL and abs(e1) <= rec.iwin
-            and abs(e1) > 1.5 * rec.resolution):  # a dead band of one count: no hunting at rest
+    if (rec.state != MOVING and rec.still >= rec.i_after_still and abs(e1) <= rec.iwin
+            and abs(e1) > rec.i_dead_band * rec.resolution):  # no hunting at rest
         rec.integ += e_um
         limit = rec.u_max / rec.ki
         rec.integ = max(-limit, min(limit, rec.integ))
@@ -123,7 +122,13 @@ def hold_here(rec):
     rec.state = IDLE
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
+def settle_time(rec):
+    """How long the encoder must stay still to count as settled: longer after a fine-tune shift."""
+    return rec.settle_ticks if rec.ft_loops == 0 else rec.ft_settle_ticks
+
+
+@njit(cache=True, inline="always")
 def settled(rec, tick):
     """When a move counts as done. SMC: still for the settle time (longer after a
     fine-tune shift). The original PID firmware: in position (within the tolerance) for
@@ -131,69 +136,84 @@ def settled(rec, tick):
     if rec.ctrl == PID:
         return rec.in_position >= rec.inpos_ticks or (
             tick - rec.settle_tick >= rec.pid_settle_timeout and rec.still >= rec.settle_ticks)
-    return rec.still >= (rec.settle_ticks if rec.ft_loops == 0 else rec.ft_settle_ticks)
+    return rec.still >= settle_time(rec)
 
 
-@njit(cache=True)
-def firmware_step(rec, axis, tick, limit_switch, ev, n_ev):
-    """One control period. The encoder has been sampled into rec.enc. Returns n_ev."""
-    rec.enc_prev = rec.enc
-    state = rec.state
-    if limit_switch and state != FAULTED and state != ESTOP:
-        return fault(rec, axis, tick, TRAVEL_LIMIT, ev, n_ev)
-    if state == FAULTED or state == ESTOP:
-        rec.u = 0.0
-        return n_ev
-    if state == OPEN_LOOP:
-        rec.u = rec.ol_volts if rec.ol_ticks > 0 else 0.0
-        rec.ol_ticks -= 1
-        return n_ev
-    if abs(rec.enc - rec.still_at) > rec.still_counts:  # still: within this many counts
+@njit(cache=True, inline="always")
+def drive_open_loop(rec):
+    """OPEN_LOOP: the commanded voltage for its ticks, then 0 V; no feedback."""
+    rec.u = rec.ol_volts if rec.ol_ticks > 0 else 0.0
+    rec.ol_ticks -= 1
+
+
+@njit(cache=True, inline="always")
+def count_stillness(rec):
+    """rec.still: samples the encoder has stayed within still_counts of where it came to rest."""
+    if abs(rec.enc - rec.still_at) > rec.still_counts:
         rec.still_at = rec.enc
         rec.still = 0
     else:
         rec.still += 1
-    if state == MANUAL:
-        rec.u = 0.0
-        if rec.still >= (rec.settle_ticks if rec.ft_loops == 0 else rec.ft_settle_ticks):
-            hold_here(rec)
-            n_ev = emit(ev, n_ev, PUSHED, axis, tick, rec.enc, 0.0, 0.0, 0.0)
-        return n_ev
-    if state == IDLE and abs(setpoint_counts(rec) - rec.enc) > rec.hold_error + rec.push_counts:
-        # the axis was pushed away from where it holds (by more than it had settled off)
-        drive_off(rec, MANUAL)
+
+
+@njit(cache=True, inline="always")
+def wait_for_the_hand(rec, axis, tick, ev, n_ev):
+    """MANUAL: drive off while pushed; once still, hold where the hand left the axis."""
+    rec.u = 0.0
+    if rec.still >= settle_time(rec):
+        hold_here(rec)
+        n_ev = emit(ev, n_ev, PUSHED, axis, tick, rec.enc, 0.0, 0.0, 0.0)
+    return n_ev
+
+
+@njit(cache=True, inline="always")
+def pushed_away(rec):
+    """IDLE: moved off its setpoint by more than it had settled off, plus the push threshold."""
+    return abs(setpoint_counts(rec) - rec.enc) > rec.hold_error + rec.push_counts
+
+
+@njit(cache=True, inline="always")
+def follow_profile(rec, tick):
+    """MOVING: the next profile sample; at its end, to SETTLING (at the target, or where a stop ended)."""
+    rec.p_ticks += 1
+    if evaluate(rec, rec.p_ticks * TS):
+        if rec.stopped == 0:
+            rec.yr = rec.target
+        else:
+            rec.target = rec.yr
+        rec.state = SETTLING
+        rec.settle_tick = tick
         rec.still = 0
-        return n_ev
+        rec.in_position = 0
 
-    if state == MOVING:
-        rec.p_ticks += 1
-        if evaluate(rec, rec.p_ticks * TS):
-            if rec.stopped == 0:
-                rec.yr = rec.target
-            else:
-                rec.target = rec.yr
-            rec.state = SETTLING
-            rec.settle_tick = tick
+
+@njit(cache=True, inline="always")
+def settle(rec, axis, tick, ev, n_ev):
+    """SETTLING: once settled, fine-tune (Fig. 10) or report the move done; a stall fault
+    when it does not settle in time (then the axis is FAULTED)."""
+    error_counts = round(rec.target / rec.resolution) - rec.enc
+    rec.in_position = rec.in_position + 1 if abs(error_counts) <= rec.inpos_counts else 0
+    if settled(rec, tick):
+        if (rec.ctrl == SMC_FT and rec.stopped == 0 and abs(error_counts) > rec.ft_counts
+                and rec.ft_loops < rec.ft_max):
+            # Fig. 10: y_r* = y_r - e, i.e. shift the setpoint by the remaining error
+            rec.shift += rec.target - rec.enc * rec.resolution
+            rec.ft_loops += 1
             rec.still = 0
-            rec.in_position = 0
-    elif state == SETTLING:
-        error_counts = round(rec.target / rec.resolution) - rec.enc
-        rec.in_position = rec.in_position + 1 if abs(error_counts) <= rec.inpos_counts else 0
-        if settled(rec, tick):
-            if (rec.ctrl == SMC_FT and rec.stopped == 0 and abs(error_counts) > rec.ft_counts
-                    and rec.ft_loops < rec.ft_max):
-                # Fig. 10: y_r* = y_r - e, i.e. shift the setpoint by the remaining error
-                rec.shift += rec.target - rec.enc * rec.resolution
-                rec.ft_loops += 1
-                rec.still = 0
-            else:
-                rec.state = IDLE
-                rec.hold_error = abs(setpoint_counts(rec) - rec.enc)
-                n_ev = emit(ev, n_ev, MOVE_DONE, axis, tick, rec.enc, tick - rec.move_tick,
-                            rec.ft_loops, rec.stopped)
-        elif tick - rec.settle_tick > rec.timeout_ticks:
-            return fault(rec, axis, tick, STALL, ev, n_ev)
+        else:
+            rec.state = IDLE
+            rec.hold_error = abs(setpoint_counts(rec) - rec.enc)
+            n_ev = emit(ev, n_ev, MOVE_DONE, axis, tick, rec.enc, tick - rec.move_tick,
+                        rec.ft_loops, rec.stopped)
+    elif tick - rec.settle_tick > rec.timeout_ticks:
+        n_ev = fault(rec, axis, tick, STALL, ev, n_ev)
+    return n_ev
 
+
+@njit(cache=True, inline="always")
+def control_law(rec, axis, tick, ev, n_ev):
+    """The drive voltage from the error to the setpoint (PID or SMC), clamped to the supply;
+    a following-error fault when a busy axis is too far off."""
     e1 = rec.yr + rec.shift - rec.enc * rec.resolution
     if rec.state != IDLE and abs(e1) > rec.follow_limit:
         return fault(rec, axis, tick, FOLLOWING, ev, n_ev)
@@ -204,6 +224,35 @@ def firmware_step(rec, axis, tick, limit_switch, ev, n_ev):
     rec.e_prev = e1
     rec.u = max(-rec.u_max, min(rec.u_max, u))
     return n_ev
+
+
+@njit(cache=True, inline="always")
+def firmware_step(rec, axis, tick, limit_switch, ev, n_ev):
+    """One control period. The encoder has been sampled into rec.enc. Returns n_ev."""
+    rec.enc_prev = rec.enc
+    state = rec.state
+    if limit_switch and state != FAULTED and state != ESTOP:
+        return fault(rec, axis, tick, TRAVEL_LIMIT, ev, n_ev)
+    if state == FAULTED or state == ESTOP:
+        rec.u = 0.0
+        return n_ev
+    if state == OPEN_LOOP:
+        drive_open_loop(rec)
+        return n_ev
+    count_stillness(rec)
+    if state == MANUAL:
+        return wait_for_the_hand(rec, axis, tick, ev, n_ev)
+    if state == IDLE and pushed_away(rec):
+        drive_off(rec, MANUAL)
+        rec.still = 0
+        return n_ev
+    if state == MOVING:
+        follow_profile(rec, tick)
+    elif state == SETTLING:
+        n_ev = settle(rec, axis, tick, ev, n_ev)
+        if rec.state == FAULTED:
+            return n_ev
+    return control_law(rec, axis, tick, ev, n_ev)
 
 
 @njit(cache=True)

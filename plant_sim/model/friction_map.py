@@ -17,7 +17,7 @@ from .params import FrictionParams, TravelParams
 def coulomb_map(friction: FrictionParams, travel: TravelParams, seed: int, axis: int):
     """Return (grid start x0 in m, grid step in m, [Fc(x), Fs(x) - Fc(x)] in N) for one axis."""
     rng = np.random.default_rng([seed, axis, 0xF1C])
-    half = travel.hard_limit + 5e-3
+    half = travel.hard_limit + friction.map_margin
     x = np.arange(-half, half + friction.map_step, friction.map_step)
     shape = np.ones_like(x)
     for wavelength in friction.harmonic_wavelengths[: friction.n_harmonics]:
@@ -27,7 +27,7 @@ def coulomb_map(friction: FrictionParams, travel: TravelParams, seed: int, axis:
     rough = _correlated_noise(rng, x.size, friction.roughness_correlation / friction.map_step)
     shape += friction.coulomb_roughness * rough
     shape += _rough_patches(rng, x, friction)
-    coulomb = friction.Fc * np.clip(shape, 0.2, None)
+    coulomb = friction.Fc * np.clip(shape, friction.coulomb_floor, None)
     stiction_excess = (friction.Fs_over_Fc - 1.0) * friction.Fc * np.clip(1.0 + friction.stiction_roughness * rough, 0.0, None)
     return float(x[0]), friction.map_step, np.stack([coulomb, stiction_excess])
 

@@ -71,6 +71,8 @@ class FrictionParams:
     patch_width: float = 100e-6  # their half-width, m
     patch_height: tuple[float, float] = (0.3, 1.5)  # their extra Coulomb level (uniform), fraction of Fc
     map_step: float = 0.5e-6  # grid of the tabulated Coulomb map, m
+    map_margin: float = 5e-3  # the map runs this far past the limit switch (the rod's end stop is inside it), m
+    coulomb_floor: float = 0.2  # the Coulomb level never drops below this fraction of Fc, however the fields add up
 
 
 @dataclass(frozen=True)
@@ -83,6 +85,12 @@ class EncoderParams:
 class TravelParams:
     hard_limit: float = 40e-3  # limit switch, m from centre: fault when reached
     soft_limit: float = 39.5e-3  # targets beyond this are refused, m from centre
+    end_stop_past_limit: float = 2e-3  # the rod's mechanical end, this far past the limit switch, m
+
+    @property
+    def end_stop(self) -> float:
+        """Where the carriage physically stops, m from centre."""
+        return self.hard_limit + self.end_stop_past_limit
 
 
 @dataclass(frozen=True)
@@ -91,6 +99,8 @@ class ProfileParams:
 
     accel: float = 0.5  # m/s^2
     vmax: float = 24e-3  # m/s
+    accel_range: tuple[float, float] = (1e-3, 5.0)  # what SET_PROFILE accepts, m/s^2
+    vmax_range: tuple[float, float] = (1e-5, 0.1)  # m/s
 
 
 @dataclass(frozen=True)
@@ -130,6 +140,8 @@ class PidParams:
     ki: float = 0.001  # V/(um*sample)
     kd: float = 0.7  # V/(um/sample)
     integral_window: float = 12e-6  # m
+    integral_after_still_ticks: int = 49  # still (within one count) this long, 5 ms, before it integrates
+    integral_dead_band_counts: float = 1.5  # nor within this of the setpoint (one count): no hunting at rest
     # its settle logic: done once within the tolerance for 250 ms; else once still
     # when 0.5 s have passed since the profile ended
     in_position_counts: int = 10
@@ -147,7 +159,12 @@ class FirmwareParams:
     following_error_limit: float = 2e-3  # m, fault beyond
     move_timeout: float = 3.0  # s after the profile ends without settling: stall fault
     push_threshold_counts: int = 25  # idle axis moved by hand more than 5 um: reported
+    open_loop_max_ticks: int = 999_999  # the longest drive test OPEN_LOOP accepts (100 s)
     estop_brake_volts: float = 12.0  # dynamic braking: u = -k*v clamped to this
+
+    @property
+    def move_timeout_ticks(self) -> int:
+        return int(round(self.move_timeout / TS))
 
 
 @dataclass(frozen=True)

@@ -191,7 +191,9 @@ class Stage:
 
     def set_profile(self, axis: str, accel: float, vmax: float) -> None:
         rec = self._rec(axis)
-        if not (1e-3 <= accel <= 5.0 and 1e-5 <= vmax <= 0.1):
+        accepts = self.params.profile
+        if not (accepts.accel_range[0] <= accel <= accepts.accel_range[1]
+                and accepts.vmax_range[0] <= vmax <= accepts.vmax_range[1]):
             raise CommandRejected(RejectCode.BAD_PARAMETER, f"profile accel {accel} m/s^2, vmax {vmax} m/s out of range")
         if rec["state"] in _BUSY:
             raise CommandRejected(RejectCode.BUSY, f"axis {axis} is moving")
@@ -223,7 +225,7 @@ class Stage:
     def open_loop(self, axis: str, volts: float, ticks: int) -> None:
         """Drive test: `volts` for `ticks` samples with no feedback, then 0 V until clear()."""
         rec = self._ready(axis)
-        if rec["state"] != AxisState.IDLE or not abs(volts) <= rec["u_max"] or not 0 < ticks < 1_000_000:
+        if rec["state"] != AxisState.IDLE or not abs(volts) <= rec["u_max"] or not 0 < ticks <= self.params.firmware.open_loop_max_ticks:
             raise CommandRejected(RejectCode.BAD_PARAMETER, "open loop needs an idle axis, |volts| <= supply, 0 < ticks")
         firmware.open_loop(self._axes[self._index(axis)], float(volts), int(ticks))
 

@@ -1,0 +1,74 @@
+"""The kernel's numbers come from the params: the axis record, the firmware's limits, the
+rod's end stop and the friction map follow StageParams; the impulse plan's Table I is
+the paper's, which the simulated motor is built to."""
+
+from __future__ import annotations
+
+import dataclasses
+from operator import attrgetter
+
+import numpy as np
+import pytest
+
+from plant_sim.model import CommandRejected, Stage, StageParams
+from plant_sim.model.axis_state import AXIS_FIELDS, new_axes
+from plant_sim.model.friction_map import coulomb_map
+from plant_sim.model.overrides import tunable, with_overrides
+from plant_sim.model.params import MotorParams
+from test_plans.impulse import PAPER_TABLE_I, frictionless_final_m
+
+
+def test_every_parameter_in_the_axis_record_follows_the_params():
+    """Each tunable number changed by half again: the record carries every one that it holds."""
+    params = with_overrides(StageParams(), {name: value * 1.5 + 1 for name, value in tunable().items()})
+    rec = new_axes(params, 2)
+    from_params = [(name, path) for name, _, path in AXIS_FIELDS if isinstance(path, str)]
+    assert len(from_params) > 30
+    for name, path in from_params:
+        assert rec[name].tolist() == [attrgetter(path)(params)] * 2, name
+
+
+def test_the_open_loop_and_profile_ranges_are_the_params():
+    stage = Stage(params=StageParams().with_(
+        firmware=dataclasses.replace(StageParams().firmware, open_loop_max_ticks=10),
+        profile=dataclasses.replace(StageParams().profile, accel_range=(0.1, 1.0), vmax_range=(1e-3, 0.05))))
+    with pytest.raises(CommandRejected):
+        stage.open_loop("X", 1.0, 11)
+    stage.open_loop("X", 1.0, 10)
+    stage.clear("X")
+    for accel, vmax in ((2.0, 0.01), (0.05, 0.01), (0.5, 0.06)):
+        with pytest.raises(CommandRejected):
+            stage.set_profile("X", accel, vmax)
+    stage.set_profile("X", 1.0, 0.05)
+    Stage().set_profile("X", 2.0, 0.06)  # the defaults take them
+
+
+@pytest.mark.parametrize("past_limit", [1e-3, 2e-3])
+def test_the_carriage_stops_at_the_rods_end_past_the_limit_switch(past_limit):
+    params = StageParams(friction_enabled=False)
+    params = params.with_(travel=dataclasses.replace(params.travel, end_stop_past_limit=past_limit))
+    stage = Stage(params=params)
+    stage.open_loop("X", 12.0, 30_000)  # ~0.4 m/s: into the limit switch, then coasting into the end
+    stage.run_for(0.5)
+    assert stage.true_position_m("X") == params.travel.hard_limit + past_limit
+
+
+def test_the_friction_map_spans_the_travel_and_its_margin_and_keeps_its_floor():
+    friction = dataclasses.replace(StageParams().friction, map_margin=1e-3, coulomb_floor=0.9)
+    travel = StageParams().travel
+    x0, step, (coulomb, _) = coulomb_map(friction, travel, seed=0, axis=0)
+    assert x0 == -(travel.hard_limit + 1e-3)
+    assert x0 + (len(coulomb) - 1) * step == pytest.approx(travel.hard_limit + 1e-3, abs=step)
+    assert coulomb.min() == pytest.approx(0.9 * friction.Fc)  # the floor is reached (rough patches aside)
+    _, _, (default, _) = coulomb_map(StageParams().friction, travel, seed=0, axis=0)
+    assert default.min() < 0.9 * friction.Fc
+
+
+def test_the_simulated_motor_is_the_papers_table_i():
+    motor = MotorParams()
+    assert (motor.R, motor.Kt, motor.Ke, motor.J, motor.r) == dataclasses.astuple(PAPER_TABLE_I)
+    frictionless = Stage(params=StageParams(friction_enabled=False))
+    frictionless.open_loop("X", 12.0, 1)
+    frictionless.run_for(0.2)
+    assert frictionless.true_position_m("X") == pytest.approx(frictionless_final_m(), rel=1e-4)
+    assert np.isclose(frictionless_final_m() * 1e6, 150, atol=5)  # Fig. 9's frictionless figure
