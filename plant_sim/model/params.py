@@ -177,7 +177,8 @@ class StageParams:
     smc: SmcParams = field(default_factory=SmcParams)
     pid: PidParams = field(default_factory=PidParams)
     firmware: FirmwareParams = field(default_factory=FirmwareParams)
-    substeps: int = 2  # RK4 sub-steps per Ts for the physics
+    substeps: int = 2  # RK4 sub-steps per Ts for the physics, at least
+    stiff_substeps: float = 4.0  # and at least this many per unit of Ts*sigma0*|v|/Fc (the bristles' rate)
     friction_enabled: bool = True
 
     def with_(self, **changes) -> "StageParams":

@@ -50,7 +50,7 @@ def physics_step(rec, u, fc, fs_excess):
     if rec.friction_on == 1:
         # the bristle equation stiffens with speed (rate sigma0*|v|/g): keep RK4 well inside
         # its stability region when the stage is pushed fast, e.g. by hand
-        stiff = 4.0 * TS * rec.sigma0 * abs(v) / fc
+        stiff = rec.stiff_substeps * TS * rec.sigma0 * abs(v) / fc
         if stiff > n:
             n = min(MAX_SUBSTEPS, int(stiff) + 1)
     h = TS / n
@@ -66,10 +66,10 @@ def physics_step(rec, u, fc, fs_excess):
         x = math.copysign(rec.end_stop, x)
         v = 0.0
     rec.x, rec.v, rec.z = x, v, z
-    _, accel, _ = _derivatives(rec, x, v, z, u, fc, fs_excess)
-    if abs(v) < REST_SPEED and abs(accel) < REST_ACCEL:
-        rec.resting = 1
-        rec.u_rest = u
-        rec.f_rest = rec.f_ext
-    else:
-        rec.resting = 0
+    rec.resting = 0
+    if abs(v) < REST_SPEED:  # the acceleration is only needed then
+        _, accel, _ = _derivatives(rec, x, v, z, u, fc, fs_excess)
+        if abs(accel) < REST_ACCEL:
+            rec.resting = 1
+            rec.u_rest = u
+            rec.f_rest = rec.f_ext
