@@ -9,6 +9,11 @@ none comes (`retries` times): the stage re-acks a repeated frame without doing i
 A NACK raises CommandRejected. Timeouts are wall-clock seconds; the stage's own times
 (ticks, settle times) are stage clock. Answers one stage could not have sent (see
 drivers.router) raise ForeignNode from then on: no result is returned past them.
+
+python-can gives a bus one Notifier: a program that has one on the bus already hands it
+over (`StageClient(bus, notifier=notifier)`); the client adds its listeners to it and takes
+them off again on close(), leaving the notifier running. Without one the client makes its
+own and stops it on close().
 """
 
 from __future__ import annotations
@@ -28,7 +33,7 @@ from .protocol import AXES, CONTROLLERS, NO_AXIS, PID_PARAMS, SMC_PARAMS, AxisSt
 from .results import AxisStatus, MoveResult
 from .router import FrameRouter
 
-SOFT_LIMIT_M = 39.5e-3
+SOFT_LIMIT_M = 39.5e-3  # the paper's stage, from SET_ZERO; a station file's [stage] soft_limit_mm sets another
 CLOCK_STALE_S = 30.0  # 2**31 ticks pass in ~3.6 min of an idle simulator at 1000x: re-read the clock well before
 _BUSY = (AxisState.MOVING, AxisState.SETTLING)
 
@@ -49,13 +54,16 @@ class _Serialised(can.Listener):
         with self._lock:
             self.listener(msg)
 
+    def on_error(self, exc: Exception) -> None:
+        self.listener.on_error(exc)  # the bus failed: a listener waiting on frames hears of it
+
     def stop(self) -> None:
         self.listener.stop()
 
 
 class StageClient:
     def __init__(self, bus: can.BusABC, *, timeout: float = 1.0, retries: int = 3,
-                 before_blocking: Callable[[float], bool] | None = None):
+                 before_blocking: Callable[[float], bool] | None = None, notifier: can.Notifier | None = None):
         self.bus = bus
         self.timeout = timeout  # s to wait for each answer
         self.retries = retries  # sends after the first when no answer comes
@@ -65,7 +73,12 @@ class StageClient:
         self.before_blocking = before_blocking
         self.travel_limits_m = (-SOFT_LIMIT_M, SOFT_LIMIT_M)  # targets outside are refused before sending
         self._router = FrameRouter()
-        self._notifier = can.Notifier(bus, [self._router], timeout=0.1)
+        if notifier is not None and bus not in (notifier.bus if isinstance(notifier.bus, tuple) else (notifier.bus,)):
+            raise ValueError("the notifier given does not serve this client's bus")
+        self._owns_notifier = notifier is None
+        self._notifier = can.Notifier(bus, [self._router], timeout=0.1) if notifier is None else notifier
+        if notifier is not None:
+            notifier.add_listener(self._router)
         self._seq = random.randrange(1 << 16)  # a fresh client should not repeat the last one's seq
         self._last_seq: dict[int, int] = {}  # per command ID: never send the same seq twice in a row
         self._moves: dict[str, _Move] = {}
@@ -113,7 +126,12 @@ class StageClient:
         if self._closed:
             return
         self._closed = True
-        self._notifier.stop()
+        if self._owns_notifier:
+            self._notifier.stop()
+        else:  # someone else's: it goes on without this client
+            for listener in [self._router, *self._sent_listeners.values()]:
+                self._notifier.remove_listener(listener)
+            self._sent_listeners.clear()
         if self._owns_bus:
             self.bus.shutdown()
 

@@ -10,8 +10,8 @@ from operator import attrgetter
 import numpy as np
 import pytest
 
-from plant_sim.model import CommandRejected, Stage, StageParams
-from plant_sim.model.axis_state import AXIS_FIELDS, new_axes
+from plant_sim.model import Rejected, Stage, StageParams
+from plant_sim.model.axis_record import AXIS_FIELDS, new_axes
 from plant_sim.model.friction_map import coulomb_map
 from plant_sim.model.overrides import tunable, with_overrides
 from plant_sim.model.params import MotorParams
@@ -32,12 +32,12 @@ def test_the_open_loop_and_profile_ranges_are_the_params():
     stage = Stage(params=StageParams().with_(
         firmware=dataclasses.replace(StageParams().firmware, open_loop_max_ticks=10),
         profile=dataclasses.replace(StageParams().profile, accel_range=(0.1, 1.0), vmax_range=(1e-3, 0.05))))
-    with pytest.raises(CommandRejected):
+    with pytest.raises(Rejected):
         stage.open_loop("X", 1.0, 11)
     stage.open_loop("X", 1.0, 10)
     stage.clear("X")
     for accel, vmax in ((2.0, 0.01), (0.05, 0.01), (0.5, 0.06)):
-        with pytest.raises(CommandRejected):
+        with pytest.raises(Rejected):
             stage.set_profile("X", accel, vmax)
     stage.set_profile("X", 1.0, 0.05)
     Stage().set_profile("X", 2.0, 0.06)  # the defaults take them

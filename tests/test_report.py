@@ -11,10 +11,11 @@ import xml.etree.ElementTree as ET
 import numpy as np
 import pytest
 
+from plant_sim.model.params import PARAMS_VERSION
 from rig import runner
-from rig.paper import paper_measurements, paper_verdict, spec_verdict
+from rig.paper import paper_verdict, spec_verdict
 from rig.results import ResultsFile, write_json
-from test_plans.base import PAPER, Limit, Measurement
+from test_plans import PAPER, Limit, Measurement, find_plan
 from test_plans.targets import fig11_targets
 from tests.conftest import rig
 
@@ -38,7 +39,8 @@ def fig11_run(directory, max_multiple: int, spreads: dict[str, tuple[float, floa
                                     "target_mm": float(target) * 1e3, "encoder_mm": float(target) * 1e3,
                                     "reference_mm": float(target) * 1e3 + error * 1e-3, "error_um": error,
                                     "settle_time_s": 0.1, "fine_tune_loops": 0, "pass": abs(error) <= 2, "tick": index})
-    write_json(directory / "extras.json", {c: {"stage_ticks": 1000 * len(targets)} for c in spreads} | {"_wall_time_s": 3.0})
+    write_json(directory / "extras.json", {c: {"stage_ticks": 1000 * len(targets)} for c in spreads}
+               | {"_wall_time_s": 3.0, "_params_version": PARAMS_VERSION})  # as a simulated run records it
     return spec
 
 
@@ -90,7 +92,7 @@ def test_the_whole_sweep_is_judged_against_table2(tmp_path):
 
 def test_an_smc_that_never_misses_does_not_reproduce_the_paper():
     perfect = {a: {"n": 5684, "mean_um": 0.0, "std_um": 0.5, "within_2um": 5684, "pct_within_2um": 100.0} for a in "XY"}
-    found = paper_measurements("fig11", "smc", perfect, {"max_multiple": 250})
+    found = find_plan("fig11").paper_measurements("smc", perfect, {"max_multiple": 250})
     assert paper_verdict(found) == "not reproduced" and spec_verdict(found) == "fail"  # only paper limits here
     assert [m.passed for m in found] == [False, False, False, False]
 
@@ -120,20 +122,21 @@ def test_profile_and_tile_scan_figures(tmp_path):
     t = np.linspace(0, 1, 200)
     trace = {"t_s": t.tolist(), "profile_mm": (20 * t).tolist(), "reference_mm": (20 * t - 0.005).tolist()}
     write_json(tmp_path / "extras.json", {"smc-ft": {"trace": trace}})
-    drawn = draw_figures(tmp_path, {"plan": "profile", "controllers": {"smc-ft": {}}})
+    drawn = draw_figures(tmp_path, {"plan": "profile", "controllers": {"smc-ft": {}}}, find_plan("profile"))
     assert list(drawn) == ["fig13-tracking"] and (tmp_path / "figures" / "fig13-tracking.png").exists()
     tiles = {"plan": "tile-scan", "controllers": {"pid": {}, "smc-ft": {}},
              "cases": [{"case": "I", "time_s": {"pid": 90.0, "smc-ft": 50.0}}]}
-    assert list(draw_figures(tmp_path, tiles)) == ["table4-bars"]
+    assert list(draw_figures(tmp_path, tiles, find_plan("tile-scan"))) == ["table4-bars"]
 
 
 def test_a_tiny_real_run_ends_with_both_verdicts_and_junit(tmp_path):
     out, junit = tmp_path / "tiny", tmp_path / "tiny.xml"
-    done = rig("run", "random", "--count", "6", "--controller", "smc,smc-ft", "--out", str(out),
+    done = rig("run", "random", "-o", "count=6", "--controller", "smc,smc-ft", "--out", str(out),
                "--rerun", "off", "--junit", str(junit))
     assert done.returncode in (0, 1), done.stderr
     summary = json.loads((out / "summary.json").read_text())
     assert done.returncode == (0 if summary["verdict"] == "pass" else 1)
+    assert summary["params_version"] == PARAMS_VERSION  # as the simulator's endpoints line said
     assert f"random: spec {summary['verdict']}" in done.stderr and "paper not compared" in done.stderr
     assert "report.html" in done.stderr and (out / "report.html").stat().st_size > 10_000
     assert "Table III" in (out / "report.md").read_text() and (out / "figures" / "random-histograms.png").exists()

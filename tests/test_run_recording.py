@@ -27,7 +27,7 @@ DWELL_TICKS = 4902  # the 0.5 s the plans wait before reading the reference
 @pytest.fixture(scope="module")
 def run(tmp_path_factory):
     out = tmp_path_factory.mktemp("runs") / "random"
-    done = rig("run", "random", "--count", "8", "--controller", "pid,smc-ft", "-o", "landing_trace=4",
+    done = rig("run", "random", "-o", "count=8", "--controller", "pid,smc-ft", "-o", "landing_trace=4",
                "-o", "telemetry_file=1", "--out", str(out))
     assert done.returncode in (0, 1), done.stderr
     return out, read_rrd(out / "run.rrd"), pd.read_csv(out / "results.csv")
@@ -57,7 +57,7 @@ def test_every_fourth_landing_is_recorded_at_every_tick(run):
     seq, ticks = (frames.column(name).to_numpy().astype(np.int64) for name in ("seq", "tick"))
     mine = rows.query("controller == 'smc-ft'").sort_values("index")
     for index, done, settle_s in zip(mine["index"], mine["tick"], mine["settle_time_s"]):
-        window = (ticks >= done - 0.5 * settle_s / 102e-6) & (ticks <= done + DWELL_TICKS)
+        window = (ticks >= done - 0.5 * settle_s / protocol.TICK_S) & (ticks <= done + DWELL_TICKS)
         if index % 4 == 0:
             consecutive = np.diff(seq[window]) == 1
             assert consecutive.sum() > DWELL_TICKS / 2
@@ -65,7 +65,7 @@ def test_every_fourth_landing_is_recorded_at_every_tick(run):
             in_window = recorded[(recorded >= ticks[window][0]) & (recorded <= ticks[window][-1])]
             np.testing.assert_array_equal(in_window, ticks[window])  # all of them in run.rrd
         else:
-            assert window.sum() < (DWELL_TICKS + settle_s / 102e-6) / 490 + 3
+            assert window.sum() < (DWELL_TICKS + settle_s / protocol.TICK_S) / 490 + 3
 
 
 def test_telemetry_parquet_holds_every_frame_received(run):
@@ -100,7 +100,7 @@ def _children(pid: int) -> list[int]:
 
 def test_a_resume_after_a_dead_stage_keeps_every_trace_and_records_every_row(tmp_path):
     out = tmp_path / "cut"
-    proc = subprocess.Popen([sys.executable, "-m", "rig.cli", "run", "random", "--count", "24", "--controller",
+    proc = subprocess.Popen([sys.executable, "-m", "rig.cli", "run", "random", "-o", "count=24", "--controller",
                              "smc-ft", "--seed", "3", "--out", str(out)],
                             env=ENV, cwd=ROOT, text=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     deadline = time.monotonic() + 120
