@@ -12,7 +12,9 @@ import math
 import numpy as np
 from numba import njit
 
-from .firmware.control import MANUAL, MOVING, OPEN_LOOP, SETTLING, firmware_step
+from .firmware.control import (
+    ESTOP, FAULTED, MANUAL, MOVING, OPEN_LOOP, SETTLING, firmware_step, holds, pass_held_ticks,
+)
 from .physics import at_rest, physics_step
 
 TRACE_FIELDS = ("target", "profile", "reference", "encoder", "voltage", "sigma", "state")
@@ -56,6 +58,21 @@ def interpolate(fmap, x0, inv_dx, x):
     return fmap[i] * (1.0 - w) + fmap[i + 1] * w
 
 
+@njit(cache=True, inline="always")
+def all_hold(axes):
+    """Every axis at rest, unpushed, its encoder and limit switch as they were, and its
+    firmware about to change nothing but counters: the samples until something is
+    asked of the stage are all alike."""
+    for i in range(axes.shape[0]):
+        rec = axes[i]
+        if rec.resting != 1 or rec.push_ticks != 0 or not at_rest(rec, rec.u) \
+                or int(math.floor(rec.x / rec.resolution + 0.5)) != rec.enc or rec.enc_prev != rec.enc \
+                or (abs(rec.x) >= rec.hard_limit and rec.state != FAULTED and rec.state != ESTOP) \
+                or not holds(rec):
+            return False
+    return True
+
+
 @njit(cache=True)
 def run_ticks(axes, tick0, n_ticks, fmaps, x0, inv_dx, ref_noise, seed,
               ev, trace, decimation, stop_on_event):
@@ -63,12 +80,24 @@ def run_ticks(axes, tick0, n_ticks, fmaps, x0, inv_dx, ref_noise, seed,
 
     Returns (ticks run, events written, trace rows written). Stops early after a
     sample that emitted an event (if stop_on_event) or when a buffer is full.
+    Samples where every axis holds (all_hold) are passed over up to the next traced one,
+    with the same result as running them.
     """
     n_ev = 0
     rows = 0
     n_axes = axes.shape[0]
-    for k in range(n_ticks):
+    k = 0
+    while k < n_ticks:
         tick = tick0 + k
+        if all_hold(axes):
+            skip = n_ticks - k
+            if decimation > 0:
+                skip = min(skip, (decimation - tick % decimation) % decimation)
+            if skip > 0:
+                for i in range(n_axes):
+                    pass_held_ticks(axes[i], skip)
+                k += skip
+                continue
         log_row = decimation > 0 and tick % decimation == 0
         if log_row:
             trace[rows, 0] = tick
@@ -96,9 +125,10 @@ def run_ticks(axes, tick0, n_ticks, fmaps, x0, inv_dx, ref_noise, seed,
                     rec.f_ext = 0.0
         if log_row:
             rows += 1
+        k += 1
         if (stop_on_event and n_ev > before) or n_ev + 2 * n_axes > ev.shape[0] \
                 or rows >= trace.shape[0]:
-            return k + 1, n_ev, rows
+            return k, n_ev, rows
     return n_ticks, n_ev, rows
 
 

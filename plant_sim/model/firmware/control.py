@@ -43,27 +43,28 @@ def setpoint_counts(rec):
 
 @njit(cache=True, inline="always")
 def smc_voltage(rec, e1):
-    """Eq. (4) with the boundary layer sat(sigma/d), in its discrete reading (see SmcParams)."""
+    """Eq. (4) with the boundary layer sat(sigma/d), in its discrete reading (see SmcParams).
+    Returns (voltage, sigma)."""
     e2 = (e1 - rec.e_prev) / TS
     sigma = rec.p1 * e1 + rec.p2 * rec.lam * e2
-    rec.sigma = sigma
     s = max(-1.0, min(1.0, sigma / rec.d))
-    return (rec.ar + rec.a_emf * rec.vr + (rec.p1 / rec.p2 - rec.a_emf) * e2 + rec.mu / rec.p2 * s) / rec.b
+    return (rec.ar + rec.a_emf * rec.vr + (rec.p1 / rec.p2 - rec.a_emf) * e2 + rec.mu / rec.p2 * s) / rec.b, sigma
 
 
 @njit(cache=True, inline="always")
 def pid_voltage(rec, e1):
     """The original firmware's PID, error in um: PD while moving; the integral trims
     only once the axis has come to rest after its profile, only inside the integral
-    window (integral separation) and not within one count of the setpoint."""
+    window (integral separation) and not within one count of the setpoint.
+    Returns (voltage, the integral)."""
     e_um = e1 * 1e6
+    integ = rec.integ
     if (rec.state != MOVING and rec.still >= rec.i_after_still and abs(e1) <= rec.iwin
             and abs(e1) > rec.i_dead_band * rec.resolution):  # no hunting at rest
-        rec.integ += e_um
+        integ += e_um
         limit = rec.u_max / rec.ki
-        rec.integ = max(-limit, min(limit, rec.integ))
-    rec.sigma = 0.0
-    return rec.kp * e_um + rec.ki * rec.integ + rec.kd * (e_um - rec.e_prev * 1e6)
+        integ = max(-limit, min(limit, integ))
+    return rec.kp * e_um + rec.ki * integ + rec.kd * (e_um - rec.e_prev * 1e6), integ
 
 
 @njit(cache=True)
@@ -221,12 +222,48 @@ def control_law(rec, axis, tick, ev, n_ev):
     if rec.state != IDLE and abs(e1) > rec.follow_limit:
         return fault(rec, axis, tick, FOLLOWING, ev, n_ev)
     if rec.ctrl == PID:
-        u = pid_voltage(rec, e1)
+        u, rec.integ = pid_voltage(rec, e1)
+        rec.sigma = 0.0
     else:
-        u = smc_voltage(rec, e1)
+        u, rec.sigma = smc_voltage(rec, e1)
     rec.e_prev = e1
     rec.u = max(-rec.u_max, min(rec.u_max, u))
     return n_ev
+
+
+@njit(cache=True, inline="always")
+def holds(rec):
+    """True when the next control period would change nothing but the stillness count
+    (IDLE) or the spent open-loop ticks: the axis holds still with the voltage the control
+    law gives it already, or its drive is off. (The caller checks that the physics is at
+    rest, the encoder unchanged and the limit switch clear.)"""
+    state = rec.state
+    if state == FAULTED or state == ESTOP or state == OPEN_LOOP:
+        return rec.u == 0.0 and (state != OPEN_LOOP or rec.ol_ticks <= 0)
+    if state != IDLE or abs(rec.enc - rec.still_at) > rec.still_counts or pushed_away(rec):
+        return False
+    e1 = rec.yr + rec.shift - rec.enc * rec.resolution
+    if e1 != rec.e_prev:
+        return False
+    if rec.ctrl == PID:
+        if rec.still < rec.i_after_still:
+            return False  # its integral may start trimming
+        u, integ = pid_voltage(rec, e1)
+        sigma = 0.0
+        if integ != rec.integ:
+            return False
+    else:
+        u, sigma = smc_voltage(rec, e1)
+    return sigma == rec.sigma and max(-rec.u_max, min(rec.u_max, u)) == rec.u
+
+
+@njit(cache=True, inline="always")
+def pass_held_ticks(rec, n):
+    """What n periods do to an axis that holds(): count them."""
+    if rec.state == IDLE:
+        rec.still += n
+    elif rec.state == OPEN_LOOP:
+        rec.ol_ticks -= n
 
 
 @njit(cache=True, inline="always")
