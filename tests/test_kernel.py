@@ -72,3 +72,32 @@ def test_the_simulated_motor_is_the_papers_table_i():
     frictionless.run_for(0.2)
     assert frictionless.true_position_m("X") == pytest.approx(frictionless_final_m(), rel=1e-4)
     assert np.isclose(frictionless_final_m() * 1e6, 150, atol=5)  # Fig. 9's frictionless figure
+
+
+def _a_session(stage: Stage) -> list:
+    """Moves, dwells, a push, a drive test, an emergency stop: what each step leaves behind."""
+    seen = []
+
+    def note(events):
+        seen.append((stage.tick, events, [(stage.status(a), stage.reference_m(a), stage.voltage(a)) for a in "XY"]))
+
+    stage.set_controller("Y", "pid")
+    for target in (1e-3, -0.4e-3, 2.5e-3):
+        stage.move("X", target)
+        stage.move("Y", -target)
+        note(stage.run_for(0.8))
+    stage.push("X", 3.0, 0.05)
+    note(stage.run_for(0.6))
+    stage.open_loop("Y", 6.0, 5)
+    note(stage.run_for(0.3))
+    stage.clear("Y")
+    note(stage.estop() + stage.run_for(0.2))
+    return seen
+
+
+def test_samples_passed_over_while_every_axis_holds_end_as_if_run():
+    """Traced at every tick, the kernel runs each sample; untraced, it passes over those where
+    every axis holds (the dwells): the same events and readings, bit for bit."""
+    every = Stage(seed=2)
+    every.enable_trace(1, 1 << 14)
+    assert _a_session(every) == _a_session(Stage(seed=2))
