@@ -77,7 +77,7 @@ class Station:
     soft_limit_mm: float | None = None
 
     @classmethod
-    def load(cls, path: str | Path) -> "Station":
+    def load(cls, path: str | Path) -> Station:
         path = Path(path)
         data = read_toml(path, "station file", StationError)
         _check_schema(path, data)

@@ -6,6 +6,7 @@ from __future__ import annotations
 import xml.etree.ElementTree as ET
 
 import numpy as np
+import pytest
 
 from rig.compare import compare_errors
 from rig.junit import compare_junit, run_junit, write_junit
@@ -65,11 +66,12 @@ def test_a_run_that_stopped_early_is_an_error_per_controller(tmp_path):
     assert "exit code 3" in errors[0].get("message") and f"rig resume {tmp_path}" in errors[0].get("message")
 
 
+@pytest.mark.e2e
 def test_rig_run_writes_junit_when_the_stage_fails_to_start(tmp_path):
-    from tests.conftest import rig
+    from rig.testing import run_rig
 
     junit = tmp_path / "dead.xml"
-    done = rig("run", "random", "-o", "count=2", "--out", str(tmp_path / "dead"), "--rerun", "off",
+    done = run_rig("run", "random", "-o", "count=2", "--out", str(tmp_path / "dead"), "--rerun", "off",
                "--plant-sim-arg=--no-such-option", "--junit", str(junit))
     assert done.returncode == 3
     (error,) = ET.parse(junit).getroot().iter("error")

@@ -14,10 +14,11 @@ from pathlib import Path
 import pytest
 
 from rig.simulator import ChannelLock, SimulatorError, SimulatorProcess
-from tests.conftest import ENV, ROOT
+from rig.testing import ENV, ROOT, recorded_plant_sim_pid, wait_for, wait_for_rows
 
 PARENT = """
 import sys
+import time
 from rig.simulator import SimulatorProcess
 sim = SimulatorProcess(seed=0, speed="max", extra_args=["--no-telemetry"], log_path=sys.argv[1]).start()
 print(sim.process.pid, flush=True)
@@ -35,14 +36,13 @@ def state(pid: int) -> str:
 
 def wait_ended(pid: int, timeout_s: float) -> bool:
     """Gone, or a zombie (reparented to an init that may not reap it): it ran its last."""
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if state(pid) in ("", "Z", "X"):
-            return True
-        time.sleep(0.05)
-    return False
+    try:
+        return wait_for(lambda: state(pid) in ("", "Z", "X"), timeout_s, f"the end of pid {pid}", poll_s=0.05)
+    except TimeoutError:
+        return False
 
 
+@pytest.mark.e2e
 @pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGTERM])
 def test_plant_sim_ends_when_the_process_that_started_it_is_killed(tmp_path, sig):
     log = tmp_path / "plant-sim.log"
@@ -62,13 +62,7 @@ def test_plant_sim_ends_when_the_process_that_started_it_is_killed(tmp_path, sig
             os.kill(sim_pid, signal.SIGKILL)
 
 
-def children(pid: int) -> list[int]:
-    out = []
-    for task in Path(f"/proc/{pid}/task").iterdir():
-        out += [int(c) for c in (task / "children").read_text().split()]
-    return out
-
-
+@pytest.mark.e2e
 def test_a_frozen_stage_is_reported_as_not_answering_not_as_killed(tmp_path):
     out = tmp_path / "frozen"
     proc = subprocess.Popen([sys.executable, "-m", "rig.cli", "run", "random", "-o", "count=30", "--seed", "6",
@@ -76,12 +70,8 @@ def test_a_frozen_stage_is_reported_as_not_answering_not_as_killed(tmp_path):
                             env=ENV, cwd=ROOT, text=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     sims: list[int] = []
     try:
-        deadline = time.monotonic() + 300
-        while not (out / "results.csv").exists() or len((out / "results.csv").read_text().splitlines()) < 3:
-            assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()
-            time.sleep(0.05)
-        sims = [pid for pid in children(proc.pid) if "plant_sim.bench.cli" in Path(f"/proc/{pid}/cmdline").read_text()]
-        assert len(sims) == 1
+        wait_for_rows(proc, out, 2, timeout_s=300)
+        sims = [recorded_plant_sim_pid(out)]  # the plant-sim this rig started
         os.kill(sims[0], signal.SIGSTOP)
         _, err = proc.communicate(timeout=120)  # its ACK or telemetry timeout, then 5 s for SIGTERM
     finally:
@@ -147,6 +137,7 @@ def test_a_second_run_on_a_held_vcan_falls_back_to_slcan(channel, monkeypatch):
         second.lock.release()
 
 
+@pytest.mark.e2e
 def test_plant_sim_whose_parent_ended_before_it_was_up_stops_at_once(tmp_path):
     gone = subprocess.Popen([sys.executable, "-c", "pass"])
     gone.wait()  # a pid that is not our parent (any more): as if the rig died while plant-sim started
@@ -156,6 +147,7 @@ def test_plant_sim_whose_parent_ended_before_it_was_up_stops_at_once(tmp_path):
     assert done.returncode == 0 and f"(pid {gone.pid}) has ended: stopping" in done.stderr
 
 
+@pytest.mark.e2e
 def test_the_rig_refuses_targets_beyond_the_simulated_stages_own_soft_limit_or_the_station_files(tmp_path):
     from drivers import TargetOutOfRange
     from rig.connection import Connection

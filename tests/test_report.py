@@ -15,9 +15,9 @@ from plant_sim.model.params import PARAMS_VERSION
 from rig import runner
 from rig.paper import paper_verdict, spec_verdict
 from rig.results import ResultsFile, write_json
+from rig.testing import run_rig
 from test_plans import PAPER, Limit, Measurement, find_plan
 from test_plans.targets import fig11_targets
-from tests.conftest import rig
 
 
 def fig11_run(directory, max_multiple: int, spreads: dict[str, tuple[float, float]], seed: int = 0) -> runner.RunSpec:
@@ -129,11 +129,12 @@ def test_profile_and_tile_scan_figures(tmp_path):
     assert list(draw_figures(tmp_path, tiles, find_plan("tile-scan"))) == ["table4-bars"]
 
 
+@pytest.mark.e2e
 def test_a_tiny_real_run_ends_with_both_verdicts_and_junit(tmp_path):
     out, junit = tmp_path / "tiny", tmp_path / "tiny.xml"
-    done = rig("run", "random", "-o", "count=6", "--controller", "smc,smc-ft", "--out", str(out),
+    done = run_rig("run", "random", "-o", "count=6", "--controller", "smc,smc-ft", "--out", str(out),
                "--rerun", "off", "--junit", str(junit))
-    assert done.returncode in (0, 1), done.stderr
+    assert done.returncode == 0, done.stderr
     summary = json.loads((out / "summary.json").read_text())
     assert done.returncode == (0 if summary["verdict"] == "pass" else 1)
     assert summary["params_version"] == PARAMS_VERSION  # as the simulator's endpoints line said

@@ -9,13 +9,14 @@ and the simulated firmware use. Its value tables are declared as enums in vocabu
 from __future__ import annotations
 
 from pathlib import Path
+from typing import cast
 
 import can
 import cantools
 
 from .vocabulary import AXES, CONTROLLERS, PID_PARAMS, SMC_PARAMS, TICK_S, AxisState, Controller, ErrorCode, Fault
 
-DATABASE = cantools.database.load_file(Path(__file__).with_name("stage.dbc"))
+DATABASE = cast(cantools.database.can.Database, cantools.database.load_file(Path(__file__).with_name("stage.dbc")))
 
 COUNT_M = DATABASE.get_message_by_name("MOVE").get_signal_by_name("target").scale  # 0.2 um
 CLOCK_MASK = 0xFFFFFFFF  # most frames carry the low 32 bits of the stage clock

@@ -43,7 +43,7 @@ class InProcessStage:
         """fn(stage) run by the server thread between batches; returns its result."""
         return self.server.call(fn).result(timeout_s)
 
-    def start(self) -> "InProcessStage":
+    def start(self) -> InProcessStage:
         self._thread.start()
         return self
 
@@ -55,7 +55,7 @@ class InProcessStage:
         if self.telemetry is not None:
             self.telemetry.close()
 
-    def __enter__(self) -> "InProcessStage":
+    def __enter__(self) -> InProcessStage:
         return self.start()
 
     def __exit__(self, *exc) -> None:

@@ -183,5 +183,5 @@ class StageParams:
     stiff_substeps: float = 3.0  # and at least this many per unit of Ts*sigma0*|v|/Fc (the bristles' rate)
     friction_enabled: bool = True
 
-    def with_(self, **changes) -> "StageParams":
+    def with_(self, **changes) -> StageParams:
         return replace(self, **changes)
