@@ -1,14 +1,16 @@
 """One simulated unit, the way a campaign runs it: fig11 (k = 1..250, X and Y together)
 with smc-ft on the direct Stage API (rig.campaign.run_task: no bus), timed; and its
-Table II figures with the stage's integrator against the reference, the integrator as
-it was (RK4, 2 sub-steps per Ts, 4 per unit of bristle stiffness) at twice the sub-steps.
+Table II figures with the stage's integrator (RK4, 2 sub-steps per Ts, 4 per unit of
+bristle stiffness) and with a faster candidate (1 and 3) against the reference: the
+stage's integrator at twice the sub-steps.
 
     .venv/bin/python benchmarks/unit_speed.py [--runs 3] [--max-multiple 250]
 
 Prints the wall time (median of --runs; the CPU time too, which moves less when the
-machine is loaded), the same for the integrator as it was (2 sub-steps), and per axis
-the mean, std and share within +-2 um of each integrator, with the differences to the
-reference (goal: within 0.02 um and 0.1 percentage point).
+machine is loaded) for both, and per axis the mean, std and share within +-2 um of each
+integrator, with the differences to the reference (goal: within 0.02 um and 0.1
+percentage point). Any change of step lands targets differently (the landing is chaotic):
+the differences are of the order of the figures' own sampling error, ~0.01 um.
 """
 
 from __future__ import annotations
@@ -23,8 +25,7 @@ from plant_sim.model.stage import load_kernels
 from rig import campaign, runner
 from test_plans.scoring import error_stats
 
-AS_IT_WAS = {"substeps": 2, "stiff_substeps": 4.0}
-REFERENCE = {"substeps": 4, "stiff_substeps": 4.0}  # as it was, at twice the sub-steps
+FAST = {"substeps": 1, "stiff_substeps": 3.0}
 GOAL_UM, GOAL_PCT = 0.02, 0.1
 
 
@@ -54,6 +55,7 @@ def main() -> None:
     parser.add_argument("--max-multiple", type=int, default=250)
     args = parser.parse_args()
     stage = StageParams()
+    reference_integrator = {"substeps": 2 * stage.substeps, "stiff_substeps": stage.stiff_substeps}
     print(f"fig11 k = 1..{args.max_multiple}, X and Y, smc-ft, one unit (seed 0) on the direct API; "
           f"load average {os.getloadavg()[0]:.1f} at start")
     load_kernels()
@@ -61,10 +63,10 @@ def main() -> None:
     figures = {
         f"this stage (substeps {stage.substeps}, {stage.stiff_substeps:g} per stiffness)": timed(
             "this stage's integrator", {}, args.runs, args.max_multiple),
-        "as it was (substeps 2, 4 per stiffness)": timed("as it was (2 sub-steps)", AS_IT_WAS, args.runs, args.max_multiple),
-        "reference (substeps 4, 4 per stiffness)": timed("reference (as it was, 4 sub-steps)", REFERENCE, 1, args.max_multiple),
+        f"fast (substeps {FAST['substeps']}, {FAST['stiff_substeps']:g} per stiffness)": timed(
+            "fast candidate", FAST, args.runs, args.max_multiple),
     }
-    reference = figures.pop("reference (substeps 4, 4 per stiffness)")
+    reference = timed("reference (twice the sub-steps)", reference_integrator, 1, args.max_multiple)
     print(f"load average {os.getloadavg()[0]:.1f} at the end")
     for axis in ("X", "Y"):
         ref = reference[axis]

@@ -13,7 +13,7 @@ from dataclasses import dataclass, field, replace
 
 from drivers.protocol.vocabulary import TICK_S
 
-PARAMS_VERSION = "2026.12-2"
+PARAMS_VERSION = "2026.12-1"
 
 TS = TICK_S  # firmware sample period, s (the MC56F8335's fastest loop): the protocol's tick
 
@@ -179,8 +179,8 @@ class StageParams:
     smc: SmcParams = field(default_factory=SmcParams)
     pid: PidParams = field(default_factory=PidParams)
     firmware: FirmwareParams = field(default_factory=FirmwareParams)
-    substeps: int = 1  # RK4 sub-steps per Ts for the physics, at least
-    stiff_substeps: float = 3.0  # and at least this many per unit of Ts*sigma0*|v|/Fc (the bristles' rate)
+    substeps: int = 2  # RK4 sub-steps per Ts for the physics, at least
+    stiff_substeps: float = 4.0  # and at least this many per unit of Ts*sigma0*|v|/Fc (the bristles' rate)
     friction_enabled: bool = True
 
     def with_(self, **changes) -> StageParams:
