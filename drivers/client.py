@@ -93,7 +93,15 @@ class StageClient:
         configuration (CAN_INTERFACE, CAN_CHANNEL, CAN_BITRATE, ~/.can). The client
         shuts that bus down on close()."""
         given = {"interface": interface, "channel": channel, "bitrate": bitrate}
-        bus = can.Bus(**{k: v for k, v in given.items() if v is not None}, **kwargs)
+        config = can.util.load_config(config={k: v for k, v in given.items() if v is not None} | kwargs)
+        bus: can.BusABC
+        if config.get("interface") == "slcan" and config.get("channel"):  # python-can's, reading whole lines
+            from .slcan import SlcanBus
+
+            config.pop("interface")
+            bus = SlcanBus(config.pop("channel"), **config)
+        else:
+            bus = can.Bus(**config)
         client = cls(bus)
         client._owns_bus = True
         return client
@@ -357,9 +365,11 @@ class StageClient:
         """Drive test: `volts` for `ticks` samples with no feedback, then 0 V until clear()."""
         self._command("OPEN_LOOP", axis, volts=volts, ticks=int(ticks))
 
-    def set_telemetry_rate(self, divider_ticks: int) -> None:
-        """A telemetry frame every divider_ticks of stage clock; 0 = off."""
-        self._command("TELEMETRY_RATE", divider=int(divider_ticks))
+    def set_telemetry_rate(self, divider_ticks: int, landing_ticks: int = 0) -> None:
+        """A telemetry frame every divider_ticks of stage clock; 0 = off. While an axis lands
+        (from the end of its profile to its MOVE_DONE) one every landing_ticks too (1: every
+        tick; 0: no more often)."""
+        self._command("TELEMETRY_RATE", divider=int(divider_ticks), landing_divider=int(landing_ticks))
 
     def set_status_rate(self, divider_ticks: int) -> None:
         """Periodic STATUS of every axis every divider_ticks of stage clock; 0 = off."""

@@ -19,6 +19,10 @@ stage or a real one; only this differs.
     [controller]                # optional: gains and profile sent before every plan (see README)
     smc = { p1 = 1.0, p2 = 1.0, mu = 1.0, d = 1.0 }
 
+    # or a stage the rig simulates itself (docs/station.stepper.toml): no [can], [telemetry], plant_sim
+    [simulator]
+    stage = "stepper"           # plant-sim --stage: "dc" (the paper's DC stage) or "stepper"
+
 Every key is checked against the schema below: a wrong type or an unknown key is an error
 naming it, never silently ignored.
 """
@@ -45,7 +49,10 @@ SCHEMA: dict[str, dict[str, tuple[type, ...]]] = {
     "reference": {"source": (str,)},
     "stage": {"soft_limit_mm": (float, int)},
     "controller": {group: (dict,) for group in GAIN_GROUPS},
+    "simulator": {"stage": (str,)},
 }
+SIMULATED_STAGES = {"dc": "smc-ft", "stepper": "stepper"}  # plant-sim --stage -> the controller a run uses by default
+STAGE_CONTROLLERS = {"dc": ("pid", "smc", "smc-ft"), "stepper": ("stepper",)}
 TYPE_NAMES = {str: "text", int: "an integer", bool: "true or false", dict: "a table", float: "a number"}
 
 
@@ -81,6 +88,8 @@ class Station:
         path = Path(path)
         data = read_toml(path, "station file", StationError)
         _check_schema(path, data)
+        if "simulator" in data:
+            return cls._simulated(path, data)
         can_section = dict(data.get("can", {}))
         can_section |= can_section.pop("options", {})
         interface = can_section.get("interface")
@@ -107,6 +116,61 @@ class Station:
                    reference=reference, controller=_controller(path, data.get("controller", {})),
                    plant_sim=data.get("plant_sim", False),
                    soft_limit_mm=float(soft_limit) if soft_limit is not None else None)
+
+    @classmethod
+    def _simulated(cls, path: Path, data: dict) -> Station:
+        """A station whose stage the rig starts itself (plant-sim --stage ...)."""
+        own = ("can", "telemetry", "plant_sim", "reference", "stage")  # a real stage's, or the simulator's own
+        clash = [f"[{key}]" if isinstance(data[key], dict) else key for key in own if key in data]
+        if clash:
+            raise StationError(f"station file {path}: a [simulator] station is started by the rig, so it takes no "
+                               f"{', '.join(clash)}")
+        stage = data["simulator"].get("stage", "dc")
+        if stage not in SIMULATED_STAGES:
+            raise StationError(f"station file {path}: [simulator] stage must be one of {', '.join(SIMULATED_STAGES)}, "
+                               f"not {stage!r}")
+        return cls(name=data.get("name", path.stem), simulator_args=("--stage", stage),
+                   controller=_controller(path, data.get("controller", {})))
+
+    @property
+    def simulated_stage(self) -> str | None:
+        """Which stage the rig's plant-sim simulates ("dc", "stepper"); None for a stage the rig does not start."""
+        if not self.simulated:
+            return None
+        stage, args = "dc", list(self.simulator_args)
+        for i, arg in enumerate(args):
+            if arg == "--stage" and i + 1 < len(args):
+                stage = args[i + 1]
+            elif arg.startswith("--stage="):
+                stage = arg.split("=", 1)[1]
+        return stage
+
+    @property
+    def default_controller(self) -> str:
+        """The controller a run uses when none is named: the one of the stage the rig simulates, else smc-ft."""
+        return SIMULATED_STAGES.get(self.simulated_stage or "dc", "smc-ft")
+
+    def check_controllers(self, controllers) -> None:
+        """StationError when the rig's own simulated stage has no such controller (the stepper stage runs
+        open loop: 'stepper' only; the DC stage has no 'stepper'). A stage the rig does not start answers
+        for itself (a NACK)."""
+        stage = self.simulated_stage
+        if stage is None:
+            return
+        if stage not in STAGE_CONTROLLERS:
+            raise StationError(f"plant-sim has no stage {stage!r} (--stage takes {', '.join(STAGE_CONTROLLERS)})")
+        wrong = [c for c in controllers if c not in STAGE_CONTROLLERS[stage]]
+        if wrong:
+            raise StationError(f"the simulated {stage} stage has no controller {', '.join(wrong)}: it takes "
+                               f"{', '.join(STAGE_CONTROLLERS[stage])}")
+
+    def check_settings(self, groups) -> None:
+        """StationError when the rig's own simulated stepper stage is sent gains it has not got
+        (`groups`: "smc", "pid", "profile" of the run's settings): it takes a profile only."""
+        extra = sorted(set(groups) - {"profile"})
+        if self.simulated_stage == "stepper" and extra:
+            raise StationError(f"the simulated stepper stage runs open loop: it has no {' or '.join(extra)} gains "
+                               f"(only profile.accel and profile.vmax apply)")
 
     def describe(self) -> dict:
         limit = {"soft_limit_mm": self.soft_limit_mm} if self.soft_limit_mm is not None else {}

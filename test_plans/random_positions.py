@@ -4,16 +4,16 @@ from __future__ import annotations
 
 from .base import (DWELL_S, PAPER, TS, Limit, Measurement, Plan, PlanContext, move_and_wait, reference_after_dwell,
                    return_to, settings_note, target_row)
-from .drawing import histograms
+from .drawing import histograms, tolerance_of
 from .options import TRAVEL_MM, Option, tolerance
 from .report import PlanFigure, Section, Table, label
-from .scoring import TOLERANCE_UM, error_stats, failures
+from .scoring import error_stats, failures
 from .targets import random_targets
 
 # Table III: failures of 1000 random X targets (count, %)
-PAPER_TABLE3 = {"pid": (12, 1.2), "smc-ft": (0, 0.0)}
+PAPER_TABLE3 = {"pid": (12, 1.2), "smc-ft": (0, 0.0), "stepper": (1, 0.1)}  # stepper: the Keyence VHX-6000
 PAPER_TABLE3_N = 1000
-TABLE3_BANDS = {"pid": Limit(0.5, 3.0), "smc-ft": Limit(0.0, 0.0)}  # % of targets failed, as close as "reproduces" is
+TABLE3_BANDS = {"pid": Limit(0.5, 3.0), "smc-ft": Limit(0.0, 0.0), "stepper": Limit(0.0, 0.3)}  # % of targets failed, as close as "reproduces" is
 
 
 class RandomPositions(Plan):
@@ -88,5 +88,5 @@ class RandomPositions(Plan):
 
     def figures(self, rows, summary: dict, extras: dict) -> list[PlanFigure]:
         spread = histograms(rows, summary, ("X",), "random-histograms", log=True)
-        caption = f"Table III: the error histograms of the random targets; dashed: +-{TOLERANCE_UM:g} um"
+        caption = f"Table III: the error histograms of the random targets; dashed: +-{tolerance_of(summary):g} um"
         return [PlanFigure("random-histograms", caption, spread)] if spread is not None else []

@@ -53,9 +53,11 @@ class Controller(enum.IntEnum):
     PID = 0
     SMC = 1
     SMC_FT = 2  # SMC with fine tuning (Fig. 10)
+    STEPPER = 3  # the stepper stage's one, open-loop mode (docs/stepper.md); the DC stage refuses it
 
 
-CONTROLLERS = {"pid": Controller.PID, "smc": Controller.SMC, "smc-ft": Controller.SMC_FT}  # the DBC's names
+CONTROLLERS = {"pid": Controller.PID, "smc": Controller.SMC, "smc-ft": Controller.SMC_FT,
+               "stepper": Controller.STEPPER}  # the DBC's names
 SMC_PARAMS = ("p1", "p2", "mu", "d")  # SMC_PARAM `param`, in number order
 PID_PARAMS = ("kp", "ki", "kd")  # PID_PARAM `param`, in number order
 
