@@ -151,7 +151,7 @@ class Stage:
         commands.set_zero(self._rec(axis), axis)
 
     def set_profile(self, axis: str, accel: float, vmax: float) -> None:
-        commands.set_profile(self._rec(axis), axis, accel, vmax)
+        commands.set_profile(self._rec(axis), axis, accel, vmax, self.params.profile)
 
     def set_controller(self, axis: str, name: str) -> None:
         commands.set_controller(self._rec(axis), axis, name)
@@ -164,7 +164,7 @@ class Stage:
 
     def open_loop(self, axis: str, volts: float, ticks: int) -> None:
         """Drive test: `volts` for `ticks` samples with no feedback, then 0 V until clear()."""
-        commands.open_loop(self._rec(axis), axis, volts, ticks)
+        commands.open_loop(self._rec(axis), axis, volts, ticks, self.params.firmware.open_loop_max_ticks)
 
     def push(self, axis: str, force_n: float, duration_s: float) -> None:
         """A hand pushing the stage with force_n newtons for duration_s."""

@@ -12,6 +12,7 @@ import math
 
 from drivers.protocol.vocabulary import CONTROLLERS, AxisState, Controller, ErrorCode
 
+from ..params import ProfileParams
 from . import control
 
 _STOPPED = (int(AxisState.FAULT), int(AxisState.ESTOP))  # plain ints: an enum member costs a lookup
@@ -79,8 +80,9 @@ def set_zero(rec, axis: str) -> None:
     rec["ref_zero"] = rec["x"]  # the reference sensor reads from here too
 
 
-def set_profile(rec, axis: str, accel: float, vmax: float) -> None:
-    if not (1e-3 <= accel <= 5.0 and 1e-5 <= vmax <= 0.1):
+def set_profile(rec, axis: str, accel: float, vmax: float, accepts: ProfileParams) -> None:
+    if not (accepts.accel_range[0] <= accel <= accepts.accel_range[1]
+            and accepts.vmax_range[0] <= vmax <= accepts.vmax_range[1]):
         raise Rejected(ErrorCode.BAD_PARAMETER, f"profile accel {accel} m/s^2, vmax {vmax} m/s out of range")
     _not_moving(rec, axis)
     rec["accel"], rec["vmax"] = accel, vmax
@@ -110,10 +112,10 @@ def set_pid(rec, kp: float, ki: float, kd: float) -> None:
     rec["kp"], rec["ki"], rec["kd"] = kp, ki, kd
 
 
-def open_loop(rec, axis: str, volts: float, ticks: int) -> None:
-    """Drive test: `volts` for `ticks` samples with no feedback, then 0 V until CLEAR."""
+def open_loop(rec, axis: str, volts: float, ticks: int, max_ticks: int) -> None:
+    """Drive test: `volts` for `ticks` samples (at most max_ticks) with no feedback, then 0 V until CLEAR."""
     _ready(rec, axis)
-    if rec["state"] != AxisState.IDLE or not abs(volts) <= rec["u_max"] or not 0 < ticks < 1_000_000:
+    if rec["state"] != AxisState.IDLE or not abs(volts) <= rec["u_max"] or not 0 < ticks <= max_ticks:
         raise Rejected(ErrorCode.BAD_PARAMETER, "open loop needs an idle axis, |volts| <= supply, 0 < ticks")
     control.open_loop(rec, float(volts), int(ticks))
 
