@@ -245,8 +245,9 @@ class StageClient:
                 fault = router.faults.get(axis)
                 if fault is None or fault[0] <= move.arrival:  # its FAULT frame was lost, or a CLEAR ended it
                     status = self.status(axis)
-                    fault = (None, status.faults, status.state, outcome.tick)
-                _, faults, state, tick = fault
+                    faults, state, tick = status.faults, status.state, outcome.tick
+                else:
+                    _, faults, state, tick = fault
                 raise StageFault(axis, faults, state, f"axis {axis}: the move (seq {move.seq}) to "
                                                       f"{move.target_m * 1e3:.4f} mm was aborted ({state.name}, {faults!r}) "
                                                       f"at stage tick {tick}", tick=tick)

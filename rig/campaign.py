@@ -29,6 +29,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -90,7 +91,7 @@ class CampaignSpec:
 
     @classmethod
     def load(cls, path: str | Path) -> CampaignSpec:
-        return cls.from_dict(read_toml(path, "campaign spec", CampaignError), source=str(path))
+        return cls.from_dict(read_toml(Path(path), "campaign spec", CampaignError), source=str(path))
 
     @classmethod
     def from_dict(cls, data: dict, source: str = "") -> CampaignSpec:
@@ -188,7 +189,7 @@ def _vary(name: str, given, where: str) -> Vary:
     if set(given) - allowed:
         raise CampaignError(f"{where}: [vary] {name}: {dist} takes {', '.join(sorted(allowed))}, not {', '.join(sorted(set(given) - allowed))}")
     try:
-        values = {k: float(v) for k, v in given.items()}
+        values: dict[str, Any] = {k: float(v) for k, v in given.items()}  # Vary's float fields, by name
     except (TypeError, ValueError):
         raise CampaignError(f"{where}: [vary] {name}: values must be numbers") from None
     if dist == "tolerance":
@@ -375,13 +376,11 @@ def open_client(scheduler: str | None = None, workers: int | None = None) -> Cli
     cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
                            dashboard_address=":0" if _has_dashboard() else None,
                            silence_logs=logging.CRITICAL)  # a worker cut off by Ctrl-C is no news
-    client = Client(cluster)
-    client._stagerig_cluster = cluster  # closed with the client
-    return client
+    return Client(cluster)  # client.cluster: closed with the client
 
 
 def close_client(client: Client) -> None:
-    cluster = getattr(client, "_stagerig_cluster", None)
+    cluster = client.cluster  # the LocalCluster open_client made, None for a scheduler's address
     client.close()
     if cluster is not None:
         cluster.close()

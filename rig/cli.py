@@ -23,6 +23,7 @@ if __name__ == "__main__":  # `python -m rig.cli`: SIGTERM handled during the im
 import signal
 import sys
 from pathlib import Path
+from types import ModuleType
 from typing import Optional
 
 import typer
@@ -41,6 +42,7 @@ from .report import verdict_line
 from .results import RunFolderLock
 from .station import Station
 
+click_exceptions: ModuleType  # typer's click or click itself, whichever this typer raises
 try:  # typer >= 0.20 carries its own copy of click
     from typer._click import exceptions as click_exceptions
 except ImportError:

@@ -22,6 +22,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 
 from test_plans import TOLERANCE_UM
 
@@ -44,7 +45,7 @@ class Run:
     plan: str
     controllers: list[str]
     tolerance_um: float
-    rows: object  # pandas DataFrame of results.csv
+    rows: pd.DataFrame  # results.csv
     options: dict
     finished: bool  # every controller ran to the end, as far as summary.json says
 

@@ -22,7 +22,7 @@ import can
 from drivers import SOFT_LIMIT_M, StageClient, TelemetryReader
 from drivers.errors import StageTimeout, TelemetryTimeout
 
-from .errors import StageDied, StageFrozen
+from .errors import StageDied, StageFrozen, StationError
 from .lockstep import LockstepClock
 from .reference_sensor import EncoderReference, TelemetryReference
 from .simulator import SimulatorProcess
@@ -51,7 +51,9 @@ class Connection:
         self.controller, self.recording, self.can_log = controller, recording, can_log
         self.save_telemetry = telemetry_file
         self.simulator: SimulatorProcess | None = None
-        self.client = self.telemetry = self.sink = self.reference = None
+        self._client: StageClient | None = None
+        self.telemetry: TelemetryReader | None = None
+        self.sink: RecordingSink | None = None
         self.telemetry_file: TelemetryFile | None = None
         self._loggers: list[can.Listener] = []
         self.clock: LockstepClock | None = None
@@ -66,7 +68,25 @@ class Connection:
             raise
         return self
 
+    @property
+    def client(self) -> StageClient:
+        """The CAN client of the open connection."""
+        if self._client is None:
+            raise RuntimeError("the connection to the stage is not open")
+        return self._client
+
+    @property
+    def reference(self) -> TelemetryReference | EncoderReference:
+        """The reference sensor the plans score against: the station's source, read from the telemetry."""
+        if self.telemetry is None:
+            raise StationError(f"station {self.station.name}: no telemetry, and the reference sensor "
+                               f"({self.station.reference}) is read from it")
+        if self.station.reference == "telemetry":
+            return TelemetryReference(self.telemetry)
+        return EncoderReference(self.telemetry)
+
     def _open(self) -> None:
+        telemetry_port: str | None
         if self.station.simulated:
             self.simulator = SimulatorProcess(self.seed, extra_args=self.station.simulator_args,
                                             log_path=self.directory / "plant-sim.log").start()
@@ -74,18 +94,18 @@ class Connection:
             self._watch()
         else:
             can_config, telemetry_port = self.station.can, self.station.telemetry_port
-        self.client = StageClient.open(**can_config)
+        self._client = client = StageClient.open(**can_config)
         limit = self._soft_limit_m()
-        self.client.travel_limits_m = (-limit, limit)
+        client.travel_limits_m = (-limit, limit)
         if self.lockstep and (self.station.simulated or self.station.plant_sim):
-            self.clock = LockstepClock(self.client)
+            self.clock = LockstepClock(client)
             self.clock.start()  # before the telemetry reader opens: it drops what came before
-            self.client.before_blocking = self.clock.run_to_event
+            client.before_blocking = self.clock.run_to_event
         if self.can_log:
             stem = session_stem(self.directory, f"can-{self.controller}", TRACE_FORMATS)
             for suffix in TRACE_FORMATS:
                 self._loggers.append(can.Logger(str(stem.with_name(stem.name + suffix))))
-                self.client.add_listener(self._loggers[-1])
+                client.add_listener(self._loggers[-1])
         if telemetry_port:
             if self.save_telemetry:
                 stem = session_stem(self.directory, f"telemetry-{self.controller}", (".parquet",))
@@ -94,10 +114,6 @@ class Connection:
             self.telemetry = TelemetryReader(telemetry_port, self.station.telemetry_baudrate, sinks=(self.sink,))
             if self.clock:
                 self.telemetry.before_blocking = self.clock.run_to_trace_row
-        if self.station.reference == "telemetry":
-            self.reference = TelemetryReference(self.telemetry)
-        else:
-            self.reference = EncoderReference(self.telemetry)
 
     def _soft_limit_m(self) -> float:
         """The station file's, else the simulated stage's own, else the drivers' default."""
@@ -116,8 +132,8 @@ class Connection:
             while not self._stop_watch.wait(0.2):
                 if self._died is None and not self.simulator.alive():
                     self._died = self.simulator.death_note()
-                if self._died is not None and self.client is not None:
-                    self.client.bus.shutdown()
+                if self._died is not None and self._client is not None:
+                    self._client.bus.shutdown()
                     return
 
         threading.Thread(target=watch, name="plant-sim watchdog", daemon=True).start()
@@ -138,7 +154,7 @@ class Connection:
                 self.clock.release()  # a station's plant-sim: free running again for whoever comes next
             except Exception:
                 pass
-        for closer in (self.client, self.telemetry):
+        for closer in (self._client, self.telemetry):
             if closer is not None:
                 try:
                     closer.close()
@@ -165,7 +181,7 @@ class Connection:
             return
         if self.simulator.killed and isinstance(error, StageTimeout):  # TelemetryTimeout is one too
             # it was alive but frozen; our own kill ended it, which is no death to report
-            waited = self.client.timeout * (1 + self.client.retries) if self.client else 0.0
+            waited = self._client.timeout * (1 + self._client.retries) if self._client else 0.0
             what = "no telemetry" if isinstance(error, TelemetryTimeout) else f"no ACK within {waited:g} s"
             raise StageFrozen(f"the stage stopped answering: {what} ({error}); {self.simulator.death_note()}") from error
         if self._simulator_died():

@@ -16,13 +16,11 @@ from __future__ import annotations
 
 import os
 from collections.abc import Iterator
-from typing import TYPE_CHECKING, cast
+from typing import TYPE_CHECKING
 
 import pytest
 
 if TYPE_CHECKING:  # the fixtures import them when used: loading the plugin costs every pytest run nothing
-    from drivers import StageClient
-
     from .connection import Connection
     from .station import Station
 
@@ -81,7 +79,7 @@ def known_state(conn: Connection) -> None:
     from drivers.protocol import AXES
     from test_plans.options import gains
 
-    client = cast("StageClient", conn.client)  # an open connection has its client
+    client = conn.client
     conn.check()  # a stage that died in an earlier test is reported, not moved
     client.set_telemetry_rate(TELEMETRY_DIVIDER)
     settings = gains(conn.station.controller)

@@ -55,7 +55,7 @@ TELEMETRY_SIGNALS = {  # entity -> series name suffix
 AXIS_COLOURS = {"X": [(31, 119, 180), (23, 190, 207), (148, 103, 189)],
                 "Y": [(255, 127, 14), (214, 39, 40), (188, 189, 34)]}
 STATE_NAMES = "0 IDLE, 1 MOVING, 2 SETTLING, 3 MANUAL, 4 FAULT, 5 ESTOP, 6 OPEN_LOOP"
-_EVENTS = {  # state entered -> (text, level)
+_EVENTS: dict[int, tuple[str, str]] = {  # state entered -> (text, level)
     AxisState.MOVING: ("move start", "INFO"), AxisState.IDLE: ("done", "INFO"),
     AxisState.SETTLING: ("profile ended: settling", "DEBUG"),
     AxisState.MANUAL: ("pushed by hand: drive off", "WARN"), AxisState.FAULT: ("FAULT: drive off", "ERROR"),
@@ -178,7 +178,7 @@ class RunRecording:
         self._targets: dict[tuple[str, str], list[tuple[int, int, float, float]]] = {}
         self._n_targets = 0
         self._last: dict[tuple[str, str], tuple[int, float]] = {}  # last frame's (state, profile) per axis
-        self._target_span = [None, None]  # target_index range the tolerance band covers
+        self._target_span: tuple[int, int] | None = None  # target_index range the tolerance band covers
         if mode == "off":
             return
 
@@ -238,9 +238,9 @@ class RunRecording:
             return
         assert self._rec is not None
         for quantity, name in TELEMETRY_SIGNALS.items():
-            style = {"colors": self._colour(controller, axis)} if "error" in quantity else {}
+            colour = self._colour(controller, axis) if "error" in quantity else None
             self._rec.log(_path("telemetry", controller, axis, quantity),
-                          rr.SeriesLines(names=f"{controller} {axis} {name}", **style), static=True)
+                          rr.SeriesLines(names=f"{controller} {axis} {name}", colors=colour), static=True)
         self._band_style("stage_time")
         self._traced.append((controller, axis))
         self._send_blueprint()
@@ -259,6 +259,7 @@ class RunRecording:
 
     def _band_style(self, timeline: str) -> None:
         """The grey +-2 um lines' names and colour, beside the plots of `timeline`."""
+        assert self._rec is not None
         for side in ("upper", "lower"):
             self._rec.log(_path("tolerance", timeline, side),
                           rr.SeriesLines(names=f"{'+' if side == 'upper' else '-'}2 um", colors=(120, 120, 120)),
@@ -341,6 +342,7 @@ class RunRecording:
         """Events from the frames: a change of axis state, and a fine-tuning shift (the
         profile setpoint moving while the axis is settling). At full telemetry rate their
         times are exact; at a lower rate they are the first frame that shows them."""
+        assert self._rec is not None
         key = (controller, axis)
         before_state, before_profile = self._last.get(key, (int(state[0]), float(profile[0])))
         prev_state = np.concatenate(([before_state], state[:-1]))
@@ -365,9 +367,9 @@ class RunRecording:
         if not rows:
             return
         rows.sort()
-        index, text, level = zip(*rows)
-        self._rec.send_columns(_path("events", controller, axis), indexes=[_stage_time(ticks[list(index)])],
-                               columns=rr.TextLog.columns(text=list(text), level=list(level)), strict=True)
+        indices, texts, levels = zip(*rows)
+        self._rec.send_columns(_path("events", controller, axis), indexes=[_stage_time(ticks[list(indices)])],
+                               columns=rr.TextLog.columns(text=list(texts), level=list(levels)), strict=True)
 
     @_one_at_a_time
     def log_target(self, *, controller: str, axis: str, index: int, target_m: float, error_um: float, tick: int) -> None:
@@ -393,9 +395,10 @@ class RunRecording:
                     strict=True,
                 )
             low, high = int(index.min()), int(index.max())
-            span = self._target_span
-            if span[0] is None or low < span[0] or high > span[1]:
-                span[:] = [low if span[0] is None else min(low, span[0]), high if span[1] is None else max(high, span[1])]
+            before = self._target_span
+            span = (low, high) if before is None else (min(low, before[0]), max(high, before[1]))
+            if span != before:
+                self._target_span = span
                 self._band(rr.TimeColumn("target_index", sequence=span), 2, "target_index")
         self._targets.clear()
         self._n_targets = 0

@@ -152,7 +152,7 @@ class SimulatorProcess:
                 # plant-sim shares the lock's descriptor: the channel stays claimed until both have ended
                 fds = (self.lock.fileno(),) if self.lock.held else ()
                 self.process = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=log, text=True, pass_fds=fds)
-            line = self._first_line(timeout_s)
+            line = self._first_line(self.process, timeout_s)
             try:
                 self.endpoints = json.loads(line)
             except json.JSONDecodeError:
@@ -164,16 +164,18 @@ class SimulatorProcess:
             raise
         return self
 
-    def _first_line(self, timeout_s: float) -> str:
+    def _first_line(self, process: subprocess.Popen[str], timeout_s: float) -> str:
+        stdout = process.stdout
+        assert stdout is not None  # started with stdout=PIPE
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
-            ready, _, _ = select.select([self.process.stdout], [], [], 0.2)
+            ready, _, _ = select.select([stdout], [], [], 0.2)
             if ready:
-                line = self.process.stdout.readline()
+                line = stdout.readline()
                 if line.strip():
                     return line
-            if self.process.poll() is not None:
-                raise SimulatorError(f"plant-sim exited with code {self.process.returncode} before it was ready:\n"
+            if process.poll() is not None:
+                raise SimulatorError(f"plant-sim exited with code {process.returncode} before it was ready:\n"
                                      f"{self.log_tail()}")
         raise SimulatorError(f"plant-sim did not report its endpoints within {timeout_s:.0f} s")
 

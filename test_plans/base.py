@@ -2,7 +2,7 @@
 the few stage steps all plans share (move and wait, read the reference after a dwell).
 
 A plan never reaches past its context: it talks to the stage through `ctx.client`
-(drivers.StageClient), reads the reference sensor through `ctx.reference`, and
+(drivers.StageClient, or what stands in for it: the commands of StageClientLike), reads the reference sensor through `ctx.reference`, and
 writes what it measures through `ctx.record_target` / its returned measurements.
 """
 
@@ -15,6 +15,7 @@ from typing import Protocol
 
 import numpy as np
 
+from drivers import AxisStatus, MoveResult, StageError
 from drivers.protocol import TICK_S
 
 from .report import PlanFigure, Section
@@ -62,6 +63,26 @@ class Measurement:
         return out
 
 
+class StageClientLike(Protocol):
+    """The commands a plan gives the stage: drivers.StageClient's, with its meanings and errors
+    (the rig hands plans a wrapper of one; a campaign, the simulator's direct client)."""
+
+    def ping(self) -> int: ...
+    def move(self, axis: str, target_m: float) -> int: ...
+    def wait_done(self, axis: str, timeout_s: float = 30.0) -> MoveResult: ...
+    def move_and_wait(self, axis: str, target_m: float, timeout_s: float = 30.0) -> MoveResult: ...
+    def check_move(self, axis: str) -> None: ...
+    def status(self, axis: str) -> AxisStatus: ...
+    def stop(self, axis: str | None = None) -> None: ...
+    def clear(self, axis: str) -> None: ...
+    def open_loop(self, axis: str, volts: float, ticks: int) -> None: ...
+    def set_telemetry_rate(self, divider_ticks: int) -> None: ...
+    def set_controller(self, axis: str, name: str) -> None: ...
+    def set_profile(self, axis: str, accel_m_s2: float, vmax_m_s: float) -> None: ...
+    def set_smc_params(self, axis: str, p1: float, p2: float, mu: float, d: float) -> None: ...
+    def set_pid_params(self, axis: str, kp: float, ki: float, kd: float) -> None: ...
+
+
 class ReferenceSensor(Protocol):
     """Where the true position comes from (the paper's laser interferometer)."""
 
@@ -73,7 +94,7 @@ class ReferenceSensor(Protocol):
 class PlanContext:
     """The plugs and settings one plan run (one controller) is given."""
 
-    client: object  # drivers.StageClient
+    client: StageClientLike
     reference: ReferenceSensor
     controller: str
     seed: int
@@ -81,10 +102,17 @@ class PlanContext:
     record_target: Callable[[dict], None]  # one finished target -> results (written at once)
     advance: Callable[[int], None] = lambda n: None  # progress
     done: dict = field(default_factory=dict)  # (axis, index) already in the results (resume) -> its settle ticks
-    trace: Callable[[int, int], dict] | None = None  # telemetry between two ticks: {"tick", "X.reference", ...}
+    # the telemetry frames between two ticks (columns "tick", "X.reference", ...); None: this run has none
+    trace: Callable[[int, int], np.ndarray] | None = None
     # on resume: drive the finished targets again (a deterministic simulator, where only the replay
     # reproduces the stage's state exactly, and it is fast), or skip them (a real stage)
     replay: bool = True
+
+    def telemetry(self, start_tick: int, end_tick: int) -> np.ndarray:
+        """The telemetry frames from start_tick to end_tick, for a plan that reads the stage's trace."""
+        if self.trace is None:
+            raise StageError("this plan reads the stage's telemetry, and this run has none")
+        return self.trace(start_tick, end_tick)
 
     def skips(self, index: int, axes) -> bool:
         """On resume without replay: whether target `index` is finished on every axis and skipped."""

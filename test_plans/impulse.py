@@ -66,7 +66,7 @@ class Impulse(Plan):
                 ctx.reference.read("X", after + 2 * record)
             finally:
                 client.set_telemetry_rate(ctx.options.get("telemetry_divider", 0))
-            trace = ctx.trace(before, after + 2 * record)
+            trace = ctx.telemetry(before, after + 2 * record)
             moved = trace["X.state"] == AxisState.OPEN_LOOP  # from the pulse on
             x = (trace["X.reference"][moved][:record] - start) * 1e6
             finals.append(float(x[-1]))

@@ -11,6 +11,7 @@ from dataclasses import dataclass
 from drivers import SOFT_LIMIT_M
 from drivers.protocol import PID_PARAMS, SMC_PARAMS
 
+from .base import StageClientLike
 from .scoring import TOLERANCE_UM
 
 TRAVEL_MM = SOFT_LIMIT_M * 1e3
@@ -119,7 +120,7 @@ def gains(options: dict) -> dict[str, dict[str, float]]:
             for group, params in GAIN_GROUPS.items() if f"{group}.{params[0]}" in options}
 
 
-def send_settings(client, axes, controller: str, options: dict) -> None:
+def send_settings(client: StageClientLike, axes, controller: str, options: dict) -> None:
     """Before a plan: the controller on every axis, then the gain groups and profile the options give."""
     settings = gains(options)
     for axis in axes:

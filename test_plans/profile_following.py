@@ -34,7 +34,7 @@ class ProfileFollowing(Plan):
         finally:
             ctx.client.set_telemetry_rate(ctx.options.get("telemetry_divider", 0))
         start = done.tick - done.settle_ticks
-        trace = ctx.trace(start, done.tick)
+        trace = ctx.telemetry(start, done.tick)
         ticks, reference = reference_after_dwell(ctx, {"X": done})
         if ("X", 0) not in ctx.done:
             ctx.record_target(target_row(ctx, self.name, "X", 0, target, done, reference["X"]))

@@ -83,8 +83,10 @@ class StepSweep(Plan):
 
     def paper_measurements(self, controller: str, summary: dict, options: dict) -> list[Measurement]:
         bands = TABLE2_BANDS.get(controller)
+        if bands is None:
+            return []
         out = []
-        for axis in AXES if bands else ():
+        for axis in AXES:
             s = summary.get(axis)
             if s:
                 out.append(Measurement(f"{axis} % within +-2 um like Table II", s["pct_within_2um"], "%", bands["pct"], PAPER))

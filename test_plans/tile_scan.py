@@ -118,6 +118,7 @@ class TileScan(Plan):
         if not cases:
             return []
         controllers = list(summary.get("controllers", {}))
+        series: list[tuple[str, list, str, str | None]]  # label, bar heights, colour, hatch
         series = [(label(c), [case["time_s"].get(c, np.nan) for case in cases], colour(c, i), None)
                   for i, c in enumerate(controllers)]
         series += [("paper PID", [PAPER_TABLE4.get(case["case"], (0,) * 5)[3] for case in cases], "tab:red", "//"),

@@ -44,7 +44,7 @@ def decode(frame: can.Message, scaling: bool = False) -> tuple[cantools.database
     """(message, {signal: value}); raw integers by default. KeyError for an unknown ID,
     cantools' DecodeError for a frame of the wrong length."""
     msg = DATABASE.get_message_by_frame_id(frame.arbitration_id)
-    return msg, msg.decode(bytes(frame.data), decode_choices=False, scaling=scaling)
+    return msg, msg.decode_simple(bytes(frame.data), decode_choices=False, scaling=scaling)
 
 
 __all__ = [

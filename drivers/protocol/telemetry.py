@@ -81,8 +81,8 @@ def crc16(rows: np.ndarray) -> np.ndarray:
     crc = np.full(n, 0xFFFF, dtype=np.uint16)
     pairs = width // 2
     if pairs:
-        words = rows[:, :2 * pairs].reshape(n, pairs, 2).astype(np.uint16)
-        words = (words[:, :, 0] << 8) | words[:, :, 1]
+        byte_pairs = rows[:, :2 * pairs].reshape(n, pairs, 2).astype(np.uint16)
+        words = (byte_pairs[:, :, 0] << 8) | byte_pairs[:, :, 1]
         for i in range(pairs):
             crc = _CRC16[crc ^ words[:, i]]
     if width % 2:
@@ -112,6 +112,8 @@ def encode_frames(columns: dict, first_seq: int, axes=AXES) -> bytes:
 
 def frame_columns(frames: np.ndarray) -> dict[str, np.ndarray]:
     """Decoded frames as {column: array}, e.g. {"tick": ..., "X.reference": ...}."""
+    if frames.dtype.names is None:
+        raise TypeError(f"frames must be a structured array, not {frames.dtype}")
     return {name: frames[name] for name in frames.dtype.names}
 
 

@@ -31,7 +31,7 @@ BATCH_TICKS = 1024  # how far the clock runs on while the host waits for telemet
 def _on_the_wire(name: str, signal: str, value: float, **fields) -> float:
     """`value` as the stage would decode it from the CAN frame (quantised, clipped by the codec)."""
     try:
-        frame = protocol.encode(name, seq=0, **fields, **{signal: value})
+        frame = protocol.encode(name, seq=0, **(fields | {signal: value}))
     except Exception as err:
         raise ValueError(f"{name} {signal}={value} does not fit the protocol: {err}") from None
     return float(protocol.decode(frame, scaling=True)[1][signal])
@@ -183,6 +183,8 @@ class DirectTelemetry:
         self._direct, self._stage = direct, direct.stage
         self._wire = wire_dtype(direct.stage.axis_names)
         self.dtype = frame_dtype(direct.stage.axis_names)
+        assert self.dtype.names is not None  # a structured dtype
+        self._signals = self.dtype.names[2:]  # every column after seq and tick
         self._seq = 0
 
     def read_batch(self, timeout: float = 1.0) -> np.ndarray:
@@ -198,7 +200,7 @@ class DirectTelemetry:
         out["seq"] = (self._seq + np.arange(n, dtype=np.int64)) & 0xFFFFFFFF
         out["tick"] = rows["tick"]
         self._seq = (self._seq + n) & 0xFFFFFFFF
-        for name in self.dtype.names[2:]:
+        for name in self._signals:
             wire = np.empty(n, self._wire[name])
             if name.endswith((".target", ".profile", ".reference")):
                 scale = COUNT_M if name.endswith(".target") else NM

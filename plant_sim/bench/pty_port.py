@@ -33,7 +33,7 @@ class PtyPort:
         except OSError:  # EIO while no one has the other end open
             return b""
 
-    def _write_some(self, data: bytes) -> int:
+    def _write_some(self, data: bytes | bytearray) -> int:
         try:
             return os.write(self.master, data)
         except (BlockingIOError, InterruptedError):

@@ -101,7 +101,7 @@ class Server:
             if self._grant is not None:
                 stop_event = bool(events) and self._grant.stop_on_event and self._worth_stopping(events)
                 if stop_event or self.stage.tick >= self._grant.until:
-                    self._stopped(stop_event)
+                    self._stopped(self._grant, stop_event)
 
     def _handle(self, frame) -> list:
         control = sim_protocol.decode(frame)
@@ -134,11 +134,11 @@ class Server:
     def _moving(self) -> bool:
         return any(self.stage.status(axis).state in (AxisState.MOVING, AxisState.SETTLING) for axis in self.stage.axis_names)
 
-    def _stopped(self, event: bool) -> None:
+    def _stopped(self, grant: Grant, event: bool) -> None:
         """The granted time has run (or an event stopped it): the telemetry up to here, then the answer."""
-        seq, self._grant = self._grant.seq, None
+        self._grant = None
         self._send_telemetry(time.monotonic(), force=True)
-        self.transport.send(self._clock_frames(seq, event))
+        self.transport.send(self._clock_frames(grant.seq, event))
 
     def _clock_frames(self, seq: int, event: bool) -> list:
         answer = [sim_protocol.encode(sim_protocol.CLOCK, seq=seq, lockstep=int(self.lockstep), event=int(event),
@@ -158,15 +158,17 @@ class Server:
     def _run(self, budget: int, now: float) -> list:
         n = min(budget, REPLY_BATCH_TICKS if now < self._reply_until else BATCH_TICKS if self._busy else IDLE_BATCH_TICKS)
         divider = self.node.status_divider
+        status_due = None  # the tick of the next STATUS frames, when they are sent
         if divider:
             if self._status_tick is None or self._status_tick <= self.stage.tick:
                 self._status_tick = (self.stage.tick // divider + 1) * divider
-            n = min(n, self._status_tick - self.stage.tick)
+            status_due = self._status_tick
+            n = min(n, status_due - self.stage.tick)
         events = self.stage.run(n, stop_on_event=True)
         if events:
             self.transport.send(self.node.event_frames(events))
             self._reply_until = time.monotonic() + REPLY_WINDOW_S
-        if divider and self.stage.tick >= self._status_tick:
+        if status_due is not None and self.stage.tick >= status_due:
             self._status_tick = None
             if not self._status_capped or now - self._status_sent >= STATUS_EVERY_S:
                 self._status_sent = now

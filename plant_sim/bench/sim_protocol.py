@@ -26,7 +26,7 @@ def decode(frame: can.Message) -> dict | None:
     if frame.is_extended_id or frame.is_error_frame or frame.is_remote_frame or len(frame.data) != 8 or \
             frame.arbitration_id not in (CONTROL.frame_id, CLOCK.frame_id):
         return None
-    return DATABASE.get_message_by_frame_id(frame.arbitration_id).decode(bytes(frame.data), decode_choices=False)
+    return DATABASE.get_message_by_frame_id(frame.arbitration_id).decode_simple(bytes(frame.data), decode_choices=False)
 
 
 __all__ = ["CLOCK", "CONTROL", "UNTIL_MAX", "decode", "encode"]

@@ -55,7 +55,8 @@ def use_source_keyed_cache() -> Path | None:
         folder.mkdir(parents=True, exist_ok=True)
     except OSError:
         return None  # numba falls back to __pycache__
-    numba.config.CACHE_DIR = str(folder)
+    # numba.config fills its names in from the environment at run time, out of mypy's sight
+    numba.config.CACHE_DIR = str(folder)  # type: ignore[attr-defined]
     for kernel in kernels():
         kernel.enable_caching()  # its cache locator reads CACHE_DIR now
     return folder

@@ -15,7 +15,7 @@ from pathlib import Path
 from .params import StageParams
 
 
-def tunable() -> dict[str, object]:
+def tunable() -> dict[str, int | float]:
     """Every number that can vary per unit, with its default: {"motor.R": 11.0, ...}."""
     out = {}
     for group in dataclasses.fields(StageParams):
