@@ -1,5 +1,6 @@
 """The `rig` console script as a user runs it: a SIGTERM at any moment of start-up is
-one line and exit 130, never a silent death."""
+one line and exit 130, never a silent death. Each case signals at a moment the test sees the
+process reach, never after a wall-clock delay (python alone can take 100 ms to start)."""
 
 from __future__ import annotations
 
@@ -16,19 +17,37 @@ pytestmark = pytest.mark.e2e  # every test here starts a simulator process or ru
 RIG = Path(sys.executable).with_name("rig")
 
 
+def catches_sigterm(pid: int) -> bool:
+    """Whether process `pid` has a SIGTERM handler of its own (Linux: the SigCgt mask in /proc)."""
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        if line.startswith("SigCgt:"):
+            return bool(int(line.split()[1], 16) >> (signal.SIGTERM - 1) & 1)
+    return False
+
+
+# the moments of start-up, each a sign the test can see: rig's first handler is in place (python
+# is running rig.entry, or rig.cli as __main__, and the heavy imports are under way); the run has
+# begun to start its simulator
+START_UP = {"importing": lambda proc, out: catches_sigterm(proc.pid),
+            "starting plant-sim": lambda proc, out: (out / "plant-sim.log").exists()}
+
+
 @pytest.mark.skipif(not RIG.exists(), reason="the rig console script is not installed beside this python")
 @pytest.mark.parametrize("command", [[str(RIG)], [sys.executable, "-m", "rig.cli"]], ids=["rig", "python -m rig.cli"])
-@pytest.mark.parametrize("delay_s", [0.05, 0.3, 0.8])
-def test_sigterm_during_start_up_is_one_line_and_exit_130(tmp_path, command, delay_s):
+@pytest.mark.parametrize("moment", list(START_UP))
+def test_sigterm_during_start_up_is_one_line_and_exit_130(tmp_path, command, moment):
     out = tmp_path / "run"
     proc = subprocess.Popen([*command, "run", "random", "-o", "count=2", "--rerun", "off", "--out", str(out)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    time.sleep(delay_s)
+    deadline = time.monotonic() + 60
+    while not START_UP[moment](proc, out):  # no event to wait on: poll what the process shows
+        assert proc.poll() is None and time.monotonic() < deadline, f"rig never got to {moment}"
+        time.sleep(0.001)
     proc.send_signal(signal.SIGTERM)
     stdout, stderr = proc.communicate(timeout=60)
     assert proc.returncode == 130, (proc.returncode, stderr[-2000:])
     assert "Traceback" not in stderr + stdout
-    assert "terminated (SIGTERM)" in stderr
+    assert [line for line in stderr.splitlines() if "terminated (SIGTERM)" in line] == [stderr.splitlines()[0]]
 
 
 @pytest.mark.parametrize("module, light_of", [
