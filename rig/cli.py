@@ -64,7 +64,7 @@ def _usage(message: str) -> typer.Exit:
     return typer.Exit(EXIT_USAGE)
 
 
-def _parse_options(pairs: list[str]) -> dict[str, str]:
+def option_pairs(pairs: list[str]) -> dict[str, str]:
     """-o KEY=VALUE ... -> {key: "value"}; the plan's option types parse the values."""
     out = {}
     for pair in pairs:
@@ -188,7 +188,7 @@ def run_command(
             seed, from_campaign, unit_args = _campaign_unit(unit, plan)
             plant_sim_arg = [*plant_sim_arg, *unit_args]
         where = Station.load(station) if station else Station(simulator_args=tuple(plant_sim_arg))
-        given = dict(where.controller) | from_campaign | _parse_options(option)  # -o overrides the station file
+        given = dict(where.controller) | from_campaign | option_pairs(option)  # -o overrides the station file
         options = runner.plan_options(plan, given)
         mode, url = _rerun_mode(rerun)
         spec = runner.RunSpec(plan=plan, controllers=controllers, seed=seed, options=options,

@@ -129,7 +129,10 @@ class SimulatorProcess:
         self.killed = False  # by stop(), because it did not end on SIGTERM
         self.state_when_stopped = ""  # its /proc state letter when stop() began (T: stopped, SIGSTOP)
 
-    def _claim_transport(self) -> str:
+    def claim_transport(self) -> str:
+        """The transport start() uses: the one asked for, else socketcan where the vcan is up and
+        free (claiming the channel for this run), else slcan. SimulatorError: the socketcan asked
+        for is another run's."""
         if self.transport not in (None, "socketcan"):
             return self.transport
         if self.transport is None and not vcan_available(self.channel):
@@ -142,7 +145,7 @@ class SimulatorProcess:
                              "two stages on one bus would both answer every command")
 
     def start(self, timeout_s: float = 120.0) -> SimulatorProcess:
-        self.transport = self._claim_transport()
+        self.transport = self.claim_transport()
         cmd = [sys.executable, "-m", "plant_sim.bench.cli", "--transport", self.transport, "--seed", str(self.seed),
                "--speed", self.speed, f"--exit-with-parent={os.getpid()}", *self.extra_args]
         if self.transport == "socketcan":

@@ -14,7 +14,7 @@ import serial
 
 from drivers import AxisState, ForeignNode, StageFault, TelemetryGap, TelemetryHistory, TelemetryReader, protocol
 from drivers.protocol.telemetry import encode_frames
-from drivers.router import FrameRouter
+from drivers.router import ANSWER_GRACE_S, FrameRouter
 from drivers.telemetry import MAX_WAIT_S
 from plant_sim.bench.in_process import InProcessStage
 from rig.testing.virtual import virtual_stage
@@ -169,8 +169,19 @@ def test_a_far_future_pong_is_refused_and_no_wait_grows_with_it(bench):
     with pytest.raises(ForeignNode) as err:
         client.check()
     assert_foreign(err, "a second PONG")
-    assert client._router.clock < 2 ** 40  # the stage clock the drivers know did not jump with it
     assert TelemetryHistory().timeout_for(2 ** 47) <= MAX_WAIT_S
+
+
+def test_a_refused_pong_moves_no_clock():
+    now = [0.0]
+    router = FrameRouter(wall_clock=lambda: now[0])
+    router.sent(frame("PING", seq=600))
+    router.on_message_received(frame("PONG", seq=600, tick=1000))
+    router.on_message_received(frame("PONG", seq=600, tick=2 ** 47))  # a second answer, from far ahead
+    now[0] += ANSWER_GRACE_S + 0.1  # and no second PING comes to explain it
+    with pytest.raises(ForeignNode, match="a second PONG"):
+        router.check()
+    assert router.clock == 1000  # the stage clock the drivers know did not jump with it
 
 
 def test_the_clock_may_not_jump_further_than_wall_time_explains_nor_run_back():
@@ -185,6 +196,7 @@ def test_the_clock_may_not_jump_further_than_wall_time_explains_nor_run_back():
     router.on_message_received(frame("PONG", seq=3, tick=2 ** 47))
     with pytest.raises(ForeignNode, match="no stage clock runs that fast"):
         router.check()
+    assert router.clock == 2000
 
     router = FrameRouter(wall_clock=lambda: now[0])
     router.sent(frame("PING", seq=1))

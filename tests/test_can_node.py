@@ -283,8 +283,8 @@ def test_the_driver_ends_its_wait_on_a_move_another_client_cleared():
 
     with virtual_stage("cleared") as (_, client, _, bus):
         client.set_profile("X", 0.5, 1e-3)
-        client.move("X", 10e-3)  # 10 s of stage time
-        bus.send(protocol.encode("CLEAR", axis="X", seq=client._seq ^ 0x8000))  # someone else's CLEAR
+        seq = client.move("X", 10e-3)  # 10 s of stage time
+        bus.send(protocol.encode("CLEAR", axis="X", seq=seq ^ 0x8000))  # someone else's CLEAR (a seq not the client's)
         with pytest.raises(StageFault, match="aborted") as err:
             client.wait_done("X", 5.0)
         assert err.value.state == AxisState.IDLE

@@ -215,7 +215,7 @@ def test_any_option_values_parse_to_valid_typed_options_or_a_clean_error(plan, p
 @given(pairs=st.lists(st.text(alphabet=string.printable, max_size=20), max_size=4))
 def test_any_command_line_option_text_parses_or_is_a_clean_error(pairs):
     try:
-        options = runner.plan_options("random", cli._parse_options(pairs))
+        options = runner.plan_options("random", cli.option_pairs(pairs))
     except OptionError as err:
         assert str(err)
         return

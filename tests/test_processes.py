@@ -124,13 +124,13 @@ def test_a_second_run_on_a_held_vcan_falls_back_to_slcan(channel, monkeypatch):
     monkeypatch.setattr("rig.simulator.vcan_available", lambda name="vcan0": True)
     first, second = SimulatorProcess(channel=channel), SimulatorProcess(channel=channel)
     try:
-        assert first._claim_transport() == "socketcan"
-        assert second._claim_transport() == "slcan"
+        assert first.claim_transport() == "socketcan"
+        assert second.claim_transport() == "slcan"
         with pytest.raises(SimulatorError, match="in use by another simulated run"):
-            SimulatorProcess(channel=channel, transport="socketcan")._claim_transport()
+            SimulatorProcess(channel=channel, transport="socketcan").claim_transport()
         first.stop()  # the run is over: the channel is free again
         third = SimulatorProcess(channel=channel)
-        assert third._claim_transport() == "socketcan"
+        assert third.claim_transport() == "socketcan"
         third.stop()
     finally:
         first.lock.release()

@@ -174,9 +174,7 @@ def test_a_finished_controller_whose_rows_were_cut_is_not_finished(capsys, tmp_p
     (path / "results.csv").write_text(text[:-15])  # the last row torn off
     code, summary = report(capsys, path)
     assert (code, summary["outcome"], summary["targets_recorded"]) == (4, "incomplete", {"smc-ft": 2})
-    extras = runner.read_extras(path)
-    runner._forget_cut_controllers(extras, read_results(path))
-    assert "smc-ft" not in extras  # so resume runs it again; its plan skips the two targets it has
+    # and resume measures the cut target again: test_resume_measures_again_the_row_cut_off_a_finished_run
 
 
 def test_run_json_edited_after_the_run_began_is_refused(capsys, tmp_path):
