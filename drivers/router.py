@@ -20,6 +20,7 @@ from __future__ import annotations
 import threading
 import time
 from collections import OrderedDict, deque
+from collections.abc import Callable
 
 import can
 
@@ -57,7 +58,7 @@ def _bounded_set(store: OrderedDict, key, value, kept: int) -> None:
 
 
 class FrameRouter(can.Listener):
-    def __init__(self, wall_clock=time.monotonic):
+    def __init__(self, wall_clock: Callable[[], float] = time.monotonic) -> None:
         self.changed = threading.Condition()
         self.arrivals = 0  # frames routed so far (commands seen or sent too): orders events
         self.done: dict[str, MoveResult] = {}  # latest per axis

@@ -16,6 +16,7 @@ import threading
 
 import can
 
+from drivers import StageClient
 from drivers.errors import StageError, StageTimeout
 from drivers.protocol import TICK_S
 from plant_sim.bench import sim_protocol
@@ -24,7 +25,7 @@ SPAN_S = 30.0  # at most this much stage time per grant to the next event
 
 
 class LockstepClock(can.Listener):
-    def __init__(self, client):
+    def __init__(self, client: StageClient) -> None:
         self.client = client  # its timeout and retries are ours too
         self.tick = 0  # where the stage clock stands (it moves only when granted)
         self._seq = random.randrange(1 << 16)

@@ -19,6 +19,7 @@ The decoder works on whole buffers with numpy: about 2-5 million frames a second
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import cache
 
@@ -130,7 +131,7 @@ class TelemetryDecoder:
     """Feed it bytes as they come; it returns the good frames, decoded, and keeps a
     partial frame at the end for the next call."""
 
-    def __init__(self, axes=AXES):
+    def __init__(self, axes: Sequence[str] = AXES) -> None:
         self.wire = wire_dtype(axes)
         self.dtype = frame_dtype(axes)
         self.size = self.wire.itemsize
