@@ -52,6 +52,7 @@ def example_site(tmp_path_factory) -> Path:
     return site
 
 
+@pytest.mark.e2e  # runs the rig as a process
 def test_a_plan_of_ones_own_runs_with_its_rows_report_section_and_verdict(example_site, tmp_path):
     out = tmp_path / "run"
     done = rig_with(example_site, "run", "repeatability", "-o", "count=6", "-o", "target_mm=5",
@@ -76,6 +77,7 @@ def test_a_plan_of_ones_own_runs_with_its_rows_report_section_and_verdict(exampl
     assert again.returncode == 1 and "## Repeatability" in again.stdout
 
 
+@pytest.mark.e2e  # runs the rig as a process
 def test_rig_plans_lists_a_plan_of_ones_own_with_its_options(example_site):
     done = rig_with(example_site, "plans")
     assert done.returncode == 0, done.stderr
@@ -85,11 +87,13 @@ def test_rig_plans_lists_a_plan_of_ones_own_with_its_options(example_site):
     assert "fig11:" in done.stdout and "-o max_multiple=...  run k = 1..K only" in done.stdout
 
 
+@pytest.mark.e2e  # runs the rig as a process
 def test_rig_run_help_names_the_installed_plans(example_site):
     done = rig_with(example_site, "run", "--help")
     assert done.returncode == 0 and "repeatability" in done.stdout and "tile-scan" in done.stdout
 
 
+@pytest.mark.e2e  # runs the rig as a process
 @pytest.mark.parametrize("entry, why", [
     ("no_such_module:Plan", "plan broken (no_such_module:Plan) cannot be loaded: ModuleNotFoundError: No module named"),
     ("test_plans.options:Option", "plan broken (test_plans.options:Option) cannot be loaded: TypeError"),
@@ -141,6 +145,7 @@ class BadReport(Repeatability):
 '''
 
 
+@pytest.mark.e2e  # runs the rig as a process
 def test_a_plan_whose_report_fails_keeps_its_rows_and_says_so_in_one_line(example_site, tmp_path):
     site = tmp_path / "site"
     install(site, "bad-report", {"bad-report": "bad_report:BadReport"})
