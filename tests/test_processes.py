@@ -151,7 +151,7 @@ def test_plant_sim_whose_parent_ended_before_it_was_up_stops_at_once(tmp_path):
 def test_the_rig_refuses_targets_beyond_the_simulated_stages_own_soft_limit_or_the_station_files(tmp_path):
     from drivers import TargetOutOfRange
     from rig.connection import Connection
-    from rig.station import Station
+    from rig.station import Station, StationError
 
     narrow = Station(simulator_args=("--no-telemetry", "--params-json", '{"travel.soft_limit": 0.02}'),
                      reference="encoder")
@@ -159,6 +159,8 @@ def test_the_rig_refuses_targets_beyond_the_simulated_stages_own_soft_limit_or_t
         assert conn.client.travel_limits_m == (-0.02, 0.02)  # as plant-sim's endpoints line says
         with pytest.raises(TargetOutOfRange):
             conn.client.move("X", 25e-3)
+        with pytest.raises(StationError, match="no telemetry"):  # nothing to score against: said, not guessed
+            conn.reference  # noqa: B018
     station = dataclasses.replace(narrow, soft_limit_mm=10.0)
     with Connection(station, seed=0, directory=tmp_path, controller="smc-ft", can_log=False) as conn:
         assert conn.client.travel_limits_m == (-0.01, 0.01)

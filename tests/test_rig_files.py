@@ -6,12 +6,13 @@ import json
 
 import pytest
 
+from drivers import StageError
 from rig import runner
 from rig.report import render
 from rig.results import COLUMNS, ResultsFile, read_results, write_json
 from rig.station import Station, StationError
 from test_plans import find_plan
-from test_plans.base import Limit, Measurement
+from test_plans.base import Limit, Measurement, PlanContext
 from test_plans.options import OptionError
 from test_plans.tile_scan import tiles
 
@@ -96,6 +97,12 @@ def test_limits_and_measurements():
     assert Limit(0, 2).holds(2) and not Limit(0, 2).holds(2.01) and not Limit(0, 2).holds(float("nan"))
     assert Measurement("x", 1.0, "um", Limit(high=0.5)).passed is False
     assert Measurement("x", 1.0, "um").passed
+
+
+def test_a_plan_asking_for_the_telemetry_of_a_run_without_any_is_told_so():
+    ctx = PlanContext(client=None, reference=None, controller="smc-ft", seed=0, options={}, record_target=print)
+    with pytest.raises(StageError, match="this run has none"):
+        ctx.telemetry(0, 100)
 
 
 def test_report_lays_out_table2_with_the_papers_numbers():
