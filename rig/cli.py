@@ -33,7 +33,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 
 from drivers import StageError
 from test_plans import OptionError, installed_plans, plan_names
-from test_plans.options import COMMON, GAINS
+from test_plans.options import COMMON, GAINS, gains
 
 from . import compare, runner
 from .errors import EXIT_STAGE, EXIT_USAGE, BadInput, RigError, RunDirectoryError, StageDied, StationUnreachable
@@ -167,10 +167,12 @@ def _campaign_unit(ref: str, plan: str) -> tuple[int, dict, list[str]]:
 @app.command("run")
 def run_command(
     plan: str = typer.Argument(..., help=f"one of: {', '.join(plan_names())} (`rig plans` lists their options)"),
-    controller: str = typer.Option("smc-ft", help="pid, smc, smc-ft, or a comma list: the plan runs once per controller"),
+    controller: Optional[str] = typer.Option(None, help="pid, smc, smc-ft (the default), stepper (the stepper stage's one, "
+                                             "its default), or a comma list: the plan runs once per controller"),
     seed: int = typer.Option(0, help="seed of the simulated stage and of random targets"),
     out: Optional[Path] = typer.Option(None, help="run directory (default runs/<time>-<plan>/)"),
-    station: Optional[Path] = typer.Option(None, help="station.toml of a real stage (default: the simulated one)"),
+    station: Optional[Path] = typer.Option(None, help="station.toml of a real stage or of a simulated one ([simulator] "
+                                           "stage = \"stepper\"); default: the simulated DC stage"),
     rerun: str = typer.Option("save", help="save | spawn | serve[=HOST[:PORT]] (127.0.0.1:9876 by default) | connect=URL | off"),
     option: list[str] = typer.Option([], "--option", "-o", help="plan option KEY=VALUE, e.g. -o count=100 (`rig plans` lists them)"),
     plant_sim_arg: list[str] = typer.Option([], help="extra plant-sim option for the simulated stage, e.g. --plant-sim-arg=--drop-rate=0.01"),
@@ -179,8 +181,6 @@ def run_command(
 ):
     """Run PLAN once per controller and write its results, summary, report, CAN trace and Rerun recording."""
     try:
-        controllers = [c.strip() for c in controller.split(",") if c.strip()]
-        runner.check_controllers(controllers)
         runner.check_seed(seed)
         _check_junit(junit)
         from_campaign: dict = {}
@@ -188,8 +188,12 @@ def run_command(
             seed, from_campaign, unit_args = _campaign_unit(unit, plan)
             plant_sim_arg = [*plant_sim_arg, *unit_args]
         where = Station.load(station) if station else Station(simulator_args=tuple(plant_sim_arg))
+        controllers = [c.strip() for c in (controller or where.default_controller).split(",") if c.strip()]
+        runner.check_controllers(controllers)
+        where.check_controllers(controllers)
         given = dict(where.controller) | from_campaign | option_pairs(option)  # -o overrides the station file
         options = runner.plan_options(plan, given)
+        where.check_settings(gains(options))
         mode, url = _rerun_mode(rerun)
         spec = runner.RunSpec(plan=plan, controllers=controllers, seed=seed, options=options,
                               station=where.describe() | {"simulator_args": list(where.simulator_args)})

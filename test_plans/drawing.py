@@ -9,7 +9,7 @@ import numpy as np
 from .report import label
 from .scoring import TOLERANCE_UM
 
-COLOURS = {"pid": "tab:red", "smc": "tab:orange", "smc-ft": "tab:blue"}
+COLOURS = {"pid": "tab:red", "smc": "tab:orange", "smc-ft": "tab:blue", "stepper": "tab:purple"}
 MAX_BINS = 400
 
 

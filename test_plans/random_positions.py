@@ -11,9 +11,9 @@ from .scoring import error_stats, failures
 from .targets import random_targets
 
 # Table III: failures of 1000 random X targets (count, %)
-PAPER_TABLE3 = {"pid": (12, 1.2), "smc-ft": (0, 0.0)}
+PAPER_TABLE3 = {"pid": (12, 1.2), "smc-ft": (0, 0.0), "stepper": (1, 0.1)}  # stepper: the Keyence VHX-6000
 PAPER_TABLE3_N = 1000
-TABLE3_BANDS = {"pid": Limit(0.5, 3.0), "smc-ft": Limit(0.0, 0.0)}  # % of targets failed, as close as "reproduces" is
+TABLE3_BANDS = {"pid": Limit(0.5, 3.0), "smc-ft": Limit(0.0, 0.0), "stepper": Limit(0.0, 0.3)}  # % of targets failed, as close as "reproduces" is
 
 
 class RandomPositions(Plan):

@@ -7,7 +7,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
-CONTROLLER_LABEL = {"pid": "PID (original)", "smc": "SMC", "smc-ft": "SMC + fine tuning"}
+CONTROLLER_LABEL = {"pid": "PID (original)", "smc": "SMC", "smc-ft": "SMC + fine tuning", "stepper": "stepper (open loop)"}
 
 
 def label(controller: str) -> str:

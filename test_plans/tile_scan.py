@@ -1,7 +1,10 @@
-"""tile-scan: the tile scans of Table IV, cases I-III: FOV steps over the scan area, settle,
-5 ms exposure per tile; total scan time per controller in stage time."""
+"""tile-scan: the tile scans of Table IV, cases I-IV: FOV steps over the scan area, settle,
+5 ms exposure per tile; total scan time per controller in stage time. Case IV is the one the
+paper timed on the stepper stage (Keyence VHX-6000) against the SMC stage."""
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 
@@ -11,20 +14,36 @@ from .options import Option, tolerance
 from .report import PlanFigure, Section, Table, label
 
 # case: (FOV x, FOV y, scan area x, scan area y) in mm
-CASES = {"I": (1.0, 0.75, 10.0, 7.5), "II": (2.0, 1.5, 20.0, 15.0), "III": (5.0, 3.75, 50.0, 37.5)}
-# Table IV as the paper prints it: case: zoom, FOV X x Y (mm), scan area (mm), PID time (s), SMC time (s)
+CASES = {"I": (1.0, 0.75, 10.0, 7.5), "II": (2.0, 1.5, 20.0, 15.0), "III": (5.0, 3.75, 50.0, 37.5),
+         "IV": (3.4, 2.5, 14.0, 15.0)}
+# Table IV as the paper prints it: case: zoom, FOV X x Y (mm), scan area (mm), the counterpart's time (s), SMC
+# time (s). The counterpart is the DVM6's original PID in cases I-III, the stepper stage (VHX-6000) in case IV.
 PAPER_TABLE4 = {"I": ("10x", "1 x 0.75", "10 x 7.5", 98, 51), "II": ("5x", "2 x 1.5", "20 x 15", 96, 58),
-                "III": ("2x", "5 x 3.75", "50 x 37.5", 100, 67)}
+                "III": ("2x", "5 x 3.75", "50 x 37.5", 100, 67), "IV": ("2.93x", "3.4 x 2.5", "14 x 15", 31, 37)}
+PAPER_TABLE4_COUNTERPART = {"I": "PID", "II": "PID", "III": "PID", "IV": "VHX-6000 stepper"}
+# case IV: the stepper stage's scan time over the SMC stage's (31 s / 37 s = 0.84 in the paper), as close as
+# "reproduces" is (benchmarks/stepper.py)
+TABLE4_STEPPER_RATIO = Limit(0.74, 0.94)
+
+
+def _centres(fov: float, area: float) -> list[float]:
+    """Tile centres along one axis (mm): as many tiles as cover the area; where the FOV does not
+    divide it (case IV: 14 mm with 3.4 mm), spaced evenly so that neighbours overlap."""
+    n = math.ceil(area / fov - 1e-9)
+    if math.isclose(n * fov, area):
+        return [-area / 2 + fov * (i + 0.5) for i in range(n)]
+    pitch = (area - fov) / (n - 1)
+    return [-area / 2 + fov / 2 + pitch * i for i in range(n)]
 
 
 def tiles(case: str):
     """Tile centres (x, y) in metres, serpentine, centred on the origin."""
     fx, fy, ax, ay = CASES[case]
-    nx, ny = round(ax / fx), round(ay / fy)
+    xs, ys = _centres(fx, ax), _centres(fy, ay)
     out = []
-    for j in range(ny):
-        row = range(nx) if j % 2 == 0 else range(nx - 1, -1, -1)
-        out += [((-ax / 2 + fx * (i + 0.5)) * 1e-3, (-ay / 2 + fy * (j + 0.5)) * 1e-3) for i in row]
+    for j, y in enumerate(ys):
+        row = xs if j % 2 == 0 else xs[::-1]
+        out += [(x * 1e-3, y * 1e-3) for x in row]
     return out
 
 
@@ -40,10 +59,10 @@ def _bad_cases(text: str) -> str | None:
 
 
 class TileScan(Plan):
-    """Table IV: tile scans of cases I-III (FOV steps, settle, exposure), total scan time in stage time."""
+    """Table IV: tile scans of cases I-IV (FOV steps, settle, exposure), total scan time in stage time."""
 
     name = "tile-scan"
-    options = {"cases": Option("I,II,III", str, check=_bad_cases, help="a comma list out of I, II, III"),
+    options = {"cases": Option("I,II,III", str, check=_bad_cases, help="a comma list out of I, II, III, IV (IV: the paper's stepper-stage case)"),
                "exposure_ms": Option(5.0, float, 0.0, 1000.0, help="the exposure of each tile"),
                "tolerance_um": tolerance()}
 
@@ -106,11 +125,12 @@ class TileScan(Plan):
         controllers = list(summary["controllers"])
         rows = []
         for case in summary.get("cases", []):
-            zoom, fov, area, p_pid, p_smc = PAPER_TABLE4.get(case["case"], ("", "", "", "", ""))
+            zoom, fov, area, p_other, p_smc = PAPER_TABLE4.get(case["case"], ("", "", "", "", ""))
+            counterpart = PAPER_TABLE4_COUNTERPART.get(case["case"])
             rows.append([case["case"], zoom, fov, area, *(f"{case['time_s'].get(c, float('nan')):.1f}" for c in controllers),
-                         str(p_pid), str(p_smc)])
+                         f"{p_other} ({counterpart})" if counterpart else "", str(p_smc)])
         header = ["case", "zoom", "FOV X x Y (mm)", "scan area (mm)", *(f"{label(c)} (s)" for c in controllers),
-                  "paper PID (s)", "paper SMC (s)"]
+                  "paper counterpart (s)", "paper SMC (s)"]
         return [Section("Table IV: tile scan time (stage time)", [Table(header, rows)])]
 
     def figures(self, rows, summary: dict, extras: dict) -> list[PlanFigure]:
@@ -121,7 +141,7 @@ class TileScan(Plan):
         series: list[tuple[str, list, str, str | None]]  # label, bar heights, colour, hatch
         series = [(label(c), [case["time_s"].get(c, np.nan) for case in cases], colour(c, i), None)
                   for i, c in enumerate(controllers)]
-        series += [("paper PID", [PAPER_TABLE4.get(case["case"], (0,) * 5)[3] for case in cases], "tab:red", "//"),
+        series += [("paper counterpart (PID; IV: stepper)", [PAPER_TABLE4.get(case["case"], (0,) * 5)[3] for case in cases], "tab:red", "//"),
                    ("paper SMC", [PAPER_TABLE4.get(case["case"], (0,) * 5)[4] for case in cases], "tab:blue", "//")]
         figure = new_figure("table4-bars", figsize=(8, 4))
         ax = figure.subplots()

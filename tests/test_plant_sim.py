@@ -9,7 +9,8 @@ import pytest
 
 from drivers.protocol import AxisState, ErrorCode, Fault
 from plant_sim.model import TS, FaultRaised, MoveDone, Pushed, Rejected, Stage, StageParams
-from plant_sim.model.calibration import fig9, fig13, impulse, scored_moves
+from plant_sim.model.calibration import direction_of_travel_bias, fig9, fig13, impulse, scored_moves
+from plant_sim.model.params import AxisMechanics
 from test_plans.scoring import error_stats
 from test_plans.targets import fig11_targets, random_targets
 
@@ -35,12 +36,18 @@ def test_frictionless_impulse_is_v0_times_tau():
 SWEEP_SUBSET = fig11_targets(250)[::6]  # every 6th Fig. 11 target: 948 moves, the same mix of step sizes
 
 
+PAPER_TABLE2_SMC = {"X": (81.02, 1.7486), "Y": (85.43, 1.5438)}  # % within +-2 um, std
+
+
 @pytest.mark.parametrize("axis", ["X", "Y"])
 def test_table2_smc_without_fine_tuning_spreads_like_the_paper(axis):
+    """Per axis (the full sweep is within +-3 % and +-0.2 um: benchmarks/paper_figures.py;
+    this subset of a sixth gets a little more room)."""
     stats = error_stats(scored_moves(axis, "smc", SWEEP_SUBSET))
-    assert 70 <= stats["pct_within_2um"] <= 90
-    assert 1.2 <= stats["std_um"] <= 2.2
-    assert abs(stats["mean_um"]) < 0.3
+    pct, std = PAPER_TABLE2_SMC[axis]
+    assert abs(stats["pct_within_2um"] - pct) <= 4
+    assert abs(stats["std_um"] - std) <= 0.25
+    assert abs(stats["mean_um"]) < 0.3  # the paper's Y mean (+0.29 um) is not modelled
 
 
 @pytest.mark.parametrize("axis", ["X", "Y"])
@@ -75,6 +82,56 @@ def test_pid_misses_come_from_integral_separation():
         stage.move_and_wait("X", float(target))
         stage.run_for(0.5)
         assert abs(stage.reference_m("X") - target) <= 2e-6
+
+
+def test_pid_misses_are_in_the_outer_travel_all_short_and_come_from_the_cable():
+    """Table III: X's cable drags beyond +23 mm; arriving there from the centre, the PD part is
+    left stuck short (negative error) outside the integral window. Without the cable those
+    targets are met."""
+    targets = random_targets(400, seed=0)
+    pid = scored_moves("X", "pid", targets)
+    missed = np.abs(pid) > 2
+    assert missed.sum() >= 2
+    assert np.all(np.abs(targets[missed]) >= 25e-3)
+    assert np.all(pid[missed] < 0)
+    base = StageParams()
+    no_cable = base.with_(x=replace(base.x, cable_drag=0.0))
+    stage = Stage(params=no_cable)
+    stage.set_controller("X", "pid")
+    for target in targets[missed]:
+        stage.move_and_wait("X", float(target) - 1e-3)
+        stage.move_and_wait("X", float(target))
+        stage.run_for(0.5)
+        assert abs(stage.reference_m("X") - target) <= 2e-6
+
+
+def test_x_carries_y_so_y_spreads_less():
+    """Table II per axis: Y's rods bear less load (it does not carry X). Give Y the X axis'
+    mechanics and the difference is gone."""
+    x, y = (error_stats(scored_moves(a, "smc", SWEEP_SUBSET)) for a in "XY")
+    assert y["std_um"] < x["std_um"] - 0.1
+    assert y["pct_within_2um"] > x["pct_within_2um"] + 2
+    base = StageParams()
+    y_alike = error_stats(scored_moves("Y", "smc", SWEEP_SUBSET, base.with_(y=AxisMechanics())))
+    assert y_alike["std_um"] > y["std_um"] + 0.1
+
+
+def test_the_cable_adds_friction_only_on_x_beyond_its_slack():
+    base = StageParams()
+    with_cable, without = Stage(), Stage(params=base.with_(x=replace(base.x, cable_drag=0.0)))
+    extra = with_cable._maps[0, 0] - without._maps[0, 0]
+    x = with_cable._map_x0 + np.arange(extra.size) / with_cable._map_inv_dx
+    assert np.all(extra[x <= base.x.cable_slack] == 0) and np.all(np.diff(extra[x > base.x.cable_slack]) >= 0)
+    assert extra[np.argmin(np.abs(x - 40e-3))] == pytest.approx(base.x.cable_drag)
+    assert np.array_equal(with_cable._maps[1], without._maps[1])  # Y has none
+
+
+@pytest.mark.xfail(strict=True, reason="issue 11 Fig. 12 not reached: SMC stops short in the direction of travel "
+                   "(bias ~0.9 std, bimodal); see docs/plant-model.md 'Known differences'")
+def test_fig12_smc_stops_without_a_direction_of_travel_bias():
+    errors = scored_moves("X", "smc", SWEEP_SUBSET)
+    bias = direction_of_travel_bias(SWEEP_SUBSET, errors)
+    assert abs(bias) <= 0.3 * errors.std()
 
 
 def test_fig13_smc_follows_the_profile_better_than_pid():

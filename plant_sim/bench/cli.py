@@ -1,6 +1,7 @@
 """`plant-sim`: the simulated stage as a process.
 
     plant-sim --transport slcan --slcan-ports 2 --seed 0 --speed max
+    plant-sim --stage stepper ...      # the open-loop stepper stage instead (docs/stepper.md)
     {"transport": "slcan", "can": ["/dev/pts/5", "/dev/pts/6"], "telemetry": "/dev/pts/7", ...,
      "pid": 4242, "params_version": "2026.12-1", "soft_limit_m": 0.0395}
 
@@ -21,10 +22,14 @@ import threading
 from ..model.overrides import load_params_json
 from ..model.params import PARAMS_VERSION
 from ..model.stage import Stage
+from ..model.stepper import StepperStage
+from ..model.stepper_params import STEPPER_PARAMS_VERSION
 from .pacing import parse_speed
 from .server import Server
 from .telemetry_port import TelemetryPort
 from .transports import BusTransport, LossyTransport, SlcanTransport
+
+STAGES = ("dc", "stepper")  # --stage: which simulated stage answers
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -32,6 +37,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--transport", choices=("socketcan", "slcan", "virtual"), default="slcan")
     p.add_argument("--channel", default=None, help="socketcan interface (default vcan0) or virtual channel")
     p.add_argument("--slcan-ports", type=int, default=2, help="slcan adapters on pseudo-ttys, on one bus")
+    p.add_argument("--stage", choices=STAGES, default="dc",
+                   help="dc: the paper's DC stage (closed loop, the default); stepper: the open-loop stepper stage "
+                        "(Keyence VHX-6000-like, docs/stepper.md)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--speed", default="realtime", help="realtime, max, or a factor of real time")
     p.add_argument("--idle-speed", type=float, default=1000.0,
@@ -110,15 +118,20 @@ def main(argv: list[str] | None = None) -> int:
         params = load_params_json(args.params_json) if args.params_json else None
     except ValueError as err:
         raise SystemExit(f"plant-sim: {err}") from None
-    stage = Stage(seed=args.seed, params=params)
+    if args.stage == "stepper":
+        if params is not None:
+            raise SystemExit("plant-sim: --params-json changes the dc stage's parameters; the stepper stage has none to change")
+        stage, version = StepperStage(seed=args.seed), STEPPER_PARAMS_VERSION
+    else:
+        stage, version = Stage(seed=args.seed, params=params), PARAMS_VERSION
     transport = _transport(args)
     if args.drop_rate:
         transport = LossyTransport(transport, args.drop_rate, args.seed)
     telemetry = TelemetryPort(stage.axis_names) if args.telemetry else None
     server = Server(stage, transport, speed=args.speed, idle_speed=args.idle_speed, telemetry=telemetry)
     endpoints = {"transport": args.transport, "can": transport.endpoints,
-                 "telemetry": telemetry.path if telemetry else None, "seed": args.seed, "speed": args.speed,
-                 "drop_rate": args.drop_rate, "pid": os.getpid(), "params_version": PARAMS_VERSION,
+                 "telemetry": telemetry.path if telemetry else None, "stage": args.stage, "seed": args.seed, "speed": args.speed,
+                 "drop_rate": args.drop_rate, "pid": os.getpid(), "params_version": version,
                  "soft_limit_m": stage.params.travel.soft_limit}
     print(json.dumps(endpoints), flush=True)
     try:

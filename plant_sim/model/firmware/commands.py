@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 
-from drivers.protocol.vocabulary import CONTROLLERS, AxisState, ErrorCode
+from drivers.protocol.vocabulary import CONTROLLERS, AxisState, Controller, ErrorCode
 
 from . import control
 
@@ -86,9 +86,12 @@ def set_profile(rec, axis: str, accel: float, vmax: float) -> None:
     rec["accel"], rec["vmax"] = accel, vmax
 
 
+DC_CONTROLLERS = {name: number for name, number in CONTROLLERS.items() if number != Controller.STEPPER}
+
+
 def set_controller(rec, axis: str, name: str) -> None:
-    if name not in CONTROLLERS:
-        raise Rejected(ErrorCode.BAD_PARAMETER, f"controller {name!r} is not one of {sorted(CONTROLLERS)}")
+    if name not in DC_CONTROLLERS:  # "stepper" is the stepper stage's (model/stepper.py)
+        raise Rejected(ErrorCode.BAD_PARAMETER, f"controller {name!r} is not one of {sorted(DC_CONTROLLERS)}")
     _not_moving(rec, axis)
     rec["ctrl"] = CONTROLLERS[name]
     rec["integ"] = 0.0
