@@ -23,6 +23,7 @@ if __name__ == "__main__":  # `python -m rig.cli`: SIGTERM handled during the im
 import signal
 import sys
 from pathlib import Path
+from types import ModuleType
 from typing import Optional
 
 import typer
@@ -41,6 +42,7 @@ from .report import verdict_line
 from .results import RunFolderLock
 from .station import Station
 
+click_exceptions: ModuleType  # typer's click or click itself, whichever this typer raises
 try:  # typer >= 0.20 carries its own copy of click
     from typer._click import exceptions as click_exceptions
 except ImportError:
@@ -62,7 +64,7 @@ def _usage(message: str) -> typer.Exit:
     return typer.Exit(EXIT_USAGE)
 
 
-def _parse_options(pairs: list[str]) -> dict[str, str]:
+def option_pairs(pairs: list[str]) -> dict[str, str]:
     """-o KEY=VALUE ... -> {key: "value"}; the plan's option types parse the values."""
     out = {}
     for pair in pairs:
@@ -189,7 +191,7 @@ def run_command(
         controllers = [c.strip() for c in (controller or where.default_controller).split(",") if c.strip()]
         runner.check_controllers(controllers)
         where.check_controllers(controllers)
-        given = dict(where.controller) | from_campaign | _parse_options(option)  # -o overrides the station file
+        given = dict(where.controller) | from_campaign | option_pairs(option)  # -o overrides the station file
         options = runner.plan_options(plan, given)
         where.check_settings(gains(options))
         mode, url = _rerun_mode(rerun)

@@ -20,6 +20,7 @@ import threading
 
 import can
 
+from drivers import StageClient
 from drivers.errors import StageError, StageTimeout
 from drivers.protocol import TICK_S
 from plant_sim.bench import sim_protocol
@@ -75,7 +76,7 @@ class DirectClock(StageClock):
 class LockstepClock(StageClock, can.Listener):
     """The lockstep of a simulated stage over the bus (SIM_CONTROL / SIM_CLOCK frames)."""
 
-    def __init__(self, client):
+    def __init__(self, client: StageClient) -> None:
         self.client = client  # its timeout and retries are ours too
         self.tick = 0
         self._seq = random.randrange(1 << 16)

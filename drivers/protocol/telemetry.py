@@ -19,6 +19,7 @@ The decoder works on whole buffers with numpy: about 2-5 million frames a second
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import cache
 
@@ -81,8 +82,8 @@ def crc16(rows: np.ndarray) -> np.ndarray:
     crc = np.full(n, 0xFFFF, dtype=np.uint16)
     pairs = width // 2
     if pairs:
-        words = rows[:, :2 * pairs].reshape(n, pairs, 2).astype(np.uint16)
-        words = (words[:, :, 0] << 8) | words[:, :, 1]
+        byte_pairs = rows[:, :2 * pairs].reshape(n, pairs, 2).astype(np.uint16)
+        words = (byte_pairs[:, :, 0] << 8) | byte_pairs[:, :, 1]
         for i in range(pairs):
             crc = _CRC16[crc ^ words[:, i]]
     if width % 2:
@@ -112,6 +113,8 @@ def encode_frames(columns: dict, first_seq: int, axes=AXES) -> bytes:
 
 def frame_columns(frames: np.ndarray) -> dict[str, np.ndarray]:
     """Decoded frames as {column: array}, e.g. {"tick": ..., "X.reference": ...}."""
+    if frames.dtype.names is None:
+        raise TypeError(f"frames must be a structured array, not {frames.dtype}")
     return {name: frames[name] for name in frames.dtype.names}
 
 
@@ -128,7 +131,7 @@ class TelemetryDecoder:
     """Feed it bytes as they come; it returns the good frames, decoded, and keeps a
     partial frame at the end for the next call."""
 
-    def __init__(self, axes=AXES):
+    def __init__(self, axes: Sequence[str] = AXES) -> None:
         self.wire = wire_dtype(axes)
         self.dtype = frame_dtype(axes)
         self.size = self.wire.itemsize
