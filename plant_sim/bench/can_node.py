@@ -21,7 +21,8 @@ import can
 from drivers import protocol
 from drivers.protocol import CLOCK_MASK, CONTROLLERS, COUNT_M, NO_AXIS, PID_PARAMS, QUERIES, SMC_PARAMS, ErrorCode
 
-from ..model.stage import FaultRaised, MoveDone, Pushed, Rejected, Stage
+from ..model.any_stage import AnyStage
+from ..model.stage import FaultRaised, MoveDone, Pushed, Rejected
 
 log = logging.getLogger(__name__)
 _CONTROLLER_NAMES = {number: name for name, number in CONTROLLERS.items()}
@@ -33,7 +34,7 @@ MOVES_REMEMBERED = 16  # per axis: the MOVE frames a late resend is recognised b
 
 
 class StageNode:
-    def __init__(self, stage: Stage, telemetry: bool = True):
+    def __init__(self, stage: AnyStage, telemetry: bool = True):
         if abs(stage.params.encoder.resolution - COUNT_M) > 1e-15:
             raise ValueError("the protocol's positions are counts of 0.2 um: the stage's encoder must match")
         self.stage = stage

@@ -19,6 +19,7 @@ import signal
 import sys
 import threading
 
+from ..model.any_stage import AnyStage
 from ..model.overrides import load_params_json
 from ..model.params import PARAMS_VERSION
 from ..model.stage import Stage
@@ -121,6 +122,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.stage == "stepper":
         if params is not None:
             raise SystemExit("plant-sim: --params-json changes the dc stage's parameters; the stepper stage has none to change")
+        stage: AnyStage
         stage, version = StepperStage(seed=args.seed), STEPPER_PARAMS_VERSION
     else:
         stage, version = Stage(seed=args.seed, params=params), PARAMS_VERSION

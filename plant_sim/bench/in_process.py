@@ -11,6 +11,7 @@ import threading
 
 import can
 
+from ..model.any_stage import AnyStage
 from ..model.stage import Stage
 from .server import Server
 from .telemetry_port import TelemetryPort
@@ -19,7 +20,7 @@ from .transports import BusTransport, LossyTransport
 
 class InProcessStage:
     def __init__(self, channel: str = "stagerig", seed: int = 0, *, speed: str = "max", idle_speed: float = 1000.0,
-                 drop_rate: float = 0.0, telemetry: bool = False, stage: Stage | None = None):
+                 drop_rate: float = 0.0, telemetry: bool = False, stage: AnyStage | None = None):
         self.channel = channel
         stage = stage or Stage(seed=seed)
         transport = BusTransport(can.Bus(interface="virtual", channel=channel), channel)
@@ -31,7 +32,7 @@ class InProcessStage:
                                         daemon=True)
 
     @property
-    def stage(self) -> Stage:
+    def stage(self) -> AnyStage:
         """The server's stage (a new one after a reset): touch it only through call()."""
         return self.server.stage
 

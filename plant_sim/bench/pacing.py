@@ -15,7 +15,8 @@ from dataclasses import dataclass
 from drivers.protocol import AxisState
 
 from ..model.params import TS
-from ..model.stage import MoveDone, Stage
+from ..model.any_stage import AnyStage
+from ..model.stage import MoveDone
 
 FLAT_OUT = 1 << 62
 MAX_LAG_S = 0.1  # further behind than this (a pause, a slow host), the debt is forgiven
@@ -77,7 +78,7 @@ class Grant:
     seq: int = 0  # of the SIM_CONTROL that granted it, for the answer
 
     @classmethod
-    def asked(cls, stage: Stage, until: int, stop_on_event: bool = False, trace_rows: int = 0,
+    def asked(cls, stage: AnyStage, until: int, stop_on_event: bool = False, trace_rows: int = 0,
               seq: int = 0) -> Grant | None:
         """What a SIM_CONTROL in lockstep grants: up to tick `until`, or with trace_rows, just past
         the sample that logs the last of that many trace rows from `until` on. None when the clock
@@ -89,17 +90,17 @@ class Grant:
             return None
         return cls(int(until), bool(stop_on_event), seq)
 
-    def ends(self, stage: Stage, events: list) -> tuple[bool, bool]:
+    def ends(self, stage: AnyStage, events: list) -> tuple[bool, bool]:
         """After a batch that brought `events`: (whether the grant is over, whether an event ended it)."""
         event = bool(events) and self.stop_on_event and worth_stopping(stage, events)
         return event or stage.tick >= self.until, event
 
 
-def moving(stage: Stage) -> bool:
+def moving(stage: AnyStage) -> bool:
     return any(stage.status(axis).state in (AxisState.MOVING, AxisState.SETTLING) for axis in stage.axis_names)
 
 
-def worth_stopping(stage: Stage, events: list) -> bool:
+def worth_stopping(stage: AnyStage, events: list) -> bool:
     """An event the host waits for: anything but a move's end while another axis still moves
     (a host waiting for both would only ask to run on)."""
     return not all(isinstance(e, MoveDone) for e in events) or not moving(stage)

@@ -17,7 +17,8 @@ import threading
 import time
 from concurrent.futures import Future
 
-from ..model.stage import Stage, load_kernels
+from ..model.any_stage import AnyStage
+from ..model.stage import load_kernels
 from . import sim_protocol
 from .can_node import StageNode
 from .pacing import Grant, Pacer, parse_speed
@@ -36,7 +37,7 @@ BACKLOG_POLL_S = 0.2e-3  # while telemetry waits for the pty (a landing's frames
 
 
 class Server:
-    def __init__(self, stage: Stage, transport, *, speed: str = "max", idle_speed: float = 1000.0,
+    def __init__(self, stage: AnyStage, transport, *, speed: str = "max", idle_speed: float = 1000.0,
                  telemetry: TelemetryPort | None = None):
         load_kernels()  # before anyone talks to us: the first command would wait for them
         self.stage, self.transport, self.telemetry = stage, transport, telemetry
