@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import functools
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -81,7 +82,114 @@ class NotDone(RuntimeError):
     """run_until_done ended without the move's end: the axis faulted or the stage clock ran out."""
 
 
-class Stage:
+class StageBase:
+    """What every simulated stage (this DC one, the stepper) shares: its axes by name,
+    running in stage time until an event, the trace, and the readings that mean the same.
+    A subclass sets `axis_names`, `tick`, `_axes` (records with x and ref_zero), the
+    trace fields of __init__, and `run` / `_decode`."""
+
+    axis_names: tuple[str, ...]
+    tick: int
+    params: Any  # StageParams or StepperParams: both have encoder.resolution
+    _axes: np.ndarray
+    _trace_buf: np.ndarray
+    _trace_rows: int  # rows of _trace_buf filled since they were last taken
+    _trace_chunks: list[np.ndarray]  # full buffers set aside, oldest first
+    _trace_decimation: int
+    _landing_decimation: int
+
+    def run(self, n_ticks: int, stop_on_event: bool = False) -> list[Event]:
+        raise NotImplementedError
+
+    def move(self, axis: str, target_m: float) -> None:
+        raise NotImplementedError
+
+    def _index(self, axis: str) -> int:
+        return commands.axis_number(self.axis_names, axis)
+
+    def _rec(self, axis: str):
+        return self._axes[self._index(axis)]
+
+    def enable_trace(self, decimation: int, buffer_rows: int = 65536, landing: int = 0) -> None:
+        """Record a trace row every `decimation` ticks (0 = off), and while an axis lands (from
+        the end of its profile to its MOVE_DONE) every `landing` ticks too (0: no more
+        often); read with take_trace()."""
+        self._set_trace_aside()
+        self._trace_decimation = int(decimation)
+        self._landing_decimation = int(landing)
+        self._trace_buf = np.zeros((buffer_rows if decimation else 1, 1 + TRACE_PER_AXIS * len(self.axis_names)))
+
+    @property
+    def trace_decimation(self) -> int:
+        """A trace row every this many ticks (at ticks that are multiples of it); 0 = off."""
+        return self._trace_decimation
+
+    @property
+    def landing_decimation(self) -> int:
+        """While an axis lands, a trace row every this many ticks too; 0 = no more often."""
+        return self._landing_decimation
+
+    def run_for(self, seconds: float, stop_on_event: bool = False) -> list[Event]:
+        return self.run(int(round(seconds / TS)), stop_on_event)
+
+    def run_until_done(self, axis: str, timeout_s: float = 30.0) -> MoveDone:
+        """Run until `axis` reports its move done; NotDone on a fault or timeout."""
+        deadline = self.tick + int(timeout_s / TS)
+        while self.tick < deadline:
+            for event in self.run(deadline - self.tick, stop_on_event=True):
+                if event.axis != axis:
+                    continue
+                if isinstance(event, MoveDone):
+                    return event
+                if isinstance(event, FaultRaised):
+                    raise NotDone(f"axis {axis} faulted: {event.faults!r} at tick {event.tick}")
+        raise NotDone(f"axis {axis} not done within {timeout_s} s of stage time")
+
+    def move_and_wait(self, axis: str, target_m: float, timeout_s: float = 30.0) -> MoveDone:
+        self.move(axis, target_m)
+        return self.run_until_done(axis, timeout_s)
+
+    @property
+    def time_s(self) -> float:
+        return self.tick * TS
+
+    def true_position_m(self, axis: str) -> float:
+        rec = self._rec(axis)
+        return float(rec["x"] - rec["ref_zero"])
+
+    def _set_trace_aside(self) -> None:
+        if self._trace_rows:
+            self._trace_chunks.append(self._trace_buf[:self._trace_rows].copy())
+            self._trace_rows = 0
+
+    @property
+    def trace_rows(self) -> int:
+        """Trace rows recorded since the last take_trace()."""
+        return self._trace_rows + sum(len(chunk) for chunk in self._trace_chunks)
+
+    def take_trace(self) -> dict[str, np.ndarray]:
+        """The trace recorded since the last call: {'tick': ..., 'X.encoder': ..., ...}.
+
+        Positions in metres from zero (encoder in counts), voltage in V, state as AxisState.
+        """
+        data = np.concatenate(self._trace_chunks + [self._trace_buf[:self._trace_rows]])
+        self._trace_chunks, self._trace_rows = [], 0
+        out = {"tick": data[:, 0].astype(np.int64)}
+        res = self.params.encoder.resolution
+        for i, axis in enumerate(self.axis_names):
+            rec = self._axes[i]
+            cols = data[:, 1 + i * TRACE_PER_AXIS: 1 + (i + 1) * TRACE_PER_AXIS]
+            for j, name in enumerate(TRACE_FIELDS):
+                out[f"{axis}.{name}"] = cols[:, j]
+            out[f"{axis}.target"] = cols[:, 0] - rec["zero"] * res
+            out[f"{axis}.profile"] = cols[:, 1] - rec["zero"] * res
+            out[f"{axis}.reference"] = cols[:, 2] - rec["ref_zero"]
+            out[f"{axis}.encoder"] = cols[:, 3].astype(np.int64) - int(rec["zero"])
+            out[f"{axis}.state"] = cols[:, 6].astype(np.int64)
+        return out
+
+
+class Stage(StageBase):
     def __init__(self, seed: int = 0, params: StageParams | None = None, axes: tuple[str, ...] = AXES):
         use_source_keyed_cache()  # before its kernels first run
         self.params = params or StageParams()
@@ -113,11 +221,6 @@ class Stage:
         self._trace_chunks, self._trace_rows = [], 0
 
     # ---- commands (the acceptance rules are the firmware's: firmware/commands.py) -------
-    def _index(self, axis: str) -> int:
-        return commands.axis_number(self.axis_names, axis)
-
-    def _rec(self, axis: str):
-        return self._axes[self._index(axis)]
 
     def move(self, axis: str, target_m: float) -> None:
         commands.move(self._rec(axis), axis, target_m, self.params.travel.soft_limit, self.tick)
@@ -173,24 +276,6 @@ class Stage:
         rec["push_ticks"] = max(1, int(round(duration_s / TS)))
 
     # ---- time -----------------------------------------------------------------
-    def enable_trace(self, decimation: int, buffer_rows: int = 65536, landing: int = 0) -> None:
-        """Record a trace row every `decimation` ticks (0 = off), and while an axis lands (from
-        the end of its profile to its MOVE_DONE) every `landing` ticks too (0: no more
-        often); read with take_trace()."""
-        self._set_trace_aside()
-        self._trace_decimation = int(decimation)
-        self._landing_decimation = int(landing)
-        self._trace_buf = np.zeros((buffer_rows if decimation else 1, 1 + TRACE_PER_AXIS * len(self.axis_names)))
-
-    @property
-    def trace_decimation(self) -> int:
-        """A trace row every this many ticks (at ticks that are multiples of it); 0 = off."""
-        return self._trace_decimation
-
-    @property
-    def landing_decimation(self) -> int:
-        """While an axis lands, a trace row every this many ticks too; 0 = no more often."""
-        return self._landing_decimation
 
     def run(self, n_ticks: int, stop_on_event: bool = False) -> list[Event]:
         """Advance the stage clock by up to n_ticks; returns the events, in order."""
@@ -212,26 +297,6 @@ class Stage:
                 break
         return events
 
-    def run_for(self, seconds: float, stop_on_event: bool = False) -> list[Event]:
-        return self.run(int(round(seconds / TS)), stop_on_event)
-
-    def run_until_done(self, axis: str, timeout_s: float = 30.0) -> MoveDone:
-        """Run until `axis` reports its move done; NotDone on a fault or timeout."""
-        deadline = self.tick + int(timeout_s / TS)
-        while self.tick < deadline:
-            for event in self.run(deadline - self.tick, stop_on_event=True):
-                if event.axis != axis:
-                    continue
-                if isinstance(event, MoveDone):
-                    return event
-                if isinstance(event, FaultRaised):
-                    raise NotDone(f"axis {axis} faulted: {event.faults!r} at tick {event.tick}")
-        raise NotDone(f"axis {axis} not done within {timeout_s} s of stage time")
-
-    def move_and_wait(self, axis: str, target_m: float, timeout_s: float = 30.0) -> MoveDone:
-        self.move(axis, target_m)
-        return self.run_until_done(axis, timeout_s)
-
     def _decode(self, rows: np.ndarray) -> list[Event]:
         out: list[Event] = []
         for kind, axis_i, tick, a, b, c, d in rows:
@@ -248,9 +313,6 @@ class Stage:
         return out
 
     # ---- readings -------------------------------------------------------------
-    @property
-    def time_s(self) -> float:
-        return self.tick * TS
 
     def encoder_counts(self, axis: str) -> int:
         rec = self._rec(axis)
@@ -266,10 +328,6 @@ class Stage:
         rec = self._axes[i]
         noise = self.params.encoder.reference_noise * reference_noise(self.seed, i, self.tick)
         return float(rec["x"] - rec["ref_zero"] + noise)
-
-    def true_position_m(self, axis: str) -> float:
-        rec = self._rec(axis)
-        return float(rec["x"] - rec["ref_zero"])
 
     def status(self, axis: str) -> AxisSnapshot:
         rec = self._rec(axis)
@@ -299,37 +357,6 @@ class Stage:
 
     def voltage(self, axis: str) -> float:
         return float(self._rec(axis)["u"])
-
-    def _set_trace_aside(self) -> None:
-        if self._trace_rows:
-            self._trace_chunks.append(self._trace_buf[:self._trace_rows].copy())
-            self._trace_rows = 0
-
-    @property
-    def trace_rows(self) -> int:
-        """Trace rows recorded since the last take_trace()."""
-        return self._trace_rows + sum(len(chunk) for chunk in self._trace_chunks)
-
-    def take_trace(self) -> dict[str, np.ndarray]:
-        """The trace recorded since the last call: {'tick': ..., 'X.encoder': ..., ...}.
-
-        Positions in metres from zero (encoder in counts), voltage in V, state as AxisState.
-        """
-        data = np.concatenate(self._trace_chunks + [self._trace_buf[:self._trace_rows]])
-        self._trace_chunks, self._trace_rows = [], 0
-        out = {"tick": data[:, 0].astype(np.int64)}
-        res = self.params.encoder.resolution
-        for i, axis in enumerate(self.axis_names):
-            rec = self._axes[i]
-            cols = data[:, 1 + i * TRACE_PER_AXIS: 1 + (i + 1) * TRACE_PER_AXIS]
-            for j, name in enumerate(TRACE_FIELDS):
-                out[f"{axis}.{name}"] = cols[:, j]
-            out[f"{axis}.target"] = cols[:, 0] - rec["zero"] * res
-            out[f"{axis}.profile"] = cols[:, 1] - rec["zero"] * res
-            out[f"{axis}.reference"] = cols[:, 2] - rec["ref_zero"]
-            out[f"{axis}.encoder"] = cols[:, 3].astype(np.int64) - int(rec["zero"])
-            out[f"{axis}.state"] = cols[:, 6].astype(np.int64)
-        return out
 
 
 @functools.cache  # once per process

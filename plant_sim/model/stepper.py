@@ -29,10 +29,9 @@ from drivers.protocol.vocabulary import AXES, AxisState, Controller, ErrorCode, 
 from . import stepper_kernel as kernel
 from .axis_record import EVENT_COLUMNS, EventKind
 from .firmware.commands import Rejected
-from .kernel import TRACE_FIELDS, TRACE_PER_AXIS, reference_noise
+from .kernel import TRACE_PER_AXIS, reference_noise
 from .numba_cache import use_source_keyed_cache
-from .params import TS
-from .stage import AxisSnapshot, Event, FaultRaised, MoveDone, NotDone
+from .stage import AxisSnapshot, Event, FaultRaised, MoveDone, StageBase
 from .stepper_params import StepperParams
 
 STEPPER = "stepper"  # the one controller (CONTROLLER number 3 in stage.dbc)
@@ -41,7 +40,7 @@ _BUSY = (int(AxisState.MOVING), int(AxisState.SETTLING))
 _STOPPED = (int(AxisState.FAULT), int(AxisState.ESTOP))
 
 
-class StepperStage:
+class StepperStage(StageBase):
     def __init__(self, seed: int = 0, params: StepperParams | None = None, axes: tuple[str, ...] = AXES):
         load_stepper_kernels()  # (and the source-keyed cache) before its kernels first run
         self.params = params or StepperParams()
@@ -72,14 +71,6 @@ class StepperStage:
         self._trace_chunks, self._trace_rows = [], 0
 
     # ---- commands -------------------------------------------------------------
-    def _index(self, axis: str) -> int:
-        try:
-            return self.axis_names.index(axis)
-        except ValueError:
-            raise Rejected(ErrorCode.UNKNOWN_AXIS, f"no axis {axis!r}") from None
-
-    def _rec(self, axis: str):
-        return self._axes[self._index(axis)]
 
     def _ready(self, axis: str):
         rec = self._rec(axis)
@@ -167,21 +158,6 @@ class StepperStage:
         self._index(axis)
 
     # ---- time -----------------------------------------------------------------
-    def enable_trace(self, decimation: int, buffer_rows: int = 65536, landing: int = 0) -> None:
-        """As Stage.enable_trace: a row every `decimation` ticks, and every `landing` ticks too while an
-        axis lands (here: its settle time after the last microstep)."""
-        self._set_trace_aside()
-        self._trace_decimation = int(decimation)
-        self._landing_decimation = int(landing)
-        self._trace_buf = np.zeros((buffer_rows if decimation else 1, 1 + TRACE_PER_AXIS * len(self.axis_names)))
-
-    @property
-    def trace_decimation(self) -> int:
-        return self._trace_decimation
-
-    @property
-    def landing_decimation(self) -> int:
-        return self._landing_decimation
 
     def run(self, n_ticks: int, stop_on_event: bool = False) -> list[Event]:
         events: list[Event] = []
@@ -205,25 +181,6 @@ class StepperStage:
                 break
         return events
 
-    def run_for(self, seconds: float, stop_on_event: bool = False) -> list[Event]:
-        return self.run(int(round(seconds / TS)), stop_on_event)
-
-    def run_until_done(self, axis: str, timeout_s: float = 30.0) -> MoveDone:
-        deadline = self.tick + int(timeout_s / TS)
-        while self.tick < deadline:
-            for event in self.run(deadline - self.tick, stop_on_event=True):
-                if event.axis != axis:
-                    continue
-                if isinstance(event, MoveDone):
-                    return event
-                if isinstance(event, FaultRaised):
-                    raise NotDone(f"axis {axis} faulted: {event.faults!r} at tick {event.tick}")
-        raise NotDone(f"axis {axis} not done within {timeout_s} s of stage time")
-
-    def move_and_wait(self, axis: str, target_m: float, timeout_s: float = 30.0) -> MoveDone:
-        self.move(axis, target_m)
-        return self.run_until_done(axis, timeout_s)
-
     def _decode(self, rows: np.ndarray) -> list[Event]:
         out: list[Event] = []
         for kind, axis_i, tick, a, b, c, d in rows:
@@ -237,9 +194,6 @@ class StepperStage:
         return out
 
     # ---- readings -------------------------------------------------------------
-    @property
-    def time_s(self) -> float:
-        return self.tick * TS
 
     def encoder_counts(self, axis: str) -> int:
         """What the protocol calls the encoder: the commanded microstep count (there is no encoder)."""
@@ -254,10 +208,6 @@ class StepperStage:
         rec = self._axes[i]
         noise = self.params.encoder.reference_noise * reference_noise(self.seed, i, self.tick)
         return float(rec["x"] - rec["ref_zero"] + noise)
-
-    def true_position_m(self, axis: str) -> float:
-        rec = self._rec(axis)
-        return float(rec["x"] - rec["ref_zero"])
 
     def lost_steps(self, axis: str) -> int:
         """Full steps the motor of `axis` has missed since power-up (the firmware cannot know)."""
@@ -275,33 +225,6 @@ class StepperStage:
     def voltage(self, axis: str) -> float:
         self._index(axis)
         return 0.0
-
-    def _set_trace_aside(self) -> None:
-        if self._trace_rows:
-            self._trace_chunks.append(self._trace_buf[:self._trace_rows].copy())
-            self._trace_rows = 0
-
-    @property
-    def trace_rows(self) -> int:
-        return self._trace_rows + sum(len(chunk) for chunk in self._trace_chunks)
-
-    def take_trace(self) -> dict[str, np.ndarray]:
-        """As Stage.take_trace(): {'tick': ..., 'X.encoder': ..., ...} since the last call."""
-        data = np.concatenate(self._trace_chunks + [self._trace_buf[:self._trace_rows]])
-        self._trace_chunks, self._trace_rows = [], 0
-        out = {"tick": data[:, 0].astype(np.int64)}
-        res = self.params.encoder.resolution
-        for i, axis in enumerate(self.axis_names):
-            rec = self._axes[i]
-            cols = data[:, 1 + i * TRACE_PER_AXIS: 1 + (i + 1) * TRACE_PER_AXIS]
-            for j, name in enumerate(TRACE_FIELDS):
-                out[f"{axis}.{name}"] = cols[:, j]
-            out[f"{axis}.target"] = cols[:, 0] - rec["zero"] * res
-            out[f"{axis}.profile"] = cols[:, 1] - rec["zero"] * res
-            out[f"{axis}.reference"] = cols[:, 2] - rec["ref_zero"]
-            out[f"{axis}.encoder"] = cols[:, 3].astype(np.int64) - int(rec["zero"])
-            out[f"{axis}.state"] = cols[:, 6].astype(np.int64)
-        return out
 
 
 @functools.cache  # once per process
