@@ -496,5 +496,9 @@ def _run_until_interrupted(command: list[str]) -> int:
         return process.wait()
     except KeyboardInterrupt:
         os.killpg(process.pid, signal.SIGTERM)
-        process.wait(10)
+        try:
+            process.wait(10)
+        except subprocess.TimeoutExpired:  # a viewer that does not end on SIGTERM is ended all the same
+            os.killpg(process.pid, signal.SIGKILL)
+            process.wait()
         return 0

@@ -5,6 +5,7 @@ Every test that starts a simulator process or runs the rig end to end is marked 
 
 from __future__ import annotations
 
+import signal
 import subprocess
 
 import pytest
@@ -14,6 +15,11 @@ pytest.register_assert_rewrite("rig.testing")  # its asserts (same_results, ...)
 from rig.testing import plant_sim_process  # noqa: E402  (after the rewrite hook)
 
 pytest_plugins = ["pytester"]  # for testing the stagerig pytest plugin
+
+# A shell starts a background job with SIGINT ignored, and every rig the tests start would
+# inherit that and run on through the Ctrl-C a test sends it: give them the default back.
+if signal.getsignal(signal.SIGINT) == signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
 OUR_PROCESSES = ("rig.cli", "plant_sim.bench.cli", "bin/rig")
 

@@ -83,10 +83,14 @@ def _start_and_wait_for_rows(out: Path, n: int, *args) -> subprocess.Popen:
     return proc
 
 
+COUNT = 100  # targets of the runs that are cut
+
+
 def _whole_run_and_one_under_way(tmp_path: Path, seed: int, rows: int) -> tuple[Path, Path, subprocess.Popen]:
     """A random plan run whole, and the same plan started again and at least `rows` rows
     into its results: (the whole run's folder, the second's, the second's process)."""
-    plan = ("random", "-o", "count=30", "--controller", "smc-ft", "--seed", str(seed))
+    # long enough that the rest cannot finish before the test's signal lands, on a fast stage too
+    plan = ("random", "-o", f"count={COUNT}", "--controller", "smc-ft", "--seed", str(seed))
     whole = tmp_path / "whole"
     assert run_rig("run", *plan, "--out", str(whole), "--rerun", "off").returncode == 0
     cut = tmp_path / "cut"
@@ -99,7 +103,7 @@ def test_ctrl_c_keeps_what_is_done_and_resume_finishes_like_an_uninterrupted_run
     _, err = proc.communicate(timeout=30)
     assert proc.returncode == 130 and "rig resume" in err
     kept = pd.read_csv(cut / "results.csv")
-    assert 8 <= len(kept) < 30
+    assert 8 <= len(kept) < COUNT
     done = run_rig("resume", str(cut), "--rerun", "off")
     assert done.returncode == 0, done.stderr
     resumed = pd.read_csv(cut / "results.csv")
