@@ -14,6 +14,7 @@ silent wrong results, hangs, tracebacks, results lost (the goal for the last fou
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import os
 import signal
@@ -30,7 +31,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from benchmarks import hostile_campaign
 from drivers import StageClient
 from plant_sim.bench.in_process import InProcessStage
-from rig.testing import ENV, ROOT, run_rig
+from rig.testing import ENV, ROOT, hostile, run_rig
 from rig.testing.faults import can_fuzz, estop_stopping_distance, telemetry_fuzz
 
 
@@ -142,7 +143,9 @@ def main() -> None:
 def hostile_table(quick: bool, details: Path | None) -> None:
     outcomes = []
     for attacks in (hostile_campaign.bus_attacks, hostile_campaign.telemetry_attacks,
-                    hostile_campaign.process_attacks, hostile_campaign.cli_attacks, hostile_campaign.files_attacks):
+                    hostile_campaign.process_attacks, hostile_campaign.cli_attacks, hostile_campaign.files_attacks,
+                    stepper_attacks, telemetry_rate_attacks, slcan_attacks, campaign_attacks, plugin_attacks,
+                    results_attacks):
         outcomes += attacks(quick)
     table = pd.DataFrame([dataclasses.asdict(o) | {"survived": o.survived} for o in outcomes])
     if details:
@@ -159,6 +162,298 @@ def hostile_table(quick: bool, details: Path | None) -> None:
         if not o.survived:
             print(f"FAILED [{o.attack_class}] {o.name}: exit {o.rc}, {o.note or ''} last line: {o.last_line!r}"
                   f"{' (hung)' if o.hang else ''}{' (traceback)' if o.traceback else ''}")
+
+
+# --- the second round (breaker2): the stepper stage, telemetry rates, slcan under stress,
+# campaigns, plugin plans, reports and compare. Each attack says what it expects. ----------
+
+STEPPER = str(ROOT / "docs" / "station.stepper.toml")
+
+
+def _spec(folder: Path, name: str, vary: str = '"friction.Fc" = { dist = "normal", mean = 1.34, std = 0.10, low = 0.9 }',
+          units: int = 2) -> Path:
+    """A small campaign spec (random, 5 targets, smc-ft) with one [vary] line."""
+    path = folder / f"{name}.toml"
+    path.write_text(f'seed = 7\nunits = {units}\ncontrollers = ["smc-ft"]\nrequired_yield = 1.0\nretries = 0\n'
+                    f'[plans.random]\ncount = 5\n[vary]\n{vary}\n')
+    return path
+
+
+def stepper_attacks(quick: bool) -> list:
+    tmp = hostile_campaign.tempdir()
+    spec = _spec(tmp, "unit")
+    p = ("random", "-o", "count=3", "--rerun", "off")
+    cls = "stepper stage"
+    res = [] if quick else [
+        hostile_campaign._bad_usage("--controller smc on the stepper station", "run", *p, "--station", STEPPER,
+                                    "--controller", "smc", "--out", str(tmp / "a"), cls=cls),
+        hostile_campaign._bad_usage("smc gains on the stepper station", "run", *p, "--station", STEPPER, "-o", "smc.p1=1",
+                                    "-o", "smc.p2=1", "-o", "smc.mu=1", "-o", "smc.d=1", "--out", str(tmp / "b"), cls=cls),
+    ]
+    res += [
+        hostile_campaign._bad_usage("impulse (a DC-drive test) on the stepper station", "run", "impulse", "-o", "places=2",
+                                    "--rerun", "off", "--station", STEPPER, "--out", str(tmp / "c"), cls=cls),
+        hostile_campaign._bad_usage("--unit SPEC:1 (a DC unit) on the stepper station", "run", *p, "--unit", f"{spec}:1",
+                                    "--station", STEPPER, "--out", str(tmp / "d"), cls=cls),
+    ]
+    if not quick:
+        res.append(hostile_campaign._bad_usage("stepper station, --plant-sim-arg=--stage=dc", "run", *p, "--station",
+                                               STEPPER, "--plant-sim-arg=--stage=dc", "--out", str(tmp / "e"),
+                                               expect=(0, 1, 2), cls=cls))
+        res.append(_user_sim("a plant-sim --stage stepper behind a DC station (plant_sim = true)", ["--stage", "stepper"],
+                             ("random", "-o", "count=3", "--rerun", "off"), cls))
+    return res
+
+
+def _user_sim(label: str, sim_args: list[str], rig_args: tuple, cls: str, expect=(2,)) -> hostile.Outcome:
+    """The rig on a plant-sim of our own (slcan, plant_sim = true) started with sim_args."""
+    tmp = hostile.tempdir()
+    with hostile.bench(0, *sim_args) as ep:
+        st = hostile.station_file(tmp, ep["can"][0], ep["telemetry"])
+        st.write_text("plant_sim = true\n" + st.read_text())
+        done = run_rig("run", *rig_args, "--station", str(st), "--out", str(tmp / "run"), timeout_s=200)
+    text = done.stdout + done.stderr
+    o = hostile.Outcome(cls, label, done.returncode, hostile.last_line(text),
+                        traceback="Traceback (most recent call last)" in text)
+    if done.returncode not in expect:
+        o.silent_wrong, o.wrong_exit = done.returncode in (0, 1), done.returncode not in (0, 1)
+        o.note = f"exit {done.returncode}, expected {expect}"
+    return o
+
+
+def _drop_landing_frames():
+    state = {"last": None}
+
+    def change(frames):
+        keep = []
+        for tick in frames["tick"].tolist():
+            keep.append(state["last"] is None or tick - state["last"] != 1)
+            state["last"] = tick
+        return frames[keep] if len(frames) else frames
+    return change
+
+
+def _shift_ticks(ticks: int):
+    def change(frames):
+        frames = frames.copy()
+        frames["tick"] += ticks
+        return frames
+    return change
+
+
+def _every_nth(n: int):
+    state = {"i": 0}
+
+    def change(frames):
+        keep = [(state["i"] + k) % n == 0 for k in range(len(frames))]
+        state["i"] += len(frames)
+        return frames[keep] if len(frames) else frames
+    return change
+
+
+def telemetry_rate_attacks(quick: bool) -> list:
+    attacks = [
+        ("a twin of every frame (same seq and tick), reference +10 um", hostile.twin_frames(10e-6)),
+        ("a second stream on the port (own seq, ticks +245), reference +10 um",
+         hostile.twin_frames(10e-6, seq_offset=7_000_000, tick_offset=245)),
+        ("every landing frame (one tick apart) dropped, the overview kept", _drop_landing_frames()),
+        ("every frame's tick +15000 (1.5 s ahead of the stage's clock)", _shift_ticks(15000)),
+        ("every frame's tick -15000 (1.5 s behind)", _shift_ticks(-15000)),
+        ("the stream at a third of its rate", _every_nth(3)),
+    ]
+    if quick:
+        attacks = attacks[:2]
+    clean = hostile_campaign.clean_run()
+    res = []
+    for name, change in attacks:
+        o = hostile_campaign._telemetry_attack(name, clean, hostile.frame_mangle(change))
+        o.attack_class = "telemetry rates and streams"
+        res.append(o)
+    return res
+
+
+def _lockstep_station(folder: Path, can_port: str, telemetry_port: str) -> Path:
+    st = hostile.station_file(folder, can_port, telemetry_port)
+    st.write_text("plant_sim = true\n" + st.read_text())
+    return st
+
+
+def _slcan_attack(name: str, clean: pd.DataFrame, setup) -> hostile.Outcome:
+    """The plan through an SlcanProxy (lockstep: plant_sim = true); after 5 targets setup(proxy,
+    endpoints) changes the link and returns what undoes it."""
+    tmp = hostile.tempdir()
+    with hostile.bench() as ep:
+        proxy = hostile.SlcanProxy(ep["can"][0])
+        undo = None
+        try:
+            out = tmp / "run"
+            proc = hostile.start_rig("run", *hostile.PLAN, "-o", f"count={hostile_campaign.COUNT}", "--station",
+                                     str(_lockstep_station(tmp, proxy.port, ep["telemetry"])), "--out", str(out))
+            hostile.wait_rows(out, 5, proc)
+            before = hostile.rows_written(out)
+            undo = setup(proxy, ep)
+            rc, text, hung = hostile.finish(proc)
+        finally:
+            if undo:
+                undo()
+            proxy.close()
+    return hostile.judge("slcan transport", name, out, clean, rc, text, hung, before, hostile_campaign.NOTICED)
+
+
+def _slow(proxy, ep):
+    proxy.write = hostile.dribble(3, 0.0005)
+
+
+def _junk(direction: str):
+    import random
+
+    rng = random.Random(4)
+    junk = [b"\x07", b"zzz\r", b"t12", b"\r", b"T1FFFFFFF8\r", b"t7FF0\r", b"hello\r"]
+
+    def setup(proxy, ep):
+        setattr(proxy, direction, lambda d: d + rng.choice(junk) if rng.random() < 0.3 else d)
+    return setup
+
+
+def _flood(ids: list[int]):
+    import threading
+
+    import can
+
+    def setup(proxy, ep):
+        bus = can.Bus(interface="slcan", channel=ep["can"][1], sleep_after_open=0)
+        running = [True]
+
+        def loop():
+            i = 0
+            while running[0]:
+                with contextlib.suppress(can.CanError):
+                    bus.send(can.Message(arbitration_id=ids[i % len(ids)], data=bytes([i & 0xFF]) * 8,
+                                         is_extended_id=False))
+                i += 1
+        thread = threading.Thread(target=loop, daemon=True)
+        thread.start()
+
+        def undo():
+            running[0] = False
+            thread.join(2)
+            bus.shutdown()
+        return undo
+    return setup
+
+
+def slcan_attacks(quick: bool) -> list:
+    attacks = [("the link in 1-3 byte pieces, 0.5 ms apart, both ways", _slow),
+               ("garbage and cut frames between frames, to the stage", _junk("to_stage")),
+               ("garbage and cut frames between frames, to the rig", _junk("to_rig")),
+               ("a second slcan node floods ID 0x500 at full rate", _flood([0x500]))]
+    if quick:
+        attacks = attacks[:1]
+    tmp = hostile.tempdir()
+    with hostile.bench() as ep:
+        done = run_rig("run", *hostile.PLAN, "-o", f"count={hostile_campaign.COUNT}", "--station",
+                       str(_lockstep_station(tmp, ep["can"][0], ep["telemetry"])), "--out", str(tmp / "run"))
+    assert done.returncode in (0, 1), done.stderr
+    clean = pd.read_csv(tmp / "run" / "results.csv")
+    return [_slcan_attack(name, clean, setup) for name, setup in attacks]
+
+
+def campaign_attacks(quick: bool) -> list:
+    tmp = hostile.tempdir()
+    cls = "campaigns"
+    base = _spec(tmp, "base")
+    good = run_rig("campaign", str(base), "--workers", "1", "--out", str(tmp / "base"))
+    assert good.returncode in (0, 1), good.stderr
+    res = [] if quick else [
+        hostile_campaign._bad_usage("normal with std < 0", "campaign", str(_spec(tmp, "std", '"friction.Fc" = '
+                                    '{ dist = "normal", mean = 1.3, std = -1 }')), "--out", str(tmp / "a"), cls=cls),
+        hostile_campaign._bad_usage("--unit SPEC:5 of a 2-unit campaign", "run", "random", "--unit", f"{base}:5",
+                                    "--rerun", "off", "--out", str(tmp / "b"), cls=cls),
+        hostile_campaign._bad_usage("--out a folder of another campaign", "campaign",
+                                    str(_spec(tmp, "other", '"motor.R" = { dist = "tolerance", pct = 5 }')),
+                                    "--workers", "1", "--out", str(tmp / "base"), cls=cls),
+    ]
+    res += [
+        hostile_campaign._bad_usage("--scheduler nonsense (no tcp://HOST:PORT)", "campaign", str(base), "--scheduler",
+                                    "nonsense", "--out", str(tmp / "c"), cls=cls),
+    ]
+    corrupt = tmp / "corrupt"
+    subprocess.run(["cp", "-r", str(tmp / "base"), str(corrupt)], check=True)
+    next(corrupt.glob("summary/*/*/unit-00000.parquet")).write_bytes(os.urandom(100))
+    res.append(hostile_campaign._bad_usage("continued with a corrupt summary Parquet file", "campaign", str(base),
+                                           "--workers", "1", "--out", str(corrupt), cls=cls))
+    cut = tmp / "cut"
+    subprocess.run(["cp", "-r", str(tmp / "base"), str(cut)], check=True)
+    target = next(cut.glob("targets/*/*/unit-00001.parquet"))
+    target.write_bytes(target.read_bytes()[: target.stat().st_size // 2])
+    o = hostile_campaign._bad_usage("continued with a targets Parquet file cut in half", "campaign", str(base),
+                                    "--workers", "1", "--out", str(cut), expect=(0, 1, 2), cls=cls)
+    try:  # a verdict is fine if the task was run again; not if the dataset it reports on cannot be read
+        pd.read_parquet(cut / "targets")
+    except Exception:  # noqa: BLE001 - pyarrow raises several kinds
+        if o.rc in (0, 1):
+            o.silent_wrong, o.note = True, "verdict given; targets dataset left unreadable"
+    res.append(o)
+    if not quick:
+        res.append(hostile_campaign._bad_usage("--scheduler with no scheduler there", "campaign", str(base),
+                                               "--scheduler", "tcp://127.0.0.1:1", "--out", str(tmp / "d"),
+                                               expect=(2, 3), cls=cls))
+        res.append(hostile_campaign._bad_usage("units = 10^12", "campaign", str(_spec(tmp, "huge", units=10**12)),
+                                               "--workers", "1", "--out", str(tmp / "e"), cls=cls, timeout=hostile.HANG_S))
+        res.append(hostile_campaign._bad_usage("motor.J = 0 (a unit with no mass)", "campaign",
+                                               str(_spec(tmp, "massless", '"motor.J" = [0.0]')), "--workers", "1",
+                                               "--out", str(tmp / "f"), expect=(2, 3), cls=cls))
+    return res
+
+
+def plugin_attacks(quick: bool) -> list:
+    """Plans that misbehave: benchmarks/repro/hostile_plans (pip install -e it first)."""
+    from importlib.metadata import entry_points
+
+    cls = "plugin plans"
+    if "hostile-raises" not in {e.name for e in entry_points(group="stagerig.plans")}:
+        print("plugin plans skipped: pip install -e benchmarks/repro/hostile_plans", file=sys.stderr)
+        return []
+    tmp = hostile.tempdir()
+
+    def plan(label: str, name: str, expect=(2, 3)):
+        return hostile_campaign._bad_usage(label, "run", name, "--rerun", "off", "--out", str(tmp / name),
+                                           expect=expect, cls=cls, timeout=hostile.HANG_S * 2)
+    res = [plan("run() raises", "hostile-raises"), plan("run() calls sys.exit(0)", "hostile-exit")]
+    if quick:
+        return res
+    res += [plan("an option whose default is outside its range", "hostile-bad-option", expect=(2,)),
+            plan("a measurement that is a string", "hostile-garbage")]
+    bad_row = plan("ctx.record_target of a row with no plan/controller/index", "hostile-bad-row")
+    after = run_rig("resume", str(tmp / "hostile-bad-row"), "--rerun", "off")
+    if after.returncode == 2:  # the folder cannot be continued: its good row is stranded
+        bad_row.lost, bad_row.note = 1, (bad_row.note + " then rig resume exit 2 (the folder cannot be trusted)").strip()
+    res.append(bad_row)
+    res += [plan("an option named like a common one (telemetry_divider)", "hostile-clash-option", expect=(2,)),
+            plan("a NaN measurement", "hostile-nan", expect=(1,)),
+            plan("no measurements at all", "hostile-no-limits", expect=(1,))]
+    return res
+
+
+def results_attacks(quick: bool) -> list:
+    tmp = hostile.tempdir()
+    cls = "report, compare, view"
+    p = ("random", "-o", "count=4", "--rerun", "off")
+    for name, extra in (("a", ()), ("b", ("--seed", "3")), ("tol", ("-o", "tolerance_um=0.5")))[: 2 if quick else 3]:
+        done = run_rig("run", *p, *extra, "--out", str(tmp / name))
+        assert done.returncode in (0, 1), done.stderr
+    a, b = str(tmp / "a"), str(tmp / "b")
+    res = [
+        hostile_campaign._bad_usage("rig run --junit DIR (a directory)", "run", *p, "--out", str(tmp / "c"), "--junit",
+                                    str(tmp), cls=cls),
+        hostile_campaign._bad_usage("rig compare --alpha nan", "compare", a, b, "--alpha", "nan", cls=cls),
+    ]
+    if not quick:
+        res.append(hostile_campaign._bad_usage("rig compare --alpha 2", "compare", a, b, "--alpha", "2", cls=cls))
+        res.append(hostile_campaign._bad_usage("rig compare of two tolerances", "compare", a, str(tmp / "tol"), cls=cls))
+        res.append(hostile_campaign._bad_usage("rig view --web --port 99999", "view", str(tmp / "a"), "--web", "--port",
+                                               "99999", cls=cls, timeout=30))
+    return res
 
 
 if __name__ == "__main__":

@@ -203,3 +203,114 @@ class TelemetryTap:
 
 def tempdir() -> Path:
     return Path(tempfile.mkdtemp(prefix="hostile-"))
+
+
+# --- an slcan man-in-the-middle: the rig's adapter port is ours, we talk to plant-sim's -------
+
+class SlcanProxy:
+    """Forwards bytes between plant-sim's slcan pty and a pty of ours (the rig's adapter), each
+    direction through its own `to_rig(bytes) -> bytes` / `to_stage(bytes) -> bytes`, and then
+    through `write(fd, data)` (default: all at once; a slow adapter writes a few bytes at a time)."""
+
+    def __init__(self, source: str):
+        import tty
+
+        self.src = os.open(source, os.O_RDWR | os.O_NOCTTY)
+        tty.setraw(self.src)
+        self.master, slave = os.openpty()
+        tty.setraw(slave)
+        self.port = os.ttyname(slave)
+        self._slave = slave
+        self.to_rig = lambda data: data
+        self.to_stage = lambda data: data
+        self.write = os.write
+        self.running = True
+        self.threads = [threading.Thread(target=self._pump, args=(self.src, self.master, "to_rig"), daemon=True),
+                        threading.Thread(target=self._pump, args=(self.master, self.src, "to_stage"), daemon=True)]
+        for t in self.threads:
+            t.start()
+
+    def _pump(self, src: int, dst: int, direction: str) -> None:
+        import select
+
+        while self.running:
+            ready, _, _ = select.select([src], [], [], 0.05)
+            if not ready:
+                continue
+            try:
+                data = os.read(src, 4096)
+            except OSError:
+                return
+            data = getattr(self, direction)(data)
+            if data:
+                with contextlib.suppress(OSError):
+                    self.write(dst, data)
+
+    def close(self) -> None:
+        self.running = False
+        for t in self.threads:
+            t.join(1)
+        for fd in (self.src, self.master, self._slave):
+            with contextlib.suppress(OSError):
+                os.close(fd)
+
+
+def dribble(max_bytes: int = 3, pause_s: float = 0.0005, seed: int = 0):
+    """A `write` for SlcanProxy: the data in pieces of 1..max_bytes with a pause between."""
+    import random
+    import time
+
+    rng = random.Random(seed)
+
+    def write(fd: int, data: bytes) -> None:
+        i = 0
+        while i < len(data):
+            n = rng.randint(1, max_bytes)
+            os.write(fd, data[i:i + n])
+            i += n
+            time.sleep(pause_s)
+    return write
+
+
+# --- telemetry frames rewritten in flight (decoded, changed, encoded again with good CRCs) ----
+
+def frame_mangle(change):
+    """A TelemetryTap.mangle factory: the tap's bytes decoded into frames, `change(frames) ->
+    frames` applied, the frames encoded again (seq kept, CRC recomputed): valid frames that lie."""
+    import numpy as np
+
+    from drivers.protocol.telemetry import TelemetryDecoder, crc16, encode_frames, frame_columns, wire_dtype
+
+    def factory():
+        decoder = TelemetryDecoder()
+
+        def mangle(data: bytes) -> bytes:
+            frames = change(decoder.feed(data))
+            if not len(frames):
+                return b""
+            wire = np.frombuffer(encode_frames(frame_columns(frames), 0), wire_dtype()).copy()
+            wire["seq"] = frames["seq"]
+            wire["crc"] = crc16(wire.view(np.uint8).reshape(len(wire), wire.dtype.itemsize)[:, 2:-2])
+            return wire.tobytes()
+        return mangle
+    return factory
+
+
+def twin_frames(reference_offset_m: float, seq_offset: int = 0, tick_offset: int = 0):
+    """A `change` for frame_mangle: after every frame a second one, as from a second stream on
+    the same port: seq and tick shifted by the offsets (0: the same), the reference off by
+    reference_offset_m."""
+    import numpy as np
+
+    def change(frames):
+        if not len(frames):
+            return frames
+        twin = frames.copy()
+        twin["seq"] = (twin["seq"].astype(np.int64) + seq_offset) & 0xFFFFFFFF
+        twin["tick"] = twin["tick"] + tick_offset
+        for axis in ("X", "Y"):
+            twin[f"{axis}.reference"] += reference_offset_m
+        both = np.empty(2 * len(frames), frames.dtype)
+        both[0::2], both[1::2] = frames, twin
+        return both
+    return change
