@@ -40,6 +40,7 @@ from distributed import Client, LocalCluster, WorkerPlugin, as_completed
 
 from test_plans import TOLERANCE_UM, find_plan
 
+from .errors import BadInput
 from .results import read_json, write_json
 from .station import read_toml
 
@@ -48,7 +49,7 @@ DISTRIBUTIONS = ("normal", "uniform", "tolerance")
 AXES = ("X", "Y")
 
 
-class CampaignError(ValueError):
+class CampaignError(BadInput):
     """A spec or campaign directory that cannot be used (exit code 2)."""
 
 

@@ -15,11 +15,12 @@ died, 4 no verdict (`rig report` of a run that is incomplete or was aborted), 13
 
 from __future__ import annotations
 
-if __name__ == "__main__":  # `python -m rig.cli`: SIGTERM handled during the imports too, as by rig.entry
-    from rig.entry import handle_sigterm_until_started
+if __name__ == "__main__":  # `python -m rig.cli`: signals handled during the imports too, as by rig.entry
+    from rig.entry import handle_signals_until_started
 
-    handle_sigterm_until_started()
+    _START_UP_SIGINT = handle_signals_until_started()
 
+import functools
 import signal
 import sys
 from pathlib import Path
@@ -330,6 +331,25 @@ def _on_sigterm(signum, frame):
     raise Terminated("terminated (SIGTERM)")
 
 
+def _says_why_when_stopped(command):
+    """A Ctrl-C or SIGTERM outside a run (a run says more itself) is one line and exit 130;
+    left to typer it would be a silent exit 130."""
+
+    @functools.wraps(command)
+    def wrapped(*args, **kwargs):
+        try:
+            return command(*args, **kwargs)
+        except KeyboardInterrupt as err:
+            console.print("[yellow]rig: terminated (SIGTERM)[/]" if isinstance(err, Terminated) else "[yellow]rig: interrupted[/]")
+            raise typer.Exit(EXIT_INTERRUPTED) from None
+
+    return wrapped
+
+
+for _command in app.registered_commands:
+    _command.callback = _says_why_when_stopped(_command.callback)
+
+
 def main(argv: list[str] | None = None) -> None:
     """The `rig` command. Usage errors are one line and exit 2, never a traceback."""
     signal.signal(signal.SIGTERM, _on_sigterm)
@@ -340,11 +360,13 @@ def main(argv: list[str] | None = None) -> None:
     except click_exceptions.UsageError as err:
         console.print(f"[red]rig: {escape(err.format_message())}[/]", highlight=False)
         code = EXIT_USAGE
-    except typer.Abort:  # Ctrl-C or SIGTERM before a run started
-        console.print("[yellow]interrupted[/]")
+    except typer.Abort:  # Ctrl-C or SIGTERM before a command started
+        console.print("[yellow]rig: interrupted[/]")
         code = EXIT_INTERRUPTED
     sys.exit(code or 0)
 
 
 if __name__ == "__main__":
+    if _START_UP_SIGINT:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
     main()

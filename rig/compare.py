@@ -26,6 +26,7 @@ import pandas as pd
 
 from test_plans import TOLERANCE_UM
 
+from .errors import BadInput
 from .report import Document, Table
 from .results import read_json, read_results
 
@@ -35,7 +36,7 @@ BOOTSTRAP_RESAMPLES = 2000
 REGRESSED, NO_CHANGE, IMPROVED = "regressed", "no change", "improved"
 
 
-class CompareError(ValueError):
+class CompareError(BadInput):
     """Bad input: not a run, different plans or tolerances, nothing to pair."""
 
 

@@ -1,11 +1,13 @@
-"""What the rig raises. Every error is a RigError and carries the code `rig` exits with
+"""What the rig raises (a plan's bad option is test_plans.OptionError: exit 2 too). Every error is a RigError and carries the code `rig` exits with
 (rig/cli.py maps by class); the drivers' errors (drivers.errors.StageError: a timeout, a
 fault, a gap in the telemetry...) exit 3 as the stage's.
 
     RigError
     ├── BadInput                exit 2: what the user gave cannot be used
     │   ├── StationError        a station file
-    │   └── RunDirectoryError   a run folder or one of its files
+    │   ├── RunDirectoryError   a run folder or one of its files
+    │   ├── CampaignError       a campaign spec or folder (rig.campaign)
+    │   └── CompareError        runs that cannot be compared (rig.compare)
     ├── RunError                exit 3: the run cannot go on, the station or the stage failed
     │   └── StationUnreachable  the CAN adapter or the telemetry port could not be opened
     ├── SimulatorError          exit 3: plant-sim could not start (or its channel is taken)

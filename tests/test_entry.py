@@ -58,3 +58,18 @@ def test_importing_it_loads_no_numba(module, light_of):
     code = (f"import sys, {module}; loaded = [m for m in sys.modules if m == 'numba' or m.startswith('numba.')"
             f" or m.startswith({light_of!r})]; assert not loaded, loaded")
     subprocess.run([sys.executable, "-c", code], check=True, timeout=60)
+
+
+@pytest.mark.parametrize("signal_name", ["SIGINT", "SIGTERM"])
+def test_a_signal_outside_a_run_is_one_line_and_exit_130(monkeypatch, capsys, signal_name):
+    from rig import cli
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt() if signal_name == "SIGINT" else cli.Terminated("terminated (SIGTERM)")
+
+    monkeypatch.setattr(cli, "installed_plans", interrupted)
+    with pytest.raises(SystemExit) as stop:
+        cli.main(["plans"])
+    assert stop.value.code == 130
+    out = capsys.readouterr().err.strip().splitlines()
+    assert out == ["rig: interrupted" if signal_name == "SIGINT" else "rig: terminated (SIGTERM)"]
