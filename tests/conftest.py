@@ -5,13 +5,16 @@ Every test that starts a simulator process or runs the rig end to end is marked 
 
 from __future__ import annotations
 
+import os
 import signal
 import subprocess
 
 import pytest
+import serial
 
 pytest.register_assert_rewrite("rig.testing")  # its asserts (same_results, ...) explain themselves too
 
+from drivers import TelemetryReader  # noqa: E402
 from rig.testing import plant_sim_process  # noqa: E402  (after the rewrite hook)
 
 pytest_plugins = ["pytester"]  # for testing the stagerig pytest plugin
@@ -22,6 +25,22 @@ if signal.getsignal(signal.SIGINT) == signal.SIG_IGN:
     signal.signal(signal.SIGINT, signal.default_int_handler)
 
 OUR_PROCESSES = ("rig.cli", "plant_sim.bench.cli", "bin/rig")
+
+
+@pytest.fixture
+def telemetry_pty():
+    """(a TelemetryReader on a pseudo-tty, the fd its bytes are written to)."""
+    master, slave = os.openpty()
+    reader = TelemetryReader(serial.Serial(os.ttyname(slave)))
+    try:
+        yield reader, master
+    finally:
+        reader.close()
+        for fd in (master, slave):
+            try:
+                os.close(fd)
+            except OSError:
+                pass
 
 
 @pytest.fixture(scope="module")

@@ -10,12 +10,12 @@ import threading
 import can
 import numpy as np
 import pytest
-import serial
 
-from drivers import AxisState, ForeignNode, StageFault, TelemetryGap, TelemetryHistory, TelemetryReader, protocol
+from drivers import AxisState, ForeignNode, StageFault, TelemetryGap, TelemetryHistory, protocol
 from drivers.protocol.telemetry import encode_frames
 from drivers.router import ANSWER_GRACE_S, FrameRouter
 from drivers.telemetry import MAX_WAIT_S
+from tests.telemetry_frames import telemetry_columns
 from plant_sim.bench.in_process import InProcessStage
 from rig.testing.virtual import virtual_stage
 from test_plans.base import PlanContext
@@ -260,31 +260,6 @@ def test_an_estop_in_the_dwell_records_nothing_for_that_target_and_resume_measur
 
 
 # ---- telemetry ----------------------------------------------------------------------
-def telemetry_columns(ticks) -> dict:
-    ticks = np.asarray(ticks, dtype=np.int64)
-    n = len(ticks)
-    cols = {"tick": ticks}
-    for axis in protocol.AXES:
-        cols |= {f"{axis}.target": np.zeros(n), f"{axis}.profile": np.zeros(n),
-                 f"{axis}.reference": np.minimum(ticks, 10 ** 6) * 1e-9, f"{axis}.encoder": np.zeros(n, np.int64),
-                 f"{axis}.voltage": np.zeros(n, np.float32), f"{axis}.sigma": np.zeros(n, np.float32),
-                 f"{axis}.state": np.zeros(n, np.uint8)}
-    return cols
-
-
-@pytest.fixture
-def telemetry_pty():
-    """(a TelemetryReader on a pseudo-tty, the fd its frames are written to)."""
-    master, slave = os.openpty()
-    reader = TelemetryReader(serial.Serial(os.ttyname(slave)))
-    try:
-        yield reader, master
-    finally:
-        reader.close()
-        os.close(master)
-        os.close(slave)
-
-
 def test_a_telemetry_frame_whose_tick_does_not_fit_is_dropped_and_counted(telemetry_pty):
     reader, port = telemetry_pty
     ticks = list(range(0, 49 * 40, 49))

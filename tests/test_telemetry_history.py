@@ -14,7 +14,7 @@ import serial
 from drivers import StageError, StageTimeout, TelemetryGap, TelemetryHistory, TelemetryReader, TelemetryTimeout
 from drivers.protocol.telemetry import TelemetryDecoder, encode_frames
 from rig.telemetry_sink import LOG_BATCH_ROWS, RecordingSink
-from tests.test_bus_trust import telemetry_columns
+from tests.telemetry_frames import telemetry_columns
 
 
 def frames(ticks) -> np.ndarray:
@@ -112,24 +112,8 @@ def test_a_source_without_a_thread_is_pulled_by_the_wait():
 
 
 # ---- the reader on a serial port --------------------------------------------------
-@pytest.fixture
-def pty_reader():
-    """(a TelemetryReader on a pseudo-tty, the fd its bytes are written to)."""
-    master, slave = os.openpty()
-    reader = TelemetryReader(serial.Serial(os.ttyname(slave)))
-    try:
-        yield reader, master
-    finally:
-        reader.close()
-        for fd in (master, slave):
-            try:
-                os.close(fd)
-            except OSError:
-                pass
-
-
-def test_the_reader_finds_the_frames_again_after_garbage(pty_reader):
-    reader, port = pty_reader
+def test_the_reader_finds_the_frames_again_after_garbage(telemetry_pty):
+    reader, port = telemetry_pty
     good = encode_frames(telemetry_columns(range(0, 49 * 20, 49)), first_seq=0)
     more = encode_frames(telemetry_columns(range(49 * 20, 49 * 40, 49)), first_seq=20)
     cut = 3 * len(good) // 20  # after the third frame
@@ -172,8 +156,8 @@ def test_a_burst_is_decoded_in_big_pieces_not_per_pty_read():
         os.close(slave)
 
 
-def test_a_dead_port_stops_every_wait_with_one_clear_error(pty_reader):
-    reader, port = pty_reader
+def test_a_dead_port_stops_every_wait_with_one_clear_error(telemetry_pty):
+    reader, port = telemetry_pty
     os.write(port, encode_frames(telemetry_columns(range(0, 49 * 10, 49)), first_seq=0))
     reader.wait_for(49 * 8, timeout_s=10)
     os.close(port)  # the far end goes away: the pty reads fail
