@@ -6,9 +6,14 @@ inputs tried, faults injected, runs survived, results lost.
 (The fuzzers and checks are those of tests/test_faults.py and tests/test_rig_e2e.py.) Then the
 hostile lab's campaign (benchmarks/hostile_campaign.py, injectors in rig/testing/hostile.py): another
 node on the CAN bus, a glitching telemetry link, killed / frozen / interrupted processes,
-careless command lines and run folders; one row per attack class: attacks tried, runs survived,
-silent wrong results, hangs, tracebacks, results lost (the goal for the last four is 0).
-`--quick` (~2 minutes idle) runs smaller fuzzers and a subset of each class.
+careless command lines and run folders; and the second round's (below, in this file): the stepper
+stage's seams, telemetry rates and a second stream on the port, slcan under stress (through
+SlcanProxy, lockstep), campaigns (specs, schedulers, damaged Parquet folders), plugin plans that
+misbehave (benchmarks/repro/hostile_plans: `pip install -e` it, or that class is skipped), and
+report / compare / view inputs. One row per attack class: attacks tried, runs survived, silent
+wrong results, hangs, tracebacks, results lost (the goal for the last four is 0).
+`--quick` runs smaller fuzzers and a subset of each class (~2 minutes idle for the first round's,
+about as long again for the second's).
 """
 
 from __future__ import annotations
@@ -256,13 +261,13 @@ def telemetry_rate_attacks(quick: bool) -> list:
         ("a twin of every frame (same seq and tick), reference +10 um", hostile.twin_frames(10e-6)),
         ("a second stream on the port (own seq, ticks +245), reference +10 um",
          hostile.twin_frames(10e-6, seq_offset=7_000_000, tick_offset=245)),
-        ("every landing frame (one tick apart) dropped, the overview kept", _drop_landing_frames()),
         ("every frame's tick +15000 (1.5 s ahead of the stage's clock)", _shift_ticks(15000)),
+        ("every landing frame (one tick apart) dropped, the overview kept", _drop_landing_frames()),
         ("every frame's tick -15000 (1.5 s behind)", _shift_ticks(-15000)),
         ("the stream at a third of its rate", _every_nth(3)),
     ]
     if quick:
-        attacks = attacks[:2]
+        attacks = attacks[:3]
     clean = hostile_campaign.clean_run()
     res = []
     for name, change in attacks:
@@ -439,8 +444,8 @@ def results_attacks(quick: bool) -> list:
     tmp = hostile.tempdir()
     cls = "report, compare, view"
     p = ("random", "-o", "count=4", "--rerun", "off")
-    for name, extra in (("a", ()), ("b", ("--seed", "3")), ("tol", ("-o", "tolerance_um=0.5")))[: 2 if quick else 3]:
-        done = run_rig("run", *p, *extra, "--out", str(tmp / name))
+    for name, extra in (("a", ("--rerun", "save")), ("b", ("--seed", "3")), ("tol", ("-o", "tolerance_um=0.5")))[: 2 if quick else 3]:
+        done = run_rig("run", *p, *extra, "--out", str(tmp / name))  # "a" with its recording (the last --rerun wins)
         assert done.returncode in (0, 1), done.stderr
     a, b = str(tmp / "a"), str(tmp / "b")
     res = [
