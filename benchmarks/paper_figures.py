@@ -4,6 +4,7 @@ Fig. 13 (profile following) and the integration step check. Prints what the
 simulated stage issue asks to be shown.
 
     python benchmarks/paper_figures.py [--max-multiple 250] [--count 1000] [--only fig9,table2,...,stepper]
+                                       [--params-json '{"friction.washboard_force": 0.55, ...}']
 
 "stepper" is the stepper stage's Table III row and Table IV case IV (benchmarks/stepper.py).
 """
@@ -17,6 +18,7 @@ from concurrent.futures import ProcessPoolExecutor
 import stepper
 from plant_sim.model import StageParams
 from plant_sim.model.calibration import direction_of_travel_bias, fig9, fig13, histogram_counts, scored_moves
+from plant_sim.model.overrides import load_params_json
 from test_plans.random_positions import TABLE3_BANDS
 from test_plans.scoring import error_stats, failures
 from test_plans.step_sweep import TABLE2_BANDS
@@ -24,9 +26,9 @@ from test_plans.targets import fig11_targets, random_targets
 
 
 def _table2_cell(args):
-    axis, controller, k, substeps = args
+    axis, controller, k, substeps, params = args
     targets = fig11_targets(k)
-    errors = scored_moves(axis, controller, targets, StageParams(substeps=substeps))
+    errors = scored_moves(axis, controller, targets, params.with_(substeps=substeps))
     stats = error_stats(errors)
     stats["direction_bias_um"] = direction_of_travel_bias(targets, errors)
     stats["histogram"] = histogram_counts(errors)[0].tolist()
@@ -34,9 +36,9 @@ def _table2_cell(args):
 
 
 def _table3_cell(args):
-    controller, count = args
+    controller, count, params = args
     targets = random_targets(count, seed=0)
-    errors = scored_moves("X", controller, targets)
+    errors = scored_moves("X", controller, targets, params)
     stats = error_stats(errors)
     stats["failures"] = failures(targets, errors)
     return controller, stats
@@ -48,17 +50,20 @@ def main() -> None:
     parser.add_argument("--count", type=int, default=1000)
     parser.add_argument("--only", default="fig9,table2,table3,fig13,step,stepper")
     parser.add_argument("--json", action="store_true", help="print the raw numbers as JSON")
+    parser.add_argument("--params-json", help="stage parameters changed from the defaults (JSON text or file), "
+                        "as plant-sim --params-json; the stepper's figures ignore them")
     args = parser.parse_args()
     parts = args.only.split(",")
+    params = load_params_json(args.params_json) if args.params_json else StageParams()
     out = {}
     with ProcessPoolExecutor(2) as pool:
         if "fig9" in parts:
-            out["fig9"] = fig9()
+            out["fig9"] = fig9(params=params)
         if "table2" in parts or "step" in parts:
-            cells = [(a, c, args.max_multiple, 2) for a in "XY" for c in ("smc", "smc-ft")] if "table2" in parts else []
+            cells = [(a, c, args.max_multiple, 2, params) for a in "XY" for c in ("smc", "smc-ft")] if "table2" in parts else []
             if "step" in parts:
-                cells += [("X", c, args.max_multiple, n) for c in ("smc", "smc-ft") for n in (2, 4)
-                          if (("X", c, args.max_multiple, n) not in cells)]
+                cells += [("X", c, args.max_multiple, n, params) for c in ("smc", "smc-ft") for n in (2, 4)
+                          if (("X", c, args.max_multiple, n, params) not in cells)]
             results = {(a, c, n): s for a, c, n, s in pool.map(_table2_cell, cells)}
             if "table2" in parts:
                 out["table2"] = {f"{c} {a}": results[(a, c, 2)] for a in "XY" for c in ("smc", "smc-ft")}
@@ -67,13 +72,13 @@ def main() -> None:
                     c: {key: abs(results[("X", c, 4)][key] - results[("X", c, 2)][key]) for key in ("mean_um", "std_um")}
                     for c in ("smc", "smc-ft")}
         if "table3" in parts:
-            out["table3"] = dict(pool.map(_table3_cell, [("pid", args.count), ("smc-ft", args.count)]))
+            out["table3"] = dict(pool.map(_table3_cell, [("pid", args.count, params), ("smc-ft", args.count, params)]))
         if "stepper" in parts:
             stepper_table3 = pool.submit(stepper.table3, args.count)
             out["stepper_table4"] = stepper.table4_case4()
             out["stepper_table3"] = stepper_table3.result()
         if "fig13" in parts:
-            out["fig13"] = [fig13(c) for c in ("pid", "smc-ft")]
+            out["fig13"] = [fig13(c, params=params) for c in ("pid", "smc-ft")]
     if args.json:
         print(json.dumps(out, indent=1))
     else:

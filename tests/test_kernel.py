@@ -56,11 +56,11 @@ def test_the_carriage_stops_at_the_rods_end_past_the_limit_switch(past_limit):
 def test_the_friction_map_spans_the_travel_and_its_margin_and_keeps_its_floor():
     friction = dataclasses.replace(StageParams().friction, map_margin=1e-3, coulomb_floor=0.9)
     travel = StageParams().travel
-    x0, step, (coulomb, _) = coulomb_map(friction, travel, seed=0, axis=0, mechanics=AxisMechanics())
+    x0, step, (coulomb, *_) = coulomb_map(friction, travel, seed=0, axis=0, mechanics=AxisMechanics())
     assert x0 == -(travel.hard_limit + 1e-3)
     assert x0 + (len(coulomb) - 1) * step == pytest.approx(travel.hard_limit + 1e-3, abs=step)
     assert coulomb.min() == pytest.approx(0.9 * friction.Fc)  # the floor is reached (rough patches aside)
-    _, _, (default, _) = coulomb_map(StageParams().friction, travel, seed=0, axis=0, mechanics=AxisMechanics())
+    _, _, (default, *_) = coulomb_map(StageParams().friction, travel, seed=0, axis=0, mechanics=AxisMechanics())
     assert default.min() < 0.9 * friction.Fc
 
 

@@ -9,7 +9,9 @@ import pytest
 
 from drivers.protocol import AxisState, ErrorCode, Fault
 from plant_sim.model import TS, FaultRaised, MoveDone, Pushed, Rejected, Stage, StageParams
-from plant_sim.model.calibration import direction_of_travel_bias, fig9, fig13, impulse, scored_moves
+from plant_sim.model.calibration import direction_of_travel_bias, fig9, fig13, histogram_counts, impulse, scored_moves
+from plant_sim.model.friction_map import coulomb_map
+from plant_sim.model.overrides import with_overrides
 from plant_sim.model.params import AxisMechanics
 from test_plans.scoring import error_stats
 from test_plans.targets import fig11_targets, random_targets
@@ -127,11 +129,62 @@ def test_the_cable_adds_friction_only_on_x_beyond_its_slack():
 
 
 @pytest.mark.xfail(strict=True, reason="issue 11 Fig. 12 not reached: SMC stops short in the direction of travel "
-                   "(bias ~0.9 std, bimodal); see docs/plant-model.md 'Known differences'")
+                   "(bias ~0.9 std, bimodal); the washboard that removes it is off (Fig. 9, a held axis' rest): "
+                   "see docs/plant-model.md 'Fig. 12'")
 def test_fig12_smc_stops_without_a_direction_of_travel_bias():
     errors = scored_moves("X", "smc", SWEEP_SUBSET)
     bias = direction_of_travel_bias(SWEEP_SUBSET, errors)
     assert abs(bias) <= 0.3 * errors.std()
+
+
+WASHBOARD = {"friction.washboard_force": 0.55, "smc.kappa": 0.9, "friction.sigma1": 2.0}  # docs/plant-model.md, "Fig. 12"
+
+
+def _washboard_friction(**changes):
+    base = StageParams().friction
+    return replace(base, **{k.split(".")[1]: v for k, v in WASHBOARD.items() if k.startswith("friction.")}, **changes)
+
+
+def test_the_washboard_is_off_by_default_and_off_is_the_rod_without_it():
+    """washboard_force 0 is the model without it, whatever its other numbers; on, it leaves
+    the friction maps as they were (its own random stream) and adds only f_rod."""
+    travel = StageParams().travel
+    _, _, default = coulomb_map(StageParams().friction, travel, seed=0, axis=0, mechanics=AxisMechanics())
+    assert np.all(default[2] == 0)
+    _, _, on = coulomb_map(_washboard_friction(), travel, seed=0, axis=0, mechanics=AxisMechanics())
+    np.testing.assert_array_equal(on[:2], default[:2])
+    assert on[2].std() > 0.4
+    off_but_retuned = StageParams().with_(friction=replace(
+        StageParams().friction, washboard_correlation=50e-6, washboard_bound=0.3))
+    targets = SWEEP_SUBSET[:40]
+    np.testing.assert_array_equal(scored_moves("X", "smc", targets, off_but_retuned), scored_moves("X", "smc", targets))
+
+
+def test_the_washboard_is_no_steeper_than_the_friction_angle():
+    """|f_rod| stays within washboard_bound of the smooth Coulomb level (the map without its
+    micro-roughness), and the bound is reached where the field would go past it."""
+    friction = _washboard_friction()
+    travel = StageParams().travel
+    _, _, maps = coulomb_map(friction, travel, seed=1, axis=0, mechanics=AxisMechanics())
+    _, _, smooth = coulomb_map(replace(friction, coulomb_roughness=0.0), travel, seed=1, axis=0, mechanics=AxisMechanics())
+    bound = friction.washboard_bound * smooth[0]
+    assert np.all(np.abs(maps[2]) <= bound + 1e-12)
+    assert np.mean(np.abs(maps[2]) >= bound - 1e-12) > 0.01
+
+
+def test_with_the_washboard_smc_stops_around_its_target_not_short_of_it():
+    """The mechanism the default leaves off (docs/plant-model.md, "Fig. 12"): the servo
+    balances the rod's position force, which does not depend on the direction of travel, so
+    the errors are one hump around zero; without it the same moves stop short."""
+    targets = fig11_targets(250)[::12]
+    params = with_overrides(StageParams(), WASHBOARD)
+    errors = scored_moves("X", "smc", targets, params)
+    bias = direction_of_travel_bias(targets, errors)
+    assert abs(bias) <= 0.3 * errors.std()
+    counts, edges = histogram_counts(errors)
+    assert abs(edges[np.argmax(counts)] + 0.25) <= 1.0  # the tallest 0.5 um bin within 1 um of zero
+    without = scored_moves("X", "smc", targets, StageParams().with_(smc=params.smc))
+    assert direction_of_travel_bias(targets, without) < -0.3 * without.std()
 
 
 def test_fig13_smc_follows_the_profile_better_than_pid():

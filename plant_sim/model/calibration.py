@@ -38,10 +38,11 @@ def impulse(stage: Stage, axis: str = "X") -> tuple[float, float]:
     return float(x[-1]), float(x.max())
 
 
-def fig9(seed: int = 0) -> dict:
-    frictionless = Stage(seed=seed, params=StageParams(friction_enabled=False))
+def fig9(seed: int = 0, params: StageParams | None = None) -> dict:
+    params = params or StageParams()
+    frictionless = Stage(seed=seed, params=params.with_(friction_enabled=False))
     final_free, _ = impulse(frictionless)
-    stage = Stage(seed=seed)
+    stage = Stage(seed=seed, params=params)
     finals, peaks = [], []
     for place in np.linspace(-10e-3, 10e-3, 21):  # one shot samples one spot of a rough rod
         stage.move_and_wait("X", float(place))
@@ -53,8 +54,8 @@ def fig9(seed: int = 0) -> dict:
             "friction_final_range_um": [float(np.min(finals)), float(np.max(finals))]}
 
 
-def fig13(controller: str, seed: int = 0) -> dict:
-    stage = Stage(seed=seed)
+def fig13(controller: str, seed: int = 0, params: StageParams | None = None) -> dict:
+    stage = Stage(seed=seed, params=params)
     stage.set_controller("X", controller)
     stage.enable_trace(1, 1 << 16)
     stage.move("X", 20e-3)

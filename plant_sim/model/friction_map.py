@@ -4,7 +4,7 @@ Fc(x) = load * Fc * (1 + smooth harmonics + waviness + micro-roughness + rough p
 + cable drag, Fs(x) - Fc(x) = load * (Fs - Fc) * (1 + micro-roughness): waviness and roughness are Gaussian random fields
 of 150 um and 2 um correlation, rough patches rare Poisson bumps ~0.2 mm wide, drawn from
 (seed, axis) so the same seed always gives the same rod. Tabulated on a fine grid
-and interpolated linearly by the kernel.
+and interpolated linearly by the kernel. With it, the washboard f_rod(x) (none by default).
 """
 
 from __future__ import annotations
@@ -16,7 +16,8 @@ from .params import AxisMechanics, FrictionParams, TravelParams
 
 def coulomb_map(friction: FrictionParams, travel: TravelParams, seed: int, axis: int,
                 mechanics: AxisMechanics):
-    """Return (grid start x0 in m, grid step in m, [Fc(x), Fs(x) - Fc(x)] in N) for one axis."""
+    """Return (grid start x0 in m, grid step in m, [Fc(x), Fs(x) - Fc(x), f_rod(x)] in N) for one axis.
+    f_rod is the washboard: the tangential force of the rod's waviness under the preload."""
     rng = np.random.default_rng([seed, axis, 0xF1C])
     half = travel.hard_limit + friction.map_margin
     x = np.arange(-half, half + friction.map_step, friction.map_step)
@@ -25,13 +26,28 @@ def coulomb_map(friction: FrictionParams, travel: TravelParams, seed: int, axis:
         phase = rng.uniform(0.0, 2.0 * np.pi)
         shape += friction.harmonic_amplitude * np.sin(2.0 * np.pi * x / wavelength + phase)
     shape += friction.waviness_amplitude * _correlated_noise(rng, x.size, friction.waviness_correlation / friction.map_step)
+    smooth = shape.copy()
     rough = _correlated_noise(rng, x.size, friction.roughness_correlation / friction.map_step)
     shape += friction.coulomb_roughness * rough
     shape += _rough_patches(rng, x, friction)
     load = mechanics.load
     coulomb = load * friction.Fc * np.clip(shape, friction.coulomb_floor, None) + _cable_drag(x, mechanics)
     stiction_excess = load * (friction.Fs_over_Fc - 1.0) * friction.Fc * np.clip(1.0 + friction.stiction_roughness * rough, 0.0, None)
-    return float(x[0]), friction.map_step, np.stack([coulomb, stiction_excess])
+    return float(x[0]), friction.map_step, np.stack([coulomb, stiction_excess, _washboard(x, smooth, friction, seed, axis, load)])
+
+
+def _washboard(x: np.ndarray, smooth: np.ndarray, friction: FrictionParams, seed: int, axis: int,
+               load: float) -> np.ndarray:
+    """N*h'(x): a Gaussian field of the washboard's std and correlation (its own random
+    stream, so the friction maps stay those of a rod without it), bounded by a fraction of
+    the smooth Coulomb level (without the micro-roughness, which the bristles average):
+    no slope of the rod is steeper than the friction angle."""
+    if friction.washboard_force == 0.0:
+        return np.zeros_like(x)
+    field = friction.washboard_force * _correlated_noise(
+        np.random.default_rng([seed, axis, 0xB0A2D]), x.size, friction.washboard_correlation / friction.map_step)
+    bound = friction.washboard_bound * friction.Fc * np.clip(smooth, friction.coulomb_floor, None)
+    return load * np.clip(field, -bound, bound)
 
 
 def _cable_drag(x: np.ndarray, mechanics: AxisMechanics) -> np.ndarray:

@@ -124,7 +124,8 @@ def run_ticks(axes, tick0, n_ticks, fmaps, x0, inv_dx, ref_noise, seed,
                 trace[rows, c + 6] = rec.state
             if not at_rest(rec, rec.u):
                 physics_step(rec, rec.u, interpolate(fmaps[i, 0], x0, inv_dx, rec.x),
-                             interpolate(fmaps[i, 1], x0, inv_dx, rec.x))
+                             interpolate(fmaps[i, 1], x0, inv_dx, rec.x),
+                             interpolate(fmaps[i, 2], x0, inv_dx, rec.x))
             if rec.push_ticks > 0:
                 rec.push_ticks -= 1
                 if rec.push_ticks == 0:

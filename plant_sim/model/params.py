@@ -13,7 +13,7 @@ from dataclasses import dataclass, field, replace
 
 from drivers.protocol.vocabulary import TICK_S
 
-PARAMS_VERSION = "2026.12-2"
+PARAMS_VERSION = "2026.12-3"
 
 TS = TICK_S  # firmware sample period, s (the MC56F8335's fastest loop): the protocol's tick
 
@@ -76,6 +76,12 @@ class FrictionParams:
     map_step: float = 0.5e-6  # grid of the tabulated Coulomb map, m
     map_margin: float = 5e-3  # the map runs this far past the limit switch (the rod's end stop is inside it), m
     coulomb_floor: float = 0.2  # the Coulomb level never drops below this fraction of Fc, however the fields add up
+    # the rod's waviness under the wheel's preload: a tangential force N*h'(x) that depends on
+    # where the stage is, not on where it came from (docs/plant-model.md, "Fig. 12"). Off (0)
+    # by default: with it Fig. 9 and a held axis' rest are not yet met
+    washboard_force: float = 0.0  # its std, N (at load 1); 0: none, the model of 2026.12-2 exactly
+    washboard_correlation: float = 8e-6  # its correlation length (~ the wheel's contact width), m
+    washboard_bound: float = 0.7  # at most this fraction of the rod's smooth Coulomb level: slopes within the friction angle
 
 
 @dataclass(frozen=True)

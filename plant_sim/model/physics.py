@@ -1,12 +1,14 @@
 """Plant physics of one axis: DC motor + wheel (Section III) with LuGre friction (Eq. 12-14).
 
     x' = v
-    v' = b*u - a*v - (F - f_ext)/m          b = r*Kt/(J*R), a = Ke*Kt/(J*R), m = J/r^2
+    v' = b*u - a*v - (F - f_rod(x) - f_ext)/m   b = r*Kt/(J*R), a = Ke*Kt/(J*R), m = J/r^2
     z' = v - sigma0*|v|/g(v)*z              g(v) = Fc(x) + (Fs(x) - Fc(x))*exp(-|v/vs|)
     F  = sigma0*z + sigma1*z' + sigma2*v
 
-integrated with classical RK4, `substeps` per sample (more when the stage moves so
-fast that the bristle equation gets stiff), the voltage held over the sample
+f_rod(x) is the washboard, the tangential force of the rod's waviness under the wheel's
+preload (friction_map; none by default, nor in a frictionless stage). Integrated with
+classical RK4, `substeps` per sample (more when the stage moves so fast that the
+bristle equation gets stiff), the voltage held over the sample
 (zero-order hold of the PWM drive). An axis that has come to rest under a
 constant voltage and force is at an exact equilibrium of these equations, so the
 integration is skipped until the voltage or the force changes.
@@ -26,13 +28,13 @@ MAX_SUBSTEPS = 256
 
 
 @njit(cache=True, inline="always")
-def _derivatives(rec, x, v, z, u, fc, fs_excess):
+def _derivatives(rec, x, v, z, u, fc, fs_excess, f_rod):
     if rec.friction_on == 0:
         return v, rec.b * u - rec.a_emf * v + rec.f_ext / rec.mass, 0.0
     g = fc + fs_excess * math.exp(-abs(v / rec.vs))
     zdot = v - rec.sigma0 * abs(v) / g * z
     force = rec.sigma0 * z + rec.sigma1 * zdot + rec.sigma2 * v
-    return v, rec.b * u - rec.a_emf * v - (force - rec.f_ext) / rec.mass, zdot
+    return v, rec.b * u - rec.a_emf * v - (force - f_rod - rec.f_ext) / rec.mass, zdot
 
 
 @njit(cache=True, inline="always")
@@ -42,8 +44,9 @@ def at_rest(rec, u):
 
 
 @njit(cache=True)
-def physics_step(rec, u, fc, fs_excess):
-    """Advance one sample Ts under voltage u, with the local Coulomb level and stiction excess (N).
+def physics_step(rec, u, fc, fs_excess, f_rod):
+    """Advance one sample Ts under voltage u, with the local Coulomb level, stiction excess and
+    washboard force (N).
     The caller skips it for an axis at_rest()."""
     x, v, z = rec.x, rec.v, rec.z
     n = rec.substeps
@@ -55,10 +58,10 @@ def physics_step(rec, u, fc, fs_excess):
             n = min(MAX_SUBSTEPS, int(stiff) + 1)
     h = TS / n
     for _ in range(n):
-        k1x, k1v, k1z = _derivatives(rec, x, v, z, u, fc, fs_excess)
-        k2x, k2v, k2z = _derivatives(rec, x + 0.5 * h * k1x, v + 0.5 * h * k1v, z + 0.5 * h * k1z, u, fc, fs_excess)
-        k3x, k3v, k3z = _derivatives(rec, x + 0.5 * h * k2x, v + 0.5 * h * k2v, z + 0.5 * h * k2z, u, fc, fs_excess)
-        k4x, k4v, k4z = _derivatives(rec, x + h * k3x, v + h * k3v, z + h * k3z, u, fc, fs_excess)
+        k1x, k1v, k1z = _derivatives(rec, x, v, z, u, fc, fs_excess, f_rod)
+        k2x, k2v, k2z = _derivatives(rec, x + 0.5 * h * k1x, v + 0.5 * h * k1v, z + 0.5 * h * k1z, u, fc, fs_excess, f_rod)
+        k3x, k3v, k3z = _derivatives(rec, x + 0.5 * h * k2x, v + 0.5 * h * k2v, z + 0.5 * h * k2z, u, fc, fs_excess, f_rod)
+        k4x, k4v, k4z = _derivatives(rec, x + h * k3x, v + h * k3v, z + h * k3z, u, fc, fs_excess, f_rod)
         x += h / 6.0 * (k1x + 2.0 * k2x + 2.0 * k3x + k4x)
         v += h / 6.0 * (k1v + 2.0 * k2v + 2.0 * k3v + k4v)
         z += h / 6.0 * (k1z + 2.0 * k2z + 2.0 * k3z + k4z)
@@ -68,7 +71,7 @@ def physics_step(rec, u, fc, fs_excess):
     rec.x, rec.v, rec.z = x, v, z
     rec.resting = 0
     if abs(v) < REST_SPEED:  # the acceleration is only needed then
-        _, accel, _ = _derivatives(rec, x, v, z, u, fc, fs_excess)
+        _, accel, _ = _derivatives(rec, x, v, z, u, fc, fs_excess, f_rod)
         if abs(accel) < REST_ACCEL:
             rec.resting = 1
             rec.u_rest = u

@@ -208,6 +208,9 @@ class Stage(StageBase):
         self._landing_decimation = 0
         self._trace_rows = 0  # rows of _trace_buf filled since they were last taken
         self._trace_chunks: list[np.ndarray] = []  # full buffers set aside, oldest first
+        if self.params.friction_enabled:  # at power-up the bristles already hold the rod's washboard force
+            centre = int(round(-self._map_x0 * self._map_inv_dx))
+            self._axes["z"] = self._maps[:, 2, centre] / self.params.friction.sigma0
         self._power_up = self._axes.copy()
 
     def reset(self) -> None:
