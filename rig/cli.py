@@ -178,6 +178,8 @@ def run_command(
     plant_sim_arg: list[str] = typer.Option([], help="extra plant-sim option for the simulated stage, e.g. --plant-sim-arg=--drop-rate=0.01"),
     junit: Optional[Path] = typer.Option(None, help="also write the verdicts as JUnit XML to this file"),
     unit: Optional[str] = typer.Option(None, help="replay unit N of a campaign, SPEC.toml:N: its parameters, seed and plan options"),
+    jobs: Optional[int] = typer.Option(None, min=1, help="controllers run side by side, each on a simulated stage of its "
+                                       "own (default: one per core); a --station runs them one after the other"),
 ):
     """Run PLAN once per controller and write its results, summary, report, CAN trace and Rerun recording."""
     try:
@@ -203,8 +205,8 @@ def run_command(
         raise _usage(str(err))
     if not fresh:
         console.print(f"{directory} holds this same run: continuing it")
-    _run_and_finish(lambda progress: runner.run(spec, where, directory, mode, url, progress), directory, spec, junit,
-                    discard=fresh, remove_folder=made)
+    _run_and_finish(lambda progress: runner.run(spec, where, directory, mode, url, progress, jobs), directory, spec,
+                    junit, discard=fresh, remove_folder=made)
 
 
 @app.command("plans")
@@ -246,6 +248,8 @@ def resume_command(
     station: Optional[Path] = typer.Option(None, help="station.toml, for a run on a real stage"),
     rerun: str = typer.Option("save", help="save | spawn | serve[=HOST[:PORT]] (127.0.0.1:9876 by default) | connect=URL | off"),
     junit: Optional[Path] = typer.Option(None, help="also write the verdicts as JUnit XML to this file"),
+    jobs: Optional[int] = typer.Option(None, min=1, help="controllers run side by side, each on a simulated stage of its "
+                                       "own (default: one per core); a --station runs them one after the other"),
 ):
     """Finish an interrupted run: finished targets are kept, the rest are run."""
     try:
@@ -257,7 +261,7 @@ def resume_command(
         where = Station.load(station) if station else Station(simulator_args=tuple(spec.station.get("simulator_args", ())))
     except BAD_INPUT as err:
         raise _usage(str(err))
-    _run_and_finish(lambda progress: runner.run(spec, where, directory, mode, url, progress), directory, spec, junit)
+    _run_and_finish(lambda progress: runner.run(spec, where, directory, mode, url, progress, jobs), directory, spec, junit)
 
 
 @app.command("report")

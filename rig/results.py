@@ -1,7 +1,8 @@
 """A run's directory: results appended as they are produced, so a crash loses nothing finished.
 
     DIR/run.json       what was run (plan, options, controllers, seed, station), for resume
-    DIR/results.csv    one row per scored target, appended and flushed as each finishes
+    DIR/results.csv    one row per scored target, appended and flushed as each finishes (controllers
+                       run side by side interleave theirs; the file is put in controller order at the end)
     DIR/extras.json    per finished controller what its plan returned besides rows; _aborted if it stopped early
     DIR/summary.json   the scores per controller and the verdict
     DIR/report.md      the tables laid out like the paper's
@@ -19,6 +20,7 @@ import io
 import json
 import math
 import os
+import threading
 import time
 from pathlib import Path
 
@@ -66,7 +68,8 @@ class RunFolderLock:
 
 class ResultsFile:
     """results.csv, opened for appending; each row is flushed to the OS as it is written
-    and fsynced at most every `sync_s` seconds (and on close)."""
+    and fsynced at most every `sync_s` seconds (and on close). Rows may come from several
+    threads (controllers run side by side): each is written whole."""
 
     def __init__(self, path: Path, sync_s: float = 1.0):
         self.path = Path(path)
@@ -80,13 +83,16 @@ class ResultsFile:
             self._file.flush()
         self._sync_s = sync_s
         self._last_sync = time.monotonic()
+        self._lock = threading.Lock()
 
     def append(self, row: dict) -> None:
-        self._writer.writerow({k: _cell(row.get(k, "")) for k in COLUMNS})
-        self._file.flush()
-        if time.monotonic() - self._last_sync > self._sync_s:
-            os.fsync(self._file.fileno())
-            self._last_sync = time.monotonic()
+        cells = {k: _cell(row.get(k, "")) for k in COLUMNS}
+        with self._lock:
+            self._writer.writerow(cells)
+            self._file.flush()
+            if time.monotonic() - self._last_sync > self._sync_s:
+                os.fsync(self._file.fileno())
+                self._last_sync = time.monotonic()
 
     def close(self) -> None:
         if not self._file.closed:
@@ -107,6 +113,29 @@ def _cell(value):
     if isinstance(value, float):
         return repr(round(value, 6)) if math.isfinite(value) else "nan"
     return value
+
+
+def put_in_controller_order(path: Path, controllers: list[str]) -> None:
+    """Controllers run side by side append their rows as each is measured, interleaved; once
+    all have finished, results.csv is rewritten (atomically) with each controller's rows together
+    in the run's controller order, each in the order measured: the bytes of a run of one
+    controller after the other. A file in that order already is left as it is."""
+    path = Path(path)
+    if not path.exists():
+        return
+    with open(path, newline="") as f:  # the rows' own line ends (csv's \r\n), byte for byte
+        header, *lines = f.read().splitlines(keepends=True) or [""]
+    where = COLUMNS.index("controller")
+    rank = {c: i for i, c in enumerate(controllers)}
+    ordered = sorted(lines, key=lambda line: rank.get(next(csv.reader([line]))[where], len(rank)))  # stable
+    if ordered == lines:
+        return
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    with open(tmp, "w", newline="") as f:
+        f.write(header + "".join(ordered))
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
 
 
 def _cut_torn_last_line(path: Path) -> None:

@@ -7,9 +7,12 @@ import contextlib
 import datetime as dt
 import hashlib
 import json
+import os
 import subprocess
+import threading
 import time
 from collections.abc import Callable
+from concurrent.futures import FIRST_EXCEPTION, ThreadPoolExecutor, wait
 from dataclasses import dataclass, field
 from importlib import metadata
 from pathlib import Path
@@ -27,7 +30,7 @@ from .html_report import write_html_report
 from .landing_trace import LandingTrace
 from .paper import measurements_of, overall_paper_verdict, paper_verdict, spec_verdict
 from .report import write_report
-from .results import LOCK_NAME, ResultsFile, RunFolderLock, read_json, read_results, write_json
+from .results import LOCK_NAME, ResultsFile, RunFolderLock, put_in_controller_order, read_json, read_results, write_json
 from .station import Station
 
 AXES = ("X", "Y")
@@ -208,8 +211,10 @@ def discard_unused(directory: Path, remove_folder: bool) -> bool:
 
 
 def run(spec: RunSpec, station: Station, directory: Path, rerun: str = "save", rerun_url: str | None = None,
-        progress: Callable[[int, int], None] = lambda done, total: None) -> dict:
-    """Run (or continue) the plan for every controller; returns the summary."""
+        progress: Callable[[int, int], None] = lambda done, total: None, jobs: int | None = None) -> dict:
+    """Run (or continue) the plan for every controller; returns the summary. `jobs`: how many
+    controllers run side by side, each on a simulated stage of its own (default: one per core);
+    a station's stage runs them one after the other."""
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
     with RunFolderLock(directory):  # held to the end: a second rig in this folder is refused (exit 2)
@@ -221,10 +226,18 @@ def run(spec: RunSpec, station: Station, directory: Path, rerun: str = "save", r
         previous = read_results(directory)
         _forget_cut_controllers(extras, previous)
         try:
-            return _run(spec, station, directory, rerun, rerun_url, progress, plan, extras, previous)
+            return _run(spec, station, directory, rerun, rerun_url, progress, plan, extras, previous, jobs)
         except BaseException as err:
             _record_abort(directory, spec, extras, err)
             raise
+
+
+def side_by_side(station: Station, controllers: int, jobs: int | None = None) -> int:
+    """How many controllers run at once: each needs a stage of its own, so only on the rig's
+    simulated stage (a fresh plant-sim per controller); at most one per core unless told."""
+    if not station.simulated:
+        return 1
+    return max(1, min(controllers, jobs or len(os.sched_getaffinity(0))))
 
 
 def _forget_cut_controllers(extras: dict, rows) -> None:
@@ -239,62 +252,139 @@ def _rows_of(rows, controller: str) -> int:
     return int((rows["controller"] == controller).sum())
 
 
-def _run(spec, station, directory, rerun, rerun_url, progress, plan, extras, previous) -> dict:
+def _run(spec, station, directory, rerun, rerun_url, progress, plan, extras, previous, jobs) -> dict:
     extras_path = directory / "extras.json"
     per_controller = plan.total_steps(spec.options)
     total = per_controller * len(spec.controllers)
-    finished = 0
     started = time.monotonic()
     wall_before = float(extras.get("_wall_time_s", 0.0))
     from .recording import RunRecording  # here: rerun takes seconds to import, and bad usage needs none of it
 
     tolerance_um = float(spec.options.get("tolerance_um", TOLERANCE_UM))  # the band the recording marks
-    with RunRecording(rerun, directory, spec.plan, url=rerun_url, tolerance_um=tolerance_um) as recording, \
-            ResultsFile(directory / "results.csv") as results:
-        for row in previous.to_dict("records"):  # a resume: the new run.rrd holds every row so far
-            _log_target(recording, row)
-        for controller in spec.controllers:
-            if controller in extras:  # finished before an interruption
-                finished += per_controller
-                progress(finished, total)
-                continue
-            mine = previous[previous["controller"] == controller]
-            done = {(axis, int(index)): int(round(settle / TS))
-                    for axis, index, settle in zip(mine["axis"], mine["index"], mine["settle_time_s"])}
-
-            def record(row: dict) -> None:
-                results.append(row)
+    todo = [c for c in spec.controllers if c not in extras]  # the rest finished before an interruption
+    finished = per_controller * (len(spec.controllers) - len(todo))
+    shared = threading.Lock()  # the counts and extras, when controllers run side by side
+    with RunRecording(rerun, directory, spec.plan, url=rerun_url, tolerance_um=tolerance_um) as recording:
+        with ResultsFile(directory / "results.csv") as results:
+            for row in previous.to_dict("records"):  # a resume: the new run.rrd holds every row so far
                 _log_target(recording, row)
-
-            def advance(n: int) -> None:
-                nonlocal finished
-                finished += n
+            if len(todo) < len(spec.controllers):
                 progress(finished, total)
 
-            with contextlib.ExitStack() as stack:
-                conn = _connect(stack, station, spec.seed, directory, controller, recording,
-                                telemetry_file=bool(spec.options.get("telemetry_file", 0)))
-                if conn.simulator:  # the simulated stage says which parameters it runs on
-                    extras["_params_version"] = conn.simulator.endpoints.get("params_version")
-                send_settings(conn.client, AXES, controller, spec.options)
-                client = LandingTrace(conn.client, int(spec.options.get("landing_trace", 0)),  # sets the rates
-                                      int(spec.options["telemetry_divider"]))
-                ctx = PlanContext(client=client, reference=client.reference(conn.reference), controller=controller,
-                                  seed=spec.seed,
-                                  options=spec.options, record_target=record, advance=advance, done=done,
-                                  trace=conn.telemetry.between if conn.telemetry else None, replay=conn.deterministic)
-                try:
-                    extra = plan.run(ctx)
-                except KeyboardInterrupt:
-                    _stop_quietly(conn)
-                    raise
-            extras[controller] = extra
-            extras.setdefault("_rows", {})[controller] = _rows_of(read_results(directory), controller)
-            extras["_wall_time_s"] = wall_before + time.monotonic() - started
-            write_json(extras_path, extras)
+            def run_controller(controller: str, connected: Callable[[Connection], None]) -> None:
+                mine = previous[previous["controller"] == controller]
+                done = {(axis, int(index)): int(round(settle / TS))
+                        for axis, index, settle in zip(mine["axis"], mine["index"], mine["settle_time_s"])}
+                rows = len(mine)
+
+                def record(row: dict) -> None:
+                    nonlocal rows
+                    results.append(row)
+                    rows += 1
+                    _log_target(recording, row)
+
+                def advance(n: int) -> None:
+                    nonlocal finished
+                    with shared:
+                        finished += n
+                        progress(finished, total)
+
+                with contextlib.ExitStack() as stack:
+                    conn = _connect(stack, station, spec.seed, directory, controller, recording,
+                                    telemetry_file=bool(spec.options.get("telemetry_file", 0)))
+                    connected(conn)
+                    if conn.simulator:  # the simulated stage says which parameters it runs on
+                        extras["_params_version"] = conn.simulator.endpoints.get("params_version")
+                    send_settings(conn.client, AXES, controller, spec.options)
+                    client = LandingTrace(conn.client, int(spec.options.get("landing_trace", 0)),  # sets the rates
+                                          int(spec.options["telemetry_divider"]))
+                    ctx = PlanContext(client=client, reference=client.reference(conn.reference), controller=controller,
+                                      seed=spec.seed, options=spec.options, record_target=record, advance=advance,
+                                      done=done, trace=conn.telemetry.between if conn.telemetry else None,
+                                      replay=conn.deterministic)
+                    try:
+                        extra = plan.run(ctx)
+                    except KeyboardInterrupt:
+                        _stop_quietly(conn)
+                        raise
+                with shared:
+                    extras[controller] = extra
+                    extras.setdefault("_rows", {})[controller] = rows
+                    extras["_wall_time_s"] = wall_before + time.monotonic() - started
+                    write_json(extras_path, extras)
+
+            jobs = side_by_side(station, len(todo), jobs)
+            if jobs == 1:
+                for controller in todo:
+                    run_controller(controller, lambda conn: None)
+            else:
+                SideBySide(jobs).run(todo, run_controller)
+        put_in_controller_order(directory / "results.csv", spec.controllers)
         summary = summarize(directory, spec, extras)
         _log_results(recording, directory, summary)
     return summary
+
+
+class SideBySide:
+    """Controllers run at once, each in a thread of its own on a simulated stage of its own,
+    at most `jobs` at a time. Each starts its stage once the one before has started (so the run's
+    plant-sim.log lists them in controller order). The first to fail, or Ctrl-C / SIGTERM in the
+    main thread, stops the others (their buses are shut down, which wakes whatever they wait on);
+    that first error is then raised, once every thread has ended."""
+
+    def __init__(self, jobs: int):
+        self.jobs = jobs
+        self._stopping = threading.Event()
+        self._lock = threading.Lock()
+        self._live: list[Connection] = []
+
+    def run(self, controllers: list[str], run_controller: Callable[[str, Callable[[Connection], None]], None]) -> None:
+        turns = [threading.Event() for _ in controllers]  # set once controller i's stage has started (or failed to)
+
+        def work(i: int, controller: str) -> None:
+            try:
+                while i and not turns[i - 1].wait(0.1):
+                    if self._stopping.is_set():
+                        return
+                if not self._stopping.is_set():
+                    run_controller(controller, lambda conn: self._connected(conn, turns[i]))
+            finally:
+                turns[i].set()
+
+        pool = ThreadPoolExecutor(max_workers=self.jobs, thread_name_prefix="controller")
+        futures = [pool.submit(work, i, c) for i, c in enumerate(controllers)]
+        first: BaseException | None = None
+        try:
+            pending = set(futures)
+            while pending:
+                done, pending = wait(pending, timeout=0.2, return_when=FIRST_EXCEPTION)
+                failed = [f.exception() for f in futures if f in done and f.exception() is not None]
+                if failed and first is None:
+                    first = failed[0]
+                    self._stop()
+        except BaseException as err:  # Ctrl-C or SIGTERM: stop every controller, then say so
+            first = err
+            self._stop()
+        finally:
+            pool.shutdown(wait=True)
+        if first is not None:
+            raise first
+
+    def _connected(self, conn: Connection, turn: threading.Event) -> None:
+        with self._lock:
+            self._live.append(conn)
+            stopping = self._stopping.is_set()
+        turn.set()
+        if stopping:  # it started as the others stopped
+            conn.client.bus.shutdown()
+
+    def _stop(self) -> None:
+        with self._lock:
+            self._stopping.set()
+            live = list(self._live)
+        for conn in live:
+            with contextlib.suppress(Exception):
+                conn.client.bus.shutdown()
 
 
 def _connect(stack: contextlib.ExitStack, station: Station, seed: int, directory: Path, controller: str,
