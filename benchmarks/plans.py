@@ -3,8 +3,9 @@
 `rig run random --controller pid,smc-ft` (1000 targets each), and of the same work on the
 direct Stage API (no bus: what a campaign task runs), one after the other in this run.
 Goals: rig run fig11 <= 30 s and its ratio to the direct API <= 1.25; random <= 60 s.
+The rig runs its controllers side by side (`--jobs`, by default one per core, as the rig's own default).
 
-    python benchmarks/plans.py [--only fig11,random] [--max-multiple K] [--count N] [--seed S]
+    python benchmarks/plans.py [--only fig11,random] [--max-multiple K] [--count N] [--seed S] [--jobs N]
 
 The direct API runs each controller in turn on one core, with the rig's seed and options;
 its rows are the rig's, bit for bit (the same lockstep grants: docs/campaign.md), which
@@ -30,10 +31,10 @@ GOAL_RATIO = 1.25
 SAME = ["axis", "index", "target_mm", "encoder_mm", "reference_mm", "error_um", "settle_time_s", "fine_tune_loops", "tick"]
 
 
-def run_plan(plan: str, controllers: str, extra: list[str], seed: int) -> tuple[float, Path]:
+def run_plan(plan: str, controllers: str, extra: list[str], seed: int, jobs: int) -> tuple[float, Path]:
     out = Path(tempfile.mkdtemp(prefix=f"bench-{plan}-"))
     cmd = [sys.executable, "-m", "rig.cli", "run", plan, "--controller", controllers, "--seed", str(seed),
-           "--out", str(out), "--rerun", "save", *extra]
+           "--out", str(out), "--rerun", "save", "--jobs", str(jobs), *extra]
     start = time.perf_counter()
     done = subprocess.run(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     wall = time.perf_counter() - start
@@ -77,23 +78,25 @@ def main() -> None:
     parser.add_argument("--max-multiple", type=int, default=250)
     parser.add_argument("--count", type=int, default=1000)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--jobs", type=int, default=None, help="controllers the rig runs side by side (default: one per core)")
     args = parser.parse_args()
     from rig.runner import plan_options
 
-    jobs = {"fig11": ("smc,smc-ft", {"max_multiple": args.max_multiple}),
+    work = {"fig11": ("smc,smc-ft", {"max_multiple": args.max_multiple}),
             "random": ("pid,smc-ft", {"count": args.count})}
     print(f"machine: {len(os.sched_getaffinity(0))} cores, load average {os.getloadavg()[0]:.1f} at start")
     for plan in args.only.split(","):
-        controllers, options = jobs[plan]
+        controllers, options = work[plan]
         extra = [a for k, v in options.items() for a in ("-o", f"{k}={v}")]
-        wall, out = run_plan(plan, controllers, extra, args.seed)
+        jobs = args.jobs or min(len(controllers.split(",")), len(os.sched_getaffinity(0)))
+        wall, out = run_plan(plan, controllers, extra, args.seed, jobs)
         direct_wall, direct_rows = run_direct(plan, controllers, plan_options(plan, options), args.seed)
         summary = json.loads((out / "summary.json").read_text())
         full = (args.max_multiple, args.count) == (250, 1000)
-        verdict = f" (goal <= {GOALS_S[plan]:.0f} s: {'met' if wall <= GOALS_S[plan] else 'MISSED'})" if full else ""
+        goal = f"{'met' if wall <= GOALS_S[plan] else 'MISSED'}" if full else "n/a: not the full plan"
         ratio = wall / direct_wall
-        print(f"rig run {plan} --controller {controllers}: wall {wall:.1f} s{verdict}, stage time "
-              f"{summary['stage_time_s']:.0f} s ({summary['stage_time_s'] / wall:.0f}x real time)")
+        print(f"rig run {plan} --controller {controllers} --jobs {jobs}: wall {wall:.1f} s (goal <= {GOALS_S[plan]:.0f} s: "
+              f"{goal}), stage time {summary['stage_time_s']:.0f} s ({summary['stage_time_s'] / wall:.0f}x real time)")
         print(f"    the same on the direct API: {direct_wall:.1f} s; rig / direct = {ratio:.2f} (goal <= {GOAL_RATIO}: "
               f"{'met' if ratio <= GOAL_RATIO else 'MISSED'}); rows {'identical' if same_rows(out, direct_rows) else 'DIFFER'}; "
               f"load average now {os.getloadavg()[0]:.1f}")

@@ -19,6 +19,8 @@ The decoder works on whole buffers with numpy: about 2-5 million frames a second
 
 from __future__ import annotations
 
+import binascii
+
 from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import cache
@@ -75,17 +77,25 @@ def _crc_tables() -> tuple[np.ndarray, np.ndarray]:
 _CRC8, _CRC16 = _crc_tables()
 
 
+SMALL_BATCH = 256  # fewer rows than this: binascii's CRC in C, row by row, beats the table walk's per-call cost
+
+
 def crc16(rows: np.ndarray) -> np.ndarray:
     """CRC-16/CCITT-FALSE of each row of a (frames, bytes) uint8 array."""
     rows = np.asarray(rows, dtype=np.uint8)
     n, width = rows.shape
+    if 0 < width and n < SMALL_BATCH:  # (the lockstep's reads are a few frames each)
+        data = np.ascontiguousarray(rows).tobytes()
+        return np.array([binascii.crc_hqx(data[i:i + width], 0xFFFF) for i in range(0, n * width, width)], dtype=np.uint16)
     crc = np.full(n, 0xFFFF, dtype=np.uint16)
     pairs = width // 2
     if pairs:
-        byte_pairs = rows[:, :2 * pairs].reshape(n, pairs, 2).astype(np.uint16)
-        words = (byte_pairs[:, :, 0] << 8) | byte_pairs[:, :, 1]
-        for i in range(pairs):
-            crc = _CRC16[crc ^ words[:, i]]
+        # big-endian words, one contiguous row per position in the frame: each step a plain gather
+        words = np.ascontiguousarray(rows[:, :2 * pairs]).view(">u2").T.astype(np.uint16)
+        index = np.empty(n, np.uint16)
+        for word in words:
+            np.bitwise_xor(crc, word, out=index)
+            np.take(_CRC16, index, out=crc)
     if width % 2:
         crc = ((crc << 8) ^ _CRC8[(crc >> 8) ^ rows[:, -1]]).astype(np.uint16)
     return crc
