@@ -12,7 +12,7 @@ import subprocess
 import threading
 import time
 from collections.abc import Callable
-from concurrent.futures import FIRST_EXCEPTION, ThreadPoolExecutor, wait
+from concurrent.futures import ThreadPoolExecutor, wait
 from dataclasses import dataclass, field
 from importlib import metadata
 from pathlib import Path
@@ -330,13 +330,14 @@ class SideBySide:
     at most `jobs` at a time. Each starts its stage once the one before has started (so the run's
     plant-sim.log lists them in controller order). The first to fail, or Ctrl-C / SIGTERM in the
     main thread, stops the others (their buses are shut down, which wakes whatever they wait on);
-    that first error is then raised, once every thread has ended."""
+    that first error is raised once every thread has ended (not the others' errors it caused)."""
 
     def __init__(self, jobs: int):
         self.jobs = jobs
         self._stopping = threading.Event()
         self._lock = threading.Lock()
         self._live: list[Connection] = []
+        self._first: BaseException | None = None
 
     def run(self, controllers: list[str], run_controller: Callable[[str, Callable[[Connection], None]], None]) -> None:
         turns = [threading.Event() for _ in controllers]  # set once controller i's stage has started (or failed to)
@@ -348,27 +349,21 @@ class SideBySide:
                         return
                 if not self._stopping.is_set():
                     run_controller(controller, lambda conn: self._connected(conn, turns[i]))
+            except BaseException as err:
+                self._stop(err)
             finally:
                 turns[i].set()
 
-        pool = ThreadPoolExecutor(max_workers=self.jobs, thread_name_prefix="controller")
-        futures = [pool.submit(work, i, c) for i, c in enumerate(controllers)]
-        first: BaseException | None = None
-        try:
-            pending = set(futures)
-            while pending:
-                done, pending = wait(pending, timeout=0.2, return_when=FIRST_EXCEPTION)
-                failed = [f.exception() for f in futures if f in done and f.exception() is not None]
-                if failed and first is None:
-                    first = failed[0]
-                    self._stop()
-        except BaseException as err:  # Ctrl-C or SIGTERM: stop every controller, then say so
-            first = err
-            self._stop()
-        finally:
-            pool.shutdown(wait=True)
-        if first is not None:
-            raise first
+        with ThreadPoolExecutor(max_workers=self.jobs, thread_name_prefix="controller") as pool:
+            futures = [pool.submit(work, i, c) for i, c in enumerate(controllers)]
+            try:
+                while wait(futures, timeout=0.2).not_done:
+                    pass
+            except BaseException as err:  # Ctrl-C or SIGTERM: stop every controller, then say so
+                self._stop(err, first=True)
+                raise
+        if self._first is not None:
+            raise self._first
 
     def _connected(self, conn: Connection, turn: threading.Event) -> None:
         with self._lock:
@@ -378,8 +373,10 @@ class SideBySide:
         if stopping:  # it started as the others stopped
             conn.client.bus.shutdown()
 
-    def _stop(self) -> None:
+    def _stop(self, err: BaseException, first: bool = False) -> None:
         with self._lock:
+            if self._first is None or first:
+                self._first = err
             self._stopping.set()
             live = list(self._live)
         for conn in live:
