@@ -294,7 +294,8 @@ def _run(spec, station, directory, rerun, rerun_url, progress, plan, extras, pre
                                     telemetry_file=bool(spec.options.get("telemetry_file", 0)))
                     connected(conn)
                     if conn.simulator:  # the simulated stage says which parameters it runs on
-                        extras["_params_version"] = conn.simulator.endpoints.get("params_version")
+                        with shared:
+                            extras["_params_version"] = conn.simulator.endpoints.get("params_version")
                     send_settings(conn.client, AXES, controller, spec.options)
                     client = LandingTrace(conn.client, int(spec.options.get("landing_trace", 0)),  # sets the rates
                                           int(spec.options["telemetry_divider"]))
