@@ -162,3 +162,9 @@ def test_ctrl_c_stops_every_controller_and_resume_finishes_them(tmp_path):
         before = kept[kept["controller"] == controller].reset_index(drop=True)
         after = resumed[resumed["controller"] == controller].reset_index(drop=True)
         pd.testing.assert_frame_equal(after.iloc[: len(before)], before)
+
+
+def test_jobs_below_one_is_bad_usage(tmp_path):
+    done = run_rig("run", *PLAN, "--jobs", "0", "--out", str(tmp_path / "x"))
+    assert done.returncode == 2 and "--jobs" in done.stderr and "Traceback" not in done.stderr
+    assert len(done.stderr.strip().splitlines()) == 1 and not (tmp_path / "x").exists()
