@@ -20,6 +20,7 @@ from rig.results import COLUMNS, ResultsFile, put_in_controller_order, read_resu
 from rig.simulator import ENDPOINTS_PREFIX
 from rig.station import Station
 from rig.testing import ENV, ROOT, run_rig, wait_for
+from tests.test_cli_inputs import rig_in_process
 
 PLAN = ("random", "-o", "count=16", "--controller", "pid,smc-ft", "--seed", "3", "--rerun", "off")
 LONG = ("random", "-o", "count=100", "--controller", "pid,smc-ft", "--seed", "5", "--rerun", "off")  # cannot finish before a signal lands
@@ -164,7 +165,7 @@ def test_ctrl_c_stops_every_controller_and_resume_finishes_them(tmp_path):
         pd.testing.assert_frame_equal(after.iloc[: len(before)], before)
 
 
-def test_jobs_below_one_is_bad_usage(tmp_path):
-    done = run_rig("run", *PLAN, "--jobs", "0", "--out", str(tmp_path / "x"))
-    assert done.returncode == 2 and "--jobs" in done.stderr and "Traceback" not in done.stderr
-    assert len(done.stderr.strip().splitlines()) == 1 and not (tmp_path / "x").exists()
+def test_jobs_below_one_is_bad_usage(capsys, tmp_path):
+    code, lines = rig_in_process(capsys, "run", *PLAN, "--jobs", "0", "--out", tmp_path / "x")
+    assert code == 2 and len(lines) == 1 and "--jobs" in lines[0]
+    assert not (tmp_path / "x").exists()
