@@ -188,7 +188,7 @@ class StageClient:
             code = self._exchange(message, ("ACK", message.arbitration_id, seq), what)
             if code != ErrorCode.OK:
                 code = ErrorCode(code) if code in ErrorCode._value2member_map_ else code
-                raise CommandRejected(code, f"the stage refused {what} {_describe(fields)}")
+                raise CommandRejected(code, f"the stage refused {what} {_describe(fields)}", command=name)
             return seq
 
     @staticmethod

@@ -36,10 +36,10 @@ class StageFault(StageError):
 
 
 class CommandRejected(StageError):
-    """The stage answered a command with a NACK; `code` says why."""
+    """The stage answered a command with a NACK; `code` says why, `command` which it was (e.g. "CONTROLLER")."""
 
-    def __init__(self, code, message: str):
-        self.code = code
+    def __init__(self, code, message: str, command: str = ""):
+        self.code, self.command = code, command
         super().__init__(f"{getattr(code, 'name', code)}: {message}")
 
 

@@ -20,6 +20,7 @@ if __name__ == "__main__":  # `python -m rig.cli`: signals handled during the im
 
     _START_UP_SIGINT = handle_signals_until_started()
 
+import dataclasses
 import functools
 import signal
 import sys
@@ -37,7 +38,8 @@ from test_plans import OptionError, installed_plans, plan_names
 from test_plans.options import COMMON, GAINS, gains
 
 from . import compare, runner
-from .errors import EXIT_STAGE, EXIT_USAGE, BadInput, RigError, RunDirectoryError, StageDied, StationUnreachable
+from .errors import (EXIT_STAGE, EXIT_USAGE, BadInput, RigError, RunDirectoryError, StageDied, StationUnreachable,
+                     WrongStage)
 from .junit import compare_junit, run_junit, stopped_junit, write_junit
 from .report import verdict_line
 from .results import RunFolderLock
@@ -117,7 +119,7 @@ def _execute(call, directory: Path, discard: bool = False, remove_folder: bool =
         console.print(f"[yellow]{how}: the stage was stopped; what finished is in {directory}.[/]\n"
                       f"continue with: rig resume {directory}")
         raise typer.Exit(EXIT_INTERRUPTED)
-    except StationUnreachable as err:
+    except (StationUnreachable, WrongStage) as err:  # nothing was measured: no resume to advise
         kept = "" if discard and runner.discard_unused(directory, remove_folder) else f"; {directory} is kept"
         console.print(f"[red]rig: {escape(str(err))}{escape(kept)}[/]", highlight=False)
         raise typer.Exit(err.exit_code)
@@ -165,6 +167,19 @@ def _campaign_unit(ref: str, plan: str) -> tuple[int, dict, list[str]]:
         raise OptionError(str(err)) from None
 
 
+def _station_with(where: Station, plant_sim_args: list[str], unit: str | None) -> Station:
+    """The station with the extra plant-sim arguments (--plant-sim-arg, a --unit's parameters),
+    which only a stage the rig simulates takes; a campaign unit is a DC stage (friction, motor, gains)."""
+    if plant_sim_args and not where.simulated:
+        given = "--unit" if unit else "--plant-sim-arg"
+        raise OptionError(f"{given} is for a stage the rig simulates: station {where.name} is not one")
+    where = dataclasses.replace(where, simulator_args=(*where.simulator_args, *plant_sim_args))
+    if unit and where.simulated_stage != "dc":
+        raise OptionError(f"--unit {unit}: a campaign unit is a DC stage (its friction, motor and gains); "
+                          f"the simulated {where.simulated_stage} stage of station {where.name} cannot take it")
+    return where
+
+
 @app.command("run")
 def run_command(
     plan: str = typer.Argument(..., help=f"one of: {', '.join(plan_names())} (`rig plans` lists their options)"),
@@ -190,10 +205,11 @@ def run_command(
         if unit:
             seed, from_campaign, unit_args = _campaign_unit(unit, plan)
             plant_sim_arg = [*plant_sim_arg, *unit_args]
-        where = Station.load(station) if station else Station(simulator_args=tuple(plant_sim_arg))
+        where = _station_with(Station.load(station) if station else Station(), plant_sim_arg, unit)
         controllers = [c.strip() for c in (controller or where.default_controller).split(",") if c.strip()]
         runner.check_controllers(controllers)
         where.check_controllers(controllers)
+        runner.check_stage(plan, controllers)
         given = dict(where.controller) | from_campaign | option_pairs(option)  # -o overrides the station file
         options = runner.plan_options(plan, given)
         where.check_settings(gains(options))

@@ -7,7 +7,8 @@ fault, a gap in the telemetry...) exit 3 as the stage's.
     │   ├── StationError        a station file
     │   ├── RunDirectoryError   a run folder or one of its files
     │   ├── CampaignError       a campaign spec or folder (rig.campaign)
-    │   └── CompareError        runs that cannot be compared (rig.compare)
+    │   ├── CompareError        runs that cannot be compared (rig.compare)
+    │   └── WrongStage          the stage on the bus refused the run's controller: it is another kind of stage
     ├── RunError                exit 3: the run cannot go on, the station or the stage failed
     │   └── StationUnreachable  the CAN adapter or the telemetry port could not be opened
     ├── SimulatorError          exit 3: plant-sim could not start (or its channel is taken)
@@ -38,6 +39,11 @@ class RunDirectoryError(BadInput):
     """A run folder (or one of its files) the rig cannot use or trust."""
 
 
+class WrongStage(BadInput):
+    """The stage refused the run's controller: it is of another kind than the station says (a
+    hand-started plant-sim --stage stepper behind a DC station, say). Nothing was measured."""
+
+
 class RunError(RigError):
     """The run cannot go on: the station or the stage failed."""
 
@@ -59,4 +65,4 @@ class StageDied(RigError):
 
 
 __all__ = ["EXIT_STAGE", "EXIT_USAGE", "BadInput", "RigError", "RunDirectoryError", "RunError", "SimulatorError",
-           "StageDied", "StageFrozen", "StationError", "StationUnreachable"]
+           "StageDied", "StageFrozen", "StationError", "StationUnreachable", "WrongStage"]

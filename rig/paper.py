@@ -7,14 +7,15 @@ only when the plan says the run used the paper's settings (its paper_note is Non
 
 from __future__ import annotations
 
-from test_plans import PAPER, SPEC, Measurement, Plan
+from test_plans import PAPER, SPEC, Measurement, Plan, checked_measurements
 
 
 def measurements_of(plan: Plan, controller: str, summary: dict, options: dict) -> list[Measurement]:
-    """Everything one controller is judged on: the plan's limits, then the paper's where they apply."""
-    found = plan.measurements(summary, options)
+    """Everything one controller is judged on: the plan's limits, then the paper's where they apply
+    (each a Measurement of a number, else PlanError: no verdict is made from anything else)."""
+    found = checked_measurements(plan, plan.measurements(summary, options))
     if plan.paper_note(options) is None:
-        found += plan.paper_measurements(controller, summary, options)
+        found = found + checked_measurements(plan, plan.paper_measurements(controller, summary, options))
     return found
 
 

@@ -19,11 +19,13 @@ import fcntl
 import io
 import json
 import math
+import numbers
 import os
 import threading
 import time
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 
 from .errors import RunDirectoryError
@@ -197,6 +199,53 @@ def _check_rows(path: Path, rows: pd.DataFrame) -> None:
         row = rows[twice].iloc[0]
         raise RunDirectoryError(f"{path} line {line[twice.to_numpy().argmax()]}: {row['controller']} {row['axis']} "
                                 f"target {row['index']} is recorded twice")
+
+
+REQUIRED = ("plan", "controller", "axis", "index", "target_mm", "reference_mm", "error_um", "pass", "tick")
+
+
+def row_problem(row, plan: str, controller: str, axes, recorded: set) -> str | None:
+    """Why read_results would refuse (or drop) this row of `plan` and `controller`, or None:
+    checked before the row is written, so results.csv never holds one that strands the run.
+    `recorded`: the (axis, index) pairs this controller has already."""
+    if not isinstance(row, dict):
+        return f"a {type(row).__name__}, not a dict"
+    missing = [key for key in REQUIRED if key not in row]
+    if missing:
+        return f"it has no {', '.join(missing)}"
+    if row["plan"] != plan or row["controller"] != controller:
+        return f"plan {row['plan']!r} and controller {row['controller']!r}, not {plan} and {controller}"
+    if row["axis"] not in axes:
+        return f"axis {row['axis']!r} is not one of {', '.join(axes)}"
+    for key in ("index", "tick"):
+        if not isinstance(row[key], numbers.Integral) or isinstance(row[key], bool) or row[key] < 0:
+            return f"{key} {row[key]!r} is not a whole number >= 0"
+    for key in (k for k in NUMBERS if k in row and k not in ("index", "tick")):
+        value = row[key]
+        if isinstance(value, bool) or not isinstance(value, numbers.Real):
+            return f"{key} {value!r} is not a number"
+        if key in ("target_mm", "reference_mm", "error_um") and not math.isfinite(value):
+            return f"{key} is {value!r}"
+    if not isinstance(row["pass"], (bool, np.bool_)):
+        return f"pass {row['pass']!r} is not true or false"
+    cells = {key: _cell(row[key]) for key in ("target_mm", "reference_mm", "error_um")}
+    implied = (float(cells["reference_mm"]) - float(cells["target_mm"])) * 1000
+    if not abs(float(cells["error_um"]) - implied) <= ROUNDING_UM:
+        return f"error_um {row['error_um']!r} is not what its reference_mm and target_mm give ({implied:.6f} um)"
+    if (row["axis"], int(row["index"])) in recorded:
+        return f"{row['axis']} target {row['index']} is recorded already"
+    return None
+
+
+def json_problem(value) -> str | None:
+    """Why `value` cannot be extras.json's entry for a controller (a dict, JSON as write_json writes it), or None."""
+    if not isinstance(value, dict):
+        return f"a {type(value).__name__}, not a dict"
+    try:
+        json.dumps(value, default=_jsonable)
+    except (TypeError, ValueError) as err:
+        return str(err).splitlines()[0] if str(err) else type(err).__name__
+    return None
 
 
 def write_json(path: Path, data: dict) -> None:

@@ -19,18 +19,20 @@ from pathlib import Path
 
 import can
 
-from drivers.protocol import CONTROLLERS
-from test_plans import TOLERANCE_UM, TS, PlanContext, find_plan
+from drivers import CommandRejected, StageError
+from drivers.protocol import CONTROLLERS, ErrorCode
+from test_plans import TOLERANCE_UM, TS, PlanContext, PlanError, find_plan, stage_of
 from test_plans.options import OptionError, gains, parse_options, send_settings
 
 from .connection import Connection
-from .errors import RunDirectoryError, RunError, StationUnreachable
+from .errors import RigError, RunDirectoryError, RunError, StationUnreachable, WrongStage
 from .figures import draw_figures
 from .html_report import write_html_report
 from .landing_trace import LandingTrace
 from .paper import measurements_of, overall_paper_verdict, paper_verdict, spec_verdict
 from .report import write_report
-from .results import LOCK_NAME, ResultsFile, RunFolderLock, put_in_controller_order, read_json, read_results, write_json
+from .results import (LOCK_NAME, ResultsFile, RunFolderLock, json_problem, put_in_controller_order, read_json,
+                      read_results, row_problem, write_json)
 from .station import Station
 
 AXES = ("X", "Y")
@@ -148,6 +150,16 @@ def check_controllers(controllers) -> None:
 def check_seed(seed) -> None:
     if isinstance(seed, bool) or not isinstance(seed, int) or not SEED_RANGE[0] <= seed <= SEED_RANGE[1]:
         raise OptionError(f"seed must be an integer in {SEED_RANGE[0]}..{SEED_RANGE[1]}, not {seed!r}")
+
+
+def check_stage(plan_name: str, controllers: list[str]) -> None:
+    """OptionError when the plan cannot run on the kind of stage a controller belongs to (impulse,
+    which drives OPEN_LOOP, on the stepper stage): refused before anything moves."""
+    plan = find_plan(plan_name)
+    for controller in controllers:
+        if stage_of(controller) not in plan.stages:
+            raise OptionError(f"plan {plan_name} runs on the {' or '.join(plan.stages)} stage only, not on the "
+                              f"{stage_of(controller)} stage (controller {controller})")
 
 
 def plan_options(plan_name: str, given: dict) -> dict:
@@ -276,9 +288,16 @@ def _run(spec, station, directory, rerun, rerun_url, progress, plan, extras, pre
                 done = {(axis, int(index)): int(round(settle / TS))
                         for axis, index, settle in zip(mine["axis"], mine["index"], mine["settle_time_s"])}
                 rows = len(mine)
+                recorded = set(done)
 
                 def record(row: dict) -> None:
                     nonlocal rows
+                    # checked before it is written: results.csv holds only rows the rig can read back (and resume)
+                    why = row_problem(row, spec.plan, controller, AXES, recorded)
+                    if why:
+                        raise PlanError(f"plan {spec.plan}: it recorded a row the rig cannot keep ({why}); "
+                                        f"the row was not written")
+                    recorded.add((row["axis"], int(row["index"])))
                     results.append(row)
                     rows += 1
                     _log_target(recording, row)
@@ -296,18 +315,14 @@ def _run(spec, station, directory, rerun, rerun_url, progress, plan, extras, pre
                     if conn.simulator:  # the simulated stage says which parameters it runs on
                         with shared:
                             extras["_params_version"] = conn.simulator.endpoints.get("params_version")
-                    send_settings(conn.client, AXES, controller, spec.options)
+                    _send_settings(conn, controller, spec.options)
                     client = LandingTrace(conn.client, int(spec.options.get("landing_trace", 0)),  # sets the rates
                                           int(spec.options["telemetry_divider"]))
                     ctx = PlanContext(client=client, reference=client.reference(conn.reference), controller=controller,
                                       seed=spec.seed, options=spec.options, record_target=record, advance=advance,
                                       done=done, trace=conn.telemetry.between if conn.telemetry else None,
                                       replay=conn.deterministic)
-                    try:
-                        extra = plan.run(ctx)
-                    except KeyboardInterrupt:
-                        _stop_quietly(conn)
-                        raise
+                    extra = _run_plan(plan, ctx, conn)
                 with shared:
                     extras[controller] = extra
                     extras.setdefault("_rows", {})[controller] = rows
@@ -385,6 +400,48 @@ class SideBySide:
                 conn.client.bus.shutdown()
 
 
+def _run_plan(plan, ctx: PlanContext, conn: Connection) -> dict:
+    """plan.run(ctx), and what it returned for extras.json. The stage's and the rig's errors
+    pass as they are; anything else the plan's own code raised (sys.exit() too: a plan does not
+    end the rig) is PlanError, one line naming the plan and what it did, after the stage is stopped."""
+    try:
+        extra = plan.run(ctx)
+    except KeyboardInterrupt:
+        _stop_quietly(conn)
+        raise
+    except (StageError, RigError, can.CanError):
+        raise
+    except PlanError:  # a row it recorded was refused
+        _stop_quietly(conn)
+        raise
+    except SystemExit as err:
+        _stop_quietly(conn)
+        raise PlanError(f"plan {plan.name}: its run called sys.exit({err.code!r}), which would end the rig") from None
+    except Exception as err:
+        _stop_quietly(conn)
+        why = str(err).splitlines()[0] if str(err) else ""
+        raise PlanError(f"plan {plan.name}: its run failed ({type(err).__name__}{': ' + why if why else ''})") from None
+    why = json_problem(extra)
+    if why:
+        raise PlanError(f"plan {plan.name}: its run returned what extras.json cannot keep ({why})")
+    return extra
+
+
+def _send_settings(conn: Connection, controller: str, options: dict) -> None:
+    """The controller, gains and profile; WrongStage when the stage refuses the controller itself
+    (a hand-started plant-sim --stage stepper behind a DC station, say)."""
+    try:
+        send_settings(conn.client, AXES, controller, options)
+    except CommandRejected as err:
+        if err.command != "CONTROLLER" or err.code != ErrorCode.BAD_PARAMETER:
+            raise
+        if stage_of(controller) == "dc":
+            what = "it runs open loop, as the stepper stage does: run it with --controller stepper"
+        else:
+            what = "it is a closed-loop DC stage: run it with --controller pid, smc or smc-ft"
+        raise WrongStage(f"the stage on {conn.station.name} refused controller {controller}: {what}") from None
+
+
 def _connect(stack: contextlib.ExitStack, station: Station, seed: int, directory: Path, controller: str,
              recording, telemetry_file: bool = False) -> Connection:
     """Open the connection; a CAN adapter or telemetry port that is not there is StationUnreachable."""
@@ -430,7 +487,7 @@ def _record_abort(directory: Path, spec: RunSpec, extras: dict, err: BaseExcepti
     """The run stopped before the end: say so in extras.json and the summary (whatever it was)."""
     reason = (str(err) or "interrupted") if isinstance(err, KeyboardInterrupt) else f"{type(err).__name__}: {err}"
     reason = reason.splitlines()[0]
-    if isinstance(err, StationUnreachable) and not len(read_results(directory)) and not extras:
+    if isinstance(err, (StationUnreachable, WrongStage)) and not len(read_results(directory)) and not extras:
         return  # nothing measured: the caller discards the folder
     extras["_aborted"] = {"reason": reason, "at": dt.datetime.now().astimezone().isoformat(timespec="seconds")}
     try:
@@ -482,6 +539,8 @@ def score(directory: Path, spec: RunSpec, extras: dict | None = None) -> dict:
             controllers[controller] = plan.summarize(mine, extras[controller], spec.options)
             found = measurements_of(plan, controller, controllers[controller], spec.options)
             stage_ticks += int(extras[controller].get("stage_ticks", 0))
+        except PlanError:
+            raise
         except (KeyError, TypeError, ValueError) as err:
             raise RunDirectoryError(f"{directory / 'extras.json'}: the {controller} entry cannot be scored ({err!r})") from None
         measurements[controller] = [m.as_dict() for m in found]
@@ -547,6 +606,6 @@ def resume(directory: Path, station: Station | None = None, **kwargs) -> dict:
     return run(spec, station, directory, **kwargs)
 
 
-__all__ = ["RunDirectoryError", "RunError", "RunSpec", "StationUnreachable", "check_run_directory",
+__all__ = ["RunDirectoryError", "RunError", "RunSpec", "StationUnreachable", "check_run_directory", "check_stage",
            "claim_run_directory", "discard_unused", "new_run_directory", "plan_options", "resume", "run", "score",
            "summarize"]

@@ -23,6 +23,9 @@ from .scoring import TOLERANCE_UM
 
 TS = TICK_S  # the stage clock's tick, s (from the protocol)
 DWELL_S = 0.5  # the paper reads the steady state 500 ms after the move stops
+# The kinds of stage a plan can run on: "dc", the paper's closed-loop DC stage (pid, smc, smc-ft;
+# OPEN_LOOP, gains), and "stepper", driven open loop (controller "stepper": no OPEN_LOOP, no gains).
+STAGES = ("dc", "stepper")
 
 
 @dataclass(frozen=True)
@@ -129,6 +132,7 @@ class Plan:
 
     name: str = ""
     options: dict = {}  # name -> test_plans.options.Option: type, default, range and help
+    stages: tuple[str, ...] = STAGES  # the kinds of stage it can run on (a run on another is refused before it starts)
 
     @property
     def defaults(self) -> dict:
@@ -182,6 +186,11 @@ class Plan:
     def figures(self, rows, summary: dict, extras: dict) -> list[PlanFigure]:
         """The figures it draws from the run's rows, summary and extras.json."""
         return []
+
+
+def stage_of(controller: str) -> str:
+    """The kind of stage that has this controller (the stage's CONTROLLER accepts only its own)."""
+    return "stepper" if controller == "stepper" else "dc"
 
 
 def settings_note(options: dict) -> str | None:

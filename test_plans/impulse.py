@@ -50,6 +50,7 @@ class Impulse(Plan):
     """Fig. 9: the open-loop impulse (12 V for one Ts), with friction as measured and without as Eq. (7) predicts."""
 
     name = "impulse"
+    stages = ("dc",)  # it drives OPEN_LOOP, which the stepper stage has not
     options = {"places": Option(21, int, 1, 1000, help="spots of the rod shot at; the figures are their medians"),
                "span_mm": Option(10.0, float, 0.0, TRAVEL_MM - 1.0, help="the spots spread over +-span_mm"),
                "record_s": Option(0.15, float, 0.005, 1.0, help="how long after the pulse the response is read")}
