@@ -41,7 +41,7 @@ from . import compare, runner
 from .errors import (EXIT_STAGE, EXIT_USAGE, BadInput, RigError, RunDirectoryError, StageDied, StationUnreachable,
                      WrongStage)
 from .junit import compare_junit, run_junit, stopped_junit, write_junit
-from .report import verdict_line
+from .report import stage_time, verdict_line
 from .results import RunFolderLock
 from .station import Station
 
@@ -134,7 +134,7 @@ def _execute(call, directory: Path, discard: bool = False, remove_folder: bool =
                       f"continue with: rig resume {directory}")
         raise typer.Exit(getattr(err, "exit_code", EXIT_STAGE))
     colour = "green" if summary["outcome"] == "pass" else "red"
-    console.print(f"[{colour}]{escape(verdict_line(summary))}[/]; stage time {summary['stage_time_s']:.1f} s, "
+    console.print(f"[{colour}]{escape(verdict_line(summary))}[/]; {stage_time(summary)}, "
                   f"wall {summary['wall_time_s']:.1f} s -> {directory}/report.html")
     return summary
 

@@ -115,8 +115,14 @@ def _about(summary: dict, run: dict) -> list[str]:
             f"seed {summary.get('seed')}; plan options: {options or 'defaults'}",
             f"controllers: {_controllers(summary)}",
             f"outcome: {outcome}",
-            (f"stage time {summary.get('stage_time_s', 0):.1f} s, wall time {summary.get('wall_time_s', 0):.1f} s "
+            (f"{stage_time(summary)}, wall time {summary.get('wall_time_s', 0):.1f} s "
             f"(all controllers together): {STAGE_TIME}")]
+
+
+def stage_time(summary: dict) -> str:
+    """'stage time 12.3 s', or what a plan that does not count its stage ticks leaves."""
+    seconds = summary.get("stage_time_s", 0)
+    return f"stage time {seconds:.1f} s" if seconds is not None else "stage time not reported by the plan"
 
 
 def _station(station: dict) -> str:

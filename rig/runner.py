@@ -528,7 +528,7 @@ def score(directory: Path, spec: RunSpec, extras: dict | None = None) -> dict:
     plan = find_plan(spec.plan)
     rows = read_results(directory)
     controllers, measurements, verdicts, paper_verdicts = {}, {}, {}, {}
-    stage_ticks = 0
+    stage_ticks: int | None = 0
     for controller in spec.controllers:
         if controller not in extras:
             continue
@@ -538,7 +538,8 @@ def score(directory: Path, spec: RunSpec, extras: dict | None = None) -> dict:
         try:
             controllers[controller] = plan.summarize(mine, extras[controller], spec.options)
             found = measurements_of(plan, controller, controllers[controller], spec.options)
-            stage_ticks += int(extras[controller].get("stage_ticks", 0))
+            ticks = extras[controller].get("stage_ticks")  # a plan of one's own may not count them
+            stage_ticks = stage_ticks + int(ticks) if stage_ticks is not None and ticks is not None else None
         except PlanError:
             raise
         except (KeyError, TypeError, ValueError) as err:
@@ -556,7 +557,7 @@ def score(directory: Path, spec: RunSpec, extras: dict | None = None) -> dict:
         "complete": complete,
         "aborted": aborted["reason"] if aborted else None,
         "targets_recorded": {c: int((rows["controller"] == c).sum()) for c in spec.controllers},
-        "stage_time_s": stage_ticks * TS,
+        "stage_time_s": stage_ticks * TS if stage_ticks is not None else None,  # None: the plan does not say
         "wall_time_s": float(extras.get("_wall_time_s", 0.0)),
         "seed": spec.seed, "options": spec.options, "gains": gains(spec.options), "station": spec.station,
         "params_version": extras.get("_params_version"), "created": spec.created, "version": spec.version,

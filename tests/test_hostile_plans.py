@@ -126,3 +126,13 @@ def test_a_plan_that_misbehaves_is_one_line_and_exit_2_and_keeps_its_rows(hostil
     finally:
         sys.path.remove(str(hostile_site))
         find_plan.cache_clear()
+
+
+@pytest.mark.e2e  # runs the rig as a process
+def test_a_plan_that_counts_no_stage_ticks_is_not_said_to_take_no_stage_time(hostile_site, tmp_path):
+    out = tmp_path / "run"
+    done = rig_with(hostile_site, "run", "hostile-nan", "--rerun", "off", "--out", str(out))
+    assert done.returncode == 1, done.stderr  # its NaN measurement holds no limit: a fail, not a pass
+    assert "hostile-nan: spec fail (smc-ft fail); paper not compared; stage time not reported by the plan" in done.stderr
+    assert json.loads((out / "summary.json").read_text())["stage_time_s"] is None
+    assert "stage time not reported by the plan" in (out / "report.md").read_text()
