@@ -15,7 +15,7 @@ from numba import njit
 from .firmware.control import (
     ESTOP, FAULTED, MANUAL, MOVING, OPEN_LOOP, SETTLING, firmware_step, holds, pass_held_ticks,
 )
-from .physics import at_rest, physics_step
+from .physics import at_rest, physics_step, physics_step_pair
 
 TRACE_FIELDS = ("target", "profile", "reference", "encoder", "voltage", "sigma", "state")
 TRACE_PER_AXIS = len(TRACE_FIELDS)
@@ -73,6 +73,12 @@ def all_hold(axes):
     return True
 
 
+@njit(cache=True, inline="always")
+def _physics(axes, i, fmaps, x0, inv_dx):
+    rec = axes[i]
+    physics_step(rec, rec.u, interpolate(fmaps[i, 0], x0, inv_dx, rec.x), interpolate(fmaps[i, 1], x0, inv_dx, rec.x))
+
+
 @njit(cache=True)
 def run_ticks(axes, tick0, n_ticks, fmaps, x0, inv_dx, ref_noise, seed,
               ev, trace, decimation, landing_decimation, stop_on_event):
@@ -122,9 +128,20 @@ def run_ticks(axes, tick0, n_ticks, fmaps, x0, inv_dx, ref_noise, seed,
                 trace[rows, c + 4] = rec.u
                 trace[rows, c + 5] = rec.sigma
                 trace[rows, c + 6] = rec.state
-            if not at_rest(rec, rec.u):
-                physics_step(rec, rec.u, interpolate(fmaps[i, 0], x0, inv_dx, rec.x),
-                             interpolate(fmaps[i, 1], x0, inv_dx, rec.x))
+        for i in range(0, n_axes, 2):  # each axis' physics reads only its own record: two at once
+            j = i + 1
+            moves_i = not at_rest(axes[i], axes[i].u)
+            moves_j = j < n_axes and not at_rest(axes[j], axes[j].u)
+            if moves_i and moves_j:
+                a, b = axes[i], axes[j]
+                physics_step_pair(a, a.u, interpolate(fmaps[i, 0], x0, inv_dx, a.x), interpolate(fmaps[i, 1], x0, inv_dx, a.x),
+                                  b, b.u, interpolate(fmaps[j, 0], x0, inv_dx, b.x), interpolate(fmaps[j, 1], x0, inv_dx, b.x))
+            elif moves_i:
+                _physics(axes, i, fmaps, x0, inv_dx)
+            elif moves_j:
+                _physics(axes, j, fmaps, x0, inv_dx)
+        for i in range(n_axes):
+            rec = axes[i]
             if rec.push_ticks > 0:
                 rec.push_ticks -= 1
                 if rec.push_ticks == 0:

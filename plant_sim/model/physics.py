@@ -41,27 +41,34 @@ def at_rest(rec, u):
     return rec.resting == 1 and u == rec.u_rest and rec.f_ext == rec.f_rest
 
 
-@njit(cache=True)
-def physics_step(rec, u, fc, fs_excess):
-    """Advance one sample Ts under voltage u, with the local Coulomb level and stiction excess (N).
-    The caller skips it for an axis at_rest()."""
-    x, v, z = rec.x, rec.v, rec.z
+@njit(cache=True, inline="always")
+def _substeps(rec, v, fc):
+    """RK4 sub-steps for this sample: `substeps`, more when the bristle equation stiffens
+    with speed (rate sigma0*|v|/g), to keep RK4 well inside its stability region when the
+    stage is pushed fast, e.g. by hand."""
     n = rec.substeps
     if rec.friction_on == 1:
-        # the bristle equation stiffens with speed (rate sigma0*|v|/g): keep RK4 well inside
-        # its stability region when the stage is pushed fast, e.g. by hand
         stiff = rec.stiff_substeps * TS * rec.sigma0 * abs(v) / fc
         if stiff > n:
             n = min(MAX_SUBSTEPS, int(stiff) + 1)
-    h = TS / n
-    for _ in range(n):
-        k1x, k1v, k1z = _derivatives(rec, x, v, z, u, fc, fs_excess)
-        k2x, k2v, k2z = _derivatives(rec, x + 0.5 * h * k1x, v + 0.5 * h * k1v, z + 0.5 * h * k1z, u, fc, fs_excess)
-        k3x, k3v, k3z = _derivatives(rec, x + 0.5 * h * k2x, v + 0.5 * h * k2v, z + 0.5 * h * k2z, u, fc, fs_excess)
-        k4x, k4v, k4z = _derivatives(rec, x + h * k3x, v + h * k3v, z + h * k3z, u, fc, fs_excess)
-        x += h / 6.0 * (k1x + 2.0 * k2x + 2.0 * k3x + k4x)
-        v += h / 6.0 * (k1v + 2.0 * k2v + 2.0 * k3v + k4v)
-        z += h / 6.0 * (k1z + 2.0 * k2z + 2.0 * k3z + k4z)
+    return n
+
+
+@njit(cache=True, inline="always")
+def _rk4(rec, x, v, z, u, fc, fs_excess, h):
+    """One classical RK4 sub-step of length h."""
+    k1x, k1v, k1z = _derivatives(rec, x, v, z, u, fc, fs_excess)
+    k2x, k2v, k2z = _derivatives(rec, x + 0.5 * h * k1x, v + 0.5 * h * k1v, z + 0.5 * h * k1z, u, fc, fs_excess)
+    k3x, k3v, k3z = _derivatives(rec, x + 0.5 * h * k2x, v + 0.5 * h * k2v, z + 0.5 * h * k2z, u, fc, fs_excess)
+    k4x, k4v, k4z = _derivatives(rec, x + h * k3x, v + h * k3v, z + h * k3z, u, fc, fs_excess)
+    return (x + h / 6.0 * (k1x + 2.0 * k2x + 2.0 * k3x + k4x),
+            v + h / 6.0 * (k1v + 2.0 * k2v + 2.0 * k3v + k4v),
+            z + h / 6.0 * (k1z + 2.0 * k2z + 2.0 * k3z + k4z))
+
+
+@njit(cache=True, inline="always")
+def _end_sample(rec, x, v, z, u, fc, fs_excess):
+    """Store the sample's end state: stopped at the rod's ends, and at rest if it is."""
     if abs(x) > rec.end_stop:  # mechanical end of the rod
         x = math.copysign(rec.end_stop, x)
         v = 0.0
@@ -73,3 +80,34 @@ def physics_step(rec, u, fc, fs_excess):
             rec.resting = 1
             rec.u_rest = u
             rec.f_rest = rec.f_ext
+    rec.ol_ticks -= 1
+
+
+@njit(cache=True)
+def physics_step(rec, u, fc, fs_excess):
+    """Advance one sample Ts under voltage u, with the local Coulomb level and stiction excess (N).
+    The caller skips it for an axis at_rest()."""
+    x, v, z = rec.x, rec.v, rec.z
+    n = _substeps(rec, v, fc)
+    h = TS / n
+    for _ in range(n):
+        x, v, z = _rk4(rec, x, v, z, u, fc, fs_excess, h)
+    _end_sample(rec, x, v, z, u, fc, fs_excess)
+
+
+@njit(cache=True)
+def physics_step_pair(a, ua, fca, fsa, b, ub, fcb, fsb):
+    """physics_step of two axes, their sub-steps taken side by side: the same arithmetic
+    for each, but the two chains of dependent operations overlap in the CPU (each alone
+    waits on its divisions and exp), so both take little longer than one."""
+    xa, va, za = a.x, a.v, a.z
+    xb, vb, zb = b.x, b.v, b.z
+    na, nb = _substeps(a, va, fca), _substeps(b, vb, fcb)
+    ha, hb = TS / na, TS / nb
+    for k in range(max(na, nb)):
+        if k < na:
+            xa, va, za = _rk4(a, xa, va, za, ua, fca, fsa, ha)
+        if k < nb:
+            xb, vb, zb = _rk4(b, xb, vb, zb, ub, fcb, fsb, hb)
+    _end_sample(a, xa, va, za, ua, fca, fsa)
+    _end_sample(b, xb, vb, zb, ub, fcb, fsb)
