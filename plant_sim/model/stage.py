@@ -84,9 +84,13 @@ class NotDone(RuntimeError):
 
 class StageBase:
     """What every simulated stage (this DC one, the stepper) shares: its axes by name,
-    running in stage time until an event, the trace, and the readings that mean the same.
-    A subclass sets `axis_names`, `tick`, `_axes` (records with x and ref_zero), the
-    trace fields of __init__, and `run` / `_decode`."""
+    running in stage time (its numba kernel in batches, their events decoded), the trace,
+    and the readings that mean the same. A subclass sets `axis_names`, `tick`, `seed`,
+    `_axes` (records with x, zero and ref_zero), the friction maps, `_events` and the trace
+    fields of __init__, and `run_ticks`: its numba kernel (plant_sim.model.kernel.run_ticks or the
+    stepper's, which takes the same arguments)."""
+
+    run_ticks: Any
 
     axis_names: tuple[str, ...]
     tick: int
@@ -98,8 +102,54 @@ class StageBase:
     _trace_decimation: int
     _landing_decimation: int
 
+    seed: int
+    _maps: np.ndarray
+    _map_x0: float
+    _map_inv_dx: float
+    _events: np.ndarray
+
     def run(self, n_ticks: int, stop_on_event: bool = False) -> list[Event]:
-        raise NotImplementedError
+        """Advance the stage clock by up to n_ticks; returns the events, in order."""
+        events: list[Event] = []
+        remaining = int(n_ticks)
+        noise = self.params.encoder.reference_noise
+        while remaining > 0:
+            if self._nothing_moves():
+                self.tick += remaining  # only the clock runs
+                break
+            ran, n_ev, rows = self.run_ticks(
+                self._axes, self.tick, remaining, self._maps, self._map_x0, self._map_inv_dx, noise,
+                self.seed, self._events, self._trace_buf[self._trace_rows:], self._trace_decimation,
+                self._landing_decimation, stop_on_event)
+            self.tick += ran
+            remaining -= ran
+            self._trace_rows += rows
+            if self._trace_rows == len(self._trace_buf):  # full (the kernel must never get an empty one)
+                self._set_trace_aside()
+            if n_ev:
+                events.extend(self._decode(self._events[:n_ev]))
+                if stop_on_event:
+                    break
+        return events
+
+    def _nothing_moves(self) -> bool:
+        """The hook for a stage whose kernel would only count the ticks: then run() just moves the clock."""
+        return False
+
+    def _decode(self, rows: np.ndarray) -> list[Event]:
+        out: list[Event] = []
+        for kind, axis_i, tick, a, b, c, d in rows.tolist():  # plain floats: quicker than numpy scalars
+            axis = self.axis_names[int(axis_i)]
+            zero = int(self._axes[int(axis_i)]["zero"])
+            if kind == EventKind.MOVE_DONE:
+                ended = int(d)  # control.REACHED, STOPPED or ABORTED
+                out.append(MoveDone(axis, int(tick), int(a) - zero, int(b), int(c), stopped=ended != control.REACHED,
+                                    aborted=ended == control.ABORTED))
+            elif kind == EventKind.FAULT:
+                out.append(FaultRaised(axis, int(tick), Fault(int(a)), int(b) - zero))
+            elif kind == EventKind.PUSHED:
+                out.append(Pushed(axis, int(tick), int(a) - zero))
+        return out
 
     def move(self, axis: str, target_m: float) -> None:
         raise NotImplementedError
@@ -153,6 +203,10 @@ class StageBase:
     def time_s(self) -> float:
         return self.tick * TS
 
+    def state(self, axis: str) -> AxisState:
+        """The axis' firmware state (status() without the rest)."""
+        return AxisState(int(self._rec(axis)["state"]))
+
     def true_position_m(self, axis: str) -> float:
         rec = self._rec(axis)
         return float(rec["x"] - rec["ref_zero"])
@@ -167,29 +221,43 @@ class StageBase:
         """Trace rows recorded since the last take_trace()."""
         return self._trace_rows + sum(len(chunk) for chunk in self._trace_chunks)
 
+    def take_trace_array(self) -> np.ndarray:
+        """The trace recorded since the last take, as the kernel wrote it: a row per sample,
+        the tick, then per axis TRACE_FIELDS in the firmware's raw coordinates (before set-zero:
+        see zeros())."""
+        data = np.concatenate(self._trace_chunks + [self._trace_buf[:self._trace_rows]])
+        self._trace_chunks, self._trace_rows = [], 0
+        return data
+
+    def zeros(self, axis: str) -> tuple[int, float]:
+        """Where set-zero put the axis' zero: (encoder counts, metres of the reference sensor)."""
+        rec = self._rec(axis)
+        return int(rec["zero"]), float(rec["ref_zero"])
+
     def take_trace(self) -> dict[str, np.ndarray]:
         """The trace recorded since the last call: {'tick': ..., 'X.encoder': ..., ...}.
 
         Positions in metres from zero (encoder in counts), voltage in V, state as AxisState.
         """
-        data = np.concatenate(self._trace_chunks + [self._trace_buf[:self._trace_rows]])
-        self._trace_chunks, self._trace_rows = [], 0
+        data = self.take_trace_array()
         out = {"tick": data[:, 0].astype(np.int64)}
         res = self.params.encoder.resolution
         for i, axis in enumerate(self.axis_names):
-            rec = self._axes[i]
+            zero, ref_zero = self.zeros(axis)
             cols = data[:, 1 + i * TRACE_PER_AXIS: 1 + (i + 1) * TRACE_PER_AXIS]
             for j, name in enumerate(TRACE_FIELDS):
                 out[f"{axis}.{name}"] = cols[:, j]
-            out[f"{axis}.target"] = cols[:, 0] - rec["zero"] * res
-            out[f"{axis}.profile"] = cols[:, 1] - rec["zero"] * res
-            out[f"{axis}.reference"] = cols[:, 2] - rec["ref_zero"]
-            out[f"{axis}.encoder"] = cols[:, 3].astype(np.int64) - int(rec["zero"])
+            out[f"{axis}.target"] = cols[:, 0] - zero * res
+            out[f"{axis}.profile"] = cols[:, 1] - zero * res
+            out[f"{axis}.reference"] = cols[:, 2] - ref_zero
+            out[f"{axis}.encoder"] = cols[:, 3].astype(np.int64) - zero
             out[f"{axis}.state"] = cols[:, 6].astype(np.int64)
         return out
 
 
 class Stage(StageBase):
+    run_ticks = staticmethod(run_ticks)
+
     def __init__(self, seed: int = 0, params: StageParams | None = None, axes: tuple[str, ...] = AXES):
         use_source_keyed_cache()  # before its kernels first run
         self.params = params or StageParams()
@@ -274,43 +342,6 @@ class Stage(StageBase):
         rec = self._rec(axis)
         rec["f_ext"] = float(force_n)
         rec["push_ticks"] = max(1, int(round(duration_s / TS)))
-
-    # ---- time -----------------------------------------------------------------
-
-    def run(self, n_ticks: int, stop_on_event: bool = False) -> list[Event]:
-        """Advance the stage clock by up to n_ticks; returns the events, in order."""
-        events: list[Event] = []
-        remaining = int(n_ticks)
-        noise = self.params.encoder.reference_noise
-        while remaining > 0:
-            ran, n_ev, rows = run_ticks(
-                self._axes, self.tick, remaining, self._maps, self._map_x0, self._map_inv_dx, noise,
-                self.seed, self._events, self._trace_buf[self._trace_rows:], self._trace_decimation,
-                self._landing_decimation, stop_on_event)
-            self.tick += ran
-            remaining -= ran
-            self._trace_rows += rows
-            if self._trace_rows == len(self._trace_buf):  # full (the kernel must never get an empty one)
-                self._set_trace_aside()
-            events.extend(self._decode(self._events[:n_ev]))
-            if stop_on_event and n_ev:
-                break
-        return events
-
-    def _decode(self, rows: np.ndarray) -> list[Event]:
-        out: list[Event] = []
-        for kind, axis_i, tick, a, b, c, d in rows:
-            axis = self.axis_names[int(axis_i)]
-            zero = int(self._axes[int(axis_i)]["zero"])
-            if kind == EventKind.MOVE_DONE:
-                ended = int(d)  # control.REACHED, STOPPED or ABORTED
-                out.append(MoveDone(axis, int(tick), int(a) - zero, int(b), int(c), stopped=ended != control.REACHED,
-                                    aborted=ended == control.ABORTED))
-            elif kind == EventKind.FAULT:
-                out.append(FaultRaised(axis, int(tick), Fault(int(a)), int(b) - zero))
-            elif kind == EventKind.PUSHED:
-                out.append(Pushed(axis, int(tick), int(a) - zero))
-        return out
 
     # ---- readings -------------------------------------------------------------
 

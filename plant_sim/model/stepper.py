@@ -27,11 +27,11 @@ import numpy as np
 from drivers.protocol.vocabulary import AXES, AxisState, Controller, ErrorCode, Fault
 
 from . import stepper_kernel as kernel
-from .axis_record import EVENT_COLUMNS, EventKind
+from .axis_record import EVENT_COLUMNS
 from .firmware.commands import Rejected
 from .kernel import TRACE_PER_AXIS, reference_noise
 from .numba_cache import use_source_keyed_cache
-from .stage import AxisSnapshot, Event, FaultRaised, MoveDone, StageBase
+from .stage import AxisSnapshot, MoveDone, StageBase
 from .stepper_params import StepperParams
 
 STEPPER = "stepper"  # the one controller (CONTROLLER number 3 in stage.dbc)
@@ -41,6 +41,8 @@ _STOPPED = (int(AxisState.FAULT), int(AxisState.ESTOP))
 
 
 class StepperStage(StageBase):
+    run_ticks = staticmethod(kernel.run_stepper_ticks)
+
     def __init__(self, seed: int = 0, params: StepperParams | None = None, axes: tuple[str, ...] = AXES):
         load_stepper_kernels()  # (and the source-keyed cache) before its kernels first run
         self.params = params or StepperParams()
@@ -159,39 +161,8 @@ class StepperStage(StageBase):
 
     # ---- time -----------------------------------------------------------------
 
-    def run(self, n_ticks: int, stop_on_event: bool = False) -> list[Event]:
-        events: list[Event] = []
-        remaining = int(n_ticks)
-        noise = self.params.encoder.reference_noise
-        while remaining > 0:
-            if not self._trace_decimation and kernel.stepper_quiescent(self._axes):
-                self.tick += remaining  # nothing moves: only the clock runs
-                break
-            ran, n_ev, rows = kernel.run_stepper_ticks(
-                self._axes, self.tick, remaining, self._maps, self._map_x0, self._map_inv_dx, noise,
-                self.seed, self._events, self._trace_buf[self._trace_rows:], self._trace_decimation,
-                self._landing_decimation, stop_on_event)
-            self.tick += ran
-            remaining -= ran
-            self._trace_rows += rows
-            if self._trace_rows == len(self._trace_buf):
-                self._set_trace_aside()
-            events.extend(self._decode(self._events[:n_ev]))
-            if stop_on_event and n_ev:
-                break
-        return events
-
-    def _decode(self, rows: np.ndarray) -> list[Event]:
-        out: list[Event] = []
-        for kind, axis_i, tick, a, b, c, d in rows:
-            axis = self.axis_names[int(axis_i)]
-            zero = int(self._axes[int(axis_i)]["zero"])
-            if kind == EventKind.MOVE_DONE:
-                out.append(MoveDone(axis, int(tick), int(a) - zero, int(b), int(c), stopped=int(d) != kernel.REACHED,
-                                    aborted=int(d) == kernel.ABORTED))
-            elif kind == EventKind.FAULT:
-                out.append(FaultRaised(axis, int(tick), Fault(int(a)), int(b) - zero))
-        return out
+    def _nothing_moves(self) -> bool:
+        return not self._trace_decimation and kernel.stepper_quiescent(self._axes)
 
     # ---- readings -------------------------------------------------------------
 
