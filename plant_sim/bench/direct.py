@@ -19,6 +19,7 @@ Timeouts are stage time here (there is no other clock to wait on).
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 
 import numpy as np
@@ -29,17 +30,26 @@ from drivers.protocol import AXES, COUNT_M, TICK_S, AxisState, Fault
 from drivers.protocol.telemetry import NM, frame_dtype, wire_dtype
 from drivers.results import AxisStatus, MoveResult
 
+from ..model.kernel import TRACE_FIELDS, TRACE_PER_AXIS
 from ..model.stage import FaultRaised, MoveDone, Rejected, Stage
 from .pacing import Grant
 
 
 def _on_the_wire(name: str, signal: str, value: float, **fields) -> float:
     """`value` as the stage would decode it from the CAN frame (quantised, clipped by the codec)."""
+    return _decoded(name, signal, value, tuple(sorted(fields.items())))
+
+
+@functools.lru_cache(maxsize=4096)  # plans send the same targets and gains again and again
+def _decoded(name: str, signal: str, value: float, fields: tuple) -> float:
     try:
-        frame = protocol.encode(name, seq=0, **(fields | {signal: value}))
+        frame = protocol.encode(name, seq=0, **(dict(fields) | {signal: value}))
     except Exception as err:
         raise ValueError(f"{name} {signal}={value} does not fit the protocol: {err}") from None
     return float(protocol.decode(frame, scaling=True)[1][signal])
+
+
+_SCALES = {"target": COUNT_M, "profile": NM, "reference": NM}  # the telemetry frame's integers (metres per unit)
 
 
 class DirectStage:
@@ -210,16 +220,18 @@ class DirectTelemetry:
 
     def __init__(self, direct: DirectStage):
         self._direct, self._stage = direct, direct.stage
-        self._wire = wire_dtype(direct.stage.axis_names)
         self.dtype = frame_dtype(direct.stage.axis_names)
-        assert self.dtype.names is not None  # a structured dtype
-        self._signals = self.dtype.names[2:]  # every column after seq and tick
+        wire = wire_dtype(direct.stage.axis_names)
+        # per axis and trace column (TRACE_FIELDS): its frame field, wire type, and the scale of
+        # the integer on the wire (0: sent as it is)
+        self._columns = [[(f"{axis}.{name}", wire[f"{axis}.{name}"], _SCALES.get(name, 0.0)) for name in TRACE_FIELDS]
+                         for axis in direct.stage.axis_names]
         self.discard()
 
     def discard(self) -> None:
         """Forget what the stage recorded and not yet read (a reset)."""
         if self._stage.trace_rows:
-            self._stage.take_trace()
+            self._stage.take_trace_array()
         self._seq = 0
         self._held = np.zeros(0, self.dtype)
 
@@ -228,22 +240,25 @@ class DirectTelemetry:
         not run here: the host grants it (before_blocking of the telemetry tap)."""
         if not self._stage.trace_rows:
             return self._held[:0]
-        rows = self._stage.take_trace()
-        n = len(rows["tick"])
-        out = np.empty(n, self.dtype)
+        data = self._stage.take_trace_array()  # as the firmware has it: the zeros are taken off here
+        n, held = len(data), len(self._held)
+        frames = np.empty(held + n, self.dtype)
+        frames[:held] = self._held
+        out = frames[held:]
         out["seq"] = (self._seq + np.arange(n, dtype=np.int64)) & 0xFFFFFFFF
-        out["tick"] = rows["tick"]
+        out["tick"] = data[:, 0]
         self._seq = (self._seq + n) & 0xFFFFFFFF
-        for name in self._signals:
-            wire = np.empty(n, self._wire[name])
-            if name.endswith((".target", ".profile", ".reference")):
-                scale = COUNT_M if name.endswith(".target") else NM
-                wire[:] = np.rint(rows[name] / scale)
-                out[name] = wire * scale
-            else:
-                wire[:] = rows[name]
-                out[name] = wire
-        frames = np.concatenate([self._held, out])
+        res = self._stage.params.encoder.resolution
+        for i, axis in enumerate(self._stage.axis_names):
+            zero, ref_zero = self._stage.zeros(axis)
+            offsets = (zero * res, zero * res, ref_zero, zero, 0, 0, 0)  # as take_trace takes them off
+            for j, (name, wire, scale) in enumerate(self._columns[i]):
+                column = data[:, 1 + i * TRACE_PER_AXIS + j]
+                if j in (3, 6):  # encoder, state: integers
+                    column = column.astype(np.int64)
+                if offsets[j]:
+                    column = column - offsets[j]
+                out[name] = (np.rint(column / scale).astype(wire) * scale) if scale else column.astype(wire)
         self._held = frames[-1:]
         return frames[:-1]
 

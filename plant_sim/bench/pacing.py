@@ -97,7 +97,7 @@ class Grant:
 
 
 def moving(stage: AnyStage) -> bool:
-    return any(stage.status(axis).state in (AxisState.MOVING, AxisState.SETTLING) for axis in stage.axis_names)
+    return any(stage.state(axis) in (AxisState.MOVING, AxisState.SETTLING) for axis in stage.axis_names)
 
 
 def worth_stopping(stage: AnyStage, events: list) -> bool:
