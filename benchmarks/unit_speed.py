@@ -4,28 +4,54 @@ Table II figures with the stage's integrator (RK4, 2 sub-steps per Ts, 4 per uni
 bristle stiffness) and with a faster candidate (1 and 3) against the reference: the
 stage's integrator at twice the sub-steps.
 
-    .venv/bin/python benchmarks/unit_speed.py [--runs 3] [--max-multiple 250]
+    .venv/bin/python benchmarks/unit_speed.py [--runs 3] [--max-multiple 250] [--before REV]
 
 Prints the wall time (median of --runs; the CPU time too, which moves less when the
 machine is loaded) for both, and per axis the mean, std and share within +-2 um of each
 integrator, with the differences to the reference (goal: within 0.02 um and 0.1
 percentage point). Any change of step lands targets differently (the landing is chaotic):
 the differences are of the order of the figures' own sampling error, ~0.01 um.
+
+With --before REV, first the same unit in REV's tree (a temporary git worktree) and in this
+one, each run in a fresh process, the two trees alternating run by run so the machine's load
+falls on both alike: CPU and wall medians, after/before, and whether the unit's per-target
+rows are bit for bit the same in both (a hash of them).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import statistics
+import subprocess
+import sys
+import tempfile
 import time
+from pathlib import Path
 
 from plant_sim.model.params import StageParams
 from plant_sim.model.stage import load_kernels
 from rig import campaign, runner
 from test_plans.scoring import error_stats
 
+HERE = Path(__file__).resolve().parents[1]
 FAST = {"substeps": 1, "stiff_substeps": 3.0}
+# one unit in a fresh process of either tree (run_task has kept its signature): CPU, wall, rows' hash
+ONE_UNIT = """
+import hashlib, json, sys, time
+import pandas as pd
+from rig import campaign, runner
+task = campaign.Task("fig11", "smc-ft", 0)
+campaign.run_task(task, {"seed": 0}, runner.plan_options("fig11", {"max_multiple": 1}))  # every kernel loaded
+options = runner.plan_options("fig11", {"max_multiple": int(sys.argv[1])})
+wall, cpu = time.perf_counter(), time.process_time()
+targets, summary = campaign.run_task(task, {"seed": 0}, options)
+wall, cpu = time.perf_counter() - wall, time.process_time() - cpu
+rows = hashlib.sha256(pd.util.hash_pandas_object(targets, index=False).to_numpy().tobytes())
+rows.update(",".join(targets.columns).encode())
+print(json.dumps({"wall": wall, "cpu": cpu, "rows": rows.hexdigest(), "n": len(targets), "error": summary["error"].iloc[0]}))
+"""
 GOAL_UM, GOAL_PCT = 0.02, 0.1
 
 
@@ -49,11 +75,51 @@ def timed(label: str, integrator: dict, runs: int, max_multiple: int) -> dict:
     return results[0][2]
 
 
+def in_tree(tree: Path, max_multiple: int) -> dict:
+    """ONE_UNIT run by this interpreter with `tree`'s sources first on the path."""
+    done = subprocess.run([sys.executable, "-c", ONE_UNIT, str(max_multiple)], cwd=tree, capture_output=True, text=True,
+                          env=os.environ | {"PYTHONPATH": str(tree)})
+    if done.returncode != 0:
+        raise SystemExit(f"{tree}: the unit failed ({done.returncode}):\n{done.stderr[-2000:]}")
+    return json.loads(done.stdout.splitlines()[-1])
+
+
+def before_after(rev: str, runs: int, max_multiple: int) -> None:
+    with tempfile.TemporaryDirectory(prefix="unit-speed-") as tmp:
+        before = Path(tmp) / "tree"
+        subprocess.run(["git", "-C", str(HERE), "worktree", "add", "-q", "--detach", str(before), rev], check=True)
+        try:
+            trees = {"before": before, "after": HERE}
+            for tree in trees.values():  # numba caches and .pyc files, outside the timing
+                in_tree(tree, 1)
+            got: dict[str, list[dict]] = {name: [] for name in trees}
+            for n in range(runs):
+                for name, tree in (trees.items() if n % 2 == 0 else reversed(trees.items())):
+                    got[name].append(in_tree(tree, max_multiple))
+        finally:
+            subprocess.run(["git", "-C", str(HERE), "worktree", "remove", "--force", str(before)], check=False)
+    print(f"before = {rev}, after = this working tree; {runs} runs each, alternating")
+    median = {name: {key: statistics.median(r[key] for r in results) for key in ("cpu", "wall")}
+              for name, results in got.items()}
+    for key, label in (("cpu", "CPU "), ("wall", "wall")):
+        b, a = median["before"][key], median["after"][key]
+        print(f"  {label} median: before {b:5.1f} s ({', '.join(f'{r[key]:.1f}' for r in got['before'])}), "
+              f"after {a:5.1f} s ({', '.join(f'{r[key]:.1f}' for r in got['after'])}): after/before {a / b:.2f}")
+    hashes = {r["rows"] for results in got.values() for r in results}
+    errors = {r["error"] for results in got.values() for r in results} - {""}
+    print(f"  per-target rows ({got['after'][0]['n']}): "
+          + ("bit for bit the same in every run of both trees" if len(hashes) == 1 else f"DIFFER ({len(hashes)} hashes)")
+          + (f"; the unit failed: {errors}" if errors else ""))
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--runs", type=int, default=3)
     parser.add_argument("--max-multiple", type=int, default=250)
+    parser.add_argument("--before", metavar="REV", help="also time the unit in this git revision's tree, alternating")
     args = parser.parse_args()
+    if args.before:
+        before_after(args.before, args.runs, args.max_multiple)
     stage = StageParams()
     reference_integrator = {"substeps": 2 * stage.substeps, "stiff_substeps": stage.stiff_substeps}
     print(f"fig11 k = 1..{args.max_multiple}, X and Y, smc-ft, one unit (seed 0) on the direct API; "
