@@ -23,6 +23,7 @@ import functools
 from collections.abc import Callable
 
 import numpy as np
+from numba import njit
 
 from drivers import protocol
 from drivers.errors import CommandRejected, StageError, StageFault, StageTimeout, TargetOutOfRange
@@ -30,7 +31,7 @@ from drivers.protocol import AXES, COUNT_M, TICK_S, AxisState, Fault
 from drivers.protocol.telemetry import NM, frame_dtype, wire_dtype
 from drivers.results import AxisStatus, MoveResult
 
-from ..model.kernel import TRACE_FIELDS, TRACE_PER_AXIS
+from ..model.kernel import TRACE_FIELDS
 from ..model.stage import FaultRaised, MoveDone, Rejected, Stage
 from .pacing import Grant
 
@@ -49,7 +50,30 @@ def _decoded(name: str, signal: str, value: float, fields: tuple) -> float:
     return float(protocol.decode(frame, scaling=True)[1][signal])
 
 
-_SCALES = {"target": COUNT_M, "profile": NM, "reference": NM}  # the telemetry frame's integers (metres per unit)
+@njit(cache=True)  # (numba's cache sees only this file: what it takes from elsewhere comes as arguments)
+def _fill_frames(data, seq0, offsets, scales, zeros, seq, tick, metres, counts, floats, states):
+    """Telemetry frames (their fields' views) from the kernel's trace rows, each value through
+    its wire type (_WIRE): per axis target, profile and reference in whole units of `scales`
+    (counts, nm, nm) from zero (`offsets`, m); the encoder in counts from `zeros`; voltage
+    and sigma as float32; the state as a byte."""
+    per_axis = (data.shape[1] - 1) // zeros.shape[0]  # TRACE_FIELDS
+    for k in range(data.shape[0]):
+        seq[k] = (seq0 + k) & 0xFFFFFFFF
+        tick[k] = np.int64(data[k, 0])
+        for i in range(zeros.shape[0]):
+            c = 1 + per_axis * i
+            for j in range(3):
+                metres[3 * i + j][k] = np.int32(np.rint((data[k, c + j] - offsets[i, j]) / scales[j])) * scales[j]
+            counts[i][k] = np.int32(np.int64(data[k, c + 3]) - zeros[i])
+            floats[2 * i][k] = np.float32(data[k, c + 4])
+            floats[2 * i + 1][k] = np.float32(data[k, c + 5])
+            states[i][k] = np.uint8(np.int64(data[k, c + 6]))
+
+
+# what _fill_frames takes each trace column to: the telemetry frame's wire types
+_WIRE = {"target": "<i4", "profile": "<i4", "reference": "<i4", "encoder": "<i4", "voltage": "<f4", "sigma": "<f4",
+         "state": "u1"}
+_SCALES = np.array([COUNT_M, NM, NM])  # metres per unit of target, profile, reference on the wire
 
 
 class DirectStage:
@@ -222,10 +246,8 @@ class DirectTelemetry:
         self._direct, self._stage = direct, direct.stage
         self.dtype = frame_dtype(direct.stage.axis_names)
         wire = wire_dtype(direct.stage.axis_names)
-        # per axis and trace column (TRACE_FIELDS): its frame field, wire type, and the scale of
-        # the integer on the wire (0: sent as it is)
-        self._columns = [[(f"{axis}.{name}", wire[f"{axis}.{name}"], _SCALES.get(name, 0.0)) for name in TRACE_FIELDS]
-                         for axis in direct.stage.axis_names]
+        assert list(TRACE_FIELDS) == list(_WIRE) and all(
+            wire[f"{axis}.{name}"] == np.dtype(kind) for axis in direct.stage.axis_names for name, kind in _WIRE.items())
         self.discard()
 
     def discard(self) -> None:
@@ -245,20 +267,15 @@ class DirectTelemetry:
         frames = np.empty(held + n, self.dtype)
         frames[:held] = self._held
         out = frames[held:]
-        out["seq"] = (self._seq + np.arange(n, dtype=np.int64)) & 0xFFFFFFFF
-        out["tick"] = data[:, 0]
+        axes, res = self._stage.axis_names, self._stage.params.encoder.resolution
+        zeros = [self._stage.zeros(axis) for axis in axes]
+        _fill_frames(data, self._seq, np.array([(z * res, z * res, r) for z, r in zeros]), _SCALES,
+                     np.array([z for z, _ in zeros], dtype=np.int64), out["seq"], out["tick"],
+                     tuple(out[f"{a}.{name}"] for a in axes for name in ("target", "profile", "reference")),
+                     tuple(out[f"{a}.encoder"] for a in axes),
+                     tuple(out[f"{a}.{name}"] for a in axes for name in ("voltage", "sigma")),
+                     tuple(out[f"{a}.state"] for a in axes))
         self._seq = (self._seq + n) & 0xFFFFFFFF
-        res = self._stage.params.encoder.resolution
-        for i, axis in enumerate(self._stage.axis_names):
-            zero, ref_zero = self._stage.zeros(axis)
-            offsets = (zero * res, zero * res, ref_zero, zero, 0, 0, 0)  # as take_trace takes them off
-            for j, (name, wire, scale) in enumerate(self._columns[i]):
-                column = data[:, 1 + i * TRACE_PER_AXIS + j]
-                if j in (3, 6):  # encoder, state: integers
-                    column = column.astype(np.int64)
-                if offsets[j]:
-                    column = column - offsets[j]
-                out[name] = (np.rint(column / scale).astype(wire) * scale) if scale else column.astype(wire)
         self._held = frames[-1:]
         return frames[:-1]
 
