@@ -29,9 +29,9 @@ def test_two_axes_side_by_side_step_as_each_alone():
     assert abs(pair["v"][0]) > 0.05 > abs(pair["v"][1]) > 0.0
     for k in range(3000):
         volts = (0.6 * np.sin(k / 50.0), -0.4)
-        physics_step_pair(pair[0], volts[0], 1.3, 0.3, pair[1], volts[1], 1.1, 0.4)
-        physics_step(alone[0], volts[0], 1.3, 0.3)
-        physics_step(alone[1], volts[1], 1.1, 0.4)
+        physics_step_pair(pair[0], volts[0], 1.3, 0.3, 0.02, pair[1], volts[1], 1.1, 0.4, -0.01)
+        physics_step(alone[0], volts[0], 1.3, 0.3, 0.02)
+        physics_step(alone[1], volts[1], 1.1, 0.4, -0.01)
     assert pair.tobytes() == alone.tobytes()
 
 

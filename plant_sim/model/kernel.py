@@ -76,7 +76,8 @@ def all_hold(axes):
 @njit(cache=True, inline="always")
 def _physics(axes, i, fmaps, x0, inv_dx):
     rec = axes[i]
-    physics_step(rec, rec.u, interpolate(fmaps[i, 0], x0, inv_dx, rec.x), interpolate(fmaps[i, 1], x0, inv_dx, rec.x))
+    physics_step(rec, rec.u, interpolate(fmaps[i, 0], x0, inv_dx, rec.x), interpolate(fmaps[i, 1], x0, inv_dx, rec.x),
+                 interpolate(fmaps[i, 2], x0, inv_dx, rec.x))
 
 
 @njit(cache=True)
@@ -135,7 +136,9 @@ def run_ticks(axes, tick0, n_ticks, fmaps, x0, inv_dx, ref_noise, seed,
             if moves_i and moves_j:
                 a, b = axes[i], axes[j]
                 physics_step_pair(a, a.u, interpolate(fmaps[i, 0], x0, inv_dx, a.x), interpolate(fmaps[i, 1], x0, inv_dx, a.x),
-                                  b, b.u, interpolate(fmaps[j, 0], x0, inv_dx, b.x), interpolate(fmaps[j, 1], x0, inv_dx, b.x))
+                                  interpolate(fmaps[i, 2], x0, inv_dx, a.x),
+                                  b, b.u, interpolate(fmaps[j, 0], x0, inv_dx, b.x), interpolate(fmaps[j, 1], x0, inv_dx, b.x),
+                                  interpolate(fmaps[j, 2], x0, inv_dx, b.x))
             elif moves_i:
                 _physics(axes, i, fmaps, x0, inv_dx)
             elif moves_j:

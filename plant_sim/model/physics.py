@@ -1,12 +1,14 @@
 """Plant physics of one axis: DC motor + wheel (Section III) with LuGre friction (Eq. 12-14).
 
     x' = v
-    v' = b*u - a*v - (F - f_ext)/m          b = r*Kt/(J*R), a = Ke*Kt/(J*R), m = J/r^2
+    v' = b*u - a*v - (F - f_rod(x) - f_ext)/m   b = r*Kt/(J*R), a = Ke*Kt/(J*R), m = J/r^2
     z' = v - sigma0*|v|/g(v)*z              g(v) = Fc(x) + (Fs(x) - Fc(x))*exp(-|v/vs|)
     F  = sigma0*z + sigma1*z' + sigma2*v
 
-integrated with classical RK4, `substeps` per sample (more when the stage moves so
-fast that the bristle equation gets stiff), the voltage held over the sample
+f_rod(x) is the washboard, the tangential force of the rod's waviness under the wheel's
+preload (friction_map; none by default, nor in a frictionless stage). Integrated with
+classical RK4, `substeps` per sample (more when the stage moves so fast that the
+bristle equation gets stiff), the voltage held over the sample
 (zero-order hold of the PWM drive). An axis that has come to rest under a
 constant voltage and force is at an exact equilibrium of these equations, so the
 integration is skipped until the voltage or the force changes.
@@ -26,13 +28,13 @@ MAX_SUBSTEPS = 256
 
 
 @njit(cache=True, inline="always")
-def _derivatives(rec, x, v, z, u, fc, fs_excess):
+def _derivatives(rec, x, v, z, u, fc, fs_excess, f_rod):
     if rec.friction_on == 0:
         return v, rec.b * u - rec.a_emf * v + rec.f_ext / rec.mass, 0.0
     g = fc + fs_excess * math.exp(-abs(v / rec.vs))
     zdot = v - rec.sigma0 * abs(v) / g * z
     force = rec.sigma0 * z + rec.sigma1 * zdot + rec.sigma2 * v
-    return v, rec.b * u - rec.a_emf * v - (force - rec.f_ext) / rec.mass, zdot
+    return v, rec.b * u - rec.a_emf * v - (force - f_rod - rec.f_ext) / rec.mass, zdot
 
 
 @njit(cache=True, inline="always")
@@ -55,19 +57,19 @@ def _substeps(rec, v, fc):
 
 
 @njit(cache=True, inline="always")
-def _rk4(rec, x, v, z, u, fc, fs_excess, h):
+def _rk4(rec, x, v, z, u, fc, fs_excess, f_rod, h):
     """One classical RK4 sub-step of length h."""
-    k1x, k1v, k1z = _derivatives(rec, x, v, z, u, fc, fs_excess)
-    k2x, k2v, k2z = _derivatives(rec, x + 0.5 * h * k1x, v + 0.5 * h * k1v, z + 0.5 * h * k1z, u, fc, fs_excess)
-    k3x, k3v, k3z = _derivatives(rec, x + 0.5 * h * k2x, v + 0.5 * h * k2v, z + 0.5 * h * k2z, u, fc, fs_excess)
-    k4x, k4v, k4z = _derivatives(rec, x + h * k3x, v + h * k3v, z + h * k3z, u, fc, fs_excess)
+    k1x, k1v, k1z = _derivatives(rec, x, v, z, u, fc, fs_excess, f_rod)
+    k2x, k2v, k2z = _derivatives(rec, x + 0.5 * h * k1x, v + 0.5 * h * k1v, z + 0.5 * h * k1z, u, fc, fs_excess, f_rod)
+    k3x, k3v, k3z = _derivatives(rec, x + 0.5 * h * k2x, v + 0.5 * h * k2v, z + 0.5 * h * k2z, u, fc, fs_excess, f_rod)
+    k4x, k4v, k4z = _derivatives(rec, x + h * k3x, v + h * k3v, z + h * k3z, u, fc, fs_excess, f_rod)
     return (x + h / 6.0 * (k1x + 2.0 * k2x + 2.0 * k3x + k4x),
             v + h / 6.0 * (k1v + 2.0 * k2v + 2.0 * k3v + k4v),
             z + h / 6.0 * (k1z + 2.0 * k2z + 2.0 * k3z + k4z))
 
 
 @njit(cache=True, inline="always")
-def _end_sample(rec, x, v, z, u, fc, fs_excess):
+def _end_sample(rec, x, v, z, u, fc, fs_excess, f_rod):
     """Store the sample's end state: stopped at the rod's ends, and at rest if it is."""
     if abs(x) > rec.end_stop:  # mechanical end of the rod
         x = math.copysign(rec.end_stop, x)
@@ -75,7 +77,7 @@ def _end_sample(rec, x, v, z, u, fc, fs_excess):
     rec.x, rec.v, rec.z = x, v, z
     rec.resting = 0
     if abs(v) < REST_SPEED:  # the acceleration is only needed then
-        _, accel, _ = _derivatives(rec, x, v, z, u, fc, fs_excess)
+        _, accel, _ = _derivatives(rec, x, v, z, u, fc, fs_excess, f_rod)
         if abs(accel) < REST_ACCEL:
             rec.resting = 1
             rec.u_rest = u
@@ -84,19 +86,20 @@ def _end_sample(rec, x, v, z, u, fc, fs_excess):
 
 
 @njit(cache=True)
-def physics_step(rec, u, fc, fs_excess):
-    """Advance one sample Ts under voltage u, with the local Coulomb level and stiction excess (N).
+def physics_step(rec, u, fc, fs_excess, f_rod):
+    """Advance one sample Ts under voltage u, with the local Coulomb level, stiction excess and
+    washboard force (N).
     The caller skips it for an axis at_rest()."""
     x, v, z = rec.x, rec.v, rec.z
     n = _substeps(rec, v, fc)
     h = TS / n
     for _ in range(n):
-        x, v, z = _rk4(rec, x, v, z, u, fc, fs_excess, h)
-    _end_sample(rec, x, v, z, u, fc, fs_excess)
+        x, v, z = _rk4(rec, x, v, z, u, fc, fs_excess, f_rod, h)
+    _end_sample(rec, x, v, z, u, fc, fs_excess, f_rod)
 
 
 @njit(cache=True)
-def physics_step_pair(a, ua, fca, fsa, b, ub, fcb, fsb):
+def physics_step_pair(a, ua, fca, fsa, fra, b, ub, fcb, fsb, frb):
     """physics_step of two axes, their sub-steps taken side by side: the same arithmetic
     for each, but the two chains of dependent operations overlap in the CPU (each alone
     waits on its divisions and exp), so both take little longer than one."""
@@ -106,8 +109,8 @@ def physics_step_pair(a, ua, fca, fsa, b, ub, fcb, fsb):
     ha, hb = TS / na, TS / nb
     for k in range(max(na, nb)):
         if k < na:
-            xa, va, za = _rk4(a, xa, va, za, ua, fca, fsa, ha)
+            xa, va, za = _rk4(a, xa, va, za, ua, fca, fsa, fra, ha)
         if k < nb:
-            xb, vb, zb = _rk4(b, xb, vb, zb, ub, fcb, fsb, hb)
-    _end_sample(a, xa, va, za, ua, fca, fsa)
-    _end_sample(b, xb, vb, zb, ub, fcb, fsb)
+            xb, vb, zb = _rk4(b, xb, vb, zb, ub, fcb, fsb, frb, hb)
+    _end_sample(a, xa, va, za, ua, fca, fsa, fra)
+    _end_sample(b, xb, vb, zb, ub, fcb, fsb, frb)
