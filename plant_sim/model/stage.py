@@ -240,7 +240,7 @@ class StageBase:
         Positions in metres from zero (encoder in counts), voltage in V, state as AxisState.
         """
         data = self.take_trace_array()
-        out = {"tick": data[:, 0].astype(np.int64)}
+        out: dict[str, np.ndarray] = {"tick": data[:, 0].astype(np.int64)}
         res = self.params.encoder.resolution
         for i, axis in enumerate(self.axis_names):
             zero, ref_zero = self.zeros(axis)
