@@ -4,9 +4,12 @@ The firmware times it: TELEMETRY_RATE's landing divider makes it send a frame ev
 tick while an axis lands (from the end of its profile to its MOVE_DONE: the settling
 and each fine-tuning shift), and the plan's overview rate (the runner's
 `telemetry_divider`, 20 Hz, unless the plan set its own) the rest of the time. The
-frames of the overview still come at the same ticks, so what the rig waits for and
-scores by (the reference 0.5 s after the move, read from the overview frames either
-side) is the same with or without the landings: a landing trace never changes a result.
+frames of the overview still come at the same ticks, so a plan that scores at rest
+(fig11 and random: the reference 0.5 s after the move) scores the same with or without
+the landings. A plan that reads sooner after a MOVE_DONE than one overview period
+(tile-scan: its 5 ms exposure) gets the first frame at or after its tick, and a landing
+trace can put one nearer: its rows can differ between landing_trace settings (never
+between runs with the same settings).
 
 `every` (`-o landing_trace=N`, test_plans/options.py): 1 traces every landing (the
 default); N the first scored step and every Nth after it; 0 none. The plans drive the
