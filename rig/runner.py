@@ -421,9 +421,9 @@ def _run_plan(plan, ctx: PlanContext, conn: Connection) -> dict:
         _stop_quietly(conn)
         why = str(err).splitlines()[0] if str(err) else ""
         raise PlanError(f"plan {plan.name}: its run failed ({type(err).__name__}{': ' + why if why else ''})") from None
-    why = json_problem(extra)
-    if why:
-        raise PlanError(f"plan {plan.name}: its run returned what extras.json cannot keep ({why})")
+    problem = json_problem(extra)
+    if problem:
+        raise PlanError(f"plan {plan.name}: its run returned what extras.json cannot keep ({problem})")
     return extra
 
 

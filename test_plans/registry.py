@@ -58,8 +58,8 @@ def find_plan(name: str) -> Plan:
     if not isinstance(plan.options, dict) or not all(isinstance(o, Option) for o in plan.options.values()):
         raise PlanError(f"{where}: its options are not a dict of test_plans.Option")
     for key, option in plan.options.items():
-        if why := _option_problem(key, option):
-            raise PlanError(f"{where}: its option {key} {why}")
+        if problem := _option_problem(key, option):
+            raise PlanError(f"{where}: its option {key} {problem}")
     stages = plan.stages
     if not isinstance(stages, tuple) or not stages or not set(stages) <= set(STAGES):
         raise PlanError(f"{where}: its stages {stages!r} are not a tuple of {', '.join(STAGES)}")
