@@ -7,6 +7,7 @@ import contextlib
 import datetime as dt
 import hashlib
 import json
+import numbers
 import os
 import subprocess
 import threading
@@ -289,14 +290,16 @@ def _run(spec, station, directory, rerun, rerun_url, progress, plan, extras, pre
                         for axis, index, settle in zip(mine["axis"], mine["index"], mine["settle_time_s"])}
                 rows = len(mine)
                 recorded = set(done)
+                refused: list[PlanError] = []  # raised again after run(), should the plan catch it
 
                 def record(row: dict) -> None:
                     nonlocal rows
                     # checked before it is written: results.csv holds only rows the rig can read back (and resume)
                     why = row_problem(row, spec.plan, controller, AXES, recorded)
                     if why:
-                        raise PlanError(f"plan {spec.plan}: it recorded a row the rig cannot keep ({why}); "
-                                        f"the row was not written")
+                        refused.append(PlanError(f"plan {spec.plan}: it recorded a row the rig cannot keep ({why}); "
+                                                 f"the row was not written"))
+                        raise refused[0]
                     recorded.add((row["axis"], int(row["index"])))
                     results.append(row)
                     rows += 1
@@ -323,6 +326,9 @@ def _run(spec, station, directory, rerun, rerun_url, progress, plan, extras, pre
                                       done=done, trace=conn.telemetry.between if conn.telemetry else None,
                                       replay=conn.deterministic)
                     extra = _run_plan(plan, ctx, conn)
+                    if refused:
+                        _stop_quietly(conn)
+                        raise refused[0]
                 with shared:
                     extras[controller] = extra
                     extras.setdefault("_rows", {})[controller] = rows
@@ -422,6 +428,9 @@ def _run_plan(plan, ctx: PlanContext, conn: Connection) -> dict:
         why = str(err).splitlines()[0] if str(err) else ""
         raise PlanError(f"plan {plan.name}: its run failed ({type(err).__name__}{': ' + why if why else ''})") from None
     problem = json_problem(extra)
+    if problem is None and "stage_ticks" in extra and (isinstance(extra["stage_ticks"], bool) or
+                                                       not isinstance(extra["stage_ticks"], numbers.Integral)):
+        problem = f"stage_ticks {extra['stage_ticks']!r} is not a whole number"
     if problem:
         raise PlanError(f"plan {plan.name}: its run returned what extras.json cannot keep ({problem})")
     return extra

@@ -76,7 +76,8 @@ def _option_problem(key: str, option: Option) -> str | None:
                                            for end in (option.low, option.high)):
         return "has no range (low and high)"
     try:
-        option.parse(key, option.default)
+        if option.default is not None:  # None: not set unless the run gives it
+            option.parse(key, option.default)
     except OptionError as err:
         return f"has a default it refuses itself ({err})"
     return None

@@ -136,3 +136,34 @@ def test_a_plan_that_counts_no_stage_ticks_is_not_said_to_take_no_stage_time(hos
     assert "hostile-nan: spec fail (smc-ft fail); paper not compared; stage time not reported by the plan" in done.stderr
     assert json.loads((out / "summary.json").read_text())["stage_time_s"] is None
     assert "stage time not reported by the plan" in (out / "report.md").read_text()
+
+
+SWALLOWS = '''from hostile_plans import _OneTarget
+
+
+class Swallows(_OneTarget):
+    """Records a row the rig refuses, catches the refusal and goes on."""
+
+    name = "swallows"
+
+    def run(self, ctx):
+        try:
+            ctx.record_target({"axis": "X", "index": 0})
+        except Exception:
+            pass
+        return super().run(ctx)
+'''
+
+
+@pytest.mark.e2e  # runs the rig as a process
+def test_a_plan_that_catches_the_refusal_of_its_row_still_ends_in_one_line_and_exit_2(hostile_site, tmp_path):
+    site = tmp_path / "site"
+    install(site, "swallows", {"swallows": "swallows:Swallows"})
+    (site / "swallows.py").write_text(SWALLOWS)
+    out = tmp_path / "run"
+    done = rig_with(f"{site}:{hostile_site}", "run", "swallows", "--rerun", "off", "--out", str(out))
+    lines = [line for line in done.stderr.splitlines() if line.strip() and "━" not in line]
+    assert done.returncode == 2, done.stderr
+    assert lines == ["rig: plan swallows: it recorded a row the rig cannot keep (it has no plan, controller, target_mm, "
+                     "reference_mm, error_um, pass, tick); the row was not written"]
+    assert len(pd.read_csv(out / "results.csv")) == 2  # the rows it recorded well are kept
