@@ -18,7 +18,7 @@ TREE = [cls for _, cls in inspect.getmembers(errors, inspect.isclass) if issubcl
 def test_every_rig_error_is_a_rig_error_with_the_exit_code_of_its_kind():
     assert {cls.__name__ for cls in TREE} == {
         "RigError", "BadInput", "StationError", "RunDirectoryError", "RunError", "StationUnreachable",
-        "SimulatorError", "StageFrozen", "StageDied"}
+        "SimulatorError", "StageFrozen", "StageDied", "WrongStage"}
     for cls in TREE:
         assert issubclass(cls, errors.RigError)
         assert cls.exit_code == (errors.EXIT_USAGE if issubclass(cls, errors.BadInput) else errors.EXIT_STAGE), cls
