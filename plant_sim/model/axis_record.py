@@ -38,6 +38,7 @@ AXIS_FIELDS = (
     ("u_max", "f8", "motor.u_max"),
     ("friction_on", "i8", "friction_enabled"), ("vs", "f8", "friction.vs"),
     ("sigma0", "f8", "friction.sigma0"), ("sigma1", "f8", "friction.sigma1"), ("sigma2", "f8", "friction.sigma2"),
+    ("sigma1_speed", "f8", "friction.sigma1_speed"),
     ("substeps", "i8", "substeps"), ("stiff_substeps", "f8", "stiff_substeps"), ("resolution", "f8", "encoder.resolution"),
     ("hard_limit", "f8", "travel.hard_limit"), ("end_stop", "f8", "travel.end_stop"),
     # firmware state
@@ -51,6 +52,7 @@ AXIS_FIELDS = (
     ("enc", "i8", 0), ("enc_prev", "i8", 0), ("still", "i8", 0), ("still_at", "i8", 0),
     ("ft_loops", "i8", 0), ("move_tick", "i8", 0), ("settle_tick", "i8", 0),
     ("hold_error", "i8", 0), ("zero", "i8", 0), ("ref_zero", "f8", 0),
+    ("hold_enc", "i8", 0), ("hold_u", "f8", 0),
     ("in_position", "i8", 0),
     # firmware parameters
     ("accel", "f8", "profile.accel"), ("vmax", "f8", "profile.vmax"),
@@ -59,7 +61,7 @@ AXIS_FIELDS = (
     ("inpos_counts", "i8", "pid.in_position_counts"), ("inpos_ticks", "i8", "pid.in_position_ticks"),
     ("pid_settle_timeout", "i8", "pid.settle_timeout_ticks"),
     ("p1", "f8", "smc.p1"), ("p2", "f8", "smc.p2"), ("mu", "f8", "smc.mu"), ("d", "f8", "smc.d"),
-    ("lam", "f8", "smc.velocity_weight"),
+    ("lam", "f8", "smc.velocity_weight"), ("hold_band", "f8", "smc.hold_band_counts"),
     ("settle_ticks", "i8", "firmware.settle_ticks"), ("ft_settle_ticks", "i8", "firmware.fine_tune_settle_ticks"),
     ("still_counts", "i8", "firmware.still_counts"),
     ("ft_counts", "i8", "firmware.fine_tune_threshold_counts"), ("ft_max", "i8", "firmware.fine_tune_max_loops"),

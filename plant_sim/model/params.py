@@ -61,6 +61,9 @@ class FrictionParams:
     vs: float = 1.0e-3  # Stribeck velocity, m/s
     sigma0: float = 1.6e5  # bristle stiffness, N/m
     sigma1: float = 5.0  # bristle damping, N*s/m
+    # sigma1(v) = sigma1*exp(-(v/sigma1_speed)^2) (Canudas de Wit et al. 1995): damped in
+    # presliding, little once sliding. 0: a constant sigma1 (the default)
+    sigma1_speed: float = 0.0  # m/s
     sigma2: float = 0.4  # viscous, N*s/m
     harmonic_amplitude: float = 0.06  # each of n_harmonics, fraction of Fc
     n_harmonics: int = 3
@@ -139,6 +142,11 @@ class SmcParams:
     mu: float = 1.068  # m/s^2... per Eq. (4): mu/p2 is an acceleration
     d: float = 20e-6  # boundary layer, m
     kappa: float = 0.6  # reaching gain per sample of the discrete reading
+    # the settled hold: once a move is done the drive holds the static voltage of the count it
+    # settled on while the encoder stays within this many counts of it (a one-count change does
+    # not re-enter the reaching law and kick the stage); beyond, the law runs until the axis
+    # has been still for the settle time, and holds again. 0: no hold, the law always runs
+    hold_band_counts: float = 0.0
 
     @property
     def velocity_weight(self) -> float:

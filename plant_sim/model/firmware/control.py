@@ -52,6 +52,31 @@ def smc_voltage(rec, e1):
 
 
 @njit(cache=True, inline="always")
+def arm_hold(rec):
+    """The settled hold (SmcParams.hold_band_counts): from now on, while the encoder stays
+    within the band of this count, drive the static voltage of this count (the SMC law
+    without its velocity term), whatever count changes the stage makes inside the band."""
+    rec.hold_enc = rec.enc
+    e1 = rec.yr + rec.shift - rec.enc * rec.resolution
+    s = max(-1.0, min(1.0, rec.p1 * e1 / rec.d))
+    rec.hold_u = max(-rec.u_max, min(rec.u_max, (rec.ar + rec.a_emf * rec.vr + rec.mu / rec.p2 * s) / rec.b))
+
+
+@njit(cache=True, inline="always")
+def in_hold(rec):
+    """An SMC axis whose move is done, inside the band of its settled hold."""
+    return (rec.hold_band > 0.0 and rec.state == IDLE and rec.ctrl != PID
+            and abs(rec.enc - rec.hold_enc) <= rec.hold_band)
+
+
+@njit(cache=True, inline="always")
+def rearms_hold(rec):
+    """Out of its hold's band, an SMC axis still again for the settle time holds again."""
+    return (rec.hold_band > 0.0 and rec.state == IDLE and rec.ctrl != PID
+            and abs(rec.enc - rec.hold_enc) > rec.hold_band and rec.still >= rec.settle_ticks)
+
+
+@njit(cache=True, inline="always")
 def pid_voltage(rec, e1):
     """The original firmware's PID, error in um: PD while moving; the integral trims
     only once the axis has come to rest after its profile, only inside the integral
@@ -124,6 +149,7 @@ def hold_here(rec):
     rec.hold_error = 0
     rec.still = 0
     rec.state = IDLE
+    arm_hold(rec)
 
 
 @njit(cache=True, inline="always")
@@ -207,6 +233,7 @@ def settle(rec, axis, tick, ev, n_ev):
         else:
             rec.state = IDLE
             rec.hold_error = abs(setpoint_counts(rec) - rec.enc)
+            arm_hold(rec)
             n_ev = emit(ev, n_ev, MOVE_DONE, axis, tick, rec.enc, tick - rec.move_tick,
                         rec.ft_loops, rec.stopped)
     elif tick - rec.settle_tick > rec.timeout_ticks:
@@ -221,7 +248,11 @@ def control_law(rec, axis, tick, ev, n_ev):
     e1 = rec.yr + rec.shift - rec.enc * rec.resolution
     if rec.state != IDLE and abs(e1) > rec.follow_limit:
         return fault(rec, axis, tick, FOLLOWING, ev, n_ev)
-    if rec.ctrl == PID:
+    if rearms_hold(rec):
+        arm_hold(rec)
+    if in_hold(rec):
+        u, rec.sigma = rec.hold_u, rec.p1 * e1
+    elif rec.ctrl == PID:
         u, rec.integ = pid_voltage(rec, e1)
         rec.sigma = 0.0
     else:
@@ -243,8 +274,10 @@ def holds(rec):
     if state != IDLE or abs(rec.enc - rec.still_at) > rec.still_counts or pushed_away(rec):
         return False
     e1 = rec.yr + rec.shift - rec.enc * rec.resolution
-    if e1 != rec.e_prev:
+    if e1 != rec.e_prev or rearms_hold(rec):
         return False
+    if in_hold(rec):
+        return rec.p1 * e1 == rec.sigma and rec.hold_u == rec.u
     if rec.ctrl == PID:
         if rec.still < rec.i_after_still:
             return False  # its integral may start trimming
