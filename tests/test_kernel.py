@@ -95,9 +95,12 @@ def _a_session(stage: Stage) -> list:
     return seen
 
 
-def test_samples_passed_over_while_every_axis_holds_end_as_if_run():
+@pytest.mark.parametrize("overrides", [{}, {"smc.hold_band_counts": 3, "friction.sigma1_speed": 2e-5}],
+                         ids=["default", "settled-hold"])
+def test_samples_passed_over_while_every_axis_holds_end_as_if_run(overrides):
     """Traced at every tick, the kernel runs each sample; untraced, it passes over those where
     every axis holds (the dwells): the same events and readings, bit for bit."""
-    every = Stage(seed=2)
+    params = with_overrides(StageParams(), overrides)
+    every = Stage(seed=2, params=params)
     every.enable_trace(1, 1 << 14)
-    assert _a_session(every) == _a_session(Stage(seed=2))
+    assert _a_session(every) == _a_session(Stage(seed=2, params=params))

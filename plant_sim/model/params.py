@@ -61,8 +61,10 @@ class FrictionParams:
     vs: float = 1.0e-3  # Stribeck velocity, m/s
     sigma0: float = 1.6e5  # bristle stiffness, N/m
     sigma1: float = 5.0  # bristle damping, N*s/m
-    # sigma1(v) = sigma1*exp(-(v/sigma1_speed)^2) (Canudas de Wit et al. 1995): damped in
-    # presliding, little once sliding. 0: a constant sigma1 (the default)
+    # > 0: the bristle damping falls with speed, sigma1*exp(-(v/sigma1_speed)^2) (Canudas de Wit
+    # et al. 1995), and acts on v (as z' in presliding): well damped at rest, little once sliding,
+    # and passive where the Coulomb level falls under a moving stage (sigma1*z' is not: it feeds a
+    # held stage's oscillation there, docs/plant-model.md "Fig. 12"). 0: sigma1*z', constant (default)
     sigma1_speed: float = 0.0  # m/s
     sigma2: float = 0.4  # viscous, N*s/m
     harmonic_amplitude: float = 0.06  # each of n_harmonics, fraction of Fc

@@ -3,7 +3,8 @@
     x' = v
     v' = b*u - a*v - (F - f_rod(x) - f_ext)/m   b = r*Kt/(J*R), a = Ke*Kt/(J*R), m = J/r^2
     z' = v - sigma0*|v|/g(v)*z              g(v) = Fc(x) + (Fs(x) - Fc(x))*exp(-|v/vs|)
-    F  = sigma0*z + sigma1(v)*z' + sigma2*v   sigma1(v) = sigma1*exp(-(v/vd)^2), or constant (vd = 0)
+    F  = sigma0*z + sigma1*z' + sigma2*v         (sigma1_speed vd = 0, the default)
+    F  = sigma0*z + (sigma1*exp(-(v/vd)^2) + sigma2)*v   (vd > 0: damped in presliding, where z' ~ v)
 
 f_rod(x) is the washboard, the tangential force of the rod's waviness under the wheel's
 preload (friction_map; none by default, nor in a frictionless stage). Integrated with
@@ -33,10 +34,10 @@ def _derivatives(rec, x, v, z, u, fc, fs_excess, f_rod):
         return v, rec.b * u - rec.a_emf * v + rec.f_ext / rec.mass, 0.0
     g = fc + fs_excess * math.exp(-abs(v / rec.vs))
     zdot = v - rec.sigma0 * abs(v) / g * z
-    sigma1 = rec.sigma1
-    if rec.sigma1_speed > 0.0:  # damped in presliding, little once sliding
-        sigma1 *= math.exp(-((v / rec.sigma1_speed) ** 2))
-    force = rec.sigma0 * z + sigma1 * zdot + rec.sigma2 * v
+    if rec.sigma1_speed > 0.0:  # damped in presliding (where z' ~ v), little once sliding
+        force = rec.sigma0 * z + (rec.sigma1 * math.exp(-((v / rec.sigma1_speed) ** 2)) + rec.sigma2) * v
+    else:
+        force = rec.sigma0 * z + rec.sigma1 * zdot + rec.sigma2 * v
     return v, rec.b * u - rec.a_emf * v - (force - f_rod - rec.f_ext) / rec.mass, zdot
 
 
