@@ -187,6 +187,83 @@ def test_with_the_washboard_smc_stops_around_its_target_not_short_of_it():
     assert direction_of_travel_bias(targets, without) < -0.3 * without.std()
 
 
+def _moves_after_which_a_held_axis_still_moves(params, axis, controller, targets, hold_s=2.0):
+    """Targets after which the axis, done and held for hold_s, changed its encoder count or is not at rest."""
+    stage = Stage(params=params)
+    stage.set_controller(axis, controller)
+    moving = []
+    for target in targets:
+        stage.move_and_wait(axis, float(target))
+        stage.run_for(0.5)
+        before = stage.encoder_counts(axis)
+        stage.run_for(hold_s)
+        if stage.encoder_counts(axis) != before or not stage.is_quiescent():
+            moving.append(float(target))
+    return moving
+
+
+@pytest.mark.parametrize("axis", ["X", "Y"])
+@pytest.mark.parametrize("controller", ["smc", "smc-ft", "pid"])
+def test_held_axes_come_to_rest(axis, controller):
+    """After each move the axis holds still: no count changes over 2 s and the physics at rest."""
+    assert _moves_after_which_a_held_axis_still_moves(StageParams(), axis, controller, fig11_targets(250)[::120]) == []
+
+
+def test_with_the_washboard_a_held_smc_axis_hunts():
+    """Why the washboard is off (docs/plant-model.md, "Fig. 12"): resting with its bristles
+    unloaded, the stage is kicked by the SMC at each count change and does not come to rest."""
+    params = with_overrides(StageParams(), WASHBOARD)
+    assert _moves_after_which_a_held_axis_still_moves(params, "Y", "smc", fig11_targets(250)[::60])
+
+
+def test_the_settled_hold_drives_one_voltage_while_the_encoder_stays_in_its_band():
+    """smc.hold_band_counts (off by default): once a move is done a count change inside the
+    band does not re-enter the reaching law; the voltage is the static one of the settled count."""
+    assert StageParams().smc.hold_band_counts == 0
+    params = with_overrides(StageParams(), {**WASHBOARD, "smc.hold_band_counts": 3})
+    stage = Stage(params=params)
+    stage.set_controller("Y", "smc")
+    smc = params.smc
+    changed_inside = 0
+    for target in fig11_targets(250)[::60][:12]:
+        stage.move_and_wait("Y", float(target))
+        rec = stage._rec("Y")
+        settled_count = int(rec["enc"])
+        e1 = stage.axis_records()[1]["target"] - settled_count * params.encoder.resolution
+        static = smc.mu / smc.p2 * max(-1.0, min(1.0, smc.p1 * e1 / smc.d)) / params.motor.accel_per_volt
+        stage.enable_trace(1, 4096)
+        stage.run_for(0.2)
+        trace = stage.take_trace()
+        stage.enable_trace(0)
+        inside = np.abs(trace["Y.encoder"] - settled_count) <= 3
+        assert inside[0]
+        until_out = np.cumprod(inside).astype(bool)  # up to the first sample outside, if any
+        np.testing.assert_allclose(trace["Y.voltage"][until_out], static, rtol=0, atol=1e-12)
+        changed_inside += np.unique(trace["Y.encoder"][until_out]).size > 1
+    assert changed_inside  # the stage did change counts inside the band (without the hold: kicks)
+
+
+def test_falling_bristle_damping_is_off_by_default_and_falls_with_speed():
+    """friction.sigma1_speed vd (off by default: sigma1*z'): the damping force is
+    sigma1*exp(-(v/vd)^2)*v, all of sigma1 at rest, nearly none at a few vd."""
+    from plant_sim.model.axis_record import new_axes
+    from plant_sim.model.physics import _derivatives
+
+    assert StageParams().friction.sigma1_speed == 0
+    params = with_overrides(StageParams(), {"friction.sigma1": 150.0, "friction.sigma1_speed": 2e-5})
+    rec = new_axes(params, 1)[0]
+    f = params.friction
+    z, u = 1e-6, 0.0
+
+    def damping(v):  # the friction force less its spring and viscous parts
+        _, accel, _ = _derivatives(rec, 0.0, v, z, u, f.Fc, 0.0, 0.0)
+        force = -(accel + rec["a_emf"] * v) * rec["mass"]
+        return force - f.sigma0 * z - f.sigma2 * v
+
+    for v in (1e-6, 1e-5, 2e-5, 6e-5):
+        assert damping(v) == pytest.approx(150.0 * np.exp(-((v / 2e-5) ** 2)) * v, rel=1e-9, abs=1e-15)
+
+
 def test_fig13_smc_follows_the_profile_better_than_pid():
     pid, smc = fig13("pid"), fig13("smc-ft")
     assert smc["peak_tracking_error_um"] < pid["peak_tracking_error_um"]
