@@ -264,6 +264,23 @@ def test_falling_bristle_damping_is_off_by_default_and_falls_with_speed():
         assert damping(v) == pytest.approx(150.0 * np.exp(-((v / 2e-5) ** 2)) * v, rel=1e-9, abs=1e-15)
 
 
+def test_bristle_slip_is_off_by_default_and_keeps_the_bristles_within_the_local_level():
+    """friction.bristle_slip: bristles loaded past g/sigma0 (the stage has come onto a spot of
+    lower friction) slip back to it at once; without it LuGre leaves them there."""
+    from plant_sim.model.axis_record import new_axes
+    from plant_sim.model.physics import _rk4
+
+    assert StageParams().friction.bristle_slip == 0
+    f = StageParams().friction
+    fc, fs_excess, v = 0.5 * f.Fc, 0.0, 1e-6  # a spot of half the mean level
+    z = f.Fc / f.sigma0  # loaded to the mean level
+    for slip, expect_clipped in ((0, False), (1, True)):
+        rec = new_axes(with_overrides(StageParams(), {"friction.bristle_slip": slip}), 1)[0]
+        _, _, z_end = _rk4(rec, 0.0, v, z, 0.0, fc, fs_excess, 0.0, TS / 2)
+        assert (z_end == pytest.approx(fc / f.sigma0, rel=1e-12)) == expect_clipped
+        assert abs(z_end) <= z
+
+
 def test_fig13_smc_follows_the_profile_better_than_pid():
     pid, smc = fig13("pid"), fig13("smc-ft")
     assert smc["peak_tracking_error_um"] < pid["peak_tracking_error_um"]

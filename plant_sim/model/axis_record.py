@@ -38,7 +38,7 @@ AXIS_FIELDS = (
     ("u_max", "f8", "motor.u_max"),
     ("friction_on", "i8", "friction_enabled"), ("vs", "f8", "friction.vs"),
     ("sigma0", "f8", "friction.sigma0"), ("sigma1", "f8", "friction.sigma1"), ("sigma2", "f8", "friction.sigma2"),
-    ("sigma1_speed", "f8", "friction.sigma1_speed"),
+    ("sigma1_speed", "f8", "friction.sigma1_speed"), ("bristle_slip", "i8", "friction.bristle_slip"),
     ("substeps", "i8", "substeps"), ("stiff_substeps", "f8", "stiff_substeps"), ("resolution", "f8", "encoder.resolution"),
     ("hard_limit", "f8", "travel.hard_limit"), ("end_stop", "f8", "travel.end_stop"),
     # firmware state

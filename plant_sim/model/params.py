@@ -66,6 +66,9 @@ class FrictionParams:
     # and passive where the Coulomb level falls under a moving stage (sigma1*z' is not: it feeds a
     # held stage's oscillation there, docs/plant-model.md "Fig. 12"). 0: sigma1*z', constant (default)
     sigma1_speed: float = 0.0  # m/s
+    # 1: bristles loaded past the local level g(x, v)/sigma0 (the stage has moved onto a spot of
+    # lower friction) slip back to it at once; 0: LuGre's z relaxes only as the stage moves (default)
+    bristle_slip: int = 0
     sigma2: float = 0.4  # viscous, N*s/m
     harmonic_amplitude: float = 0.06  # each of n_harmonics, fraction of Fc
     n_harmonics: int = 3

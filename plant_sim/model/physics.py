@@ -5,6 +5,7 @@
     z' = v - sigma0*|v|/g(v)*z              g(v) = Fc(x) + (Fs(x) - Fc(x))*exp(-|v/vs|)
     F  = sigma0*z + sigma1*z' + sigma2*v         (sigma1_speed vd = 0, the default)
     F  = sigma0*z + (sigma1*exp(-(v/vd)^2) + sigma2)*v   (vd > 0: damped in presliding, where z' ~ v)
+    |z| <= g(v)/sigma0 after each sub-step with bristle_slip (off by default)
 
 f_rod(x) is the washboard, the tangential force of the rod's waviness under the wheel's
 preload (friction_map; none by default, nor in a frictionless stage). Integrated with
@@ -67,9 +68,13 @@ def _rk4(rec, x, v, z, u, fc, fs_excess, f_rod, h):
     k2x, k2v, k2z = _derivatives(rec, x + 0.5 * h * k1x, v + 0.5 * h * k1v, z + 0.5 * h * k1z, u, fc, fs_excess, f_rod)
     k3x, k3v, k3z = _derivatives(rec, x + 0.5 * h * k2x, v + 0.5 * h * k2v, z + 0.5 * h * k2z, u, fc, fs_excess, f_rod)
     k4x, k4v, k4z = _derivatives(rec, x + h * k3x, v + h * k3v, z + h * k3z, u, fc, fs_excess, f_rod)
-    return (x + h / 6.0 * (k1x + 2.0 * k2x + 2.0 * k3x + k4x),
-            v + h / 6.0 * (k1v + 2.0 * k2v + 2.0 * k3v + k4v),
-            z + h / 6.0 * (k1z + 2.0 * k2z + 2.0 * k3z + k4z))
+    v_end = v + h / 6.0 * (k1v + 2.0 * k2v + 2.0 * k3v + k4v)
+    z_end = z + h / 6.0 * (k1z + 2.0 * k2z + 2.0 * k3z + k4z)
+    if rec.bristle_slip == 1 and rec.friction_on == 1:  # loaded past the local level: they slip back to it
+        z_max = (fc + fs_excess * math.exp(-abs(v_end / rec.vs))) / rec.sigma0
+        if abs(z_end) > z_max:
+            z_end = math.copysign(z_max, z_end)
+    return x + h / 6.0 * (k1x + 2.0 * k2x + 2.0 * k3x + k4x), v_end, z_end
 
 
 @njit(cache=True, inline="always")
