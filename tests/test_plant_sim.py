@@ -85,24 +85,41 @@ def test_pid_misses_come_from_integral_separation():
 
 
 def test_pid_misses_are_in_the_outer_travel_all_short_and_come_from_the_cable():
-    """Table III: X's cable drags beyond +23 mm; arriving there from the centre, the PD part is
-    left stuck short (negative error) outside the integral window. Without the cable those
-    targets are met."""
+    """Table III: X's cable catches on snags beyond +25 mm; arriving there from the centre, the
+    PD part is left stuck short (negative error) outside the integral window, by 7.5-17 um as the
+    snag holds it. Without the snags those targets are met (the cable's smooth drag alone
+    leaves the PD part inside the window)."""
     targets = random_targets(400, seed=0)
     pid = scored_moves("X", "pid", targets)
     missed = np.abs(pid) > 2
     assert missed.sum() >= 2
-    assert np.all(np.abs(targets[missed]) >= 25e-3)
+    assert np.all(targets[missed] >= StageParams().x.cable_slack)
     assert np.all(pid[missed] < 0)
+    sizes = -pid[missed]
+    window_um = StageParams().pid.integral_window * 1e6
+    assert np.all((sizes >= window_um - 0.2) & (sizes <= 17))  # the window is their floor
+    assert sizes.min() < 10 and np.ptp(sizes) >= 1  # below the old 13 um floor, and spread
     base = StageParams()
-    no_cable = base.with_(x=replace(base.x, cable_drag=0.0))
-    stage = Stage(params=no_cable)
+    no_snags = base.with_(x=replace(base.x, cable_snag_density=0.0))
+    stage = Stage(params=no_snags)
     stage.set_controller("X", "pid")
     for target in targets[missed]:
         stage.move_and_wait("X", float(target) - 1e-3)
         stage.move_and_wait("X", float(target))
         stage.run_for(0.5)
         assert abs(stage.reference_m("X") - target) <= 2e-6
+
+
+def test_pid_pd_part_alone_stops_inside_the_window_where_the_cable_is_free():
+    """Why the window can be 7.5 um: without the integral, the PD part leaves the stage stuck
+    short by the rod's friction over Kp, well inside the window, wherever the cable is free."""
+    base = StageParams()
+    no_integral = base.with_(pid=replace(base.pid, integral_window=0.0))
+    targets = random_targets(400, seed=0)
+    targets = targets[np.abs(targets) < base.x.cable_slack][:150]
+    errors = np.abs(scored_moves("X", "pid", targets, no_integral))
+    assert np.median(errors) > 1  # the PD part does leave it short ...
+    assert errors.max() < base.pid.integral_window * 1e6 - 0.5  # ... but inside the window
 
 
 def test_x_carries_y_so_y_spreads_less():
@@ -117,12 +134,19 @@ def test_x_carries_y_so_y_spreads_less():
 
 
 def test_the_cable_adds_friction_only_on_x_beyond_its_slack():
+    """A smooth drag growing as the square past the slack, and snags no higher than their
+    highest (overlapping ones do not add up): X only."""
     base = StageParams()
-    with_cable, without = Stage(), Stage(params=base.with_(x=replace(base.x, cable_drag=0.0)))
+    with_cable, without = Stage(), Stage(params=base.with_(x=replace(base.x, cable_drag=0.0, cable_snag_density=0.0)))
     extra = with_cable._maps[0, 0] - without._maps[0, 0]
     x = with_cable._map_x0 + np.arange(extra.size) / with_cable._map_inv_dx
-    assert np.all(extra[x <= base.x.cable_slack] == 0) and np.all(np.diff(extra[x > base.x.cable_slack]) >= 0)
-    assert extra[np.argmin(np.abs(x - 40e-3))] == pytest.approx(base.x.cable_drag)
+    past = x > base.x.cable_slack
+    assert np.all(extra[~past] == 0)
+    drag = base.x.cable_drag * ((x[past] - base.x.cable_slack) / (40e-3 - base.x.cable_slack)) ** 2
+    snags = extra[past] - drag
+    assert snags.min() > -1e-12 and snags.max() <= base.x.cable_snag_height[1]
+    assert snags.max() > base.x.cable_snag_height[0]
+    assert 0.05 < np.mean(snags > 0.5) < 0.4  # a few per mm of the cable's run, not all of it
     assert np.array_equal(with_cable._maps[1], without._maps[1])  # Y has none
 
 

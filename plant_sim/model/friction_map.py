@@ -1,7 +1,7 @@
 """The Coulomb friction level along each rod: the "uneven contact surface".
 
 Fc(x) = load * Fc * (1 + smooth harmonics + waviness + micro-roughness + rough patches)
-+ cable drag, Fs(x) - Fc(x) = load * (Fs - Fc) * (1 + micro-roughness): waviness and roughness are Gaussian random fields
++ the cable's drag and snags, Fs(x) - Fc(x) = load * (Fs - Fc) * (1 + micro-roughness): waviness and roughness are Gaussian random fields
 of 150 um and 2 um correlation, rough patches rare Poisson bumps ~0.2 mm wide, drawn from
 (seed, axis) so the same seed always gives the same rod. Tabulated on a fine grid
 and interpolated linearly by the kernel.
@@ -29,16 +29,26 @@ def coulomb_map(friction: FrictionParams, travel: TravelParams, seed: int, axis:
     shape += friction.coulomb_roughness * rough
     shape += _rough_patches(rng, x, friction)
     load = mechanics.load
-    coulomb = load * friction.Fc * np.clip(shape, friction.coulomb_floor, None) + _cable_drag(x, mechanics)
+    cable = _cable_drag(x, mechanics, np.random.default_rng([seed, axis, 0xCAB]))  # its own draws: the rod's stay
+    coulomb = load * friction.Fc * np.clip(shape, friction.coulomb_floor, None) + cable
     stiction_excess = load * (friction.Fs_over_Fc - 1.0) * friction.Fc * np.clip(1.0 + friction.stiction_roughness * rough, 0.0, None)
     return float(x[0]), friction.map_step, np.stack([coulomb, stiction_excess])
 
 
-def _cable_drag(x: np.ndarray, mechanics: AxisMechanics) -> np.ndarray:
-    """The cable, free near the centre, drags in its channel once the stage has gone past
-    its slack towards +, the more the further (as the square)."""
-    taut = np.clip((x - mechanics.cable_slack) / (40e-3 - mechanics.cable_slack), 0.0, None)
-    return mechanics.cable_drag * taut**2
+def _cable_drag(x: np.ndarray, mechanics: AxisMechanics, rng) -> np.ndarray:
+    """The cable, free near the centre, is pulled through its channel once the stage has gone
+    past its slack towards +: a drag growing as the square of the distance past the slack,
+    and snags, where the cable catches in its channel (creases, the channel's joints): Poisson
+    places past the slack, uniform heights, Gaussian shape."""
+    past = x - mechanics.cable_slack
+    out = mechanics.cable_drag * np.clip(past / (40e-3 - mechanics.cable_slack), 0.0, None) ** 2
+    snags = np.zeros_like(x)
+    count = rng.poisson(mechanics.cable_snag_density * max(0.0, x[-1] - mechanics.cable_slack))
+    for centre, height in zip(rng.uniform(mechanics.cable_slack, x[-1], count), rng.uniform(*mechanics.cable_snag_height, count)):
+        near = np.abs(x - centre) < 4 * mechanics.cable_snag_width
+        # the cable catches on one snag at a time: where two overlap, the worse one holds
+        snags[near] = np.maximum(snags[near], height * np.exp(-(((x[near] - centre) / mechanics.cable_snag_width) ** 2)))
+    return np.where(past > 0, out + snags, 0.0)
 
 
 def _rough_patches(rng, x: np.ndarray, friction: FrictionParams) -> np.ndarray:

@@ -13,7 +13,7 @@ from dataclasses import dataclass, field, replace
 
 from drivers.protocol.vocabulary import TICK_S
 
-PARAMS_VERSION = "2026.12-2"
+PARAMS_VERSION = "2026.12-3"
 
 TS = TICK_S  # firmware sample period, s (the MC56F8335's fastest loop): the protocol's tick
 
@@ -81,11 +81,15 @@ class FrictionParams:
 @dataclass(frozen=True)
 class AxisMechanics:
     """What makes one axis differ from the other: X carries the Y stage, so its rods bear
-    more load; X's cable drags in the outer + travel (docs/plant-model.md, "X and Y")."""
+    more load; X's cable drags, and catches on snags, in the outer + travel
+    (docs/plant-model.md, "X and Y")."""
 
     load: float = 1.0  # normal load on the rods, relative to X (Fig. 9's axis): scales the friction
-    cable_drag: float = 0.0  # extra Coulomb friction of the cable at the + end of travel, N
-    cable_slack: float = 23e-3  # the cable runs free up to here, m from centre
+    cable_drag: float = 0.0  # extra Coulomb friction of the cable, growing as the square past its slack: this at +40 mm, N
+    cable_slack: float = 25e-3  # the cable runs free up to here, m from centre
+    cable_snag_density: float = 0.0  # places per m past the slack where the cable catches in its channel (Poisson)
+    cable_snag_width: float = 150e-6  # their half-width, m
+    cable_snag_height: tuple[float, float] = (1.5, 4.0)  # their extra Coulomb friction (uniform), N
 
 
 @dataclass(frozen=True)
@@ -146,13 +150,15 @@ class PidParams:
     u = Kp*e + Ki*sum(e) + Kd*(e[k]-e[k-1]), e in um. The integral is separated
     (a cheap anti-windup): it accumulates only after the profile has ended and only
     while |e| <= integral_window. A stage that the PD part leaves stuck outside the
-    window (a rough patch of rod) stays there: the ~1 % of targets missed by ~9-17 um.
+    window (on a snag of X's cable) stays there: the ~1 % of targets missed by 7.5-17 um.
+    Ki and Kd are the paper's; Kp is not (its 0.28, read so, leaves the PD part stuck up
+    to 10 um short anywhere on the rod: docs/firmware.md, "The original PID").
     """
 
-    kp: float = 0.28  # V/um
+    kp: float = 0.45  # V/um
     ki: float = 0.001  # V/(um*sample)
     kd: float = 0.7  # V/(um/sample)
-    integral_window: float = 13e-6  # m
+    integral_window: float = 7.5e-6  # m
     integral_after_still_ticks: int = 49  # still (within one count) this long, 5 ms, before it integrates
     integral_dead_band_counts: float = 1.5  # nor within this of the setpoint (one count): no hunting at rest
     # its settle logic: done once within the tolerance for 250 ms; else once still
@@ -190,7 +196,7 @@ class StageParams:
     smc: SmcParams = field(default_factory=SmcParams)
     pid: PidParams = field(default_factory=PidParams)
     firmware: FirmwareParams = field(default_factory=FirmwareParams)
-    x: AxisMechanics = field(default_factory=lambda: AxisMechanics(load=1.0, cable_drag=2.05))
+    x: AxisMechanics = field(default_factory=lambda: AxisMechanics(load=1.0, cable_drag=0.5, cable_snag_density=600.0))
     y: AxisMechanics = field(default_factory=lambda: AxisMechanics(load=0.9))
     substeps: int = 2  # RK4 sub-steps per Ts for the physics, at least
     stiff_substeps: float = 4.0  # and at least this many per unit of Ts*sigma0*|v|/Fc (the bristles' rate)
