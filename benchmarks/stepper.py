@@ -32,17 +32,19 @@ def table3(count: int = 1000, seed: int = 0) -> dict:
     the failures, which way each failed move went and how many full steps the motor lost."""
     stage = StepperStage(seed=seed)
     targets = random_targets(count, seed=seed, span=38e-3)
-    errors, directions, previous = [], [], 0.0
+    errors, came_in_minus = [], []
+    previous = 0.0
     for target in targets:
         stage.move_and_wait("X", float(target))
         stage.run_for(DWELL_S)
         errors.append((stage.reference_m("X") - target) * 1e6)
-        directions.append(1 if target > previous else -1)
+        came_in_minus.append(target < previous)
         previous = target
     stats = error_stats(errors)
     stats["failures"] = failures(targets, errors)
-    # a stepper stops short in the direction of travel: error x direction < 0
-    stats["failures_short"] = sum(1 for e, d in zip(errors, directions) if abs(e) > 2.0 and e * d < 0)
+    # every move ends travelling in +x (a move in -x overshoots and comes back): short is -x
+    stats["failures_short"] = sum(1 for e in errors if e < -2.0)
+    stats["failures_came_in_minus"] = sum(1 for e, m in zip(errors, came_in_minus) if abs(e) > 2.0 and m)
     stats["lost_steps"] = stage.lost_steps("X")
     return stats
 
@@ -88,19 +90,21 @@ def report(out: dict) -> None:
         fails = s["failures"]
         pct = 100.0 * len(fails) / s["n"]
         where = ", ".join(f"{f['error_um']:+.1f} um at {f['target_mm']:.3f} mm" for f in fails) or "none"
-        ok = TABLE3_BANDS["stepper"].holds(pct) and all(abs(f["error_um"]) <= 5.5 for f in fails) and s["lost_steps"] == 0
+        ok = TABLE3_BANDS["stepper"].holds(pct) and all(-6 <= f["error_um"] <= -4 for f in fails) and s["lost_steps"] == 0
         paper = PAPER_TABLE3["stepper"]
         print(f"Table III [{'ok ' if ok else 'OFF'}] stepper {len(fails)} of {s['n']} fail ({pct:.1f} %): {where}; "
-              f"{s['failures_short']} short in the direction of travel; lost steps {s['lost_steps']}; "
+              f"{s['failures_short']} short in +x (the final approach; {s['failures_came_in_minus']} of them a move in -x); "
+              f"lost steps {s['lost_steps']}; "
               f"mean {s['mean_um']:+.3f} std {s['std_um']:.3f} um   "
               f"goal {TABLE3_BANDS['stepper']} % (paper {paper[0]} of 1000, {paper[1]} %, -5 um)")
     if "stepper_table3_seeds" in out:
         runs = out["stepper_table3_seeds"]
         counts = [len(r["failures"]) for r in runs]
-        sizes = [abs(f["error_um"]) for r in runs for f in r["failures"]]
+        sizes = [abs(f["error_um"]) for r in runs for f in r["failures"]]  # |error|
         span = f", {min(sizes):.1f}..{max(sizes):.1f} um" if sizes else ""
+        signs = sorted({1 if f["error_um"] > 0 else -1 for r in runs for f in r["failures"]})
         print(f"          stepper over seeds 0..{len(runs) - 1}: failures {counts}, mean {sum(counts) / len(counts):.1f} "
-              f"per {out['stepper_table3']['n']}{span}; lost steps {sum(r['lost_steps'] for r in runs)}")
+              f"per {out['stepper_table3']['n']}{span}, signs {signs}; lost steps {sum(r['lost_steps'] for r in runs)}")
     if "stepper_table4" in out:
         t = out["stepper_table4"]
         _, _, _, paper_stepper, paper_smc = PAPER_TABLE4["IV"]

@@ -4,6 +4,7 @@ its commands over CAN, the station that selects it, and the rig's plans on it.""
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 
 import numpy as np
 import pandas as pd
@@ -17,6 +18,7 @@ from plant_sim.bench.in_process import InProcessStage
 from plant_sim.model import Rejected
 from plant_sim.model.stepper import StepperStage
 from plant_sim.model.stepper_kernel import MAP_DRAG
+from plant_sim.model.stepper_params import StepperParams
 from rig.station import Station, StationError
 from rig.testing import ROOT, run_rig
 from test_plans.targets import random_targets
@@ -53,19 +55,44 @@ def test_a_random_run_lands_within_a_micrometre_and_loses_no_step(random_run):
     assert abs(errors.mean()) < 0.3 and 0.2 < errors.std() < 0.8
 
 
-def test_where_it_misses_it_stops_short_in_the_direction_of_travel_by_less_than_a_full_step():
-    """The failures of Table III's row: a tight spot loads the motor toward pull-out, and the rotor's
-    load angle (at most a full step) leaves the carriage short of the target, whichever way it came."""
-    stage = StepperStage(seed=0)
+def _tightest_spot(stage) -> float:
     drag = stage._maps[0, MAP_DRAG]
-    peak = stage._map_x0 + int(np.argmax(drag)) / stage._map_inv_dx  # the axis' tightest spot
-    target = round(peak / 0.2e-6) * 0.2e-6
+    peak = stage._map_x0 + int(np.argmax(drag)) / stage._map_inv_dx
+    return round(peak / 0.2e-6) * 0.2e-6
+
+
+def test_where_it_misses_it_stops_short_in_x_by_about_a_full_step_whichever_way_it_came():
+    """The failures of Table III's row: a tight spot loads the motor toward pull-out, and the rotor's
+    load angle (a full step at pull-out) and the drive's windup leave the carriage short of the
+    target. Every move ends travelling in +x (a move in -x overshoots and comes back), so short is
+    always -x: the paper's -5 um."""
+    stage = StepperStage(seed=0)
+    target = _tightest_spot(stage)
     for approach in (-1, 1):
         stage.move_and_wait("X", target + approach * 2e-3)
-        error, direction = scored(stage, [target])[0][0], -approach
-        assert error * direction < -2.0  # a failure, short of the target
-        assert abs(error) < FULL_STEP_UM
+        error = scored(stage, [target])[0][0]
+        assert -FULL_STEP_UM - 1 < error < -FULL_STEP_UM + 1.5
     assert stage.lost_steps("X") == 0
+
+
+def test_without_the_unidirectional_approach_a_move_in_minus_x_misses_the_other_way():
+    params = StepperParams()
+    direct = replace(params, firmware=replace(params.firmware, approach_overtravel=0.0))
+    stage = StepperStage(seed=0, params=direct)
+    target = _tightest_spot(stage)
+    stage.move_and_wait("X", target + 2e-3)
+    assert scored(stage, [target])[0][0] > 2.0  # came in -x: short of it in -x
+
+
+def test_a_move_in_minus_x_runs_past_its_target_and_comes_back_in_plus_x():
+    stage = StepperStage(seed=0)
+    overtravel = stage.params.firmware.approach_overtravel
+    stage.move_and_wait("X", 1e-3)
+    stage.enable_trace(1, 1 << 16)
+    done = stage.move_and_wait("X", 0.0)
+    commanded = stage.take_trace()["X.encoder"] * 0.2e-6
+    assert commanded.min() == pytest.approx(-overtravel, abs=0.2e-6)
+    assert commanded[-1] == pytest.approx(0.0, abs=1e-12) and done.position_counts == 0
 
 
 def test_it_misses_steps_only_when_the_ramps_load_it_past_pull_out():

@@ -1,6 +1,7 @@
 """The stepper stage's hot loop (numba): every Ts, for each axis, the firmware issues the
-microsteps of its trapezoidal step-rate profile, and the mechanics turn the commanded
-microstep into where the carriage really is. Open loop: nothing flows back.
+microsteps of its trapezoidal step-rate profile (every move ending in +x: a move in -x
+overshoots and comes back), and the mechanics turn the commanded microstep into where the
+carriage really is. Open loop: nothing flows back.
 
     carriage = motor - dir * backlash(x) - lag + microstep_error(motor) + pitch_error(x)
     motor    = commanded + dir * compensation + slip
@@ -50,7 +51,7 @@ STEPPER_DTYPE = np.dtype([
     ("p_t1", "f8"), ("p_t2", "f8"), ("p_t3", "f8"), ("p_acc", "f8"), ("p_ticks", "i8"),
     ("yr", "f8"), ("vr", "f8"), ("ar", "f8"), ("stopped", "i8"),
     ("move_tick", "i8"), ("settle_tick", "i8"), ("settle_ticks", "i8"), ("zero", "i8"), ("ref_zero", "f8"),
-    ("accel", "f8"), ("vmax", "f8"),
+    ("accel", "f8"), ("vmax", "f8"), ("overtravel", "f8"), ("approaching", "i8"),
 ])
 
 
@@ -75,6 +76,7 @@ def new_stepper_axes(params: StepperParams, n: int, seed: int) -> np.ndarray:
         rec["state"] = IDLE
         rec["settle_ticks"] = int(round(fw.settle / TS))
         rec["accel"], rec["vmax"] = fw.accel, fw.vmax
+        rec["overtravel"] = fw.approach_overtravel
     return axes
 
 
@@ -87,7 +89,7 @@ def stepper_maps(params: StepperParams, seed: int, axis: int):
     drag = m.drag_ratio * np.clip(1.0 + m.drag_variation * _correlated(rng, x.size, m.drag_correlation / m.map_step), 0.0, None)
     count = rng.poisson(m.tight_spot_density * (x[-1] - x[0]))
     for centre, height in zip(rng.uniform(x[0], x[-1], count), rng.uniform(*m.tight_spot_height, count)):
-        drag += height * np.exp(-(((x - centre) / m.tight_spot_width) ** 2))
+        drag += height * np.exp(-(((x - centre) / m.tight_spot_width) ** 10))  # a tight stretch: flat top, soft edges
     pitch = m.pitch_residual * _correlated(rng, x.size, m.pitch_correlation / m.map_step)
     backlash = m.backlash * (1.0 + m.backlash_variation * _correlated(rng, x.size, m.pitch_correlation / m.map_step))
     return float(x[0]), m.map_step, np.stack([drag, pitch, backlash])
@@ -121,16 +123,30 @@ def emit(ev, n_ev, kind, axis, tick, a, b, c, d):
 
 @njit(cache=True)
 def start_move(rec, target, tick):
-    """A profiled move from the commanded position to `target` (taken to the nearest microstep)."""
+    """A profiled move from the commanded position to `target` (taken to the nearest microstep).
+
+    Every move ends travelling in +x (unidirectional approach): a move in -x runs `overtravel`
+    past its target, then comes back to it, so the nut always ends on the same flank.
+    """
     start = rec.enc * rec.resolution
     rec.target = round(target / rec.resolution) * rec.resolution
     rec.stopped = 0
     rec.move_tick = tick
-    plan_move(rec, start, rec.target)
-    evaluate(rec, 0.0)
-    if rec.target != start:
-        rec.dir = 1.0 if rec.target > start else -1.0  # reversing: the compensation steps go out first
+    leg = rec.target
+    rec.approaching = 0
+    if rec.target < start and rec.overtravel > 0.0:
+        leg = round((rec.target - rec.overtravel) / rec.resolution) * rec.resolution
+        rec.approaching = 1
+    begin_leg(rec, start, leg)
     rec.state = MOVING
+
+
+@njit(cache=True)
+def begin_leg(rec, start, end):
+    plan_move(rec, start, end)
+    evaluate(rec, 0.0)
+    if end != start:
+        rec.dir = 1.0 if end > start else -1.0  # reversing: the compensation steps go out first
 
 
 @njit(cache=True)
@@ -138,6 +154,7 @@ def stop_move(rec):
     if rec.state == MOVING:
         plan_stop(rec)
         rec.stopped = 1
+        rec.approaching = 0
 
 
 @njit(cache=True)
@@ -163,12 +180,16 @@ def firmware_step(rec, axis, tick, ev, n_ev):
     if state == MOVING:
         rec.p_ticks += 1
         if evaluate(rec, rec.p_ticks * TS):
-            if rec.stopped == 0:
-                rec.yr = rec.target
+            if rec.approaching == 1:  # past the target in -x: the final approach, in +x
+                rec.approaching = 0
+                begin_leg(rec, rec.yr, rec.target)
             else:
-                rec.target = round(rec.yr / rec.resolution) * rec.resolution
-            rec.state = SETTLING
-            rec.settle_tick = tick
+                if rec.stopped == 0:
+                    rec.yr = rec.target
+                else:
+                    rec.target = round(rec.yr / rec.resolution) * rec.resolution
+                rec.state = SETTLING
+                rec.settle_tick = tick
         rec.enc = int(round(rec.yr / rec.resolution))  # the microsteps issued so far
     elif state == SETTLING and tick - rec.settle_tick >= rec.settle_ticks:
         rec.state = IDLE

@@ -9,7 +9,7 @@ from dataclasses import dataclass, field
 
 from .params import EncoderParams, TravelParams
 
-STEPPER_PARAMS_VERSION = "2026.12-stepper-1"
+STEPPER_PARAMS_VERSION = "2026.12-stepper-2"
 
 
 @dataclass(frozen=True)
@@ -31,10 +31,10 @@ class StepperMechanics:
     drag_ratio: float = 0.06  # mean
     drag_variation: float = 0.2  # std of its variation along travel, fraction of it
     drag_correlation: float = 1e-3  # m
-    # ... rare tight spots of guide and nut (dents, debris): a bump of extra drag
-    tight_spot_density: float = 50.0  # per m of travel (Poisson)
-    tight_spot_width: float = 10e-6  # Gaussian half-width, m
-    tight_spot_height: tuple[float, float] = (0.45, 0.74)  # extra drag (uniform), fraction of the pull-out force
+    # ... rare tight spots of guide and nut (dents, debris): a short stretch of extra drag
+    tight_spot_density: float = 40.0  # per m of travel (Poisson)
+    tight_spot_width: float = 10e-6  # half its length (flat top, soft edges), m
+    tight_spot_height: tuple[float, float] = (0.70, 0.78)  # extra drag (uniform), fraction of the pull-out force
     # ... and the ramps: reflected inertia of rotor and carriage over the pull-out force
     inertia_ratio: float = 0.175  # s^2/m: 0.4 m/s^2 asks for 7 % of the pull-out force
     # the drive's axial compliance (nut, screw, bearings) under that force: pull-out force / axial stiffness
@@ -48,6 +48,7 @@ class StepperFirmware:
     accel: float = 0.4  # m/s^2 of the step-rate profile
     vmax: float = 20e-3  # m/s
     settle: float = 50e-3  # s after the last step before the move is reported done (ringing)
+    approach_overtravel: float = 50e-6  # a move in -x runs this far past its target and comes back in +x, m
 
 
 @dataclass(frozen=True)
