@@ -95,14 +95,14 @@ def test_pid_misses_are_in_the_outer_travel_all_short_and_come_from_the_cable():
     pid = scored_moves("X", "pid", targets)
     missed = np.abs(pid) > 2
     assert missed.sum() >= 2
-    assert np.all(targets[missed] >= StageParams().x.cable_slack)
+    assert np.all((targets[missed] >= StageParams().x.cable_slack) | (targets[missed] <= StageParams().x.cable_flip_at))
     assert np.all(pid[missed] < 0)
     sizes = -pid[missed]
     window_um = StageParams().pid.integral_window * 1e6
     assert np.all((sizes >= window_um - 0.2) & (sizes <= 17))  # the window is their floor
     assert sizes.min() < 10 and np.ptp(sizes) >= 1  # below the old 13 um floor, and spread
     base = StageParams()
-    no_snags = base.with_(x=replace(base.x, cable_snag_density=0.0))
+    no_snags = base.with_(x=replace(base.x, cable_snag_density=0.0, cable_flip_force=0.0))
     stage = Stage(params=no_snags)
     stage.set_controller("X", "pid")
     for target in targets[missed]:
@@ -110,6 +110,27 @@ def test_pid_misses_are_in_the_outer_travel_all_short_and_come_from_the_cable():
         stage.move_and_wait("X", float(target))
         stage.run_for(0.5)
         assert abs(stage.reference_m("X") - target) <= 2e-6
+
+
+def test_at_the_minus_end_the_cable_pushes_the_pid_past_its_target_and_the_smc_holds_it():
+    """Table III's two misses at -37.9 mm are negative too: overshot. Past -37.85 mm the cable's
+    loop flips over and pushes toward -x; the PD part holds against it only once the stage is
+    past the target by more than the integral window. SMC + fine tuning holds it within 2 um,
+    and comes to rest (no hunting under the held force). Without the flip the PID meets it."""
+    base = StageParams()
+    target = -37.95e-3
+    for params, controller in ((base, "pid"), (base, "smc-ft"), (base.with_(x=replace(base.x, cable_flip_force=0.0)), "pid")):
+        stage = Stage(params=params)
+        stage.set_controller("X", controller)
+        stage.move_and_wait("X", -30e-3)
+        stage.move_and_wait("X", target)
+        stage.run_for(0.5)
+        error_um = (stage.reference_m("X") - target) * 1e6
+        if controller == "pid" and params is base:
+            assert -17 < error_um < -base.pid.integral_window * 1e6
+        else:
+            assert abs(error_um) <= 2
+        assert stage._axes["resting"][0] == 1
 
 
 def test_pid_pd_part_alone_stops_inside_the_window_where_the_cable_is_free():
@@ -137,9 +158,10 @@ def test_x_carries_y_so_y_spreads_less():
 
 def test_the_cable_adds_friction_only_on_x_beyond_its_slack():
     """A smooth drag growing as the square past the slack, and snags no higher than their
-    highest (overlapping ones do not add up): X only."""
+    highest (overlapping ones do not add up); at the - end a push toward -x: X only."""
     base = StageParams()
-    with_cable, without = Stage(), Stage(params=base.with_(x=replace(base.x, cable_drag=0.0, cable_snag_density=0.0)))
+    no_cable = replace(base.x, cable_drag=0.0, cable_snag_density=0.0, cable_flip_force=0.0)
+    with_cable, without = Stage(), Stage(params=base.with_(x=no_cable))
     extra = with_cable._maps[0, 0] - without._maps[0, 0]
     x = with_cable._map_x0 + np.arange(extra.size) / with_cable._map_inv_dx
     past = x > base.x.cable_slack
@@ -149,6 +171,10 @@ def test_the_cable_adds_friction_only_on_x_beyond_its_slack():
     assert snags.min() > -1e-12 and snags.max() <= base.x.cable_snag_height[1]
     assert snags.max() > base.x.cable_snag_height[0]
     assert 0.05 < np.mean(snags > 0.5) < 0.4  # a few per mm of the cable's run, not all of it
+    push = with_cable._maps[0, 2] - without._maps[0, 2]  # the loop's flip at the - end
+    flip = base.x.cable_flip_at
+    assert np.all(push[x >= flip] == 0) and np.all(np.diff(push[x < flip]) >= 0)
+    assert np.all(push[x <= flip - base.x.cable_flip_length] == pytest.approx(-base.x.cable_flip_force))
     assert np.array_equal(with_cable._maps[1], without._maps[1])  # Y has none
 
 

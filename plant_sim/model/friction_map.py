@@ -34,7 +34,8 @@ def coulomb_map(friction: FrictionParams, travel: TravelParams, seed: int, axis:
     cable = _cable_drag(x, mechanics, np.random.default_rng([seed, axis, 0xCAB]))  # its own draws: the rod's stay
     coulomb = load * friction.Fc * np.clip(shape, friction.coulomb_floor, None) + cable
     stiction_excess = load * (friction.Fs_over_Fc - 1.0) * friction.Fc * np.clip(1.0 + friction.stiction_roughness * rough, 0.0, None)
-    return float(x[0]), friction.map_step, np.stack([coulomb, stiction_excess, _washboard(x, smooth, friction, seed, axis, load)])
+    position_force = _washboard(x, smooth, friction, seed, axis, load) + _cable_flip(x, mechanics)
+    return float(x[0]), friction.map_step, np.stack([coulomb, stiction_excess, position_force])
 
 
 def _washboard(x: np.ndarray, smooth: np.ndarray, friction: FrictionParams, seed: int, axis: int,
@@ -65,6 +66,13 @@ def _cable_drag(x: np.ndarray, mechanics: AxisMechanics, rng) -> np.ndarray:
         # the cable catches on one snag at a time: where two overlap, the worse one holds
         snags[near] = np.maximum(snags[near], height * np.exp(-(((x[near] - centre) / mechanics.cable_snag_width) ** 2)))
     return np.where(past > 0, out + snags, 0.0)
+
+
+def _cable_flip(x: np.ndarray, mechanics: AxisMechanics) -> np.ndarray:
+    """At the - end the cable's loop flips over (an over-centre spring): past cable_flip_at it
+    pushes the stage toward -x, building up to cable_flip_force over cable_flip_length."""
+    past = np.clip((mechanics.cable_flip_at - x) / mechanics.cable_flip_length, 0.0, 1.0)
+    return -mechanics.cable_flip_force * past * past * (3.0 - 2.0 * past)  # smoothstep: no kink in the force
 
 
 def _rough_patches(rng, x: np.ndarray, friction: FrictionParams) -> np.ndarray:

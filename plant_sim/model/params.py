@@ -87,8 +87,8 @@ class FrictionParams:
 @dataclass(frozen=True)
 class AxisMechanics:
     """What makes one axis differ from the other: X carries the Y stage, so its rods bear
-    more load; X's cable drags, and catches on snags, in the outer + travel
-    (docs/plant-model.md, "X and Y")."""
+    more load; X's cable drags, and catches on snags, in the outer + travel, and its loop
+    flips over and pushes toward -x at the - end (docs/plant-model.md, "X and Y")."""
 
     load: float = 1.0  # normal load on the rods, relative to X (Fig. 9's axis): scales the friction
     cable_drag: float = 0.0  # extra Coulomb friction of the cable, growing as the square past its slack: this at +40 mm, N
@@ -96,6 +96,9 @@ class AxisMechanics:
     cable_snag_density: float = 0.0  # places per m past the slack where the cable catches in its channel (Poisson)
     cable_snag_width: float = 150e-6  # their half-width, m
     cable_snag_height: tuple[float, float] = (1.5, 4.0)  # their extra Coulomb friction (uniform), N
+    cable_flip_force: float = 0.0  # at the - end the cable's loop flips over and pushes toward -x with this, N
+    cable_flip_at: float = -37.85e-3  # from here on, m
+    cable_flip_length: float = 0.1e-3  # building up over this, m
 
 
 @dataclass(frozen=True)
@@ -202,7 +205,8 @@ class StageParams:
     smc: SmcParams = field(default_factory=SmcParams)
     pid: PidParams = field(default_factory=PidParams)
     firmware: FirmwareParams = field(default_factory=FirmwareParams)
-    x: AxisMechanics = field(default_factory=lambda: AxisMechanics(load=1.0, cable_drag=0.5, cable_snag_density=600.0))
+    x: AxisMechanics = field(default_factory=lambda: AxisMechanics(load=1.0, cable_drag=0.5, cable_snag_density=600.0,
+                                                                     cable_flip_force=4.5))
     y: AxisMechanics = field(default_factory=lambda: AxisMechanics(load=0.9))
     substeps: int = 2  # RK4 sub-steps per Ts for the physics, at least
     stiff_substeps: float = 4.0  # and at least this many per unit of Ts*sigma0*|v|/Fc (the bristles' rate)
