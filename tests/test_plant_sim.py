@@ -131,6 +131,11 @@ def test_at_the_minus_end_the_cable_pushes_the_pid_past_its_target_and_the_smc_h
         else:
             assert abs(error_um) <= 2
         assert stage._axes["resting"][0] == 1
+    stage = Stage()
+    stage.move_and_wait("X", target)
+    stage.estop()  # drive off: the push slides it on, but only until the flipped loop has relaxed
+    stage.run_for(1.0)
+    assert -base.travel.hard_limit + 1e-3 < stage.reference_m("X") < target
 
 
 def test_pid_pd_part_alone_stops_inside_the_window_where_the_cable_is_free():
@@ -173,8 +178,9 @@ def test_the_cable_adds_friction_only_on_x_beyond_its_slack():
     assert 0.05 < np.mean(snags > 0.5) < 0.4  # a few per mm of the cable's run, not all of it
     push = with_cable._maps[0, 2] - without._maps[0, 2]  # the loop's flip at the - end
     flip = base.x.cable_flip_at
-    assert np.all(push[x >= flip] == 0) and np.all(np.diff(push[x < flip]) >= 0)
-    assert np.all(push[x <= flip - base.x.cable_flip_length] == pytest.approx(-base.x.cable_flip_force))
+    reach, full = base.x.cable_flip_reach, (x <= flip - base.x.cable_flip_length) & (x >= flip - base.x.cable_flip_reach / 2)
+    assert np.all(push[(x >= flip) | (x <= flip - reach)] == 0) and np.all(push <= 0)
+    assert full.any() and np.all(push[full] == pytest.approx(-base.x.cable_flip_force))
     assert np.array_equal(with_cable._maps[1], without._maps[1])  # Y has none
 
 

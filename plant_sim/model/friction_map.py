@@ -70,9 +70,16 @@ def _cable_drag(x: np.ndarray, mechanics: AxisMechanics, rng) -> np.ndarray:
 
 def _cable_flip(x: np.ndarray, mechanics: AxisMechanics) -> np.ndarray:
     """At the - end the cable's loop flips over (an over-centre spring): past cable_flip_at it
-    pushes the stage toward -x, building up to cable_flip_force over cable_flip_length."""
-    past = np.clip((mechanics.cable_flip_at - x) / mechanics.cable_flip_length, 0.0, 1.0)
-    return -mechanics.cable_flip_force * past * past * (3.0 - 2.0 * past)  # smoothstep: no kink in the force
+    pushes the stage toward -x, building up to cable_flip_force over cable_flip_length, and
+    relaxes again (the flipped loop straightens) over the second half of cable_flip_reach."""
+    past = mechanics.cable_flip_at - x
+    half = mechanics.cable_flip_reach / 2
+    return -mechanics.cable_flip_force * _smoothstep(past / mechanics.cable_flip_length) * (1.0 - _smoothstep((past - half) / half))
+
+
+def _smoothstep(s: np.ndarray) -> np.ndarray:
+    s = np.clip(s, 0.0, 1.0)
+    return s * s * (3.0 - 2.0 * s)
 
 
 def _rough_patches(rng, x: np.ndarray, friction: FrictionParams) -> np.ndarray:

@@ -99,6 +99,7 @@ class AxisMechanics:
     cable_flip_force: float = 0.0  # at the - end the cable's loop flips over and pushes toward -x with this, N
     cable_flip_at: float = -37.85e-3  # from here on, m
     cable_flip_length: float = 0.1e-3  # building up over this, m
+    cable_flip_reach: float = 0.5e-3  # and gone again this far past cable_flip_at (the loop straightens), m
 
 
 @dataclass(frozen=True)
