@@ -13,7 +13,7 @@ from dataclasses import dataclass, field, replace
 
 from drivers.protocol.vocabulary import TICK_S
 
-PARAMS_VERSION = "2026.12-3"
+PARAMS_VERSION = "2026.12-4"
 
 TS = TICK_S  # firmware sample period, s (the MC56F8335's fastest loop): the protocol's tick
 
