@@ -296,7 +296,8 @@ class TelemetryReader(TelemetryHistory):
 class _Frames(serial.threaded.Protocol):
     """What the read loop hears, handed to the reader. A burst (a landing at every tick) is
     handed on in pieces of up to BURST_BYTES: a pty gives at most ~4 KiB a read, and
-    decoding each alone would cost more than the bytes."""
+    decoding each alone would cost more than the bytes. What is already waiting goes with
+    each piece (pyserial's loop reads the first byte of a write on its own)."""
 
     def __init__(self, reader: TelemetryReader):
         self.reader = reader
@@ -308,11 +309,16 @@ class _Frames(serial.threaded.Protocol):
     def data_received(self, data: bytes) -> None:
         chunks, size = [data], len(data)
         port = self.port
-        while size < BURST_BYTES and len(chunks[-1]) >= FULL_READ and port is not None and hasattr(port, "fileno"):
-            ready, _, _ = select.select([port], [], [], BURST_WAIT_S)  # more of the burst on its way?
-            if not ready:
-                break
-            chunks.append(port.read(port.in_waiting or 1))
+        while size < BURST_BYTES and port is not None and hasattr(port, "fileno"):
+            waiting = port.in_waiting  # (the read loop's wait ends at the first byte: the rest follows it)
+            if not waiting:
+                if len(chunks[-1]) < FULL_READ:
+                    break
+                ready, _, _ = select.select([port], [], [], BURST_WAIT_S)  # more of the burst on its way?
+                if not ready:
+                    break
+                waiting = port.in_waiting or 1
+            chunks.append(port.read(waiting))
             size += len(chunks[-1])
         self.reader._received(b"".join(chunks) if len(chunks) > 1 else data)
 

@@ -6,8 +6,12 @@ from __future__ import annotations
 import subprocess
 import sys
 
+import can
 import numpy as np
 import pytest
+from cantools.database.errors import DecodeError
+from hypothesis import given
+from hypothesis import strategies as st
 
 from drivers import protocol
 from drivers.protocol import DATABASE
@@ -103,3 +107,18 @@ def test_the_enums_are_the_dbcs_value_tables():
 def test_the_drivers_do_not_import_the_simulator():
     code = "import sys, drivers; assert not any(m.startswith('plant_sim') for m in sys.modules), sys.modules.keys()"
     subprocess.run([sys.executable, "-c", code], check=True, timeout=60)
+
+
+@given(message=st.sampled_from(DATABASE.messages), data=st.binary(min_size=0, max_size=12))
+def test_raw_decoding_is_cantools_decoding(message, data):
+    """protocol.decode's raw integers (a shift and a mask per signal, laid out from the DBC)
+    are what cantools decodes, for any payload; a short one is a DecodeError either way."""
+    frame = can.Message(arbitration_id=message.frame_id, is_extended_id=False, data=data)
+    try:
+        expected = message.decode_simple(data, decode_choices=False, scaling=False)
+    except DecodeError:
+        with pytest.raises(DecodeError):
+            protocol.decode(frame)
+        return
+    got = protocol.decode(frame)[1]
+    assert got == expected and list(got) == list(expected)

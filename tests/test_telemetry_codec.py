@@ -90,3 +90,23 @@ def test_a_sync_word_inside_a_payload_does_not_confuse_it():
     assert len(decoder.feed(b"\x00" + data[:-1])) == 29  # misaligned start, last one cut
     assert len(decoder.feed(data[-1:])) == 1
     assert decoder.counters.crc_errors == 0 and decoder.counters.bytes_discarded == 1
+
+
+def test_the_same_frames_and_counters_however_the_stream_is_cut():
+    """The decoder's shortcuts (a read that is only the start of a frame, a read that ends
+    inside the next frame) give what decoding the whole stream at once gives."""
+    frames = bytearray(encode_frames(trace(60), 0))
+    frames[7 * SIZE + 20] ^= 0x10  # a bad CRC
+    rng = np.random.default_rng(5)
+    stream = (bytes(frames[:20 * SIZE]) + b"\xa5" + bytes(frames[20 * SIZE:33 * SIZE]) + bytes(frames[40 * SIZE:41 * SIZE - 9])
+              + rng.integers(0, 256, 300, dtype=np.uint8).tobytes() + bytes(frames[41 * SIZE:]))
+    whole = TelemetryDecoder()
+    expected = whole.feed(stream)
+    assert whole.counters.crc_errors >= 1 and whole.counters.frames_lost > 0 and whole.counters.bytes_discarded > 0
+    cuts = [1, 2, 3, SIZE - 1, SIZE, SIZE + 1, 2 * SIZE + 1, 4095]
+    for piece in cuts + [None]:
+        bounds = (list(range(0, len(stream), piece)) if piece else sorted(set(rng.integers(0, len(stream), 80).tolist()))) + [len(stream)]
+        decoder = TelemetryDecoder()
+        got = np.concatenate([decoder.feed(stream[a:b]) for a, b in zip([0, *bounds], bounds)])
+        assert got.tobytes() == expected.tobytes(), piece
+        assert decoder.counters == whole.counters, piece

@@ -8,11 +8,13 @@ and the simulated firmware use. Its value tables are declared as enums in vocabu
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 from typing import cast
 
 import can
 import cantools
+from cantools.database.errors import DecodeError
 
 from .vocabulary import AXES, CONTROLLERS, PID_PARAMS, SMC_PARAMS, TICK_S, AxisState, Controller, ErrorCode, Fault
 
@@ -44,7 +46,38 @@ def decode(frame: can.Message, scaling: bool = False) -> tuple[cantools.database
     """(message, {signal: value}); raw integers by default. KeyError for an unknown ID,
     cantools' DecodeError for a frame of the wrong length."""
     msg = DATABASE.get_message_by_frame_id(frame.arbitration_id)
+    raw = None if scaling else _RAW_DECODERS.get(frame.arbitration_id)
+    if raw is not None:
+        return msg, raw(bytes(frame.data))
     return msg, msg.decode_simple(bytes(frame.data), decode_choices=False, scaling=scaling)
+
+
+def _raw_decoder(msg: cantools.database.can.Message) -> Callable[[bytes], dict] | None:
+    """What msg.decode_simple(data, decode_choices=False, scaling=False) returns, by a shift
+    and a mask per signal (the host decodes every frame it hears; cantools' generic path
+    costs more than the rest of the routing). Laid out once from the DBC; None for a message
+    this cannot decode (big-endian, float or multiplexed signals): cantools decodes those."""
+    signals = msg.signals
+    if any(sig.byte_order != "little_endian" or sig.is_float or sig.is_multiplexer or sig.multiplexer_ids
+           for sig in signals):
+        return None
+    layout = [(sig.name, sig.start, (1 << sig.length) - 1, 1 << sig.length if sig.is_signed else 0) for sig in signals]
+    length = msg.length
+
+    def decode_raw(data: bytes) -> dict:
+        if len(data) < length:
+            raise DecodeError(f"Wrong data size: {len(data)} instead of {length} bytes")
+        word = int.from_bytes(data[:length], "little")  # (excess bytes are ignored, as cantools does)
+        fields = {}
+        for name, start, mask, wrap in layout:
+            value = (word >> start) & mask
+            fields[name] = value - wrap if wrap and value >= wrap >> 1 else value
+        return fields
+
+    return decode_raw
+
+
+_RAW_DECODERS = {m.frame_id: d for m in DATABASE.messages if (d := _raw_decoder(m)) is not None}
 
 
 __all__ = [

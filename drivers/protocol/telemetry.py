@@ -157,11 +157,18 @@ class TelemetryDecoder:
 
     def feed(self, data: bytes) -> np.ndarray:
         raw = self._tail + bytes(data)
+        if len(raw) < self.size and raw.startswith(SYNC):  # the start of a frame, nothing more yet
+            self._tail = raw
+            return np.zeros(0, self.dtype)
         buf = np.frombuffer(raw, dtype=np.uint8)
         starts = self._aligned_frames(raw, buf)
-        if not (len(starts) and starts[-1] + self.size == len(buf)):
-            starts = self._search(buf, starts)
-        keep_from = self._keep_from(buf, starts)
+        end = int(starts[-1]) + self.size if len(starts) else -1
+        if end >= 0 and len(raw) - end < self.size and (raw.startswith(SYNC, end) or raw[end:] in (b"", SYNC[:1])):
+            keep_from = end  # the common case: what is left is the start of the next frame, or nothing
+        else:
+            if not (len(starts) and end == len(buf)):
+                starts = self._search(buf, starts)
+            keep_from = self._keep_from(buf, starts)
         self.bytes_discarded += keep_from - len(starts) * self.size
         self._tail = raw[keep_from:]
         return self._decode(self._rows(buf, starts))
