@@ -109,7 +109,8 @@ class FrameRouter(can.Listener):
                 handler(protocol.decode(msg)[1], previous)
             except Exception as err:  # a frame the stage should never have sent
                 self.error = ProtocolError(f"malformed frame from the stage: {msg} ({err})")
-            self.changed.notify_all()
+            if self._half is None or self.error is not None:  # (a first half alone changes nothing waited for)
+                self.changed.notify_all()
 
     def on_error(self, exc: Exception) -> None:
         with self.changed:

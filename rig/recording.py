@@ -345,12 +345,13 @@ class RunRecording:
             return
         self._see_telemetry(controller, axis)
         ticks = np.asarray(ticks)
+        every_tick = _stage_time(ticks)  # one time column for the signals logged at every frame
         for quantity, values in scaled.items():
-            kept = _run_ends(values) if quantity in STEPWISE else slice(None)
+            kept = _run_ends(values) if quantity in STEPWISE else None
             self._rec.send_columns(
                 _path("telemetry", controller, axis, quantity),
-                indexes=[_stage_time(ticks[kept])],
-                columns=rr.Scalars.columns(scalars=values[kept]),
+                indexes=[every_tick if kept is None else _stage_time(ticks[kept])],
+                columns=rr.Scalars.columns(scalars=values if kept is None else values[kept]),
                 strict=True,  # raise, not just warn, on anything rerun refuses
             )
         self._band(_stage_time(np.asarray(ticks)[[0, -1]]), 2, "stage_time")
