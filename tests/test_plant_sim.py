@@ -87,24 +87,67 @@ def test_pid_misses_come_from_integral_separation():
 
 
 def test_pid_misses_are_in_the_outer_travel_all_short_and_come_from_the_cable():
-    """Table III: X's cable drags beyond +23 mm; arriving there from the centre, the PD part is
-    left stuck short (negative error) outside the integral window. Without the cable those
-    targets are met."""
+    """Table III: X's cable catches on snags beyond +25 mm; arriving there from the centre, the
+    PD part is left stuck short (negative error) outside the integral window, by 7.5-17 um as the
+    snag holds it. Without the snags those targets are met (the cable's smooth drag alone
+    leaves the PD part inside the window)."""
     targets = random_targets(400, seed=0)
     pid = scored_moves("X", "pid", targets)
     missed = np.abs(pid) > 2
     assert missed.sum() >= 2
-    assert np.all(np.abs(targets[missed]) >= 25e-3)
+    assert np.all((targets[missed] >= StageParams().x.cable_slack) | (targets[missed] <= StageParams().x.cable_flip_at))
     assert np.all(pid[missed] < 0)
+    sizes = -pid[missed]
+    window_um = StageParams().pid.integral_window * 1e6
+    assert np.all((sizes >= window_um - 0.2) & (sizes <= 17))  # the window is their floor
+    assert sizes.min() < 10 and np.ptp(sizes) >= 1  # below the old 13 um floor, and spread
     base = StageParams()
-    no_cable = base.with_(x=replace(base.x, cable_drag=0.0))
-    stage = Stage(params=no_cable)
+    no_snags = base.with_(x=replace(base.x, cable_snag_density=0.0, cable_flip_force=0.0))
+    stage = Stage(params=no_snags)
     stage.set_controller("X", "pid")
     for target in targets[missed]:
         stage.move_and_wait("X", float(target) - 1e-3)
         stage.move_and_wait("X", float(target))
         stage.run_for(0.5)
         assert abs(stage.reference_m("X") - target) <= 2e-6
+
+
+def test_at_the_minus_end_the_cable_pushes_the_pid_past_its_target_and_the_smc_holds_it():
+    """Table III's two misses at -37.9 mm are negative too: overshot. Past -37.85 mm the cable's
+    loop flips over and pushes toward -x; the PD part holds against it only once the stage is
+    past the target by more than the integral window. SMC + fine tuning holds it within 2 um,
+    and comes to rest (no hunting under the held force). Without the flip the PID meets it."""
+    base = StageParams()
+    target = -37.95e-3
+    for params, controller in ((base, "pid"), (base, "smc-ft"), (base.with_(x=replace(base.x, cable_flip_force=0.0)), "pid")):
+        stage = Stage(params=params)
+        stage.set_controller("X", controller)
+        stage.move_and_wait("X", -30e-3)
+        stage.move_and_wait("X", target)
+        stage.run_for(0.5)
+        error_um = (stage.reference_m("X") - target) * 1e6
+        if controller == "pid" and params is base:
+            assert -17 < error_um < -base.pid.integral_window * 1e6
+        else:
+            assert abs(error_um) <= 2
+        assert stage._axes["resting"][0] == 1
+    stage = Stage()
+    stage.move_and_wait("X", target)
+    stage.estop()  # drive off: the push slides it on, but only until the flipped loop has relaxed
+    stage.run_for(1.0)
+    assert -base.travel.hard_limit + 1e-3 < stage.reference_m("X") < target
+
+
+def test_pid_pd_part_alone_stops_inside_the_window_where_the_cable_is_free():
+    """Why the window can be 7.5 um: without the integral, the PD part leaves the stage stuck
+    short by the rod's friction over Kp, well inside the window, wherever the cable is free."""
+    base = StageParams()
+    no_integral = base.with_(pid=replace(base.pid, integral_window=0.0))
+    targets = random_targets(400, seed=0)
+    targets = targets[np.abs(targets) < base.x.cable_slack][:150]
+    errors = np.abs(scored_moves("X", "pid", targets, no_integral))
+    assert np.median(errors) > 1  # the PD part does leave it short ...
+    assert errors.max() < base.pid.integral_window * 1e6 - 0.5  # ... but inside the window
 
 
 def test_x_carries_y_so_y_spreads_less():
@@ -119,12 +162,25 @@ def test_x_carries_y_so_y_spreads_less():
 
 
 def test_the_cable_adds_friction_only_on_x_beyond_its_slack():
+    """A smooth drag growing as the square past the slack, and snags no higher than their
+    highest (overlapping ones do not add up); at the - end a push toward -x: X only."""
     base = StageParams()
-    with_cable, without = Stage(), Stage(params=base.with_(x=replace(base.x, cable_drag=0.0)))
+    no_cable = replace(base.x, cable_drag=0.0, cable_snag_density=0.0, cable_flip_force=0.0)
+    with_cable, without = Stage(), Stage(params=base.with_(x=no_cable))
     extra = with_cable._maps[0, 0] - without._maps[0, 0]
     x = with_cable._map_x0 + np.arange(extra.size) / with_cable._map_inv_dx
-    assert np.all(extra[x <= base.x.cable_slack] == 0) and np.all(np.diff(extra[x > base.x.cable_slack]) >= 0)
-    assert extra[np.argmin(np.abs(x - 40e-3))] == pytest.approx(base.x.cable_drag)
+    past = x > base.x.cable_slack
+    assert np.all(extra[~past] == 0)
+    drag = base.x.cable_drag * ((x[past] - base.x.cable_slack) / (40e-3 - base.x.cable_slack)) ** 2
+    snags = extra[past] - drag
+    assert snags.min() > -1e-12 and snags.max() <= base.x.cable_snag_height[1]
+    assert snags.max() > base.x.cable_snag_height[0]
+    assert 0.05 < np.mean(snags > 0.5) < 0.4  # a few per mm of the cable's run, not all of it
+    push = with_cable._maps[0, 2] - without._maps[0, 2]  # the loop's flip at the - end
+    flip = base.x.cable_flip_at
+    reach, full = base.x.cable_flip_reach, (x <= flip - base.x.cable_flip_length) & (x >= flip - base.x.cable_flip_reach / 2)
+    assert np.all(push[(x >= flip) | (x <= flip - reach)] == 0) and np.all(push <= 0)
+    assert full.any() and np.all(push[full] == pytest.approx(-base.x.cable_flip_force))
     assert np.array_equal(with_cable._maps[1], without._maps[1])  # Y has none
 
 
@@ -185,6 +241,100 @@ def test_with_the_washboard_smc_stops_around_its_target_not_short_of_it():
     assert abs(edges[np.argmax(counts)] + 0.25) <= 1.0  # the tallest 0.5 um bin within 1 um of zero
     without = scored_moves("X", "smc", targets, StageParams().with_(smc=params.smc))
     assert direction_of_travel_bias(targets, without) < -0.3 * without.std()
+
+
+def _moves_after_which_a_held_axis_still_moves(params, axis, controller, targets, hold_s=2.0):
+    """Targets after which the axis, done and held for hold_s, changed its encoder count or is not at rest."""
+    stage = Stage(params=params)
+    stage.set_controller(axis, controller)
+    moving = []
+    for target in targets:
+        stage.move_and_wait(axis, float(target))
+        stage.run_for(0.5)
+        before = stage.encoder_counts(axis)
+        stage.run_for(hold_s)
+        if stage.encoder_counts(axis) != before or not stage.is_quiescent():
+            moving.append(float(target))
+    return moving
+
+
+@pytest.mark.parametrize("axis", ["X", "Y"])
+@pytest.mark.parametrize("controller", ["smc", "smc-ft", "pid"])
+def test_held_axes_come_to_rest(axis, controller):
+    """After each move the axis holds still: no count changes over 2 s and the physics at rest."""
+    assert _moves_after_which_a_held_axis_still_moves(StageParams(), axis, controller, fig11_targets(250)[::120]) == []
+
+
+def test_with_the_washboard_a_held_smc_axis_hunts():
+    """Why the washboard is off (docs/plant-model.md, "Fig. 12"): resting with its bristles
+    unloaded, the stage is kicked by the SMC at each count change and does not come to rest."""
+    params = with_overrides(StageParams(), WASHBOARD)
+    assert _moves_after_which_a_held_axis_still_moves(params, "Y", "smc", fig11_targets(250)[::60])
+
+
+def test_the_settled_hold_drives_one_voltage_while_the_encoder_stays_in_its_band():
+    """smc.hold_band_counts (off by default): once a move is done a count change inside the
+    band does not re-enter the reaching law; the voltage is the static one of the settled count."""
+    assert StageParams().smc.hold_band_counts == 0
+    params = with_overrides(StageParams(), {**WASHBOARD, "smc.hold_band_counts": 3})
+    stage = Stage(params=params)
+    stage.set_controller("Y", "smc")
+    smc = params.smc
+    changed_inside = 0
+    for target in fig11_targets(250)[::60][:12]:
+        stage.move_and_wait("Y", float(target))
+        rec = stage._rec("Y")
+        settled_count = int(rec["enc"])
+        e1 = stage.axis_records()[1]["target"] - settled_count * params.encoder.resolution
+        static = smc.mu / smc.p2 * max(-1.0, min(1.0, smc.p1 * e1 / smc.d)) / params.motor.accel_per_volt
+        stage.enable_trace(1, 4096)
+        stage.run_for(0.2)
+        trace = stage.take_trace()
+        stage.enable_trace(0)
+        inside = np.abs(trace["Y.encoder"] - settled_count) <= 3
+        assert inside[0]
+        until_out = np.cumprod(inside).astype(bool)  # up to the first sample outside, if any
+        np.testing.assert_allclose(trace["Y.voltage"][until_out], static, rtol=0, atol=1e-12)
+        changed_inside += np.unique(trace["Y.encoder"][until_out]).size > 1
+    assert changed_inside  # the stage did change counts inside the band (without the hold: kicks)
+
+
+def test_falling_bristle_damping_is_off_by_default_and_falls_with_speed():
+    """friction.sigma1_speed vd (off by default: sigma1*z'): the damping force is
+    sigma1*exp(-(v/vd)^2)*v, all of sigma1 at rest, nearly none at a few vd."""
+    from plant_sim.model.axis_record import new_axes
+    from plant_sim.model.physics import _derivatives
+
+    assert StageParams().friction.sigma1_speed == 0
+    params = with_overrides(StageParams(), {"friction.sigma1": 150.0, "friction.sigma1_speed": 2e-5})
+    rec = new_axes(params, 1)[0]
+    f = params.friction
+    z, u = 1e-6, 0.0
+
+    def damping(v):  # the friction force less its spring and viscous parts
+        _, accel, _ = _derivatives(rec, 0.0, v, z, u, f.Fc, 0.0, 0.0)
+        force = -(accel + rec["a_emf"] * v) * rec["mass"]
+        return force - f.sigma0 * z - f.sigma2 * v
+
+    for v in (1e-6, 1e-5, 2e-5, 6e-5):
+        assert damping(v) == pytest.approx(150.0 * np.exp(-((v / 2e-5) ** 2)) * v, rel=1e-9, abs=1e-15)
+
+
+def test_bristle_slip_is_off_by_default_and_keeps_the_bristles_within_the_local_level():
+    """friction.bristle_slip: bristles loaded past g/sigma0 (the stage has come onto a spot of
+    lower friction) slip back to it at once; without it LuGre leaves them there."""
+    from plant_sim.model.axis_record import new_axes
+    from plant_sim.model.physics import _rk4
+
+    assert StageParams().friction.bristle_slip == 0
+    f = StageParams().friction
+    fc, fs_excess, v = 0.5 * f.Fc, 0.0, 1e-6  # a spot of half the mean level
+    z = f.Fc / f.sigma0  # loaded to the mean level
+    for slip, expect_clipped in ((0, False), (1, True)):
+        rec = new_axes(with_overrides(StageParams(), {"friction.bristle_slip": slip}), 1)[0]
+        _, _, z_end = _rk4(rec, 0.0, v, z, 0.0, fc, fs_excess, 0.0, TS / 2)
+        assert (z_end == pytest.approx(fc / f.sigma0, rel=1e-12)) == expect_clipped
+        assert abs(z_end) <= z
 
 
 def test_fig13_smc_follows_the_profile_better_than_pid():
