@@ -120,7 +120,8 @@ def _execute(call, directory: Path, discard: bool = False, remove_folder: bool =
                       f"continue with: rig resume {directory}")
         raise typer.Exit(EXIT_INTERRUPTED)
     except (StationUnreachable, WrongStage) as err:  # nothing was measured: no resume to advise
-        kept = "" if discard and runner.discard_unused(directory, remove_folder) else f"; {directory} is kept"
+        kept = "" if discard and runner.discard_unused(directory, remove_folder) \
+            else f"; {directory} is kept: continue with rig resume {directory}"
         console.print(f"[red]rig: {escape(str(err))}{escape(kept)}[/]", highlight=False)
         raise typer.Exit(err.exit_code)
     except BAD_INPUT as err:
@@ -130,7 +131,7 @@ def _execute(call, directory: Path, discard: bool = False, remove_folder: bool =
                       f"continue with: rig resume {directory}")
         raise typer.Exit(err.exit_code)
     except (RigError, StageError) as err:  # the drivers' errors are the stage's: exit 3
-        console.print(f"[red]{type(err).__name__}: {escape(str(err))}[/]\nFinished targets are in {directory}; "
+        console.print(f"[red]{type(err).__name__}: {escape(str(err))}.[/] Finished targets are in {directory}; "
                       f"continue with: rig resume {directory}")
         raise typer.Exit(getattr(err, "exit_code", EXIT_STAGE))
     colour = "green" if summary["outcome"] == "pass" else "red"

@@ -133,7 +133,10 @@ class Connection:
                 if self._died is None and not self.simulator.alive():
                     self._died = self.simulator.death_note()
                 if self._died is not None and self._client is not None:
-                    self._client.bus.shutdown()
+                    try:  # wakes the blocked call, which then raises StageDied
+                        self._client.bus.shutdown()
+                    except (can.CanError, OSError):
+                        pass  # the adapter's other end is gone with the stage: closing it may fail, nothing to save
                     return
 
         threading.Thread(target=watch, name="plant-sim watchdog", daemon=True).start()

@@ -458,8 +458,9 @@ def _connect(stack: contextlib.ExitStack, station: Station, seed: int, directory
         return stack.enter_context(Connection(station, seed, directory, controller, recording,
                                               telemetry_file=telemetry_file))
     except (can.CanError, OSError) as err:
-        where = f"CAN {station.can}" if not station.simulated else "the simulated stage"
-        raise StationUnreachable(f"cannot reach the stage ({where}, telemetry {station.telemetry_port}): "
+        where = f"CAN {station.can}, telemetry {station.telemetry_port}" if not station.simulated \
+            else f"the simulated stage for {controller}"
+        raise StationUnreachable(f"cannot reach the stage ({where}): "
                                  f"{str(err).splitlines()[0] if str(err) else type(err).__name__}") from None
 
 

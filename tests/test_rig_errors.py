@@ -55,3 +55,4 @@ def test_a_run_that_ends_in_an_error_exits_with_its_code_and_says_why_in_one_lin
     exit_code, lines = rig_in_process(capsys, "run", "random", "-o", "count=2", "--rerun", "off", "--out", tmp_path / "run")
     assert exit_code == code
     assert lines[0].startswith(says), lines
+    assert len(lines) == 1, lines  # what failed and what to do, on one line
