@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import json
 import sys
-import tomllib
 from pathlib import Path
 
 import pandas as pd
@@ -17,7 +16,7 @@ from rig.results import row_problem
 from rig.runner import check_run_directory
 from test_plans import Limit, Measurement, PlanError, checked_measurements, find_plan
 from tests.test_cli_inputs import rig_in_process
-from tests.test_plan_plugins import install, rig_with
+from tests.test_plan_plugins import install, install_project, rig_with
 
 ROOT = Path(__file__).resolve().parents[1]
 HOSTILE = ROOT / "benchmarks" / "repro" / "hostile_plans"
@@ -25,11 +24,7 @@ HOSTILE = ROOT / "benchmarks" / "repro" / "hostile_plans"
 
 @pytest.fixture(scope="module")
 def hostile_site(tmp_path_factory) -> Path:
-    project = tomllib.loads((HOSTILE / "pyproject.toml").read_text())
-    site = tmp_path_factory.mktemp("site")
-    install(site, project["project"]["name"], project["project"]["entry-points"]["stagerig.plans"],
-            HOSTILE / "hostile_plans")
-    return site
+    return install_project(tmp_path_factory, HOSTILE, "hostile_plans")
 
 
 @pytest.fixture

@@ -42,14 +42,18 @@ def rig_with(site: Path | str, *args: str) -> subprocess.CompletedProcess:
                           text=True, capture_output=True, timeout=600)
 
 
+def install_project(tmp_path_factory, project_dir: Path, package: str) -> Path:
+    """A site folder holding the plan package of project_dir, installed as its pyproject.toml says."""
+    project = tomllib.loads((project_dir / "pyproject.toml").read_text())
+    site = tmp_path_factory.mktemp("site")
+    install(site, project["project"]["name"], project["project"]["entry-points"]["stagerig.plans"], project_dir / package)
+    return site
+
+
 @pytest.fixture(scope="module")
 def example_site(tmp_path_factory) -> Path:
     """The example plan installed as its pyproject.toml says."""
-    project = tomllib.loads((EXAMPLE / "pyproject.toml").read_text())
-    site = tmp_path_factory.mktemp("site")
-    install(site, project["project"]["name"], project["project"]["entry-points"]["stagerig.plans"],
-            EXAMPLE / "repeatability_plan")
-    return site
+    return install_project(tmp_path_factory, EXAMPLE, "repeatability_plan")
 
 
 @pytest.mark.e2e  # runs the rig as a process
