@@ -21,6 +21,18 @@ class TelemetryGap(StageError):
     A reading from further off could be anything."""
 
 
+class TelemetryUntrusted(StageError):
+    """Telemetry frames one stage could not have sent: a second stream on the port (a seq
+    taken again or going back, more frames than one a tick), or frames stamped later than
+    the stage's clock. Every later wait and query of that telemetry raises it again."""
+
+    PREFIX = "the telemetry cannot be trusted: "
+
+    def __init__(self, seen: str):
+        self.seen = seen
+        super().__init__(self.PREFIX + seen)
+
+
 class StageFault(StageError):
     """The stage reported a fault (or an emergency stop) on an axis; `tick` is the stage
     clock of the report when known."""
@@ -74,4 +86,4 @@ class TargetOutOfRange(StageError, ValueError):
 
 
 __all__ = ["CommandRejected", "ForeignCommand", "ForeignNode", "MoveStopped", "ProtocolError", "StageError", "StageFault", "StageTimeout", "TargetOutOfRange",
-           "TelemetryGap", "TelemetryTimeout"]
+           "TelemetryGap", "TelemetryTimeout", "TelemetryUntrusted"]

@@ -18,6 +18,12 @@ The stage clock only goes forward, so a frame whose tick does not lie between th
 kept before it and the one after it (a tick far ahead, or back) is dropped and counted
 (counters.ticks_rejected), however good its CRC. So each frame is given out once the next
 one has come.
+
+Frames one stage could not have sent make the telemetry untrusted (TelemetryUntrusted, from
+every later wait and query): a seq taken again or going back (a second stream on the port),
+more frames than one a tick for the stage time between them, or (with `stage_clock`, the
+stage's clock as the CAN side reads it) a frame stamped later than the stage's clock was
+when it came.
 """
 
 from __future__ import annotations
@@ -33,7 +39,7 @@ import numpy as np
 import serial
 import serial.threaded
 
-from .errors import StageError, TelemetryGap, TelemetryTimeout
+from .errors import StageError, TelemetryGap, TelemetryTimeout, TelemetryUntrusted
 from .protocol import AXES, TICK_S
 from .protocol.telemetry import TelemetryCounters, TelemetryDecoder, frame_dtype
 
@@ -61,6 +67,7 @@ class TelemetryHistory:
         self.keep_ticks = keep_ticks
         self.name = name  # for messages: "telemetry port /dev/ttyUSB0"
         self.before_blocking: Callable[[int], None] | None = None  # tick -> None: have the stage run there (lockstep)
+        self.stage_clock: Callable[[], int] | None = None  # the stage's clock now, from the CAN side (StageClient.ping)
         self.latest = -1  # tick of the newest frame
         self._pull = pull
         self._sinks: list[Sink] = list(sinks)
@@ -71,6 +78,8 @@ class TelemetryHistory:
         self._cursor = 0  # stream index of the next frame read_batch returns
         self._dropped_tick = -1  # the last tick that fell out of the history
         self._error: Exception | None = None
+        self._untrusted: str | None = None  # what showed the frames are not one stage's: raised from then on
+        self._clock_checked = -1  # frames up to this tick were no later than the stage's clock
         self._changed = threading.Condition()
 
     # ---- filling it -----------------------------------------------------------------
@@ -101,7 +110,17 @@ class TelemetryHistory:
             self._error = error
             self._changed.notify_all()
 
+    def untrust(self, seen: str) -> TelemetryUntrusted:
+        """Frames one stage could not have sent: every wait and query raises from now on."""
+        with self._changed:
+            if self._untrusted is None:
+                self._untrusted = f"{seen} ({self.name})"
+            self._changed.notify_all()
+            return TelemetryUntrusted(self._untrusted)
+
     def _check(self) -> None:
+        if self._untrusted is not None:
+            raise TelemetryUntrusted(self._untrusted)
         if self._error is not None:
             raise StageError(f"{self.name}: {self._error}")
 
@@ -153,7 +172,27 @@ class TelemetryHistory:
 
     def _kept(self, tick: int, what: str) -> None:
         if self._dropped_tick >= tick:
-            raise TelemetryGap(f"{what} stage tick {tick} is no longer kept (the last {self.keep_ticks} ticks are)")
+            ran = self.latest - tick
+            raise TelemetryGap(f"{what} stage tick {tick} is no longer kept: the stage clock had run {ran} ticks "
+                               f"({ran * TICK_S:.1f} s of stage time) past it before it was read, and the last "
+                               f"{self.keep_ticks} are kept (a stage running faster than real time while the host "
+                               f"was slow to ask)")
+
+    def _not_ahead(self, tick: int) -> None:
+        """Before a reading up to stage tick `tick`: every frame that has come was sent
+        before the stage's clock is read now (stage_clock), so none may be stamped later.
+        A stream stamped ahead would hand out, for a tick, what the stage did before it."""
+        with self._changed:
+            self._check()
+            if self.stage_clock is None or tick <= self._clock_checked:
+                return
+            latest = self.latest
+        clock = int(self.stage_clock())
+        if latest > clock:
+            raise self.untrust(f"telemetry runs ahead of the stage's clock by {latest - clock} ticks (a frame at "
+                               f"stage tick {latest} had come when the stage's clock read {clock})")
+        with self._changed:
+            self._clock_checked = max(self._clock_checked, latest)
 
     def _near(self, tick: int) -> tuple[np.ndarray, int]:
         """The frames around stage tick `tick` (NEIGHBOURS either side) and the index among
@@ -187,6 +226,7 @@ class TelemetryHistory:
         """The first frame at or after stage tick `tick`, waiting for it (timeout_for(tick)
         unless given). TelemetryGap if it is more than NEAR_PERIODS frame periods from the tick."""
         self.wait_for(tick, timeout_s)
+        self._not_ahead(tick)
         with self._changed:
             window, k = self._near(tick)
             self._near_enough(tick, int(window["tick"][k]), window, k)
@@ -212,6 +252,7 @@ class TelemetryHistory:
         """Every frame from start_tick to end_tick (both included), once a frame at or after
         end_tick has come; empty over a gap. TelemetryGap if start_tick is no longer kept."""
         self.wait_for(end_tick, timeout_s)
+        self._not_ahead(end_tick)
         with self._changed:
             self._kept(start_tick, "the trace from")
             return self._slice(self._index(start_tick), self._index(end_tick + 1))
@@ -222,7 +263,7 @@ class TelemetryHistory:
         if self._pull is not None and self._end <= self._cursor:
             self.add(self._pull(timeout))
         with self._changed:
-            self._changed.wait_for(lambda: self._end > self._cursor or self._error, timeout)
+            self._changed.wait_for(lambda: self._end > self._cursor or self._error or self._untrusted, timeout)
             self._check()
             start, self._cursor = self._cursor, self._end
             return self._slice(start, self._end)
@@ -240,6 +281,8 @@ class TelemetryReader(TelemetryHistory):
         self._held = np.zeros(0, self.dtype)  # the newest frame, until the next shows it fits
         self._last_tick = -1  # of the last frame given out
         self._ticks_rejected = 0
+        self._seq_seen: int | None = None  # of the last frame decoded
+        self._given: tuple[int, int] | None = None  # (seq, tick) of the last frame given out
         self._closing = False
         self.serial.reset_input_buffer()
         self._thread = _PortReader(self.serial, lambda: _Frames(self))
@@ -247,7 +290,7 @@ class TelemetryReader(TelemetryHistory):
         self._thread.start()
 
     def _received(self, data: bytes) -> None:
-        self.add(self._in_order(self._decoder.feed(data)))
+        self.add(self._paced(self._in_order(self._one_stream(self._decoder.feed(data)))))
 
     def _lost(self, error: Exception | None) -> None:
         if not self._closing:
@@ -274,6 +317,31 @@ class TelemetryReader(TelemetryHistory):
             self._last_tick = int(out["tick"][-1])
         return out
 
+    def _one_stream(self, frames: np.ndarray) -> np.ndarray:
+        """The frames as they came, if their seqs run forward from the last one's (a gap is
+        frames lost); a seq taken again or going back is a second stream: untrusted, none."""
+        if self._untrusted is not None:
+            return frames[:0]
+        if not len(frames):
+            return frames
+        seen = seq_taken_again(frames["seq"], self._seq_seen)
+        self._seq_seen = int(frames["seq"][-1])
+        if seen is not None:
+            self.untrust(f"{seen}: a second stream on the port")
+            return frames[:0]
+        return frames
+
+    def _paced(self, frames: np.ndarray) -> np.ndarray:
+        """The frames given out, if the stage could have sent them: at most one a tick."""
+        if not len(frames):
+            return frames
+        seen = too_many_frames(frames["seq"], frames["tick"], self._given)
+        self._given = int(frames["seq"][-1]), int(frames["tick"][-1])
+        if seen is not None:
+            self.untrust(seen)
+            return frames[:0]
+        return frames
+
     @property
     def counters(self) -> TelemetryCounters:
         """frames, crc_errors, bytes_discarded, frames_lost (sequence gaps), ticks_rejected."""
@@ -291,6 +359,42 @@ class TelemetryReader(TelemetryHistory):
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+def _steps(values: np.ndarray, before: int | None) -> tuple[np.ndarray, np.ndarray]:
+    """(each value but the first, the value before it), the first after `before` if given."""
+    values = values.astype(np.int64)
+    if before is None:
+        return values[1:], values[:-1]
+    return values, np.concatenate([[before], values[:-1]])
+
+
+def seq_taken_again(seq: np.ndarray, before: int | None) -> str | None:
+    """What shows that these seqs (as they came, after `before`) are not one counter running
+    forward, which wraps at 2**32: a seq the same as the one before, or behind it."""
+    now, then = _steps(seq, before)
+    step = (now - then) % (1 << 32)
+    bad = np.flatnonzero((step == 0) | (step >= 1 << 31))
+    if not len(bad):
+        return None
+    i = int(bad[0])
+    if step[i] == 0:
+        return f"seq {now[i]} came twice in a row"
+    return f"seq {now[i]} came after seq {then[i]}"
+
+
+def too_many_frames(seq: np.ndarray, tick: np.ndarray, before: tuple[int, int] | None) -> str | None:
+    """What shows that these frames (ticks rising, after the frame (seq, tick) `before`) are
+    more than the stage sends: at most one a tick, so seq runs ahead by no more than the tick."""
+    seq_now, seq_then = _steps(seq, None if before is None else before[0])
+    tick_now, tick_then = _steps(tick, None if before is None else before[1])
+    frames = (seq_now - seq_then) % (1 << 32)
+    bad = np.flatnonzero(frames > tick_now - tick_then)
+    if not len(bad):
+        return None
+    i = int(bad[0])
+    return (f"seq {seq_then[i]} to {seq_now[i]} is {frames[i]} frames from stage tick {tick_then[i]} to {tick_now[i]}, "
+            f"more than the stage sends (one a tick at most)")
 
 
 class _Frames(serial.threaded.Protocol):
