@@ -179,9 +179,11 @@ class TelemetryHistory:
                                f"was slow to ask)")
 
     def _not_ahead(self, tick: int) -> None:
-        """Before a reading up to stage tick `tick`: every frame that has come was sent
-        before the stage's clock is read now (stage_clock), so none may be stamped later.
-        A stream stamped ahead would hand out, for a tick, what the stage did before it."""
+        """After a reading at stage tick `tick` (not yet handed out): every frame that has
+        come was sent before the stage's clock is read now (stage_clock, a PING), so none may
+        be stamped later. A stream stamped ahead would give, for a tick, what the stage did
+        before it. Asked once per reading past the frames checked last: a trace (between)
+        is covered by the reading after it, and costs no round trip of its own."""
         with self._changed:
             self._check()
             if self.stage_clock is None or tick <= self._clock_checked:
@@ -226,11 +228,15 @@ class TelemetryHistory:
         """The first frame at or after stage tick `tick`, waiting for it (timeout_for(tick)
         unless given). TelemetryGap if it is more than NEAR_PERIODS frame periods from the tick."""
         self.wait_for(tick, timeout_s)
+        try:
+            with self._changed:
+                window, k = self._near(tick)
+                self._near_enough(tick, int(window["tick"][k]), window, k)
+        except TelemetryGap:
+            self._not_ahead(tick)  # a stream stamped ahead is the cause to name, if it is one
+            raise
         self._not_ahead(tick)
-        with self._changed:
-            window, k = self._near(tick)
-            self._near_enough(tick, int(window["tick"][k]), window, k)
-            return window[k]
+        return window[k]
 
     def at(self, tick: int, column: str, timeout_s: float | None = None) -> float:
         """`column` at stage tick `tick`, interpolated between the frames either side of it
@@ -252,10 +258,13 @@ class TelemetryHistory:
         """Every frame from start_tick to end_tick (both included), once a frame at or after
         end_tick has come; empty over a gap. TelemetryGap if start_tick is no longer kept."""
         self.wait_for(end_tick, timeout_s)
-        self._not_ahead(end_tick)
-        with self._changed:
-            self._kept(start_tick, "the trace from")
-            return self._slice(self._index(start_tick), self._index(end_tick + 1))
+        try:
+            with self._changed:
+                self._kept(start_tick, "the trace from")
+                return self._slice(self._index(start_tick), self._index(end_tick + 1))
+        except TelemetryGap:
+            self._not_ahead(end_tick)  # a stream stamped ahead is the cause to name, if it is one
+            raise
 
     def read_batch(self, timeout: float = 1.0) -> np.ndarray:
         """Every frame since the last call (waiting up to `timeout` s for one); maybe empty.

@@ -176,3 +176,19 @@ def test_a_wait_lasts_5_s_plus_the_stage_time_still_to_come_at_most_60_s():
     assert history.timeout_for(history.latest + 31_000) == pytest.approx(5.0 + 31_000 * TICK_S)
     assert history.timeout_for(history.latest) == 5.0
     assert history.timeout_for(history.latest + 10 ** 7) == 60.0
+
+
+def test_a_trace_costs_no_round_trip_and_is_covered_by_the_reading_after_it():
+    history, asked = history_with_clock(np.arange(0, 9800, PERIOD) + 15000, clock=9800)
+    assert len(history.between(15000, 16000)) == 21 and len(asked) == 1  # handed out, not asked
+    with pytest.raises(TelemetryUntrusted, match="ahead of the stage's clock"):
+        history.at(16000, "X.reference")  # the plan's reading after its trace, before it scores either
+
+
+def test_a_gap_from_a_stream_stamped_ahead_names_that_cause():
+    history = TelemetryHistory(keep_ticks=1000)
+    for start in range(0, 10_000, 1000):
+        history.add(TelemetryDecoder().feed(wire(range(start, start + 1000), first_seq=start).tobytes()))
+    history.stage_clock = lambda: 4000
+    with pytest.raises(TelemetryUntrusted, match="telemetry runs ahead of the stage's clock by 5999 ticks"):
+        history.between(100, 200)
