@@ -192,3 +192,48 @@ def test_a_gap_from_a_stream_stamped_ahead_names_that_cause():
     history.stage_clock = lambda: 4000
     with pytest.raises(TelemetryUntrusted, match="telemetry runs ahead of the stage's clock by 5999 ticks"):
         history.between(100, 200)
+
+
+# ---- end to end: `rig run` behind a tap on the telemetry port (benchmarks/repro/telemetry_*.py) ----
+def _twin_before(frames: np.ndarray) -> np.ndarray:
+    """A second stream's frame (same seq and tick, the reference 10 um off) before each real one."""
+    from rig.testing.hostile import twin_frames
+
+    both = twin_frames(10e-6)(frames)
+    out = both.copy()
+    out[0::2], out[1::2] = both[1::2], both[0::2]
+    return out
+
+
+def _ahead(frames: np.ndarray) -> np.ndarray:
+    frames = frames.copy()
+    frames["tick"] += 15000
+    return frames
+
+
+@pytest.mark.e2e
+@pytest.mark.parametrize(("change", "said"), [
+    (_twin_before, "came twice in a row: a second stream on the port"),
+    (_ahead, "telemetry runs ahead of the stage's clock by "),
+], ids=["second stream before the real one", "ticks 15000 ahead"])
+def test_the_rig_stops_with_exit_3_on_telemetry_one_stage_could_not_send(tmp_path, change, said):
+    """The hostile lab's bench (plant-sim on slcan, a tap on the telemetry pty), with the
+    station's plant-sim in lockstep: each attack is seen the same way every time."""
+    from rig.testing.hostile import TelemetryTap, bench, finish, frame_mangle, start_rig, station_file, wait_rows
+
+    with bench() as ep:
+        tap = TelemetryTap(ep["telemetry"])
+        try:
+            station = station_file(tmp_path, ep["can"][0], tap.port)
+            station.write_text(station.read_text().replace('name = "hostile"\n', 'name = "hostile"\nplant_sim = true\n'))
+            out = tmp_path / "run"
+            proc = start_rig("run", "random", "--controller", "smc-ft", "--seed", "1", "--rerun", "off",
+                             "-o", "count=12", "--station", str(station), "--out", str(out))
+            assert wait_rows(out, 3, proc)
+            tap.mangle = frame_mangle(change)()
+            rc, text, hung = finish(proc)
+        finally:
+            tap.close()
+    assert not hung and rc == 3, text
+    assert "TelemetryUntrusted: the telemetry cannot be trusted: " in text and said in text, text
+    assert "Traceback" not in text
