@@ -21,6 +21,7 @@ if __name__ == "__main__":  # `python -m rig.cli`: signals handled during the im
     _START_UP_SIGINT = handle_signals_until_started()
 
 import functools
+import os
 import signal
 import sys
 from pathlib import Path
@@ -138,8 +139,15 @@ def _execute(call, directory: Path, discard: bool = False, remove_folder: bool =
 
 
 def _check_junit(junit: Path | None) -> None:
-    if junit is not None and not junit.parent.is_dir():
+    """Before anything runs: a JUnit file that cannot be written would end a finished run in an error."""
+    if junit is None:
+        return
+    if not junit.parent.is_dir():
         raise OptionError(f"--junit {junit}: no directory {junit.parent}")
+    if junit.is_dir():
+        raise OptionError(f"--junit {junit} is a folder: give the XML file's name, e.g. --junit {junit / 'junit.xml'}")
+    if not os.access(junit if junit.exists() else junit.parent, os.W_OK):
+        raise OptionError(f"--junit {junit}: cannot write there")
 
 
 def _run_and_finish(call, directory: Path, spec: runner.RunSpec, junit: Path | None, **kwargs) -> None:
@@ -235,7 +243,7 @@ def campaign_command(
     spec: Path = typer.Argument(..., help="the campaign spec (TOML, see docs/campaign.md)"),
     out: Optional[Path] = typer.Option(None, help="campaign directory (default campaigns/<spec name>/); an existing one is continued"),
     scheduler: Optional[str] = typer.Option(None, help="a running Dask scheduler, tcp://HOST:8786 (default: a cluster of this machine's cores)"),
-    workers: Optional[int] = typer.Option(None, help="workers of the embedded cluster (default: one per core)"),
+    workers: Optional[int] = typer.Option(None, min=1, help="workers of the embedded cluster (default: one per core)"),
 ):
     """Run the plans on many simulated units (parameters within tolerance) on Dask; yield per controller."""
     from . import campaign
@@ -314,10 +322,12 @@ def view_command(
     directory: Path = typer.Argument(..., help="a run directory"),
     web: bool = typer.Option(False, "--web", help="serve Rerun's web viewer on 127.0.0.1 and print its URL; "
                                                   "runs until Ctrl-C (for a machine without a display)"),
-    port: int = typer.Option(9090, help="--web: the web viewer's HTTP port"),
-    grpc_port: int = typer.Option(9877, help="--web: the port of the gRPC server the web viewer reads from"),
+    port: int = typer.Option(9090, min=1, max=65535, help="--web: the web viewer's HTTP port"),
+    grpc_port: int = typer.Option(9877, min=1, max=65535, help="--web: the port of the gRPC server the web viewer reads from"),
 ):
     """Open the run's Rerun recording in the viewer (exit 2: no recording, or no display without --web)."""
+    if web and port == grpc_port:
+        raise _usage(f"--port and --grpc-port must differ (both are {port})")
     try:
         # rerun takes seconds to import: only for the command that needs it
         from .recording import NoDisplay, view

@@ -153,6 +153,7 @@ def _judge(significant: bool, change: float, margin: float, better_when_up: bool
 
 def compare_errors(a: np.ndarray, b: np.ndarray, tolerance_um: float = TOLERANCE_UM, alpha: float = ALPHA) -> dict:
     """Every metric of B against A, with its test and verdict, and the overall verdict."""
+    check_alpha(alpha)
     a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
     if a.size < 2 or b.size < 2:
         raise CompareError(f"too few targets to compare ({a.size} and {b.size})")
@@ -177,8 +178,16 @@ def compare_errors(a: np.ndarray, b: np.ndarray, tolerance_um: float = TOLERANCE
             "metrics": metrics, "verdict": overall}
 
 
+def check_alpha(alpha: float) -> float:
+    """A significance level: 0 < alpha < 1 (0 or 1 and beyond would call nothing or everything significant)."""
+    if not (math.isfinite(alpha) and 0.0 < alpha < 1.0):
+        raise CompareError(f"--alpha is a significance level between 0 and 1 (e.g. 0.01), not {alpha:g}")
+    return alpha
+
+
 def compare_runs(directories: list[Path], pairs: dict[str, str] | None = None, alpha: float = ALPHA) -> list[dict]:
     """One comparison per plan, candidate run, controller pair and axis."""
+    check_alpha(alpha)
     runs = [load_run(d) for d in directories]
     baselines: dict[str, Run] = {}
     out = []

@@ -265,3 +265,42 @@ def test_the_example_station_files_controller_table_loads_when_uncommented(tmp_p
     station = Station.load(station_file(tmp_path, text))
     assert station.controller["smc.mu"] == 1.068 and station.controller["profile.vmax"] == 0.024
     assert len(station.controller) == 9
+
+
+# ---- the other commands' arguments --------------------------------------------------------------
+@pytest.mark.parametrize("command", [["run", "random", "-o", "count=2", "--rerun", "off"], ["resume"], ["compare"]])
+def test_junit_at_a_folder_is_refused_before_anything_runs(capsys, tmp_path, command):
+    folder = tmp_path / "reports"
+    folder.mkdir()
+    where = {"run": ["--out", tmp_path / "out"], "resume": [tmp_path / "out"], "compare": [tmp_path / "a", tmp_path / "b"]}
+    code, lines = rig_in_process(capsys, *command, *where[command[0]], "--junit", folder)
+    assert code == 2 and len(lines) == 1 and f"--junit {folder} is a folder" in lines[0], lines
+    assert not (tmp_path / "out").exists() and not any(folder.iterdir())
+
+
+def two_runs(tmp_path):
+    from tests.test_run_dirs import random_run_dir
+
+    a = random_run_dir(tmp_path / "a", errors=[0.1, -0.4, 1.9])
+    return a, random_run_dir(tmp_path / "b", errors=[0.3, 1.2, -1.0])
+
+
+@pytest.mark.parametrize("alpha", ["2", "0", "1", "-0.01", "nan", "inf"])
+def test_compare_alpha_outside_0_to_1_is_one_line_and_exit_2(capsys, tmp_path, alpha):
+    a, b = two_runs(tmp_path)
+    code, lines = rig_in_process(capsys, "compare", a, b, "--alpha", alpha)
+    assert code == 2 and len(lines) == 1 and "--alpha is a significance level between 0 and 1" in lines[0], lines
+
+
+def test_compare_takes_an_alpha_inside_0_to_1(capsys, tmp_path):
+    a, b = two_runs(tmp_path)
+    code, _ = rig_in_process(capsys, "compare", a, b, "--alpha", "0.05")
+    assert code == 0
+
+
+@pytest.mark.parametrize("ports, says", [(["--port", "99999"], "--port"), (["--port", "0"], "--port"),
+                                         (["--grpc-port", "70000"], "--grpc-port"),
+                                         (["--port", "9000", "--grpc-port", "9000"], "must differ")])
+def test_view_web_ports_out_of_range_are_one_line_and_exit_2(capsys, tmp_path, ports, says):
+    code, lines = rig_in_process(capsys, "view", tmp_path, "--web", *ports)
+    assert code == 2 and len(lines) == 1 and says in lines[0], lines
