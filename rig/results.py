@@ -9,7 +9,7 @@
     DIR/can-<controller>.asc, .log   the CAN traffic (ASC and candump), per controller and session
     DIR/run.rrd        the Rerun recording
     DIR/run.sha256     the digest of what run.json said when the run began (so a later edit is seen)
-    DIR/rig.lock       flock'ed by the rig working in DIR (run, resume, report); holds its pid
+    DIR/rig.lock       flock'ed by the rig working in DIR (run, resume, report); holds its pid; removed when it is done
 """
 
 from __future__ import annotations
@@ -38,24 +38,30 @@ LOCK_NAME = "rig.lock"
 
 class RunFolderLock:
     """DIR/rig.lock, flock'ed while one rig works in DIR: a second rig is refused at once
-    (RunDirectoryError naming the holder's pid) instead of writing into the same files."""
+    (RunDirectoryError naming the holder's pid) instead of writing into the same files.
+    The holder removes it when done, so a folder no rig works in has none."""
 
     def __init__(self, directory: Path):
         self.directory = Path(directory)
         self._file = None
 
     def __enter__(self):
-        try:
-            self._file = open(self.directory / LOCK_NAME, "a+")
-        except OSError as err:
-            raise RunDirectoryError(f"cannot lock the run folder {self.directory}: {err.strerror or err}") from None
-        try:
-            fcntl.flock(self._file, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            self._file.seek(0)
-            pid = self._file.read().strip() or "unknown"
-            self._file.close()
-            raise RunDirectoryError(f"{self.directory} is in use by another rig (pid {pid})") from None
+        path = self.directory / LOCK_NAME
+        while True:
+            try:
+                self._file = open(path, "a+")
+            except OSError as err:
+                raise RunDirectoryError(f"cannot lock the run folder {self.directory}: {err.strerror or err}") from None
+            try:
+                fcntl.flock(self._file, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                self._file.seek(0)
+                pid = self._file.read().strip() or "unknown"
+                self._file.close()
+                raise RunDirectoryError(f"{self.directory} is in use by another rig (pid {pid})") from None
+            if _same_file(self._file, path):
+                break
+            self._file.close()  # its holder removed it as we opened it: lock the one at the path now
         self._file.seek(0)
         self._file.truncate()
         self._file.write(f"{os.getpid()}\n")
@@ -63,7 +69,18 @@ class RunFolderLock:
         return self
 
     def __exit__(self, *exc):
-        self._file.close()  # releases the lock; the file stays (unlinking it would race a waiting rig)
+        try:
+            (self.directory / LOCK_NAME).unlink()  # still held: a rig that opened it meanwhile sees it gone and retries
+        except OSError:
+            pass
+        self._file.close()  # releases the lock
+
+
+def _same_file(opened, path: Path) -> bool:
+    try:
+        return os.path.samestat(os.fstat(opened.fileno()), os.stat(path))
+    except FileNotFoundError:
+        return False
 
 
 class ResultsFile:

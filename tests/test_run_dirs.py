@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import datetime as dt
 import json
+import os
 import signal
 import subprocess
 import threading
@@ -191,7 +192,6 @@ def test_run_json_edited_after_the_run_began_is_refused(capsys, tmp_path):
 
 @pytest.mark.parametrize("command", [["report"], ["resume", "--rerun", "off"], ["run", "random", "-o", "count=5", "--out"]])
 def test_a_folder_another_rig_works_in_is_refused(capsys, tmp_path, command):
-    import os
 
     path = random_run_dir(tmp_path / "a", finished=())
     before = {p.name: p.read_bytes() for p in path.iterdir()}
@@ -201,6 +201,38 @@ def test_a_folder_another_rig_works_in_is_refused(capsys, tmp_path, command):
     assert {p.name: p.read_bytes() for p in path.iterdir() if p.name in before} == before  # nothing written
     with RunFolderLock(path):  # and let go of once the other rig is done
         pass
+
+
+def test_a_folder_no_rig_works_in_keeps_no_lock_file(capsys, tmp_path):
+    path = random_run_dir(tmp_path / "a", errors=[0.1, -0.4, 1.9])
+    code, _ = rig_in_process(capsys, "report", path)
+    assert code == 0 and not (path / "rig.lock").exists()
+    (path / "rig.lock").write_text("12345\n")  # left by a rig killed hard: no flock on it any more
+    with RunFolderLock(path):
+        assert (path / "rig.lock").read_text() == f"{os.getpid()}\n"
+    assert not (path / "rig.lock").exists()
+
+
+def test_a_rig_that_opened_the_lock_file_as_its_holder_removed_it_locks_the_new_one(tmp_path, monkeypatch):
+    import fcntl
+
+    from rig import results
+
+    first = RunFolderLock(tmp_path).__enter__()
+    real_flock, waited = fcntl.flock, []
+
+    def flock_after_the_holder_is_done(fd, how):  # the holder finishes between our open and our flock
+        if not waited:
+            waited.append(True)
+            first.__exit__(None, None, None)
+        return real_flock(fd, how)
+
+    monkeypatch.setattr(results.fcntl, "flock", flock_after_the_holder_is_done)
+    with RunFolderLock(tmp_path):
+        assert (tmp_path / "rig.lock").exists()  # the one at the path is held, not an unlinked one
+        monkeypatch.setattr(results.fcntl, "flock", real_flock)
+        with pytest.raises(RunDirectoryError, match="in use by another rig"):
+            RunFolderLock(tmp_path).__enter__()
 
 
 # folders
