@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
-import itertools
 import logging
 import json
 import math
@@ -47,6 +46,16 @@ from .station import read_toml
 CONTROLLERS = ("pid", "smc", "smc-ft")
 DISTRIBUTIONS = ("normal", "uniform", "tolerance")
 AXES = ("X", "Y")
+MAX_UNITS = 100_000  # units x grid points: a task file each, per plan and controller (days of work on a cluster)
+# Every stage parameter a unit takes is a finite number >= 0; these are divisors, sizes or rates
+# the simulation needs > 0 (a J of 0 or a map step of 0 is no stage), and substeps counts at least 1.
+POSITIVE = frozenset({
+    "motor.R", "motor.Kt", "motor.J", "motor.r", "motor.u_max", "friction.vs", "friction.sigma0",
+    "friction.waviness_correlation", "friction.roughness_correlation", "friction.washboard_correlation",
+    "friction.patch_width", "friction.map_step", "encoder.resolution", "travel.hard_limit", "travel.soft_limit",
+    "profile.accel", "profile.vmax", "smc.p1", "smc.p2", "smc.d", "firmware.move_timeout",
+    "firmware.following_error_limit", "x.load", "y.load", "substeps", "stiff_substeps"})
+SEED_MAX = 2**32 - 1  # the stage seed, as `rig run --seed`
 
 
 class CampaignError(BadInput):
@@ -110,8 +119,9 @@ class CampaignSpec:
             required, retries = float(data.get("required_yield", 1.0)), int(data.get("retries", 2))
         except (TypeError, ValueError) as err:
             raise CampaignError(f"{where}: {err}") from None
-        if units < 1 or seed < 0 or not 0.0 <= required <= 1.0 or retries < 0:
-            raise CampaignError(f"{where}: needs units >= 1, seed >= 0, 0 <= required_yield <= 1, retries >= 0")
+        if not 1 <= units <= MAX_UNITS or seed < 0 or not 0.0 <= required <= 1.0 or not 0 <= retries <= 100:
+            raise CampaignError(f"{where}: needs 1 <= units <= {MAX_UNITS}, seed >= 0, 0 <= required_yield <= 1, "
+                                "0 <= retries <= 100")
         controllers = tuple(data.get("controllers", ["smc-ft"]))
         for c in controllers:
             if c not in CONTROLLERS:
@@ -127,7 +137,13 @@ class CampaignSpec:
                 raise CampaignError(f"{where}: {err}") from None
         if not plans or not controllers:
             raise CampaignError(f"{where}: needs at least one plan and one controller")
+        if not isinstance(data.get("vary", {}), dict):
+            raise CampaignError(f"{where}: [vary] must be a table of stage parameters")
         vary = tuple(_vary(name, given, where) for name, given in sorted(data.get("vary", {}).items()))
+        points = math.prod(len(v.grid) for v in vary if v.dist == "grid")
+        if units * points > MAX_UNITS:
+            raise CampaignError(f"{where}: {units} units x {points} grid points is {units * points} units; "
+                                f"a campaign has at most {MAX_UNITS}")
         return cls(seed, units, controllers, plans, vary, required, retries, source)
 
     def as_dict(self) -> dict:
@@ -140,36 +156,92 @@ class CampaignSpec:
         """Names this campaign's tasks on a shared scheduler (same spec, same results)."""
         return hashlib.sha256(json.dumps(self.as_dict(), sort_keys=True, default=str).encode()).hexdigest()[:10]
 
-    def _grid(self) -> list[dict]:
-        grids = [v for v in self.vary if v.dist == "grid"]
-        return [dict(zip((v.name for v in grids), point)) for point in itertools.product(*(v.grid for v in grids))]
+    def _grids(self) -> list[Vary]:
+        return [v for v in self.vary if v.dist == "grid"]
+
+    def _grid_point(self, k: int) -> dict:
+        """Point k of the product of the grids, in itertools.product's order (the last grid fastest)."""
+        point = {}
+        for v in reversed(self._grids()):
+            k, i = divmod(k, len(v.grid))
+            point[v.name] = v.grid[i]
+        return dict(reversed(point.items()))
 
     @property
     def n_units(self) -> int:
         """`units` per point of the grid (the product of every grid), unit n at grid point n % points."""
-        return self.units * len(self._grid())
+        return self.units * math.prod(len(v.grid) for v in self._grids())
 
     def unit(self, n: int) -> dict:
         """Unit n's rod seed and varied parameters: {"seed": ..., "friction.Fc": ..., ...}."""
         if not 0 <= n < self.n_units:
             raise CampaignError(f"this campaign has units 0..{self.n_units - 1}, not {n}")
-        grid = self._grid()
         rng = np.random.default_rng(np.random.SeedSequence(self.seed, spawn_key=(n,)))
         drawn = {v.name: v.draw(rng) for v in self.vary if v.dist != "grid"}  # in name order
         seed = int(rng.integers(2**31))
-        out = {"seed": seed} | drawn | grid[n % len(grid)]
+        out = {"seed": seed} | drawn | self._grid_point(n % (self.n_units // self.units))
         out["seed"] = int(out["seed"])
         return out
+
+    def check_units(self) -> None:
+        """Every unit's drawn parameters within their range (a normal distribution not clipped
+        to it could leave it): CampaignError names the first unit that is not."""
+        unbounded = [v for v in self.vary if v.dist == "normal" and not _within_range(v)]
+        if not unbounded:
+            return
+        defaults = _defaults()
+        for n in range(self.n_units):
+            unit = self.unit(n)
+            for v in unbounded:
+                why = _out_of_range(v.name, unit[v.name], defaults)
+                if why:
+                    raise CampaignError(f"campaign spec {self.source or '(given)'}: [vary] {v.name}: unit {n} draws "
+                                        f"{unit[v.name]:g}, but {why}: clip the distribution with low/high")
 
     def tasks(self) -> list[Task]:
         return [Task(plan, controller, n) for plan in self.plans for controller in self.controllers
                 for n in range(self.n_units)]
 
 
-def _vary(name: str, given, where: str) -> Vary:
+def _defaults() -> dict:
     from plant_sim.model.overrides import tunable  # rig only launches the simulator: imported when needed
 
-    defaults = tunable() | {"seed": 0}
+    return tunable() | {"seed": 0}
+
+
+def _out_of_range(name: str, value: float, defaults: dict) -> str:
+    """Why a unit cannot take this value of a parameter ("" when it can)."""
+    if name == "seed":
+        return "" if float(value).is_integer() and 0 <= value <= SEED_MAX else f"a seed is an integer 0..{SEED_MAX}"
+    if not math.isfinite(value):
+        return f"{name} must be a finite number"
+    if isinstance(defaults[name], int):
+        value = round(value)  # as the unit gets it
+    if name == "substeps":
+        return "" if value >= 1 else "substeps must be >= 1"
+    if name in POSITIVE:
+        return "" if value > 0 else f"{name} must be > 0"
+    return "" if value >= 0 else f"{name} must be >= 0"
+
+
+def _reach(v: Vary) -> list[float]:
+    """The extreme values a unit can draw (for normal: its mean and the bounds it is clipped to)."""
+    if v.dist == "grid":
+        return [float(x) for x in v.grid]
+    if v.dist == "uniform":
+        return [v.low, v.high]
+    if v.dist == "tolerance":
+        return [v.nominal * (1 - v.pct / 100), v.nominal * (1 + v.pct / 100)]
+    return [v.mean] + [x for x in (v.low, v.high) if math.isfinite(x)]
+
+
+def _within_range(v: Vary) -> bool:
+    """Whether every draw of a normal is kept inside its parameter's range by its clip."""
+    return math.isfinite(v.low) or v.std == 0  # all ranges are bounded below only (>= 0, > 0, >= 1)
+
+
+def _vary(name: str, given, where: str) -> Vary:
+    defaults = _defaults()
     if name not in defaults:
         raise CampaignError(f"{where}: [vary] {name!r} is not a stage parameter; they are seed, {', '.join(sorted(defaults)[:-1])}")
     if isinstance(given, list):
@@ -181,7 +253,7 @@ def _vary(name: str, given, where: str) -> Vary:
         grid = tuple(given.pop("grid"))
         if not grid or given or not all(isinstance(v, (int, float)) for v in grid):
             raise CampaignError(f"{where}: [vary] {name}: a grid is a non-empty list of numbers and nothing else")
-        return Vary(name, "grid", grid=grid)
+        return _in_range(Vary(name, "grid", grid=grid), where, defaults)
     if name == "seed":
         raise CampaignError(f"{where}: [vary] seed takes a grid only (it is drawn per unit otherwise)")
     dist = given.pop("dist", None)
@@ -204,6 +276,14 @@ def _vary(name: str, given, where: str) -> Vary:
         raise CampaignError(f"{where}: [vary] {name}: {dist} needs " + {
             "normal": "a finite mean, std >= 0 (and low < high)", "uniform": "finite low <= high",
             "tolerance": "0 <= pct < 100"}[dist])
+    return _in_range(vary, where, defaults)
+
+
+def _in_range(vary: Vary, where: str, defaults: dict) -> Vary:
+    for value in _reach(vary):
+        why = _out_of_range(vary.name, value, defaults)
+        if why:
+            raise CampaignError(f"{where}: [vary] {vary.name}: a unit could take {value:g}, but {why}")
     return vary
 
 
@@ -334,8 +414,10 @@ def _write_parquet(frame: pd.DataFrame, path: Path) -> None:
     os.replace(tmp, path)
 
 
-def prepare(spec: CampaignSpec, directory: Path) -> list[Task]:
-    """Create (or check) the campaign directory; returns the tasks still to run."""
+def prepare(spec: CampaignSpec, directory: Path, note: Callable[[str], None] = lambda line: None) -> list[Task]:
+    """Create (or check) the campaign directory; returns the tasks still to run. A finished
+    task whose files are damaged (cut, deleted, not Parquet) is run again: `note` is told
+    which, and its files are set aside under hidden names (.NAME.damaged, which readers skip)."""
     directory = Path(directory)
     saved = directory / "campaign.json"
     if saved.exists():
@@ -344,9 +426,46 @@ def prepare(spec: CampaignSpec, directory: Path) -> list[Task]:
     else:
         from plant_sim.model import PARAMS_VERSION
 
-        directory.mkdir(parents=True, exist_ok=True)
-        write_json(saved, spec.as_dict() | {"source": spec.source, "digest": spec.digest, "params_version": PARAMS_VERSION})
-    return [t for t in spec.tasks() if not (directory / "summary" / t.file).exists()]
+        try:
+            directory.mkdir(parents=True, exist_ok=True)
+            write_json(saved, spec.as_dict() | {"source": spec.source, "digest": spec.digest, "params_version": PARAMS_VERSION})
+        except OSError as err:
+            raise CampaignError(f"cannot make the campaign directory {directory}: {err.strerror or err}") from None
+    todo = []
+    for task in spec.tasks():
+        if not (directory / "summary" / task.file).exists():
+            todo.append(task)
+            continue
+        why = _damage(directory, task)
+        if why:
+            for part in ("summary", "targets"):  # the summary first: the task no longer counts as done
+                path = directory / part / task.file
+                if path.exists():
+                    os.replace(path, path.with_name(f".{path.name}.damaged"))
+            note(f"{why}: running {task.plan} {task.controller} unit {task.unit} again")
+            todo.append(task)
+    return todo
+
+
+def _damage(directory: Path, task: Task) -> str:
+    """Why a finished task's files cannot be trusted ("" when they can): its summary must read as
+    one row, and its targets file must be Parquet holding the rows that summary counts."""
+    summary, targets = directory / "summary" / task.file, directory / "targets" / task.file
+    try:
+        rows = pq.read_table(summary).to_pylist()
+    except (OSError, pa.ArrowException) as err:
+        return f"{summary} cannot be read ({err})"
+    if len(rows) != 1 or not isinstance(rows[0].get("targets"), int):
+        return f"{summary} is not one task's summary row"
+    if not targets.exists():
+        return f"{targets} is missing"
+    try:
+        held = pq.read_metadata(targets).num_rows
+    except (OSError, pa.ArrowException) as err:
+        return f"{targets} cannot be read ({err})"
+    if held != rows[0]["targets"]:
+        return f"{targets} holds {held} rows, its summary {rows[0]['targets']}"
+    return ""
 
 
 def save_result(directory: Path, task: Task, targets: pd.DataFrame, summary: pd.DataFrame) -> None:
@@ -359,7 +478,10 @@ def read_summary(directory: Path) -> pd.DataFrame:
     path = Path(directory) / "summary"
     if not path.exists():
         return pd.DataFrame()
-    out = pd.read_parquet(path)
+    try:
+        out = pd.read_parquet(path)
+    except (OSError, pa.ArrowException) as err:
+        raise CampaignError(f"{path} cannot be read as a Parquet dataset: {err}") from None
     for column in ("plan", "controller"):
         out[column] = out[column].astype(str)
     return out.sort_values(["plan", "controller", "unit"]).reset_index(drop=True)
@@ -391,14 +513,33 @@ QUIET_CLUSTER = {
 }
 
 
+def check_scheduler(address: str) -> str:
+    """A Dask scheduler's address, PROTOCOL://HOST:PORT (tcp, tls, ws, wss, ucx; tcp when none is given)."""
+    from distributed.comm.addressing import parse_address, parse_host_port
+    from distributed.comm.registry import backends
+
+    try:
+        scheme, location = parse_address(address)
+        host, port = parse_host_port(location)
+    except (ValueError, TypeError):
+        host, port, scheme = "", 0, ""
+    if scheme not in set(backends) - {"inproc"} or not host or not 1 <= int(port) <= 65535:
+        raise CampaignError(f"--scheduler takes a Dask scheduler's address, tcp://HOST:PORT (e.g. tcp://head:8786), "
+                            f"not {address!r}")
+    return address
+
+
 def open_client(scheduler: str | None = None, workers: int | None = None) -> Client:
     """A client of the scheduler at `scheduler`, or of an embedded LocalCluster: one
     process per core, one thread each (the numba kernels hold the GIL)."""
     if scheduler:
+        check_scheduler(scheduler)
         try:
             return Client(scheduler, timeout="10s")
-        except (OSError, TimeoutError) as err:
+        except (OSError, TimeoutError, ValueError) as err:
             raise CampaignError(f"no Dask scheduler at {scheduler}: {err}") from None
+    if workers is not None and workers < 1:
+        raise CampaignError(f"--workers is at least 1, not {workers}")
     n = workers or len(os.sched_getaffinity(0))
     with dask.config.set(QUIET_CLUSTER):  # the workers the cluster starts take it with them
         cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
@@ -497,19 +638,25 @@ def unit_replay(ref: str, plan: str) -> tuple[int, dict, list[str]]:
 
 def main(spec_path: Path, out: Path | None, scheduler: str | None, workers: int | None, console) -> int:
     """`rig campaign`: run (or continue) the campaign, write its report; the exit code."""
+    from rich.markup import escape
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
     try:
         spec = CampaignSpec.load(spec_path)
+        if scheduler is not None:
+            check_scheduler(scheduler)
+        if workers is not None and workers < 1:
+            raise CampaignError(f"--workers is at least 1, not {workers}")
+        spec.check_units()
         directory = Path(out) if out else Path("campaigns") / Path(spec_path).stem
-        todo = prepare(spec, directory)
+        todo = prepare(spec, directory, lambda line: console.print(f"[yellow]{escape(line)}[/]", highlight=False))
         client = open_client(scheduler, workers) if todo else None
-    except CampaignError as err:
-        console.print(f"[red]{err}[/]")
+        if client is None:
+            console.print(f"every task of this campaign is in {directory} already")
+            return _conclude(spec, directory, read_summary(directory), console)
+    except BadInput as err:
+        console.print(f"[red]{escape(str(err))}[/]", highlight=False)
         return 2
-    if client is None:
-        console.print(f"every task of this campaign is in {directory} already")
-        return _conclude(spec, directory, read_summary(directory), console)
     columns = (TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
                TimeElapsedColumn(), TextColumn("ETA"), TimeRemainingColumn())
     try:
@@ -522,6 +669,9 @@ def main(spec_path: Path, out: Path | None, scheduler: str | None, workers: int 
     except KeyboardInterrupt:
         console.print(f"[yellow]interrupted: finished tasks are in {directory}.[/] Continue with the same command.")
         return 130
+    except BadInput as err:  # a summary file that cannot be read
+        console.print(f"[red]{escape(str(err))}[/]", highlight=False)
+        return 2
     except Exception as err:  # a task that failed after its retries, a scheduler that went away
         console.print(f"[red]the campaign stopped: {type(err).__name__}: {err}.[/] Finished tasks are in {directory}; "
                       f"continue with the same command.")
@@ -544,6 +694,7 @@ def _conclude(spec: CampaignSpec, directory: Path, summary: pd.DataFrame, consol
     return 0 if ok else 1
 
 
-__all__ = ["CampaignError", "CampaignSpec", "Task", "TaskFailed", "Vary", "close_client", "dashboard", "execute",
+__all__ = ["MAX_UNITS", "CampaignError", "CampaignSpec", "Task", "TaskFailed", "Vary", "check_scheduler", "close_client",
+           "dashboard", "execute",
            "main", "open_client", "parse_unit_ref", "read_summary", "read_targets", "replay_command", "run_task",
            "unit_replay", "verdict", "wilson", "yields"]

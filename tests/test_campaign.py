@@ -5,12 +5,15 @@ when replayed over the bus."""
 from __future__ import annotations
 
 import contextlib
+import itertools
 import os
+import re
 import signal
 import socket
 import subprocess
 import sys
 import threading
+import time
 from pathlib import Path
 
 import numpy as np
@@ -22,6 +25,7 @@ from rig import campaign
 from rig.campaign import CampaignError, CampaignSpec
 from rig.results import read_results
 from rig.testing import ENV, ROOT, run_rig, wait_for
+from tests.test_cli_inputs import rig_in_process
 
 SPEC = """
 seed = 11
@@ -73,7 +77,7 @@ def test_grids_multiply_the_units_and_cycle(tmp_path):
     ('[vary]\n"motor.R" = { dist = "uniform", low = 2.0, high = 1.0 }', "low <= high"),
     ('[plans.fig11]\nmax_multipl = 2', "has no option max_multipl"),
     ('controllers = ["lqr"]', "is not one of"),
-    ('units = 0', "units >= 1"),
+    ('units = 0', "1 <= units <= 100000"),
     ('units = ', "campaign spec"),
 ])
 def test_a_bad_spec_is_one_clear_line(tmp_path, bad, message):
@@ -86,6 +90,111 @@ def test_rig_campaign_refuses_a_bad_spec_with_exit_code_2(tmp_path):
     done = run_rig("campaign", str(write_spec(tmp_path, 'controllers = ["lqr"]')), "--out", str(tmp_path / "c"))
     assert done.returncode == 2, done.stderr
     assert "is not one of" in done.stderr and "Traceback" not in done.stderr
+
+
+@pytest.mark.parametrize("bad, message", [
+    ('units = 1000000000000', "1 <= units <= 100000"),
+    ('units = 1001\n[vary]\n"smc.d" = [1e-5, 2e-5, 3e-5, 4e-5]\n"motor.R" = [' + ", ".join(map(str, range(10, 35))) + ']',
+     "1001 units x 100 grid points is 100100 units; a campaign has at most 100000"),
+    ('[vary]\n"motor.J" = [0.0]', "motor.J must be > 0"),
+    ('[vary]\n"motor.J" = { dist = "tolerance", nominal = 0, pct = 10 }', "motor.J must be > 0"),
+    ('[vary]\n"friction.Fc" = { dist = "uniform", low = -0.5, high = 1.5 }', "friction.Fc must be >= 0"),
+    ('[vary]\n"friction.Fc" = { dist = "normal", mean = -1, std = 0.1 }', "friction.Fc must be >= 0"),
+    ('[vary]\n"friction.Fc" = { dist = "normal", mean = 1, std = 0.1, low = -1 }', "friction.Fc must be >= 0"),
+    ('[vary]\n"firmware.fine_tune_threshold_counts" = [9, -3]', "fine_tune_threshold_counts must be >= 0"),
+    ('[vary]\n"friction.map_step" = [0.5e-6, 0.0]', "friction.map_step must be > 0"),
+    ('[vary]\n"substeps" = [0]', "substeps must be >= 1"),
+    ('[vary]\n"seed" = [-1]', "a seed is an integer"),
+    ('[vary]\n"seed" = [1.5]', "a seed is an integer"),
+    ('[vary]\n"motor.R" = [inf]', "must be a finite number"),
+    ('retries = 1000000000', "retries <= 100"),
+    ('vary = 3', "[vary] must be a table"),
+])
+def test_parameters_and_counts_out_of_range_are_refused_at_once(tmp_path, bad, message):
+    with pytest.raises(CampaignError, match=re.escape(message)):
+        CampaignSpec.load(write_spec(tmp_path, bad))
+
+
+def test_a_normal_that_could_draw_out_of_range_is_refused_naming_the_unit(tmp_path):
+    spec = CampaignSpec.load(write_spec(tmp_path, 'units = 50\n[vary]\n"friction.Fc" = { dist = "normal", mean = 0.1, std = 0.5 }'))
+    with pytest.raises(CampaignError, match=r"friction.Fc: unit \d+ draws -.*must be >= 0: clip"):
+        spec.check_units()
+    CampaignSpec.load(write_spec(tmp_path, 'units = 50\n[vary]\n"friction.Fc" = { dist = "normal", mean = 0.1, std = 0.5, low = 0 }')).check_units()
+    CampaignSpec.load(write_spec(tmp_path, 'units = 50\n[vary]\n"friction.Fc" = { dist = "normal", mean = 1.3, std = 0.1 }')).check_units()
+
+
+def test_grid_points_follow_the_product_of_the_grids(tmp_path):
+    spec = CampaignSpec.load(write_spec(tmp_path, 'units = 1\n[vary]\n"smc.d" = [1e-5, 2e-5]\n"motor.R" = [10, 11, 12]'))
+    points = [(spec.unit(n)["motor.R"], spec.unit(n)["smc.d"]) for n in range(spec.n_units)]
+    assert points == list(itertools.product([10, 11, 12], [1e-5, 2e-5]))  # the names' order: motor.R, smc.d
+
+
+@pytest.mark.parametrize("args, says", [
+    (["--workers", "0"], "--workers"),
+    (["--scheduler", "nonsense"], "--scheduler takes a Dask scheduler's address"),
+    (["--scheduler", "tcp://head"], "--scheduler takes"),
+    (["--scheduler", "tcp://head:99999"], "--scheduler takes"),
+    (["--scheduler", "http://head:8786"], "--scheduler takes"),
+])
+def test_bad_campaign_options_are_one_line_and_exit_2_before_anything_is_made(capsys, tmp_path, args, says):
+    code, lines = rig_in_process(capsys, "campaign", write_spec(tmp_path), "--out", tmp_path / "c", *args)
+    assert code == 2 and len(lines) == 1 and says in lines[0], lines
+    assert not (tmp_path / "c").exists()
+
+
+def test_a_spec_of_10_to_the_12_units_is_refused_at_once(capsys, tmp_path):
+    started = time.monotonic()
+    code, lines = rig_in_process(capsys, "campaign", write_spec(tmp_path, SPEC.replace("units = 2", "units = 1000000000000")),
+                                 "--out", tmp_path / "c", "--workers", "1")
+    assert code == 2 and len(lines) == 1 and "units <= 100000" in lines[0], lines
+    assert time.monotonic() - started < 10 and not (tmp_path / "c").exists()
+
+
+def test_a_normal_drawing_out_of_range_is_refused_by_rig_campaign(capsys, tmp_path):
+    spec = write_spec(tmp_path, 'units = 50\n[vary]\n"friction.Fc" = { dist = "normal", mean = 0.1, std = 0.5 }')
+    code, lines = rig_in_process(capsys, "campaign", spec, "--out", tmp_path / "c", "--workers", "1")
+    assert code == 2 and len(lines) == 1 and "friction.Fc: unit" in lines[0], lines
+    assert not (tmp_path / "c").exists()
+
+
+# ---- a campaign directory whose files were damaged -------------------------------------------
+def fake_campaign(directory: Path) -> CampaignSpec:
+    """A campaign directory as `execute` leaves it, every task done, without running any."""
+    spec = CampaignSpec.load(write_spec(directory.parent, SPEC.replace("units = 2", "units = 3")))
+    campaign.prepare(spec, directory)
+    for task in spec.tasks():
+        targets = pd.DataFrame({"axis": ["X"] * 4, "index": range(4), "error_um": [0.1, -0.2, 0.3, 0.0], "unit": task.unit})
+        summary = pd.DataFrame([{"unit": task.unit, "passed": True, "error": "", "targets": 4}])
+        campaign.save_result(directory, task, targets, summary)
+    return spec
+
+
+DAMAGE = {
+    "summary overwritten with random bytes": ("summary", lambda path: path.write_bytes(os.urandom(100)), "cannot be read"),
+    "targets cut in half": ("targets", lambda path: path.write_bytes(path.read_bytes()[:path.stat().st_size // 2]),
+                            "cannot be read"),
+    "targets deleted": ("targets", lambda path: path.unlink(), "is missing"),
+    "targets of another task": ("targets", lambda path: campaign._write_parquet(pd.DataFrame({"unit": [1]}), path),
+                                "holds 1 rows, its summary 4"),
+    "summary empty": ("summary", lambda path: path.write_bytes(b""), "cannot be read"),
+}
+
+
+@pytest.mark.parametrize("part, damage, says", DAMAGE.values(), ids=DAMAGE)
+def test_a_damaged_task_file_is_set_aside_and_its_task_run_again(tmp_path, part, damage, says):
+    directory = tmp_path / "c"
+    spec = fake_campaign(directory)
+    assert campaign.prepare(spec, directory) == []
+    task = campaign.Task("fig11", "smc-ft", 1)
+    damage(directory / part / task.file)
+    notes: list[str] = []
+    assert campaign.prepare(spec, directory, notes.append) == [task]
+    assert len(notes) == 1 and says in notes[0] and "running fig11 smc-ft unit 1 again" in notes[0], notes
+    assert not (directory / "summary" / task.file).exists() and not (directory / "targets" / task.file).exists()
+    assert (directory / part / task.file).with_name(".unit-00001.parquet.damaged").exists() or part == "targets"
+    assert set(pd.read_parquet(directory / "targets")["unit"]) == {0, 2}  # the dataset reads, without the hole
+    assert list(campaign.read_summary(directory)["unit"]) == [0, 2]
+    assert campaign.prepare(spec, directory) == [task]  # still to run, nothing more to set aside
 
 
 def test_the_example_spec_is_valid():
