@@ -351,6 +351,23 @@ def test_the_campaign_resumes_without_running_finished_tasks(embedded, real_clus
 
 
 @pytest.mark.e2e
+def test_a_task_whose_targets_file_was_cut_is_run_again_and_gives_the_same_rows(embedded, real_cluster, tmp_path):
+    spec, out, _, _ = embedded
+    copy = tmp_path / "copy"
+    subprocess.run(["cp", "-r", str(out), str(copy)], check=True)
+    cut = copy / "targets" / campaign.Task("fig11", "smc-ft", 1).file
+    cut.write_bytes(cut.read_bytes()[: cut.stat().st_size // 2])
+    client = campaign.open_client(real_cluster)
+    try:
+        seen = []
+        campaign.execute(spec, copy, client, lambda done, total: seen.append(done))
+    finally:
+        campaign.close_client(client)
+    assert seen == [1, 2]  # run again, not passed over
+    assert all(a.equals(b) for a, b in zip(comparable(out), comparable(copy)))  # pd.read_parquet of both datasets
+
+
+@pytest.mark.e2e
 def test_a_task_that_raises_is_retried_then_reported_and_the_others_are_kept(real_cluster, tmp_path):
     # unit 1 has no friction map (a grid step of 0): building its stage raises, on every try
     broken = CampaignSpec.from_dict({"units": 1, "retries": 1, "plans": {"profile": {}},
