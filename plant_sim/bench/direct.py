@@ -19,9 +19,11 @@ Timeouts are stage time here (there is no other clock to wait on).
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 
 import numpy as np
+from numba import njit
 
 from drivers import protocol
 from drivers.errors import CommandRejected, StageError, StageFault, StageTimeout, TargetOutOfRange
@@ -29,17 +31,49 @@ from drivers.protocol import AXES, COUNT_M, TICK_S, AxisState, Fault
 from drivers.protocol.telemetry import NM, frame_dtype, wire_dtype
 from drivers.results import AxisStatus, MoveResult
 
+from ..model.kernel import TRACE_FIELDS
 from ..model.stage import FaultRaised, MoveDone, Rejected, Stage
 from .pacing import Grant
 
 
 def _on_the_wire(name: str, signal: str, value: float, **fields) -> float:
     """`value` as the stage would decode it from the CAN frame (quantised, clipped by the codec)."""
+    return _decoded(name, signal, value, tuple(sorted(fields.items())))
+
+
+@functools.lru_cache(maxsize=4096)  # plans send the same targets and gains again and again
+def _decoded(name: str, signal: str, value: float, fields: tuple) -> float:
     try:
-        frame = protocol.encode(name, seq=0, **(fields | {signal: value}))
+        frame = protocol.encode(name, seq=0, **(dict(fields) | {signal: value}))
     except Exception as err:
         raise ValueError(f"{name} {signal}={value} does not fit the protocol: {err}") from None
     return float(protocol.decode(frame, scaling=True)[1][signal])
+
+
+@njit(cache=True)  # (numba's cache sees only this file: what it takes from elsewhere comes as arguments)
+def _fill_frames(data, seq0, offsets, scales, zeros, seq, tick, metres, counts, floats, states):
+    """Telemetry frames (their fields' views) from the kernel's trace rows, each value through
+    its wire type (_WIRE): per axis target, profile and reference in whole units of `scales`
+    (counts, nm, nm) from zero (`offsets`, m); the encoder in counts from `zeros`; voltage
+    and sigma as float32; the state as a byte."""
+    per_axis = (data.shape[1] - 1) // zeros.shape[0]  # TRACE_FIELDS
+    for k in range(data.shape[0]):
+        seq[k] = (seq0 + k) & 0xFFFFFFFF
+        tick[k] = np.int64(data[k, 0])
+        for i in range(zeros.shape[0]):
+            c = 1 + per_axis * i
+            for j in range(3):
+                metres[3 * i + j][k] = np.int32(np.rint((data[k, c + j] - offsets[i, j]) / scales[j])) * scales[j]
+            counts[i][k] = np.int32(np.int64(data[k, c + 3]) - zeros[i])
+            floats[2 * i][k] = np.float32(data[k, c + 4])
+            floats[2 * i + 1][k] = np.float32(data[k, c + 5])
+            states[i][k] = np.uint8(np.int64(data[k, c + 6]))
+
+
+# what _fill_frames takes each trace column to: the telemetry frame's wire types
+_WIRE = {"target": "<i4", "profile": "<i4", "reference": "<i4", "encoder": "<i4", "voltage": "<f4", "sigma": "<f4",
+         "state": "u1"}
+_SCALES = np.array([COUNT_M, NM, NM])  # metres per unit of target, profile, reference on the wire
 
 
 class DirectStage:
@@ -210,16 +244,16 @@ class DirectTelemetry:
 
     def __init__(self, direct: DirectStage):
         self._direct, self._stage = direct, direct.stage
-        self._wire = wire_dtype(direct.stage.axis_names)
         self.dtype = frame_dtype(direct.stage.axis_names)
-        assert self.dtype.names is not None  # a structured dtype
-        self._signals = self.dtype.names[2:]  # every column after seq and tick
+        wire = wire_dtype(direct.stage.axis_names)
+        assert list(TRACE_FIELDS) == list(_WIRE) and all(
+            wire[f"{axis}.{name}"] == np.dtype(kind) for axis in direct.stage.axis_names for name, kind in _WIRE.items())
         self.discard()
 
     def discard(self) -> None:
         """Forget what the stage recorded and not yet read (a reset)."""
         if self._stage.trace_rows:
-            self._stage.take_trace()
+            self._stage.take_trace_array()
         self._seq = 0
         self._held = np.zeros(0, self.dtype)
 
@@ -228,22 +262,20 @@ class DirectTelemetry:
         not run here: the host grants it (before_blocking of the telemetry tap)."""
         if not self._stage.trace_rows:
             return self._held[:0]
-        rows = self._stage.take_trace()
-        n = len(rows["tick"])
-        out = np.empty(n, self.dtype)
-        out["seq"] = (self._seq + np.arange(n, dtype=np.int64)) & 0xFFFFFFFF
-        out["tick"] = rows["tick"]
+        data = self._stage.take_trace_array()  # as the firmware has it: the zeros are taken off here
+        n, held = len(data), len(self._held)
+        frames = np.empty(held + n, self.dtype)
+        frames[:held] = self._held
+        out = frames[held:]
+        axes, res = self._stage.axis_names, self._stage.params.encoder.resolution
+        zeros = [self._stage.zeros(axis) for axis in axes]
+        _fill_frames(data, self._seq, np.array([(z * res, z * res, r) for z, r in zeros]), _SCALES,
+                     np.array([z for z, _ in zeros], dtype=np.int64), out["seq"], out["tick"],
+                     tuple(out[f"{a}.{name}"] for a in axes for name in ("target", "profile", "reference")),
+                     tuple(out[f"{a}.encoder"] for a in axes),
+                     tuple(out[f"{a}.{name}"] for a in axes for name in ("voltage", "sigma")),
+                     tuple(out[f"{a}.state"] for a in axes))
         self._seq = (self._seq + n) & 0xFFFFFFFF
-        for name in self._signals:
-            wire = np.empty(n, self._wire[name])
-            if name.endswith((".target", ".profile", ".reference")):
-                scale = COUNT_M if name.endswith(".target") else NM
-                wire[:] = np.rint(rows[name] / scale)
-                out[name] = wire * scale
-            else:
-                wire[:] = rows[name]
-                out[name] = wire
-        frames = np.concatenate([self._held, out])
         self._held = frames[-1:]
         return frames[:-1]
 
