@@ -5,6 +5,7 @@ when replayed over the bus."""
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import itertools
 import os
 import re
@@ -369,9 +370,10 @@ def test_a_task_whose_targets_file_was_cut_is_run_again_and_gives_the_same_rows(
 
 @pytest.mark.e2e
 def test_a_task_that_raises_is_retried_then_reported_and_the_others_are_kept(real_cluster, tmp_path):
-    # unit 1 has no friction map (a grid step of 0): building its stage raises, on every try
-    broken = CampaignSpec.from_dict({"units": 1, "retries": 1, "plans": {"profile": {}},
-                                     "vary": {"friction.map_step": [0.5e-6, 0.0]}})
+    # unit 1 has no friction map (a grid step of 0): building its stage raises, on every try (a spec
+    # file is refused such a step: the grid is set past that check, as a bug in a task would raise)
+    broken = dataclasses.replace(CampaignSpec.from_dict({"units": 1, "retries": 1, "plans": {"profile": {}}}),
+                                 vary=(campaign.Vary("friction.map_step", grid=(0.5e-6, 0.0)),))
     client = campaign.open_client(real_cluster)
     try:
         with pytest.raises(campaign.TaskFailed, match="1 task.*unit=1.*ZeroDivisionError"):
