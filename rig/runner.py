@@ -553,7 +553,8 @@ def score(directory: Path, spec: RunSpec, extras: dict | None = None) -> dict:
         except PlanError:
             raise
         except (KeyError, TypeError, ValueError) as err:
-            raise RunDirectoryError(f"{directory / 'extras.json'}: the {controller} entry cannot be scored ({err!r})") from None
+            raise RunDirectoryError(f"{directory / 'extras.json'}: plan {spec.plan} cannot score the {controller} entry "
+                                    f"({err!r}): the file was damaged or edited, or the plan's summarize has a bug") from None
         measurements[controller] = [m.as_dict() for m in found]
         verdicts[controller] = spec_verdict(found)  # the spec limits (a plan that scored none has not passed)
         paper_verdicts[controller] = paper_verdict(found)
@@ -579,7 +580,8 @@ def score(directory: Path, spec: RunSpec, extras: dict | None = None) -> dict:
     try:
         added = plan.extra_summary(controllers)
     except (KeyError, TypeError, ValueError) as err:
-        raise RunDirectoryError(f"{directory / 'extras.json'}: the {spec.plan} summary cannot be made ({err!r})") from None
+        raise RunDirectoryError(f"{directory / 'extras.json'}: plan {spec.plan} cannot make its summary ({err!r}): "
+                                "the file was damaged or edited, or the plan's extra_summary has a bug") from None
     return summary | {k: v for k, v in added.items() if k not in summary}  # the plan adds keys, never replaces the rig's
 
 
