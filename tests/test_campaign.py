@@ -324,14 +324,21 @@ def real_cluster():
         yield address
 
 
+def execute_on(scheduler: str, spec, out) -> list[int]:
+    """Run (or continue) the campaign in `out` on the cluster at `scheduler`; the progress counts seen."""
+    client = campaign.open_client(scheduler)
+    try:
+        seen: list[int] = []
+        campaign.execute(spec, out, client, lambda done, total: seen.append(done))
+    finally:
+        campaign.close_client(client)
+    return seen
+
+
 @pytest.mark.e2e
 def test_a_real_scheduler_and_two_workers_give_identical_results(embedded, real_cluster, tmp_path):
     spec, out, _, _ = embedded
-    client = campaign.open_client(real_cluster)
-    try:
-        campaign.execute(spec, tmp_path / "real", client)
-    finally:
-        campaign.close_client(client)
+    execute_on(real_cluster, spec, tmp_path / "real")
     assert all(a.equals(b) for a, b in zip(comparable(out), comparable(tmp_path / "real")))
 
 
@@ -341,12 +348,7 @@ def test_the_campaign_resumes_without_running_finished_tasks(embedded, real_clus
     copy = tmp_path / "copy"
     subprocess.run(["cp", "-r", str(out), str(copy)], check=True)
     (copy / "summary" / campaign.Task("fig11", "smc-ft", 1).file).unlink()  # as if stopped before its end
-    client = campaign.open_client(real_cluster)
-    try:
-        seen = []
-        campaign.execute(spec, copy, client, lambda done, total: seen.append(done))
-    finally:
-        campaign.close_client(client)
+    seen = execute_on(real_cluster, spec, copy)
     assert seen == [1, 2]
     assert all(a.equals(b) for a, b in zip(comparable(out), comparable(copy)))
 
@@ -358,12 +360,7 @@ def test_a_task_whose_targets_file_was_cut_is_run_again_and_gives_the_same_rows(
     subprocess.run(["cp", "-r", str(out), str(copy)], check=True)
     cut = copy / "targets" / campaign.Task("fig11", "smc-ft", 1).file
     cut.write_bytes(cut.read_bytes()[: cut.stat().st_size // 2])
-    client = campaign.open_client(real_cluster)
-    try:
-        seen = []
-        campaign.execute(spec, copy, client, lambda done, total: seen.append(done))
-    finally:
-        campaign.close_client(client)
+    seen = execute_on(real_cluster, spec, copy)
     assert seen == [1, 2]  # run again, not passed over
     assert all(a.equals(b) for a, b in zip(comparable(out), comparable(copy)))  # pd.read_parquet of both datasets
 
