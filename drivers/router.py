@@ -113,8 +113,13 @@ class FrameRouter(can.Listener):
                 self.changed.notify_all()
 
     def on_error(self, exc: Exception) -> None:
+        """The Notifier's thread ended: the bus failed, or another of its listeners did (a trace writer
+        on a full disk raises OSError, the bus itself can.CanError)."""
+        what = "receiving from the CAN bus" if isinstance(exc, can.CanError) or not isinstance(exc, OSError) \
+            else "a listener on the CAN bus (such as a trace file)"
         with self.changed:
-            self.error = StageError(f"receiving from the CAN bus failed: {exc}")
+            self.error = StageError(f"{what} failed: {exc}")
+            self.error.__cause__ = exc
             self.changed.notify_all()
 
     def _note_other_host(self, msg: can.Message) -> None:

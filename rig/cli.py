@@ -40,7 +40,7 @@ from test_plans.options import COMMON, GAINS, gains
 
 from . import compare, runner
 from .errors import (EXIT_STAGE, EXIT_USAGE, BadInput, RigError, RunDirectoryError, StageDied, StationUnreachable,
-                     WrongStage)
+                     WrongStage, failed_write)
 from .junit import compare_junit, run_junit, stopped_junit, write_junit
 from .report import stage_time, verdict_line
 from .results import RunFolderLock
@@ -131,7 +131,12 @@ def _execute(call, directory: Path, discard: bool = False, remove_folder: bool =
         console.print(f"[red]the stage died: {escape(str(err))}.[/] Finished targets are in {directory}/results.csv; "
                       f"continue with: rig resume {directory}")
         raise typer.Exit(err.exit_code)
-    except (RigError, StageError) as err:  # the drivers' errors are the stage's: exit 3
+    except (RigError, StageError, OSError) as err:  # the drivers' errors are the stage's: exit 3
+        if (written := failed_write(err)) is not None:
+            console.print(f"[red]rig: {escape(str(directory))}: a file could not be written: "
+                          f"{escape(written.strerror or str(written))}.[/] What was written before is kept; once there "
+                          f"is room, continue with: rig resume {directory}", highlight=False, soft_wrap=True)
+            raise typer.Exit(EXIT_STAGE)
         console.print(f"[red]{type(err).__name__}: {escape(str(err))}.[/] Finished targets are in {directory}; "
                       f"continue with: rig resume {directory}")
         raise typer.Exit(getattr(err, "exit_code", EXIT_STAGE))
@@ -373,8 +378,18 @@ def _says_why_when_stopped(command):
         except KeyboardInterrupt as err:
             console.print("[yellow]rig: terminated (SIGTERM)[/]" if isinstance(err, Terminated) else "[yellow]rig: interrupted[/]")
             raise typer.Exit(EXIT_INTERRUPTED) from None
+        except OSError as err:  # the machine's, not the stage's nor the user's: a full disk, a folder gone read-only
+            console.print(f"[red]rig: {escape(unwritable_line(err))}[/]", highlight=False, soft_wrap=True)
+            raise typer.Exit(EXIT_STAGE) from None
 
     return wrapped
+
+
+def unwritable_line(err: OSError) -> str:
+    """One line for a file the rig could not write or read (what it was doing is lost with the traceback)."""
+    where = f" {err.filename}" if err.filename else ""
+    return (f"a file{where} could not be written or read: {err.strerror or err}; what was written before is kept "
+            f"(a run folder: continue with rig resume once there is room)")
 
 
 for _command in app.registered_commands:

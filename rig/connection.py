@@ -170,12 +170,17 @@ class Connection:
                 self.sink.close()  # after the reader: nothing comes in any more
             except Exception as err:  # raised once the rest is closed too
                 unsent = err
-        for logger in self._loggers:
-            logger.stop()
-        if self.telemetry_file is not None:
-            self.telemetry_file.close()
+        unwritten = None
+        for closer in (*(logger.stop for logger in self._loggers),
+                       *((self.telemetry_file.close,) if self.telemetry_file is not None else ())):
+            try:
+                closer()
+            except OSError as err:  # a full disk: the stage is stopped all the same, then it is said
+                unwritten = unwritten or err
         if self.simulator is not None:
             self.simulator.stop()
+        if unwritten is not None:
+            raise unwritten
         if unsent is not None:
             raise unsent
 

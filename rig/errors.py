@@ -14,9 +14,13 @@ fault, a gap in the telemetry...) exit 3 as the stage's.
     ├── SimulatorError          exit 3: plant-sim could not start (or its channel is taken)
     │   └── StageFrozen         plant-sim was alive but stopped answering (the rig killed it)
     └── StageDied               exit 3: the stage went away in the middle of a run
+
+An OSError of a full, read-only or failing disk (failed_write) is exit 3 too, one line: the machine's.
 """
 
 from __future__ import annotations
+
+import errno
 
 EXIT_USAGE, EXIT_STAGE = 2, 3
 
@@ -64,5 +68,21 @@ class StageDied(RigError):
     """The stage (the plant-sim process) went away in the middle of a run."""
 
 
-__all__ = ["EXIT_STAGE", "EXIT_USAGE", "BadInput", "RigError", "RunDirectoryError", "RunError", "SimulatorError",
+MACHINE_ERRNOS = (errno.ENOSPC, errno.EDQUOT, errno.EROFS, errno.EIO)  # the disk is full, read-only or failing
+
+
+def failed_write(err: BaseException | None) -> OSError | None:
+    """The full disk (or quota, read-only or failing disk) behind `err`, if that is what stopped
+    it: a trace writer that fails on the CAN side reaches the run as the bus's error. Exit 3, the
+    machine's, not the stage's verdict nor the user's input."""
+    for _ in range(8):
+        if err is None:
+            return None
+        if isinstance(err, OSError) and err.errno in MACHINE_ERRNOS:
+            return err
+        err = err.__cause__ or err.__context__
+    return None
+
+
+__all__ = ["EXIT_STAGE", "EXIT_USAGE", "failed_write", "BadInput", "RigError", "RunDirectoryError", "RunError", "SimulatorError",
            "StageDied", "StageFrozen", "StationError", "StationUnreachable", "WrongStage"]

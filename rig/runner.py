@@ -26,7 +26,7 @@ from test_plans import TOLERANCE_UM, TS, PlanContext, PlanError, find_plan, stag
 from test_plans.options import OptionError, gains, parse_options, send_settings
 
 from .connection import Connection
-from .errors import RigError, RunDirectoryError, RunError, StationUnreachable, WrongStage
+from .errors import RigError, failed_write, RunDirectoryError, RunError, StationUnreachable, WrongStage
 from .figures import draw_figures
 from .html_report import write_html_report
 from .landing_trace import LandingTrace
@@ -420,6 +420,11 @@ def _run_plan(plan, ctx: PlanContext, conn: Connection) -> dict:
     except PlanError:  # a row it recorded was refused
         _stop_quietly(conn)
         raise
+    except OSError as err:
+        _stop_quietly(conn)
+        if failed_write(err) is None:
+            raise PlanError(f"plan {plan.name}: its run failed ({type(err).__name__}: {err})") from None
+        raise  # a full disk under the CAN trace the client writes as it sends: the machine's, not the plan's
     except SystemExit as err:
         _stop_quietly(conn)
         raise PlanError(f"plan {plan.name}: its run called sys.exit({err.code!r}), which would end the rig") from None

@@ -1,0 +1,71 @@
+"""A disk that fills in the middle of a run: one line, exit 3 (never a traceback, never exit 1,
+which would read as a failed verdict), the rows measured until then kept, and `rig resume`
+finishing the run once there is room."""
+
+from __future__ import annotations
+
+import errno
+
+import can
+import pytest
+
+from drivers.errors import StageError
+from drivers.router import FrameRouter
+from rig.results import read_results
+from tests.test_cli_inputs import rig_in_process
+
+COUNT = 6
+
+
+def no_space(*_):
+    raise OSError(errno.ENOSPC, "No space left on device")
+
+
+def test_a_trace_writer_that_fails_is_named_as_such_and_keeps_its_cause():
+    router = FrameRouter()
+    full = OSError(errno.ENOSPC, "No space left on device")
+    router.on_error(full)
+    assert isinstance(router.error, StageError) and "trace file" in str(router.error)
+    assert router.error.__cause__ is full
+    router.on_error(can.CanOperationError("the adapter went away"))
+    assert str(router.error).startswith("receiving from the CAN bus failed")
+
+
+@pytest.mark.e2e  # starts a plant-sim
+def test_a_full_disk_mid_run_is_one_line_exit_3_and_resume_finishes(capsys, monkeypatch, tmp_path):
+    out = tmp_path / "run"
+    written = []
+
+    def fills_up(self, msg):  # the CAN trace's file fills the disk after a few frames
+        written.append(msg)
+        if len(written) > 60:
+            no_space()
+        return original(self, msg)
+
+    original = can.ASCWriter.on_message_received
+    monkeypatch.setattr(can.ASCWriter, "on_message_received", fills_up)
+    args = ["random", "-o", f"count={COUNT}", "--controller", "smc-ft", "--rerun", "off"]
+    code, lines = rig_in_process(capsys, "run", *args, "--out", out)
+    lines = [line for line in lines if "━" not in line]  # the progress bar
+    assert code == 3 and len(lines) == 1, lines
+    assert "could not be written" in lines[0] and "No space left on device" in lines[0]
+    assert f"rig resume {out}" in lines[0]
+    kept = len(read_results(out))
+    assert kept < COUNT
+
+    monkeypatch.setattr(can.ASCWriter, "on_message_received", original)  # room again
+    code, lines = rig_in_process(capsys, "resume", out, "--rerun", "off")
+    assert code == 0, lines
+    assert len(read_results(out)) == COUNT
+
+
+def test_a_full_disk_outside_a_run_is_one_line_and_exit_3(capsys, monkeypatch, tmp_path):
+    from rig import campaign
+
+    def fills_up(*_):
+        raise OSError(errno.ENOSPC, "No space left on device", str(tmp_path / "targets" / "part-0.parquet"))
+
+    monkeypatch.setattr(campaign, "main", fills_up)
+    code, lines = rig_in_process(capsys, "campaign", tmp_path / "spec.toml", "--out", tmp_path)
+    assert code == 3 and len(lines) == 1, lines
+    assert "part-0.parquet could not be written" in lines[0] and "No space left on device" in lines[0]
