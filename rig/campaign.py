@@ -24,6 +24,7 @@ import json
 import math
 import os
 import socket
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -420,6 +421,8 @@ def prepare(spec: CampaignSpec, directory: Path, note: Callable[[str], None] = l
     which, and its files are set aside under hidden names (.NAME.damaged, which readers skip)."""
     directory = Path(directory)
     saved = directory / "campaign.json"
+    if (directory / "run.json").exists() or (directory / "results.csv").exists():
+        raise CampaignError(f"{directory} is a run folder (rig run's): choose another --out for the campaign")
     if saved.exists():
         if read_json(saved).get("digest") != spec.digest:
             raise CampaignError(f"{directory} holds a different campaign (see its campaign.json): choose another --out")
@@ -529,17 +532,45 @@ def check_scheduler(address: str) -> str:
     return address
 
 
+MAX_WORKERS_PER_CORE = 4  # an embedded cluster's processes, each a whole unit's simulation
+
+
+def check_workers(workers: int | None) -> None:
+    """--workers of the embedded cluster: 1 .. 4 per core (more only queue for the cores; a bigger
+    cluster is a real one: --scheduler)."""
+    cores = len(os.sched_getaffinity(0))
+    if workers is not None and not 1 <= workers <= MAX_WORKERS_PER_CORE * cores:
+        raise CampaignError(f"--workers {workers}: 1 to {MAX_WORKERS_PER_CORE * cores} on this machine of {cores} cores "
+                            f"(for more, start a Dask cluster and give --scheduler)")
+
+
+def _connect(scheduler: str, deadline_s: float = 20.0) -> Client:
+    """Client(scheduler), but within `deadline_s` whatever answers there: a server that is not a Dask
+    scheduler can keep the handshake waiting forever, or send what Dask reads as a huge frame."""
+    done: dict = {}
+
+    def connect():
+        try:
+            done["client"] = Client(scheduler, timeout="10s")
+        except BaseException as err:  # MemoryError too: what answered is no Dask scheduler
+            done["error"] = err
+
+    thread = threading.Thread(target=connect, name="dask connect", daemon=True)
+    thread.start()
+    thread.join(deadline_s)
+    if "client" in done:
+        return done["client"]
+    why = "no answer a Dask scheduler gives" if thread.is_alive() else f"{type(done['error']).__name__}: {done['error']}"
+    raise CampaignError(f"no Dask scheduler at {scheduler}: {why}".splitlines()[0])
+
+
 def open_client(scheduler: str | None = None, workers: int | None = None) -> Client:
     """A client of the scheduler at `scheduler`, or of an embedded LocalCluster: one
     process per core, one thread each (the numba kernels hold the GIL)."""
     if scheduler:
         check_scheduler(scheduler)
-        try:
-            return Client(scheduler, timeout="10s")
-        except (OSError, TimeoutError, ValueError) as err:
-            raise CampaignError(f"no Dask scheduler at {scheduler}: {err}") from None
-    if workers is not None and workers < 1:
-        raise CampaignError(f"--workers is at least 1, not {workers}")
+        return _connect(scheduler)
+    check_workers(workers)
     n = workers or len(os.sched_getaffinity(0))
     with dask.config.set(QUIET_CLUSTER):  # the workers the cluster starts take it with them
         cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
@@ -599,7 +630,7 @@ def wilson(passed: int, n: int, z: float = 1.96) -> tuple[float, float]:
     p = passed / n
     centre = (p + z * z / (2 * n)) / (1 + z * z / n)
     half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
-    return max(0.0, centre - half), min(1.0, centre + half)
+    return min(p, max(0.0, centre - half)), max(p, min(1.0, centre + half))  # the yield inside, rounding or not
 
 
 def yields(summary: pd.DataFrame) -> pd.DataFrame:
@@ -645,8 +676,7 @@ def main(spec_path: Path, out: Path | None, scheduler: str | None, workers: int 
         spec = CampaignSpec.load(spec_path)
         if scheduler is not None:
             check_scheduler(scheduler)
-        if workers is not None and workers < 1:
-            raise CampaignError(f"--workers is at least 1, not {workers}")
+        check_workers(workers)
         spec.check_units()
         directory = Path(out) if out else Path("campaigns") / Path(spec_path).stem
         todo = prepare(spec, directory, lambda line: console.print(f"[yellow]{escape(line)}[/]", highlight=False))

@@ -63,8 +63,9 @@ def write_report(directory: Path, spec, summary: pd.DataFrame) -> Path:
 
     fig, ax = plt.subplots(figsize=(6, 3))
     labels = [f"{r.plan}\n{r.controller}" for r in table.itertuples()]
-    ax.bar(labels, table["yield"] * 100, yerr=[(table["yield"] - table["yield_low"]) * 100,
-                                                (table["yield_high"] - table["yield"]) * 100], capsize=4)
+    below = ((table["yield"] - table["yield_low"]) * 100).clip(lower=0)  # the bound rounds past the yield at n of n
+    above = ((table["yield_high"] - table["yield"]) * 100).clip(lower=0)
+    ax.bar(labels, table["yield"] * 100, yerr=[below, above], capsize=4)
     ax.set_ylabel("units passing, %")
     ax.set_ylim(0, 105)
     ax.set_title("yield (Wilson 95 % interval)")

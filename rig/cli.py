@@ -305,6 +305,8 @@ def report_command(directory: Path = typer.Argument(..., help="a run directory")
     except BAD_INPUT as err:
         raise _usage(str(err))
     except OSError as err:
+        if failed_write(err):
+            raise  # a full or read-only disk: one line and exit 3, as everywhere
         raise _usage(f"cannot write the report in {directory}: {err.strerror or err}")
     sys.stdout.write((Path(directory) / "report.md").read_text())
     if summary["outcome"] in ("incomplete", "aborted"):
@@ -326,7 +328,7 @@ def compare_command(
     try:
         _check_junit(junit)
         found = compare.compare_runs(runs, compare.parse_pairs(pair), alpha)
-    except (compare.CompareError, OptionError) as err:
+    except BAD_INPUT as err:  # CompareError, OptionError, a run folder that cannot be trusted
         raise _usage(str(err))
     Console(width=None if sys.stdout.isatty() else 200).print(compare.rich_table(found, alpha))
     try:
@@ -335,6 +337,8 @@ def compare_command(
         if junit is not None:
             write_junit(compare_junit(found), junit)
     except OSError as err:
+        if failed_write(err):
+            raise  # a full or read-only disk: one line and exit 3, as everywhere
         raise _usage(f"cannot write the comparison: {err}")
     raise typer.Exit(EXIT_FAIL if compare.any_regression(found) else EXIT_PASS)
 
@@ -388,8 +392,8 @@ def _says_why_when_stopped(command):
 def unwritable_line(err: OSError) -> str:
     """One line for a file the rig could not write or read (what it was doing is lost with the traceback)."""
     where = f" {err.filename}" if err.filename else ""
-    return (f"a file{where} could not be written or read: {err.strerror or err}; what was written before is kept "
-            f"(a run folder: continue with rig resume once there is room)")
+    return (f"a file{where} could not be written or read: {err.strerror or err}; what was written before is kept: "
+            f"once there is room, give the command again (a run that had begun: rig resume DIR)")
 
 
 for _command in app.registered_commands:

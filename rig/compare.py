@@ -25,6 +25,7 @@ import numpy as np
 import pandas as pd
 
 from test_plans import TOLERANCE_UM
+from test_plans.options import OptionError
 
 from .errors import BadInput
 from .report import Document, Table
@@ -59,11 +60,17 @@ def load_run(directory: Path) -> Run:
     directory = Path(directory)
     if not (directory / "run.json").exists():
         raise CompareError(f"{directory} is not a run directory (no run.json)")
+    from .runner import RunSpec  # the runner brings the bus: only once runs are compared
+
     try:
-        run = read_json(directory / "run.json")
-    except ValueError as err:
-        raise CompareError(f"{directory}/run.json cannot be read: {err}") from None
-    rows = read_results(directory)
+        spec = RunSpec.load(directory)  # run.json as the run began (its digest), or refused
+        rows = read_results(directory)  # every row consistent with itself, or refused
+    except (BadInput, OptionError) as err:
+        raise CompareError(f"{directory} cannot be trusted: {err}") from None
+    stray = set(rows["plan"]) - {spec.plan} or set(rows["controller"]) - set(spec.controllers)
+    if stray:
+        raise CompareError(f"{directory}/results.csv holds rows of {', '.join(sorted(stray))}, which run.json does not name")
+    run = read_json(directory / "run.json")
     if not len(rows):
         raise CompareError(f"{directory} has no scored targets in results.csv")
     controllers = [c for c in run.get("controllers", []) if c in set(rows["controller"])]

@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from .errors import RunDirectoryError
+from .errors import RunDirectoryError, failed_write
 
 
 COLUMNS = ("plan", "controller", "axis", "index", "case", "target_mm", "encoder_mm", "reference_mm",
@@ -53,6 +53,8 @@ class RunFolderLock:
             try:
                 self._file = open(path, "a+")
             except OSError as err:
+                if failed_write(err):
+                    raise  # a full or read-only disk: the machine's (exit 3)
                 raise RunDirectoryError(f"cannot lock the run folder {self.directory}: {err.strerror or err}") from None
             try:
                 fcntl.flock(self._file, fcntl.LOCK_EX | fcntl.LOCK_NB)

@@ -26,7 +26,7 @@ from test_plans import TOLERANCE_UM, TS, PlanContext, PlanError, find_plan, stag
 from test_plans.options import OptionError, gains, parse_options, send_settings
 
 from .connection import Connection
-from .errors import RigError, failed_write, RunDirectoryError, RunError, StationUnreachable, WrongStage
+from .errors import RigError, RunDirectoryError, RunError, StationUnreachable, WrongStage, failed_write
 from .figures import draw_figures
 from .html_report import write_html_report
 from .landing_trace import LandingTrace
@@ -202,6 +202,11 @@ def _save_stamped(spec: RunSpec, directory: Path) -> RunSpec:
     try:
         spec.save(directory)
     except OSError as err:
+        for name in (DIGEST_NAME, "run.json", "run.json.tmp"):  # half a spec would make the folder no one's
+            with contextlib.suppress(OSError):
+                (directory / name).unlink(missing_ok=True)
+        if failed_write(err):
+            raise  # a full or read-only disk: the machine's (exit 3)
         raise RunDirectoryError(f"cannot write in the run folder {directory}: {err.strerror or err}") from None
     return spec
 

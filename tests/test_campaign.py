@@ -132,6 +132,7 @@ def test_grid_points_follow_the_product_of_the_grids(tmp_path):
 
 @pytest.mark.parametrize("args, says", [
     (["--workers", "0"], "--workers"),
+    (["--workers", "100000"], "for more, start a Dask cluster"),
     (["--scheduler", "nonsense"], "--scheduler takes a Dask scheduler's address"),
     (["--scheduler", "tcp://head"], "--scheduler takes"),
     (["--scheduler", "tcp://head:99999"], "--scheduler takes"),
@@ -159,15 +160,25 @@ def test_a_normal_drawing_out_of_range_is_refused_by_rig_campaign(capsys, tmp_pa
 
 
 # ---- a campaign directory whose files were damaged -------------------------------------------
-def fake_campaign(directory: Path) -> CampaignSpec:
-    """A campaign directory as `execute` leaves it, every task done, without running any."""
-    spec = CampaignSpec.load(write_spec(directory.parent, SPEC.replace("units = 2", "units = 3")))
+def fake_campaign(directory: Path, units: int = 3) -> CampaignSpec:
+    """A campaign directory as `execute` leaves it, every task done (and passed), without running any."""
+    spec = CampaignSpec.load(write_spec(directory.parent, SPEC.replace("units = 2", f"units = {units}")))
     campaign.prepare(spec, directory)
     for task in spec.tasks():
         targets = pd.DataFrame({"axis": ["X"] * 4, "index": range(4), "error_um": [0.1, -0.2, 0.3, 0.0], "unit": task.unit})
-        summary = pd.DataFrame([{"unit": task.unit, "passed": True, "error": "", "targets": 4}])
+        summary = pd.DataFrame([{"unit": task.unit, "passed": True, "error": "", "targets": 4, "pct_within_tol": 100.0,
+                                 "worst_error_um": 0.3, "margin_um": 1.7, **spec.unit(task.unit)}])
         campaign.save_result(directory, task, targets, summary)
     return spec
+
+
+@pytest.mark.parametrize("units", [6, 11, 100])  # n of n where the Wilson bound rounds past 100 %
+def test_the_report_of_a_campaign_where_every_unit_passed(tmp_path, units):
+    from rig.campaign_report import write_report
+
+    directory = tmp_path / "c"
+    spec = fake_campaign(directory, units)
+    assert write_report(directory, spec, campaign.read_summary(directory)).exists()
 
 
 DAMAGE = {
@@ -205,6 +216,10 @@ def test_the_example_spec_is_valid():
 
 
 def test_wilson_interval():
+    for n in range(1, 201):
+        for passed in (0, n // 2, n):
+            low, high = campaign.wilson(passed, n)
+            assert low <= passed / n <= high, (passed, n)
     assert campaign.wilson(0, 10) == pytest.approx((0.0, 0.2775), abs=1e-4)
     assert campaign.wilson(10, 10) == pytest.approx((0.7225, 1.0), abs=1e-4)
     low, high = campaign.wilson(50, 100)
@@ -452,3 +467,31 @@ def test_a_replayed_unit_equals_the_campaign_bit_for_bit(replayed):
     _, bus, mine = replayed
     for column in TIMING:
         assert np.array_equal(bus[column].to_numpy(), mine[column].to_numpy()), column
+
+
+def test_a_run_folder_is_no_campaign_folder(capsys, tmp_path):
+    from tests.test_run_dirs import random_run_dir
+
+    run = random_run_dir(tmp_path / "run")
+    before = {p.name: p.read_bytes() for p in run.iterdir()}
+    code, lines = rig_in_process(capsys, "campaign", write_spec(tmp_path), "--out", run, "--workers", "1")
+    assert code == 2 and len(lines) == 1 and "is a run folder" in lines[0], lines
+    assert {p.name: p.read_bytes() for p in run.iterdir()} == before
+
+
+def test_a_server_that_is_no_dask_scheduler_is_one_line_and_exit_2(capsys, tmp_path):
+    import http.server
+    import threading
+
+    class Quiet(http.server.BaseHTTPRequestHandler):
+        def log_message(self, *args):  # (on stderr, where the rig's one line is counted)
+            pass
+
+    server = http.server.ThreadingHTTPServer(("127.0.0.1", 0), Quiet)  # it answers, but not as Dask does
+    threading.Thread(target=server.serve_forever, daemon=True).start()
+    try:
+        code, lines = rig_in_process(capsys, "campaign", write_spec(tmp_path), "--out", tmp_path / "c",
+                                     "--scheduler", f"tcp://127.0.0.1:{server.server_port}")
+    finally:
+        server.shutdown()
+    assert code == 2 and len(lines) == 1 and "no Dask scheduler at" in lines[0], lines

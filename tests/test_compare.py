@@ -18,7 +18,8 @@ from rig.compare import (
     parse_pairs,
     proportion_test,
 )
-from rig.results import ResultsFile, write_json
+from rig import runner
+from rig.results import ResultsFile, read_json, write_json
 from rig.testing import run_rig
 
 
@@ -74,8 +75,7 @@ def test_too_few_targets_is_bad_input():
 def write_run(directory, controllers: dict[str, np.ndarray], plan: str = "random") -> None:
     """A run directory with these errors (X axis) per controller."""
     directory.mkdir(parents=True)
-    write_json(directory / "run.json", {"plan": plan, "controllers": list(controllers), "seed": 0,
-                                        "options": {"tolerance_um": 2.0}, "station": {}})
+    runner.RunSpec(plan, list(controllers), 0, runner.plan_options(plan, {"tolerance_um": 2.0})).stamped().save(directory)
     with ResultsFile(directory / "results.csv") as results:
         for controller, errs in controllers.items():
             for i, e in enumerate(errs):
@@ -135,3 +135,43 @@ def test_compare_exit_codes_files_and_junit(runs, tmp_path):
 def test_bad_input_is_one_line_and_exit_2(runs, args, says):
     done = run_rig(*[a.format(**{p.name: p for p in runs.iterdir()}) for a in args])
     assert done.returncode == 2 and says in done.stderr and "Traceback" not in done.stderr
+
+
+def tampered(runs, tmp_path, name: str):
+    """A copy of the base run, damaged one way."""
+    import shutil
+
+    copy = tmp_path / name
+    shutil.copytree(runs / "base", copy)
+    if name == "run.json edited":
+        spec = read_json(copy / "run.json")
+        write_json(copy / "run.json", spec | {"seed": 7})
+    elif name == "row of a controller run.json does not name":
+        text = (copy / "results.csv").read_text().splitlines(keepends=True)
+        text[1] = text[1].replace(",smc,", ",pid,", 1)
+        (copy / "results.csv").write_text("".join(text))
+    elif name == "error that contradicts its row":
+        text = (copy / "results.csv").read_text().splitlines(keepends=True)
+        fields = text[1].split(",")
+        fields[text[0].split(",").index("error_um")] = "9.0"  # not reference - target
+        text[1] = ",".join(fields)
+        (copy / "results.csv").write_text("".join(text))
+    return copy
+
+
+@pytest.mark.parametrize("name, says", [
+    ("run.json edited", "run.json was changed"),
+    ("row of a controller run.json does not name", "pid"),
+    ("error that contradicts its row", "results.csv"),
+])
+def test_a_run_folder_that_cannot_be_trusted_is_refused(runs, tmp_path, name, says):
+    with pytest.raises(CompareError, match="cannot be trusted|does not name") as refused:
+        compare_runs([runs / "base", tampered(runs, tmp_path, name)])
+    assert says in str(refused.value)
+
+
+@pytest.mark.e2e
+def test_a_tampered_run_is_one_line_and_exit_2_not_a_regression(runs, tmp_path):
+    done = run_rig("compare", str(runs / "base"), str(tampered(runs, tmp_path, "error that contradicts its row")))
+    assert done.returncode == 2 and "Traceback" not in done.stderr
+    assert len([line for line in done.stderr.splitlines() if line.strip()]) == 1, done.stderr

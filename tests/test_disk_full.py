@@ -69,3 +69,25 @@ def test_a_full_disk_outside_a_run_is_one_line_and_exit_3(capsys, monkeypatch, t
     code, lines = rig_in_process(capsys, "campaign", tmp_path / "spec.toml", "--out", tmp_path)
     assert code == 3 and len(lines) == 1, lines
     assert "part-0.parquet could not be written" in lines[0] and "No space left on device" in lines[0]
+
+
+@pytest.mark.e2e  # starts a plant-sim, the second time
+def test_a_disk_full_before_the_run_begins_leaves_the_folder_as_it_was(capsys, monkeypatch, tmp_path):
+    from rig import runner
+
+    out = tmp_path / "run"
+    original = runner.RunSpec.save
+
+    def half_saved(self, directory):
+        (directory / runner.DIGEST_NAME).write_text(self.digest() + "\n")
+        no_space()
+
+    monkeypatch.setattr(runner.RunSpec, "save", half_saved)
+    args = ["random", "-o", "count=2", "--controller", "smc-ft", "--rerun", "off", "--out", out]
+    code, lines = rig_in_process(capsys, "run", *args)
+    assert code == 3 and len(lines) == 1 and "No space left on device" in lines[0], lines
+    assert [p.name for p in out.iterdir()] == []  # no half spec: the folder is as good as new
+
+    monkeypatch.setattr(runner.RunSpec, "save", original)
+    code, lines = rig_in_process(capsys, "run", *args)
+    assert code == 0, lines
