@@ -134,14 +134,16 @@ class StageClient:
         if self._closed:
             return
         self._closed = True
-        if self._owns_notifier:
-            self._notifier.stop()
-        else:  # someone else's: it goes on without this client
-            for listener in [self._router, *self._sent_listeners.values()]:
-                self._notifier.remove_listener(listener)
-            self._sent_listeners.clear()
-        if self._owns_bus:
-            self.bus.shutdown()
+        try:
+            if self._owns_notifier:
+                self._notifier.stop()  # stops its listeners too: a trace file on a full disk raises here
+            else:  # someone else's: it goes on without this client
+                for listener in [self._router, *self._sent_listeners.values()]:
+                    self._notifier.remove_listener(listener)
+                self._sent_listeners.clear()
+        finally:
+            if self._owns_bus:
+                self.bus.shutdown()
 
     def __enter__(self) -> StageClient:
         return self

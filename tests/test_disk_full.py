@@ -91,3 +91,21 @@ def test_a_disk_full_before_the_run_begins_leaves_the_folder_as_it_was(capsys, m
     monkeypatch.setattr(runner.RunSpec, "save", original)
     code, lines = rig_in_process(capsys, "run", *args)
     assert code == 0, lines
+
+
+def test_the_bus_is_shut_down_even_when_a_trace_file_cannot_be_flushed():
+    from drivers import StageClient
+
+    class FullDisk(can.Listener):
+        def on_message_received(self, msg):
+            pass
+
+        def stop(self):
+            no_space()
+
+    client = StageClient.open(interface="virtual", channel="disk-full-close")  # the client owns the bus
+    bus = client.bus
+    client.add_listener(FullDisk())
+    with pytest.raises(OSError):
+        client.close()
+    assert bus._is_shutdown  # else python-can's __del__ warns and tries again, with a traceback
