@@ -24,6 +24,7 @@ import dataclasses
 import functools
 import os
 import signal
+import socket
 import sys
 from pathlib import Path
 from types import ModuleType
@@ -354,6 +355,9 @@ def view_command(
     """Open the run's Rerun recording in the viewer (exit 2: no recording, or no display without --web)."""
     if web and port == grpc_port:
         raise _usage(f"--port and --grpc-port must differ (both are {port})")
+    for option, number in (("--port", port), ("--grpc-port", grpc_port)) if web else ():
+        if _port_taken(number):
+            raise _usage(f"{option} {number}: something on this machine listens there already: choose another")
     try:
         # rerun takes seconds to import: only for the command that needs it
         from .recording import NoDisplay, view
@@ -365,6 +369,17 @@ def view_command(
         console.print(f"[red]rig: cannot start the Rerun viewer: {escape(str(err))}[/]", highlight=False, soft_wrap=True)
         raise typer.Exit(EXIT_STAGE)
     raise typer.Exit(0 if code in (0, -2, 130) else EXIT_STAGE)
+
+
+def _port_taken(port: int) -> bool:
+    """Whether a server listens on `port` (on any address: the viewer's URL would reach it instead)."""
+    with socket.socket() as probe:
+        probe.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # a closed viewer's TIME_WAIT is no listener
+        try:
+            probe.bind(("", port))
+        except OSError:
+            return True
+    return False
 
 
 def _on_sigterm(signum, frame):
@@ -383,7 +398,8 @@ def _says_why_when_stopped(command):
             console.print("[yellow]rig: terminated (SIGTERM)[/]" if isinstance(err, Terminated) else "[yellow]rig: interrupted[/]")
             raise typer.Exit(EXIT_INTERRUPTED) from None
         except OSError as err:  # the machine's, not the stage's nor the user's: a full disk, a folder gone read-only
-            console.print(f"[red]rig: {escape(unwritable_line(err))}[/]", highlight=False, soft_wrap=True)
+            line = unwritable_line(err) if failed_write(err) else f"{err.strerror or err}{f' ({err.filename})' if err.filename else ''}"
+            console.print(f"[red]rig: {escape(line)}[/]", highlight=False, soft_wrap=True)
             raise typer.Exit(EXIT_STAGE) from None
 
     return wrapped

@@ -304,3 +304,14 @@ def test_compare_takes_an_alpha_inside_0_to_1(capsys, tmp_path):
 def test_view_web_ports_out_of_range_are_one_line_and_exit_2(capsys, tmp_path, ports, says):
     code, lines = rig_in_process(capsys, "view", tmp_path, "--web", *ports)
     assert code == 2 and len(lines) == 1 and says in lines[0], lines
+
+
+def test_view_web_on_a_port_something_listens_on_is_one_line_and_exit_2(capsys, tmp_path):
+    import socket
+
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        code, lines = rig_in_process(capsys, "view", tmp_path, "--web", "--port", str(port))
+    assert code == 2 and len(lines) == 1 and f"--port {port}" in lines[0] and "listens there" in lines[0], lines
