@@ -278,7 +278,8 @@ def campaign_command(
 def resume_command(
     directory: Path = typer.Argument(..., help="the run directory to finish"),
     station: Optional[Path] = typer.Option(None, help="station.toml, for a run on a real stage"),
-    rerun: str = typer.Option("save", help="save | spawn | serve[=HOST[:PORT]] (127.0.0.1:9876 by default) | connect=URL | off"),
+    rerun: Optional[str] = typer.Option(None, help="save | spawn | serve[=HOST[:PORT]] | connect=URL | off (default: "
+                                        "as the run began: save if it left a run.rrd, else off)"),
     junit: Optional[Path] = typer.Option(None, help="also write the verdicts as JUnit XML to this file"),
     jobs: Optional[int] = typer.Option(None, min=1, help="controllers run side by side, each on a simulated stage of its "
                                        "own (default: one per core); a --station runs them one after the other"),
@@ -286,6 +287,8 @@ def resume_command(
     """Finish an interrupted run: finished targets are kept, the rest are run."""
     try:
         _check_junit(junit)
+        if rerun is None:  # a run begun with --rerun off is not given a recording (and the disk it fills) on resume
+            rerun = "save" if any(Path(directory).glob("run*.rrd")) else "off"
         mode, url = _rerun_mode(rerun)
         spec = runner.check_run_directory(directory)
         if station is None and not spec.station.get("simulated", True):

@@ -109,3 +109,13 @@ def test_the_bus_is_shut_down_even_when_a_trace_file_cannot_be_flushed():
     with pytest.raises(OSError):
         client.close()
     assert bus._is_shutdown  # else python-can's __del__ warns and tries again, with a traceback
+
+
+@pytest.mark.e2e  # starts a plant-sim
+def test_resume_records_as_the_run_began(capsys, tmp_path):
+    out = tmp_path / "run"
+    code, _ = rig_in_process(capsys, "run", "random", "-o", "count=2", "--controller", "smc-ft", "--rerun", "off", "--out", out)
+    assert code == 0
+    code, lines = rig_in_process(capsys, "resume", out)
+    assert code == 0, lines
+    assert not list(out.glob("*.rrd"))  # begun with --rerun off: no recording to fill the disk with
