@@ -57,6 +57,7 @@ POSITIVE = frozenset({
     "profile.accel", "profile.vmax", "smc.p1", "smc.p2", "smc.d", "firmware.move_timeout",
     "firmware.following_error_limit", "x.load", "y.load", "substeps", "stiff_substeps"})
 SEED_MAX = 2**32 - 1  # the stage seed, as `rig run --seed`
+PLAUSIBLE = 1e6  # a unit's parameter within this factor of the stage's (1e-300 ohm or 1e30 counts make no stage: NaN, overflow)
 
 
 class CampaignError(BadInput):
@@ -220,9 +221,14 @@ def _out_of_range(name: str, value: float, defaults: dict) -> str:
         value = round(value)  # as the unit gets it
     if name == "substeps":
         return "" if value >= 1 else "substeps must be >= 1"
-    if name in POSITIVE:
-        return "" if value > 0 else f"{name} must be > 0"
-    return "" if value >= 0 else f"{name} must be >= 0"
+    if name in POSITIVE and not value > 0:
+        return f"{name} must be > 0"
+    if value < 0:
+        return f"{name} must be >= 0"
+    nominal = float(defaults[name])
+    if nominal > 0 and not nominal / PLAUSIBLE <= value <= nominal * PLAUSIBLE and value != 0:
+        return f"{name} {value:g} is more than {PLAUSIBLE:g} times off the stage's {nominal:g}: no unit off a line"
+    return ""
 
 
 def _reach(v: Vary) -> list[float]:
@@ -270,7 +276,7 @@ def _vary(name: str, given, where: str) -> Vary:
     if dist == "tolerance":
         values.setdefault("nominal", float(defaults[name]))
     vary = Vary(name, dist, **values)
-    ok = {"normal": math.isfinite(vary.mean) and vary.std >= 0 and vary.low < vary.high,
+    ok = {"normal": math.isfinite(vary.mean) and math.isfinite(vary.std) and vary.std >= 0 and vary.low < vary.high,
           "uniform": math.isfinite(vary.low) and math.isfinite(vary.high) and vary.low <= vary.high,
           "tolerance": math.isfinite(vary.nominal) and 0 <= vary.pct < 100}[dist]
     if not ok:

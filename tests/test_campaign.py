@@ -108,6 +108,9 @@ def test_rig_campaign_refuses_a_bad_spec_with_exit_code_2(tmp_path):
     ('[vary]\n"seed" = [-1]', "a seed is an integer"),
     ('[vary]\n"seed" = [1.5]', "a seed is an integer"),
     ('[vary]\n"motor.R" = [inf]', "must be a finite number"),
+    ('[vary]\n"motor.R" = [1e-300]', "times off the stage's"),
+    ('[vary]\n"firmware.fine_tune_threshold_counts" = [1e30]', "times off the stage's"),
+    ('[vary]\n"motor.R" = {dist = "normal", mean = 10, std = inf}', "motor.R"),
     ('retries = 1000000000', "retries <= 100"),
     ('vary = 3', "[vary] must be a table"),
 ])
