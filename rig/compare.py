@@ -60,16 +60,14 @@ def load_run(directory: Path) -> Run:
     directory = Path(directory)
     if not (directory / "run.json").exists():
         raise CompareError(f"{directory} is not a run directory (no run.json)")
-    from .runner import RunSpec  # the runner brings the bus: only once runs are compared
+    from .runner import RunSpec, check_rows_named  # the runner brings the bus: only once runs are compared
 
     try:
         spec = RunSpec.load(directory)  # run.json as the run began (its digest), or refused
         rows = read_results(directory)  # every row consistent with itself, or refused
+        check_rows_named(directory, spec, rows)
     except (BadInput, OptionError) as err:
         raise CompareError(f"{directory} cannot be trusted: {err}") from None
-    stray = set(rows["plan"]) - {spec.plan} or set(rows["controller"]) - set(spec.controllers)
-    if stray:
-        raise CompareError(f"{directory}/results.csv holds rows of {', '.join(sorted(stray))}, which run.json does not name")
     run = read_json(directory / "run.json")
     if not len(rows):
         raise CompareError(f"{directory} has no scored targets in results.csv")

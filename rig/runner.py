@@ -495,12 +495,16 @@ def check_run_directory(directory: Path) -> RunSpec:
     """Everything resume and report read, read once before they start: RunDirectoryError if untrustworthy."""
     spec = RunSpec.load(directory)
     score(directory, spec)  # reads extras.json and results.csv, and scores what is finished
-    rows = read_results(directory)
+    check_rows_named(directory, spec, read_results(directory))
+    return spec
+
+
+def check_rows_named(directory: Path, spec: RunSpec, rows) -> None:
+    """RunDirectoryError if results.csv holds rows of a plan or controller that run.json does not name."""
     stray = set(rows["plan"]) - {spec.plan} or set(rows["controller"]) - set(spec.controllers)
     if stray:
         raise RunDirectoryError(f"{Path(directory) / 'results.csv'} holds rows of {', '.join(sorted(stray))}, "
                                 f"which run.json does not name")
-    return spec
 
 
 def _record_abort(directory: Path, spec: RunSpec, extras: dict, err: BaseException) -> None:
