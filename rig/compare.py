@@ -30,6 +30,7 @@ from test_plans.options import OptionError
 from .errors import BadInput
 from .report import Document, Table
 from .results import read_json, read_results
+from .runner import RunSpec, check_rows_named
 
 ALPHA = 0.01
 MARGINS = {"pct_within": 1.0, "mean_um": 0.1, "std_um": 0.1}
@@ -60,8 +61,6 @@ def load_run(directory: Path) -> Run:
     directory = Path(directory)
     if not (directory / "run.json").exists():
         raise CompareError(f"{directory} is not a run directory (no run.json)")
-    from .runner import RunSpec, check_rows_named  # the runner brings the bus: only once runs are compared
-
     try:
         spec = RunSpec.load(directory)  # run.json as the run began (its digest), or refused
         rows = read_results(directory)  # every row consistent with itself, or refused
