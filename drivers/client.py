@@ -85,6 +85,7 @@ class StageClient:
         self._lock = threading.RLock()  # one exchange at a time
         self._owns_bus = False
         self._closed = False
+        self._clock_read: tuple[int, int] | None = None  # (router arrivals, stage tick) of the last clock reading
         self._sent_listeners: dict[can.Listener, _Serialised] = {}
 
     @classmethod
@@ -165,33 +166,59 @@ class StageClient:
 
     def _exchange(self, frame: can.Message, key: tuple, what: str):
         """Send until the reply `key` comes; returns it."""
-        self._router.expect(key)
+        return self._exchange_all([(frame, key, what)])[0]
+
+    def _exchange_all(self, exchanges: list[tuple[can.Message, tuple, str]]) -> list:
+        """Send every (frame, reply key, what) at once, then each again whose reply has not come
+        within the timeout (`retries` times): several commands cost one round trip, not one
+        each. Returns the replies in order."""
+        router = self._router
+        keys = [key for _, key, _ in exchanges]
+        for key in keys:
+            router.expect(key)
+
+        def unanswered() -> list[int]:
+            return [i for i, key in enumerate(keys) if router.reply(key) is None]
+
         try:
             for _ in range(1 + self.retries):
-                try:
-                    self._send(frame)
-                except can.CanError:
-                    pass  # like a frame lost on the bus: the retry sends it again
-                value = self._router.wait(lambda: self._router.reply(key), self.timeout)
-                if value is not None:
-                    return value
+                for i in unanswered():
+                    try:
+                        self._send(exchanges[i][0])
+                    except can.CanError:
+                        pass  # like a frame lost on the bus: the retry sends it again
+                router.wait(lambda: None if unanswered() else True, self.timeout)
+                if not unanswered():
+                    return [router.reply(key) for key in keys]
+            what = exchanges[unanswered()[0]][2]
         finally:
-            self._router.forget(key)
+            for key in keys:
+                router.forget(key)
         raise StageTimeout(f"no answer from the stage to {what} after {1 + self.retries} tries of {self.timeout:g} s")
 
     def _command(self, name: str, axis_name: str | None = None, frame: tuple[can.Message, int] | None = None,
                  **fields) -> int:
         """Send a command and wait for its ACK; CommandRejected on a NACK. Returns its seq."""
+        return self._commands([(name, axis_name, frame, fields)])[0]
+
+    def _commands(self, commands: list[tuple[str, str | None, tuple[can.Message, int] | None, dict]]) -> list[int]:
+        """Send several commands (name, axis, frame or None, fields) at once and wait for every
+        ACK; CommandRejected on the first NACK (in their order). Returns their seqs."""
         with self._lock:
-            if axis_name is not None:
-                fields["axis"] = self._axis_number(axis_name)
-            message, seq = frame or self._frame(name, **fields)
-            what = f"{name}{' ' + axis_name if axis_name else ''} (seq {seq})"
-            code = self._exchange(message, ("ACK", message.arbitration_id, seq), what)
-            if code != ErrorCode.OK:
-                code = ErrorCode(code) if code in ErrorCode._value2member_map_ else code
-                raise CommandRejected(code, f"the stage refused {what} {_describe(fields)}", command=name)
-            return seq
+            exchanges, described = [], []
+            for name, axis_name, frame, fields in commands:
+                if axis_name is not None:
+                    fields = fields | {"axis": self._axis_number(axis_name)}
+                message, seq = frame or self._frame(name, **fields)
+                what = f"{name}{' ' + axis_name if axis_name else ''} (seq {seq})"
+                exchanges.append((message, ("ACK", message.arbitration_id, seq), what))
+                described.append((name, what, fields, seq))
+            codes = self._exchange_all(exchanges)
+            for code, (name, what, fields, _) in zip(codes, described):
+                if code != ErrorCode.OK:
+                    code = ErrorCode(code) if code in ErrorCode._value2member_map_ else code
+                    raise CommandRejected(code, f"the stage refused {what} {_describe(fields)}", command=name)
+            return [seq for *_, seq in described]
 
     @staticmethod
     def _axis_number(axis: str) -> int:
@@ -210,26 +237,62 @@ class StageClient:
         """The stage clock, in ticks."""
         with self._lock:
             frame, seq = self._frame("PING")
-            return self._exchange(frame, ("PONG", seq), f"PING (seq {seq})")
+            tick = self._exchange(frame, ("PONG", seq), f"PING (seq {seq})")
+            self._clock_read = (self._router.arrivals, tick)
+            return tick
+
+    def note_clock(self, tick: int) -> None:
+        """The stage's clock read at `tick` another way, after all the stage sent before it had
+        come (a simulator's SIM_CLOCK in lockstep, which ends the stage's frames of its grant):
+        as good as a PONG for clock_reaching() and check_move()."""
+        with self._lock:
+            self._clock_read = (self._router.arrivals, int(tick))
+
+    def clock_reaching(self, tick: int) -> int:
+        """The stage's clock: the last reading of it if that had reached `tick` (no round
+        trip), else read afresh with a PING."""
+        read = self._clock_read
+        if read is not None and read[1] >= tick:
+            return read[1]
+        return self.ping()
 
     def move(self, axis: str, target_m: float) -> int:
         """Start a move to an absolute target; returns its seq once the stage has taken it."""
+        return self.move_together({axis: target_m})[axis]
+
+    def move_together(self, targets: dict[str, float]) -> dict[str, int]:
+        """move() of several axes at once ({axis: target}): every MOVE goes out before their
+        ACKs are waited for, one round trip for all. Every target is checked before any is sent.
+        Returns each axis' move seq once the stage has taken them all."""
         low, high = self.travel_limits_m
-        if not low <= target_m <= high:  # NaN too
-            raise TargetOutOfRange(f"target {target_m * 1e3:.4f} mm of axis {axis} is beyond travel "
-                                   f"({low * 1e3:g} .. {high * 1e3:g} mm)")
-        number = self._axis_number(axis)
+        for axis, target_m in targets.items():
+            if not low <= target_m <= high:  # NaN too
+                raise TargetOutOfRange(f"target {target_m * 1e3:.4f} mm of axis {axis} is beyond travel "
+                                       f"({low * 1e3:g} .. {high * 1e3:g} mm)")
+            self._axis_number(axis)
         with self._lock:
             self._know_the_clock()
-            frame, seq = self._frame("MOVE", axis=number, target=target_m)
-            self._router.done.pop(axis, None)
-            self._moves[axis] = _Move(frame, seq, target_m, self._router.arrivals)
-            return self._command("MOVE", axis, frame=(frame, seq), target=target_m)
+            commands: list[tuple[str, str | None, tuple[can.Message, int] | None, dict]] = []
+            for axis, target_m in targets.items():
+                frame, seq = self._frame("MOVE", axis=self._axis_number(axis), target=target_m)
+                self._router.done.pop(axis, None)
+                self._moves[axis] = _Move(frame, seq, target_m, self._router.arrivals)
+                commands.append(("MOVE", axis, (frame, seq), {"target": target_m}))
+            return dict(zip(targets, self._commands(commands)))
 
     def wait_done(self, axis: str, timeout_s: float = 30.0) -> MoveResult:
         """Wait (wall-clock timeout_s) for the last move of `axis` to end. StageFault if the
         axis faults or is emergency-stopped meanwhile. The done is confirmed by a status
         round trip before it is returned (see _confirmed)."""
+        return self.wait_together([axis], timeout_s)[axis]
+
+    def wait_together(self, axes, timeout_s: float = 30.0) -> dict[str, MoveResult]:
+        """wait_done() of several axes ({axis: result}, each within timeout_s of its own wait),
+        their dones confirmed by one status round trip for all."""
+        return self._confirmed({axis: self._ended(axis, timeout_s) for axis in dict.fromkeys(axes)})
+
+    def _ended(self, axis: str, timeout_s: float) -> MoveResult:
+        """The done of the last move of `axis`, not yet confirmed (wait_done's wait)."""
         move = self._moves.get(axis)
         if move is None:
             raise StageError(f"no move of axis {axis} to wait for")
@@ -266,7 +329,7 @@ class StageClient:
                     raise MoveStopped(f"axis {axis}: the move (seq {move.seq}) to {move.target_m * 1e3:.4f} mm was "
                                       f"stopped at stage tick {outcome.tick} by a STOP this rig did not send "
                                       f"(another host commands the stage)")
-                return self._confirmed(axis, outcome)
+                return outcome
             if outcome is not None:
                 _, faults, state, tick = outcome
                 raise StageFault(axis, faults, state, tick=tick)
@@ -280,17 +343,18 @@ class StageClient:
             if status.state not in _BUSY:
                 self._command("MOVE", axis, frame=(move.frame, move.seq))
 
-    def _confirmed(self, axis: str, done: MoveResult) -> MoveResult:
+    def _confirmed(self, dones: dict[str, MoveResult]) -> dict[str, MoveResult]:
         """The stage answers in order: once it has answered a STATUS_REQUEST sent after the
         done came, whatever it sent before (a second ACK, its own, different, done) is in
         and has been checked. A done while the stage still runs that move is not its own."""
-        arrival = self._router.done_arrival.get(axis, 0)
-        status = self.status(axis)
-        if status.state in _BUSY and self._router.moved.get(axis, 0) <= arrival:
-            raise self._router.distrust(f"a MOVE_DONE of axis {axis} seq {done.seq} at stage tick {done.tick} "
-                                        f"while the stage still moves it (stage tick {status.tick})")
+        arrivals = {axis: self._router.done_arrival.get(axis, 0) for axis in dones}
+        for axis, status in self.status_together(list(dones)).items():
+            done = dones[axis]
+            if status.state in _BUSY and self._router.moved.get(axis, 0) <= arrivals[axis]:
+                raise self._router.distrust(f"a MOVE_DONE of axis {axis} seq {done.seq} at stage tick {done.tick} "
+                                            f"while the stage still moves it (stage tick {status.tick})")
         self._router.settle()
-        return done
+        return dones
 
     def check(self) -> None:
         """Raises ForeignNode if anything the stage's IDs carried until now (a ping's round
@@ -298,13 +362,20 @@ class StageClient:
         self.ping()
         self._router.settle()
 
-    def check_move(self, axis: str) -> None:
+    def check_move(self, axis: str, read_at: int | None = None) -> None:
         """Before the last move of `axis` is scored: raises if it can no longer be trusted.
         A ping first, so that all the stage sent until now has come: another node answering
         (ForeignNode), or a fault or emergency stop of the axis since the move began
-        (StageFault, with the stage tick)."""
+        (StageFault, with the stage tick). With `read_at`, the stage tick its measurement was
+        read at, a clock reading (PONG, note_clock) that came since the move began, from that
+        tick or later, already showed that (the stage answers in order): no new one is asked for."""
         move = self._moves.get(axis)
-        self.check()
+        read = self._clock_read
+        if read_at is not None and move is not None and read is not None and read[0] > move.arrival \
+                and read[1] >= read_at:
+            self._router.settle()
+        else:
+            self.check()
         fault = self._router.faults.get(axis)
         if move is not None and fault is not None and fault[0] > move.arrival:
             _, faults, state, tick = fault
@@ -320,14 +391,25 @@ class StageClient:
 
     def status(self, axis: str) -> AxisStatus:
         """Asks the stage (STATUS_REQUEST): its answer comes before the ACK."""
+        return self.status_together([axis])[axis]
+
+    def status_together(self, axes) -> dict[str, AxisStatus]:
+        """status() of several axes, their requests sent at once (one round trip for all)."""
+        axes = list(dict.fromkeys(axes))
+        for axis in axes:
+            self._axis_number(axis)
         with self._lock:
             self._know_the_clock()
+        got: dict[str, AxisStatus] = {}
         for _ in range(1 + self.retries):
-            before = self._router.status_count[axis] if axis in AXES else 0
-            self._command("STATUS_REQUEST", axis)
-            if self._router.status_count[axis] > before:
-                return self._router.status[axis]
-        raise StageTimeout(f"no STATUS of axis {axis} from the stage after {1 + self.retries} requests")
+            wanted = [axis for axis in axes if axis not in got]
+            before = {axis: self._router.status_count[axis] for axis in wanted}
+            self._commands([("STATUS_REQUEST", axis, None, {}) for axis in wanted])
+            got |= {axis: self._router.status[axis] for axis in wanted if self._router.status_count[axis] > before[axis]}
+            if len(got) == len(axes):
+                return {axis: got[axis] for axis in axes}
+        missing = ", ".join(axis for axis in axes if axis not in got)
+        raise StageTimeout(f"no STATUS of axis {missing} from the stage after {1 + self.retries} requests")
 
     def set_profile(self, axis: str, accel_m_s2: float, vmax_m_s: float) -> None:
         self._command("PROFILE", axis, accel=accel_m_s2, vmax=vmax_m_s)

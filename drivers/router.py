@@ -57,6 +57,18 @@ def _bounded_set(store: OrderedDict, key, value, kept: int) -> None:
         store.popitem(last=False)
 
 
+def notifier_failed(exc: Exception) -> StageError:
+    """What a listener's on_error is told, when the Notifier's thread ended, as the StageError a
+    waiting call raises (its cause kept: a full disk is told apart by it): the bus failed, or
+    another of its listeners did (a trace writer on a full disk raises OSError, the bus itself
+    can.CanError)."""
+    what = "receiving from the CAN bus" if isinstance(exc, can.CanError) or not isinstance(exc, OSError) \
+        else "a listener on the CAN bus (such as a trace file)"
+    error = StageError(f"{what} failed: {exc}")
+    error.__cause__ = exc
+    return error
+
+
 class FrameRouter(can.Listener):
     def __init__(self, wall_clock: Callable[[], float] = time.monotonic) -> None:
         self.changed = threading.Condition()
@@ -113,13 +125,8 @@ class FrameRouter(can.Listener):
                 self.changed.notify_all()
 
     def on_error(self, exc: Exception) -> None:
-        """The Notifier's thread ended: the bus failed, or another of its listeners did (a trace writer
-        on a full disk raises OSError, the bus itself can.CanError)."""
-        what = "receiving from the CAN bus" if isinstance(exc, can.CanError) or not isinstance(exc, OSError) \
-            else "a listener on the CAN bus (such as a trace file)"
         with self.changed:
-            self.error = StageError(f"{what} failed: {exc}")
-            self.error.__cause__ = exc
+            self.error = notifier_failed(exc)
             self.changed.notify_all()
 
     def _note_other_host(self, msg: can.Message) -> None:
@@ -346,4 +353,4 @@ class FrameRouter(can.Listener):
             self.check()
 
 
-__all__ = ["ANSWER_GRACE_S", "CLOCK_SLACK_TICKS", "MAX_CLOCK_RATE", "FrameRouter"]
+__all__ = ["ANSWER_GRACE_S", "CLOCK_SLACK_TICKS", "MAX_CLOCK_RATE", "FrameRouter", "notifier_failed"]

@@ -67,7 +67,9 @@ class TelemetryHistory:
         self.keep_ticks = keep_ticks
         self.name = name  # for messages: "telemetry port /dev/ttyUSB0"
         self.before_blocking: Callable[[int], None] | None = None  # tick -> None: have the stage run there (lockstep)
-        self.stage_clock: Callable[[], int] | None = None  # the stage's clock now, from the CAN side (StageClient.ping)
+        # tick -> the stage's clock, from the CAN side: a reading at `tick` or later if one is known, else
+        # read now (StageClient.clock_reaching)
+        self.stage_clock: Callable[[int], int] | None = None
         self.latest = -1  # tick of the newest frame
         self._pull = pull
         self._sinks: list[Sink] = list(sinks)
@@ -180,8 +182,9 @@ class TelemetryHistory:
 
     def _not_ahead(self, tick: int) -> None:
         """After a reading at stage tick `tick` (not yet handed out): every frame that has
-        come was sent before the stage's clock is read now (stage_clock, a PING), so none may
-        be stamped later. A stream stamped ahead would give, for a tick, what the stage did
+        come was sent before the stage's clock is read now, so none may be stamped later
+        (stage_clock: a PING, unless a reading the CAN side already has reached the newest
+        frame; the clock only runs on). A stream stamped ahead would give, for a tick, what the stage did
         before it. Asked once per reading past the frames checked last: a trace (between)
         is covered by the reading after it, and costs no round trip of its own."""
         with self._changed:
@@ -189,7 +192,7 @@ class TelemetryHistory:
             if self.stage_clock is None or tick <= self._clock_checked:
                 return
             latest = self.latest
-        clock = int(self.stage_clock())
+        clock = int(self.stage_clock(latest))
         if latest > clock:
             raise self.untrust(f"telemetry runs ahead of the stage's clock by {latest - clock} ticks (a frame at "
                                f"stage tick {latest} had come when the stage's clock read {clock})")

@@ -112,7 +112,7 @@ class Connection:
                 self.telemetry_file = TelemetryFile(stem.with_name(stem.name + ".parquet"))
             self.sink = RecordingSink(self.recording, self.controller, telemetry_file=self.telemetry_file)
             self.telemetry = TelemetryReader(telemetry_port, self.station.telemetry_baudrate, sinks=(self.sink,))
-            self.telemetry.stage_clock = client.ping  # readings are checked against the stage's clock
+            self.telemetry.stage_clock = client.clock_reaching  # readings are checked against the stage's clock
             if self.clock:
                 self.telemetry.before_blocking = self.clock.run_to_trace_row
 

@@ -17,7 +17,9 @@ stage through ctx.client and score it through ctx.reference; the runner hands th
 wrapper and its `reference()` instead. A *step* starts with the first move() after the
 previous step's moves were waited for (fig11 moves X and Y together: one step); it is
 scored once the reference sensor has read every axis it moved. benchmarks/rerun_logging.py
-measures what the landings cost.
+measures what the landings cost. The wrapper also tells the client's check_move the tick the
+reference read each axis at since its move, so that a clock reading that came since covers
+the check without a round trip of its own (drivers.StageClient.check_move).
 """
 
 from __future__ import annotations
@@ -34,6 +36,7 @@ class LandingTrace:
         self.scored_steps = 0  # steps whose every axis the reference has read since
         self._waiting: set[str] = set()  # axes moved in this step and not waited for yet
         self._unscored: set[str] = set()  # axes moved in this step and not read by the reference yet
+        self._read_at: dict[str, int] = {}  # axis -> the stage tick the reference last read it at, since its move
         self.client.set_telemetry_rate(self.plan_rate, self.landing)
 
     def __getattr__(self, name):  # everything else is the client's
@@ -45,6 +48,9 @@ class LandingTrace:
         self.client.set_telemetry_rate(self.plan_rate, self.landing)
 
     def move(self, axis: str, target_m: float) -> int:
+        return self.move_together({axis: target_m})[axis]
+
+    def move_together(self, targets: dict[str, float]) -> dict[str, int]:
         if not self._waiting:  # a new step: traced if it is the first landing or an Nth
             self._unscored = set()
             traced = self.every > 0 and self.scored_steps % self.every == 0
@@ -52,15 +58,24 @@ class LandingTrace:
             if landing != self.landing:  # before the move: the firmware traces from its profile's end
                 self.client.set_telemetry_rate(self.plan_rate, landing)
                 self.landing = landing
-        self._waiting.add(axis)
-        self._unscored.add(axis)
-        return self.client.move(axis, target_m)
+        self._waiting.update(targets)
+        self._unscored.update(targets)
+        for axis in targets:
+            self._read_at.pop(axis, None)
+        return self.client.move_together(targets)
 
     def wait_done(self, axis: str, timeout_s: float = 30.0):
+        return self.wait_together([axis], timeout_s)[axis]
+
+    def wait_together(self, axes, timeout_s: float = 30.0) -> dict:
         try:
-            return self.client.wait_done(axis, timeout_s)
+            return self.client.wait_together(axes, timeout_s)
         finally:
-            self._waiting.discard(axis)
+            self._waiting.difference_update(axes)
+
+    def check_move(self, axis: str) -> None:
+        """The client's, told the tick the reference read the axis at since its move."""
+        self.client.check_move(axis, read_at=self._read_at.get(axis))
 
     def move_and_wait(self, axis: str, target_m: float, timeout_s: float = 30.0):
         self.move(axis, target_m)
@@ -70,7 +85,8 @@ class LandingTrace:
         """The plan's reference sensor, telling this trace when a landing has been scored."""
         return _ScoredReference(self, sensor)
 
-    def _scored(self, axis: str) -> None:
+    def _scored(self, axis: str, at_tick: int) -> None:
+        self._read_at[axis] = max(int(at_tick), self._read_at.get(axis, int(at_tick)))
         if axis in self._unscored:
             self._unscored.discard(axis)
             if not self._unscored:
@@ -83,5 +99,5 @@ class _ScoredReference:
 
     def read(self, axis: str, at_tick: int) -> float:
         value = self.sensor.read(axis, at_tick)
-        self.trace._scored(axis)
+        self.trace._scored(axis, at_tick)
         return value

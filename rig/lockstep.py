@@ -21,8 +21,9 @@ import threading
 import can
 
 from drivers import StageClient
-from drivers.errors import StageError, StageTimeout
+from drivers.errors import StageTimeout
 from drivers.protocol import TICK_S
+from drivers.router import notifier_failed
 from plant_sim.bench import sim_protocol
 
 SPAN_S = 30.0  # at most this much stage time per grant to the next event
@@ -116,7 +117,7 @@ class LockstepClock(StageClock, can.Listener):
                     pass  # as if lost: sent again
                 self._changed.wait_for(lambda: seq in self._answers or self._bus_error, self.client.timeout)
                 if self._bus_error is not None and seq not in self._answers:
-                    raise StageError(f"receiving from the CAN bus failed: {self._bus_error}")
+                    raise notifier_failed(self._bus_error)
                 answer = self._answers.pop(seq, None)
                 if answer is not None and not answer["running"]:
                     break
@@ -125,4 +126,5 @@ class LockstepClock(StageClock, can.Listener):
                     raise StageTimeout(f"no answer from the simulated stage to SIM_CONTROL (seq {seq}) after "
                                        f"{silent} tries of {self.client.timeout:g} s")
         self.tick = answer["tick"]
+        self.client.note_clock(self.tick)  # sent after the stage's frames of the grant: they are in
         return answer

@@ -259,6 +259,54 @@ def test_an_estop_in_the_dwell_records_nothing_for_that_target_and_resume_measur
     assert all(r["pass"] for r in rows)
 
 
+def pings_sent(reader: can.BufferedReader) -> int:
+    pings = 0
+    while (msg := reader.get_message(0.05)) is not None:
+        pings += msg.arbitration_id == protocol.message("PING").frame_id
+    return pings
+
+
+def test_check_move_takes_a_pong_from_the_reading_on_for_its_round_trip_and_asks_afresh_otherwise(bench):
+    sim, client, reader, host = bench
+    before_move = client.ping()
+    client.move_and_wait("X", 1e-3)
+    pings_sent(reader)
+    client.check_move("X", read_at=before_move)  # that PONG came before the move began: not evidence
+    assert pings_sent(reader) == 1
+    read_at = client.ping()
+    pings_sent(reader)
+    client.check_move("X", read_at=read_at)
+    assert pings_sent(reader) == 0
+    client.check_move("X", read_at=read_at + 10_000)  # read later than the stage had come to then
+    assert pings_sent(reader) == 1
+
+
+def test_a_clock_reading_that_reached_the_tick_asked_about_is_used_without_a_round_trip(bench):
+    """StageClient.clock_reaching (the telemetry's check of frames stamped ahead): the last
+    reading (a PONG, or the lockstep's SIM_CLOCK: note_clock) when it reached the tick; a PING otherwise."""
+    _, client, reader, _ = bench
+    clock = client.ping()
+    pings_sent(reader)
+    assert client.clock_reaching(clock) == clock and client.clock_reaching(clock - 100) == clock
+    client.note_clock(clock + 5000)
+    assert client.clock_reaching(clock + 4000) == clock + 5000
+    assert pings_sent(reader) == 0
+    assert client.clock_reaching(clock + 10 ** 9) >= clock  # not reached: read afresh
+    assert pings_sent(reader) == 1
+
+
+def test_an_estop_before_the_reading_is_caught_on_the_pong_that_came_after_it(bench):
+    sim, client, reader, host = bench
+    client.move_and_wait("X", 1e-3)
+    host.send(frame("ESTOP", seq=4243))
+    assert wait_for_frame(reader, "FAULT")["state"] == AxisState.ESTOP
+    read_at = client.ping()  # the stage answers in order: its FAULT came before this PONG
+    pings_sent(reader)
+    with pytest.raises(StageFault):
+        client.check_move("X", read_at=read_at)
+    assert pings_sent(reader) == 0
+
+
 # ---- telemetry ----------------------------------------------------------------------
 def test_a_telemetry_frame_whose_tick_does_not_fit_is_dropped_and_counted(telemetry_pty):
     reader, port = telemetry_pty

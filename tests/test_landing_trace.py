@@ -16,12 +16,16 @@ class FakeClient:
     def __init__(self):
         self.calls = []
 
-    def move(self, axis, target_m):
-        self.calls.append(("move", axis))
-        return 1
+    def move_together(self, targets):
+        self.calls += [("move", axis) for axis in targets]
+        return dict.fromkeys(targets, 1)
 
-    def wait_done(self, axis, timeout_s=30.0):
-        self.calls.append(("done", axis))
+    def wait_together(self, axes, timeout_s=30.0):
+        self.calls += [("done", axis) for axis in axes]
+        return dict.fromkeys(axes)
+
+    def check_move(self, axis, read_at=None):
+        self.calls.append(("check", axis, read_at))
 
     def set_telemetry_rate(self, divider, landing=0):
         self.calls.append(("rate", divider, landing))
@@ -92,6 +96,20 @@ def test_landing_trace_zero_never_traces_a_landing():
     for _ in range(3):
         step(trace, reference)
     assert [c for c in client.calls if c[0] == "rate"] == [("rate", 490, 0)]
+
+
+def test_check_move_is_told_the_tick_the_reference_read_the_axis_at_since_its_move():
+    client = FakeClient()
+    trace = LandingTrace(client, every=0, divider=490)
+    reference = trace.reference(FakeSensor())
+    trace.move_together({"X": 1e-3, "Y": 2e-3})
+    trace.wait_together(["X", "Y"])
+    reference.read("X", 300)
+    trace.check_move("X")
+    trace.check_move("Y")  # not read since its move: the client checks afresh
+    trace.move("X", 0.0)
+    trace.check_move("X")  # the reading before this move does not count for it
+    assert [c for c in client.calls if c[0] == "check"] == [("check", "X", 300), ("check", "Y", None), ("check", "X", None)]
 
 
 def test_telemetry_file_appends_row_groups_as_frames_come(tmp_path):

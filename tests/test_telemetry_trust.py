@@ -120,7 +120,7 @@ def history_with_clock(ticks, clock) -> tuple[TelemetryHistory, list]:
     history.add(TelemetryDecoder().feed(wire(ticks).tobytes()))
     asked = [clock]
 
-    def stage_clock() -> int:
+    def stage_clock(reaching: int) -> int:
         asked.append(asked[-1])
         return asked[-1]
 
@@ -189,7 +189,7 @@ def test_a_gap_from_a_stream_stamped_ahead_names_that_cause():
     history = TelemetryHistory(keep_ticks=1000)
     for start in range(0, 10_000, 1000):
         history.add(TelemetryDecoder().feed(wire(range(start, start + 1000), first_seq=start).tobytes()))
-    history.stage_clock = lambda: 4000
+    history.stage_clock = lambda reaching: 4000
     with pytest.raises(TelemetryUntrusted, match="telemetry runs ahead of the stage's clock by 5999 ticks"):
         history.between(100, 200)
 

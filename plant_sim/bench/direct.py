@@ -143,6 +143,18 @@ class DirectClient:
         self._direct.faults.pop(axis, None)
         return self._seq
 
+    def move_together(self, targets: dict[str, float]) -> dict[str, int]:
+        low, high = self.travel_limits_m
+        for axis, target_m in targets.items():  # every target checked before any moves, as StageClient does
+            if not low <= target_m <= high:
+                raise TargetOutOfRange(f"target {target_m * 1e3:.4f} mm of axis {axis} is beyond travel "
+                                       f"({low * 1e3:g} .. {high * 1e3:g} mm)")
+            self._axis(axis)
+        return {axis: self.move(axis, target_m) for axis, target_m in targets.items()}
+
+    def wait_together(self, axes, timeout_s: float = 30.0) -> dict[str, MoveResult]:
+        return {axis: self.wait_done(axis, timeout_s) for axis in dict.fromkeys(axes)}
+
     def wait_done(self, axis: str, timeout_s: float = 30.0) -> MoveResult:
         if axis not in self._moves:
             raise StageError(f"no move of axis {axis} to wait for")
@@ -164,7 +176,7 @@ class DirectClient:
                           settle_time_s=done.settle_ticks * TICK_S, fine_tune_loops=done.fine_tune_loops,
                           stopped=done.stopped, tick=done.tick)
 
-    def check_move(self, axis: str) -> None:
+    def check_move(self, axis: str, read_at: int | None = None) -> None:
         """Before the last move of `axis` is scored: StageFault if the axis faulted (or was
         emergency-stopped) since the move began."""
         fault = self._direct.faults.get(axis)

@@ -14,6 +14,7 @@ import numpy as np
 from drivers import SOFT_LIMIT_M, AxisState, ErrorCode, StageClient, protocol
 from drivers.protocol.telemetry import TelemetryDecoder, encode_frames, wire_dtype
 
+from ..lockstep import LockstepClock
 from .virtual import InProcessStage, virtual_stage
 from .waiting import wait_for
 
@@ -144,10 +145,13 @@ def estop_stopping_distance(sim: InProcessStage, client: StageClient) -> tuple[f
     """E-stop at full speed: (stage time until the axis stays within 0.5 um of where it
     comes to rest, the distance from the e-stop to there), from the stage's trace."""
     sim.call(lambda stage: stage.enable_trace(1))
+    clock = LockstepClock(client)  # the e-stop lands mid-move however slow the host (free running, a
+    clock.run_to_trace_row(0)  # busy host could find the move over): the clock held where it is
     client.move("X", 20e-3)
-    run_stage_for(client, 0.3)  # cruising at 24 mm/s
+    clock.run_to_trace_row(clock.tick + round(0.3 / TS))  # cruising at 24 mm/s
     client.estop()
-    run_stage_for(client, 0.2)
+    clock.run_to_trace_row(clock.tick + round(0.2 / TS))
+    clock.release()
     trace = sim.call(lambda stage: stage.take_trace())
     stopped = np.nonzero(trace["X.state"] == AxisState.ESTOP)[0][0]
     x = trace["X.reference"][stopped:]
