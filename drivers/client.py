@@ -85,7 +85,7 @@ class StageClient:
         self._lock = threading.RLock()  # one exchange at a time
         self._owns_bus = False
         self._closed = False
-        self._clock_read: tuple[int, int] | None = None  # (router arrivals, stage tick) of the last clock reading
+        self._clock_read: tuple[int, int] | None = None  # (router arrivals, stage tick) of the last PONG
         self._sent_listeners: dict[can.Listener, _Serialised] = {}
 
     @classmethod
@@ -241,16 +241,9 @@ class StageClient:
             self._clock_read = (self._router.arrivals, tick)
             return tick
 
-    def note_clock(self, tick: int) -> None:
-        """The stage's clock read at `tick` another way, after all the stage sent before it had
-        come (a simulator's SIM_CLOCK in lockstep, which ends the stage's frames of its grant):
-        as good as a PONG for clock_reaching() and check_move()."""
-        with self._lock:
-            self._clock_read = (self._router.arrivals, int(tick))
-
     def clock_reaching(self, tick: int) -> int:
-        """The stage's clock: the last reading of it if that had reached `tick` (no round
-        trip), else read afresh with a PING."""
+        """The stage's clock: the last PONG's if that had reached `tick` (no round trip), else
+        read afresh with a PING."""
         read = self._clock_read
         if read is not None and read[1] >= tick:
             return read[1]
@@ -367,8 +360,9 @@ class StageClient:
         A ping first, so that all the stage sent until now has come: another node answering
         (ForeignNode), or a fault or emergency stop of the axis since the move began
         (StageFault, with the stage tick). With `read_at`, the stage tick its measurement was
-        read at, a clock reading (PONG, note_clock) that came since the move began, from that
-        tick or later, already showed that (the stage answers in order): no new one is asked for."""
+        read at, a PONG that came since the move began, from that tick or later, already showed
+        that (the stage answers in order): no new PING is asked for. (Only the stage's own
+        answers count: the router tells a second node's PONG from its, as for the PING here.)"""
         move = self._moves.get(axis)
         read = self._clock_read
         if read_at is not None and move is not None and read is not None and read[0] > move.arrival \

@@ -126,5 +126,4 @@ class LockstepClock(StageClock, can.Listener):
                     raise StageTimeout(f"no answer from the simulated stage to SIM_CONTROL (seq {seq}) after "
                                        f"{silent} tries of {self.client.timeout:g} s")
         self.tick = answer["tick"]
-        self.client.note_clock(self.tick)  # sent after the stage's frames of the grant: they are in
         return answer

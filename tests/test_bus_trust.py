@@ -283,13 +283,11 @@ def test_check_move_takes_a_pong_from_the_reading_on_for_its_round_trip_and_asks
 
 def test_a_clock_reading_that_reached_the_tick_asked_about_is_used_without_a_round_trip(bench):
     """StageClient.clock_reaching (the telemetry's check of frames stamped ahead): the last
-    reading (a PONG, or the lockstep's SIM_CLOCK: note_clock) when it reached the tick; a PING otherwise."""
+    PONG's clock when it reached the tick; a PING otherwise."""
     _, client, reader, _ = bench
     clock = client.ping()
     pings_sent(reader)
     assert client.clock_reaching(clock) == clock and client.clock_reaching(clock - 100) == clock
-    client.note_clock(clock + 5000)
-    assert client.clock_reaching(clock + 4000) == clock + 5000
     assert pings_sent(reader) == 0
     assert client.clock_reaching(clock + 10 ** 9) >= clock  # not reached: read afresh
     assert pings_sent(reader) == 1
