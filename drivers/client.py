@@ -375,9 +375,11 @@ class StageClient:
             _, faults, state, tick = fault
             raise StageFault(axis, faults, state, tick=tick)
         other = self._router.other_host.get(axis)
-        if move is not None and other is not None and other[0] > move.arrival:
-            raise ForeignCommand(f"axis {axis}: another host sent {other[1]} while this rig measured the move "
-                                 f"(seq {move.seq}) to {move.target_m * 1e3:.4f} mm: not scored")
+        if move is not None and other is not None:  # during the move, or a lasting change before it
+            when = "while this rig measured" if other[0] > move.arrival else \
+                "to the stage (a controller, gain, profile, zero or move of its own) before this rig measured"
+            raise ForeignCommand(f"axis {axis}: another host sent {other[1]} {when} the move (seq {move.seq}) to "
+                                 f"{move.target_m * 1e3:.4f} mm: not scored")
 
     def move_and_wait(self, axis: str, target_m: float, timeout_s: float = 30.0) -> MoveResult:
         self.move(axis, target_m)

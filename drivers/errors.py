@@ -72,8 +72,9 @@ class ForeignNode(ProtocolError):
 
 
 class ForeignCommand(StageError):
-    """Another host commanded the stage while this client measured it (a MOVE, STOP, CLEAR,
-    SET_ZERO, a parameter...): what was measured is not the stage's doing alone."""
+    """Another host commanded the stage while this client had it (a MOVE, STOP, CLEAR, SET_ZERO,
+    a controller, gain or profile, even between this client's moves: its change lasts): what
+    was measured is not the stage's doing alone."""
 
 
 class MoveStopped(ForeignCommand):

@@ -130,15 +130,13 @@ class FrameRouter(can.Listener):
             self.changed.notify_all()
 
     def _note_other_host(self, msg: can.Message) -> None:
-        """Remember another host's command that changes the stage (not a query, not ESTOP, which
-        the stage reports as a fault, not a resend of a MOVE the stage has already done)."""
+        """Remember another host's command that may change the stage (not a query, not ESTOP, which
+        the stage reports as a fault). A resend of a MOVE too: the stage does one it had refused."""
         message = protocol.COMMANDS.get(msg.arbitration_id)
         data = bytes(msg.data)
         if message is None or message.name in _HARMLESS or len(data) != 8:
             return  # a query, or a frame the stage refuses anyway
         axes = AXES if "axis" not in {sig.name for sig in message.signals} or data[0] >= len(AXES) else (AXES[data[0]],)
-        if message.name == "MOVE" and data in self._move_history.get(axes[0], ()):
-            return
         with self.changed:
             for axis in axes:
                 self.other_host[axis] = (self.arrivals + 1, f"{message.name} (seq {int.from_bytes(data[1:3], 'little')})")

@@ -191,13 +191,17 @@ class TelemetryHistory:
             self._check()
             if self.stage_clock is None or tick <= self._clock_checked:
                 return
-            latest = self.latest
+            latest = self._newest_tick()
         clock = int(self.stage_clock(latest))
         if latest > clock:
             raise self.untrust(f"telemetry runs ahead of the stage's clock by {latest - clock} ticks (a frame at "
                                f"stage tick {latest} had come when the stage's clock read {clock})")
         with self._changed:
             self._clock_checked = max(self._clock_checked, latest)
+
+    def _newest_tick(self) -> int:
+        """The tick of the newest frame that has come (a reader that holds one back: that one's)."""
+        return self.latest
 
     def _near(self, tick: int) -> tuple[np.ndarray, int]:
         """The frames around stage tick `tick` (NEIGHBOURS either side) and the index among
@@ -300,6 +304,14 @@ class TelemetryReader(TelemetryHistory):
         self._thread = _PortReader(self.serial, lambda: _Frames(self))
         self._thread.name = "telemetry reader"
         self._thread.start()
+
+    def _newest_tick(self) -> int:
+        """The frame held back counts for the check of frames stamped ahead (in lockstep the clock
+        stops right after it: a stream a period ahead would pass on the one before), unless its
+        tick does not follow the last one given out (a glitch it may yet drop and count)."""
+        with self._changed:
+            held = int(self._held["tick"][0]) if len(self._held) else -1
+            return held if 0 < held - self.latest <= MAX_DIVIDER else self.latest
 
     def _received(self, data: bytes) -> None:
         self.add(self._paced(self._in_order(self._one_stream(self._decoder.feed(data)))))

@@ -11,7 +11,7 @@ import can
 import numpy as np
 import pytest
 
-from drivers import AxisState, ForeignNode, StageFault, TelemetryGap, TelemetryHistory, protocol
+from drivers import AxisState, ErrorCode, ForeignNode, StageFault, TelemetryGap, TelemetryHistory, protocol
 from drivers.protocol.telemetry import encode_frames
 from drivers.router import ANSWER_GRACE_S, FrameRouter
 from drivers.telemetry import MAX_WAIT_S
@@ -318,6 +318,24 @@ def test_a_telemetry_frame_whose_tick_does_not_fit_is_dropped_and_counted(teleme
     assert reader.at(49 * 10 + 20, "X.reference") == pytest.approx((49 * 10 + 20) * 1e-9)  # from its neighbours
 
 
+@pytest.mark.parametrize("lead", [0, 2, 450])
+def test_a_stream_stamped_ahead_by_less_than_a_period_is_caught_on_the_frame_held_back(telemetry_pty, lead):
+    """In lockstep the stage's clock stops just past the frame after the reading's, which the
+    reader holds back: that frame counts for the check (hostile round 5, F3: a stream 450 ticks
+    ahead at frames every 490 was read 46 ms early and passed)."""
+    from drivers import TelemetryUntrusted
+
+    reader, port = telemetry_pty
+    clock = 490 * 20 + 1  # the stage ran to just past its frame at 490 * 20
+    reader.stage_clock = lambda reaching: clock
+    os.write(port, encode_frames(telemetry_columns([t + lead for t in range(0, clock, 490)]), first_seq=0))
+    if lead == 0:
+        assert reader.at(490 * 19, "X.reference") == pytest.approx((490 * 19 + lead) * 1e-9)
+    else:
+        with pytest.raises(TelemetryUntrusted, match=f"ahead of the stage's clock by {lead - 1} ticks"):
+            reader.at(490 * 19, "X.reference")
+
+
 def history_of(frames: np.ndarray) -> TelemetryHistory:
     history = TelemetryHistory()
     history.add(frames)
@@ -362,6 +380,38 @@ def test_a_move_another_host_stopped_is_no_measurement(bench):
     with pytest.raises(MoveStopped) as err:
         client.wait_done("X")
     assert f"seq {seq}" in str(err.value) and "did not send" in str(err.value)
+
+
+def test_another_hosts_controller_change_before_the_move_is_not_scored(bench):
+    """A lasting change (the controller, a gain, the zero) made while the axis was idle makes every
+    later move of it another host's doing (hostile round 5, F1: an smc run that ran smc-ft passed)."""
+    from drivers import ForeignCommand
+
+    _, client, reader, other_host = bench
+    client.set_controller("X", "smc")
+    other_host.send(frame("CONTROLLER", axis=0, seq=777, controller=protocol.CONTROLLERS["smc-ft"]))
+    wait_for_frame(reader, "ACK")
+    client.move_and_wait("X", 1e-3)
+    with pytest.raises(ForeignCommand, match=r"CONTROLLER \(seq 777\) to the stage .* before this rig measured"):
+        client.check_move("X")
+    client.move_and_wait("Y", 1e-3)
+    client.check_move("Y")  # the other axis was not touched
+
+
+def test_another_host_resending_a_move_the_stage_refused_is_not_scored(bench):
+    """The stage does a resend of a MOVE it had refused: the resend is another host's command
+    like any other (hostile round 5, F2: it moved the axis in the dwell and the row was written)."""
+    from drivers import ForeignCommand
+
+    _, client, reader, other_host = bench
+    refused = frame("MOVE", axis=1, seq=888, target=round(45e-3 / protocol.COUNT_M))  # beyond travel: refused
+    other_host.send(refused)
+    assert wait_for_frame(reader, "ACK")["code"] == ErrorCode.BEYOND_TRAVEL
+    client.move_and_wait("Y", 1e-3)
+    other_host.send(refused)
+    wait_for_frame(reader, "ACK")
+    with pytest.raises(ForeignCommand, match=r"MOVE \(seq 888\)"):
+        client.check_move("Y")
 
 
 def test_a_move_this_client_stopped_ends_as_stopped(bench):
