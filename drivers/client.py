@@ -257,11 +257,8 @@ class StageClient:
         """move() of several axes at once ({axis: target}): every MOVE goes out before their
         ACKs are waited for, one round trip for all. Every target is checked before any is sent.
         Returns each axis' move seq once the stage has taken them all."""
-        low, high = self.travel_limits_m
         for axis, target_m in targets.items():
-            if not low <= target_m <= high:  # NaN too
-                raise TargetOutOfRange(f"target {target_m * 1e3:.4f} mm of axis {axis} is beyond travel "
-                                       f"({low * 1e3:g} .. {high * 1e3:g} mm)")
+            TargetOutOfRange.check(axis, target_m, self.travel_limits_m)
             self._axis_number(axis)
         with self._lock:
             self._know_the_clock()

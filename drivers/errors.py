@@ -85,6 +85,14 @@ class MoveStopped(ForeignCommand):
 class TargetOutOfRange(StageError, ValueError):
     """The driver refused a target beyond travel before sending it."""
 
+    @classmethod
+    def check(cls, axis: str, target_m: float, limits: tuple[float, float]) -> None:
+        """Raises it for a target outside limits (low, high) in metres, NaN too."""
+        low, high = limits
+        if not low <= target_m <= high:
+            raise cls(f"target {target_m * 1e3:.4f} mm of axis {axis} is beyond travel "
+                      f"({low * 1e3:g} .. {high * 1e3:g} mm)")
+
 
 __all__ = ["CommandRejected", "ForeignCommand", "ForeignNode", "MoveStopped", "ProtocolError", "StageError", "StageFault", "StageTimeout", "TargetOutOfRange",
            "TelemetryGap", "TelemetryTimeout", "TelemetryUntrusted"]

@@ -131,10 +131,7 @@ class DirectClient:
             raise CommandRejected(err.code, str(err)) from None
 
     def move(self, axis: str, target_m: float) -> int:
-        low, high = self.travel_limits_m
-        if not low <= target_m <= high:
-            raise TargetOutOfRange(f"target {target_m * 1e3:.4f} mm of axis {axis} is beyond travel "
-                                   f"({low * 1e3:g} .. {high * 1e3:g} mm)")
+        TargetOutOfRange.check(axis, target_m, self.travel_limits_m)
         self._axis(axis)
         self._call(self._stage.move, axis, _on_the_wire("MOVE", "target", target_m, axis=axis))
         self._seq = (self._seq + 1) & 0xFFFF
@@ -144,11 +141,8 @@ class DirectClient:
         return self._seq
 
     def move_together(self, targets: dict[str, float]) -> dict[str, int]:
-        low, high = self.travel_limits_m
         for axis, target_m in targets.items():  # every target checked before any moves, as StageClient does
-            if not low <= target_m <= high:
-                raise TargetOutOfRange(f"target {target_m * 1e3:.4f} mm of axis {axis} is beyond travel "
-                                       f"({low * 1e3:g} .. {high * 1e3:g} mm)")
+            TargetOutOfRange.check(axis, target_m, self.travel_limits_m)
             self._axis(axis)
         return {axis: self.move(axis, target_m) for axis, target_m in targets.items()}
 
