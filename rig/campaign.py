@@ -200,6 +200,11 @@ class CampaignSpec:
                     raise CampaignError(f"campaign spec {self.source or '(given)'}: [vary] {v.name}: unit {n} draws "
                                         f"{unit[v.name]:g}, but {why}: clip the distribution with low/high")
 
+    def describe(self) -> str:
+        """What it runs, the plans and controllers named (a spec without them gets the defaults)."""
+        return (f"{len(self.tasks())} tasks ({self.n_units} units x {len(self.controllers)} controllers "
+                f"({', '.join(self.controllers)}) x {len(self.plans)} plans ({', '.join(self.plans)}))")
+
     def tasks(self) -> list[Task]:
         return [Task(plan, controller, n) for plan in self.plans for controller in self.controllers
                 for n in range(self.n_units)]
@@ -697,8 +702,7 @@ def main(spec_path: Path, out: Path | None, scheduler: str | None, workers: int 
                TimeElapsedColumn(), TextColumn("ETA"), TimeRemainingColumn())
     try:
         workers_now = len(client.scheduler_info().get("workers", {}))
-        console.print(f"{len(spec.tasks())} tasks ({spec.n_units} units x {len(spec.controllers)} controllers x "
-                      f"{len(spec.plans)} plans) on {workers_now} workers; {dashboard(client)}")
+        console.print(f"{spec.describe()} on {workers_now} workers; {dashboard(client)}")
         with Progress(*columns, console=console) as bar:
             task = bar.add_task(directory.name, total=len(spec.tasks()))
             summary = execute(spec, directory, client, lambda done, total: bar.update(task, completed=done))

@@ -1,35 +1,40 @@
 """Every telemetry frame a run receives, saved as Parquet (`-o telemetry_file=1`).
 
-One file per controller and session, `telemetry-<controller>.parquet` (a resumed run's
-later sessions: `telemetry-<controller>-2.parquet`, ...), never overwritten. Frames are
-appended in row groups of ROW_GROUP rows as they come, so a run never holds more than
-one row group in memory; close() writes the last one and the footer. Columns are the
-decoded frame's (docs/telemetry.md): seq, tick, X.target, X.profile, X.reference (m),
-X.encoder (counts), X.voltage (V), X.sigma (m), X.state, and the same for Y.
+One dataset per controller and session, `telemetry-<controller>.parquet` (a resumed run's
+later sessions: `telemetry-<controller>-2.parquet`, ...), never overwritten: a folder of
+complete Parquet files, `part-00000.parquet`, `part-00001.parquet`, ... of ROW_GROUP frames
+each, written as the frames come (the layout Spark and pyarrow write; `pd.read_parquet(path)`
+or `pyarrow.parquet.read_table(path)` reads it whole, in order). Each part is written under a
+hidden name and renamed when complete, so a run that dies (killed, a full disk) keeps every
+part written before, readable, and loses only the frames not yet a part's worth; readers skip
+the hidden leftover. A run never holds more than one part in memory. Columns are the decoded
+frame's (docs/telemetry.md): seq, tick, X.target, X.profile, X.reference (m), X.encoder
+(counts), X.voltage (V), X.sigma (m), X.state, and the same for Y.
 """
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-ROW_GROUP = 100_000
+ROW_GROUP = 100_000  # frames per part
 
 
 class TelemetryFile:
     def __init__(self, path: Path, row_group: int = ROW_GROUP):
-        self.path = Path(path)
+        self.path = Path(path)  # the dataset's folder, made with its first part
         self.row_group = row_group
-        self.rows = 0  # frames written to the file so far
-        self._writer: pq.ParquetWriter | None = None
+        self.rows = 0  # frames written to complete parts so far
+        self.parts = 0
         self._pending: list[dict] = []
         self._pending_rows = 0
 
     def write(self, columns: dict) -> None:
-        """A batch of frames as {column: array}; written once a row group's worth waits."""
+        """A batch of frames as {column: array}; written once a part's worth waits."""
         n = len(columns["tick"])
         if not n:
             return
@@ -39,18 +44,18 @@ class TelemetryFile:
             self.flush()
 
     def flush(self) -> None:
-        """Write what waits as one row group."""
+        """Write what waits as one more part."""
         if not self._pending:
             return
         table = pa.table({k: np.concatenate([c[k] for c in self._pending]) for k in self._pending[0]})
         self._pending, self._pending_rows = [], 0
-        if self._writer is None:
-            self._writer = pq.ParquetWriter(self.path, table.schema, compression="zstd")
-        self._writer.write_table(table)
+        self.path.mkdir(exist_ok=True)
+        name = f"part-{self.parts:05d}.parquet"
+        unfinished = self.path / f".{name}.writing"  # hidden: readers skip it
+        pq.write_table(table, unfinished, compression="zstd")
+        os.replace(unfinished, self.path / name)
+        self.parts += 1
         self.rows += table.num_rows
 
     def close(self) -> None:
         self.flush()
-        if self._writer is not None:
-            self._writer.close()
-            self._writer = None

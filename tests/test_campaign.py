@@ -155,6 +155,12 @@ def test_a_spec_of_10_to_the_12_units_is_refused_at_once(capsys, tmp_path):
     assert time.monotonic() - started < 10 and not (tmp_path / "c").exists()
 
 
+def test_a_spec_without_plans_or_controllers_runs_the_defaults_and_says_which(tmp_path):
+    spec = CampaignSpec.load(write_spec(tmp_path, "units = 3"))
+    assert list(spec.plans) == ["fig11"] and spec.controllers == ("smc-ft",)
+    assert spec.describe() == "3 tasks (3 units x 1 controllers (smc-ft) x 1 plans (fig11))"
+
+
 def test_a_normal_drawing_out_of_range_is_refused_by_rig_campaign(capsys, tmp_path):
     spec = write_spec(tmp_path, 'units = 50\n[vary]\n"friction.Fc" = { dist = "normal", mean = 0.1, std = 0.5 }')
     code, lines = rig_in_process(capsys, "campaign", spec, "--out", tmp_path / "c", "--workers", "1")

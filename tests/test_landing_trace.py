@@ -1,10 +1,15 @@
 """rig.landing_trace: which landings the firmware traces at every tick, and when the rig says so;
-rig.telemetry_file: frames appended in row groups."""
+rig.telemetry_file: complete Parquet parts written as frames come."""
 
 from __future__ import annotations
 
+import errno
+from pathlib import Path
+
 import numpy as np
+import pandas as pd
 import pyarrow.parquet as pq
+import pytest
 
 from rig.landing_trace import LandingTrace
 from rig.telemetry_file import TelemetryFile
@@ -112,14 +117,32 @@ def test_check_move_is_told_the_tick_the_reference_read_the_axis_at_since_its_mo
     assert [c for c in client.calls if c[0] == "check"] == [("check", "X", 300), ("check", "Y", None), ("check", "X", None)]
 
 
-def test_telemetry_file_appends_row_groups_as_frames_come(tmp_path):
+def test_telemetry_file_writes_complete_parts_as_frames_come(tmp_path):
     path = tmp_path / "telemetry-pid.parquet"
     out = TelemetryFile(path, row_group=100)
     for start in range(0, 250, 50):
         ticks = np.arange(start, start + 50, dtype=np.uint64)
         out.write({"tick": ticks, "X.reference": ticks * 1e-9})
-        assert out.rows == (start + 50) // 100 * 100  # written once a row group's worth waits
+        assert out.rows == (start + 50) // 100 * 100  # written once a part's worth waits
+        if out.rows:  # what is written is readable now, before close (a run killed here keeps it)
+            np.testing.assert_array_equal(pq.read_table(path).column("tick").to_numpy(), np.arange(out.rows))
     out.close()
-    parquet = pq.ParquetFile(path)
-    assert parquet.metadata.num_row_groups == 3 and parquet.metadata.num_rows == 250
-    np.testing.assert_array_equal(parquet.read().column("tick").to_numpy(), np.arange(250))
+    assert sorted(p.name for p in path.iterdir()) == ["part-00000.parquet", "part-00001.parquet", "part-00002.parquet"]
+    assert pq.read_table(path).num_rows == 250 and pd.read_parquet(path)["tick"].tolist() == list(range(250))
+
+
+def test_a_part_the_disk_could_not_take_leaves_the_parts_before_it_readable(tmp_path, monkeypatch):
+    path = tmp_path / "telemetry-pid.parquet"
+    out = TelemetryFile(path, row_group=100)
+    out.write({"tick": np.arange(100, dtype=np.uint64)})
+    real_write = pq.write_table
+
+    def disk_full(table, where, **kwargs):
+        Path(where).write_bytes(b"PAR1 half a file")  # what a full disk leaves of a part
+        raise OSError(errno.ENOSPC, "No space left on device", str(where))
+
+    monkeypatch.setattr(pq, "write_table", disk_full)
+    with pytest.raises(OSError, match="No space"):
+        out.write({"tick": np.arange(100, 200, dtype=np.uint64)})
+    monkeypatch.setattr(pq, "write_table", real_write)
+    assert pd.read_parquet(path)["tick"].tolist() == list(range(100))  # the half-written part is not read

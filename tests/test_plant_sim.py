@@ -611,3 +611,13 @@ def test_the_kernel_cache_is_keyed_by_every_file_a_kernel_is_defined_in():
     defined_in = {Path(sys.modules[kernel.__module__].__file__) for kernel in kernels()}
     assert len(defined_in) >= 4 and defined_in <= set(kernel_sources())  # physics, profile, control, kernel...
     assert Path(sys.modules["drivers.protocol.vocabulary"].__file__) in kernel_sources()  # the enums they bake in
+
+
+def test_every_kernel_is_compiled_without_python_division_checks():
+    """error_model="numpy": no ZeroDivisionError branch on each division of the hot loop (the
+    parameters keep every divisor non-zero); the results are the same bit for bit, ~2 % less CPU
+    (benchmarks/unit_speed.py --before)."""
+    from plant_sim.model.numba_cache import kernels
+
+    assert {kernel.__name__: kernel.targetoptions.get("error_model") for kernel in kernels()} == \
+        {kernel.__name__: "numpy" for kernel in kernels()}

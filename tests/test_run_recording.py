@@ -93,8 +93,7 @@ def test_the_recording_marks_the_runs_tolerance(tmp_path):
 def test_telemetry_parquet_holds_every_frame_received(run):
     out, data, _ = run
     for controller in ("pid", "smc-ft"):
-        parquet = pq.ParquetFile(out / f"telemetry-{controller}.parquet")
-        table = parquet.read()
+        table = pq.read_table(out / f"telemetry-{controller}.parquet")  # a folder of parts
         assert {"seq", "tick", "X.reference", "X.encoder", "X.state", "Y.voltage"} <= set(table.column_names)
         ticks = table.column("tick").to_numpy()
         assert np.all(np.diff(ticks.astype(np.int64)) > 0)

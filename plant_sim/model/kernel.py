@@ -27,7 +27,7 @@ _S30, _S27, _S31 = np.uint64(30), np.uint64(27), np.uint64(31)
 _TO_UNIT = 1.0 / 18446744073709551616.0
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _splitmix(k):
     k = k + _M1
     k = (k ^ (k >> _S30)) * _M2
@@ -35,7 +35,7 @@ def _splitmix(k):
     return k ^ (k >> _S31)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def reference_noise(seed, axis, tick):
     """A standard normal deviate that depends only on (seed, axis, tick)."""
     k = _splitmix(np.uint64(seed) * np.uint64(1000003) + np.uint64(axis))
@@ -45,7 +45,7 @@ def reference_noise(seed, axis, tick):
     return math.sqrt(-2.0 * math.log(u1)) * math.cos(2.0 * math.pi * u2)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def interpolate(fmap, x0, inv_dx, x):
     s = (x - x0) * inv_dx
     n = fmap.shape[0]
@@ -58,7 +58,7 @@ def interpolate(fmap, x0, inv_dx, x):
     return fmap[i] * (1.0 - w) + fmap[i + 1] * w
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def all_hold(axes):
     """Every axis at rest, unpushed, its encoder and limit switch as they were, and its
     firmware about to change nothing but counters: the samples until something is
@@ -73,14 +73,14 @@ def all_hold(axes):
     return True
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _physics(axes, i, fmaps, x0, inv_dx):
     rec = axes[i]
     physics_step(rec, rec.u, interpolate(fmaps[i, 0], x0, inv_dx, rec.x), interpolate(fmaps[i, 1], x0, inv_dx, rec.x),
                  interpolate(fmaps[i, 2], x0, inv_dx, rec.x))
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def run_ticks(axes, tick0, n_ticks, fmaps, x0, inv_dx, ref_noise, seed,
               ev, trace, decimation, landing_decimation, stop_on_event):
     """Run up to n_ticks samples from stage clock tick0.
@@ -158,7 +158,7 @@ def run_ticks(axes, tick0, n_ticks, fmaps, x0, inv_dx, ref_noise, seed,
     return n_ticks, n_ev, rows
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def quiescent(axes):
     """True when no axis is busy (moving, settling, pushed, driven open loop) and all
     are at rest: then time passes with nothing changing but the clock and sensor noise."""

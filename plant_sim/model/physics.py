@@ -29,7 +29,7 @@ REST_ACCEL = 1e-6  # m/s^2
 MAX_SUBSTEPS = 256
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _derivatives(rec, x, v, z, u, fc, fs_excess, f_rod):
     if rec.friction_on == 0:
         return v, rec.b * u - rec.a_emf * v + rec.f_ext / rec.mass, 0.0
@@ -42,13 +42,13 @@ def _derivatives(rec, x, v, z, u, fc, fs_excess, f_rod):
     return v, rec.b * u - rec.a_emf * v - (force - f_rod - rec.f_ext) / rec.mass, zdot
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def at_rest(rec, u):
     """At an equilibrium that voltage u and the present force leave unchanged."""
     return rec.resting == 1 and u == rec.u_rest and rec.f_ext == rec.f_rest
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _substeps(rec, v, fc):
     """RK4 sub-steps for this sample: `substeps`, more when the bristle equation stiffens
     with speed (rate sigma0*|v|/g), to keep RK4 well inside its stability region when the
@@ -61,7 +61,7 @@ def _substeps(rec, v, fc):
     return n
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _rk4(rec, x, v, z, u, fc, fs_excess, f_rod, h):
     """One classical RK4 sub-step of length h."""
     k1x, k1v, k1z = _derivatives(rec, x, v, z, u, fc, fs_excess, f_rod)
@@ -77,7 +77,7 @@ def _rk4(rec, x, v, z, u, fc, fs_excess, f_rod, h):
     return x + h / 6.0 * (k1x + 2.0 * k2x + 2.0 * k3x + k4x), v_end, z_end
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def _end_sample(rec, x, v, z, u, fc, fs_excess, f_rod):
     """Store the sample's end state: stopped at the rod's ends, and at rest if it is."""
     if abs(x) > rec.end_stop:  # mechanical end of the rod
@@ -94,7 +94,7 @@ def _end_sample(rec, x, v, z, u, fc, fs_excess, f_rod):
     rec.ol_ticks -= 1
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def physics_step(rec, u, fc, fs_excess, f_rod):
     """Advance one sample Ts under voltage u, with the local Coulomb level, stiction excess and
     washboard force (N).
@@ -107,7 +107,7 @@ def physics_step(rec, u, fc, fs_excess, f_rod):
     _end_sample(rec, x, v, z, u, fc, fs_excess, f_rod)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def physics_step_pair(a, ua, fca, fsa, fra, b, ub, fcb, fsb, frb):
     """physics_step of two axes, their sub-steps taken side by side: the same arithmetic
     for each, but the two chains of dependent operations overlap in the CPU (each alone

@@ -105,7 +105,7 @@ def _correlated(rng, n: int, correlation_samples: float) -> np.ndarray:
     return (field - field.mean()) / field.std()
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def lag(f, full_step, compliance):
     """How far the carriage trails the commanded microstep under force f (of the pull-out force):
     the rotor's load angle (a full step at pull-out) and the drive's axial windup."""
@@ -113,7 +113,7 @@ def lag(f, full_step, compliance):
     return 2.0 / math.pi * math.asin(f) * full_step + compliance * f
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def emit(ev, n_ev, kind, axis, tick, a, b, c, d):
     if n_ev < ev.shape[0]:
         ev[n_ev, 0], ev[n_ev, 1], ev[n_ev, 2] = kind, axis, tick
@@ -121,7 +121,7 @@ def emit(ev, n_ev, kind, axis, tick, a, b, c, d):
     return n_ev + 1
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def start_move(rec, target, tick):
     """A profiled move from the commanded position to `target` (taken to the nearest microstep).
 
@@ -141,7 +141,7 @@ def start_move(rec, target, tick):
     rec.state = MOVING
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def begin_leg(rec, start, end):
     plan_move(rec, start, end)
     evaluate(rec, 0.0)
@@ -149,7 +149,7 @@ def begin_leg(rec, start, end):
         rec.dir = 1.0 if end > start else -1.0  # reversing: the compensation steps go out first
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def stop_move(rec):
     if rec.state == MOVING:
         plan_stop(rec)
@@ -157,14 +157,14 @@ def stop_move(rec):
         rec.approaching = 0
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def hold_here(rec):
     rec.yr, rec.vr, rec.ar = rec.enc * rec.resolution, 0.0, 0.0
     rec.target = rec.yr
     rec.state = IDLE
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def firmware_step(rec, axis, tick, ev, n_ev):
     """One sample of the step generator. Returns n_ev."""
     state = rec.state
@@ -197,7 +197,7 @@ def firmware_step(rec, axis, tick, ev, n_ev):
     return n_ev
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def mechanics_step(rec, fmaps, x0, inv_dx):
     """Where the carriage is after this sample's microsteps (see the module's doc)."""
     commanded = rec.enc * rec.resolution
@@ -222,7 +222,7 @@ def mechanics_step(rec, fmaps, x0, inv_dx):
              - rec.dir * interpolate(fmaps[MAP_BACKLASH], x0, inv_dx, commanded) - lag(f, rec.full_step, rec.compliance))
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def run_stepper_ticks(axes, tick0, n_ticks, fmaps, x0, inv_dx, ref_noise, seed, ev, trace, decimation,
                       landing_decimation, stop_on_event):
     """Run up to n_ticks samples from stage clock tick0: (ticks run, events written, trace rows written),
@@ -262,7 +262,7 @@ def run_stepper_ticks(axes, tick0, n_ticks, fmaps, x0, inv_dx, ref_noise, seed, 
     return n_ticks, n_ev, rows
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def stepper_quiescent(axes):
     for i in range(axes.shape[0]):
         if axes[i].state == MOVING or axes[i].state == SETTLING:

@@ -28,7 +28,7 @@ TRAVEL_LIMIT, STALL, FOLLOWING = int(Fault.TRAVEL_LIMIT), int(Fault.STALL), int(
 REACHED, STOPPED, ABORTED = 0, 1, 2  # how a move ended: the MOVE_DONE event's last column
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def emit(ev, n_ev, kind, axis, tick, a, b, c, d):
     if n_ev < ev.shape[0]:
         ev[n_ev, 0], ev[n_ev, 1], ev[n_ev, 2] = kind, axis, tick
@@ -36,12 +36,12 @@ def emit(ev, n_ev, kind, axis, tick, a, b, c, d):
     return n_ev + 1
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def setpoint_counts(rec):
     return round((rec.yr + rec.shift) / rec.resolution)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def smc_voltage(rec, e1):
     """Eq. (4) with the boundary layer sat(sigma/d), in its discrete reading (see SmcParams).
     Returns (voltage, sigma)."""
@@ -51,7 +51,7 @@ def smc_voltage(rec, e1):
     return (rec.ar + rec.a_emf * rec.vr + (rec.p1 / rec.p2 - rec.a_emf) * e2 + rec.mu / rec.p2 * s) / rec.b, sigma
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def arm_hold(rec):
     """The settled hold (SmcParams.hold_band_counts): from now on, while the encoder stays
     within the band of this count, drive the static voltage of this count (the SMC law
@@ -62,21 +62,21 @@ def arm_hold(rec):
     rec.hold_u = max(-rec.u_max, min(rec.u_max, (rec.ar + rec.a_emf * rec.vr + rec.mu / rec.p2 * s) / rec.b))
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def in_hold(rec):
     """An SMC axis whose move is done, inside the band of its settled hold."""
     return (rec.hold_band > 0.0 and rec.state == IDLE and rec.ctrl != PID
             and abs(rec.enc - rec.hold_enc) <= rec.hold_band)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def rearms_hold(rec):
     """Out of its hold's band, an SMC axis still again for the settle time holds again."""
     return (rec.hold_band > 0.0 and rec.state == IDLE and rec.ctrl != PID
             and abs(rec.enc - rec.hold_enc) > rec.hold_band and rec.still >= rec.settle_ticks)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def pid_voltage(rec, e1):
     """The original firmware's PID, error in um: PD while moving; the integral trims
     only once the axis has come to rest after its profile, only inside the integral
@@ -92,7 +92,7 @@ def pid_voltage(rec, e1):
     return rec.kp * e_um + rec.ki * integ + rec.kd * (e_um - rec.e_prev * 1e6), integ
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def start_move(rec, target, tick):
     """Begin a profiled move from where the encoder is now (the caller has checked travel).
 
@@ -111,20 +111,20 @@ def start_move(rec, target, tick):
     rec.state = MOVING
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def stop_move(rec):
     if rec.state == MOVING:
         plan_stop(rec)
         rec.stopped = 1
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def drive_off(rec, state):
     rec.state = state
     rec.u = 0.0
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def fault(rec, axis, tick, bit, ev, n_ev):
     """Drive off with fault `bit`. A move under way ends with it: its MOVE_DONE follows
     the FAULT event, marked aborted, so a host waiting on the move hears of its end."""
@@ -137,7 +137,7 @@ def fault(rec, axis, tick, bit, ev, n_ev):
     return n_ev
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def hold_here(rec):
     """Make the current encoder position the setpoint and hold it (after a clear or a push)."""
     here = rec.enc * rec.resolution
@@ -152,13 +152,13 @@ def hold_here(rec):
     arm_hold(rec)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def settle_time(rec):
     """How long the encoder must stay still to count as settled: longer after a fine-tune shift."""
     return rec.settle_ticks if rec.ft_loops == 0 else rec.ft_settle_ticks
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def settled(rec, tick):
     """When a move counts as done. SMC: still for the settle time (longer after a
     fine-tune shift). The original PID firmware: in position (within the tolerance) for
@@ -169,14 +169,14 @@ def settled(rec, tick):
     return rec.still >= settle_time(rec)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def drive_open_loop(rec):
     """OPEN_LOOP: the commanded voltage for its ticks, then 0 V; no feedback."""
     rec.u = rec.ol_volts if rec.ol_ticks > 0 else 0.0
     rec.ol_ticks -= 1
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def count_stillness(rec):
     """rec.still: samples the encoder has stayed within still_counts of where it came to rest."""
     if abs(rec.enc - rec.still_at) > rec.still_counts:
@@ -186,7 +186,7 @@ def count_stillness(rec):
         rec.still += 1
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def wait_for_the_hand(rec, axis, tick, ev, n_ev):
     """MANUAL: drive off while pushed; once still, hold where the hand left the axis."""
     rec.u = 0.0
@@ -196,13 +196,13 @@ def wait_for_the_hand(rec, axis, tick, ev, n_ev):
     return n_ev
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def pushed_away(rec):
     """IDLE: moved off its setpoint by more than it had settled off, plus the push threshold."""
     return abs(setpoint_counts(rec) - rec.enc) > rec.hold_error + rec.push_counts
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def follow_profile(rec, tick):
     """MOVING: the next profile sample; at its end, to SETTLING (at the target, or where a stop ended)."""
     rec.p_ticks += 1
@@ -217,7 +217,7 @@ def follow_profile(rec, tick):
         rec.in_position = 0
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def settle(rec, axis, tick, ev, n_ev):
     """SETTLING: once settled, fine-tune (Fig. 10) or report the move done; a stall fault
     when it does not settle in time (then the axis is FAULTED)."""
@@ -241,7 +241,7 @@ def settle(rec, axis, tick, ev, n_ev):
     return n_ev
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def control_law(rec, axis, tick, ev, n_ev):
     """The drive voltage from the error to the setpoint (PID or SMC), clamped to the supply;
     a following-error fault when a busy axis is too far off."""
@@ -262,7 +262,7 @@ def control_law(rec, axis, tick, ev, n_ev):
     return n_ev
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def holds(rec):
     """True when the next control period would change nothing but the stillness count
     (IDLE) or the spent open-loop ticks: the axis holds still with the voltage the control
@@ -290,7 +290,7 @@ def holds(rec):
     return sigma == rec.sigma and max(-rec.u_max, min(rec.u_max, u)) == rec.u
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def pass_held_ticks(rec, n):
     """What n periods do to an axis that holds(): count them."""
     if rec.state == IDLE:
@@ -299,7 +299,7 @@ def pass_held_ticks(rec, n):
         rec.ol_ticks -= n
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, error_model="numpy", inline="always")
 def firmware_step(rec, axis, tick, limit_switch, ev, n_ev):
     """One control period. The encoder has been sampled into rec.enc. Returns n_ev."""
     rec.enc_prev = rec.enc
@@ -328,7 +328,7 @@ def firmware_step(rec, axis, tick, limit_switch, ev, n_ev):
     return control_law(rec, axis, tick, ev, n_ev)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def open_loop(rec, volts, ticks):
     """Drive test (Fig. 9): `volts` for `ticks` samples, then 0 V, no feedback, until cleared."""
     rec.ol_volts = volts
@@ -336,13 +336,13 @@ def open_loop(rec, volts, ticks):
     rec.state = OPEN_LOOP
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def estop(rec):
     drive_off(rec, ESTOP)
     rec.stopped = 1
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def clear(rec):
     """Leave FAULT/ESTOP: faults cleared, hold where the axis is."""
     rec.faults = 0

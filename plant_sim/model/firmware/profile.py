@@ -13,7 +13,7 @@ import math
 from numba import njit
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def plan_move(rec, start, target):
     """A profile from rest at `start` to rest at `target` with the axis' accel and vmax."""
     dist = target - start
@@ -34,7 +34,7 @@ def plan_move(rec, start, target):
     rec.p_ticks = 0
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def plan_stop(rec):
     """Replace the running profile by a ramp from the current reference speed to rest."""
     speed = abs(rec.vr)
@@ -48,14 +48,14 @@ def plan_stop(rec):
     rec.p_ticks = 0
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def profile_end(rec):
     v0, vp, acc = rec.p_v0, rec.p_vpk, rec.p_acc
     d1 = v0 * rec.p_t1 + 0.5 * acc * rec.p_t1 * rec.p_t1
     return rec.p_start + rec.p_dir * (d1 + vp * rec.p_t2 + 0.5 * vp * rec.p_t3)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def evaluate(rec, t):
     """Set rec.yr, rec.vr, rec.ar at time t since the profile started; True once finished."""
     v0, vp, acc, s = rec.p_v0, rec.p_vpk, rec.p_acc, rec.p_dir
