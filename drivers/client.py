@@ -4,8 +4,11 @@
         stage.set_controller("X", "smc-ft")
         done = stage.move_and_wait("X", 5e-3)
 
-Every command waits for its ACK (`timeout` s) and is sent again with the same seq when
-none comes (`retries` times): the stage re-acks a repeated frame without doing it twice.
+Every command waits for its ACK and is sent again with the same seq while none comes: the
+stage re-acks a repeated frame without doing it twice. The first resend is after `resend_s`
+(0.1 s: a lost frame costs that, not a whole timeout), each later one after twice the wait
+before, at most `timeout` (1 s); the command is given up (StageTimeout) after
+`timeout` x (1 + `retries`) s without an answer (4 s).
 A NACK raises CommandRejected. Timeouts are wall-clock seconds; the stage's own times
 (ticks, settle times) are stage clock. Answers one stage could not have sent (see
 drivers.router) raise ForeignNode from then on: no result is returned past them.
@@ -61,12 +64,25 @@ class _Serialised(can.Listener):
         self.listener.stop()
 
 
+RESEND_S = 0.1  # the first wait for an answer before a command is sent again
+
+
+def resend_waits(first_s: float, longest_s: float):
+    """The waits between sends of a command that gets no answer: first_s, then each twice the
+    one before, at most longest_s (without end: the caller keeps its own deadline)."""
+    wait_s = min(first_s, longest_s)
+    while True:
+        yield wait_s
+        wait_s = min(2 * wait_s, longest_s)
+
+
 class StageClient:
-    def __init__(self, bus: can.BusABC, *, timeout: float = 1.0, retries: int = 3,
+    def __init__(self, bus: can.BusABC, *, timeout: float = 1.0, retries: int = 3, resend_s: float = RESEND_S,
                  before_blocking: Callable[[float], bool] | None = None, notifier: can.Notifier | None = None):
         self.bus = bus
-        self.timeout = timeout  # s to wait for each answer
-        self.retries = retries  # sends after the first when no answer comes
+        self.timeout = timeout  # s: the longest wait between two sends of an unanswered command
+        self.retries = retries  # an answer is given up on after timeout * (1 + retries) s
+        self.resend_s = resend_s  # s: the first resend's wait (resend_waits)
         # called with the wait's timeout (s) before waiting for the stage to act by itself (a move
         # to end); True when the stage may have said something meanwhile (look again at once).
         # A stage whose clock runs only when told to (a simulator in lockstep) is told here.
@@ -180,21 +196,26 @@ class StageClient:
         def unanswered() -> list[int]:
             return [i for i, key in enumerate(keys) if router.reply(key) is None]
 
+        given_up = self.timeout * (1 + self.retries)
+        deadline, sends = time.monotonic() + given_up, 0
         try:
-            for _ in range(1 + self.retries):
+            for wait_s in resend_waits(self.resend_s, self.timeout):
                 for i in unanswered():
                     try:
                         self._send(exchanges[i][0])
                     except can.CanError:
                         pass  # like a frame lost on the bus: the retry sends it again
-                router.wait(lambda: None if unanswered() else True, self.timeout)
+                sends += 1
+                router.wait(lambda: None if unanswered() else True, max(0.0, min(wait_s, deadline - time.monotonic())))
                 if not unanswered():
                     return [router.reply(key) for key in keys]
+                if time.monotonic() >= deadline:
+                    break
             what = exchanges[unanswered()[0]][2]
         finally:
             for key in keys:
                 router.forget(key)
-        raise StageTimeout(f"no answer from the stage to {what} after {1 + self.retries} tries of {self.timeout:g} s")
+        raise StageTimeout(f"no answer from the stage to {what} within {given_up:g} s ({sends} sends)")
 
     def _command(self, name: str, axis_name: str | None = None, frame: tuple[can.Message, int] | None = None,
                  **fields) -> int:
@@ -288,6 +309,7 @@ class StageClient:
             raise StageError(f"no move of axis {axis} to wait for")
         deadline = time.monotonic() + timeout_s
         router = self._router
+        polls = resend_waits(self.resend_s, self.timeout)  # silence this long: ask the stage
 
         def ended():
             done = router.done.get(axis)
@@ -303,7 +325,7 @@ class StageClient:
             if self.before_blocking is not None and left > 0 and router.wait(ended, 0.0) is None \
                     and self.before_blocking(left):
                 continue
-            outcome = router.wait(ended, max(0.0, min(left, self.timeout)))
+            outcome = router.wait(ended, max(0.0, min(left, next(polls))))
             if isinstance(outcome, MoveResult) and outcome.aborted:  # a fault, ESTOP or CLEAR ended it
                 fault = router.faults.get(axis)
                 if fault is None or fault[0] <= move.arrival:  # its FAULT frame was lost, or a CLEAR ended it

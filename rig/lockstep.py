@@ -17,10 +17,12 @@ from __future__ import annotations
 
 import random
 import threading
+import time
 
 import can
 
 from drivers import StageClient
+from drivers.client import resend_waits
 from drivers.errors import StageTimeout
 from drivers.protocol import TICK_S
 from drivers.router import notifier_failed
@@ -101,29 +103,33 @@ class LockstepClock(StageClock, can.Listener):
                 self._changed.notify_all()
 
     def _request(self, **fields) -> dict:
-        """Send a SIM_CONTROL until its SIM_CLOCK comes, resending it after each silence of the
-        client's timeout (a retry is answered "still running" while the clock runs to it); returns it.
-        StageTimeout after as many silent tries as the client allows a command."""
+        """Send a SIM_CONTROL until its SIM_CLOCK comes, resending it after each silence as the
+        client resends a command (drivers.client.resend_waits; a retry is answered "still
+        running" while the clock runs to it); returns it. StageTimeout after as long a silence
+        as the client allows a command."""
         self._seq = (self._seq + 1) & 0xFFFF
         seq = self._seq
         frame = sim_protocol.encode(sim_protocol.CONTROL, seq=seq, **fields)
-        silent = 0
+        given_up = self.client.timeout * (1 + self.client.retries)
+        heard = time.monotonic()  # the stage last answered (or the request was first sent)
         with self._changed:
             self._answers.pop(seq, None)
+            waits = resend_waits(self.client.resend_s, self.client.timeout)
             while True:
                 try:
                     self.client.bus.send(frame)
                 except can.CanError:
                     pass  # as if lost: sent again
-                self._changed.wait_for(lambda: seq in self._answers or self._bus_error, self.client.timeout)
+                self._changed.wait_for(lambda: seq in self._answers or self._bus_error,
+                                       max(0.0, min(next(waits), heard + given_up - time.monotonic())))
                 if self._bus_error is not None and seq not in self._answers:
                     raise notifier_failed(self._bus_error)
                 answer = self._answers.pop(seq, None)
                 if answer is not None and not answer["running"]:
-                    break
-                silent = 0 if answer is not None else silent + 1
-                if silent > self.client.retries:
-                    raise StageTimeout(f"no answer from the simulated stage to SIM_CONTROL (seq {seq}) after "
-                                       f"{silent} tries of {self.client.timeout:g} s")
-        self.tick = answer["tick"]
-        return answer
+                    self.tick = answer["tick"]
+                    return answer
+                if answer is not None:
+                    heard = time.monotonic()
+                elif time.monotonic() >= heard + given_up:
+                    raise StageTimeout(f"no answer from the simulated stage to SIM_CONTROL (seq {seq}) within "
+                                       f"{given_up:g} s")

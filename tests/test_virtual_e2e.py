@@ -163,6 +163,32 @@ def test_retries_carry_moves_through_a_lossy_bus():
         assert sim.transport.dropped > 0
 
 
+def test_a_lost_command_is_sent_again_after_resend_s_not_after_a_whole_timeout():
+    with InProcessStage(channel="lose-one", seed=1):
+        with StageClient(can.Bus(interface="virtual", channel="lose-one"), timeout=5.0, retries=1, resend_s=0.05) as client:
+            real_send, lost = client.bus.send, []
+
+            def lose_the_first_move(msg, timeout=None):
+                if msg.arbitration_id == protocol.message("MOVE").frame_id and not lost:
+                    lost.append(msg)  # as if the bus lost it
+                    return
+                real_send(msg, timeout)
+
+            client.bus.send = lose_the_first_move
+            started = time.monotonic()
+            client.move("X", 1e-3)  # acked: sent again well before the 5 s timeout
+            assert lost and time.monotonic() - started < 2.5
+            assert abs(client.wait_done("X", timeout_s=20).position_m - 1e-3) < 3e-6
+            client.bus.shutdown()
+
+
+def test_resend_waits_double_up_to_the_timeout():
+    from drivers.client import resend_waits
+
+    assert list(itertools.islice(resend_waits(0.1, 1.0), 7)) == [0.1, 0.2, 0.4, 0.8, 1.0, 1.0, 1.0]
+    assert list(itertools.islice(resend_waits(2.0, 1.0), 2)) == [1.0, 1.0]  # never longer than the timeout
+
+
 def test_no_stage_is_a_timeout_that_says_what_it_waited_for():
     bus = can.Bus(interface="virtual", channel="nobody-home")
     with StageClient(bus, timeout=0.05, retries=1) as client:
