@@ -109,7 +109,9 @@ def test_cantools_decode_reads_the_candump_trace(run):
     assert decoded.count("\nMOVE(") == decoded.count(" T ::\nMOVE(") >= 8  # sent by the rig
     assert "ACK(\n    command: MOVE," in decoded and "MOVE_DONE(" in decoded
     frames = list(can.LogReader(str(out / "can-smc-ft.log")))  # python-can reads it back too
-    moves = [protocol.decode(f, scaling=True)[1] for f in frames if f.arbitration_id == protocol.message("MOVE").frame_id]
+    sent = [f for f in frames if f.arbitration_id == protocol.message("MOVE").frame_id]
+    sent = [f for i, f in enumerate(sent) if i == 0 or f.data != sent[i - 1].data]  # a resend is the same frame
+    moves = [protocol.decode(f, scaling=True)[1] for f in sent]
     targets = rows.query("controller == 'smc-ft'").sort_values("index")["target_mm"]
     assert [round(m["target"] * 1e3, 4) for m in moves] == [round(t, 4) for t in targets]
 
