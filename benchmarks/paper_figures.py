@@ -102,14 +102,14 @@ def report(out: dict) -> None:
     for key, s in out.get("table2", {}).items():
         ft = key.startswith("smc-ft")
         bands = TABLE2_BANDS["smc-ft" if ft else "smc"]  # the bands `rig run fig11` judges "paper reproduced" by
-        ok = bands["pct"].holds(s["pct_within_2um"]) and bands["std"].holds(s["std_um"])
+        ok = bands["pct"].holds(s["pct_within_tol"]) and bands["std"].holds(s["std_um"])
         goal = f"{bands['pct']} %, std {bands['std']} um"
         if not ft:  # and this axis' own row of the paper (issue 11)
             paper = PAPER_TABLE2[key]
-            ok = ok and abs(s["pct_within_2um"] - paper[0]) <= 3 and abs(s["std_um"] - paper[1]) <= 0.2
+            ok = ok and abs(s["pct_within_tol"] - paper[0]) <= 3 and abs(s["std_um"] - paper[1]) <= 0.2
             goal += f"; this axis {paper[0]:.2f} +- 3 %, std {paper[1]:.2f} +- 0.2"
         print(f"Table II [{_check(ok)}] {key:9s} n {s['n']}  mean {s['mean_um']:+.3f}  std {s['std_um']:.3f} um  "
-              f"within +-2 um {s['within_2um']} ({s['pct_within_2um']:.2f} %)   goal {goal}")
+              f"within +-2 um {s['within_tol']} ({s['pct_within_tol']:.2f} %)   goal {goal}")
     for key, s in out.get("table2", {}).items():
         ratio = s["direction_bias_um"] / s["std_um"]
         print(f"Fig. 12  [{_check(abs(ratio) <= 0.3)}] {key:9s} direction-of-travel bias (mean of error x sign of the move) "

@@ -103,7 +103,7 @@ def main() -> None:
         for controller, per_axis in summary["controllers"].items():
             for axis, s in per_axis.items():
                 print(f"    {controller:6s} {axis}: n {s['n']}, mean {s['mean_um']:+.3f} um, std {s['std_um']:.3f} um, "
-                      f"within +-2 um {s['pct_within_2um']:.2f} %, failures {len(s['failures'])}")
+                      f"within +-2 um {s['pct_within_tol']:.2f} %, failures {len(s['failures'])}")
 
 
 if __name__ == "__main__":

@@ -137,14 +137,14 @@ def main() -> None:
     for axis in ("X", "Y"):
         ref = reference[axis]
         print(f"Table II {axis}, reference: mean {ref['mean_um']:+.4f} um, std {ref['std_um']:.4f} um, "
-              f"within +-2 um {ref['pct_within_2um']:.2f} %")
+              f"within +-2 um {ref['pct_within_tol']:.2f} %")
         for label, got in figures.items():
             s = got[axis]
             d_mean, d_std = s["mean_um"] - ref["mean_um"], s["std_um"] - ref["std_um"]
-            d_pct = s["pct_within_2um"] - ref["pct_within_2um"]
+            d_pct = s["pct_within_tol"] - ref["pct_within_tol"]
             ok = abs(d_mean) <= GOAL_UM and abs(d_std) <= GOAL_UM and abs(d_pct) <= GOAL_PCT
             print(f"  [{'ok ' if ok else 'OFF'}] {label:42s}: mean {s['mean_um']:+.4f} ({d_mean:+.4f}), "
-                  f"std {s['std_um']:.4f} ({d_std:+.4f}), within {s['pct_within_2um']:.2f} % ({d_pct:+.2f})")
+                  f"std {s['std_um']:.4f} ({d_std:+.4f}), within {s['pct_within_tol']:.2f} % ({d_pct:+.2f})")
 
 
 if __name__ == "__main__":

@@ -43,7 +43,7 @@ from . import compare, runner
 from .errors import (EXIT_STAGE, EXIT_USAGE, BadInput, RigError, RunDirectoryError, StageDied, StationUnreachable,
                      WrongStage, failed_write)
 from .junit import compare_junit, run_junit, stopped_junit, write_junit
-from .report import stage_time, verdict_line
+from .report import stage_time, telemetry_losses, verdict_line
 from .results import RunFolderLock
 from .station import Station
 
@@ -142,6 +142,8 @@ def _execute(call, directory: Path, discard: bool = False, remove_folder: bool =
                       f"continue with: rig resume {directory}")
         raise typer.Exit(getattr(err, "exit_code", EXIT_STAGE))
     colour = "green" if summary["outcome"] == "pass" else "red"
+    if losses := telemetry_losses(summary):
+        console.print(f"[yellow]{escape(losses)}[/]", highlight=False, soft_wrap=True)
     console.print(f"[{colour}]{escape(verdict_line(summary))}[/]; {stage_time(summary)}, "
                   f"wall {summary['wall_time_s']:.1f} s -> {directory}/report.html")
     return summary
@@ -294,9 +296,20 @@ def resume_command(
         if station is None and not spec.station.get("simulated", True):
             raise RunDirectoryError(f"{directory} was run on a real station: give its station file again (--station)")
         where = Station.load(station) if station else Station(simulator_args=tuple(spec.station.get("simulator_args", ())))
+        _same_station(directory, spec.station, where.describe())
     except BAD_INPUT as err:
         raise _usage(str(err))
     _run_and_finish(lambda progress: runner.run(spec, where, directory, mode, url, progress, jobs), directory, spec, junit)
+
+
+def _same_station(directory: Path, recorded: dict, now: dict) -> None:
+    """A resume measures the rest on the station the run began on (its ports may have moved):
+    rows of two stages in one run would be credited to the first."""
+    for key in ("name", "simulated", "plant_sim", "reference"):
+        if key in recorded and recorded.get(key) != now.get(key):
+            raise RunDirectoryError(f"{directory} was measured on station {recorded.get('name')!r} ({key} "
+                                    f"{recorded.get(key)!r}); this station has {key} {now.get(key)!r}: finish the run "
+                                    "on the station it began on, or start a new run")
 
 
 @app.command("report")

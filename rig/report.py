@@ -16,11 +16,19 @@ from .results import read_json
 
 STAGE_TIME = ("stage time is the stage's own clock (its 102 us ticks): how long the moves, settling and "
               "dwells take on the stage; a simulated stage runs faster than that, wall time is what the run took here")
-BAND = f"+-{TOLERANCE_UM:g} um"
-VERDICTS = (f"**spec**: every limit the stage must meet (targets within {BAND} of the reference sensor, all targets "
-            "scored); the exit code follows it. **paper**: whether the figures are within the bands of the paper's "
-            f"stage (Lim & Yang); SMC alone missing {BAND} on ~20 % of the Fig. 11 targets *is* the paper's result, "
-            "so that run fails the spec and reproduces the paper.")
+PAPER_BAND = f"+-{TOLERANCE_UM:g} um"
+
+
+def band(summary: dict) -> str:
+    """The band the run scored by: its -o tolerance_um, the paper's 2 um unless it set another."""
+    return f"+-{float((summary.get('options') or {}).get('tolerance_um', TOLERANCE_UM)):g} um"
+
+
+def _verdicts(summary: dict) -> str:
+    return (f"**spec**: every limit the stage must meet (targets within {band(summary)} of the reference sensor, all "
+            "targets scored); the exit code follows it. **paper**: whether the figures are within the bands of the "
+            f"paper's stage (Lim & Yang, at {PAPER_BAND}); SMC alone missing {PAPER_BAND} on ~20 % of the Fig. 11 "
+            "targets *is* the paper's result, so that run fails the spec and reproduces the paper.")
 
 
 @dataclass
@@ -73,7 +81,8 @@ def verdict_line(summary: dict) -> str:
     paper = summary.get("paper_verdict", "not compared")
     per = summary.get("paper_verdicts", {})
     paper_detail = f" ({', '.join(f'{c} {v}' for c, v in per.items())})" if paper != "not compared" else ""
-    return f"{summary['plan']}: spec {_outcome(summary)} ({spec}); paper {paper}{paper_detail}"
+    at = "" if band(summary) == PAPER_BAND else f" at {band(summary)}"  # (the paper's band goes without saying)
+    return f"{summary['plan']}: spec {_outcome(summary)}{at} ({spec}); paper {paper}{paper_detail}"
 
 
 def _outcome(summary: dict) -> str:
@@ -87,8 +96,8 @@ def document(summary: dict, run: dict, figures: dict[str, str] | None = None) ->
     paper = summary.get("paper_verdict", "not compared")
     outcome = _outcome(summary)
     doc = Document(f"{plan}: {outcome.upper()} (no verdict)" if outcome in ("incomplete", "aborted")
-                   else f"{plan}: {outcome.upper()} (spec, {BAND}); paper {paper}")
-    doc.blocks += [_about(summary, run), VERDICTS, _verdict_table(summary)]
+                   else f"{plan}: {outcome.upper()} (spec, {band(summary)}); paper {paper}")
+    doc.blocks += [_about(summary, run), _verdicts(summary), _verdict_table(summary)]
     if summary.get("paper_note"):
         doc.blocks.append(f"Paper comparison: {summary['paper_note']}.")
     if summary.get("controllers"):
@@ -107,6 +116,10 @@ def _about(summary: dict, run: dict) -> list[str]:
         soft = f"stagerig {recorded}" + (f" (git {run['git_revision']})" if run.get("git_revision") else "")
     else:
         soft = f"not recorded by the run; this report by stagerig {installed_version()}"
+    later = [s for s in summary.get("resumed", []) if isinstance(s, dict)]
+    if later:
+        soft += "; resumed " + ", ".join(f"{s.get('started', '?')} by stagerig {s.get('version') or '?'}"
+                                         + (f" (git {s['git_revision']})" if s.get("git_revision") else "") for s in later)
     options = ", ".join(f"{k}={v}" for k, v in summary.get("options", {}).items())
     outcome = summary.get("outcome") or ("complete" if summary.get("complete", True) else "incomplete")
     return [f"run started: {run.get('created') or 'not recorded'}; report written {now}",
@@ -115,8 +128,25 @@ def _about(summary: dict, run: dict) -> list[str]:
             f"seed {summary.get('seed')}; plan options: {options or 'defaults'}",
             f"controllers: {_controllers(summary)}",
             f"outcome: {outcome}",
+            *([f"**{losses}**"] if (losses := telemetry_losses(summary)) else []),
             (f"{stage_time(summary)}, wall time {summary.get('wall_time_s', 0):.1f} s "
             f"(all controllers together): {STAGE_TIME}")]
+
+
+def telemetry_losses(summary: dict) -> str | None:
+    """What the run lost of the stage's telemetry, if anything: frames the stage sent that this
+    host did not take in time (sequence gaps), or that came damaged. The scores are read from
+    frames that came (a reading where frames were lost is refused: TelemetryGap); the recording
+    and the telemetry file miss them."""
+    lost = {c: n for c, n in summary.get("telemetry", {}).items()
+            if n.get("frames_lost") or n.get("crc_errors") or n.get("ticks_rejected")}
+    if not lost:
+        return None
+    each = "; ".join(f"{c}: {n.get('frames_lost', 0)} frames lost in sequence gaps, {n.get('crc_errors', 0)} damaged, "
+                     f"{n.get('ticks_rejected', 0)} out of order, of {n.get('frames', 0) + n.get('frames_lost', 0)} sent"
+                     for c, n in lost.items())
+    return (f"telemetry incomplete ({each}): the recording and telemetry file miss those frames; the scores come "
+            "from frames that came")
 
 
 def stage_time(summary: dict) -> str:
@@ -131,8 +161,10 @@ def _station(station: dict) -> str:
         return "simulated (plant-sim started by the rig" + (f", with {extra}" if extra else "") + ")"
     can = station.get("can", {})
     bus = ", ".join(f"{k} {v}" for k, v in can.items()) or "python-can's own configuration"
+    hand = ("; a plant-sim started by hand: its own --seed, not this run's, drew the simulated stage (the rig "
+            "cannot read it), and bit-for-bit reruns need the same one" if station.get("plant_sim") else "")
     return (f"{station.get('name', '?')}: CAN {bus}; telemetry port {station.get('telemetry_port') or 'none'}; "
-            f"reference from {station.get('reference', '?')}")
+            f"reference from {station.get('reference', '?')}{hand}")
 
 
 def _controllers(summary: dict) -> str:
@@ -172,7 +204,7 @@ def _simulated_gains() -> dict:
 def _verdict_table(summary: dict) -> Table:
     rows = [[label(c), v, summary.get("paper_verdicts", {}).get(c, "not compared")]
             for c, v in summary.get("verdicts", {}).items()]
-    return Table(["controller", f"spec ({BAND})", "paper"], rows)
+    return Table(["controller", f"spec ({band(summary)})", "paper"], rows)
 
 
 def _measurement_table(summary: dict) -> Table:

@@ -4,6 +4,7 @@ resume an interrupted run; rebuild its summary and report."""
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import datetime as dt
 import hashlib
 import json
@@ -20,7 +21,7 @@ from pathlib import Path
 
 import can
 
-from drivers import CommandRejected, StageError
+from drivers import CommandRejected, StageError, TelemetryReader
 from drivers.protocol import CONTROLLERS, ErrorCode
 from test_plans import TOLERANCE_UM, TS, PlanContext, PlanError, find_plan, stage_of
 from test_plans.options import OptionError, gains, parse_options, send_settings
@@ -238,9 +239,14 @@ def run(spec: RunSpec, station: Station, directory: Path, rerun: str = "save", r
     with RunFolderLock(directory):  # held to the end: a second rig in this folder is refused (exit 2)
         if not (directory / "run.json").exists():
             spec.save(directory)
+        resumed = (directory / "extras.json").exists() or len(read_results(directory)) > 0  # measured in before
         plan = find_plan(spec.plan)
         extras = read_extras(directory)
         extras.pop("_aborted", None)  # going on again
+        if resumed:  # what measured the rest (run.json says what began the run)
+            extras.setdefault("_sessions", []).append({
+                "started": dt.datetime.now().astimezone().isoformat(timespec="seconds"), "version": _version(),
+                "git_revision": _git_revision()})
         previous = read_results(directory)
         _forget_cut_controllers(extras, previous)
         try:
@@ -334,9 +340,13 @@ def _run(spec, station, directory, rerun, rerun_url, progress, plan, extras, pre
                     if refused:
                         _stop_quietly(conn)
                         raise refused[0]
+                    heard = dataclasses.asdict(conn.telemetry.counters) if isinstance(conn.telemetry, TelemetryReader) else None
                 with shared:
                     extras[controller] = extra
                     extras.setdefault("_rows", {})[controller] = rows
+                    if heard is not None:  # a resumed controller's sessions add up
+                        before = extras.setdefault("_telemetry", {}).get(controller, {})
+                        extras["_telemetry"][controller] = {k: int(v) + int(before.get(k, 0)) for k, v in heard.items()}
                     extras["_wall_time_s"] = wall_before + time.monotonic() - started
                     write_json(extras_path, extras)
 
@@ -422,7 +432,7 @@ def _run_plan(plan, ctx: PlanContext, conn: Connection) -> dict:
         raise
     except (StageError, RigError, can.CanError):
         raise
-    except PlanError:  # a row it recorded was refused
+    except OptionError:  # a row it recorded was refused (PlanError), or what it measured shows an option unfit
         _stop_quietly(conn)
         raise
     except OSError as err:
@@ -481,7 +491,8 @@ def read_extras(directory: Path) -> dict:
         return {}
     extras = read_json(path)
     for key, value in extras.items():
-        kind = {"_wall_time_s": (int, float), "_aborted": (dict,), "_rows": (dict,), "_params_version": (str,)}.get(
+        kind = {"_wall_time_s": (int, float), "_aborted": (dict,), "_rows": (dict,), "_params_version": (str,),
+                "_telemetry": (dict,), "_sessions": (list,)}.get(
             key, (dict,) if key in CONTROLLERS else None)
         if kind is None or not isinstance(value, kind) or isinstance(value, bool):
             raise RunDirectoryError(f"{path}: {key!r} is not what the rig writes there")
@@ -586,6 +597,8 @@ def score(directory: Path, spec: RunSpec, extras: dict | None = None) -> dict:
         "wall_time_s": float(extras.get("_wall_time_s", 0.0)),
         "seed": spec.seed, "options": spec.options, "gains": gains(spec.options), "station": spec.station,
         "params_version": extras.get("_params_version"), "created": spec.created, "version": spec.version,
+        "telemetry": extras.get("_telemetry", {}),  # per controller: the reader's counters (frames, frames_lost, ...)
+        "resumed": extras.get("_sessions", []),  # each later session: when, and the software that measured on
         "git_revision": spec.git_revision,
         "controllers": controllers, "verdicts": verdicts, "measurements": measurements,
         "paper_verdicts": paper_verdicts, "paper_verdict": overall_paper_verdict(paper_verdicts),

@@ -3,7 +3,7 @@
 One dataset per controller and session, `telemetry-<controller>.parquet` (a resumed run's
 later sessions: `telemetry-<controller>-2.parquet`, ...), never overwritten: a folder of
 complete Parquet files, `part-00000.parquet`, `part-00001.parquet`, ... of ROW_GROUP frames
-each, written as the frames come (the layout Spark and pyarrow write; `pd.read_parquet(path)`
+each (the last shorter), written as the frames come (the layout Spark and pyarrow write; `pd.read_parquet(path)`
 or `pyarrow.parquet.read_table(path)` reads it whole, in order). Each part is written under a
 hidden name and renamed when complete, so a run that dies (killed, a full disk) keeps every
 part written before, readable, and loses only the frames not yet a part's worth; readers skip
@@ -41,14 +41,24 @@ class TelemetryFile:
         self._pending.append(columns)
         self._pending_rows += n
         if self._pending_rows >= self.row_group:
-            self.flush()
+            table = self._take()
+            while table.num_rows >= self.row_group:  # parts of exactly row_group frames: the same frames, the same parts
+                self._write(table.slice(0, self.row_group))
+                table = table.slice(self.row_group)
+            if table.num_rows:
+                self._pending, self._pending_rows = [{k: table.column(k).to_numpy() for k in table.column_names}], table.num_rows
 
     def flush(self) -> None:
-        """Write what waits as one more part."""
-        if not self._pending:
-            return
+        """Write what waits as one more part (close: the last, shorter one)."""
+        if self._pending:
+            self._write(self._take())
+
+    def _take(self) -> pa.Table:
         table = pa.table({k: np.concatenate([c[k] for c in self._pending]) for k in self._pending[0]})
         self._pending, self._pending_rows = [], 0
+        return table
+
+    def _write(self, table: pa.Table) -> None:
         self.path.mkdir(exist_ok=True)
         name = f"part-{self.parts:05d}.parquet"
         unfinished = self.path / f".{name}.writing"  # hidden: readers skip it

@@ -11,7 +11,7 @@ import numpy as np
 from drivers import AxisState
 
 from .base import PAPER, TS, Limit, Measurement, Plan, PlanContext
-from .options import TRAVEL_MM, Option
+from .options import TRAVEL_MM, Option, OptionError
 from .report import Section, Table
 
 
@@ -29,6 +29,8 @@ class MotorConstants:
 # a stage under test is checked against what the paper's stage was built from.
 PAPER_TABLE_I = MotorConstants(R=11.0, Kt=12.7e-3, Ke=1.3e-3 * 60 / (2 * math.pi), J=1.1e-7, r=1.542e-3)
 PULSE_V = 12.0
+# "final" is where the stage came to rest: it may have moved no more than this in the record's last REST_S
+REST_UM, REST_S = 0.05, 0.01
 # Fig. 9: where the paper's stage ended and peaked (um)
 PAPER_FIG9 = {"frictionless_final_um": 150, "friction_final_um": 6, "friction_peak_um": 12}
 FIG9_ROWS = (("frictionless_final_um", "final, frictionless (Eq. 7)"),
@@ -46,6 +48,16 @@ def frictionless_final_m(volts: float = PULSE_V, ticks: int = 1, motor: MotorCon
     return x_end + v_end / rate
 
 
+def still_moving(x_um: np.ndarray, rest_samples: int, record_s: float, place_m: float) -> None:
+    """OptionError if the response had not come to rest by the end of the record: its last
+    value would be no final figure (a record too short for this stage)."""
+    tail = x_um[-rest_samples:]
+    if len(tail) and float(np.ptp(tail)) > REST_UM:
+        raise OptionError(f"option record_s: the stage at {place_m * 1e3:g} mm still moved {float(np.ptp(tail)):.3g} um "
+                          f"in the last {REST_S * 1e3:g} ms of the {record_s:g} s record (at rest: at most {REST_UM:g} "
+                          f"um): no final figure; give a longer -o record_s (default 0.15)")
+
+
 class Impulse(Plan):
     """Fig. 9: the open-loop impulse (12 V for one Ts), with friction as measured and without as Eq. (7) predicts."""
 
@@ -53,7 +65,8 @@ class Impulse(Plan):
     stages = ("dc",)  # it drives OPEN_LOOP, which the stepper stage has not
     options = {"places": Option(21, int, 1, 1000, help="spots of the rod shot at; the figures are their medians"),
                "span_mm": Option(10.0, float, 0.0, TRAVEL_MM - 1.0, help="the spots spread over +-span_mm"),
-               "record_s": Option(0.15, float, 0.005, 1.0, help="how long after the pulse the response is read")}
+               "record_s": Option(0.15, float, 0.005, 1.0, help="how long after the pulse the response is read (the stage must be at rest by "
+                                                                 "its end: at most 0.05 um in its last 10 ms)")}
 
     def places(self, options: dict) -> np.ndarray:
         """One shot samples one spot of the rod; the figure is the median over several."""
@@ -84,6 +97,7 @@ class Impulse(Plan):
             trace = ctx.telemetry(before, after + 2 * record)
             moved = trace["X.state"] == AxisState.OPEN_LOOP  # from the pulse on
             x = (trace["X.reference"][moved][:record] - start) * 1e6
+            still_moving(x, int(round(REST_S / TS)), float(ctx.options["record_s"]), float(place))
             finals.append(float(x[-1]))
             peaks.append(float(x.max()))
             client.clear("X")

@@ -9,16 +9,16 @@ TOLERANCE_UM = 2.0
 
 
 def error_stats(errors_um, tolerance_um: float = TOLERANCE_UM) -> dict:
-    """Table II's columns: n, mean, std, number and percentage within +-tolerance.
-    (The keys keep the paper's "2um" names; `tolerance_um` says which band they count.)"""
+    """Table II's columns: n, mean, std, number and percentage within +-tolerance_um (which it
+    also gives: the paper's 2 um unless the run set another)."""
     e = np.asarray(errors_um, dtype=float)
     within = int(np.sum(np.abs(e) <= tolerance_um))
     return {
         "n": int(e.size),
         "mean_um": float(e.mean()) if e.size else float("nan"),
         "std_um": float(e.std()) if e.size else float("nan"),
-        "within_2um": within,
-        "pct_within_2um": 100.0 * within / e.size if e.size else float("nan"),
+        "within_tol": within,
+        "pct_within_tol": 100.0 * within / e.size if e.size else float("nan"),
         "tolerance_um": float(tolerance_um),
     }
 

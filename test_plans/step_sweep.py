@@ -70,7 +70,7 @@ class StepSweep(Plan):
         for axis in AXES:
             s = summary[axis]
             out.append(Measurement(f"{axis} targets scored", s["n"], "", Limit(n, n)))
-            out.append(Measurement(f"{axis} within +-{options['tolerance_um']:g} um", s["pct_within_2um"], "%", Limit(100.0, 100.0)))
+            out.append(Measurement(f"{axis} within +-{options['tolerance_um']:g} um", s["pct_within_tol"], "%", Limit(100.0, 100.0)))
         return out
 
     def paper_note(self, options: dict) -> str | None:
@@ -89,7 +89,7 @@ class StepSweep(Plan):
         for axis in AXES:
             s = summary.get(axis)
             if s:
-                out.append(Measurement(f"{axis} % within +-2 um like Table II", s["pct_within_2um"], "%", bands["pct"], PAPER))
+                out.append(Measurement(f"{axis} % within +-2 um like Table II", s["pct_within_tol"], "%", bands["pct"], PAPER))
                 out.append(Measurement(f"{axis} std like Table II", s["std_um"], "um", bands["std"], PAPER))
         return out
 
@@ -103,7 +103,7 @@ class StepSweep(Plan):
                 p = PAPER_TABLE2.get((axis, controller))
                 paper = [f"{p[0]:+.4f}", f"{p[1]:.4f}", str(p[2]), f"{p[3]:.2f}"] if p else ["-"] * 4
                 rows.append([axis, label(controller), str(s["n"]), f"{s['mean_um']:+.4f}", f"{s['std_um']:.4f}",
-                             str(s["within_2um"]), f"{s['pct_within_2um']:.2f}", *paper])
+                             str(s["within_tol"]), f"{s['pct_within_tol']:.2f}", *paper])
         header = ["stage", "controller", "n", "mean (um)", "std (um)", f"within +-{tolerance_of(summary):g} um", "%",
                   f"paper (n = {PAPER_TABLE2_N}, k = 1..250) mean", "paper std", "paper within", "paper %"]
         return [Section("Table II: Fig. 11 step sweep", [Table(header, rows)])]

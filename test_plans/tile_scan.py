@@ -110,11 +110,11 @@ class TileScan(Plan):
     def summarize(self, rows, extra: dict, options: dict) -> dict:
         within = rows["error_um"].abs() <= float(options["tolerance_um"])
         return {"case_times_s": extra.get("case_times_s", {}), "tiles_scored": int(len(rows)),
-                "pct_within_2um": float(100.0 * within.mean()) if len(rows) else float("nan")}
+                "pct_within_tol": float(100.0 * within.mean()) if len(rows) else float("nan")}
 
     def measurements(self, summary: dict, options: dict) -> list[Measurement]:
         out = [Measurement(f"case {c} scan time", t, "s") for c, t in summary["case_times_s"].items()]
-        out.append(Measurement("tiles within tolerance", summary["pct_within_2um"], "%", Limit(100.0, 100.0)))
+        out.append(Measurement("tiles within tolerance", summary["pct_within_tol"], "%", Limit(100.0, 100.0)))
         return out
 
     def extra_summary(self, controllers: dict) -> dict:

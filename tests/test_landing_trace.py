@@ -129,6 +129,12 @@ def test_telemetry_file_writes_complete_parts_as_frames_come(tmp_path):
     out.close()
     assert sorted(p.name for p in path.iterdir()) == ["part-00000.parquet", "part-00001.parquet", "part-00002.parquet"]
     assert pq.read_table(path).num_rows == 250 and pd.read_parquet(path)["tick"].tolist() == list(range(250))
+    uneven = TelemetryFile(tmp_path / "uneven.parquet", row_group=100)
+    for start in range(0, 250, 70):  # batches as a port hands them: the parts are cut at 100 all the same
+        uneven.write({"tick": np.arange(start, min(start + 70, 250), dtype=np.uint64)})
+    uneven.close()
+    sizes = [pq.read_metadata(p).num_rows for p in sorted((tmp_path / "uneven.parquet").iterdir())]
+    assert sizes == [100, 100, 50]
 
 
 def test_a_part_the_disk_could_not_take_leaves_the_parts_before_it_readable(tmp_path, monkeypatch):

@@ -47,7 +47,7 @@ def test_table2_smc_without_fine_tuning_spreads_like_the_paper(axis):
     this subset of a sixth gets a little more room)."""
     stats = error_stats(scored_moves(axis, "smc", SWEEP_SUBSET))
     pct, std = PAPER_TABLE2_SMC[axis]
-    assert abs(stats["pct_within_2um"] - pct) <= 4
+    assert abs(stats["pct_within_tol"] - pct) <= 4
     assert abs(stats["std_um"] - std) <= 0.25
     assert abs(stats["mean_um"]) < 0.3  # the paper's Y mean (+0.29 um) is not modelled
 
@@ -55,7 +55,7 @@ def test_table2_smc_without_fine_tuning_spreads_like_the_paper(axis):
 @pytest.mark.parametrize("axis", ["X", "Y"])
 def test_table2_fine_tuning_holds_every_target_within_2um(axis):
     stats = error_stats(scored_moves(axis, "smc-ft", SWEEP_SUBSET))
-    assert stats["pct_within_2um"] == 100
+    assert stats["pct_within_tol"] == 100
     assert stats["std_um"] <= 1.3
 
 
@@ -155,7 +155,7 @@ def test_x_carries_y_so_y_spreads_less():
     mechanics and the difference is gone."""
     x, y = (error_stats(scored_moves(a, "smc", SWEEP_SUBSET)) for a in "XY")
     assert y["std_um"] < x["std_um"] - 0.1
-    assert y["pct_within_2um"] > x["pct_within_2um"] + 2
+    assert y["pct_within_tol"] > x["pct_within_tol"] + 2
     base = StageParams()
     y_alike = error_stats(scored_moves("Y", "smc", SWEEP_SUBSET, base.with_(y=AxisMechanics())))
     assert y_alike["std_um"] > y["std_um"] + 0.1

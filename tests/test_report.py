@@ -93,7 +93,7 @@ def test_the_whole_sweep_is_judged_against_table2(tmp_path):
 
 
 def test_an_smc_that_never_misses_does_not_reproduce_the_paper():
-    perfect = {a: {"n": 5684, "mean_um": 0.0, "std_um": 0.5, "within_2um": 5684, "pct_within_2um": 100.0} for a in "XY"}
+    perfect = {a: {"n": 5684, "mean_um": 0.0, "std_um": 0.5, "within_tol": 5684, "pct_within_tol": 100.0} for a in "XY"}
     found = find_plan("fig11").paper_measurements("smc", perfect, {"max_multiple": 250})
     assert paper_verdict(found) == "not reproduced" and spec_verdict(found) == "fail"  # only paper limits here
     assert [m.passed for m in found] == [False, False, False, False]
@@ -176,3 +176,16 @@ def test_a_real_station_is_named_with_its_adapter_and_ports():
     text = render(summary, {"created": "2026-12-15T10:00:00+00:00", "version": "0.2.0", "git_revision": "abc1234"})
     assert "station: bench: CAN interface pcan, channel PCAN_USBBUS1; telemetry port /dev/ttyUSB0" in text
     assert "software: stagerig 0.2.0 (git abc1234)" in text and "the stage's own gains" in text
+
+
+def test_a_hand_started_plant_sim_and_a_resume_under_other_software_are_said():
+    from rig.report import render
+
+    station = {"name": "bench sim", "simulated": False, "plant_sim": True, "can": {"interface": "slcan"},
+               "telemetry_port": "/dev/pts/3", "reference": "telemetry"}
+    summary = {"plan": "random", "verdict": "pass", "verdicts": {"smc-ft": "pass"}, "station": station,
+               "controllers": {"smc-ft": {"X": {"n": 2, "failures": []}}}, "measurements": {"smc-ft": []},
+               "resumed": [{"started": "2026-12-16T09:00:00+00:00", "version": "0.3.0", "git_revision": "def5678"}]}
+    text = render(summary, {"created": "2026-12-15T10:00:00+00:00", "version": "0.2.0", "git_revision": "abc1234"})
+    assert "a plant-sim started by hand: its own --seed, not this run's, drew the simulated stage" in text
+    assert "software: stagerig 0.2.0 (git abc1234); resumed 2026-12-16T09:00:00+00:00 by stagerig 0.3.0 (git def5678)" in text

@@ -146,6 +146,16 @@ def test_impulse_plan_reproduces_fig9(tmp_path):
     assert done.returncode == 0, done.stderr
 
 
+def test_an_impulse_record_too_short_for_the_stage_to_come_to_rest_is_refused_not_scored(tmp_path):
+    out = tmp_path / "short"
+    done = run_rig("run", "impulse", "-o", "places=1", "-o", "span_mm=0", "-o", "record_s=0.02", "--out", str(out),
+                   "--rerun", "off")
+    lines = done.stderr.strip().splitlines()
+    assert done.returncode == 2 and len(lines) == 1 and "record_s" in lines[0] and "still moved" in lines[0], done.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["outcome"] == "aborted" and "record_s" in summary["aborted"] and "friction_final_um" not in summary
+
+
 def test_tile_scan_case_one_smc_ft_is_a_third_faster_than_pid(tmp_path):
     out = tmp_path / "tiles"
     run_rig("run", "tile-scan", "-o", "cases=I", "--controller", "pid,smc-ft", "--out", str(out), "--rerun", "off")

@@ -108,7 +108,7 @@ def test_a_plan_asking_for_the_telemetry_of_a_run_without_any_is_told_so():
 def test_report_lays_out_table2_with_the_papers_numbers():
     summary = {"plan": "fig11", "verdict": "fail", "stage_time_s": 1.0, "wall_time_s": 1.0, "seed": 0,
                "station": {"name": "simulated"},
-               "controllers": {"smc": {a: {"n": 4, "mean_um": 0.1, "std_um": 1.6, "within_2um": 3, "pct_within_2um": 75.0}
+               "controllers": {"smc": {a: {"n": 4, "mean_um": 0.1, "std_um": 1.6, "within_tol": 3, "pct_within_tol": 75.0}
                                        for a in "XY"}},
                "measurements": {"smc": [{"name": "X within", "value": 75.0, "unit": "%", "limit": "100..100", "passed": False}]}}
     text = render(summary)

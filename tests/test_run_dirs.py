@@ -10,6 +10,7 @@ import os
 import signal
 import subprocess
 import threading
+from pathlib import Path
 from importlib import metadata
 
 import can
@@ -18,6 +19,7 @@ import pytest
 
 from drivers import protocol
 from rig import runner
+from rig.report import verdict_line
 from rig.results import ResultsFile, RunDirectoryError, RunFolderLock, read_results, write_json
 from rig.testing import ROOT, run_rig, start_rig, wait_for_rows
 from test_plans.scoring import error_stats
@@ -26,10 +28,10 @@ from tests.test_cli_inputs import rig_in_process
 ERRORS = [0.1, -0.4, 0.9, 1.5, -2.5]  # um: 1 outside 2 um, 3 outside 0.3 um
 
 
-def random_run_dir(path, errors=ERRORS, tolerance=2.0, controllers=("smc-ft",), finished=("smc-ft",)):
+def random_run_dir(path, errors=ERRORS, tolerance=2.0, controllers=("smc-ft",), finished=("smc-ft",), station=None):
     """A run folder of the random plan as the runner leaves it, without a stage."""
     options = runner.plan_options("random", {"count": len(errors), "tolerance_um": tolerance})
-    spec = runner.RunSpec("random", list(controllers), 0, options).stamped()
+    spec = runner.RunSpec("random", list(controllers), 0, options, station or {}).stamped()
     path.mkdir(exist_ok=True)
     spec.save(path)
     with ResultsFile(path / "results.csv") as results:
@@ -93,7 +95,44 @@ def test_the_tolerance_option_scores_rows_statistics_and_verdict_alike(capsys, t
     assert len(summary["controllers"]["smc-ft"]["X"]["failures"]) == failed_rows
     assert summary["controllers"]["smc-ft"]["X"]["tolerance_um"] == 0.3
     assert (code, summary["outcome"]) == (1, "fail")
-    assert error_stats(ERRORS, 0.3)["within_2um"] == 1 and error_stats(ERRORS)["within_2um"] == 4
+    assert error_stats(ERRORS, 0.3)["within_tol"] == 1 and error_stats(ERRORS)["within_tol"] == 4
+    report_md = (path / "report.md").read_text()
+    assert report_md.startswith("# random: FAIL (spec, +-0.3 um)") and "| spec (+-0.3 um) |" in report_md
+    assert "+-2 um of the reference" not in report_md  # the paper's band is named as the paper's only
+    assert verdict_line(summary).startswith("random: spec fail at +-0.3 um (")
+
+
+def test_telemetry_the_run_lost_is_said_in_the_summary_and_the_report(capsys, tmp_path):
+    path = random_run_dir(tmp_path / "a")
+    extras = json.loads((path / "extras.json").read_text())
+    counters = {"frames": 90_000, "crc_errors": 0, "bytes_discarded": 0, "frames_lost": 7574, "ticks_rejected": 0}
+    write_json(path / "extras.json", extras | {"_telemetry": {"smc-ft": counters}})
+    code, summary = report(capsys, path)
+    assert summary["telemetry"] == {"smc-ft": counters}
+    assert "**telemetry incomplete (smc-ft: 7574 frames lost in sequence gaps, 0 damaged, 0 out of order, of 97574 " \
+           "sent)" in (path / "report.md").read_text()
+    clean = random_run_dir(tmp_path / "b")
+    extras = json.loads((clean / "extras.json").read_text())
+    write_json(clean / "extras.json", extras | {"_telemetry": {"smc-ft": counters | {"frames_lost": 0}}})
+    clean_code, clean_summary = report(capsys, clean)
+    assert "telemetry incomplete" not in (clean / "report.md").read_text()
+    assert (code, summary["verdict"]) == (clean_code, clean_summary["verdict"])  # scored from the frames that came
+
+
+def test_a_resume_on_another_station_is_refused(capsys, tmp_path):
+    from rig.station import Station
+
+    def station(name: str) -> Path:
+        path = tmp_path / f"{name}.toml"
+        path.write_text(f'name = "{name}"\n[can]\ninterface = "slcan"\nchannel = "/dev/rig-no-such-adapter"\n'
+                        '[telemetry]\nport = "/dev/rig-no-such-port"\n')
+        return path
+
+    run = random_run_dir(tmp_path / "run", finished=(), station=Station.load(station("bench-A")).describe())
+    code, lines = rig_in_process(capsys, "resume", run, "--station", station("bench-B"), "--rerun", "off")
+    assert code == 2 and len(lines) == 1 and "was measured on station 'bench-A'" in lines[0], lines
+    code, lines = rig_in_process(capsys, "resume", run, "--rerun", "off")  # the simulated stage is another station too
+    assert code == 2 and len(lines) == 1 and "--station" in lines[0], lines
 
 
 # files that cannot be trusted
@@ -287,10 +326,12 @@ def test_sigterm_stops_like_ctrl_c_and_the_run_is_aborted_then_resumed(capsys, t
     assert 3 <= len(kept) < 25
     code, summary = report(capsys, out)
     assert (code, summary["outcome"], summary["aborted"]) == (4, "aborted", "terminated (SIGTERM)")
+    assert summary["resumed"] == []
     done = run_rig("resume", str(out), "--rerun", "off")
     assert done.returncode == 0, done.stderr
     summary = json.loads((out / "summary.json").read_text())
     assert summary["outcome"] in ("pass", "fail") and summary["aborted"] is None
+    assert [s["version"] for s in summary["resumed"]] == [metadata.version("stagerig")]  # what measured the rest
     assert pd.read_csv(out / "results.csv").iloc[: len(kept)].equals(kept)
 
 

@@ -4,6 +4,7 @@ traces and recording of a run whose stage died and was resumed, and `rig view`."
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import socket
@@ -100,6 +101,8 @@ def test_telemetry_parquet_holds_every_frame_received(run):
         recorded = stage_time_ns(data[f"/telemetry/{controller}/X/position", False]) // 102_000
         assert set(recorded.tolist()) <= set(ticks.tolist())  # the recording's frames are among them
         assert np.sum(np.diff(ticks) == 1) > 100  # full-rate landings too
+    counted = json.loads((out / "summary.json").read_text())["telemetry"]
+    assert set(counted) == {"pid", "smc-ft"} and all(c["frames"] > 100 for c in counted.values())
 
 
 def test_cantools_decode_reads_the_candump_trace(run):

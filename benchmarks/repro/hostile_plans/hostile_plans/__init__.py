@@ -33,7 +33,7 @@ class _OneTarget(Plan):
     def measurements(self, summary: dict, options: dict) -> list[Measurement]:
         n = int(options["count"])
         return [Measurement("landings scored", summary["X"]["n"], "", Limit(n, n)),
-                Measurement("within tolerance", summary["X"]["pct_within_2um"], "%", Limit(100.0, 100.0))]
+                Measurement("within tolerance", summary["X"]["pct_within_tol"], "%", Limit(100.0, 100.0))]
 
 
 class Raises(_OneTarget):

@@ -48,7 +48,7 @@ class Repeatability(Plan):
         count = int(options["count"])
         return [Measurement("landings scored", summary["X"]["n"], "", Limit(count, count)),
                 Measurement("spread", summary["spread_um"], "um", Limit(0.0, float(options["max_spread_um"]))),
-                Measurement("landings within tolerance", summary["X"]["pct_within_2um"], "%", Limit(100.0, 100.0))]
+                Measurement("landings within tolerance", summary["X"]["pct_within_tol"], "%", Limit(100.0, 100.0))]
 
     def report_sections(self, summary: dict) -> list[Section]:
         rows = [[label(c), str(s["X"]["n"]), f"{s['X']['mean_um']:+.3f}", f"{s['X']['std_um']:.3f}",
