@@ -9,7 +9,7 @@ read from; this holds only what waits to be sent.
     reader.close(); sink.close()     # sends what waits; raises what a send raised
 
 The sends run on a thread of their own, in order, so the port is read on while the
-recording writes (plant-sim takes a reader that took nothing for 0.1 s as gone), and in
+recording writes (plant-sim takes a reader that took nothing for 1 s as gone), and in
 batches of LOG_BATCH_ROWS frames (a send per port read would dominate).
 """
 

@@ -109,11 +109,11 @@ def test_telemetry_nobody_reads_is_dropped_and_never_blocks_the_stage():
     with plant_sim_process("--transport", "slcan", "--slcan-ports", "1", "--speed", "max") as endpoints:
         with open_client(endpoints["can"][0]) as client, serial.Serial(endpoints["telemetry"], timeout=0) as port:
             client.set_telemetry_rate(1)
-            ticks = [client.ping()]
+            ticks, unread_since = [client.ping()], time.monotonic()
 
-            def answered_20_pings_and_ran() -> bool:
+            def answered_20_pings_and_ran() -> bool:  # for longer than plant-sim waits for a reader (1 s)
                 ticks.append(client.ping())
-                return len(ticks) > 20 and ticks[-1] > ticks[0]
+                return len(ticks) > 20 and ticks[-1] > ticks[0] and time.monotonic() - unread_since > 1.5
 
             wait_for(answered_20_pings_and_ran, 10, "20 answers and the stage clock going on", poll_s=0.02)
             assert all(b >= a for a, b in zip(ticks, ticks[1:]))  # the stage keeps answering, its clock going
@@ -146,7 +146,7 @@ def test_the_telemetry_port_holds_the_stage_only_past_its_high_water_mark():
     stage.enable_trace(1, buffer_rows=1000)
     stage.run(1000)
     rows = stage.take_trace()
-    port = TelemetryPort(stage.axis_names)
+    port = TelemetryPort(stage.axis_names, grace_s=0.1)
     sent = 0
 
     def send(now):

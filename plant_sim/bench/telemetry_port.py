@@ -4,7 +4,8 @@
 Frames the host does not take are dropped and counted (their sequence numbers show
 the gap). In `max` speed the server waits for a reader that is taking frames once the
 backlog passes a high-water mark (a pty takes only ~4 KiB at a time, so a backlog is
-normal), but not for long: one that took nothing for `grace_s` is taken as gone.
+normal), but not for long: one that took nothing for `grace_s` (1 s: a host busy with other
+work pauses its reader for tenths of a second) is taken as gone.
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ from .pty_port import PtyPort
 
 
 class TelemetryPort:
-    def __init__(self, axes=AXES, grace_s: float = 0.1):
+    def __init__(self, axes=AXES, grace_s: float = 1.0):
         self.axes = tuple(axes)
         self.port = PtyPort(backlog_limit=1 << 20)
         self.high_water = self.port.backlog_limit // 4
