@@ -9,7 +9,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from drivers import SOFT_LIMIT_M
-from drivers.protocol import PID_PARAMS, SMC_PARAMS
+from drivers.protocol import PID_PARAMS, PROFILE_ACCEL_RANGE, PROFILE_VMAX_RANGE, SMC_PARAMS
 
 from .base import StageClientLike
 from .scoring import TOLERANCE_UM
@@ -30,6 +30,7 @@ class Option:
     high: float | None = None
     check: Callable[[str], str | None] | None = None  # str options: returns why the value is bad, or None
     help: str = ""
+    above_low: bool = False  # the value must be more than `low`, not `low` itself (a gain the firmware wants > 0)
 
     def summary_line(self) -> str:
         """What `rig plans` says of it: the help, the default and the range."""
@@ -42,6 +43,8 @@ class Option:
         if self.kind is str:
             return self.help or "text"
         word = "an integer" if self.kind is int else "a number"
+        if self.above_low:
+            return f"{word} above {self.low:g}, up to {self.high:g}"
         return f"{word} in {self.low:g}..{self.high:g}"
 
     def parse(self, name: str, value):
@@ -66,13 +69,15 @@ class Option:
                 raise bad from None
             if not math.isfinite(value):
                 raise bad
-        if not self.low <= value <= self.high:
+        if not self.low <= value <= self.high or (self.above_low and value == self.low):
             raise bad
         return value
 
 
 # Options every plan takes. The controller gains and the motion profile are sent to both axes
-# before the plan starts; left out, the stage keeps its own.
+# before the plan starts; left out, the stage keeps its own. Their ranges are what the firmware
+# accepts (docs/protocol.md, drivers.protocol.vocabulary): a value it would refuse is refused here,
+# before anything starts.
 COMMON = {
     "telemetry_divider": Option(490, int, 1, 65535, help="a telemetry frame every N ticks (490: 20 Hz of stage time); "
                                                          "plans raise the rate where they need to"),
@@ -82,12 +87,15 @@ COMMON = {
     "telemetry_file": Option(0, int, 0, 1, help="1: every telemetry frame also to telemetry-<controller>.parquet"),
 }
 GAINS = {
-    **{f"smc.{p}": Option(None, float, -1e9, 1e9, help="SMC gain, sent to both axes (the smc group goes together)")
+    **{f"smc.{p}": Option(None, float, 0.0, 1e9, above_low=True,
+                          help="SMC gain, sent to both axes (the smc group goes together)")
        for p in SMC_PARAMS},
-    **{f"pid.{p}": Option(None, float, -1e9, 1e9, help="PID gain, sent to both axes (the pid group goes together)")
+    **{f"pid.{p}": Option(None, float, 0.0, 1e9, above_low=p == "ki",
+                          help="PID gain, sent to both axes (the pid group goes together)")
        for p in PID_PARAMS},
-    "profile.accel": Option(None, float, 0.001, 6.5535, help="m/s^2, the PROFILE frame's range (with profile.vmax)"),
-    "profile.vmax": Option(None, float, 1e-6, 0.16777215, help="m/s (with profile.accel)"),
+    "profile.accel": Option(None, float, *PROFILE_ACCEL_RANGE,
+                            help="m/s^2, what the firmware's PROFILE accepts (with profile.vmax)"),
+    "profile.vmax": Option(None, float, *PROFILE_VMAX_RANGE, help="m/s (with profile.accel)"),
 }
 GAIN_GROUPS = {"smc": SMC_PARAMS, "pid": PID_PARAMS, "profile": ("accel", "vmax")}
 

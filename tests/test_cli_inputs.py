@@ -65,6 +65,17 @@ BAD_RUNS = {
     "option without a key": (["random", "-o", "=3"], "KEY=VALUE"),
     "one smc gain alone": (["random", "-o", "smc.mu=1.1"], "smc.p1"),
     "profile beyond the frame": (["random", "-o", "profile.accel=9", "-o", "profile.vmax=0.01"], "profile.accel"),
+    # the firmware's ranges (docs/protocol.md), narrower than the frames': refused before anything starts
+    "vmax beyond the firmware's": (["random", "-o", "profile.accel=0.5", "-o", "profile.vmax=0.15"], "profile.vmax"),
+    "accel beyond the firmware's": (["random", "-o", "profile.accel=6", "-o", "profile.vmax=0.024"], "profile.accel"),
+    "vmax under the firmware's": (["random", "-o", "profile.accel=0.5", "-o", "profile.vmax=1e-6"], "profile.vmax"),
+    "smc p1 negative": (["random", "-o", "smc.p1=-1", "-o", "smc.p2=0.0077", "-o", "smc.mu=1.068", "-o", "smc.d=20e-6"],
+                        "smc.p1 must be a number above 0"),
+    "smc d zero": (["random", "-o", "smc.p1=1", "-o", "smc.p2=0.0077", "-o", "smc.mu=1.068", "-o", "smc.d=0"], "smc.d"),
+    "pid ki zero": (["random", "--controller", "pid", "-o", "pid.kp=0.45", "-o", "pid.ki=0", "-o", "pid.kd=0.7"],
+                    "pid.ki must be a number above 0"),
+    "pid kd negative": (["random", "--controller", "pid", "-o", "pid.kp=0.45", "-o", "pid.ki=0.001", "-o", "pid.kd=-0.7"],
+                        "pid.kd"),
     "bad rerun mode": (["random", "--rerun", "sometimes"], "--rerun"),
     "unknown flag": (["random", "--bogus"], "--bogus"),
 }
@@ -90,8 +101,12 @@ BAD_STATIONS = {
     "no telemetry port": ('[can]\ninterface = "slcan"\n', "port"),
     "bad reference": ('[telemetry]\nport = "/dev/x"\n[reference]\nsource = "laser"\n', "laser"),
     "half a gain table": ('[telemetry]\nport = "/dev/x"\n[controller]\npid = { kp = 0.2 }\n', "ki"),
-    "unknown gain": ('[telemetry]\nport = "/dev/x"\n[controller]\npid = { kp = 0.2, ki = 0, kd = 1, kz = 3 }\n', "pid.kz"),
-    "gain as text": ('[telemetry]\nport = "/dev/x"\n[controller]\npid = { kp = "a", ki = 0, kd = 1 }\n', "pid.kp"),
+    "unknown gain": ('[telemetry]\nport = "/dev/x"\n[controller]\npid = { kp = 0.2, ki = 0.001, kd = 1, kz = 3 }\n', "pid.kz"),
+    "gain as text": ('[telemetry]\nport = "/dev/x"\n[controller]\npid = { kp = "a", ki = 0.001, kd = 1 }\n', "pid.kp"),
+    "ki 0, which the firmware refuses": ('[telemetry]\nport = "/dev/x"\n[controller]\npid = { kp = 0.45, ki = 0, kd = 0.7 }\n',
+                                         "[controller] option pid.ki must be a number above 0"),
+    "vmax beyond the firmware's": ('[telemetry]\nport = "/dev/x"\n[controller]\nprofile = { accel = 0.5, vmax = 0.15 }\n',
+                                   "[controller] option profile.vmax"),
     "not TOML": ("[can\n", "station file"),
     "soft limit as text": ('[telemetry]\nport = "/dev/x"\n[stage]\nsoft_limit_mm = "wide"\n', "[stage] soft_limit_mm"),
     "soft limit 0": ('[telemetry]\nport = "/dev/x"\n[stage]\nsoft_limit_mm = 0\n', "[stage] soft_limit_mm"),
@@ -315,3 +330,21 @@ def test_view_web_on_a_port_something_listens_on_is_one_line_and_exit_2(capsys, 
         port = taken.getsockname()[1]
         code, lines = rig_in_process(capsys, "view", tmp_path, "--web", "--port", str(port))
     assert code == 2 and len(lines) == 1 and f"--port {port}" in lines[0] and "listens there" in lines[0], lines
+
+
+def test_the_gain_and_profile_ranges_are_the_firmwares():
+    from plant_sim.model.firmware.commands import Rejected, set_pid, set_smc
+    from plant_sim.model.params import ProfileParams
+
+    accepts = ProfileParams()
+    assert (GAINS["profile.accel"].low, GAINS["profile.accel"].high) == accepts.accel_range == (1e-3, 5.0)
+    assert (GAINS["profile.vmax"].low, GAINS["profile.vmax"].high) == accepts.vmax_range == (1e-5, 0.1)
+    rec = {}
+    for smc in ([1.0, 0.0077, 1.068, 20e-6], [1e9] * 4):
+        set_smc(rec, *[GAINS[f"smc.{p}"].parse(f"smc.{p}", v) for p, v in zip(("p1", "p2", "mu", "d"), smc)], 0.6, 102e-6)
+    set_pid(rec, *[GAINS[f"pid.{p}"].parse(f"pid.{p}", v) for p, v in zip(("kp", "ki", "kd"), (0.0, 1e-9, 0.0))])
+    for name, value in [("smc.p1", 0.0), ("smc.d", -1e-6), ("pid.ki", 0.0), ("pid.kp", -0.1)]:
+        with pytest.raises(OptionError, match=name):
+            GAINS[name].parse(name, value)
+    with pytest.raises(Rejected):  # what the rig now refuses, the firmware refused
+        set_pid(rec, 0.45, 0.0, 0.7)

@@ -16,7 +16,8 @@ import can
 import cantools
 from cantools.database.errors import DecodeError
 
-from .vocabulary import AXES, CONTROLLERS, PID_PARAMS, SMC_PARAMS, TICK_S, AxisState, Controller, ErrorCode, Fault
+from .vocabulary import (AXES, CONTROLLERS, PID_PARAMS, PROFILE_ACCEL_RANGE, PROFILE_VMAX_RANGE, SMC_PARAMS, TICK_S, AxisState,
+                         Controller, ErrorCode, Fault)
 
 DATABASE = cast(cantools.database.can.Database, cantools.database.load_file(Path(__file__).with_name("stage.dbc")))
 
@@ -82,5 +83,5 @@ _RAW_DECODERS = {m.frame_id: d for m in DATABASE.messages if (d := _raw_decoder(
 
 __all__ = [
     "AXES", "AxisState", "CLOCK_MASK", "COMMANDS", "COMMAND_RANGE", "CONTROLLERS", "COUNT_M", "Controller", "DATABASE",
-    "ErrorCode", "Fault", "NO_AXIS", "PID_PARAMS", "QUERIES", "SMC_PARAMS", "TICK_S", "decode", "encode", "message",
+    "ErrorCode", "Fault", "NO_AXIS", "PID_PARAMS", "PROFILE_ACCEL_RANGE", "PROFILE_VMAX_RANGE", "QUERIES", "SMC_PARAMS", "TICK_S", "decode", "encode", "message",
 ]

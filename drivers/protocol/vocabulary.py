@@ -60,5 +60,11 @@ CONTROLLERS = {"pid": Controller.PID, "smc": Controller.SMC, "smc-ft": Controlle
                "stepper": Controller.STEPPER}  # the DBC's names
 SMC_PARAMS = ("p1", "p2", "mu", "d")  # SMC_PARAM `param`, in number order
 PID_PARAMS = ("kp", "ki", "kd")  # PID_PARAM `param`, in number order
+# What the firmware accepts (docs/protocol.md; anything else is NACKed BAD_PARAMETER): PROFILE's accel and
+# vmax within these (inclusive; narrower than the frame's u16 / u24 fields), every SMC_PARAM value > 0,
+# every PID_PARAM value >= 0 and ki > 0. The simulated firmware refuses by these, the rig checks -o by them.
+PROFILE_ACCEL_RANGE = (1e-3, 5.0)  # m/s^2
+PROFILE_VMAX_RANGE = (1e-5, 0.1)  # m/s
 
-__all__ = ["AXES", "AxisState", "CONTROLLERS", "Controller", "ErrorCode", "Fault", "PID_PARAMS", "SMC_PARAMS", "TICK_S"]
+__all__ = ["AXES", "AxisState", "CONTROLLERS", "Controller", "ErrorCode", "Fault", "PID_PARAMS", "PROFILE_ACCEL_RANGE",
+           "PROFILE_VMAX_RANGE", "SMC_PARAMS", "TICK_S"]

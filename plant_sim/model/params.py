@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field, replace
 
-from drivers.protocol.vocabulary import TICK_S
+from drivers.protocol.vocabulary import PROFILE_ACCEL_RANGE, PROFILE_VMAX_RANGE, TICK_S
 
 PARAMS_VERSION = "2026.12-4"
 
@@ -134,8 +134,8 @@ class ProfileParams:
 
     accel: float = 0.5  # m/s^2
     vmax: float = 24e-3  # m/s
-    accel_range: tuple[float, float] = (1e-3, 5.0)  # what SET_PROFILE accepts, m/s^2
-    vmax_range: tuple[float, float] = (1e-5, 0.1)  # m/s
+    accel_range: tuple[float, float] = PROFILE_ACCEL_RANGE  # what SET_PROFILE accepts, m/s^2 (docs/protocol.md)
+    vmax_range: tuple[float, float] = PROFILE_VMAX_RANGE  # m/s
 
 
 @dataclass(frozen=True)

@@ -24,7 +24,7 @@ import functools
 
 import numpy as np
 
-from drivers.protocol.vocabulary import AXES, AxisState, Controller, ErrorCode, Fault
+from drivers.protocol.vocabulary import PROFILE_ACCEL_RANGE, PROFILE_VMAX_RANGE, AXES, AxisState, Controller, ErrorCode, Fault
 
 from . import stepper_kernel as kernel
 from .axis_record import EVENT_COLUMNS
@@ -123,7 +123,7 @@ class StepperStage(StageBase):
 
     def set_profile(self, axis: str, accel: float, vmax: float) -> None:
         rec = self._rec(axis)
-        if not (1e-3 <= accel <= 5.0 and 1e-5 <= vmax <= 0.1):
+        if not (PROFILE_ACCEL_RANGE[0] <= accel <= PROFILE_ACCEL_RANGE[1] and PROFILE_VMAX_RANGE[0] <= vmax <= PROFILE_VMAX_RANGE[1]):
             raise Rejected(ErrorCode.BAD_PARAMETER, f"profile accel {accel} m/s^2, vmax {vmax} m/s out of range")
         if rec["state"] in _BUSY:
             raise Rejected(ErrorCode.BUSY, f"axis {axis} is moving")
