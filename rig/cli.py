@@ -40,8 +40,8 @@ from test_plans import OptionError, installed_plans, plan_names
 from test_plans.options import COMMON, GAINS, gains
 
 from . import compare, runner
-from .errors import (EXIT_STAGE, EXIT_USAGE, BadInput, RigError, RunDirectoryError, StageDied, StationUnreachable,
-                     WrongStage, failed_write)
+from .errors import EXIT_STAGE, EXIT_USAGE, BadInput, RigError, RunDirectoryError, StageDied, failed_write
+from .rerun_address import check_can_serve, check_connect_url, serve_address
 from .junit import compare_junit, run_junit, stopped_junit, write_junit
 from .report import stage_time, verdict_line
 from .results import RunFolderLock
@@ -82,18 +82,25 @@ def option_pairs(pairs: list[str]) -> dict[str, str]:
 
 def _rerun_mode(rerun: str) -> tuple[str, str | None]:
     """save | spawn | serve[=HOST[:PORT]] | connect=URL | off; the second part is the
-    address to serve on (127.0.0.1:9876 unless given) or the viewer's URL."""
+    address to serve on (127.0.0.1:9876 unless given) or the viewer's URL. Checked before
+    anything is created: the address's syntax, its port (1..65535) and, for serve, that the
+    port can be listened on here."""
     mode, _, url = rerun.replace("=", " ", 1).partition(" ")
     url = url.strip()
     if mode not in ("save", "spawn", "serve", "connect", "off"):
         raise OptionError("--rerun is save, spawn, serve[=HOST[:PORT]], connect=URL or off")
     if mode == "connect" and not url:
         raise OptionError("--rerun connect needs a URL: --rerun connect=rerun+http://host:9876/proxy")
-    host, _, port = url.partition(":")
-    if mode == "serve" and url and (not host or (port and not port.isdigit())):
-        raise OptionError(f"--rerun serve takes HOST or HOST:PORT (e.g. serve=0.0.0.0:9876), not {url!r}")
     if mode not in ("serve", "connect") and url:
         raise OptionError(f"--rerun {mode} takes no address")
+    try:
+        if mode == "serve":
+            host, port = serve_address(url)
+            check_can_serve(host, port)
+        elif mode == "connect":
+            check_connect_url(url)
+    except ValueError as err:
+        raise OptionError(str(err)) from None
     return mode, url or None
 
 
@@ -121,10 +128,10 @@ def _execute(call, directory: Path, discard: bool = False, remove_folder: bool =
         console.print(f"[yellow]{how}: the stage was stopped; what finished is in {directory}.[/]\n"
                       f"continue with: rig resume {directory}")
         raise typer.Exit(EXIT_INTERRUPTED)
-    except (StationUnreachable, WrongStage) as err:  # nothing was measured: no resume to advise
+    except runner.NOTHING_MEASURED as err:  # nothing was measured: no resume to advise
         kept = "" if discard and runner.discard_unused(directory, remove_folder) \
             else f"; {directory} is kept: continue with rig resume {directory}"
-        console.print(f"[red]rig: {escape(str(err))}{escape(kept)}[/]", highlight=False)
+        console.print(f"[red]rig: {escape(str(err))}{escape(kept)}[/]", highlight=False, soft_wrap=True)
         raise typer.Exit(err.exit_code)
     except BAD_INPUT as err:
         raise _usage(str(err))

@@ -10,7 +10,9 @@ fault, a gap in the telemetry...) exit 3 as the stage's.
     │   ├── CompareError        runs that cannot be compared (rig.compare)
     │   └── WrongStage          the stage on the bus refused the run's controller: it is another kind of stage
     ├── RunError                exit 3: the run cannot go on, the station or the stage failed
-    │   └── StationUnreachable  the CAN adapter or the telemetry port could not be opened
+    │   ├── StationUnreachable  the CAN adapter or the telemetry port could not be opened
+    │   └── RecordingFailed     the Rerun recording could not start (a viewer to spawn, a port to serve on;
+    │                           exit 2 if Rerun refused the address given)
     ├── SimulatorError          exit 3: plant-sim could not start (or its channel is taken)
     │   └── StageFrozen         plant-sim was alive but stopped answering (the rig killed it)
     └── StageDied               exit 3: the stage went away in the middle of a run
@@ -56,6 +58,16 @@ class StationUnreachable(RunError):
     """The CAN adapter or the telemetry port could not be opened."""
 
 
+class RecordingFailed(RunError):
+    """The Rerun recording could not start streaming, before anything was measured: exit 3 when the
+    machine or the viewer failed (no viewer to spawn, the port to serve on taken after the rig
+    checked it), exit 2 (`users=True`) when Rerun refused the address the user gave."""
+
+    def __init__(self, message: str, users: bool = False):
+        super().__init__(message)
+        self.exit_code = EXIT_USAGE if users else EXIT_STAGE
+
+
 class SimulatorError(RigError):
     """The simulated stage (a plant-sim process) could not be started or used."""
 
@@ -84,5 +96,5 @@ def failed_write(err: BaseException | None) -> OSError | None:
     return None
 
 
-__all__ = ["EXIT_STAGE", "EXIT_USAGE", "failed_write", "BadInput", "RigError", "RunDirectoryError", "RunError", "SimulatorError",
-           "StageDied", "StageFrozen", "StationError", "StationUnreachable", "WrongStage"]
+__all__ = ["EXIT_STAGE", "EXIT_USAGE", "failed_write", "BadInput", "RecordingFailed", "RigError", "RunDirectoryError", "RunError",
+           "SimulatorError", "StageDied", "StageFrozen", "StationError", "StationUnreachable", "WrongStage"]

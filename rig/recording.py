@@ -42,6 +42,9 @@ from rerun.blueprint.archetypes import DataframeQuery
 from drivers.protocol import COUNT_M, AxisState
 from test_plans.scoring import TOLERANCE_UM  # the band when the run gives no tolerance
 
+from .errors import RecordingFailed
+from .rerun_address import SERVE_BIND, SERVE_PORT, serve_address, serve_url
+
 __all__ = ["MODES", "NoDisplay", "RunRecording", "earlier_sessions", "has_display", "rerun_executable", "view"]
 
 MODES = ("save", "spawn", "serve", "connect", "off")
@@ -49,7 +52,6 @@ AXES = ("X", "Y")
 TICK = np.timedelta64(102_000, "ns")  # stage clock period Ts = 102 us, exact in ns
 TARGET_FLUSH = 256  # per-target rows buffered before one send_columns
 SPAWN_PORT = 9876
-SERVE_BIND, SERVE_PORT = "127.0.0.1", 9876
 TELEMETRY_SIGNALS = {  # entity -> series name suffix
     "position": "position (mm)", "encoder": "encoder (mm)", "target": "target (mm)", "profile": "profile (mm)",
     "error": "error = position - target (um)", "tracking_error": "tracking error = position - profile (um)",
@@ -70,6 +72,10 @@ _EVENTS: dict[int, tuple[str, str]] = {  # state entered -> (text, level)
 
 class NoDisplay(RuntimeError):
     """No display to open a native viewer on."""
+
+
+def _first_line(err: BaseException) -> str:
+    return (str(err).strip().splitlines() or [type(err).__name__])[0]
 
 
 def _path(*parts: str) -> str:
@@ -202,32 +208,58 @@ class RunRecording:
 
         directory.mkdir(parents=True, exist_ok=True)
         session = 1 + len(earlier_sessions(directory))
-        if self.path.exists():  # a resumed run: keep the earlier session's recording
-            self.path.rename(directory / f"run-{session}.rrd")
+        earlier = self.path.exists()  # a resumed run: the earlier session's recording is kept
+        if earlier:
             session += 1
         recording_id = directory.name if session == 1 else f"{directory.name}-session{session}"
         rec = rr.RecordingStream("stagerig", recording_id=recording_id)
-        file_sink = rr.FileSink(self.path)
-        if mode == "save":
-            rec.set_sinks(file_sink)
-        elif mode == "spawn":
-            rr.spawn(port=SPAWN_PORT, connect=False, executable_path=rerun_executable(), recording=rec)
-            self.url = f"rerun+http://127.0.0.1:{SPAWN_PORT}/proxy"
-            rec.set_sinks(rr.GrpcSink(self.url), file_sink)
-        elif mode == "serve":
-            # The server lives as long as this recording: close() shuts it down.
-            host, _, port = (url or SERVE_BIND).partition(":")
-            server = rr.GrpcServerSink(bind_ip=host or SERVE_BIND, port=int(port or SERVE_PORT))
-            self.url = server.uri
-            rec.set_sinks(server, file_sink)
-            print(f"Rerun: serving the recording on {host or SERVE_BIND}; watch it live with "
+        live = self._live_sink(mode, url, rec)
+        kept = directory / f"run-{session - 1}.rrd"
+        if earlier:
+            self.path.rename(kept)
+        try:
+            rec.set_sinks(*live, rr.FileSink(self.path))  # where a server starts listening
+        except (RuntimeError, OSError, OverflowError, ValueError) as err:
+            if earlier:  # the files as they were
+                self.path.unlink(missing_ok=True)
+                kept.rename(self.path)
+            raise self._failed(mode, url, err) from None
+        if mode == "serve":
+            host, port = serve_address(url) if url else (SERVE_BIND, SERVE_PORT)
+            print(f"Rerun: serving the recording on {host}:{port}; watch it live with "
                   f"`{rerun_executable()} --connect {self.url}`", file=sys.stderr, flush=True)
-        else:  # connect
-            self.url = url or "rerun+http://127.0.0.1:9876/proxy"
-            rec.set_sinks(rr.GrpcSink(self.url), file_sink)
         rec.send_recording_name(plan if session == 1 else f"{plan} (session {session})")
         self._rec = rec
         self._send_blueprint()
+
+    def _live_sink(self, mode: str, url: str | None, rec: rr.RecordingStream) -> list:
+        """The sink that streams to a viewer (none for "save"); RecordingFailed, one line, if it cannot
+        be made: exit 3 (the viewer or the machine), 2 for a viewer URL Rerun refuses."""
+        try:
+            if mode == "spawn":
+                rr.spawn(port=SPAWN_PORT, connect=False, executable_path=rerun_executable(), recording=rec)
+                self.url = serve_url("127.0.0.1", SPAWN_PORT)
+                return [rr.GrpcSink(self.url)]
+            if mode == "serve":
+                # The server lives as long as this recording: close() shuts it down.
+                host, port = serve_address(url) if url else (SERVE_BIND, SERVE_PORT)
+                server = rr.GrpcServerSink(bind_ip=host, port=port)
+                self.url = serve_url(host, port)  # (server.uri leaves an IPv6 host bare)
+                return [server]
+            if mode == "connect":
+                self.url = url or serve_url("127.0.0.1", SERVE_PORT)
+                return [rr.GrpcSink(self.url)]
+        except (RuntimeError, OSError, OverflowError, ValueError) as err:
+            raise self._failed(mode, url, err) from None
+        return []
+
+    @staticmethod
+    def _failed(mode: str, url: str | None, err: BaseException) -> RecordingFailed:
+        """One line: the user's (exit 2) for a viewer URL Rerun refuses, else the viewer's or the machine's."""
+        if mode == "connect" and "invalid endpoint" in str(err).lower():
+            return RecordingFailed(f"--rerun connect={url}: Rerun cannot use this URL: {_first_line(err)}", users=True)
+        return RecordingFailed(f"the Rerun recording could not start (--rerun {mode}{'=' + url if url else ''}): "
+                               f"{_first_line(err)}")
 
     def __enter__(self) -> RunRecording:
         return self

@@ -26,7 +26,7 @@ from test_plans import TOLERANCE_UM, TS, PlanContext, PlanError, find_plan, stag
 from test_plans.options import OptionError, gains, parse_options, send_settings
 
 from .connection import Connection
-from .errors import RigError, RunDirectoryError, RunError, StationUnreachable, WrongStage, failed_write
+from .errors import RecordingFailed, RigError, RunDirectoryError, RunError, StationUnreachable, WrongStage, failed_write
 from .figures import draw_figures
 from .html_report import write_html_report
 from .landing_trace import LandingTrace
@@ -507,11 +507,15 @@ def check_rows_named(directory: Path, spec: RunSpec, rows) -> None:
                                 f"which run.json does not name")
 
 
+NOTHING_MEASURED = (StationUnreachable, WrongStage, RecordingFailed)  # errors before any target
+
+
 def _record_abort(directory: Path, spec: RunSpec, extras: dict, err: BaseException) -> None:
     """The run stopped before the end: say so in extras.json and the summary (whatever it was)."""
     reason = (str(err) or "interrupted") if isinstance(err, KeyboardInterrupt) else f"{type(err).__name__}: {err}"
     reason = reason.splitlines()[0]
-    if isinstance(err, (StationUnreachable, WrongStage)) and not len(read_results(directory)) and not extras:
+    if isinstance(err, NOTHING_MEASURED) and not len(read_results(directory)) \
+            and not any(key in CONTROLLERS for key in extras):  # (its _params_version is no measurement)
         return  # nothing measured: the caller discards the folder
     extras["_aborted"] = {"reason": reason, "at": dt.datetime.now().astimezone().isoformat(timespec="seconds")}
     try:

@@ -7,6 +7,7 @@ from __future__ import annotations
 import json
 import math
 import signal
+import socket
 import string
 
 import pytest
@@ -77,6 +78,18 @@ BAD_RUNS = {
     "pid kd negative": (["random", "--controller", "pid", "-o", "pid.kp=0.45", "-o", "pid.ki=0.001", "-o", "pid.kd=-0.7"],
                         "pid.kd"),
     "bad rerun mode": (["random", "--rerun", "sometimes"], "--rerun"),
+    "rerun connect to no URL": (["random", "-o", "count=5", "--rerun", "connect=garbage"], "--rerun connect=garbage"),
+    "rerun connect, bad IPv6": (["random", "--rerun", "connect=rerun+http://[::1:9876/proxy"], "--rerun connect="),
+    "rerun connect, port 0": (["random", "--rerun", "connect=rerun+http://127.0.0.1:0/proxy"], "1..65535"),
+    "rerun connect, port 70000": (["random", "--rerun", "connect=rerun+http://127.0.0.1:70000/proxy"], "--rerun connect="),
+    "rerun connect without /proxy": (["random", "--rerun", "connect=rerun+http://127.0.0.1:9876"], "/proxy"),
+    "rerun connect, http": (["random", "--rerun", "connect=http://127.0.0.1:9876/proxy"], "rerun+http://"),
+    "rerun serve port 70000": (["random", "-o", "count=5", "--rerun", "serve=127.0.0.1:70000"], "1..65535"),
+    "rerun serve port 0": (["random", "--rerun", "serve=127.0.0.1:0"], "1..65535"),
+    "rerun serve port text": (["random", "--rerun", "serve=127.0.0.1:http"], "1..65535"),
+    "rerun serve, IPv6 port 99999": (["random", "--rerun", "serve=[::1]:99999"], "1..65535"),
+    "rerun serve, unclosed IPv6": (["random", "--rerun", "serve=[::1:9876"], "brackets"),
+    "rerun serve, no such host": (["random", "--rerun", "serve=rig-no-such-host.invalid:9876"], "does not resolve"),
     "unknown flag": (["random", "--bogus"], "--bogus"),
 }
 
@@ -330,6 +343,59 @@ def test_view_web_on_a_port_something_listens_on_is_one_line_and_exit_2(capsys, 
         port = taken.getsockname()[1]
         code, lines = rig_in_process(capsys, "view", tmp_path, "--web", "--port", str(port))
     assert code == 2 and len(lines) == 1 and f"--port {port}" in lines[0] and "listens there" in lines[0], lines
+
+
+# ---- --rerun's addresses, checked before anything is created ---------------------------------------
+def _listening() -> socket.socket:
+    taken = socket.socket()
+    taken.bind(("127.0.0.1", 0))
+    taken.listen()
+    return taken
+
+
+@pytest.mark.parametrize("given", [True, False])  # serve=127.0.0.1:PORT, and plain serve on its default port
+def test_rerun_serve_on_a_port_something_listens_on_is_refused_before_anything_is_made(capsys, tmp_path, monkeypatch, given):
+    from rig import rerun_address
+
+    with _listening() as taken:
+        port = taken.getsockname()[1]
+        if not given:
+            monkeypatch.setattr(rerun_address, "SERVE_PORT", port)
+        rerun = f"serve=127.0.0.1:{port}" if given else "serve"
+        code, lines = rig_in_process(capsys, "run", "random", "-o", "count=5", "--out", tmp_path / "out", "--rerun", rerun)
+    assert code == 2 and len(lines) == 1, lines
+    assert f"--rerun serve=127.0.0.1:{port}: cannot listen there" in lines[0] and "listens there already" in lines[0]
+    assert not (tmp_path / "out").exists()
+
+
+def test_rerun_serve_takes_an_ipv6_address_in_brackets():
+    from rig.rerun_address import serve_address, serve_url
+
+    assert serve_address("[::1]:9877") == ("::1", 9877) and serve_address("::1") == ("::1", 9876)
+    assert serve_address(None) == ("127.0.0.1", 9876) and serve_address("0.0.0.0") == ("0.0.0.0", 9876)
+    assert serve_url("::1", 9877) == "rerun+http://[::1]:9877/proxy"
+
+
+def test_a_rerun_server_that_cannot_start_after_all_is_one_line_exit_3_and_leaves_no_run_folder(capsys, tmp_path, monkeypatch):
+    # the port taken between the rig's check and the start (the check let through): Rerun's "Failed to listen"
+    monkeypatch.setattr(cli, "check_can_serve", lambda host, port: None)
+    with _listening() as taken:
+        port = taken.getsockname()[1]
+        code, lines = rig_in_process(capsys, "run", "random", "-o", "count=5", "--out", tmp_path / "out",
+                                     "--rerun", f"serve=127.0.0.1:{port}")
+    assert code == 3 and len(lines) == 1, lines
+    assert lines[0].startswith(f"rig: the Rerun recording could not start (--rerun serve=127.0.0.1:{port})"), lines
+    assert "rig resume" not in lines[0]  # nothing was measured, and the folder is gone
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_viewer_url_rerun_refuses_after_all_is_the_users_one_line_exit_2(capsys, tmp_path, monkeypatch):
+    monkeypatch.setattr(cli, "check_connect_url", lambda url: url)  # as if the rig's check had let it through
+    code, lines = rig_in_process(capsys, "run", "random", "-o", "count=5", "--out", tmp_path / "out",
+                                 "--rerun", "connect=garbage")
+    assert code == 2 and len(lines) == 1, lines
+    assert lines[0].startswith("rig: --rerun connect=garbage: Rerun cannot use this URL"), lines
+    assert not (tmp_path / "out").exists()
 
 
 def test_the_gain_and_profile_ranges_are_the_firmwares():

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import socket
 from collections import defaultdict
 
 import numpy as np
@@ -328,9 +329,16 @@ def test_a_second_session_keeps_the_first_recording(tmp_path):
         assert targets.column("target_index").to_pylist() == [index]
 
 
+def free_port() -> int:
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        return probe.getsockname()[1]
+
+
 def test_serve_listens_on_localhost_unless_told(tmp_path, capsys):
-    with RunRecording("serve", tmp_path / "run", plan="p", url="127.0.0.1:0") as recording:
-        assert recording.url.startswith("rerun+http://127.0.0.1:")
+    port = free_port()
+    with RunRecording("serve", tmp_path / "run", plan="p", url=f"127.0.0.1:{port}") as recording:
+        assert recording.url == f"rerun+http://127.0.0.1:{port}/proxy"
     assert recording.url in capsys.readouterr().err  # the URL is printed
 
 

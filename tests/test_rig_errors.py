@@ -18,7 +18,7 @@ TREE = [cls for _, cls in inspect.getmembers(errors, inspect.isclass) if issubcl
 def test_every_rig_error_is_a_rig_error_with_the_exit_code_of_its_kind():
     assert {cls.__name__ for cls in TREE} == {
         "RigError", "BadInput", "StationError", "RunDirectoryError", "RunError", "StationUnreachable",
-        "SimulatorError", "StageFrozen", "StageDied", "WrongStage"}
+        "SimulatorError", "StageFrozen", "StageDied", "WrongStage", "RecordingFailed"}
     for cls in TREE:
         assert issubclass(cls, errors.RigError)
         assert cls.exit_code == (errors.EXIT_USAGE if issubclass(cls, errors.BadInput) else errors.EXIT_STAGE), cls
@@ -38,6 +38,9 @@ def test_the_old_homes_still_name_the_same_classes():
     (errors.StationError("station file s.toml: [can] bitrate must be 1..10000000 bit/s"), 2, "rig: station file s.toml"),
     (errors.RunDirectoryError("runs/x is in use by another rig (pid 7)"), 2, "rig: runs/x is in use"),
     (errors.StationUnreachable("cannot reach the stage (CAN pcan)"), 3, "rig: cannot reach the stage"),
+    (errors.RecordingFailed("the Rerun recording could not start (--rerun spawn): no viewer"), 3,
+     "rig: the Rerun recording could not start"),
+    (errors.RecordingFailed("--rerun connect=x: Rerun cannot use this URL", users=True), 2, "rig: --rerun connect=x"),
     (errors.RunError("the station failed"), 3, "RunError: the station failed"),
     (errors.SimulatorError("plant-sim did not report its endpoints within 120 s"), 3, "SimulatorError: plant-sim"),
     (errors.StageFrozen("the stage stopped answering: no telemetry"), 3, "StageFrozen: the stage stopped"),
