@@ -238,7 +238,7 @@ class StageClient:
             for code, (name, what, fields, _) in zip(codes, described):
                 if code != ErrorCode.OK:
                     code = ErrorCode(code) if code in ErrorCode._value2member_map_ else code
-                    raise CommandRejected(code, f"the stage refused {what} {_describe(fields)}", command=name)
+                    raise CommandRejected(code, f"the stage refused {what} {_describe(fields)}", command=name, fields=fields)
             return [seq for *_, seq in described]
 
     @staticmethod

@@ -48,10 +48,11 @@ class StageFault(StageError):
 
 
 class CommandRejected(StageError):
-    """The stage answered a command with a NACK; `code` says why, `command` which it was (e.g. "CONTROLLER")."""
+    """The stage answered a command with a NACK; `code` says why, `command` which it was (e.g. "CONTROLLER"),
+    `fields` what it carried (e.g. {"axis": 0, "param": "p1", "value": -1.0}; {} when not known)."""
 
-    def __init__(self, code, message: str, command: str = ""):
-        self.code, self.command = code, command
+    def __init__(self, code, message: str, command: str = "", fields: dict | None = None):
+        self.code, self.command, self.fields = code, command, dict(fields or {})
         super().__init__(f"{getattr(code, 'name', code)}: {message}")
 
 

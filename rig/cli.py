@@ -40,7 +40,7 @@ from test_plans import OptionError, installed_plans, plan_names
 from test_plans.options import COMMON, GAINS, gains
 
 from . import compare, runner
-from .errors import EXIT_STAGE, EXIT_USAGE, BadInput, RigError, RunDirectoryError, StageDied, failed_write
+from .errors import (EXIT_STAGE, EXIT_USAGE, BadInput, RigError, RunDirectoryError, SettingRefused, StageDied, failed_write)
 from .rerun_address import check_can_serve, check_connect_url, serve_address
 from .junit import compare_junit, run_junit, stopped_junit, write_junit
 from .report import stage_time, verdict_line
@@ -129,8 +129,12 @@ def _execute(call, directory: Path, discard: bool = False, remove_folder: bool =
                       f"continue with: rig resume {directory}")
         raise typer.Exit(EXIT_INTERRUPTED)
     except runner.NOTHING_MEASURED as err:  # nothing was measured: no resume to advise
-        kept = "" if discard and runner.discard_unused(directory, remove_folder) \
-            else f"; {directory} is kept: continue with rig resume {directory}"
+        if discard and runner.discard_unused(directory, remove_folder):
+            kept = ""
+        elif isinstance(err, SettingRefused):  # a resume would send the same setting again
+            kept = f"; {directory} is kept, but a resume would send the same setting"
+        else:
+            kept = f"; {directory} is kept: continue with rig resume {directory}"
         console.print(f"[red]rig: {escape(str(err))}{escape(kept)}[/]", highlight=False, soft_wrap=True)
         raise typer.Exit(err.exit_code)
     except BAD_INPUT as err:

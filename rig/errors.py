@@ -8,7 +8,8 @@ fault, a gap in the telemetry...) exit 3 as the stage's.
     │   ├── RunDirectoryError   a run folder or one of its files
     │   ├── CampaignError       a campaign spec or folder (rig.campaign)
     │   ├── CompareError        runs that cannot be compared (rig.compare)
-    │   └── WrongStage          the stage on the bus refused the run's controller: it is another kind of stage
+    │   ├── WrongStage          the stage on the bus refused the run's controller: it is another kind of stage
+    │   └── SettingRefused      the stage refused a gain or the profile the run sends before its plan
     ├── RunError                exit 3: the run cannot go on, the station or the stage failed
     │   ├── StationUnreachable  the CAN adapter or the telemetry port could not be opened
     │   └── RecordingFailed     the Rerun recording could not start (a viewer to spawn, a port to serve on;
@@ -48,6 +49,11 @@ class RunDirectoryError(BadInput):
 class WrongStage(BadInput):
     """The stage refused the run's controller: it is of another kind than the station says (a
     hand-started plant-sim --stage stepper behind a DC station, say). Nothing was measured."""
+
+
+class SettingRefused(BadInput):
+    """The stage refused a setting of the run (a gain or the profile, sent before the plan: nothing was
+    measured with it). A resume would send it again: the run needs other settings, not another try."""
 
 
 class RunError(RigError):
@@ -97,4 +103,4 @@ def failed_write(err: BaseException | None) -> OSError | None:
 
 
 __all__ = ["EXIT_STAGE", "EXIT_USAGE", "failed_write", "BadInput", "RecordingFailed", "RigError", "RunDirectoryError", "RunError",
-           "SimulatorError", "StageDied", "StageFrozen", "StationError", "StationUnreachable", "WrongStage"]
+           "SettingRefused", "SimulatorError", "StageDied", "StageFrozen", "StationError", "StationUnreachable", "WrongStage"]

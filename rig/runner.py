@@ -26,7 +26,8 @@ from test_plans import TOLERANCE_UM, TS, PlanContext, PlanError, find_plan, stag
 from test_plans.options import OptionError, gains, parse_options, send_settings
 
 from .connection import Connection
-from .errors import RecordingFailed, RigError, RunDirectoryError, RunError, StationUnreachable, WrongStage, failed_write
+from .errors import (RecordingFailed, RigError, RunDirectoryError, RunError, SettingRefused, StationUnreachable, WrongStage,
+                     failed_write)
 from .figures import draw_figures
 from .html_report import write_html_report
 from .landing_trace import LandingTrace
@@ -446,12 +447,35 @@ def _run_plan(plan, ctx: PlanContext, conn: Connection) -> dict:
     return extra
 
 
+SETTING_COMMANDS = {"SMC_PARAM": "smc", "PID_PARAM": "pid", "PROFILE": "profile"}  # the frames send_settings sends
+
+
+def _refused_setting(err: CommandRejected) -> str:
+    """What the stage refused, in `-o` words, with the NACK: "smc.p1=-1 (SMC_PARAM X: NACK BAD_PARAMETER)"."""
+    fields, group = err.fields, SETTING_COMMANDS[err.command]
+    if err.command == "PROFILE" and {"accel", "vmax"} <= set(fields):
+        setting = f"profile.accel={fields['accel']:g} with profile.vmax={fields['vmax']:g}"
+    elif "param" in fields and "value" in fields:
+        setting = f"{group}.{fields['param']}={fields['value']:g}"
+    else:
+        setting = f"its {group} settings"
+    axis = fields.get("axis")
+    on = f" {AXES[axis]}" if isinstance(axis, int) and 0 <= axis < len(AXES) else ""
+    return f"{setting} ({err.command}{on}: NACK {getattr(err.code, 'name', err.code)})"
+
+
 def _send_settings(conn: Connection, controller: str, options: dict) -> None:
     """The controller, gains and profile; WrongStage when the stage refuses the controller itself
-    (a hand-started plant-sim --stage stepper behind a DC station, say)."""
+    (a hand-started plant-sim --stage stepper behind a DC station, say), SettingRefused when it
+    refuses a gain or the profile as out of its range (a real stage's may be narrower than the
+    protocol's, which -o is checked against): nothing was measured, and a resume would send the same."""
     try:
         send_settings(conn.client, AXES, controller, options)
     except CommandRejected as err:
+        if err.command in SETTING_COMMANDS and err.code == ErrorCode.BAD_PARAMETER:
+            raise SettingRefused(f"the stage on {conn.station.name} refused the run's setting {_refused_setting(err)}: "
+                                 f"out of the range it takes; start a new run with a value it takes (-o, or the "
+                                 f"station file's [controller])") from None
         if err.command != "CONTROLLER" or err.code != ErrorCode.BAD_PARAMETER:
             raise
         if stage_of(controller) == "dc":
@@ -507,7 +531,7 @@ def check_rows_named(directory: Path, spec: RunSpec, rows) -> None:
                                 f"which run.json does not name")
 
 
-NOTHING_MEASURED = (StationUnreachable, WrongStage, RecordingFailed)  # errors before any target
+NOTHING_MEASURED = (StationUnreachable, WrongStage, SettingRefused, RecordingFailed)  # errors before any target
 
 
 def _record_abort(directory: Path, spec: RunSpec, extras: dict, err: BaseException) -> None:

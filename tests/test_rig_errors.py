@@ -18,7 +18,7 @@ TREE = [cls for _, cls in inspect.getmembers(errors, inspect.isclass) if issubcl
 def test_every_rig_error_is_a_rig_error_with_the_exit_code_of_its_kind():
     assert {cls.__name__ for cls in TREE} == {
         "RigError", "BadInput", "StationError", "RunDirectoryError", "RunError", "StationUnreachable",
-        "SimulatorError", "StageFrozen", "StageDied", "WrongStage", "RecordingFailed"}
+        "SimulatorError", "StageFrozen", "StageDied", "WrongStage", "SettingRefused", "RecordingFailed"}
     for cls in TREE:
         assert issubclass(cls, errors.RigError)
         assert cls.exit_code == (errors.EXIT_USAGE if issubclass(cls, errors.BadInput) else errors.EXIT_STAGE), cls
@@ -38,6 +38,8 @@ def test_the_old_homes_still_name_the_same_classes():
     (errors.StationError("station file s.toml: [can] bitrate must be 1..10000000 bit/s"), 2, "rig: station file s.toml"),
     (errors.RunDirectoryError("runs/x is in use by another rig (pid 7)"), 2, "rig: runs/x is in use"),
     (errors.StationUnreachable("cannot reach the stage (CAN pcan)"), 3, "rig: cannot reach the stage"),
+    (errors.SettingRefused("the stage on bench refused the run's setting smc.p1=3 (SMC_PARAM X: NACK BAD_PARAMETER)"), 2,
+     "rig: the stage on bench refused the run's setting smc.p1=3"),
     (errors.RecordingFailed("the Rerun recording could not start (--rerun spawn): no viewer"), 3,
      "rig: the Rerun recording could not start"),
     (errors.RecordingFailed("--rerun connect=x: Rerun cannot use this URL", users=True), 2, "rig: --rerun connect=x"),

@@ -71,3 +71,64 @@ def test_a_hand_started_stage_of_the_other_kind_says_which_controller_to_use(tmp
     assert done.returncode == 2 and "Traceback" not in done.stderr, done.stderr
     assert lines == [f"rig: the stage on bench refused controller {controller}: {advice}"]  # no resume advice
     assert not out.exists()  # nothing was measured: nothing is left behind
+
+
+@pytest.fixture
+def rig_checks_wider_than_the_stage(monkeypatch):
+    """The rig's -o check as wide as the PROFILE and SMC_PARAM frames (a real stage may take less than
+    docs/protocol.md says, which the rig checks against): what the stage then refuses is the stage's word."""
+    import dataclasses
+
+    from test_plans.options import GAINS
+
+    monkeypatch.setitem(GAINS, "profile.vmax", dataclasses.replace(GAINS["profile.vmax"], high=0.16777215))
+    monkeypatch.setitem(GAINS, "smc.p1", dataclasses.replace(GAINS["smc.p1"], low=-1e9, above_low=False))
+
+
+REFUSED = {
+    "profile": (["-o", "profile.accel=0.5", "-o", "profile.vmax=0.15"],
+                "refused the run's setting profile.accel=0.5 with profile.vmax=0.15 (PROFILE X: NACK BAD_PARAMETER)"),
+    "smc gain": (["-o", "smc.p1=-1", "-o", "smc.p2=0.0077", "-o", "smc.mu=1.068", "-o", "smc.d=20e-6"],
+                 "refused the run's setting smc.p1=-1 (SMC_PARAM X: NACK BAD_PARAMETER)"),
+}
+
+
+@pytest.mark.e2e  # starts plant-sim
+@pytest.mark.parametrize("settings, says", REFUSED.values(), ids=REFUSED)
+def test_a_setting_the_stage_refuses_is_one_line_exit_2_without_resume_advice(
+        capsys, tmp_path, rig_checks_wider_than_the_stage, settings, says):
+    out = tmp_path / "run"
+    code, lines = rig_in_process(capsys, "run", "random", "-o", "count=5", "--rerun", "off", "--out", out, *settings)
+    assert code == 2 and len(lines) == 1, lines
+    assert lines[0].startswith(f"rig: the stage on simulated {says}: out of the range it takes"), lines
+    assert "resume" not in lines[0]  # a resume would send the same setting again
+    assert not out.exists()  # nothing was measured: nothing is left behind
+
+
+@pytest.mark.e2e  # starts plant-sim
+def test_resuming_a_run_whose_setting_the_stage_refuses_says_so_once_and_not_to_resume(
+        capsys, tmp_path, rig_checks_wider_than_the_stage):
+    from rig import runner
+
+    options = runner.plan_options("random", {"count": 5, "profile.accel": 0.5, "profile.vmax": 0.15})
+    runner.RunSpec("random", ["smc-ft"], 0, options, station={"name": "simulated", "simulated": True}).save(tmp_path)
+    code, lines = rig_in_process(capsys, "resume", tmp_path, "--rerun", "off")
+    assert code == 2 and len(lines) == 1, lines
+    assert "refused the run's setting profile.accel=0.5 with profile.vmax=0.15 (PROFILE X: NACK BAD_PARAMETER)" in lines[0]
+    assert lines[0].endswith(f"{tmp_path} is kept, but a resume would send the same setting"), lines
+    assert "continue with" not in lines[0]
+
+
+@pytest.mark.e2e  # starts plant-sim
+def test_a_command_the_stage_refuses_in_the_middle_of_a_plan_is_still_the_stages(capsys, tmp_path, monkeypatch):
+    """Only the run's settings, sent before any target, are the user's: a NACK once the plan runs stays exit 3."""
+    from drivers import CommandRejected, StageClient
+    from drivers.protocol import ErrorCode
+
+    def refused_move(self, *args, **kwargs):
+        raise CommandRejected(ErrorCode.BAD_PARAMETER, "the stage refused MOVE X (seq 1) (target=0.001)", command="MOVE")
+
+    monkeypatch.setattr(StageClient, "move_together", refused_move)  # the plans' moves (test_plans.base.move_and_wait)
+    code, lines = rig_in_process(capsys, "run", "random", "-o", "count=5", "--rerun", "off", "--out", tmp_path / "run")
+    assert code == 3 and lines[-1].startswith("CommandRejected: BAD_PARAMETER"), lines
+    assert "continue with: rig resume" in lines[-1]
