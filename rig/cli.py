@@ -104,6 +104,15 @@ def _rerun_mode(rerun: str) -> tuple[str, str | None]:
     return mode, url or None
 
 
+def _exists(path: Path, what: str) -> bool:
+    """Whether `path` exists; a path the system cannot even look at (a name too long, a loop of
+    links) is bad usage, one line naming the argument (`what`, e.g. "--out"), not the machine's exit 3."""
+    try:
+        return path.exists()
+    except OSError as err:
+        raise RunDirectoryError(f"{what} {path}: {err.strerror or err}") from None
+
+
 def _execute(call, directory: Path, discard: bool = False, remove_folder: bool = False) -> dict:
     """Run with a progress bar; turn the ways a run can end badly into clear messages.
     `discard`: a new run whose station cannot be reached leaves nothing behind (nor the folder,
@@ -162,6 +171,7 @@ def _check_junit(junit: Path | None) -> None:
     """Before anything runs: a JUnit file that cannot be written would end a finished run in an error."""
     if junit is None:
         return
+    _exists(junit, "--junit")
     if not junit.parent.is_dir():
         raise OptionError(f"--junit {junit}: no directory {junit.parent}")
     if junit.is_dir():
@@ -242,7 +252,7 @@ def run_command(
         mode, url = _rerun_mode(rerun)
         spec = runner.RunSpec(plan=plan, controllers=controllers, seed=seed, options=options,
                               station=where.describe() | {"simulator_args": list(where.simulator_args)})
-        made = out is None or not out.exists()
+        made = out is None or not _exists(out, "--out")  # a folder made here goes again if the run never starts
         directory, spec, fresh = runner.claim_run_directory(out, spec)
     except BAD_INPUT as err:
         raise _usage(str(err))
@@ -298,6 +308,7 @@ def resume_command(
     """Finish an interrupted run: finished targets are kept, the rest are run."""
     try:
         _check_junit(junit)
+        _exists(directory, "rig resume")
         if rerun is None:  # a run begun with --rerun off is not given a recording (and the disk it fills) on resume
             rerun = "save" if any(Path(directory).glob("run*.rrd")) else "off"
         mode, url = _rerun_mode(rerun)

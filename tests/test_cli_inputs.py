@@ -345,7 +345,18 @@ def test_view_web_on_a_port_something_listens_on_is_one_line_and_exit_2(capsys, 
     assert code == 2 and len(lines) == 1 and f"--port {port}" in lines[0] and "listens there" in lines[0], lines
 
 
-# ---- --rerun's addresses, checked before anything is created ---------------------------------------
+# ---- the names the system cannot take, and --rerun's addresses, before anything is created -------------
+@pytest.mark.parametrize("command", ["run", "resume", "junit"])
+def test_a_file_name_too_long_is_a_bad_argument_not_the_machines(capsys, tmp_path, command):
+    long = tmp_path / ("a" * 300)  # beyond NAME_MAX (255): the system cannot even look for it
+    args = {"run": ["run", "random", "-o", "count=2", "--rerun", "off", "--out", long],
+            "resume": ["resume", long],
+            "junit": ["run", "random", "-o", "count=2", "--rerun", "off", "--out", tmp_path / "out", "--junit", long]}
+    code, lines = rig_in_process(capsys, *args[command])
+    assert code == 2 and len(lines) == 1 and "File name too long" in lines[0], lines
+    assert list(tmp_path.iterdir()) == []
+
+
 def _listening() -> socket.socket:
     taken = socket.socket()
     taken.bind(("127.0.0.1", 0))
