@@ -40,8 +40,8 @@ from test_plans import OptionError, installed_plans, plan_names
 from test_plans.options import COMMON, GAINS, gains
 
 from . import compare, runner
-from .errors import (EXIT_STAGE, EXIT_USAGE, BadInput, RigError, RunDirectoryError, StageDied, StationUnreachable,
-                     WrongStage, failed_write)
+from .errors import (EXIT_STAGE, EXIT_USAGE, BadInput, RigError, RunDirectoryError, SettingRefused, StageDied, failed_write)
+from .rerun_address import check_can_serve, check_connect_url, serve_address
 from .junit import compare_junit, run_junit, stopped_junit, write_junit
 from .report import stage_time, telemetry_losses, verdict_line
 from .results import RunFolderLock
@@ -82,19 +82,35 @@ def option_pairs(pairs: list[str]) -> dict[str, str]:
 
 def _rerun_mode(rerun: str) -> tuple[str, str | None]:
     """save | spawn | serve[=HOST[:PORT]] | connect=URL | off; the second part is the
-    address to serve on (127.0.0.1:9876 unless given) or the viewer's URL."""
+    address to serve on (127.0.0.1:9876 unless given) or the viewer's URL. Checked before
+    anything is created: the address's syntax, its port (1..65535) and, for serve, that the
+    port can be listened on here."""
     mode, _, url = rerun.replace("=", " ", 1).partition(" ")
     url = url.strip()
     if mode not in ("save", "spawn", "serve", "connect", "off"):
         raise OptionError("--rerun is save, spawn, serve[=HOST[:PORT]], connect=URL or off")
     if mode == "connect" and not url:
         raise OptionError("--rerun connect needs a URL: --rerun connect=rerun+http://host:9876/proxy")
-    host, _, port = url.partition(":")
-    if mode == "serve" and url and (not host or (port and not port.isdigit())):
-        raise OptionError(f"--rerun serve takes HOST or HOST:PORT (e.g. serve=0.0.0.0:9876), not {url!r}")
     if mode not in ("serve", "connect") and url:
         raise OptionError(f"--rerun {mode} takes no address")
+    try:
+        if mode == "serve":
+            host, port = serve_address(url)
+            check_can_serve(host, port)
+        elif mode == "connect":
+            check_connect_url(url)
+    except ValueError as err:
+        raise OptionError(str(err)) from None
     return mode, url or None
+
+
+def _exists(path: Path, what: str) -> bool:
+    """Whether `path` exists; a path the system cannot even look at (a name too long, a loop of
+    links) is bad usage, one line naming the argument (`what`, e.g. "--out"), not the machine's exit 3."""
+    try:
+        return path.exists()
+    except OSError as err:
+        raise RunDirectoryError(f"{what} {path}: {err.strerror or err}") from None
 
 
 def _execute(call, directory: Path, discard: bool = False, remove_folder: bool = False) -> dict:
@@ -121,10 +137,14 @@ def _execute(call, directory: Path, discard: bool = False, remove_folder: bool =
         console.print(f"[yellow]{how}: the stage was stopped; what finished is in {directory}.[/]\n"
                       f"continue with: rig resume {directory}")
         raise typer.Exit(EXIT_INTERRUPTED)
-    except (StationUnreachable, WrongStage) as err:  # nothing was measured: no resume to advise
-        kept = "" if discard and runner.discard_unused(directory, remove_folder) \
-            else f"; {directory} is kept: continue with rig resume {directory}"
-        console.print(f"[red]rig: {escape(str(err))}{escape(kept)}[/]", highlight=False)
+    except runner.NOTHING_MEASURED as err:  # nothing was measured: no resume to advise
+        if discard and runner.discard_unused(directory, remove_folder):
+            kept = ""
+        elif isinstance(err, SettingRefused):  # a resume would send the same setting again
+            kept = f"; {directory} is kept, but a resume would send the same setting"
+        else:
+            kept = f"; {directory} is kept: continue with rig resume {directory}"
+        console.print(f"[red]rig: {escape(str(err))}{escape(kept)}[/]", highlight=False, soft_wrap=True)
         raise typer.Exit(err.exit_code)
     except BAD_INPUT as err:
         raise _usage(str(err))
@@ -153,6 +173,7 @@ def _check_junit(junit: Path | None) -> None:
     """Before anything runs: a JUnit file that cannot be written would end a finished run in an error."""
     if junit is None:
         return
+    _exists(junit, "--junit")
     if not junit.parent.is_dir():
         raise OptionError(f"--junit {junit}: no directory {junit.parent}")
     if junit.is_dir():
@@ -233,7 +254,7 @@ def run_command(
         mode, url = _rerun_mode(rerun)
         spec = runner.RunSpec(plan=plan, controllers=controllers, seed=seed, options=options,
                               station=where.describe() | {"simulator_args": list(where.simulator_args)})
-        made = out is None or not out.exists()
+        made = out is None or not _exists(out, "--out")  # a folder made here goes again if the run never starts
         directory, spec, fresh = runner.claim_run_directory(out, spec)
     except BAD_INPUT as err:
         raise _usage(str(err))
@@ -289,6 +310,7 @@ def resume_command(
     """Finish an interrupted run: finished targets are kept, the rest are run."""
     try:
         _check_junit(junit)
+        _exists(directory, "rig resume")
         if rerun is None:  # a run begun with --rerun off is not given a recording (and the disk it fills) on resume
             rerun = "save" if any(Path(directory).glob("run*.rrd")) else "off"
         mode, url = _rerun_mode(rerun)

@@ -7,6 +7,7 @@ from __future__ import annotations
 import json
 import math
 import signal
+import socket
 import string
 
 import pytest
@@ -65,7 +66,30 @@ BAD_RUNS = {
     "option without a key": (["random", "-o", "=3"], "KEY=VALUE"),
     "one smc gain alone": (["random", "-o", "smc.mu=1.1"], "smc.p1"),
     "profile beyond the frame": (["random", "-o", "profile.accel=9", "-o", "profile.vmax=0.01"], "profile.accel"),
+    # the firmware's ranges (docs/protocol.md), narrower than the frames': refused before anything starts
+    "vmax beyond the firmware's": (["random", "-o", "profile.accel=0.5", "-o", "profile.vmax=0.15"], "profile.vmax"),
+    "accel beyond the firmware's": (["random", "-o", "profile.accel=6", "-o", "profile.vmax=0.024"], "profile.accel"),
+    "vmax under the firmware's": (["random", "-o", "profile.accel=0.5", "-o", "profile.vmax=1e-6"], "profile.vmax"),
+    "smc p1 negative": (["random", "-o", "smc.p1=-1", "-o", "smc.p2=0.0077", "-o", "smc.mu=1.068", "-o", "smc.d=20e-6"],
+                        "smc.p1 must be a number above 0"),
+    "smc d zero": (["random", "-o", "smc.p1=1", "-o", "smc.p2=0.0077", "-o", "smc.mu=1.068", "-o", "smc.d=0"], "smc.d"),
+    "pid ki zero": (["random", "--controller", "pid", "-o", "pid.kp=0.45", "-o", "pid.ki=0", "-o", "pid.kd=0.7"],
+                    "pid.ki must be a number above 0"),
+    "pid kd negative": (["random", "--controller", "pid", "-o", "pid.kp=0.45", "-o", "pid.ki=0.001", "-o", "pid.kd=-0.7"],
+                        "pid.kd"),
     "bad rerun mode": (["random", "--rerun", "sometimes"], "--rerun"),
+    "rerun connect to no URL": (["random", "-o", "count=5", "--rerun", "connect=garbage"], "--rerun connect=garbage"),
+    "rerun connect, bad IPv6": (["random", "--rerun", "connect=rerun+http://[::1:9876/proxy"], "--rerun connect="),
+    "rerun connect, port 0": (["random", "--rerun", "connect=rerun+http://127.0.0.1:0/proxy"], "1..65535"),
+    "rerun connect, port 70000": (["random", "--rerun", "connect=rerun+http://127.0.0.1:70000/proxy"], "--rerun connect="),
+    "rerun connect without /proxy": (["random", "--rerun", "connect=rerun+http://127.0.0.1:9876"], "/proxy"),
+    "rerun connect, http": (["random", "--rerun", "connect=http://127.0.0.1:9876/proxy"], "rerun+http://"),
+    "rerun serve port 70000": (["random", "-o", "count=5", "--rerun", "serve=127.0.0.1:70000"], "1..65535"),
+    "rerun serve port 0": (["random", "--rerun", "serve=127.0.0.1:0"], "1..65535"),
+    "rerun serve port text": (["random", "--rerun", "serve=127.0.0.1:http"], "1..65535"),
+    "rerun serve, IPv6 port 99999": (["random", "--rerun", "serve=[::1]:99999"], "1..65535"),
+    "rerun serve, unclosed IPv6": (["random", "--rerun", "serve=[::1:9876"], "brackets"),
+    "rerun serve, no such host": (["random", "--rerun", "serve=rig-no-such-host.invalid:9876"], "does not resolve"),
     "unknown flag": (["random", "--bogus"], "--bogus"),
 }
 
@@ -90,8 +114,12 @@ BAD_STATIONS = {
     "no telemetry port": ('[can]\ninterface = "slcan"\n', "port"),
     "bad reference": ('[telemetry]\nport = "/dev/x"\n[reference]\nsource = "laser"\n', "laser"),
     "half a gain table": ('[telemetry]\nport = "/dev/x"\n[controller]\npid = { kp = 0.2 }\n', "ki"),
-    "unknown gain": ('[telemetry]\nport = "/dev/x"\n[controller]\npid = { kp = 0.2, ki = 0, kd = 1, kz = 3 }\n', "pid.kz"),
-    "gain as text": ('[telemetry]\nport = "/dev/x"\n[controller]\npid = { kp = "a", ki = 0, kd = 1 }\n', "pid.kp"),
+    "unknown gain": ('[telemetry]\nport = "/dev/x"\n[controller]\npid = { kp = 0.2, ki = 0.001, kd = 1, kz = 3 }\n', "pid.kz"),
+    "gain as text": ('[telemetry]\nport = "/dev/x"\n[controller]\npid = { kp = "a", ki = 0.001, kd = 1 }\n', "pid.kp"),
+    "ki 0, which the firmware refuses": ('[telemetry]\nport = "/dev/x"\n[controller]\npid = { kp = 0.45, ki = 0, kd = 0.7 }\n',
+                                         "[controller] option pid.ki must be a number above 0"),
+    "vmax beyond the firmware's": ('[telemetry]\nport = "/dev/x"\n[controller]\nprofile = { accel = 0.5, vmax = 0.15 }\n',
+                                   "[controller] option profile.vmax"),
     "not TOML": ("[can\n", "station file"),
     "soft limit as text": ('[telemetry]\nport = "/dev/x"\n[stage]\nsoft_limit_mm = "wide"\n', "[stage] soft_limit_mm"),
     "soft limit 0": ('[telemetry]\nport = "/dev/x"\n[stage]\nsoft_limit_mm = 0\n', "[stage] soft_limit_mm"),
@@ -315,3 +343,85 @@ def test_view_web_on_a_port_something_listens_on_is_one_line_and_exit_2(capsys, 
         port = taken.getsockname()[1]
         code, lines = rig_in_process(capsys, "view", tmp_path, "--web", "--port", str(port))
     assert code == 2 and len(lines) == 1 and f"--port {port}" in lines[0] and "listens there" in lines[0], lines
+
+
+# ---- the names the system cannot take, and --rerun's addresses, before anything is created -------------
+@pytest.mark.parametrize("command", ["run", "resume", "junit"])
+def test_a_file_name_too_long_is_a_bad_argument_not_the_machines(capsys, tmp_path, command):
+    long = tmp_path / ("a" * 300)  # beyond NAME_MAX (255): the system cannot even look for it
+    args = {"run": ["run", "random", "-o", "count=2", "--rerun", "off", "--out", long],
+            "resume": ["resume", long],
+            "junit": ["run", "random", "-o", "count=2", "--rerun", "off", "--out", tmp_path / "out", "--junit", long]}
+    code, lines = rig_in_process(capsys, *args[command])
+    assert code == 2 and len(lines) == 1 and "File name too long" in lines[0], lines
+    assert list(tmp_path.iterdir()) == []
+
+
+def _listening() -> socket.socket:
+    taken = socket.socket()
+    taken.bind(("127.0.0.1", 0))
+    taken.listen()
+    return taken
+
+
+@pytest.mark.parametrize("given", [True, False])  # serve=127.0.0.1:PORT, and plain serve on its default port
+def test_rerun_serve_on_a_port_something_listens_on_is_refused_before_anything_is_made(capsys, tmp_path, monkeypatch, given):
+    from rig import rerun_address
+
+    with _listening() as taken:
+        port = taken.getsockname()[1]
+        if not given:
+            monkeypatch.setattr(rerun_address, "SERVE_PORT", port)
+        rerun = f"serve=127.0.0.1:{port}" if given else "serve"
+        code, lines = rig_in_process(capsys, "run", "random", "-o", "count=5", "--out", tmp_path / "out", "--rerun", rerun)
+    assert code == 2 and len(lines) == 1, lines
+    assert f"--rerun serve=127.0.0.1:{port}: cannot listen there" in lines[0] and "listens there already" in lines[0]
+    assert not (tmp_path / "out").exists()
+
+
+def test_rerun_serve_takes_an_ipv6_address_in_brackets():
+    from rig.rerun_address import serve_address, serve_url
+
+    assert serve_address("[::1]:9877") == ("::1", 9877) and serve_address("::1") == ("::1", 9876)
+    assert serve_address(None) == ("127.0.0.1", 9876) and serve_address("0.0.0.0") == ("0.0.0.0", 9876)
+    assert serve_url("::1", 9877) == "rerun+http://[::1]:9877/proxy"
+
+
+def test_a_rerun_server_that_cannot_start_after_all_is_one_line_exit_3_and_leaves_no_run_folder(capsys, tmp_path, monkeypatch):
+    # the port taken between the rig's check and the start (the check let through): Rerun's "Failed to listen"
+    monkeypatch.setattr(cli, "check_can_serve", lambda host, port: None)
+    with _listening() as taken:
+        port = taken.getsockname()[1]
+        code, lines = rig_in_process(capsys, "run", "random", "-o", "count=5", "--out", tmp_path / "out",
+                                     "--rerun", f"serve=127.0.0.1:{port}")
+    assert code == 3 and len(lines) == 1, lines
+    assert lines[0].startswith(f"rig: the Rerun recording could not start (--rerun serve=127.0.0.1:{port})"), lines
+    assert "rig resume" not in lines[0]  # nothing was measured, and the folder is gone
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_viewer_url_rerun_refuses_after_all_is_the_users_one_line_exit_2(capsys, tmp_path, monkeypatch):
+    monkeypatch.setattr(cli, "check_connect_url", lambda url: url)  # as if the rig's check had let it through
+    code, lines = rig_in_process(capsys, "run", "random", "-o", "count=5", "--out", tmp_path / "out",
+                                 "--rerun", "connect=garbage")
+    assert code == 2 and len(lines) == 1, lines
+    assert lines[0].startswith("rig: --rerun connect=garbage: Rerun cannot use this URL"), lines
+    assert not (tmp_path / "out").exists()
+
+
+def test_the_gain_and_profile_ranges_are_the_firmwares():
+    from plant_sim.model.firmware.commands import Rejected, set_pid, set_smc
+    from plant_sim.model.params import ProfileParams
+
+    accepts = ProfileParams()
+    assert (GAINS["profile.accel"].low, GAINS["profile.accel"].high) == accepts.accel_range == (1e-3, 5.0)
+    assert (GAINS["profile.vmax"].low, GAINS["profile.vmax"].high) == accepts.vmax_range == (1e-5, 0.1)
+    rec = {}
+    for smc in ([1.0, 0.0077, 1.068, 20e-6], [1e9] * 4):
+        set_smc(rec, *[GAINS[f"smc.{p}"].parse(f"smc.{p}", v) for p, v in zip(("p1", "p2", "mu", "d"), smc)], 0.6, 102e-6)
+    set_pid(rec, *[GAINS[f"pid.{p}"].parse(f"pid.{p}", v) for p, v in zip(("kp", "ki", "kd"), (0.0, 1e-9, 0.0))])
+    for name, value in [("smc.p1", 0.0), ("smc.d", -1e-6), ("pid.ki", 0.0), ("pid.kp", -0.1)]:
+        with pytest.raises(OptionError, match=name):
+            GAINS[name].parse(name, value)
+    with pytest.raises(Rejected):  # what the rig now refuses, the firmware refused
+        set_pid(rec, 0.45, 0.0, 0.7)
