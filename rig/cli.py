@@ -71,12 +71,15 @@ def _usage(message: str) -> typer.Exit:
 
 def option_pairs(pairs: list[str]) -> dict[str, str]:
     """-o KEY=VALUE ... -> {key: "value"}; the plan's option types parse the values."""
-    out = {}
+    out: dict[str, str] = {}
     for pair in pairs:
         key, sep, value = pair.partition("=")
         if not sep or not key.strip():
             raise OptionError(f"-o takes KEY=VALUE, not {pair!r}")
-        out[key.strip().replace("-", "_")] = value
+        name = key.strip().replace("-", "_")
+        if name in out and out[name] != value:  # which one was meant?
+            raise OptionError(f"-o {name} is given twice ({out[name]!r} and {value!r}): give it once")
+        out[name] = value
     return out
 
 
@@ -244,7 +247,8 @@ def run_command(
             seed, from_campaign, unit_args = _campaign_unit(unit, plan)
             plant_sim_arg = [*plant_sim_arg, *unit_args]
         where = _station_with(Station.load(station) if station else Station(), plant_sim_arg, unit)
-        controllers = [c.strip() for c in (controller or where.default_controller).split(",") if c.strip()]
+        named = where.default_controller if controller is None else controller  # --controller "" names none
+        controllers = [c.strip() for c in named.split(",") if c.strip()]
         runner.check_controllers(controllers)
         where.check_controllers(controllers)
         runner.check_stage(plan, controllers)

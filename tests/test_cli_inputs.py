@@ -91,6 +91,9 @@ BAD_RUNS = {
     "rerun serve, unclosed IPv6": (["random", "--rerun", "serve=[::1:9876"], "brackets"),
     "rerun serve, no such host": (["random", "--rerun", "serve=rig-no-such-host.invalid:9876"], "does not resolve"),
     "unknown flag": (["random", "--bogus"], "--bogus"),
+    "an option given twice": (["random", "-o", "count=5", "-o", "count=6"], "given twice"),
+    "an empty controller": (["random", "--controller", ""], "no controller given"),
+    "only commas for controllers": (["random", "--controller", ", ,"], "no controller given"),
 }
 
 
