@@ -22,7 +22,7 @@ import can
 from drivers import SOFT_LIMIT_M, StageClient, TelemetryReader
 from drivers.errors import StageTimeout, TelemetryTimeout
 
-from .errors import StageDied, StageFrozen, StationError
+from .errors import StageDied, StageFrozen, StationError, WrongStage
 from .lockstep import LockstepClock
 from .reference_sensor import EncoderReference, TelemetryReference
 from .simulator import SimulatorProcess
@@ -100,6 +100,10 @@ class Connection:
         if self.lockstep and (self.station.simulated or self.station.plant_sim):
             self.clock = LockstepClock(client)
             self.clock.start()  # before the telemetry reader opens: it drops what came before
+            if self.clock.stage_seed is not None and self.clock.stage_seed != self.seed:  # a hand-started plant-sim's own
+                raise WrongStage(f"the plant-sim of station {self.station.name!r} draws its stage from --seed "
+                                 f"{self.clock.stage_seed}, and this run's seed is {self.seed}: start it with --seed "
+                                 f"{self.seed}, or run with --seed {self.clock.stage_seed}")
             client.before_blocking = self.clock.run_to_event
         if self.can_log:
             stem = session_stem(self.directory, f"can-{self.controller}", TRACE_FORMATS)

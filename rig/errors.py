@@ -47,8 +47,10 @@ class RunDirectoryError(BadInput):
 
 
 class WrongStage(BadInput):
-    """The stage refused the run's controller: it is of another kind than the station says (a
-    hand-started plant-sim --stage stepper behind a DC station, say). Nothing was measured."""
+    """The stage is not the one the run asks for: it refused the run's controller, being of
+    another kind than the station says (a hand-started plant-sim --stage stepper behind a DC
+    station, say), or a hand-started plant-sim draws its stage from another seed than the
+    run's. Nothing was measured."""
 
 
 class SettingRefused(BadInput):

@@ -82,6 +82,7 @@ class LockstepClock(StageClock, can.Listener):
     def __init__(self, client: StageClient) -> None:
         self.client = client  # its timeout and retries are ours too
         self.tick = 0
+        self.stage_seed: int | None = None  # the seed plant-sim said it draws the stage from (SIM_SEED), at a reset
         self._seq = random.randrange(1 << 16)
         self._answers: dict[int, dict] = {}
         self._bus_error: Exception | None = None  # receiving failed (the bus was shut down, say)
@@ -94,6 +95,10 @@ class LockstepClock(StageClock, can.Listener):
             self._changed.notify_all()
 
     def on_message_received(self, msg: can.Message) -> None:
+        if msg.arbitration_id == sim_protocol.SEED.frame_id:
+            if (seed := sim_protocol.decode(msg)) is not None:
+                self.stage_seed = int(seed["seed"])
+            return
         if msg.arbitration_id != sim_protocol.CLOCK.frame_id:  # (is_rx is False for a vcan0 stage's frames)
             return
         fields = sim_protocol.decode(msg)

@@ -161,8 +161,8 @@ def _station(station: dict) -> str:
         return "simulated (plant-sim started by the rig" + (f", with {extra}" if extra else "") + ")"
     can = station.get("can", {})
     bus = ", ".join(f"{k} {v}" for k, v in can.items()) or "python-can's own configuration"
-    hand = ("; a plant-sim started by hand: its own --seed, not this run's, drew the simulated stage (the rig "
-            "cannot read it), and bit-for-bit reruns need the same one" if station.get("plant_sim") else "")
+    hand = ("; a plant-sim started by hand, with this run's seed (it says its --seed; another is refused)"
+            if station.get("plant_sim") else "")
     return (f"{station.get('name', '?')}: CAN {bus}; telemetry port {station.get('telemetry_port') or 'none'}; "
             f"reference from {station.get('reference', '?')}{hand}")
 

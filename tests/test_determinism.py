@@ -127,6 +127,20 @@ def test_a_station_file_naming_a_plant_sim_on_slcan_gives_the_same_bytes(referen
 
 
 @pytest.mark.e2e
+def test_a_hand_started_plant_sim_of_another_seed_is_refused_before_anything_is_measured(tmp_path):
+    with plant_sim_process("--transport", "slcan", "--slcan-ports", "1", "--speed", "max", "--seed", "5") as endpoints:
+        station = tmp_path / "station.toml"
+        station.write_text(f'plant_sim = true\n[can]\ninterface = "slcan"\nchannel = "{endpoints["can"][0]}"\n'
+                           f'bitrate = 1000000\n[can.options]\nsleep_after_open = 0\n[telemetry]\nport = "{endpoints["telemetry"]}"\n')
+        out = tmp_path / "other-seed"
+        done = run_rig("run", "random", "-o", "count=3", "--seed", "0", "--rerun", "off", "--out", str(out),
+                       "--station", str(station))
+    lines = done.stderr.strip().splitlines()
+    assert done.returncode == 2 and len(lines) == 1 and "draws its stage from --seed 5" in lines[0], done.stderr
+    assert not out.exists()
+
+
+@pytest.mark.e2e
 @pytest.mark.vcan
 def test_vcan0_gives_the_same_bytes_as_the_virtual_bus(tmp_path):
     if not vcan0_up():

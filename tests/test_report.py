@@ -187,5 +187,5 @@ def test_a_hand_started_plant_sim_and_a_resume_under_other_software_are_said():
                "controllers": {"smc-ft": {"X": {"n": 2, "failures": []}}}, "measurements": {"smc-ft": []},
                "resumed": [{"started": "2026-12-16T09:00:00+00:00", "version": "0.3.0", "git_revision": "def5678"}]}
     text = render(summary, {"created": "2026-12-15T10:00:00+00:00", "version": "0.2.0", "git_revision": "abc1234"})
-    assert "a plant-sim started by hand: its own --seed, not this run's, drew the simulated stage" in text
+    assert "a plant-sim started by hand, with this run's seed" in text
     assert "software: stagerig 0.2.0 (git abc1234); resumed 2026-12-16T09:00:00+00:00 by stagerig 0.3.0 (git def5678)" in text

@@ -221,7 +221,7 @@ def test_the_rig_stops_with_exit_3_on_telemetry_one_stage_could_not_send(tmp_pat
     station's plant-sim in lockstep: each attack is seen the same way every time."""
     from rig.testing.hostile import TelemetryTap, bench, finish, frame_mangle, start_rig, station_file, wait_rows
 
-    with bench() as ep:
+    with bench(1) as ep:  # the run's seed (a plant-sim of another is refused)
         tap = TelemetryTap(ep["telemetry"])
         try:
             station = station_file(tmp_path, ep["can"][0], tap.port)

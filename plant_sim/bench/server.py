@@ -116,16 +116,20 @@ class Server:
             return self._last_control[1] or [sim_protocol.encode(
                 sim_protocol.CLOCK, seq=control["seq"], lockstep=1, running=1, tick=min(self.stage.tick, sim_protocol.UNTIL_MAX))]
         self._last_control = (data, [])
+        seed = []  # a reset says which seed the stage is drawn from (SIM_SEED), before its SIM_CLOCK
         if control["reset"]:
             self._reset()
+            seed = [sim_protocol.encode(sim_protocol.SEED, seed=self.stage.seed & 0xFFFFFFFF)]
         self.lockstep = bool(control["lockstep"])
         self._grant = None
         if self.lockstep:
             self._grant = Grant.asked(self.stage, control["until"], bool(control["stop_on_event"]),
                                       control["trace_rows"], control["seq"])
             if self._grant is not None:
-                return []
-        return self._clock_frames(control["seq"], event=False)
+                return seed
+        answer = seed + self._clock_frames(control["seq"], event=False)
+        self._last_control = (data, answer)  # a retry hears the seed again too
+        return answer
 
     def _stopped(self, grant: Grant, event: bool) -> None:
         """The granted time has run (or an event stopped it): the telemetry up to here, then the answer."""

@@ -13,6 +13,7 @@ import cantools
 DATABASE = cast(cantools.database.can.Database, cantools.database.load_file(Path(__file__).with_name("simulator.dbc")))
 CONTROL = DATABASE.get_message_by_name("SIM_CONTROL")
 CLOCK = DATABASE.get_message_by_name("SIM_CLOCK")
+SEED = DATABASE.get_message_by_name("SIM_SEED")
 UNTIL_MAX = (1 << 40) - 1
 
 
@@ -22,11 +23,11 @@ def encode(message: cantools.database.can.Message, **fields) -> can.Message:
 
 
 def decode(frame: can.Message) -> dict | None:
-    """The fields of a SIM_CONTROL or SIM_CLOCK frame; None for any other frame."""
+    """The fields of a SIM_CONTROL, SIM_CLOCK or SIM_SEED frame; None for any other frame."""
     if frame.is_extended_id or frame.is_error_frame or frame.is_remote_frame or len(frame.data) != 8 or \
-            frame.arbitration_id not in (CONTROL.frame_id, CLOCK.frame_id):
+            frame.arbitration_id not in (CONTROL.frame_id, CLOCK.frame_id, SEED.frame_id):
         return None
     return DATABASE.get_message_by_frame_id(frame.arbitration_id).decode_simple(bytes(frame.data), decode_choices=False)
 
 
-__all__ = ["CLOCK", "CONTROL", "UNTIL_MAX", "decode", "encode"]
+__all__ = ["CLOCK", "CONTROL", "SEED", "UNTIL_MAX", "decode", "encode"]

@@ -57,8 +57,9 @@ class Outcome:
 # --- a bench: plant-sim on two slcan ports (the rig on one, the intruder on the other) -------
 
 @contextlib.contextmanager
-def bench(seed: int = 0, *extra: str) -> Iterator[dict]:
-    """A plant-sim process (slcan, 2 ports, telemetry, --speed max); yields its endpoints."""
+def bench(seed: int = int(PLAN[PLAN.index("--seed") + 1]), *extra: str) -> Iterator[dict]:
+    """A plant-sim process (slcan, 2 ports, telemetry, --speed max) of PLAN's seed (a station that
+    names it plant_sim = true is refused on any other); yields its endpoints."""
     with plant_sim_process("--transport", "slcan", "--slcan-ports", "2", "--speed", "max", "--seed", str(seed),
                            *extra, check_exit=False) as endpoints:
         yield endpoints
