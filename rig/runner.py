@@ -240,7 +240,8 @@ def run(spec: RunSpec, station: Station, directory: Path, rerun: str = "save", r
     with RunFolderLock(directory):  # held to the end: a second rig in this folder is refused (exit 2)
         if not (directory / "run.json").exists():
             spec.save(directory)
-        resumed = (directory / "extras.json").exists() or len(read_results(directory)) > 0  # measured in before
+        previous = read_results(directory)
+        resumed = (directory / "extras.json").exists() or len(previous) > 0  # measured in before
         plan = find_plan(spec.plan)
         extras = read_extras(directory)
         extras.pop("_aborted", None)  # going on again
@@ -248,7 +249,6 @@ def run(spec: RunSpec, station: Station, directory: Path, rerun: str = "save", r
             extras.setdefault("_sessions", []).append({
                 "started": dt.datetime.now().astimezone().isoformat(timespec="seconds"), "version": _version(),
                 "git_revision": _git_revision()})
-        previous = read_results(directory)
         _forget_cut_controllers(extras, previous)
         try:
             return _run(spec, station, directory, rerun, rerun_url, progress, plan, extras, previous, jobs)
