@@ -48,16 +48,7 @@ CONTROLLERS = ("pid", "smc", "smc-ft")
 DISTRIBUTIONS = ("normal", "uniform", "tolerance")
 AXES = ("X", "Y")
 MAX_UNITS = 100_000  # units x grid points: a task file each, per plan and controller (days of work on a cluster)
-# Every stage parameter a unit takes is a finite number >= 0; these are divisors, sizes or rates
-# the simulation needs > 0 (a J of 0 or a map step of 0 is no stage), and substeps counts at least 1.
-POSITIVE = frozenset({
-    "motor.R", "motor.Kt", "motor.J", "motor.r", "motor.u_max", "friction.vs", "friction.sigma0",
-    "friction.waviness_correlation", "friction.roughness_correlation", "friction.washboard_correlation",
-    "friction.patch_width", "friction.map_step", "encoder.resolution", "travel.hard_limit", "travel.soft_limit",
-    "profile.accel", "profile.vmax", "smc.p1", "smc.p2", "smc.d", "firmware.move_timeout",
-    "firmware.following_error_limit", "x.load", "y.load", "substeps", "stiff_substeps"})
 SEED_MAX = 2**32 - 1  # the stage seed, as `rig run --seed`
-PLAUSIBLE = 1e6  # a unit's parameter within this factor of the stage's (1e-300 ohm or 1e30 counts make no stage: NaN, overflow)
 
 
 class CampaignError(BadInput):
@@ -116,23 +107,34 @@ class CampaignSpec:
         known = {"seed", "units", "controllers", "plans", "vary", "required_yield", "retries", "name"}
         if set(data) - known:
             raise CampaignError(f"{where}: unknown key {', '.join(sorted(set(data) - known))}")
-        try:
-            seed, units = int(data.get("seed", 0)), int(data.get("units", 1))
-            required, retries = float(data.get("required_yield", 1.0)), int(data.get("retries", 2))
-        except (TypeError, ValueError) as err:
-            raise CampaignError(f"{where}: {err}") from None
-        if not 1 <= units <= MAX_UNITS or seed < 0 or not 0.0 <= required <= 1.0 or not 0 <= retries <= 100:
-            raise CampaignError(f"{where}: needs 1 <= units <= {MAX_UNITS}, seed >= 0, 0 <= required_yield <= 1, "
-                                "0 <= retries <= 100")
-        controllers = tuple(data.get("controllers", ["smc-ft"]))
+        seed = _integer(data, "seed", 0, 0, SEED_MAX, where)
+        units = _integer(data, "units", 1, 1, MAX_UNITS, where)
+        retries = _integer(data, "retries", 2, 0, 100, where)
+        required = data.get("required_yield", 1.0)
+        if not _is_number(required) or not 0.0 <= required <= 1.0:
+            raise CampaignError(f"{where}: required_yield must be a number, 0 <= required_yield <= 1, not {required!r}")
+        if not isinstance(data.get("name", ""), str):
+            raise CampaignError(f"{where}: name must be a string, not {data['name']!r}")
+        controllers = data.get("controllers", ["smc-ft"])
+        if not isinstance(controllers, list) or not all(isinstance(c, str) for c in controllers):
+            raise CampaignError(f"{where}: controllers must be a list of controller names, not {controllers!r}")
         for c in controllers:
             if c not in CONTROLLERS:
                 raise CampaignError(f"{where}: controller {c!r} is not one of {', '.join(CONTROLLERS)}")
+        _no_duplicates("controllers", controllers, where)
+        controllers = tuple(controllers)
         plans_given = data.get("plans", {"fig11": {}})
         if isinstance(plans_given, list):
+            if not all(isinstance(name, str) for name in plans_given):
+                raise CampaignError(f"{where}: plans must be a list of plan names or tables [plans.NAME], not {plans_given!r}")
+            _no_duplicates("plans", plans_given, where)
             plans_given = {name: {} for name in plans_given}
+        if not isinstance(plans_given, dict):
+            raise CampaignError(f"{where}: plans must be a list of plan names or tables [plans.NAME], not {plans_given!r}")
         plans = {}
         for name, options in plans_given.items():
+            if not isinstance(options, dict):
+                raise CampaignError(f"{where}: [plans.{name}] must be a table of the plan's options, not {options!r}")
             try:
                 plans[name] = plan_options(name, dict(options))
             except (RunError, OptionError) as err:
@@ -143,6 +145,10 @@ class CampaignSpec:
             raise CampaignError(f"{where}: [vary] must be a table of stage parameters")
         vary = tuple(_vary(name, given, where) for name, given in sorted(data.get("vary", {}).items()))
         points = math.prod(len(v.grid) for v in vary if v.dist == "grid")
+        if units > 1 and any(v.name == "seed" for v in vary) and not any(_can_differ(v) for v in vary):
+            raise CampaignError(f"{where}: units = {units}, but the rod seed is a grid and no distribution draws "
+                                "more than one value: the units of a grid point would be copies of one stage; "
+                                "give units = 1, or drop seed from [vary] (a rod drawn per unit)")
         if units * points > MAX_UNITS:
             raise CampaignError(f"{where}: {units} units x {points} grid points is {units * points} units; "
                                 f"a campaign has at most {MAX_UNITS}")
@@ -187,7 +193,7 @@ class CampaignSpec:
 
     def check_units(self) -> None:
         """Every unit's drawn parameters within their range (a normal distribution not clipped
-        to it could leave it): CampaignError names the first unit that is not."""
+        on both sides could leave it): CampaignError names the first unit that is not."""
         unbounded = [v for v in self.vary if v.dist == "normal" and not _within_range(v)]
         if not unbounded:
             return
@@ -210,6 +216,25 @@ class CampaignSpec:
                 for n in range(self.n_units)]
 
 
+def _is_number(value) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)  # TOML's true is no 1
+
+
+def _integer(data: dict, key: str, default: int, low: int, high: int, where: str) -> int:
+    value = data.get(key, default)
+    if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= high:
+        raise CampaignError(f"{where}: {key} must be an integer, {low} <= {key} <= {high}, not {value!r}")
+    return value
+
+
+def _no_duplicates(key: str, values, where: str) -> None:
+    seen: list = []
+    for value in values:
+        if value in seen:  # 1 == 1.0: one point, twice
+            raise CampaignError(f"{where}: {key} names {value!r} twice")
+        seen.append(value)
+
+
 def _defaults() -> dict:
     from plant_sim.model.overrides import tunable  # rig only launches the simulator: imported when needed
 
@@ -217,23 +242,12 @@ def _defaults() -> dict:
 
 
 def _out_of_range(name: str, value: float, defaults: dict) -> str:
-    """Why a unit cannot take this value of a parameter ("" when it can)."""
+    """Why a unit cannot take this value of a parameter ("" when it can): the stage's own ranges."""
+    from plant_sim.model.overrides import value_problem
+
     if name == "seed":
         return "" if float(value).is_integer() and 0 <= value <= SEED_MAX else f"a seed is an integer 0..{SEED_MAX}"
-    if not math.isfinite(value):
-        return f"{name} must be a finite number"
-    if isinstance(defaults[name], int):
-        value = round(value)  # as the unit gets it
-    if name == "substeps":
-        return "" if value >= 1 else "substeps must be >= 1"
-    if name in POSITIVE and not value > 0:
-        return f"{name} must be > 0"
-    if value < 0:
-        return f"{name} must be >= 0"
-    nominal = float(defaults[name])
-    if nominal > 0 and not nominal / PLAUSIBLE <= value <= nominal * PLAUSIBLE and value != 0:
-        return f"{name} {value:g} is more than {PLAUSIBLE:g} times off the stage's {nominal:g}: no unit off a line"
-    return ""
+    return value_problem(name, float(value))
 
 
 def _reach(v: Vary) -> list[float]:
@@ -247,9 +261,20 @@ def _reach(v: Vary) -> list[float]:
     return [v.mean] + [x for x in (v.low, v.high) if math.isfinite(x)]
 
 
+def _can_differ(v: Vary) -> bool:
+    """Whether two units can draw different values of v (a grid's points are not draws)."""
+    if v.dist == "grid" or (v.dist == "normal" and v.std == 0):
+        return False
+    low, high = (v.low, v.high) if v.dist != "tolerance" else sorted(_reach(v))
+    if isinstance(_defaults()[v.name], int) and math.isfinite(low) and math.isfinite(high):
+        return round(low) != round(high)  # 8.6..9.4 rounds to 9 alone
+    return low < high
+
+
 def _within_range(v: Vary) -> bool:
-    """Whether every draw of a normal is kept inside its parameter's range by its clip."""
-    return math.isfinite(v.low) or v.std == 0  # all ranges are bounded below only (>= 0, > 0, >= 1)
+    """Whether every draw of a normal is kept inside its parameter's range by its clip (its
+    low and high are range-checked with the spec; the ranges are bounded on both sides)."""
+    return (math.isfinite(v.low) and math.isfinite(v.high)) or v.std == 0
 
 
 def _vary(name: str, given, where: str) -> Vary:
@@ -262,10 +287,16 @@ def _vary(name: str, given, where: str) -> Vary:
         raise CampaignError(f"{where}: [vary] {name} takes a table, e.g. {{ dist = \"normal\", mean = 1, std = 0.1 }} or a list (a grid)")
     given = dict(given)
     if "grid" in given:
-        grid = tuple(given.pop("grid"))
-        if not grid or given or not all(isinstance(v, (int, float)) for v in grid):
-            raise CampaignError(f"{where}: [vary] {name}: a grid is a non-empty list of numbers and nothing else")
-        return _in_range(Vary(name, "grid", grid=grid), where, defaults)
+        grid = given.pop("grid")
+        if not isinstance(grid, list) or not grid or given or not all(_is_number(v) for v in grid):
+            raise CampaignError(f"{where}: [vary] {name}: a grid is a non-empty list of numbers and nothing else, "
+                                f"not {grid!r}")
+        grid = tuple(grid)
+        vary = _in_range(Vary(name, "grid", grid=grid), where, defaults)
+        if isinstance(defaults[name], int) and not all(isinstance(v, int) for v in grid):
+            raise CampaignError(f"{where}: [vary] {name}: an integer parameter's grid holds integers, not {list(grid)!r}")
+        _no_duplicates(f"[vary] {name}", grid, where)
+        return vary
     if name == "seed":
         raise CampaignError(f"{where}: [vary] seed takes a grid only (it is drawn per unit otherwise)")
     dist = given.pop("dist", None)
@@ -274,10 +305,10 @@ def _vary(name: str, given, where: str) -> Vary:
     allowed = {"normal": {"mean", "std", "low", "high"}, "uniform": {"low", "high"}, "tolerance": {"nominal", "pct"}}[dist]
     if set(given) - allowed:
         raise CampaignError(f"{where}: [vary] {name}: {dist} takes {', '.join(sorted(allowed))}, not {', '.join(sorted(set(given) - allowed))}")
-    try:
-        values: dict[str, Any] = {k: float(v) for k, v in given.items()}  # Vary's float fields, by name
-    except (TypeError, ValueError):
-        raise CampaignError(f"{where}: [vary] {name}: values must be numbers") from None
+    for key, value in given.items():
+        if not _is_number(value):
+            raise CampaignError(f"{where}: [vary] {name}: {key} must be a number, not {value!r}")
+    values: dict[str, Any] = {k: float(v) for k, v in given.items()}  # Vary's float fields, by name
     if dist == "tolerance":
         values.setdefault("nominal", float(defaults[name]))
     vary = Vary(name, dist, **values)
@@ -418,74 +449,123 @@ def _summary_row(task: Task, unit: dict, options: dict, plan, targets: pd.DataFr
 
 
 # ---- the campaign directory ------------------------------------------------------------
-def _write_parquet(frame: pd.DataFrame, path: Path) -> None:
-    """Atomically: a reader (or a resume) sees the whole file or none (pyarrow skips '.' files)."""
+def _write_parquet(frame: pd.DataFrame, path: Path, written_for: dict | None = None) -> None:
+    """Atomically: a reader (or a resume) sees the whole file or none (pyarrow skips '.' files).
+    `written_for` (the task) goes into the file's metadata, for a resume to check."""
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.tmp")
-    pq.write_table(pa.Table.from_pandas(frame, preserve_index=False), tmp)
+    table = pa.Table.from_pandas(frame, preserve_index=False)
+    if written_for is not None:
+        table = table.replace_schema_metadata((table.schema.metadata or {}) | {TASK_KEY: json.dumps(written_for)})
+    pq.write_table(table, tmp)
     os.replace(tmp, path)
+
+
+TASK_KEY = b"stagerig.task"  # a task file's metadata: the campaign's digest, plan, controller and unit
 
 
 def prepare(spec: CampaignSpec, directory: Path, note: Callable[[str], None] = lambda line: None) -> list[Task]:
     """Create (or check) the campaign directory; returns the tasks still to run. A finished
-    task whose files are damaged (cut, deleted, not Parquet) is run again: `note` is told
+    task whose files are damaged (cut, deleted, not Parquet, another unit's) is run again: `note` is told
     which, and its files are set aside under hidden names (.NAME.damaged, which readers skip)."""
     directory = Path(directory)
     saved = directory / "campaign.json"
     if (directory / "run.json").exists() or (directory / "results.csv").exists():
         raise CampaignError(f"{directory} is a run folder (rig run's): choose another --out for the campaign")
-    if saved.exists():
-        if read_json(saved).get("digest") != spec.digest:
-            raise CampaignError(f"{directory} holds a different campaign (see its campaign.json): choose another --out")
-    else:
-        from plant_sim.model import PARAMS_VERSION
+    from plant_sim.model import PARAMS_VERSION
 
+    from .report import installed_version
+
+    running = {"params_version": PARAMS_VERSION, "version": installed_version()}
+    stale = ""
+    if saved.exists():
+        held = read_json(saved)
+        if held.get("digest") != spec.digest:
+            raise CampaignError(f"{directory} holds a different campaign (see its campaign.json): choose another --out")
+        stale = _other_software(directory, held, running)
+    else:
         try:
             directory.mkdir(parents=True, exist_ok=True)
-            write_json(saved, spec.as_dict() | {"source": spec.source, "digest": spec.digest, "params_version": PARAMS_VERSION})
+            write_json(saved, spec.as_dict() | {"source": spec.source, "digest": spec.digest} | running)
         except OSError as err:
             raise CampaignError(f"cannot make the campaign directory {directory}: {err.strerror or err}") from None
     todo = []
     for task in spec.tasks():
-        if not (directory / "summary" / task.file).exists():
-            todo.append(task)
-            continue
-        why = _damage(directory, task)
+        done = (directory / "summary" / task.file).exists()
+        why = _damage(directory, task, spec) if done else ""
+        if stale and (why or not done):  # a finished campaign can still be reported: nothing is mixed
+            raise CampaignError(stale)
         if why:
             for part in ("summary", "targets"):  # the summary first: the task no longer counts as done
                 path = directory / part / task.file
                 if path.exists():
                     os.replace(path, path.with_name(f".{path.name}.damaged"))
             note(f"{why}: running {task.plan} {task.controller} unit {task.unit} again")
+        if why or not done:
             todo.append(task)
     return todo
 
 
-def _damage(directory: Path, task: Task) -> str:
+def _other_software(directory: Path, held: dict, running: dict) -> str:
+    """Why tasks of this rig cannot join the campaign in `directory` ("" when they can): it was run
+    with another model of the stage (or stagerig: campaigns before it was recorded say none)."""
+    for key, what in (("params_version", "simulated-stage parameters"), ("version", "stagerig")):
+        if (key in held or key == "params_version") and held.get(key) != running[key]:
+            return (f"{directory} holds a campaign run with {what} {held.get(key, 'unrecorded')}, this rig has "
+                    f"{running[key]}: continuing it would mix the two; choose a new --out")
+    return ""
+
+
+def _damage(directory: Path, task: Task, spec: CampaignSpec) -> str:
     """Why a finished task's files cannot be trusted ("" when they can): its summary must read as
-    one row, and its targets file must be Parquet holding the rows that summary counts."""
+    one row, its targets file must be Parquet holding the rows that summary counts, and both must
+    be this task's (written for it, their rows of its unit: its index, seed and parameters)."""
     summary, targets = directory / "summary" / task.file, directory / "targets" / task.file
     try:
-        rows = pq.read_table(summary).to_pylist()
+        summary_table = pq.read_table(summary)
     except (OSError, pa.ArrowException) as err:
         return f"{summary} cannot be read ({err})"
+    rows = summary_table.to_pylist()
     if len(rows) != 1 or not isinstance(rows[0].get("targets"), int):
         return f"{summary} is not one task's summary row"
     if not targets.exists():
         return f"{targets} is missing"
     try:
-        held = pq.read_metadata(targets).num_rows
+        targets_table = pq.read_table(targets)
     except (OSError, pa.ArrowException) as err:
         return f"{targets} cannot be read ({err})"
-    if held != rows[0]["targets"]:
-        return f"{targets} holds {held} rows, its summary {rows[0]['targets']}"
+    if targets_table.num_rows != rows[0]["targets"]:
+        return f"{targets} holds {targets_table.num_rows} rows, its summary {rows[0]['targets']}"
+    return _other_task(summary, summary_table, task, spec) or _other_task(targets, targets_table, task, spec)
+
+
+def _other_task(path: Path, table: pa.Table, task: Task, spec: CampaignSpec) -> str:
+    """Why a task file holds another task's rows ("" when they are this task's): its rows are not
+    of this task's unit, or another campaign, plan, controller or unit wrote it (files of rigs
+    before that was recorded say nothing)."""
+    want = {"unit": task.unit} | spec.unit(task.unit)
+    for name in [*want, *sorted(set(_defaults()) & set(table.column_names) - set(want))]:
+        if name not in table.column_names:
+            return f"{path} has no column {name}: it is no file of unit {task.unit}"
+        if name not in want:
+            return f"{path} varies {name}, which unit {task.unit} of this campaign does not"
+        other = [value for value in table.column(name).to_pylist() if value != want[name]]
+        if other:
+            return f"{path} holds another unit's rows: its {name} is {other[0]!r}, unit {task.unit}'s {want[name]!r}"
+    written = (table.schema.metadata or {}).get(TASK_KEY)
+    if written is not None and written != json.dumps(_written_for(task, spec)).encode():
+        return f"{path} is another task's file (written for {written.decode(errors='replace')})"
     return ""
 
 
-def save_result(directory: Path, task: Task, targets: pd.DataFrame, summary: pd.DataFrame) -> None:
+def _written_for(task: Task, spec: CampaignSpec) -> dict:
+    return {"campaign": spec.digest, "plan": task.plan, "controller": task.controller, "unit": task.unit}
+
+
+def save_result(directory: Path, spec: CampaignSpec, task: Task, targets: pd.DataFrame, summary: pd.DataFrame) -> None:
     """Targets first, the summary last: a task counts as done once its summary is there."""
-    _write_parquet(targets, Path(directory) / "targets" / task.file)
-    _write_parquet(summary, Path(directory) / "summary" / task.file)
+    _write_parquet(targets, Path(directory) / "targets" / task.file, _written_for(task, spec))
+    _write_parquet(summary, Path(directory) / "summary" / task.file, _written_for(task, spec))
 
 
 def read_summary(directory: Path) -> pd.DataFrame:
@@ -623,7 +703,7 @@ def execute(spec: CampaignSpec, directory: Path, client: Client,
                     failed.append(f"{futures[future]}: {type(future.exception()).__name__}: {future.exception()}")
                     continue
                 targets, summary = future.result()
-                save_result(directory, futures[future], targets, summary)
+                save_result(directory, spec, futures[future], targets, summary)
                 done += 1
                 progress(done, total)
         finally:
@@ -644,15 +724,29 @@ def wilson(passed: int, n: int, z: float = 1.96) -> tuple[float, float]:
     return min(p, max(0.0, centre - half)), max(p, min(1.0, centre + half))  # the yield inside, rounding or not
 
 
+def distinct_stages(summary: pd.DataFrame) -> pd.Series:
+    """True for each summary row that is no copy of an earlier row's stage (the same plan,
+    controller, rod seed and parameters, integer ones rounded as the stage takes them):
+    a copy gives the same rows, so it is no independent unit."""
+    defaults = _defaults()
+    key = pd.DataFrame({c: summary[c].round() if isinstance(defaults[c], int) and c != "seed" else summary[c]
+                        for c in summary.columns if c in defaults})
+    return ~pd.concat([summary[["plan", "controller"]], key], axis=1).duplicated()
+
+
 def yields(summary: pd.DataFrame) -> pd.DataFrame:
-    """Per plan and controller: units, passed, yield and its Wilson 95 % interval."""
+    """Per plan and controller: distinct units, passed, yield and its Wilson 95 % interval, and
+    the copies (units that were the same stage as another: counted once)."""
     rows = []
+    distinct = distinct_stages(summary) if len(summary) else pd.Series(dtype=bool)
     for (plan, controller), group in summary.groupby(["plan", "controller"], sort=True):
-        n, k = len(group), int(group["passed"].sum())
+        counted = group[distinct[group.index]]
+        n, k = len(counted), int(counted["passed"].sum())
         low, high = wilson(k, n)
         rows.append({"plan": plan, "controller": controller, "units": n, "passed": k, "yield": k / n,
-                     "yield_low": low, "yield_high": high})
-    return pd.DataFrame(rows, columns=["plan", "controller", "units", "passed", "yield", "yield_low", "yield_high"])
+                     "yield_low": low, "yield_high": high, "copies": len(group) - n})
+    return pd.DataFrame(rows, columns=["plan", "controller", "units", "passed", "yield", "yield_low", "yield_high",
+                                       "copies"])
 
 
 def verdict(spec: CampaignSpec, summary: pd.DataFrame) -> bool:
@@ -727,7 +821,8 @@ def _conclude(spec: CampaignSpec, directory: Path, summary: pd.DataFrame, consol
     report = write_report(directory, spec, summary)
     for row in yields(summary).to_dict("records"):
         console.print(f"{row['plan']} {row['controller']}: {row['passed']}/{row['units']} units pass, yield {row['yield']:.1%} "
-                      f"(95 % CI {row['yield_low']:.1%}..{row['yield_high']:.1%})")
+                      f"(95 % CI {row['yield_low']:.1%}..{row['yield_high']:.1%})"
+                      + (f"; {row['copies']} more were copies of these units, counted once" if row["copies"] else ""))
     ok = verdict(spec, summary)
     console.print(f"[{'green' if ok else 'red'}]campaign: {'pass' if ok else 'fail'}[/] (required yield "
                   f"{spec.required_yield:.0%}) -> {report}")

@@ -21,6 +21,7 @@ if __name__ == "__main__":  # `python -m rig.cli`: signals handled during the im
     _START_UP_SIGINT = handle_signals_until_started()
 
 import dataclasses
+import errno
 import functools
 import os
 import signal
@@ -32,7 +33,7 @@ from typing import Optional
 
 import typer
 from rich.console import Console
-from rich.markup import escape
+from rich.markup import escape as escape_markup
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
 from drivers import StageError
@@ -40,11 +41,13 @@ from test_plans import OptionError, installed_plans, plan_names
 from test_plans.options import COMMON, GAINS, gains
 
 from . import compare, runner
-from .errors import (EXIT_STAGE, EXIT_USAGE, BadInput, RigError, RunDirectoryError, SettingRefused, StageDied, failed_write)
+from .errors import (EXIT_STAGE, EXIT_USAGE, BadInput, BeyondTravel, RigError, RunDirectoryError, SettingRefused, StageDied, StationError,
+                     failed_write)
 from .rerun_address import check_can_serve, check_connect_url, serve_address
-from .junit import compare_junit, run_junit, stopped_junit, write_junit
-from .report import stage_time, telemetry_losses, verdict_line
+from .junit import check_target as check_junit_target, compare_junit, run_junit, stopped_junit, write_junit
+from .report import printable, render, run_info, stage_time, telemetry_losses, verdict_line
 from .results import RunFolderLock
+from .simulator import params_inlined, plant_sim_refuses
 from .station import Station
 
 click_exceptions: ModuleType  # typer's click or click itself, whichever this typer raises
@@ -58,6 +61,11 @@ console = Console(stderr=True, soft_wrap=True)  # a message is one line, whateve
 EXIT_PASS, EXIT_FAIL, EXIT_NO_VERDICT, EXIT_INTERRUPTED = 0, 1, 4, 130  # EXIT_USAGE 2, EXIT_STAGE 3: rig.errors
 OUTCOME_EXIT = {"pass": EXIT_PASS, "fail": EXIT_FAIL, "incomplete": EXIT_NO_VERDICT, "aborted": EXIT_NO_VERDICT}
 BAD_INPUT = (OptionError, BadInput)  # exit 2 and one line (a plan's options are checked in test_plans)
+
+
+def escape(text) -> str:
+    """Text for the console: Rich's markup escaped, control characters shown as escapes (rig.report.printable)."""
+    return escape_markup(printable(text))
 
 
 class Terminated(KeyboardInterrupt):
@@ -111,9 +119,13 @@ def _exists(path: Path, what: str) -> bool:
     """Whether `path` exists; a path the system cannot even look at (a name too long, a loop of
     links) is bad usage, one line naming the argument (`what`, e.g. "--out"), not the machine's exit 3."""
     try:
-        return path.exists()
+        exists = path.exists()
     except OSError as err:
         raise RunDirectoryError(f"{what} {path}: {err.strerror or err}") from None
+    if not exists and any(ord(c) < 32 or ord(c) == 127 for c in str(path)):  # a name the rig is to make
+        raise OptionError(f"{what} {str(path)!r}: a name with a control character (a line break, a tab) "
+                          "would split every line that names it")
+    return exists
 
 
 def _execute(call, directory: Path, discard: bool = False, remove_folder: bool = False) -> dict:
@@ -137,14 +149,18 @@ def _execute(call, directory: Path, discard: bool = False, remove_folder: bool =
                 bar.stop()
     except KeyboardInterrupt as err:
         how = "terminated (SIGTERM)" if isinstance(err, Terminated) else "interrupted"
-        console.print(f"[yellow]{how}: the stage was stopped; what finished is in {directory}.[/]\n"
-                      f"continue with: rig resume {directory}")
+        console.print(f"[yellow]{how}: the stage was stopped; what finished is in {escape(str(directory))}.[/]\n"
+                      f"continue with: rig resume {escape(str(directory))}")
         raise typer.Exit(EXIT_INTERRUPTED)
     except runner.NOTHING_MEASURED as err:  # nothing was measured: no resume to advise
         if discard and runner.discard_unused(directory, remove_folder):
             kept = ""
         elif isinstance(err, SettingRefused):  # a resume would send the same setting again
             kept = f"; {directory} is kept, but a resume would send the same setting"
+        elif isinstance(err, BeyondTravel):
+            kept = f"; {directory} is kept, but a resume would meet the same target"
+        elif isinstance(err, StationError):
+            kept = f"; {directory} is kept, but a resume on this station would meet the same"
         else:
             kept = f"; {directory} is kept: continue with rig resume {directory}"
         console.print(f"[red]rig: {escape(str(err))}{escape(kept)}[/]", highlight=False, soft_wrap=True)
@@ -152,28 +168,29 @@ def _execute(call, directory: Path, discard: bool = False, remove_folder: bool =
     except BAD_INPUT as err:
         raise _usage(str(err))
     except StageDied as err:
-        console.print(f"[red]the stage died: {escape(str(err))}.[/] Finished targets are in {directory}/results.csv; "
-                      f"continue with: rig resume {directory}")
+        console.print(f"[red]the stage died: {escape(str(err))}.[/] Finished targets are in {escape(str(directory))}/results.csv; "
+                      f"continue with: rig resume {escape(str(directory))}")
         raise typer.Exit(err.exit_code)
     except (RigError, StageError, OSError) as err:  # the drivers' errors are the stage's: exit 3
         if (written := failed_write(err)) is not None:
             console.print(f"[red]rig: {escape(str(directory))}: a file could not be written: "
-                          f"{escape(written.strerror or str(written))}.[/] What was written before is kept; once there "
-                          f"is room, continue with: rig resume {directory}", highlight=False, soft_wrap=True)
+                          f"{escape(written.strerror or str(written))}.[/] What was written before is kept; "
+                          f"{_once_fixed(written)}, continue with: rig resume {escape(str(directory))}", highlight=False, soft_wrap=True)
             raise typer.Exit(EXIT_STAGE)
-        console.print(f"[red]{type(err).__name__}: {escape(str(err))}.[/] Finished targets are in {directory}; "
-                      f"continue with: rig resume {directory}")
+        console.print(f"[red]{type(err).__name__}: {escape(str(err))}.[/] Finished targets are in {escape(str(directory))}; "
+                      f"continue with: rig resume {escape(str(directory))}")
         raise typer.Exit(getattr(err, "exit_code", EXIT_STAGE))
     colour = "green" if summary["outcome"] == "pass" else "red"
     if losses := telemetry_losses(summary):
         console.print(f"[yellow]{escape(losses)}[/]", highlight=False, soft_wrap=True)
     console.print(f"[{colour}]{escape(verdict_line(summary))}[/]; {stage_time(summary)}, "
-                  f"wall {summary['wall_time_s']:.1f} s -> {directory}/report.html")
+                  f"wall {summary['wall_time_s']:.1f} s -> {escape(str(directory))}/report.html")
     return summary
 
 
-def _check_junit(junit: Path | None) -> None:
-    """Before anything runs: a JUnit file that cannot be written would end a finished run in an error."""
+def _check_junit(junit: Path | None, run_folders=(), also=()) -> None:
+    """Before anything runs: a JUnit file that cannot be written would end a finished run in an error,
+    and one that is a file the rig keeps (results.csv of a run folder, ...) would ruin it."""
     if junit is None:
         return
     _exists(junit, "--junit")
@@ -183,6 +200,7 @@ def _check_junit(junit: Path | None) -> None:
         raise OptionError(f"--junit {junit} is a folder: give the XML file's name, e.g. --junit {junit / 'junit.xml'}")
     if not os.access(junit if junit.exists() else junit.parent, os.W_OK):
         raise OptionError(f"--junit {junit}: cannot write there")
+    check_junit_target(junit, run_folders, also)
 
 
 def _run_and_finish(call, directory: Path, spec: runner.RunSpec, junit: Path | None, **kwargs) -> None:
@@ -215,10 +233,16 @@ def _station_with(where: Station, plant_sim_args: list[str], unit: str | None) -
         given = "--unit" if unit else "--plant-sim-arg"
         raise OptionError(f"{given} is for a stage the rig simulates: station {where.name} is not one")
     where = dataclasses.replace(where, simulator_args=(*where.simulator_args, *plant_sim_args))
-    if unit and where.simulated_stage != "dc":
+    if not where.simulated:
+        return where
+    where.check_controllers([])  # a stage plant-sim does not have: said as the station's, before its arguments
+    stage = where.simulated_stage
+    if unit and stage != "dc":
         raise OptionError(f"--unit {unit}: a campaign unit is a DC stage (its friction, motor and gains); "
-                          f"the simulated {where.simulated_stage} stage of station {where.name} cannot take it")
-    return where
+                          f"the simulated {stage} stage of station {where.name} cannot take it")
+    if why := plant_sim_refuses(where.simulator_args):  # before anything is made
+        raise OptionError(why)
+    return dataclasses.replace(where, simulator_args=params_inlined(where.simulator_args))
 
 
 @app.command("run")
@@ -241,7 +265,7 @@ def run_command(
     """Run PLAN once per controller and write its results, summary, report, CAN trace and Rerun recording."""
     try:
         runner.check_seed(seed)
-        _check_junit(junit)
+        _check_junit(junit, [out])
         from_campaign: dict = {}
         if unit:
             seed, from_campaign, unit_args = _campaign_unit(unit, plan)
@@ -263,7 +287,7 @@ def run_command(
     except BAD_INPUT as err:
         raise _usage(str(err))
     if not fresh:
-        console.print(f"{directory} holds this same run: continuing it")
+        console.print(f"{escape(str(directory))} holds this same run (begun {spec.created or 'at a time not recorded'}): continuing it")
     _run_and_finish(lambda progress: runner.run(spec, where, directory, mode, url, progress, jobs), directory, spec,
                     junit, discard=fresh, remove_folder=made)
 
@@ -304,7 +328,8 @@ def campaign_command(
 @app.command("resume")
 def resume_command(
     directory: Path = typer.Argument(..., help="the run directory to finish"),
-    station: Optional[Path] = typer.Option(None, help="station.toml, for a run on a real stage"),
+    station: Optional[Path] = typer.Option(None, help="station.toml, for a run on a real stage (a simulated one is "
+                                           "resumed as run.json recorded it)"),
     rerun: Optional[str] = typer.Option(None, help="save | spawn | serve[=HOST[:PORT]] | connect=URL | off (default: "
                                         "as the run began: save if it left a run.rrd, else off)"),
     junit: Optional[Path] = typer.Option(None, help="also write the verdicts as JUnit XML to this file"),
@@ -313,7 +338,7 @@ def resume_command(
 ):
     """Finish an interrupted run: finished targets are kept, the rest are run."""
     try:
-        _check_junit(junit)
+        _check_junit(junit, [directory])
         _exists(directory, "rig resume")
         if rerun is None:  # a run begun with --rerun off is not given a recording (and the disk it fills) on resume
             rerun = "save" if any(Path(directory).glob("run*.rrd")) else "off"
@@ -321,17 +346,36 @@ def resume_command(
         spec = runner.check_run_directory(directory)
         if station is None and not spec.station.get("simulated", True):
             raise RunDirectoryError(f"{directory} was run on a real station: give its station file again (--station)")
-        where = Station.load(station) if station else Station(simulator_args=tuple(spec.station.get("simulator_args", ())))
-        _same_station(directory, spec.station, where.describe())
+        where = _resume_station(directory, spec.station, Station.load(station) if station else None)
+        _same_station(directory, spec.station, where.describe() | {"simulator_args": list(where.simulator_args)})
     except BAD_INPUT as err:
         raise _usage(str(err))
     _run_and_finish(lambda progress: runner.run(spec, where, directory, mode, url, progress, jobs), directory, spec, junit)
 
 
+def _resume_station(directory: Path, recorded: dict, given: Station | None) -> Station:
+    """The station a resume measures on: a simulated one as run.json recorded it (its name, its plant-sim
+    arguments with those the run added: --plant-sim-arg, a --unit's), else the station file given again."""
+    if given is None or (given.simulated and recorded.get("simulated", True)):
+        args = tuple(recorded.get("simulator_args", ()))
+        own = params_inlined(given.simulator_args) if given else args
+        if given and args[:len(own)] != own:
+            raise RunDirectoryError(f"{directory} was measured with plant-sim arguments {list(args)}, station "
+                                    f"{given.name} starts it with {list(own)}: finish the run on the station it began "
+                                    "on (rig resume needs no --station for a simulated one), or start a new run")
+        limit = recorded.get("soft_limit_mm")
+        return Station(name=str(recorded.get("name", Station.name)), simulator_args=args,
+                       reference=str(recorded.get("reference", Station.reference)),
+                       controller=dict(recorded.get("controller", {})),
+                       soft_limit_mm=float(limit) if isinstance(limit, (int, float)) else None)
+    return given
+
+
 def _same_station(directory: Path, recorded: dict, now: dict) -> None:
     """A resume measures the rest on the station the run began on (its ports may have moved):
     rows of two stages in one run would be credited to the first."""
-    for key in ("name", "simulated", "plant_sim", "reference"):
+    keys = ("name", "simulated", "plant_sim", "reference") + (("simulator_args",) if now.get("simulated") else ())
+    for key in keys:  # (the simulated stage's arguments make it: its parameters, a --unit's, its faults)
         if key in recorded and recorded.get(key) != now.get(key):
             raise RunDirectoryError(f"{directory} was measured on station {recorded.get('name')!r} ({key} "
                                     f"{recorded.get(key)!r}); this station has {key} {now.get(key)!r}: finish the run "
@@ -341,17 +385,26 @@ def _same_station(directory: Path, recorded: dict, now: dict) -> None:
 @app.command("report")
 def report_command(directory: Path = typer.Argument(..., help="a run directory")):
     """Rebuild summary.json, report.md and report.html from what the run directory holds."""
+    read_only = False
     try:
-        runner.check_run_directory(directory)  # first: a folder that is no run gets no lock file
-        with RunFolderLock(directory):  # not while another rig writes in it
-            summary = runner.summarize(directory, runner.check_run_directory(directory))
+        spec = runner.check_run_directory(directory)  # first: a folder that is no run gets no lock file
+        if not os.access(directory, os.W_OK):  # an archived run on a read-only disk (or folder): no rig writes there
+            read_only, summary = True, runner.score(directory, spec)
+            text = render(summary, run_info(directory))
+        else:
+            with RunFolderLock(directory):  # not while another rig writes in it
+                summary = runner.summarize(directory, runner.check_run_directory(directory))
+            text = (Path(directory) / "report.md").read_text()
     except BAD_INPUT as err:
         raise _usage(str(err))
     except OSError as err:
         if failed_write(err):
             raise  # a full or read-only disk: one line and exit 3, as everywhere
         raise _usage(f"cannot write the report in {directory}: {err.strerror or err}")
-    sys.stdout.write((Path(directory) / "report.md").read_text())
+    sys.stdout.write(text)
+    if read_only:
+        console.print(f"[yellow]{escape(str(directory))} is read-only: its report files are left as they are; the report "
+                      "above is made from its results (without figures)[/]", highlight=False, soft_wrap=True)
     if summary["outcome"] in ("incomplete", "aborted"):
         why = f": {summary['aborted']}" if summary["aborted"] else ""
         note = f"{directory}: {summary['outcome']}{why}; no verdict. Continue with: rig resume {directory}"
@@ -366,11 +419,13 @@ def compare_command(
     alpha: float = typer.Option(compare.ALPHA, help="significance level of the tests"),
     out: Optional[Path] = typer.Option(None, help="write compare.md, compare.html and compare.png to this directory"),
     junit: Optional[Path] = typer.Option(None, help="also write the comparisons as JUnit XML to this file"),
+    partial: bool = typer.Option(False, "--partial", help="compare runs that did not finish too (what they hold, with "
+                                                          "a caution); without it such a run is refused, exit 2"),
 ):
     """Compare runs target by target: exit 1 if any accuracy regressed, 2 on bad input, else 0."""
     try:
-        _check_junit(junit)
-        found = compare.compare_runs(runs, compare.parse_pairs(pair), alpha)
+        _check_junit(junit, runs, [out / name for name in compare.FILES] if out else [])
+        found = compare.compare_runs(runs, compare.parse_pairs(pair), alpha, partial=partial)
     except BAD_INPUT as err:  # CompareError, OptionError, a run folder that cannot be trusted
         raise _usage(str(err))
     Console(width=None if sys.stdout.isatty() else 200).print(compare.rich_table(found, alpha))
@@ -451,7 +506,14 @@ def unwritable_line(err: OSError) -> str:
     """One line for a file the rig could not write or read (what it was doing is lost with the traceback)."""
     where = f" {err.filename}" if err.filename else ""
     return (f"a file{where} could not be written or read: {err.strerror or err}; what was written before is kept: "
-            f"once there is room, give the command again (a run that had begun: rig resume DIR)")
+            f"{_once_fixed(err)}, give the command again (a run that had begun: rig resume DIR)")
+
+
+def _once_fixed(err: OSError) -> str:
+    """When to try again after a failed write: a read-only disk does not get room by waiting."""
+    if err.errno == errno.EROFS:
+        return "once the file system is writable again"
+    return "once the disk works again" if err.errno == errno.EIO else "once there is room"
 
 
 for _command in app.registered_commands:

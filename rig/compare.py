@@ -18,24 +18,26 @@ or as asked (`--pair smc=smc-ft`: A's smc against B's smc-ft).
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
-from test_plans import TOLERANCE_UM
+from test_plans import TOLERANCE_UM, stage_of
 from test_plans.options import OptionError
 
 from .errors import BadInput
-from .report import Document, Table
+from .report import Document, Table, printable
 from .results import read_json, read_results
-from .runner import RunSpec, check_rows_named
+from .runner import RunSpec, check_rows_named, read_extras, score
 
 ALPHA = 0.01
 MARGINS = {"pct_within": 1.0, "mean_um": 0.1, "std_um": 0.1}
 BOOTSTRAP_RESAMPLES = 2000
 REGRESSED, NO_CHANGE, IMPROVED = "regressed", "no change", "improved"
+FILES = ("compare.md", "compare.html", "compare.png")  # what --out DIR gets
 
 
 class CompareError(BadInput):
@@ -51,10 +53,15 @@ class Run:
     rows: pd.DataFrame  # results.csv
     options: dict
     finished: bool  # every controller ran to the end, as far as summary.json says
+    station: dict  # run.json's
+    version: str  # of stagerig, run.json's ("" if not recorded)
+    params_version: str | None  # of the simulated stage's parameters (None: not simulated or not recorded)
+    created: str = ""  # when the run began, run.json's: two folders that share it are copies of one run
+    seed: int = 0
 
     @property
-    def name(self) -> str:
-        return self.directory.name
+    def name(self) -> str:  # as shown: a control character in a folder's name cannot forge a line
+        return printable(self.directory.name)
 
 
 def load_run(directory: Path) -> Run:
@@ -65,22 +72,22 @@ def load_run(directory: Path) -> Run:
         spec = RunSpec.load(directory)  # run.json as the run began (its digest), or refused
         rows = read_results(directory)  # every row consistent with itself, or refused
         check_rows_named(directory, spec, rows)
+        extras = read_extras(directory, spec)
+        summary = score(directory, spec, extras)  # what the folder holds now (summary.json may be older)
     except (BadInput, OptionError) as err:
         raise CompareError(f"{directory} cannot be trusted: {err}") from None
+    for controller, finished_with in extras.get("_rows", {}).items():
+        if (held := int((rows["controller"] == controller).sum())) < finished_with:
+            raise CompareError(f"{directory}: {controller} finished with {finished_with} rows and results.csv holds "
+                               f"{held}: the file was cut (rig resume {directory} measures the rest)")
     run = read_json(directory / "run.json")
     if not len(rows):
         raise CompareError(f"{directory} has no scored targets in results.csv")
     controllers = [c for c in run.get("controllers", []) if c in set(rows["controller"])]
-    summary = {}
-    if (directory / "summary.json").exists():
-        try:
-            summary = read_json(directory / "summary.json")
-        except ValueError:
-            pass
-    finished = bool(summary.get("complete", False)) and summary.get("outcome", "pass") not in ("incomplete", "aborted")
+    finished = bool(summary.get("complete", False))
     options = {k: v for k, v in run.get("options", {}).items() if k != "telemetry_divider"}
     return Run(directory, run.get("plan", "?"), controllers, float(options.get("tolerance_um", TOLERANCE_UM)), rows, options,
-               finished)
+               finished, spec.station, spec.version, extras.get("_params_version"), spec.created, spec.seed)
 
 
 def _shown(value) -> str:
@@ -90,11 +97,31 @@ def _shown(value) -> str:
 def _cautions(a: Run, b: Run) -> list[str]:
     """What makes A and B less alike than a firmware change alone would."""
     found = [f"{run.name} is not a finished run: it compares what it holds" for run in (a, b) if not run.finished]
+    if a.created and a.created == b.created:
+        found.append(f"{a.name} and {b.name} are copies of one run (begun {a.created}): their likeness is no evidence")
+    if a.seed != b.seed:
+        found.append(f"{a.name} and {b.name} were measured with different seeds ({a.seed} vs {b.seed}): other targets"
+                     + (" on another simulated stage" if a.station.get("simulated", True) else ""))
     differ = sorted(k for k in set(a.options) | set(b.options) if a.options.get(k) != b.options.get(k))
     if differ:
         found.append(f"{a.name} and {b.name} differ in plan options: " +
                      ", ".join(f"{k} {_shown(a.options.get(k))} vs {_shown(b.options.get(k))}" for k in differ))
+    stages = [", ".join(sorted({stage_of(c) for c in run.controllers})) for run in (a, b)]
+    if stages[0] != stages[1]:
+        found.append(f"{a.name} was measured on a {stages[0]} stage and {b.name} on a {stages[1]} stage")
+    station = {k: (a.station.get(k, STATION_KEYS[k]), b.station.get(k, STATION_KEYS[k])) for k in STATION_KEYS}
+    if moved := {k: v for k, v in station.items() if v[0] != v[1]}:
+        found.append(f"{a.name} and {b.name} were measured on different stations: " +
+                     ", ".join(f"{k} {_shown(x)} vs {_shown(y)}" for k, (x, y) in moved.items()))
+    for what, ours, theirs in (("stagerig", a.version, b.version), ("simulated-stage parameters", a.params_version,
+                                                                     b.params_version)):
+        if ours and theirs and ours != theirs:
+            found.append(f"{a.name} and {b.name} were measured with different {what} versions: {ours} vs {theirs}")
     return found
+
+
+# what makes a station another one, and its value in a run.json that does not record it
+STATION_KEYS: dict[str, object] = {"name": None, "simulated": True, "plant_sim": False, "reference": None, "simulator_args": []}
 
 
 def parse_pairs(pairs: list[str]) -> dict[str, str]:
@@ -189,10 +216,21 @@ def check_alpha(alpha: float) -> float:
     return alpha
 
 
-def compare_runs(directories: list[Path], pairs: dict[str, str] | None = None, alpha: float = ALPHA) -> list[dict]:
-    """One comparison per plan, candidate run, controller pair and axis."""
+def compare_runs(directories: list[Path], pairs: dict[str, str] | None = None, alpha: float = ALPHA,
+                 partial: bool = False) -> list[dict]:
+    """One comparison per plan, candidate run, controller pair and axis. A run that did not finish is
+    refused (a stage that died after a few targets is no evidence of no change) unless `partial`."""
     check_alpha(alpha)
     runs = [load_run(d) for d in directories]
+    if not partial and (unfinished := [run for run in runs if not run.finished]):
+        raise CompareError(f"{unfinished[0].name} is not a finished run ({len(unfinished[0].rows)} rows): finish it with "
+                           f"rig resume {unfinished[0].directory}, or compare what it holds with --partial")
+    seen: dict[tuple[int, int], Run] = {}
+    for run in runs:
+        held = os.stat(run.directory)
+        first = seen.setdefault((held.st_dev, held.st_ino), run)
+        if first is not run:
+            raise CompareError(f"{first.directory} and {run.directory} are the same run folder: compare two different runs")
     baselines: dict[str, Run] = {}
     out = []
     for run in runs:
@@ -215,6 +253,9 @@ def compare_runs(directories: list[Path], pairs: dict[str, str] | None = None, a
                             **result})
     if len(baselines) == len(runs):
         raise CompareError("give at least two runs of the same plan (the first is the baseline)")
+    alone = [run.name for plan, run in baselines.items() if sum(r.plan == plan for r in runs) == 1]
+    if alone:  # left out, it would not be in the verdict a CI gates on
+        raise CompareError(f"{', '.join(alone)}: no other run of its plan to compare with")
     if not out:
         raise CompareError("the runs have no axis in common to compare")
     return out
@@ -224,9 +265,18 @@ def any_regression(comparisons: list[dict]) -> bool:
     return any(c["verdict"] == REGRESSED for c in comparisons)
 
 
-def header(alpha: float = ALPHA) -> list[str]:
+def band(comparisons: list[dict]) -> str:
+    """The tolerance the runs were scored at: '+-5 um', or per plan when the plans' differ."""
+    by_plan = {c["plan"]: c.get("tolerance_um", TOLERANCE_UM) for c in comparisons}
+    if len(set(by_plan.values())) <= 1:
+        return f"+-{next(iter(by_plan.values()), TOLERANCE_UM):g} um"
+    return ", ".join(f"+-{t:g} um ({plan})" for plan, t in by_plan.items())
+
+
+def header(alpha: float = ALPHA, comparisons: list[dict] | None = None) -> list[str]:
     ci = f"[{100 * (1 - alpha):g} % CI of B-A]"
-    return ["plan", "A -> B", "controller", "axis", "n A / B", "% within A -> B (p)", f"mean um A -> B {ci}",
+    return ["plan", "A -> B", "controller", "axis", "n A / B", f"% within {band(comparisons or [])} A -> B (p)",
+            f"mean um A -> B {ci}",
             f"std um A -> B {ci}", "failures A -> B", "verdict"]
 
 
@@ -256,7 +306,7 @@ def document(comparisons: list[dict], alpha: float = ALPHA) -> Document:
               f"at alpha = {alpha:g} and by at least {MARGINS['pct_within']:g} percentage point, "
               f"{MARGINS['mean_um']:g} um of |mean| or {MARGINS['std_um']:g} um of std. "
               f"`rig compare` exits 1 on any regression, 2 on bad input, else 0.")
-    doc.blocks += [method, Table(header(alpha), table_rows(comparisons))]
+    doc.blocks += [method, Table(header(alpha, comparisons), table_rows(comparisons))]
     if notes(comparisons):
         doc.blocks += ["Take care:", notes(comparisons)]
     return doc
@@ -271,7 +321,7 @@ def rich_table(comparisons: list[dict], alpha: float = ALPHA):
 
     caption = "\n".join(f"[yellow]take care: {n}[/]" for n in notes(comparisons)) or None
     table = RichTable(title=document(comparisons, alpha).title, caption=caption, show_lines=False)
-    for name in header(alpha):
+    for name in header(alpha, comparisons):
         table.add_column(name, overflow="fold")
     colours = {REGRESSED: "bold red", IMPROVED: "green", NO_CHANGE: ""}
     for comparison, row in zip(comparisons, table_rows(comparisons)):
@@ -293,7 +343,7 @@ def write_files(comparisons: list[dict], out: Path, alpha: float = ALPHA) -> lis
     if figure is not None:
         figures["compare"] = png(figure)
         (out / "compare.png").write_bytes(figures["compare"])
-        doc.blocks.append(Figure("compare", f"error histograms of run A (grey) and run B (blue); dashed: +-{TOLERANCE_UM:g} um"))
+        doc.blocks.append(Figure("compare", f"error histograms of run A (grey) and run B (blue); dashed: {band(comparisons)}"))
     (out / "compare.md").write_text(to_markdown(doc).replace("](figures/compare.png)", "](compare.png)"))
     (out / "compare.html").write_text(render_html(doc, figures))
     return [out / "compare.md", out / "compare.html"] + ([out / "compare.png"] if figures else [])

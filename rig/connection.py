@@ -175,10 +175,10 @@ class Connection:
             except Exception as err:  # raised once the rest is closed too
                 unsent = err
         unwritten = None
-        for closer in (*(logger.stop for logger in self._loggers),
-                       *((self.telemetry_file.close,) if self.telemetry_file is not None else ())):
+        for stop in (*(logger.stop for logger in self._loggers),
+                     *((self.telemetry_file.close,) if self.telemetry_file is not None else ())):
             try:
-                closer()
+                stop()
             except OSError as err:  # a full disk: the stage is stopped all the same, then it is said
                 unwritten = unwritten or err
         if self.simulator is not None:

@@ -9,12 +9,14 @@ fault, a gap in the telemetry...) exit 3 as the stage's.
     │   ├── CampaignError       a campaign spec or folder (rig.campaign)
     │   ├── CompareError        runs that cannot be compared (rig.compare)
     │   ├── WrongStage          the stage on the bus refused the run's controller: it is another kind of stage
-    │   └── SettingRefused      the stage refused a gain or the profile the run sends before its plan
+    │   ├── SettingRefused      the stage refused a gain or the profile the run sends before its plan
+    │   └── BeyondTravel        a plan's target lies beyond the stage's travel
     ├── RunError                exit 3: the run cannot go on, the station or the stage failed
     │   ├── StationUnreachable  the CAN adapter or the telemetry port could not be opened
     │   └── RecordingFailed     the Rerun recording could not start (a viewer to spawn, a port to serve on;
     │                           exit 2 if Rerun refused the address given)
-    ├── SimulatorError          exit 3: plant-sim could not start (or its channel is taken)
+    ├── SimulatorError          exit 3: the simulated stage could not be used
+    │   ├── SimulatorNotStarted plant-sim did not come up (or its channel is taken): nothing measured
     │   └── StageFrozen         plant-sim was alive but stopped answering (the rig killed it)
     └── StageDied               exit 3: the stage went away in the middle of a run
 
@@ -24,6 +26,8 @@ An OSError of a full, read-only or failing disk (failed_write) is exit 3 too, on
 from __future__ import annotations
 
 import errno
+
+import can
 
 EXIT_USAGE, EXIT_STAGE = 2, 3
 
@@ -58,6 +62,11 @@ class SettingRefused(BadInput):
     measured with it). A resume would send it again: the run needs other settings, not another try."""
 
 
+class BeyondTravel(BadInput):
+    """A plan's target lies beyond the stage's travel (the driver refused it before sending it): the
+    plan's options do not fit this stage, and a resume would meet the same target."""
+
+
 class RunError(RigError):
     """The run cannot go on: the station or the stage failed."""
 
@@ -80,6 +89,11 @@ class SimulatorError(RigError):
     """The simulated stage (a plant-sim process) could not be started or used."""
 
 
+class SimulatorNotStarted(SimulatorError):
+    """plant-sim did not come up (it refused, exited, said something else, or its vcan channel is held):
+    nothing was measured."""
+
+
 class StageFrozen(SimulatorError):
     """The plant-sim process was alive but stopped answering; the rig's clean-up killed it."""
 
@@ -96,7 +110,7 @@ def failed_write(err: BaseException | None) -> OSError | None:
     it: a trace writer that fails on the CAN side reaches the run as the bus's error. Exit 3, the
     machine's, not the stage's verdict nor the user's input."""
     for _ in range(8):
-        if err is None:
+        if err is None or isinstance(err, can.CanError):  # (an adapter's read or write failed: the bus's, not a disk's)
             return None
         if isinstance(err, OSError) and err.errno in MACHINE_ERRNOS:
             return err

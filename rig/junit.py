@@ -4,8 +4,42 @@ with value and limit); `rig compare --junit FILE` one per comparison (a failure 
 
 from __future__ import annotations
 
+import os
 import xml.etree.ElementTree as ET
+from collections.abc import Iterable
 from pathlib import Path
+
+from .errors import BadInput
+from .results import run_file_of
+
+RIG_SUITES = ("rig run ", "rig compare")  # the names our <testsuites> begin with
+
+
+def check_target(path: Path, run_folders: Iterable[Path | None] = (), also: Iterable[Path] = ()) -> None:
+    """Before anything runs: refuse (BadInput) a --junit FILE that would write over what the rig
+    keeps: a file of a run folder involved (`run_folders`, or one FILE is in), one the command
+    writes itself (`also`), or an existing file that is not a JUnit report the rig wrote."""
+    path = Path(path)
+    folder = run_file_of(path, [f for f in run_folders if f is not None])
+    if folder is not None:
+        raise BadInput(f"--junit {path} is a file the rig keeps in the run folder {folder}: give another name, "
+                       f"e.g. --junit {folder / 'junit.xml'}")
+    if any(os.path.realpath(path) == os.path.realpath(other) for other in also):
+        raise BadInput(f"--junit {path} is a file this command writes itself: give another name")
+    if path.is_file() and path.stat().st_size and not _rig_junit(path):
+        raise BadInput(f"--junit {path} exists and is not a JUnit report of the rig: it would be overwritten; "
+                       "remove it or give another name")
+
+
+def _rig_junit(path: Path) -> bool:
+    """Whether `path` begins like a JUnit file write_junit wrote (only its first element is read)."""
+    try:
+        with open(path, "rb") as f:
+            for _, element in ET.iterparse(f, events=("start",)):
+                return element.tag == "testsuites" and (element.get("name") or "").startswith(RIG_SUITES)
+    except (OSError, ET.ParseError):
+        pass
+    return False
 
 
 def run_junit(summary: dict, expected_controllers: list[str] | None = None) -> ET.ElementTree:

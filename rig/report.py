@@ -19,6 +19,15 @@ STAGE_TIME = ("stage time is the stage's own clock (its 102 us ticks): how long 
 PAPER_BAND = f"+-{TOLERANCE_UM:g} um"
 
 
+_SHOWN = {c: f"\\x{c:02x}" for c in [*range(32), 127]} | {9: "\\t", 10: "\\n", 13: "\\r"}
+
+
+def printable(text) -> str:
+    """`text` with its control characters shown as escapes (\\n, \\x1b, ...): a folder's name cannot
+    forge a line of the rig's, or colour a terminal."""
+    return str(text).translate(_SHOWN)
+
+
 def band(summary: dict) -> str:
     """The band the run scored by: its -o tolerance_um, the paper's 2 um unless it set another."""
     return f"+-{float((summary.get('options') or {}).get('tolerance_um', TOLERANCE_UM)):g} um"
@@ -123,10 +132,10 @@ def _about(summary: dict, run: dict) -> list[str]:
     options = ", ".join(f"{k}={v}" for k, v in summary.get("options", {}).items())
     outcome = summary.get("outcome") or ("complete" if summary.get("complete", True) else "incomplete")
     return [f"run started: {run.get('created') or 'not recorded'}; report written {now}",
-            f"software: {soft}; simulated-stage parameters {summary.get('params_version', '?')}",
+            f"software: {soft}; simulated-stage parameters {summary.get('params_version') or 'not recorded'}",
             f"station: {_station(summary.get('station', {}))}",
             f"seed {summary.get('seed')}; plan options: {options or 'defaults'}",
-            f"controllers: {_controllers(summary)}",
+            f"controllers: {_controllers(summary, run.get('controllers', []))}",
             f"outcome: {outcome}",
             *([f"**{losses}**"] if (losses := telemetry_losses(summary)) else []),
             (f"{stage_time(summary)}, wall time {summary.get('wall_time_s', 0):.1f} s "
@@ -167,9 +176,11 @@ def _station(station: dict) -> str:
             f"reference from {station.get('reference', '?')}{hand}")
 
 
-def _controllers(summary: dict) -> str:
-    """Each controller with the gains it ran with: those the run set, else the stage's own."""
+def _controllers(summary: dict, named=()) -> str:
+    """Each controller with the gains it ran with: those the run set, else the stage's own; those
+    the run named and did not finish too (`named`, run.json's)."""
     names = list(summary.get("measurements", {})) or list(summary.get("controllers", {}))
+    names += [c for c in named if isinstance(c, str) and c not in names]
     given = summary.get("gains") or {}
     simulated = summary.get("station", {}).get("simulated", True)
     defaults = _simulated_gains() if simulated else {}

@@ -3,19 +3,22 @@
     DIR/run.json       what was run (plan, options, controllers, seed, station), for resume
     DIR/results.csv    one row per scored target, appended and flushed as each finishes (controllers
                        run side by side interleave theirs; the file is put in controller order at the end)
-    DIR/extras.json    per finished controller what its plan returned besides rows; _aborted if it stopped early
+    DIR/extras.json    per finished controller what its plan returned besides rows; _aborted if it stopped early;
+                       sealed (_run: run.json's digest, _digest: its own), so a copy or an edit is seen
     DIR/summary.json   the scores per controller and the verdict
     DIR/report.md      the tables laid out like the paper's
     DIR/can-<controller>.asc, .log   the CAN traffic (ASC and candump), per controller and session
     DIR/run.rrd        the Rerun recording
     DIR/run.sha256     the digest of what run.json said when the run began (so a later edit is seen)
     DIR/rig.lock       flock'ed by the rig working in DIR (run, resume, report); holds its pid; removed when it is done
+    (and RUN_FILES below: every name the rig keeps there)
 """
 
 from __future__ import annotations
 
 import csv
 import fcntl
+import fnmatch
 import io
 import json
 import math
@@ -36,6 +39,24 @@ COLUMNS = ("plan", "controller", "axis", "index", "case", "target_mm", "encoder_
 
 
 LOCK_NAME = "rig.lock"
+
+# Every file the rig keeps in a run folder (fnmatch patterns of the path inside it): what nothing
+# else the rig writes (a --junit file) may take. *.tmp: write_json's and put_in_controller_order's.
+RUN_FILES = ("run.json", "run.sha256", "results.csv", "extras.json", "summary.json", "report.md", "report.html",
+             "figures/*", LOCK_NAME, "plant-sim.log", "run.rrd", "run-*.rrd", "can-*.asc", "can-*.log",
+             "telemetry-*.parquet", "telemetry-*.parquet/*", "*.tmp")
+
+
+def run_file_of(path: Path, run_folders=()) -> Path | None:
+    """The run folder (one of `run_folders`, or one holding a run.json) that keeps `path` (through
+    links) as one of its RUN_FILES, or None."""
+    where = Path(os.path.realpath(path))
+    held = [folder for folder in list(where.parents)[:3] if (folder / "run.json").is_file()]  # DIR/, DIR/figures/, ...
+    for folder in [Path(os.path.realpath(f)) for f in run_folders] + held:
+        if where.is_relative_to(folder) and any(fnmatch.fnmatchcase(where.relative_to(folder).as_posix(), pattern)
+                                                for pattern in RUN_FILES):
+            return folder
+    return None
 
 
 class RunFolderLock:
@@ -144,16 +165,16 @@ def put_in_controller_order(path: Path, controllers: list[str]) -> None:
     path = Path(path)
     if not path.exists():
         return
-    with open(path, newline="") as f:  # the rows' own line ends (csv's \r\n), byte for byte
-        header, *lines = f.read().splitlines(keepends=True) or [""]
+    with open(path, newline="") as f:  # records, not lines: a quoted cell may hold a line break
+        header, *records = list(csv.reader(f)) or [[]]
     where = COLUMNS.index("controller")
     rank = {c: i for i, c in enumerate(controllers)}
-    ordered = sorted(lines, key=lambda line: rank.get(next(csv.reader([line]))[where], len(rank)))  # stable
-    if ordered == lines:
+    ordered = sorted(records, key=lambda record: rank.get(record[where] if len(record) > where else "", len(rank)))
+    if ordered == records:  # (sorted is stable: each controller's rows stay in the order measured)
         return
     tmp = path.with_suffix(path.suffix + ".tmp")
     with open(tmp, "w", newline="") as f:
-        f.write(header + "".join(ordered))
+        csv.writer(f).writerows([header, *ordered])  # the writer ResultsFile wrote them with: the same bytes
         f.flush()
         os.fsync(f.fileno())
     os.replace(tmp, path)
@@ -191,6 +212,7 @@ def read_results(directory: Path) -> pd.DataFrame:
     if rows[["plan", "controller", "axis", "index"]].isna().any().any() or not rows["pass"].isin(["True", "False"]).all():
         raise RunDirectoryError(f"{path} holds a row with a missing plan, controller, axis, index or pass")
     rows = rows.dropna(subset=["error_um"])
+    _check_whole(path, rows)
     rows["index"] = rows["index"].astype(int)
     _check_rows(path, rows)
     rows["pass"] = rows["pass"].eq("True")
@@ -200,6 +222,20 @@ def read_results(directory: Path) -> pd.DataFrame:
 # error_um is (reference_mm - target_mm) * 1000; each of the three is written rounded to 6 decimals,
 # so they may disagree by 2 * 0.5e-6 mm (1e-3 um) plus 0.5e-6 um, and no more.
 ROUNDING_UM = 1e-3 + 1e-6 + 1e-9
+
+
+def _check_whole(path: Path, rows: pd.DataFrame) -> None:
+    """Refuse what a resume could not use: an index or tick that is not a whole number >= 0, a
+    fine-tuning count or settle time, where given, that is not a whole number / a number >= 0
+    (row_problem keeps the rig from writing them)."""
+    for column in ("index", "tick", "fine_tune_loops", "settle_time_s"):
+        values = rows[column].to_numpy(dtype=float)
+        given = ~np.isnan(values) | (column in ("index", "tick"))  # fine_tune_loops and settle_time_s may be empty
+        bad = given & ~(np.isfinite(values) & (values >= 0) & ((values == np.round(values)) | (column == "settle_time_s")))
+        if bad.any():
+            i = int(bad.argmax())
+            raise RunDirectoryError(f"{path} line {rows.index[i] + 2}: {column} {rows[column].iloc[i]} is not "
+                                    f"{'a number' if column == 'settle_time_s' else 'a whole number'} >= 0")
 
 
 def _check_rows(path: Path, rows: pd.DataFrame) -> None:
@@ -243,8 +279,15 @@ def row_problem(row, plan: str, controller: str, axes, recorded: set) -> str | N
         value = row[key]
         if isinstance(value, bool) or not isinstance(value, numbers.Real):
             return f"{key} {value!r} is not a number"
-        if key in ("target_mm", "reference_mm", "error_um") and not math.isfinite(value):
+        if key in ("target_mm", "reference_mm", "error_um", "settle_time_s") and not math.isfinite(value):
             return f"{key} is {value!r}"
+    if row.get("settle_time_s", 0) < 0:
+        return f"settle_time_s {row['settle_time_s']!r} is below 0"
+    loops = row.get("fine_tune_loops", 0)
+    if not isinstance(loops, numbers.Integral) or isinstance(loops, bool) or loops < 0:
+        return f"fine_tune_loops {loops!r} is not a whole number >= 0"
+    if not isinstance(row.get("case", ""), str):
+        return f"case {row['case']!r} is not text"
     if not isinstance(row["pass"], (bool, np.bool_)):
         return f"pass {row['pass']!r} is not true or false"
     cells = {key: _cell(row[key]) for key in ("target_mm", "reference_mm", "error_um")}
@@ -256,12 +299,29 @@ def row_problem(row, plan: str, controller: str, axes, recorded: set) -> str | N
     return None
 
 
+REPLAYED = ("case", "target_mm", "encoder_mm", "reference_mm", "error_um", "settle_time_s", "fine_tune_loops", "tick")
+
+
+def replay_differs(row: dict, kept: dict) -> str | None:
+    """What a replayed target's row (a resume drives the finished targets again on a deterministic
+    simulated stage) shows differently from the row results.csv has for it, as written, or None."""
+    for key in REPLAYED:
+        new, old = _cell(row.get(key, "")), kept.get(key, "")
+        if key == "case":
+            new, old = str(new or ""), "" if pd.isna(old) else str(old)
+        else:
+            new, old = _cell(float(new)), _cell(float(old))
+        if new != old:
+            return f"{key} {new} where results.csv has {old}"
+    return None
+
+
 def json_problem(value) -> str | None:
     """Why `value` cannot be extras.json's entry for a controller (a dict, JSON as write_json writes it), or None."""
     if not isinstance(value, dict):
         return f"a {type(value).__name__}, not a dict"
     try:
-        json.dumps(value, default=_jsonable)
+        json.dumps(value, default=jsonable)
     except (TypeError, ValueError) as err:
         return str(err).splitlines()[0] if str(err) else type(err).__name__
     return None
@@ -271,7 +331,7 @@ def write_json(path: Path, data: dict) -> None:
     """Write atomically: a crash leaves the old file or the new one, never half of one."""
     path = Path(path)
     tmp = path.with_suffix(path.suffix + ".tmp")
-    tmp.write_text(json.dumps(data, indent=2, default=_jsonable) + "\n")
+    tmp.write_text(json.dumps(data, indent=2, default=jsonable) + "\n")
     os.replace(tmp, path)
 
 
@@ -286,7 +346,7 @@ def read_json(path: Path) -> dict:
     return data
 
 
-def _jsonable(value):
+def jsonable(value):
     if hasattr(value, "item"):
         return value.item()
     raise TypeError(f"not JSON serialisable: {value!r}")

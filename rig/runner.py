@@ -21,21 +21,22 @@ from pathlib import Path
 
 import can
 
-from drivers import CommandRejected, StageError, TelemetryReader
+from drivers import CommandRejected, StageError, TargetOutOfRange, TelemetryReader
 from drivers.protocol import CONTROLLERS, ErrorCode
-from test_plans import TOLERANCE_UM, TS, PlanContext, PlanError, find_plan, stage_of
+from test_plans import TOLERANCE_UM, TS, KeptRowDiffers, PlanContext, PlanError, call_hook, find_plan, stage_of
 from test_plans.options import OptionError, gains, parse_options, send_settings
 
 from .connection import Connection
-from .errors import (RecordingFailed, RigError, RunDirectoryError, RunError, SettingRefused, StationUnreachable, WrongStage,
-                     failed_write)
+from .errors import (BeyondTravel, RecordingFailed, RigError, RunDirectoryError, RunError, SettingRefused,
+                     SimulatorNotStarted, StationError, StationUnreachable, WrongStage, failed_write)
 from .figures import draw_figures
 from .html_report import write_html_report
 from .landing_trace import LandingTrace
 from .paper import measurements_of, overall_paper_verdict, paper_verdict, spec_verdict
 from .report import write_report
-from .results import (LOCK_NAME, ResultsFile, RunFolderLock, json_problem, put_in_controller_order, read_json,
-                      read_results, row_problem, write_json)
+from .results import (LOCK_NAME, ResultsFile, RunFolderLock, json_problem, jsonable, put_in_controller_order, read_json,
+                      read_results, replay_differs, row_problem, write_json)
+from .simulator import simulated_params_version
 from .station import Station
 
 AXES = ("X", "Y")
@@ -52,7 +53,7 @@ class RunSpec:
     seed: int = 0
     options: dict = field(default_factory=dict)
     station: dict = field(default_factory=dict)
-    created: str = ""  # ISO date-time the run was started
+    created: str = ""  # ISO date-time the run was started (to the microsecond: it tells a copy from a rerun)
     version: str = ""  # of stagerig
     git_revision: str = ""  # of the checkout it ran from, if any ("+dirty" when it had changes)
 
@@ -116,7 +117,7 @@ class RunSpec:
 
     def stamped(self) -> RunSpec:
         """This spec with the date-time, the rig's version and git revision of now."""
-        return RunSpec(**{k: getattr(self, k) for k in self.WHAT}, created=dt.datetime.now().astimezone().isoformat(timespec="seconds"),
+        return RunSpec(**{k: getattr(self, k) for k in self.WHAT}, created=dt.datetime.now().astimezone().isoformat(timespec="microseconds"),
                        version=_version(), git_revision=_git_revision())
 
 
@@ -186,6 +187,8 @@ def claim_run_directory(out: Path | None, spec: RunSpec, root: Path = Path("runs
         try:
             directory.mkdir(parents=True, exist_ok=True)
         except OSError as err:
+            if failed_write(err):
+                raise  # a full or read-only disk: the machine's (exit 3)
             raise RunDirectoryError(f"cannot make the run folder {directory}: {err.strerror or err}") from None
     with RunFolderLock(directory):  # another rig claiming the same --out waits its turn or is refused
         if (directory / "run.json").exists():
@@ -243,18 +246,37 @@ def run(spec: RunSpec, station: Station, directory: Path, rerun: str = "save", r
         previous = read_results(directory)
         resumed = (directory / "extras.json").exists() or len(previous) > 0  # measured in before
         plan = find_plan(spec.plan)
-        extras = read_extras(directory)
+        extras = read_extras(directory, spec)
+        if station.simulated:  # before anything starts: a finished folder starts no stage to ask
+            _same_params(directory, extras, simulated_params_version(station.simulated_stage))
         extras.pop("_aborted", None)  # going on again
-        if resumed:  # what measured the rest (run.json says what began the run)
-            extras.setdefault("_sessions", []).append({
-                "started": dt.datetime.now().astimezone().isoformat(timespec="seconds"), "version": _version(),
-                "git_revision": _git_revision()})
         _forget_cut_controllers(extras, previous)
+        session = {"started": dt.datetime.now().astimezone().isoformat(timespec="seconds"), "version": _version(),
+                   "git_revision": _git_revision()}
+        if resumed and any(c not in extras for c in spec.controllers):  # what measured the rest (run.json: what began it)
+            extras.setdefault("_sessions", []).append(session)
         try:
             return _run(spec, station, directory, rerun, rerun_url, progress, plan, extras, previous, jobs)
         except BaseException as err:
+            if session in extras.get("_sessions", []) and _measured_nothing(directory, previous):
+                extras["_sessions"].remove(session)  # it measured nothing: no session of the run's
             _record_abort(directory, spec, extras, err)
             raise
+
+
+def _same_params(directory: Path, extras: dict, version: str | None) -> None:
+    """RunDirectoryError if the folder was measured on other simulated-stage parameters than `version`."""
+    if extras.get("_params_version") not in (None, version):
+        raise RunDirectoryError(f"{directory} was measured on simulated-stage parameters {extras['_params_version']}, "
+                                f"this stagerig simulates {version}: its rows and new ones would not be of one "
+                                "stage (start a new run)")
+
+
+def _measured_nothing(directory: Path, previous) -> bool:
+    try:
+        return len(read_results(directory)) == len(previous)
+    except RigError:
+        return False
 
 
 def side_by_side(station: Station, controllers: int, jobs: int | None = None) -> int:
@@ -278,7 +300,6 @@ def _rows_of(rows, controller: str) -> int:
 
 
 def _run(spec, station, directory, rerun, rerun_url, progress, plan, extras, previous, jobs) -> dict:
-    extras_path = directory / "extras.json"
     per_controller = plan.total_steps(spec.options)
     total = per_controller * len(spec.controllers)
     started = time.monotonic()
@@ -298,14 +319,24 @@ def _run(spec, station, directory, rerun, rerun_url, progress, plan, extras, pre
 
             def run_controller(controller: str, connected: Callable[[Connection], None]) -> None:
                 mine = previous[previous["controller"] == controller]
-                done = {(axis, int(index)): int(round(settle / TS))
-                        for axis, index, settle in zip(mine["axis"], mine["index"], mine["settle_time_s"])}
+                kept = {(row["axis"], int(row["index"])): row for row in mine.to_dict("records")}
+                done = {key: int(round(row["settle_time_s"] / TS)) if row["settle_time_s"] >= 0 else 0  # (none given: 0)
+                        for key, row in kept.items()}
                 rows = len(mine)
                 recorded = set(done)
-                refused: list[PlanError] = []  # raised again after run(), should the plan catch it
+                refused: list[Exception] = []  # raised again after run(), should the plan catch it
 
                 def record(row: dict) -> None:
                     nonlocal rows
+                    if isinstance(row, dict) and (row.get("axis"), row.get("index")) in kept:  # a replayed target
+                        differs = replay_differs(row, kept[(row["axis"], row["index"])])
+                        if differs:
+                            refused.append(RunDirectoryError(
+                                f"{directory}: {controller} {row['axis']} target {row['index']} replayed gives {differs}: "
+                                "its rows were measured on another stage (seed, parameters or model) than this one; "
+                                "nothing was added (start a new run)"))
+                            raise refused[0]
+                        return
                     # checked before it is written: results.csv holds only rows the rig can read back (and resume)
                     why = row_problem(row, spec.plan, controller, AXES, recorded)
                     if why:
@@ -328,16 +359,27 @@ def _run(spec, station, directory, rerun, rerun_url, progress, plan, extras, pre
                                     telemetry_file=bool(spec.options.get("telemetry_file", 0)))
                     connected(conn)
                     if conn.simulator:  # the simulated stage says which parameters it runs on
+                        version = conn.simulator.endpoints.get("params_version")
                         with shared:
-                            extras["_params_version"] = conn.simulator.endpoints.get("params_version")
+                            if len(previous):
+                                _same_params(directory, extras, version)
+                            extras["_params_version"] = version
                     _send_settings(conn, controller, spec.options)
                     client = LandingTrace(conn.client, int(spec.options.get("landing_trace", 0)),  # sets the rates
                                           int(spec.options["telemetry_divider"]))
                     ctx = PlanContext(client=client, reference=client.reference(conn.reference), controller=controller,
                                       seed=spec.seed, options=spec.options, record_target=record, advance=advance,
-                                      done=done, trace=conn.telemetry.between if conn.telemetry else None,
+                                      done=done, kept_targets={key: row["target_mm"] for key, row in kept.items()},
+                                      trace=conn.telemetry.between if conn.telemetry else None,
                                       replay=conn.deterministic)
-                    extra = _run_plan(plan, ctx, conn)
+                    try:
+                        extra = _run_plan(plan, ctx, conn)
+                    except TargetOutOfRange as err:
+                        raise BeyondTravel(f"{err}: the plan's targets do not fit this stage's travel (its options, "
+                                           "or the station's soft limit)") from None
+                    except KeptRowDiffers as err:
+                        raise RunDirectoryError(f"{directory}: {controller} {err}: its rows are not this run's (another "
+                                                "plan, seed or options): the resume stopped there (start a new run)") from None
                     if refused:
                         _stop_quietly(conn)
                         raise refused[0]
@@ -349,7 +391,7 @@ def _run(spec, station, directory, rerun, rerun_url, progress, plan, extras, pre
                         before = extras.setdefault("_telemetry", {}).get(controller, {})
                         extras["_telemetry"][controller] = {k: int(v) + int(before.get(k, 0)) for k, v in heard.items()}
                     extras["_wall_time_s"] = wall_before + time.monotonic() - started
-                    write_json(extras_path, extras)
+                    write_extras(directory, spec, extras)
 
             jobs = side_by_side(station, len(todo), jobs)
             if jobs == 1:
@@ -433,6 +475,9 @@ def _run_plan(plan, ctx: PlanContext, conn: Connection) -> dict:
         raise
     except (StageError, RigError, can.CanError):
         raise
+    except KeptRowDiffers:  # (the runner says what it means for the run folder)
+        _stop_quietly(conn)
+        raise
     except OptionError:  # a row it recorded was refused (PlanError), or what it measured shows an option unfit
         _stop_quietly(conn)
         raise
@@ -508,12 +553,35 @@ def _connect(stack: contextlib.ExitStack, station: Station, seed: int, directory
                                  f"{str(err).splitlines()[0] if str(err) else type(err).__name__}") from None
 
 
-def read_extras(directory: Path) -> dict:
-    """extras.json: per finished controller what run() returned, and the run's own _keys."""
+SEAL = ("_run", "_digest")  # extras.json's: the digest of the run it is of (run.json's), and of its own content
+
+
+def _extras_digest(extras: dict) -> str:
+    text = json.dumps({k: v for k, v in extras.items() if k != "_digest"}, sort_keys=True, default=jsonable)
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def write_extras(directory: Path, spec: RunSpec, extras: dict) -> None:
+    """extras.json, sealed: bound to its run and to its content, so that a copy from another run or
+    a hand-edited measurement is seen when it is read."""
+    sealed = {k: v for k, v in extras.items() if k not in SEAL} | {"_run": spec.digest()}
+    write_json(Path(directory) / "extras.json", sealed | {"_digest": _extras_digest(sealed)})
+
+
+def read_extras(directory: Path, spec: RunSpec | None = None) -> dict:
+    """extras.json: per finished controller what run() returned, and the run's own _keys; its seal
+    checked (a file without one, written by hand or by an older rig, is read as it is)."""
     path = Path(directory) / "extras.json"
     if not path.exists():
         return {}
     extras = read_json(path)
+    if "_digest" in extras and extras["_digest"] != _extras_digest(extras):
+        raise RunDirectoryError(f"{path} was changed after the rig wrote it: its measurements cannot be trusted")
+    if spec is not None and "_run" in extras and extras["_run"] != spec.digest():
+        raise RunDirectoryError(f"{path} is another run's (its run.json differs from this folder's): "
+                                "its measurements are not this run's")
+    for key in SEAL:
+        extras.pop(key, None)
     for key, value in extras.items():
         kind = {"_wall_time_s": (int, float), "_aborted": (dict,), "_rows": (dict,), "_params_version": (str,),
                 "_telemetry": (dict,), "_sessions": (list,)}.get(
@@ -542,7 +610,8 @@ def check_rows_named(directory: Path, spec: RunSpec, rows) -> None:
                                 f"which run.json does not name")
 
 
-NOTHING_MEASURED = (StationUnreachable, WrongStage, SettingRefused, RecordingFailed)  # errors before any target
+NOTHING_MEASURED = (StationUnreachable, WrongStage, SettingRefused, RecordingFailed, SimulatorNotStarted,  # before any target
+                    BeyondTravel, StationError)
 
 
 def _record_abort(directory: Path, spec: RunSpec, extras: dict, err: BaseException) -> None:
@@ -554,7 +623,7 @@ def _record_abort(directory: Path, spec: RunSpec, extras: dict, err: BaseExcepti
         return  # nothing measured: the caller discards the folder
     extras["_aborted"] = {"reason": reason, "at": dt.datetime.now().astimezone().isoformat(timespec="seconds")}
     try:
-        write_json(directory / "extras.json", extras)
+        write_extras(directory, spec, extras)
         summarize(directory, spec, extras)
     except Exception:
         pass  # the run's own error is the one to report
@@ -583,13 +652,29 @@ def summarize(directory: Path, spec: RunSpec, extras: dict | None = None) -> dic
     return summary
 
 
+def _check_targets(directory: Path, spec: RunSpec, plan, rows) -> None:
+    """RunDirectoryError if a row's target is not the one the plan sets there with the run's options
+    and seed (results.csv copied from another run, say)."""
+    expected = call_hook(plan, "target_of", lambda: plan.target_of(spec.options, spec.seed))
+    if not expected or not len(rows):
+        return
+    for axis, index, target_mm in zip(rows["axis"], rows["index"], rows["target_mm"]):
+        want = expected.get((axis, int(index)))
+        if want is None or round(want * 1e3, 6) != round(float(target_mm), 6):
+            there = "no such target" if want is None else f"{want * 1e3:.6f} mm there"
+            raise RunDirectoryError(f"{Path(directory) / 'results.csv'}: {axis} target {int(index)} is {float(target_mm):.6f} "
+                                    f"mm, and plan {spec.plan} with seed {spec.seed} and the run's options has {there}: "
+                                    "the rows are another run's")
+
+
 def score(directory: Path, spec: RunSpec, extras: dict | None = None) -> dict:
     """The run's summary (outcome, verdicts, measurements) from what its folder holds."""
     directory = Path(directory)
     if extras is None:
-        extras = read_extras(directory)
+        extras = read_extras(directory, spec)
     plan = find_plan(spec.plan)
     rows = read_results(directory)
+    _check_targets(directory, spec, plan, rows)
     controllers, measurements, verdicts, paper_verdicts = {}, {}, {}, {}
     stage_ticks: int | None = 0
     for controller in spec.controllers:
@@ -629,7 +714,8 @@ def score(directory: Path, spec: RunSpec, extras: dict | None = None) -> dict:
         "resumed": extras.get("_sessions", []),  # each later session: when, and the software that measured on
         "git_revision": spec.git_revision,
         "controllers": controllers, "verdicts": verdicts, "measurements": measurements,
-        "paper_verdicts": paper_verdicts, "paper_verdict": overall_paper_verdict(paper_verdicts),
+        # a verdict on the paper needs every controller: one from those that finished would read as the run's
+        "paper_verdicts": paper_verdicts, "paper_verdict": overall_paper_verdict(paper_verdicts) if complete else "not compared",
         "paper_note": plan.paper_note(spec.options),
     }
     try:
@@ -661,6 +747,8 @@ def new_run_directory(root: Path, plan: str) -> Path:
             except FileExistsError:
                 continue
     except OSError as err:
+        if failed_write(err):
+            raise  # a full or read-only disk: the machine's (exit 3)
         raise RunDirectoryError(f"cannot make a run folder in {root}: {err.strerror or err}") from None
     raise RunDirectoryError(f"{root} has no free run folder name for {stamp}-{plan}")
 

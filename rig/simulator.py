@@ -23,7 +23,7 @@ import time
 from pathlib import Path
 from typing import TextIO
 
-from .errors import SimulatorError
+from .errors import SimulatorError, SimulatorNotStarted
 
 STOP_WAIT_S = 5.0  # for plant-sim to end on SIGTERM before it is killed
 ENDPOINTS_PREFIX = "plant-sim endpoints: "  # its endpoints line (with its pid), copied into its log
@@ -50,6 +50,45 @@ def vcan_available(channel: str = "vcan0") -> bool:
     except OSError:
         return False
     return True
+
+
+def plant_sim_refuses(args) -> str | None:
+    """Why plant-sim would not start with these extra arguments (one line), or None; asked before a
+    run makes its folder (plant-sim's own check, imported only when there are arguments to check)."""
+    if not args:
+        return None
+    from plant_sim.bench.cli import check_arguments
+
+    why = check_arguments(list(args))
+    return f"plant-sim would refuse {' '.join(args)}: {why}" if why else None
+
+
+def simulated_params_version(stage: str | None) -> str:
+    """The parameters version of the stage plant-sim simulates (`--stage`, None: dc), as its endpoints say."""
+    if stage == "stepper":
+        from plant_sim.model.stepper_params import STEPPER_PARAMS_VERSION
+
+        return STEPPER_PARAMS_VERSION
+    from plant_sim.model import PARAMS_VERSION
+
+    return PARAMS_VERSION
+
+
+def params_inlined(args) -> tuple[str, ...]:
+    """The plant-sim arguments with each `--params-json FILE` replaced by the file's text, so that
+    run.json records the parameters themselves: a resume after the file was edited runs the same stage."""
+    args, out = list(args), []
+    while args:
+        arg = args.pop(0)
+        name, eq, value = arg.partition("=")
+        if name != "--params-json" or not (eq or args):
+            out.append(arg)
+            continue
+        value = value if eq else args.pop(0)
+        if not value.lstrip().startswith("{"):  # a file (plant_sim_refuses has read it once already)
+            value = json.dumps(json.loads(Path(value).read_text()), separators=(",", ":"))
+        out += ["--params-json", value]
+    return tuple(out)
 
 
 class ChannelLock:
@@ -141,12 +180,13 @@ class SimulatorProcess:
             return "socketcan"
         if self.transport is None:
             return "slcan"  # another run has the vcan: a bus of our own over slcan instead
-        raise SimulatorError(f"{self.channel} is in use by another simulated run ({self.lock.holder()}): "
+        raise SimulatorNotStarted(f"{self.channel} is in use by another simulated run ({self.lock.holder()}): "
                              "two stages on one bus would both answer every command")
 
     def start(self, timeout_s: float = 120.0) -> SimulatorProcess:
         self.transport = self.claim_transport()
-        cmd = [sys.executable, "-m", "plant_sim.bench.cli", "--transport", self.transport, "--seed", str(self.seed),
+        # -P: not the plant_sim of the current folder (another checkout's stage under this rig's name)
+        cmd = [sys.executable, "-P", "-m", "plant_sim.bench.cli", "--transport", self.transport, "--seed", str(self.seed),
                "--speed", self.speed, f"--exit-with-parent={os.getpid()}", *self.extra_args]
         if self.transport == "socketcan":
             cmd += ["--channel", self.channel]
@@ -159,7 +199,7 @@ class SimulatorProcess:
             try:
                 self.endpoints = json.loads(line)
             except json.JSONDecodeError:
-                raise SimulatorError(f"plant-sim printed {line!r} instead of its endpoints") from None
+                raise SimulatorNotStarted(f"plant-sim printed {line!r} instead of its endpoints") from None
             with open(self.log_path, "a") as log:
                 log.write(ENDPOINTS_PREFIX + line)  # so whoever must kill it (a test) kills this one
         except BaseException:
@@ -178,9 +218,10 @@ class SimulatorProcess:
                 if line.strip():
                     return line
             if process.poll() is not None:
-                raise SimulatorError(f"plant-sim exited with code {process.returncode} before it was ready:\n"
-                                     f"{self.log_tail()}")
-        raise SimulatorError(f"plant-sim did not report its endpoints within {timeout_s:.0f} s")
+                said = [line for line in self.log_tail().splitlines() if line.strip()]
+                raise SimulatorNotStarted(f"plant-sim exited with code {process.returncode} before it was ready"
+                                     f"{': ' + said[-1].strip() if said else ''} (its log: {self.log_path})")
+        raise SimulatorNotStarted(f"plant-sim did not report its endpoints within {timeout_s:.0f} s")
 
     def log_tail(self, chars: int = 2000) -> str:
         try:
@@ -214,7 +255,8 @@ class SimulatorProcess:
             how = "was stopped (SIGSTOP)" if self.state_when_stopped == "T" else "was alive"
             return f"{name} {how} and did not end on SIGTERM within {STOP_WAIT_S:g} s, so the rig killed it"
         how = f"killed by signal {signal.Signals(-code).name}" if code < 0 else f"exited with code {code}"
-        return f"{name} {how}"
+        said = [line.strip() for line in self.log_tail().splitlines() if line.strip()]
+        return f"{name} {how}" + (f" ({said[-1]})" if code > 0 and said else "")
 
     @property
     def died(self) -> bool:
@@ -246,4 +288,4 @@ class SimulatorProcess:
 
 
 
-__all__ = ["ChannelLock", "SimulatorError", "SimulatorProcess", "best_transport", "vcan_available"]
+__all__ = ["ChannelLock", "SimulatorError", "SimulatorNotStarted", "SimulatorProcess", "best_transport", "vcan_available"]

@@ -9,7 +9,7 @@ writes what it measures through `ctx.record_target` / its returned measurements.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Protocol
 
@@ -107,6 +107,7 @@ class PlanContext:
     record_target: Callable[[dict], None]  # one finished target -> results (written at once)
     advance: Callable[[int], None] = lambda n: None  # progress
     done: dict = field(default_factory=dict)  # (axis, index) already in the results (resume) -> its settle ticks
+    kept_targets: dict = field(default_factory=dict)  # the same keys -> the row's target_mm, as results.csv has it
     # the telemetry frames between two ticks (columns "tick", "X.reference", ...); None: this run has none
     trace: Callable[[int, int], np.ndarray] | None = None
     # on resume: drive the finished targets again (a deterministic simulator, where only the replay
@@ -120,8 +121,22 @@ class PlanContext:
         return self.trace(start_tick, end_tick)
 
     def skips(self, index: int, axes) -> bool:
-        """On resume without replay: whether target `index` is finished on every axis and skipped."""
-        return not self.replay and all((axis, index) in self.done for axis in axes)
+        """On resume without replay: whether target `index` is finished on every axis and skipped.
+        Given {axis: target in m}, a kept row of another target raises KeptRowDiffers: results.csv
+        then holds another plan's, seed's or options' rows, and a real stage cannot replay them to tell."""
+        if self.replay or not all((axis, index) in self.done for axis in axes):
+            return False
+        if isinstance(axes, Mapping):
+            for axis, target_m in axes.items():
+                kept = self.kept_targets.get((axis, index))
+                if kept is not None and round(float(target_m) * 1e3, 6) != round(float(kept), 6):
+                    raise KeptRowDiffers(f"{axis} target {index} is {float(target_m) * 1e3:.6f} mm in this plan and "
+                                         f"{float(kept):.6f} mm in results.csv")
+        return True
+
+
+class KeptRowDiffers(ValueError):
+    """On resume: a finished target's row in results.csv is not of the target the plan has there."""
 
 
 class Plan:
@@ -164,6 +179,11 @@ class Plan:
     def measurements(self, summary: dict, options: dict) -> list[Measurement]:
         """The measurements with limits that decide the controller's verdict."""
         raise NotImplementedError
+
+    def target_of(self, options: dict, seed: int) -> dict[tuple[str, int], float] | None:
+        """{(axis, index): target in m} of every target the plan sets with these options and seed, or
+        None (not known before it runs): a run folder's rows of other targets are another run's."""
+        return None
 
     # -- the paper's figures: what "paper reproduced" compares with (none by default)
 

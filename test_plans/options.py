@@ -15,7 +15,8 @@ from .base import StageClientLike
 from .scoring import TOLERANCE_UM
 
 TRAVEL_MM = SOFT_LIMIT_M * 1e3
-_INTEGER = re.compile(r"[+-]?\d+")
+_INTEGER = re.compile(r"[+-]?\d+", re.ASCII)
+_NUMBER = re.compile(r"[+-]?(\d+\.?\d*|\.\d+)([eE][+-]?\d+)?", re.ASCII)  # as written in a lab: no 1_0, no inf
 
 
 class OptionError(ValueError):
@@ -63,6 +64,8 @@ class Option:
             if not isinstance(value, int):
                 raise bad
         else:
+            if isinstance(value, str) and not _NUMBER.fullmatch(value.strip()):
+                raise bad
             try:
                 value = float(value)
             except (TypeError, ValueError):

@@ -39,8 +39,7 @@ class ProfileFollowing(Plan):
         start = done.tick - done.settle_ticks
         trace = ctx.telemetry(start, done.tick)
         ticks, reference = reference_after_dwell(ctx, {"X": done})
-        if ("X", 0) not in ctx.done:
-            ctx.record_target(target_row(ctx, self.name, "X", 0, target, done, reference["X"]))
+        ctx.record_target(target_row(ctx, self.name, "X", 0, target, done, reference["X"]))
         ctx.advance(1)
         moving = trace["X.state"] == AxisState.MOVING
         error = (trace["X.reference"] - trace["X.profile"])[moving] * 1e6

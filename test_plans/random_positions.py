@@ -30,11 +30,14 @@ class RandomPositions(Plan):
     def total_steps(self, options: dict) -> int:
         return int(options["count"])
 
+    def target_of(self, options: dict, seed: int) -> dict[tuple[str, int], float]:
+        return {("X", index): float(t) for index, t in enumerate(self.targets(options, seed))}
+
     def run(self, ctx: PlanContext) -> dict:
         stage_ticks = 0
         targets = self.targets(ctx.options, ctx.seed)
         for index, target in enumerate(targets):
-            if ctx.skips(index, ("X",)):
+            if ctx.skips(index, {"X": float(target)}):
                 stage_ticks += max(ctx.done[(axis, index)] for axis in ("X",)) + int(round(DWELL_S / TS))
                 ctx.advance(1)
                 continue
@@ -43,8 +46,7 @@ class RandomPositions(Plan):
             results = move_and_wait(ctx, {"X": float(target)})
             ticks, reference = reference_after_dwell(ctx, results)
             stage_ticks += ticks
-            if ("X", index) not in ctx.done:
-                ctx.record_target(target_row(ctx, self.name, "X", index, float(target), results["X"], reference["X"]))
+            ctx.record_target(target_row(ctx, self.name, "X", index, float(target), results["X"], reference["X"]))
             ctx.advance(1)
         return {"stage_ticks": stage_ticks}
 

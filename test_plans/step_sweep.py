@@ -36,13 +36,16 @@ class StepSweep(Plan):
     def total_steps(self, options: dict) -> int:
         return len(self.targets(options))
 
+    def target_of(self, options: dict, seed: int) -> dict[tuple[str, int], float]:
+        return {(axis, index): float(t) for index, t in enumerate(self.targets(options)) for axis in AXES}
+
     def run(self, ctx: PlanContext) -> dict:
         ctx.client.move_and_wait("X", 0.0)  # Step 1: zero, then sweep from there
         ctx.client.move_and_wait("Y", 0.0)
         stage_ticks = 0
         targets = self.targets(ctx.options)
         for index, target in enumerate(targets):
-            if ctx.skips(index, AXES):
+            if ctx.skips(index, {axis: float(target) for axis in AXES}):
                 stage_ticks += max(ctx.done[(axis, index)] for axis in AXES) + int(round(DWELL_S / TS))
                 ctx.advance(1)
                 continue
@@ -51,9 +54,8 @@ class StepSweep(Plan):
             results = move_and_wait(ctx, {axis: float(target) for axis in AXES})
             ticks, reference = reference_after_dwell(ctx, results)
             stage_ticks += ticks
-            for axis in AXES:
-                if (axis, index) not in ctx.done:  # on resume, replayed but already recorded
-                    ctx.record_target(target_row(ctx, self.name, axis, index, float(target), results[axis], reference[axis]))
+            for axis in AXES:  # (on resume a replayed target: the rig checks it against the row it has)
+                ctx.record_target(target_row(ctx, self.name, axis, index, float(target), results[axis], reference[axis]))
             ctx.advance(1)
         return {"stage_ticks": stage_ticks}
 

@@ -97,10 +97,9 @@ class TileScan(Plan):
                 if results:
                     at_tick = max(r.tick for r in results.values()) + exposure
                     for axis, result in results.items():
-                        if (axis, index) not in ctx.done:
-                            reference = ctx.reference.read(axis, at_tick)
-                            row = target_row(ctx, self.name, axis, index, wanted[axis], result, reference)
-                            ctx.record_target(row | {"case": case})
+                        reference = ctx.reference.read(axis, at_tick)
+                        row = target_row(ctx, self.name, axis, index, wanted[axis], result, reference)
+                        ctx.record_target(row | {"case": case})
                 here = (x, y)
                 index += 1
                 ctx.advance(1)

@@ -255,7 +255,7 @@ def test_an_estop_in_the_dwell_records_nothing_for_that_target_and_resume_measur
     client.clear("X")
     client.clear("Y")
     plan.run(context(EstopInTheDwell(sim, host, reader, index=None), done={("X", 0)}))  # resume
-    assert [r["index"] for r in rows] == [0, 1, 2]
+    assert [r["index"] for r in rows] == [0, 0, 1, 2]  # target 0 replayed (the runner checks it against its row)
     assert all(r["pass"] for r in rows)
 
 

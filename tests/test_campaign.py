@@ -111,6 +111,14 @@ def test_rig_campaign_refuses_a_bad_spec_with_exit_code_2(tmp_path):
     ('[vary]\n"motor.R" = [1e-300]', "times off the stage's"),
     ('[vary]\n"firmware.fine_tune_threshold_counts" = [1e30]', "times off the stage's"),
     ('[vary]\n"motor.R" = {dist = "normal", mean = 10, std = inf}', "motor.R"),
+    ('[vary]\n"friction.Fc" = [1e7]', "friction.Fc 1e+07 is more than 1e+06 times off"),
+    ('[vary]\n"friction.Fc" = { dist = "uniform", low = 0.9, high = 1e7 }', "friction.Fc 1e+07 is more than"),
+    ('[vary]\n"friction.Fc" = { dist = "uniform", low = 0.9, high = 1e308 }', "friction.Fc 1e+308 is more than"),
+    ('[vary]\n"friction.Fc" = { dist = "tolerance", nominal = 1e7, pct = 10 }', "friction.Fc 9e+06 is more than"),
+    ('[vary]\n"friction.Fc" = { dist = "tolerance", nominal = 1e308, pct = 90 }', "a unit could take 1e+307"),
+    ('[vary]\n"friction.Fc" = { dist = "normal", mean = 1.34, std = 1e7, low = 0.9, high = 1e7 }',
+     "friction.Fc 1e+07 is more than"),
+    ('[vary]\n"friction.Fc" = { dist = "normal", mean = 1e7, std = 0.1, low = 0.9 }', "friction.Fc 1e+07 is more than"),
     ('retries = 1000000000', "retries <= 100"),
     ('vary = 3', "[vary] must be a table"),
 ])
@@ -161,10 +169,16 @@ def test_a_spec_without_plans_or_controllers_runs_the_defaults_and_says_which(tm
     assert spec.describe() == "3 tasks (3 units x 1 controllers (smc-ft) x 1 plans (fig11))"
 
 
-def test_a_normal_drawing_out_of_range_is_refused_by_rig_campaign(capsys, tmp_path):
-    spec = write_spec(tmp_path, 'units = 50\n[vary]\n"friction.Fc" = { dist = "normal", mean = 0.1, std = 0.5 }')
+@pytest.mark.parametrize("normal, says", [
+    ("mean = 0.1, std = 0.5", "must be >= 0"),
+    ("mean = 0.1, std = 0.5, high = 2", "must be >= 0"),
+    ("mean = 1.34, std = 1e308, low = 0.9", "friction.Fc"),  # 1.4e308 and inf (was: the campaign stopped, NaN)
+    ("mean = 1.34, std = 1e7, low = 0.9", "is more than 1e+06 times off"),  # (was: units of no stage, failed)
+])
+def test_a_normal_drawing_out_of_range_is_refused_by_rig_campaign(capsys, tmp_path, normal, says):
+    spec = write_spec(tmp_path, f'units = 50\n[vary]\n"friction.Fc" = {{ dist = "normal", {normal} }}')
     code, lines = rig_in_process(capsys, "campaign", spec, "--out", tmp_path / "c", "--workers", "1")
-    assert code == 2 and len(lines) == 1 and "friction.Fc: unit" in lines[0], lines
+    assert code == 2 and len(lines) == 1 and "friction.Fc: unit" in lines[0] and says in lines[0], lines
     assert not (tmp_path / "c").exists()
 
 
@@ -174,10 +188,12 @@ def fake_campaign(directory: Path, units: int = 3) -> CampaignSpec:
     spec = CampaignSpec.load(write_spec(directory.parent, SPEC.replace("units = 2", f"units = {units}")))
     campaign.prepare(spec, directory)
     for task in spec.tasks():
-        targets = pd.DataFrame({"axis": ["X"] * 4, "index": range(4), "error_um": [0.1, -0.2, 0.3, 0.0], "unit": task.unit})
+        unit = spec.unit(task.unit)
+        targets = pd.DataFrame({"axis": ["X"] * 4, "index": range(4), "error_um": [0.1, -0.2, 0.3, 0.0], "unit": task.unit,
+                                **unit})
         summary = pd.DataFrame([{"unit": task.unit, "passed": True, "error": "", "targets": 4, "pct_within_tol": 100.0,
-                                 "worst_error_um": 0.3, "margin_um": 1.7, **spec.unit(task.unit)}])
-        campaign.save_result(directory, task, targets, summary)
+                                 "worst_error_um": 0.3, "margin_um": 1.7, **unit}])
+        campaign.save_result(directory, spec, task, targets, summary)
     return spec
 
 

@@ -59,6 +59,7 @@ BAD_RUNS = {
     "unknown controller": (["random", "--controller", "lqr"], "lqr"),
     "tolerance 0": (["random", "-o", "tolerance_um=0"], "tolerance_um"),
     "tolerance nan": (["random", "-o", "tolerance_um=nan"], "tolerance_um"),
+    "tolerance with an underscore": (["random", "-o", "tolerance_um=1_0"], "not '1_0'"),  # Python's 10, no lab's
     "no cases": (["tile-scan", "-o", "cases=,"], "cases"),
     "case V": (["tile-scan", "-o", "cases=I,V"], "'I,V'"),  # there are cases I-IV
     "option of another plan": (["fig11", "-o", "count=3"], "no option count"),
@@ -94,6 +95,12 @@ BAD_RUNS = {
     "an option given twice": (["random", "-o", "count=5", "-o", "count=6"], "given twice"),
     "an empty controller": (["random", "--controller", ""], "no controller given"),
     "only commas for controllers": (["random", "--controller", ", ,"], "no controller given"),
+    # plant-sim's own arguments, checked before anything starts (not its usage text, a traceback and exit 3)
+    "plant-sim flag unknown": (["random", "--plant-sim-arg=--bogus"], "plant-sim would refuse --bogus"),
+    "plant-sim speed": (["random", "--plant-sim-arg=--speed=fast"], "plant-sim would refuse --speed=fast"),
+    "plant-sim parameter unknown": (["random", '--plant-sim-arg=--params-json={"friction.Fcc": 1}'], "'friction.Fcc'"),
+    "plant-sim resistance 0": (["random", '--plant-sim-arg=--params-json={"motor.R": 0}'], "motor.R must be > 0"),
+    "plant-sim drop rate 1": (["random", "--plant-sim-arg=--drop-rate=1"], "--drop-rate must be in [0, 1)"),
 }
 
 
@@ -428,3 +435,17 @@ def test_the_gain_and_profile_ranges_are_the_firmwares():
             GAINS[name].parse(name, value)
     with pytest.raises(Rejected):  # what the rig now refuses, the firmware refused
         set_pid(rec, 0.45, 0.0, 0.7)
+
+
+def test_an_out_folder_with_a_line_break_is_refused_in_one_line(capsys, tmp_path):
+    out = tmp_path / "week\n51"
+    code, lines = rig_in_process(capsys, "run", "random", "--rerun", "off", "--out", out)
+    assert code == 2 and len(lines) == 1 and "control character" in lines[0], lines
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_name_with_control_characters_cannot_forge_a_line_of_the_rigs(capsys, tmp_path):
+    forged = tmp_path / "x\nrig: random: spec pass, exit 0\x1b]0;pwned\x07"
+    code, lines = rig_in_process(capsys, "report", forged)
+    assert code == 2 and len(lines) == 1, lines
+    assert "\\nrig: random: spec pass" in lines[0] and "\\x1b]0;pwned\\x07" in lines[0], lines

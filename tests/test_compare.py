@@ -3,6 +3,8 @@ pairing of controllers, and the command's exit codes (1 regression, 2 bad input,
 
 from __future__ import annotations
 
+import json
+import shutil
 import xml.etree.ElementTree as ET
 
 import numpy as np
@@ -21,6 +23,7 @@ from rig.compare import (
 from rig import runner
 from rig.results import ResultsFile, read_json, write_json
 from rig.testing import run_rig
+from test_plans import find_plan
 
 
 def errors(std: float, n: int = 3000, mean: float = 0.0, seed: int = 0) -> np.ndarray:
@@ -72,16 +75,24 @@ def test_too_few_targets_is_bad_input():
         compare_errors(np.array([0.1]), errors(1.0))
 
 
-def write_run(directory, controllers: dict[str, np.ndarray], plan: str = "random") -> None:
+def write_run(directory, controllers: dict[str, np.ndarray], plan: str = "random", tolerance: float = 2.0,
+              finished: bool = True, seed: int = 0) -> None:
     """A run directory with these errors (X axis) per controller."""
     directory.mkdir(parents=True)
-    runner.RunSpec(plan, list(controllers), 0, runner.plan_options(plan, {"tolerance_um": 2.0})).stamped().save(directory)
+    options = runner.plan_options(plan, {"tolerance_um": tolerance})
+    spec = runner.RunSpec(plan, list(controllers), seed, options).stamped()
+    spec.save(directory)
+    targets = find_plan(plan).target_of(options, seed)  # the plan's own: rows of other targets are another run's
     with ResultsFile(directory / "results.csv") as results:
         for controller, errs in controllers.items():
             for i, e in enumerate(errs):
-                results.append({"plan": plan, "controller": controller, "axis": "X", "index": i, "target_mm": 1.0,
-                                "encoder_mm": 1.0, "reference_mm": 1.0 + float(e) * 1e-3, "error_um": float(e), "settle_time_s": 0.1,
-                                "fine_tune_loops": 0, "pass": abs(e) <= 2, "tick": i})
+                t = targets["X", i] * 1e3
+                results.append({"plan": plan, "controller": controller, "axis": "X", "index": i, "target_mm": t,
+                                "encoder_mm": t, "reference_mm": t + float(e) * 1e-3, "error_um": float(e), "settle_time_s": 0.1,
+                                "fine_tune_loops": 0, "pass": abs(e) <= tolerance, "tick": i})
+    if finished:  # as the runner leaves it: every controller's entry and row count, sealed
+        runner.write_extras(directory, spec, {c: {"stage_ticks": 1000} for c in controllers}
+                            | {"_rows": {c: len(e) for c, e in controllers.items()}, "_wall_time_s": 1.0})
 
 
 @pytest.fixture(scope="module")
@@ -93,6 +104,7 @@ def runs(tmp_path_factory):
     write_run(root / "only-ft", {"smc-ft": errors(1.0, 800, seed=15)})
     write_run(root / "pid-only", {"pid": errors(1.6, 800, seed=17)})
     write_run(root / "other-plan", {"smc": errors(1.0, 800, seed=16)}, plan="fig11")
+    write_run(root / "other-plan-too", {"smc": errors(1.0, 800, seed=18)}, plan="fig11")
     return root
 
 
@@ -101,8 +113,11 @@ def test_controllers_pair_by_name_by_position_or_as_asked(runs):
     assert [(c["controller_a"], c["controller_b"]) for c in same] == [("smc", "smc"), ("smc-ft", "smc-ft")]
     asked = compare_runs([runs / "base", runs / "only-ft"], parse_pairs(["smc=smc-ft"]))
     assert [(c["controller"], c["verdict"]) for c in asked] == [("smc->smc-ft", IMPROVED)]
-    by_name = compare_runs([runs / "only-ft", runs / "other-plan", runs / "worse"])  # the fig11 run has no partner
-    assert [(c["run_b"], c["controller"], c["verdict"]) for c in by_name] == [("worse", "smc-ft", REGRESSED)]
+    by_name = compare_runs([runs / "only-ft", runs / "other-plan", runs / "other-plan-too", runs / "worse"])
+    assert [(c["run_b"], c["controller"], c["verdict"]) for c in by_name] == [
+        ("other-plan-too", "smc", NO_CHANGE), ("worse", "smc-ft", REGRESSED)]
+    with pytest.raises(CompareError, match="other-plan: no other run of its plan to compare with"):
+        compare_runs([runs / "only-ft", runs / "other-plan", runs / "worse"])  # left out, a CI would never see it
     by_position = compare_runs([runs / "pid-only", runs / "only-ft"])  # one controller each
     assert [(c["controller"], c["verdict"]) for c in by_position] == [("pid->smc-ft", IMPROVED)]
     with pytest.raises(CompareError, match="no controller in common.*--pair smc=pid"):
@@ -175,3 +190,97 @@ def test_a_tampered_run_is_one_line_and_exit_2_not_a_regression(runs, tmp_path):
     done = run_rig("compare", str(runs / "base"), str(tampered(runs, tmp_path, "error that contradicts its row")))
     assert done.returncode == 2 and "Traceback" not in done.stderr
     assert len([line for line in done.stderr.splitlines() if line.strip()]) == 1, done.stderr
+
+
+def test_the_same_run_folder_twice_is_refused_however_it_is_named(runs, tmp_path, capsys):
+    from tests.test_cli_inputs import rig_in_process
+
+    link = tmp_path / "base-link"
+    link.symlink_to(runs / "base")
+    for again in (runs / "base", runs / ".." / runs.name / "base", link):
+        with pytest.raises(CompareError, match="are the same run folder"):
+            compare_runs([runs / "base", again])
+    code, lines = rig_in_process(capsys, "compare", runs / "base", runs / "same", link)
+    assert code == 2 and len(lines) == 1 and f"{runs / 'base'} and {link} are the same run folder" in lines[0], lines
+
+
+def test_runs_of_another_stage_station_or_software_are_compared_with_a_caution(runs, tmp_path):
+    stepper = tmp_path / "stepper"
+    write_run(stepper, {"stepper": errors(1.0, 800, seed=20)})
+    spec = runner.RunSpec.load(stepper)
+    spec.station = {"name": "simulated VHX-6000 stepper stage", "simulated": True, "simulator_args": ["--stage", "stepper"]}
+    spec.version = "0.0.9"
+    extras = json.loads((stepper / "extras.json").read_text())
+    spec.save(stepper)
+    runner.write_extras(stepper, spec, extras | {"_params_version": "2026.12-stepper-2"})  # sealed to the new run.json
+    dc = tmp_path / "only-ft"
+    shutil.copytree(runs / "only-ft", dc)
+    same = runner.RunSpec.load(dc)
+    runner.write_extras(dc, same, runner.read_extras(dc, same) | {"_params_version": "2026.12-4"})
+    (found,) = compare_runs([dc, stepper])
+    assert found["controller"] == "smc-ft->stepper"
+    notes = " | ".join(found["notes"])
+    assert "only-ft was measured on a dc stage and stepper on a stepper stage" in notes
+    assert "different stations: name not set vs simulated VHX-6000 stepper stage" in notes
+    assert "simulator_args [] vs ['--stage', 'stepper']" in notes
+    assert "different stagerig versions" in notes and "vs 0.0.9" in notes
+    assert "different simulated-stage parameters versions: 2026.12-4 vs 2026.12-stepper-2" in notes
+    assert {n for c in compare_runs([runs / "base", runs / "same"]) for n in c["notes"]} == set()  # alike
+
+
+def test_compare_files_name_the_tolerance_the_runs_were_scored_at(tmp_path):
+    from rig.compare import write_files
+
+    write_run(tmp_path / "a", {"smc": errors(3.0, 400, seed=1)}, tolerance=5.0)
+    write_run(tmp_path / "b", {"smc": errors(3.0, 400, seed=2)}, tolerance=5.0)
+    write_files(compare_runs([tmp_path / "a", tmp_path / "b"]), tmp_path / "out")
+    md = (tmp_path / "out" / "compare.md").read_text()
+    assert "| % within +-5 um A -> B (p) |" in md and "dashed: +-5 um" in md
+    assert "2 um" not in md
+    assert "dashed: +-5 um" in (tmp_path / "out" / "compare.html").read_text()
+
+
+def test_a_copy_of_a_run_is_compared_with_a_caution_that_it_is_one(runs, tmp_path):
+    copy = tmp_path / "base-copy"
+    shutil.copytree(runs / "base", copy)
+    begun = runner.RunSpec.load(runs / "base").created
+    for found in compare_runs([runs / "base", copy]):
+        assert found["verdict"] == NO_CHANGE
+        assert f"base and base-copy are copies of one run (begun {begun})" in " | ".join(found["notes"])
+    assert not any("copies" in n for c in compare_runs([runs / "base", runs / "same"]) for n in c["notes"])
+
+
+def test_a_run_whose_results_were_cut_is_refused_not_compared(runs, tmp_path):
+    """Rows deleted from a finished controller (its failures, say) would make it look better."""
+    cut = tmp_path / "cut"
+    shutil.copytree(runs / "base", cut)
+    compare_runs([runs / "only-ft", cut])  # all rows there: compared
+    lines = (cut / "results.csv").read_text().splitlines(keepends=True)
+    (cut / "results.csv").write_text("".join(lines[:701] + lines[801:]))  # the header and 700 of smc's 800 rows
+    with pytest.raises(CompareError, match="smc finished with 800 rows and results.csv holds 700: the file was cut"):
+        compare_runs([runs / "only-ft", cut])
+
+
+def test_a_run_that_did_not_finish_is_refused_unless_partial(runs, tmp_path):
+    """A candidate whose stage died after a few targets is no evidence of no change: refused, unless asked."""
+    died = tmp_path / "died"
+    write_run(died, {"smc": errors(1.6, 17, seed=30), "smc-ft": errors(1.0, 17, seed=31)}, finished=False)
+    with pytest.raises(CompareError, match="died is not a finished run .*rig resume .*--partial"):
+        compare_runs([runs / "base", died])
+    found = compare_runs([runs / "base", died], partial=True)
+    assert all("died is not a finished run: it compares what it holds" in c["notes"] for c in found)
+
+
+def test_runs_of_another_seed_are_compared_with_a_caution(runs, tmp_path):
+    write_run(tmp_path / "seed3", {"smc": errors(1.6, 800, seed=40), "smc-ft": errors(1.0, 800, seed=41)}, seed=3)
+    for found in compare_runs([runs / "base", tmp_path / "seed3"]):
+        assert "base and seed3 were measured with different seeds (0 vs 3): other targets on another simulated stage" \
+            in found["notes"]
+
+
+def test_a_folder_name_with_control_characters_is_shown_escaped(runs, tmp_path):
+    forged = tmp_path / "B\x1b[31mRED\nrig: no regression"
+    shutil.copytree(runs / "worse", forged)
+    (found,) = compare_runs([runs / "only-ft", forged])
+    assert found["run_b"] == "B\\x1b[31mRED\\nrig: no regression"
+    assert not any(c in note for note in found["notes"] for c in "\x1b\n")

@@ -8,6 +8,7 @@ from __future__ import annotations
 import contextlib
 import filecmp
 import itertools
+import json
 import os
 import signal
 import subprocess
@@ -24,6 +25,7 @@ from plant_sim.bench import sim_protocol
 from plant_sim.bench.in_process import InProcessStage
 from plant_sim.model import Stage
 from rig import runner
+from rig.errors import RunDirectoryError
 from rig.station import Station
 from rig.testing import (
     ENV,
@@ -142,21 +144,21 @@ def test_a_hand_started_plant_sim_of_another_seed_is_refused_before_anything_is_
 
 @pytest.mark.e2e
 @pytest.mark.vcan
-def test_vcan0_gives_the_same_bytes_as_the_virtual_bus(tmp_path):
+def test_the_rig_picks_vcan0_and_gives_the_same_bytes_as_the_virtual_bus(tmp_path):
     if not vcan0_up():
         if os.environ.get("STAGERIG_REQUIRE_VCAN") == "1":
             pytest.fail("STAGERIG_REQUIRE_VCAN=1 but vcan0 is not up")
         pytest.skip("no vcan0 on this kernel")
-    # small, and a plant-sim given time to start: code in the CI's emulated guest runs 15-50x slower
-    with plant_sim_process("--transport", "socketcan", "--channel", "vcan0", "--speed", "max", "--seed", "3",
-                   timeout_s=600) as endpoints:
-        station = tmp_path / "station.toml"
-        station.write_text(f'plant_sim = true\n[can]\ninterface = "socketcan"\nchannel = "vcan0"\n'
-                           f'[telemetry]\nport = "{endpoints["telemetry"]}"\n')
-        out = tmp_path / "vcan"
-        done = run_rig("run", "random", "-o", "count=4", "--controller", "smc-ft", "--seed", "3", "--rerun", "off",
-                   "--out", str(out), "--station", str(station))
-        assert done.returncode == 0, done.stderr
+    from rig.simulator import best_transport
+
+    assert best_transport() == "socketcan"
+    # small: code in the CI's emulated guest runs 15-50x slower
+    out = tmp_path / "vcan"
+    done = run_rig("run", "random", "-o", "count=4", "--controller", "smc-ft", "--seed", "3", "--rerun", "off",
+                   "--out", str(out), timeout_s=900)
+    assert done.returncode == 0, done.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["controllers"]["smc-ft"]["X"]["n"] == 4 and summary["verdict"] == "pass"
     assert same_bytes(run_on_the_virtual_bus(tmp_path / "virtual", count=4, controllers=("smc-ft",)), out)
 
 
@@ -196,6 +198,25 @@ def test_resume_on_a_real_stage_goes_straight_to_the_first_unfinished_target(tmp
     assert len(targets) == 6 and (out / "results.csv").read_text().startswith("".join(lines[:4]))
     assert [round(m * 1e3, 4) for m in moves] == [round(t, 4) for t in targets[2:]]
 
+
+
+def test_resume_on_a_real_stage_refuses_finished_rows_of_other_targets(tmp_path):
+    """A real stage cannot replay the finished targets to check them; their targets can be checked:
+    results.csv with another seed's rows (copied from last week's folder) is refused, exit 2's kind."""
+    spec = runner.RunSpec(plan="random", controllers=["smc-ft"], seed=1, options=runner.plan_options("random", {"count": 4}))
+    other = runner.RunSpec(plan="random", controllers=["smc-ft"], seed=2, options=spec.options)
+    channel = f"det-{next(_channels)}"
+    with InProcessStage(channel=channel, seed=1, telemetry=True) as sim:
+        station = Station(name="bench", simulated=False, can={"interface": "virtual", "channel": channel},
+                          telemetry_port=sim.telemetry.path)
+        runner.run(other, station, tmp_path / "seed2", rerun="off")
+        runner.run(spec, station, tmp_path / "seed1", rerun="off")
+        kept = (tmp_path / "seed2" / "results.csv").read_text().splitlines(keepends=True)[:3]
+        (tmp_path / "seed1" / "results.csv").write_text("".join(kept))  # two of seed 2's rows
+        (tmp_path / "seed1" / "extras.json").unlink()
+        with pytest.raises(RunDirectoryError, match=r"smc-ft X target 0 is .* mm in this plan and .* mm in results.csv"):
+            runner.run(spec, station, tmp_path / "seed1", rerun="off")
+    assert (tmp_path / "seed1" / "results.csv").read_text() == "".join(kept)  # nothing added
 
 # ---- the lockstep clock, frame by frame ----------------------------------------
 

@@ -119,3 +119,61 @@ def test_resume_records_as_the_run_began(capsys, tmp_path):
     code, lines = rig_in_process(capsys, "resume", out)
     assert code == 0, lines
     assert not list(out.glob("*.rrd"))  # begun with --rerun off: no recording to fill the disk with
+
+
+# ---- a read-only disk: exit 3 saying so, and an archived run's report still read -------------------------
+def read_only(*_args, **_kwargs):
+    raise OSError(errno.EROFS, "Read-only file system")
+
+
+def test_a_new_run_folder_on_a_read_only_disk_is_the_machines_exit_3(capsys, monkeypatch, tmp_path):
+    from pathlib import Path
+
+    monkeypatch.setattr(Path, "mkdir", read_only)
+    for out in (["--out", tmp_path / "new"], []):  # --out, and the default runs/<time>-<plan>/
+        code, lines = rig_in_process(capsys, "run", "random", "-o", "count=2", "--rerun", "off", *out)
+        assert code == 3 and len(lines) == 1 and "Read-only file system" in lines[0], lines
+        assert "once the file system is writable again" in lines[0] and "room" not in lines[0]
+
+
+def test_a_full_disk_still_says_once_there_is_room(capsys, monkeypatch, tmp_path):
+    from pathlib import Path
+
+    monkeypatch.setattr(Path, "mkdir", lambda *_, **__: no_space())
+    code, lines = rig_in_process(capsys, "run", "random", "-o", "count=2", "--rerun", "off", "--out", tmp_path / "new")
+    assert code == 3 and len(lines) == 1 and "once there is room" in lines[0], lines
+
+
+def _read_only_folder(monkeypatch, folder):
+    """os.access as on a read-only mount (root included): no writing in `folder`."""
+    import os
+
+    access = os.access
+    monkeypatch.setattr(os, "access", lambda path, mode, **kw: False if mode & os.W_OK and str(path) == str(folder)
+                        else access(path, mode, **kw))
+
+
+def test_the_report_of_a_run_on_a_read_only_disk_gives_its_verdict_and_writes_nothing(capsys, monkeypatch, tmp_path):
+    from tests.test_run_dirs import random_run_dir
+
+    run = random_run_dir(tmp_path / "archived", errors=[0.1, -0.4, 1.9])
+    assert rig_in_process(capsys, "report", run)[0] == 0
+    before = {p: p.read_bytes() for p in run.rglob("*") if p.is_file()}
+    _read_only_folder(monkeypatch, run)
+    monkeypatch.setattr("rig.results.RunFolderLock.__enter__", read_only)  # what the lock would meet there
+    code, lines = rig_in_process(capsys, "report", run)
+    assert code == 0 and len(lines) == 1 and f"{run} is read-only: its report files are left as they are" in lines[0]
+    assert {p: p.read_bytes() for p in run.rglob("*") if p.is_file()} == before
+
+
+def test_the_read_only_report_prints_the_report_and_exits_by_its_verdict(capsys, monkeypatch, tmp_path):
+    from rig import cli
+    from tests.test_run_dirs import random_run_dir
+
+    run = random_run_dir(tmp_path / "failed", errors=[0.1, -0.4, 2.5])  # 2.5 um: outside +-2 um
+    _read_only_folder(monkeypatch, run)
+    with pytest.raises(SystemExit) as done:
+        cli.main(["report", str(run)])
+    printed = capsys.readouterr()
+    assert done.value.code == 1 and printed.out.startswith("# random: FAIL (spec, +-2 um)")
+    assert "is read-only" in printed.err and not (run / "summary.json").exists() and not (run / "rig.lock").exists()

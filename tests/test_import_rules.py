@@ -15,6 +15,7 @@ from rig.testing import ENV, ROOT
 LAUNCHERS = {
     "rig/campaign.py": "runs simulated stages in-process on the dask workers",
     "rig/lockstep.py": "speaks the simulator's clock protocol (plant_sim/simulator.dbc)",
+    "rig/simulator.py": "starts plant-sim, and asks it first whether it takes the run's arguments",
     "rig/testing/virtual.py": "starts an in-process simulated stage for tests",
 }
 # imports still to go (issue 10): this list only shrinks

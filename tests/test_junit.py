@@ -67,12 +67,68 @@ def test_a_run_that_stopped_early_is_an_error_per_controller(tmp_path):
 
 
 @pytest.mark.e2e
-def test_rig_run_writes_junit_when_the_stage_fails_to_start(tmp_path):
+def test_rig_run_writes_junit_when_the_stage_dies(tmp_path):
+    """A 1 mOhm motor drives the simulation to NaN: the stage dies mid-run (exit 3), and the JUnit file says so.
+    (An argument plant-sim would refuse is bad usage, exit 2, before anything starts: no JUnit file.)"""
     from rig.testing import run_rig
 
     junit = tmp_path / "dead.xml"
     done = run_rig("run", "random", "-o", "count=2", "--out", str(tmp_path / "dead"), "--rerun", "off",
-               "--plant-sim-arg=--no-such-option", "--junit", str(junit))
-    assert done.returncode == 3
+                   '--plant-sim-arg=--params-json={"motor.R": 1e-3}', "--junit", str(junit))
+    assert done.returncode == 3, done.stderr
     (error,) = ET.parse(junit).getroot().iter("error")
     assert "exit code 3" in error.get("message")
+
+
+# ---- --junit never takes a file the rig keeps --------------------------------------------------
+def _finished_runs(tmp_path):
+    from tests.test_run_dirs import random_run_dir
+
+    return (random_run_dir(tmp_path / "a", errors=[0.1, -0.4, 1.9]),
+            random_run_dir(tmp_path / "b", errors=[0.3, 1.2, -1.0]))
+
+
+@pytest.mark.parametrize("command", ["resume", "compare", "run"])
+@pytest.mark.parametrize("name", ["results.csv", "run.json", "run.sha256", "extras.json", "summary.json", "report.md",
+                                  "can-smc-ft.log", "run.rrd", "figures/random-histograms.png", "rig.lock"])
+def test_junit_over_a_file_the_rig_keeps_is_refused_before_anything_runs(capsys, tmp_path, command, name):
+    from tests.test_cli_inputs import rig_in_process
+
+    a, b = _finished_runs(tmp_path)
+    before = {p.name: p.read_bytes() for p in a.iterdir() if p.is_file()}
+    (a / "figures").mkdir()
+    args = {"resume": ["resume", a], "compare": ["compare", b, a],
+            "run": ["run", "random", "-o", "count=3", "--rerun", "off", "--out", a]}[command]
+    code, lines = rig_in_process(capsys, *args, "--junit", a / name)
+    assert code == 2 and len(lines) == 1, lines
+    assert f"--junit {a / name} is a file the rig keeps in the run folder {a}" in lines[0]
+    assert {p.name: p.read_bytes() for p in a.iterdir() if p.is_file()} == before  # not a byte written
+
+
+def test_junit_through_a_link_to_a_run_file_or_over_a_file_of_another_kind_is_refused(capsys, tmp_path):
+    from tests.test_cli_inputs import rig_in_process
+
+    a, b = _finished_runs(tmp_path)
+    link = tmp_path / "link.xml"
+    link.symlink_to(a / "results.csv")
+    code, lines = rig_in_process(capsys, "compare", a, b, "--junit", link)
+    assert code == 2 and len(lines) == 1 and f"keeps in the run folder {a}" in lines[0], lines
+    notes = tmp_path / "notes.txt"
+    notes.write_text("mine\n")
+    code, lines = rig_in_process(capsys, "compare", a, b, "--junit", notes)
+    assert code == 2 and len(lines) == 1 and "is not a JUnit report of the rig" in lines[0], lines
+    assert notes.read_text() == "mine\n"
+    out = tmp_path / "cmp"
+    out.mkdir()
+    code, lines = rig_in_process(capsys, "compare", a, b, "--out", out, "--junit", out / "compare.md")
+    assert code == 2 and len(lines) == 1 and "a file this command writes itself" in lines[0], lines
+
+
+def test_junit_the_rig_wrote_before_or_a_new_name_in_the_run_folder_is_written(capsys, tmp_path):
+    from tests.test_cli_inputs import rig_in_process
+
+    a, b = _finished_runs(tmp_path)
+    for junit in (tmp_path / "ci.xml", tmp_path / "ci.xml", a / "junit.xml"):  # the second time over its own report
+        code, lines = rig_in_process(capsys, "compare", a, b, "--junit", junit)
+        assert code == 0, lines
+        assert ET.parse(junit).getroot().get("name") == "rig compare"

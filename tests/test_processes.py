@@ -184,3 +184,54 @@ def test_a_bus_shut_down_under_a_waiting_call_wakes_it_at_once(waiter):
         call()
     assert time.monotonic() - began < 5.0  # not the 30 s timeout
     client.close()
+
+
+@pytest.mark.e2e
+def test_plant_sim_is_the_installed_one_not_the_current_folders(tmp_path, monkeypatch):
+    """Run from inside another checkout, the rig still starts its own stage model."""
+    other = tmp_path / "plant_sim"
+    other.mkdir()
+    (other / "__init__.py").write_text("raise SystemExit('the plant_sim of the current folder')\n")
+    monkeypatch.chdir(tmp_path)
+    sim = SimulatorProcess(seed=0, speed="max", extra_args=["--no-telemetry"], log_path=tmp_path / "log").start()
+    try:
+        assert sim.endpoints["can"]
+    finally:
+        sim.stop()
+
+
+@pytest.mark.e2e
+def test_a_stage_whose_simulation_raises_is_a_death_with_its_last_word(tmp_path):
+    """A 1 mOhm motor drives the simulation to NaN: plant-sim ends with its error, and the rig says the
+    stage died (exit 3), not that a file could not be written."""
+    from rig.testing import run_rig
+
+    done = run_rig("run", "random", "-o", "count=3", "--rerun", "off", "--out", str(tmp_path / "out"),
+                   '--plant-sim-arg=--params-json={"motor.R": 1e-3}')
+    assert done.returncode == 3, done.stderr
+    assert "the stage died" in done.stdout + done.stderr and "exited with code 70" in done.stdout + done.stderr
+    assert "could not be written" not in done.stdout + done.stderr
+
+
+@pytest.mark.e2e
+def test_targets_beyond_the_stages_travel_are_bad_input_and_leave_no_folder(tmp_path):
+    from rig.testing import run_rig
+
+    done = run_rig("run", "random", "-o", "count=3", "--rerun", "off", "--out", str(tmp_path / "out"),
+                   '--plant-sim-arg=--params-json={"travel.soft_limit": 0.01}')
+    lines = (done.stdout + done.stderr).strip().splitlines()
+    assert done.returncode == 2 and "beyond travel" in lines[-1] and "do not fit this stage's travel" in lines[-1], lines
+    assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.e2e
+def test_a_stage_without_telemetry_is_refused_and_leaves_no_folder(tmp_path):
+    """Nothing to score against: said in one line (exit 2), and no folder that advises a resume."""
+    from rig.testing import run_rig
+
+    done = run_rig("run", "random", "-o", "count=3", "--rerun", "off", "--out", str(tmp_path / "out"),
+                   "--plant-sim-arg=--no-telemetry")
+    lines = (done.stdout + done.stderr).strip().splitlines()
+    assert done.returncode == 2 and len(lines) == 1 and "no telemetry" in lines[0], lines
+    assert "rig resume" not in lines[0]
+    assert not (tmp_path / "out").exists()

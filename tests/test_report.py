@@ -92,6 +92,21 @@ def test_the_whole_sweep_is_judged_against_table2(tmp_path):
     assert "| SMC | fail | reproduced |" in text and "| smc | paper | X std like Table II |" in text
 
 
+def test_an_aborted_run_has_no_paper_verdict_from_the_controllers_that_finished(tmp_path):
+    from rig.report import verdict_line
+
+    out = tmp_path / "aborted"
+    spec = fig11_run(out, 250, {"smc": (1.6, 9.0), "smc-ft": (1.0, 1.9)})
+    write_json(out / "extras.json", {"smc": {"stage_ticks": 1000}, "_rows": {"smc": 2 * 5684}, "_wall_time_s": 3.0,
+                                     "_aborted": {"reason": "StageDied: gone", "at": "2026-12-15T11:00:00+00:00"}})
+    summary = runner.summarize(out, spec)
+    assert summary["outcome"] == "aborted" and summary["paper_verdicts"] == {"smc": "reproduced"}
+    assert summary["paper_verdict"] == "not compared"
+    assert json.loads((out / "summary.json").read_text())["paper_verdict"] == "not compared"
+    assert verdict_line(summary).endswith("paper not compared")
+    assert (out / "report.md").read_text().startswith("# fig11: ABORTED (no verdict)")
+
+
 def test_an_smc_that_never_misses_does_not_reproduce_the_paper():
     perfect = {a: {"n": 5684, "mean_um": 0.0, "std_um": 0.5, "within_tol": 5684, "pct_within_tol": 100.0} for a in "XY"}
     found = find_plan("fig11").paper_measurements("smc", perfect, {"max_multiple": 250})

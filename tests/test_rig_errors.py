@@ -18,7 +18,8 @@ TREE = [cls for _, cls in inspect.getmembers(errors, inspect.isclass) if issubcl
 def test_every_rig_error_is_a_rig_error_with_the_exit_code_of_its_kind():
     assert {cls.__name__ for cls in TREE} == {
         "RigError", "BadInput", "StationError", "RunDirectoryError", "RunError", "StationUnreachable",
-        "SimulatorError", "StageFrozen", "StageDied", "WrongStage", "SettingRefused", "RecordingFailed"}
+        "SimulatorError", "SimulatorNotStarted", "StageFrozen", "StageDied", "WrongStage", "SettingRefused", "RecordingFailed",
+        "BeyondTravel"}
     for cls in TREE:
         assert issubclass(cls, errors.RigError)
         assert cls.exit_code == (errors.EXIT_USAGE if issubclass(cls, errors.BadInput) else errors.EXIT_STAGE), cls
@@ -44,7 +45,9 @@ def test_the_old_homes_still_name_the_same_classes():
      "rig: the Rerun recording could not start"),
     (errors.RecordingFailed("--rerun connect=x: Rerun cannot use this URL", users=True), 2, "rig: --rerun connect=x"),
     (errors.RunError("the station failed"), 3, "RunError: the station failed"),
-    (errors.SimulatorError("plant-sim did not report its endpoints within 120 s"), 3, "SimulatorError: plant-sim"),
+    (errors.SimulatorError("plant-sim's bus went away"), 3, "SimulatorError: plant-sim"),
+    (errors.SimulatorNotStarted("plant-sim did not report its endpoints within 120 s"), 3, "rig: plant-sim did not report"),
+    (errors.BeyondTravel("target 41 mm beyond travel"), 2, "rig: target 41 mm beyond travel"),
     (errors.StageFrozen("the stage stopped answering: no telemetry"), 3, "StageFrozen: the stage stopped"),
     (errors.StageDied("plant-sim was killed (SIGKILL)"), 3, "the stage died: plant-sim was killed"),
     (StageTimeout("no answer from the stage to PING after 4 tries of 1 s"), 3, "StageTimeout: no answer"),

@@ -9,7 +9,7 @@ import pytest
 from drivers import StageError
 from rig import runner
 from rig.report import render
-from rig.results import COLUMNS, ResultsFile, read_results, write_json
+from rig.results import COLUMNS, ResultsFile, RunDirectoryError, put_in_controller_order, read_results, row_problem, write_json
 from rig.station import Station, StationError
 from test_plans import find_plan
 from test_plans.base import Limit, Measurement, PlanContext
@@ -120,8 +120,42 @@ def test_numpy_scalars_are_written_as_plain_numbers(tmp_path):
 
     with ResultsFile(tmp_path / "results.csv") as results:
         results.append({"plan": "random", "controller": "pid", "axis": "X", "index": np.int64(3),
-                        "target_mm": np.float64(1.25), "reference_mm": np.float64(1.2505), "error_um": np.float32(0.5), "pass": np.bool_(True)})
+                        "target_mm": np.float64(1.25), "reference_mm": np.float64(1.2505), "error_um": np.float32(0.5), "pass": np.bool_(True),
+                        "tick": np.int64(7)})
     line = (tmp_path / "results.csv").read_text().splitlines()[1]
     assert "np." not in line
     rows = read_results(tmp_path)
     assert rows["target_mm"].iloc[0] == 1.25 and rows["index"].iloc[0] == 3 and bool(rows["pass"].iloc[0])
+
+
+def test_rows_whose_case_holds_a_line_break_survive_the_reorder(tmp_path):
+    path = tmp_path / "results.csv"
+    with ResultsFile(path) as results:
+        for i, controller in enumerate(["smc-ft", "pid", "smc-ft", "pid"]):
+            results.append({"plan": "tile-scan", "controller": controller, "axis": "X", "index": i // 2,
+                            "case": "lot 7\nrod B\u2028", "target_mm": 1.0, "reference_mm": 1.0, "error_um": 0.0,
+                            "pass": True, "tick": i})
+    put_in_controller_order(path, ["pid", "smc-ft"])
+    rows = read_results(tmp_path)
+    assert rows["controller"].tolist() == ["pid", "pid", "smc-ft", "smc-ft"] and rows["tick"].tolist() == [1, 3, 0, 2]
+    assert set(rows["case"]) == {"lot 7\nrod B\u2028"}
+
+
+@pytest.mark.parametrize("change, why", [
+    ({"settle_time_s": float("nan")}, "settle_time_s is nan"), ({"settle_time_s": -0.1}, "settle_time_s -0.1 is below 0"),
+    ({"fine_tune_loops": 1.5}, "fine_tune_loops 1.5 is not a whole number"), ({"case": 7}, "case 7 is not text")])
+def test_a_row_a_resume_could_not_use_is_not_written(change, why):
+    row = {"plan": "random", "controller": "pid", "axis": "X", "index": 0, "target_mm": 1.0, "reference_mm": 1.0,
+           "error_um": 0.0, "settle_time_s": 0.2, "fine_tune_loops": 0, "pass": True, "tick": 5}
+    assert row_problem(row, "random", "pid", ("X",), set()) is None
+    assert why in row_problem(row | change, "random", "pid", ("X",), set())
+
+
+@pytest.mark.parametrize("column, value", [("index", "1.5"), ("tick", ""), ("settle_time_s", "-1"), ("fine_tune_loops", "0.5")])
+def test_a_results_file_a_resume_could_not_use_is_refused(tmp_path, column, value):
+    with ResultsFile(tmp_path / "results.csv") as results:
+        results.append({"plan": "random", "controller": "pid", "axis": "X", "index": 0, "target_mm": 1.0,
+                        "reference_mm": 1.0, "error_um": 0.0, "settle_time_s": 0.2, "fine_tune_loops": 0, "pass": True,
+                        "tick": 5} | {column: value})
+    with pytest.raises(RunDirectoryError, match=f"line 2: {column} .* is not a"):
+        read_results(tmp_path)

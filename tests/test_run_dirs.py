@@ -22,6 +22,7 @@ from rig import runner
 from rig.report import verdict_line
 from rig.results import ResultsFile, RunDirectoryError, RunFolderLock, read_results, write_json
 from rig.testing import ROOT, run_rig, start_rig, wait_for_rows
+from test_plans import find_plan
 from test_plans.scoring import error_stats
 from tests.test_cli_inputs import rig_in_process
 
@@ -34,11 +35,13 @@ def random_run_dir(path, errors=ERRORS, tolerance=2.0, controllers=("smc-ft",), 
     spec = runner.RunSpec("random", list(controllers), 0, options, station or {}).stamped()
     path.mkdir(exist_ok=True)
     spec.save(path)
+    targets = find_plan("random").target_of(options, 0)  # the plan's own: rows of other targets are another run's
     with ResultsFile(path / "results.csv") as results:
         for controller in controllers:
             for i, e in enumerate(errors):
+                t = targets["X", i] * 1e3
                 results.append({"plan": "random", "controller": controller, "axis": "X", "index": i,
-                                "target_mm": float(i), "encoder_mm": float(i), "reference_mm": i + e * 1e-3,
+                                "target_mm": t, "encoder_mm": t, "reference_mm": t + e * 1e-3,
                                 "error_um": e, "settle_time_s": 0.1, "fine_tune_loops": 0,
                                 "pass": abs(e) <= tolerance, "tick": 100 * i})
     write_json(path / "extras.json", {c: {"stage_ticks": 1000} for c in finished}
@@ -171,7 +174,8 @@ def test_a_torn_last_row_is_cut_before_appending(tmp_path):
     with open(tmp_path / "results.csv", "a") as f:
         f.write("random,smc-ft,X,2,,0.16")  # the crash in the middle of a row
     with ResultsFile(tmp_path / "results.csv") as results:
-        results.append({"plan": "random", "controller": "smc-ft", "axis": "X", "index": 2, "target_mm": 2.0, "reference_mm": 2.0003, "error_um": 0.3, "pass": True})
+        results.append({"plan": "random", "controller": "smc-ft", "axis": "X", "index": 2, "target_mm": 2.0, "reference_mm": 2.0003, "error_um": 0.3, "pass": True,
+                        "tick": 3})
     assert read_results(tmp_path)["index"].tolist() == [0, 1, 2]
 
 
@@ -196,7 +200,7 @@ def test_errors_written_rounded_are_not_taken_for_edits(tmp_path):
     with ResultsFile(tmp_path / "results.csv") as results:  # what the plans write: error from the unrounded mm
         for i, (target_m, reference_m) in enumerate([(0.0123456789, 0.0123456781), (0.0999999994, 0.1000000005)]):
             results.append({"plan": "random", "controller": "pid", "axis": "X", "index": i, "target_mm": target_m * 1e3,
-                            "reference_mm": reference_m * 1e3, "error_um": (reference_m - target_m) * 1e6, "pass": True})
+                            "reference_mm": reference_m * 1e3, "error_um": (reference_m - target_m) * 1e6, "pass": True, "tick": i})
     assert len(read_results(tmp_path)) == 2
 
 
@@ -368,3 +372,153 @@ def test_resume_measures_again_the_row_cut_off_a_finished_run(tmp_path):
     assert again["index"].tolist() == [0, 1, 2] and again.iloc[:2].equals(kept.iloc[:2])  # target 2 measured again
     summary = json.loads((out / "summary.json").read_text())
     assert summary["complete"] and summary["targets_recorded"] == {"smc-ft": 3}
+
+
+# a resume adds rows only to rows of its own stage
+
+def _run_random(out: Path, seed: int, *extra: str) -> Path:
+    done = run_rig("run", "random", "-o", "count=3", "--controller", "smc-ft", "--seed", str(seed), "--rerun", "off",
+                   "--out", str(out), *extra)
+    assert done.returncode == 0, done.stderr
+    return out
+
+
+def _unfinished(path: Path, rows: list[str], **extras) -> Path:
+    """The folder with these results.csv rows and its controller not finished (as an interrupted run leaves it)."""
+    header = (path / "results.csv").read_text().splitlines(keepends=True)[0]
+    (path / "results.csv").write_text(header + "".join(rows))
+    write_json(path / "extras.json", {k: v for k, v in json.loads((path / "extras.json").read_text()).items()
+                                      if k not in ("smc-ft", "_rows", *runner.SEAL)} | extras)  # (unsealed: as by hand)
+    return path
+
+
+@pytest.mark.e2e
+def test_a_resume_refuses_rows_another_stage_measured(tmp_path):
+    """The same targets (seed, plan, options), measured on a stage of other friction: only a replay can tell."""
+    mine = _run_random(tmp_path / "mine", 2)
+    other = _run_random(tmp_path / "rougher", 2, '--plant-sim-arg=--params-json={"friction.Fc": 1.6}')
+    lines = (other / "results.csv").read_text().splitlines(keepends=True)
+    mixed = _unfinished(mine, lines[1:3])  # folders mixed up: the rougher stage's first rows in this run
+    done = run_rig("resume", str(mixed), "--rerun", "off")
+    err = done.stderr.strip().splitlines()
+    assert done.returncode == 2 and len(err) == 1 and "smc-ft X target 0 replayed gives encoder_mm" in err[0], done.stderr
+    assert "measured on another stage" in err[0]
+    assert (mixed / "results.csv").read_text().splitlines(keepends=True) == lines[:3]  # nothing added
+
+
+@pytest.mark.e2e
+def test_a_resume_refuses_rows_of_another_seed_before_it_starts(tmp_path):
+    mine, other = _run_random(tmp_path / "seed2", 2), _run_random(tmp_path / "seed3", 3)
+    lines = (other / "results.csv").read_text().splitlines(keepends=True)
+    mixed = _unfinished(mine, lines[1:3])  # folders mixed up: seed 3's first rows in a seed 2 run
+    done = run_rig("resume", str(mixed), "--rerun", "off")
+    err = done.stderr.strip().splitlines()
+    assert done.returncode == 2 and len(err) == 1 and "X target 0 is" in err[0] and "another run's" in err[0], done.stderr
+    assert (mixed / "results.csv").read_text().splitlines(keepends=True) == lines[:3]  # nothing added
+
+
+@pytest.mark.e2e
+def test_a_resume_on_another_model_version_is_refused(tmp_path):
+    out = _run_random(tmp_path / "old", 2)
+    lines = (out / "results.csv").read_text().splitlines(keepends=True)
+    _unfinished(out, lines[1:3], _params_version="2025.01-1")  # a folder from an older stagerig
+    done = run_rig("resume", str(out), "--rerun", "off")
+    assert done.returncode == 2 and "measured on simulated-stage parameters 2025.01-1" in done.stderr, done.stderr
+    assert (out / "results.csv").read_text().splitlines(keepends=True) == lines[:3]
+
+
+def test_a_resume_with_nothing_left_is_no_session(capsys, tmp_path):
+    path = random_run_dir(tmp_path / "done")
+    code, err = rig_in_process(capsys, "resume", path, "--rerun", "off")
+    assert code in (0, 1), err
+    assert "_sessions" not in json.loads((path / "extras.json").read_text())
+
+
+def test_a_resume_on_a_simulated_station_of_other_arguments_is_refused(capsys, tmp_path):
+    """The simulated stage's arguments make the stage (its parameters, a --unit's, its faults): a
+    resume given a station file without them would measure the rest on another stage."""
+    args = ["--params-json", '{"firmware.fine_tune_max_loops":0}']
+    path = random_run_dir(tmp_path / "run", finished=(), station={"name": "simulated", "simulated": True,
+                                                                  "simulator_args": args})
+    dc = tmp_path / "dc.toml"
+    dc.write_text('name = "simulated"\n[simulator]\nstage = "dc"\n')
+    code, lines = rig_in_process(capsys, "resume", path, "--station", dc, "--rerun", "off")
+    assert code == 2 and len(lines) == 1 and "measured with plant-sim arguments" in lines[0], lines
+    assert "finish the run on the station it began on" in lines[0]
+    assert "_sessions" not in json.loads((path / "extras.json").read_text())  # nothing ran
+
+
+def test_a_finished_folder_of_another_model_version_is_not_reported_as_todays(capsys, tmp_path):
+    """A CI job with a fixed --out, after the stage model changed: last week's rows are not today's verdict."""
+    path = random_run_dir(tmp_path / "old")
+    extras = json.loads((path / "extras.json").read_text())
+    write_json(path / "extras.json", extras | {"_params_version": "2025.01-1"})
+    code, lines = rig_in_process(capsys, "resume", path, "--rerun", "off")  # (rig run --out continues it the same way)
+    assert code == 2 and len(lines) == 1 and "measured on simulated-stage parameters 2025.01-1" in lines[0], lines
+    assert not (path / "summary.json").exists()  # no verdict of it
+
+
+def _sealed(path: Path) -> Path:
+    """The folder's extras.json as the rig writes it: bound to its run and to its content."""
+    spec = runner.RunSpec.load(path)
+    runner.write_extras(path, spec, runner.read_extras(path, spec))
+    return path
+
+
+def test_a_hand_edited_measurement_in_extras_json_is_refused(capsys, tmp_path):
+    path = _sealed(random_run_dir(tmp_path / "run", errors=[0.1, -0.2]))
+    assert report(capsys, path)[0] == 0  # sealed, and read as it was written: a pass
+    extras = json.loads((path / "extras.json").read_text())
+    extras["smc-ft"]["stage_ticks"] = 1001
+    write_json(path / "extras.json", extras)
+    code, lines = rig_in_process(capsys, "report", path)
+    assert code == 2 and len(lines) == 1 and "extras.json was changed after the rig wrote it" in lines[0], lines
+
+
+def test_extras_json_of_another_run_is_refused(capsys, tmp_path):
+    mine = _sealed(random_run_dir(tmp_path / "mine", errors=[0.1, -0.2]))
+    theirs = _sealed(random_run_dir(tmp_path / "theirs", errors=[0.1, -0.2], tolerance=3.0))
+    (mine / "extras.json").write_bytes((theirs / "extras.json").read_bytes())
+    code, lines = rig_in_process(capsys, "report", mine)
+    assert code == 2 and len(lines) == 1 and "extras.json is another run's" in lines[0], lines
+
+
+def test_rows_of_another_seed_in_results_csv_are_refused(capsys, tmp_path):
+    """The rows' own arithmetic holds, but their targets are not the plan's with this run's seed."""
+    path = random_run_dir(tmp_path / "run", errors=[0.1, -0.2, 0.3])
+    spec = runner.RunSpec.load(path)
+    seed1 = find_plan("random").target_of(spec.options, 1)
+    rows = pd.read_csv(path / "results.csv")
+    rows["target_mm"] = [seed1["X", i] * 1e3 for i in rows["index"]]
+    rows["encoder_mm"] = rows["target_mm"]
+    rows["reference_mm"] = rows["target_mm"] + rows["error_um"] * 1e-3
+    rows.to_csv(path / "results.csv", index=False)
+    code, lines = rig_in_process(capsys, "report", path)
+    assert code == 2 and len(lines) == 1 and "X target 0 is" in lines[0], lines
+    assert "plan random with seed 0 and the run's options has" in lines[0] and "the rows are another run's" in lines[0]
+
+
+def test_a_simulated_station_run_with_added_arguments_resumes_with_or_without_its_station(capsys, tmp_path):
+    """A station file's simulated stage, and what the run added to it (--plant-sim-arg, a --unit): run.json
+    has all of it, so `rig resume DIR` needs nothing more, and the station file given again is the same station."""
+    args = ["--stage", "dc", "--params-json", '{"friction.Fc":1.3}']
+    path = random_run_dir(tmp_path / "run", errors=[0.1, -0.2],
+                          station={"name": "sim dc bench", "simulated": True, "simulator_args": args})
+    station = tmp_path / "simdc.toml"
+    station.write_text('name = "sim dc bench"\n[simulator]\nstage = "dc"\n')
+    for given in ([], ["--station", station]):
+        code, lines = rig_in_process(capsys, "resume", path, *given, "--rerun", "off")
+        assert code == 0, (given, lines)
+    station.write_text('name = "sim dc bench"\n[simulator]\nstage = "stepper"\n')
+    code, lines = rig_in_process(capsys, "resume", path, "--station", station, "--rerun", "off")
+    assert code == 2 and len(lines) == 1 and "measured with plant-sim arguments" in lines[0], lines
+
+
+def test_the_report_of_a_run_that_finished_nothing_names_its_controllers(capsys, tmp_path):
+    path = random_run_dir(tmp_path / "killed", errors=[0.1], controllers=("smc", "smc-ft"), finished=())
+    code, _ = rig_in_process(capsys, "report", path)
+    assert code == 4  # no verdict
+    about = (path / "report.md").read_text()
+    line = next(x for x in about.splitlines() if "controllers:" in x)
+    assert line.count("(the simulated firmware's defaults)") == 2, line
+    assert "simulated-stage parameters not recorded" in about

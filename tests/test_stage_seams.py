@@ -132,3 +132,17 @@ def test_a_command_the_stage_refuses_in_the_middle_of_a_plan_is_still_the_stages
     code, lines = rig_in_process(capsys, "run", "random", "-o", "count=5", "--rerun", "off", "--out", tmp_path / "run")
     assert code == 3 and lines[-1].startswith("CommandRejected: BAD_PARAMETER"), lines
     assert "continue with: rig resume" in lines[-1]
+
+
+def test_a_parameters_file_is_recorded_by_its_contents(tmp_path):
+    """run.json keeps what the stage was, not where it was read from: a resume after the file
+    was edited (or removed) runs the stage the run began with."""
+    from rig.cli import _station_with
+    from rig.station import Station
+
+    params = tmp_path / "stage.json"
+    params.write_text('{\n  "friction.Fc": 1.2\n}\n')
+    where = _station_with(Station(), [f"--params-json={params}", "--drop-rate", "0"], None)
+    assert where.simulator_args == ("--params-json", '{"friction.Fc":1.2}', "--drop-rate", "0")
+    params.write_text('{"friction.Fc": 9.9}')
+    assert _station_with(Station(simulator_args=where.simulator_args), [], None) == where

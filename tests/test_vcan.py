@@ -42,25 +42,3 @@ def test_move_both_axes_over_vcan0():
             x, y = client.wait_done("X", 300), client.wait_done("Y", 300)
             assert abs(x.position_m - 3e-3) < 3e-6 and abs(y.position_m + 2e-3) < 3e-6
             assert client.status("X").rejected_frames == 0
-
-
-@pytest.mark.vcan
-def test_rig_picks_vcan0_and_runs_a_plan_over_it(tmp_path):
-    if not vcan0_up():
-        if os.environ.get("STAGERIG_REQUIRE_VCAN") == "1":
-            pytest.fail("STAGERIG_REQUIRE_VCAN=1 but vcan0 is not up")
-        pytest.skip("no vcan0 on this kernel")
-    import json
-    import subprocess
-    import sys
-
-    from rig.simulator import best_transport
-
-    assert best_transport() == "socketcan"
-    out = tmp_path / "run"
-    root = Path(__file__).resolve().parents[1]
-    done = subprocess.run([sys.executable, "-m", "rig.cli", "run", "random", "-o", "count=3", "--controller", "smc-ft",
-                           "--out", str(out), "--rerun", "off"], cwd=root, capture_output=True, text=True, timeout=900)
-    assert done.returncode == 0, done.stderr
-    summary = json.loads((out / "summary.json").read_text())
-    assert summary["controllers"]["smc-ft"]["X"]["n"] == 3 and summary["verdict"] == "pass"

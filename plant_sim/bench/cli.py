@@ -18,10 +18,11 @@ import os
 import signal
 import sys
 import threading
+import traceback
 
 from ..model.any_stage import AnyStage
 from ..model.overrides import load_params_json
-from ..model.params import PARAMS_VERSION
+from ..model.params import PARAMS_VERSION, StageParams
 from ..model.stage import Stage
 from ..model.stepper import StepperStage
 from ..model.stepper_params import STEPPER_PARAMS_VERSION
@@ -31,10 +32,22 @@ from .telemetry_port import TelemetryPort
 from .transports import BusTransport, LossyTransport, SlcanTransport
 
 STAGES = ("dc", "stepper")  # --stage: which simulated stage answers
+EXIT_CRASHED = 70  # the stage's simulation raised (EX_SOFTWARE)
 
 
-def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="plant-sim", description="The simulated XY stage behind CAN and a telemetry pty.")
+class _Refused(ValueError):
+    pass
+
+
+class _CheckingParser(argparse.ArgumentParser):
+    def error(self, message):  # a check (check_arguments), not the command line: no usage, no exit
+        raise _Refused(message)
+
+
+def _parser(checking: bool = False) -> argparse.ArgumentParser:
+    p = (_CheckingParser if checking else argparse.ArgumentParser)(
+        prog="plant-sim", description="The simulated XY stage behind CAN and a telemetry pty.",
+        allow_abbrev=False)  # an option is spelt in full: the rig reads them back from run.json
     p.add_argument("--transport", choices=("socketcan", "slcan", "virtual"), default="slcan")
     p.add_argument("--channel", default=None, help="socketcan interface (default vcan0) or virtual channel")
     p.add_argument("--slcan-ports", type=int, default=2, help="slcan adapters on pseudo-ttys, on one bus")
@@ -92,8 +105,6 @@ def exit_with_parent(stop: threading.Event, parent: int = 0) -> None:
 
 def _transport(args):
     if args.transport == "slcan":
-        if args.slcan_ports < 1:
-            raise SystemExit("plant-sim: --slcan-ports must be at least 1")
         return SlcanTransport(args.slcan_ports)
     import can
 
@@ -101,27 +112,41 @@ def _transport(args):
     return BusTransport(can.Bus(interface=args.transport, channel=channel), channel)
 
 
+def _checked(args: argparse.Namespace) -> StageParams | None:
+    """The stage parameters the arguments give; ValueError says what cannot be used."""
+    parse_speed(args.speed)
+    if not 0.0 <= args.drop_rate < 1.0:
+        raise ValueError("--drop-rate must be in [0, 1)")
+    if args.slcan_ports < 1:
+        raise ValueError("--slcan-ports must be at least 1")
+    params = load_params_json(args.params_json) if args.params_json else None
+    if args.stage == "stepper" and params is not None:
+        raise ValueError("--params-json changes the dc stage's parameters; the stepper stage has none to change")
+    return params
+
+
+def check_arguments(argv: list[str]) -> str | None:
+    """Why plant-sim would refuse these arguments (one line), or None: for whoever starts it."""
+    try:
+        _checked(_parser(checking=True).parse_args(argv))
+    except ValueError as err:
+        return str(err).splitlines()[0]
+    return None
+
+
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     try:
-        parse_speed(args.speed)
+        params = _checked(args)
     except ValueError as err:
         raise SystemExit(f"plant-sim: {err}") from None
-    if not 0.0 <= args.drop_rate < 1.0:
-        raise SystemExit("plant-sim: --drop-rate must be in [0, 1)")
     stop = threading.Event()
     for sig in (signal.SIGTERM, signal.SIGINT):
         signal.signal(sig, lambda *_: stop.set())
     if args.exit_with_parent is not None:
         exit_with_parent(stop, args.exit_with_parent)
 
-    try:
-        params = load_params_json(args.params_json) if args.params_json else None
-    except ValueError as err:
-        raise SystemExit(f"plant-sim: {err}") from None
     if args.stage == "stepper":
-        if params is not None:
-            raise SystemExit("plant-sim: --params-json changes the dc stage's parameters; the stepper stage has none to change")
         stage: AnyStage
         stage, version = StepperStage(seed=args.seed), STEPPER_PARAMS_VERSION
     else:
@@ -138,6 +163,10 @@ def main(argv: list[str] | None = None) -> int:
     print(json.dumps(endpoints), flush=True)
     try:
         server.serve(stop)
+    except Exception:  # at once, its ports open to the end: whoever started it sees a death, not a stop
+        traceback.print_exc()
+        sys.stderr.flush()
+        os._exit(EXIT_CRASHED)
     finally:
         transport.close()
         if telemetry is not None:

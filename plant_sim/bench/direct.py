@@ -44,7 +44,7 @@ def _on_the_wire(name: str, signal: str, value: float, **fields) -> float:
 @functools.lru_cache(maxsize=4096)  # plans send the same targets and gains again and again
 def _decoded(name: str, signal: str, value: float, fields: tuple) -> float:
     try:
-        frame = protocol.encode(name, seq=0, **(dict(fields) | {signal: value}))
+        frame = protocol.encode(name, True, seq=0, **(dict(fields) | {signal: value}))
     except Exception as err:
         raise ValueError(f"{name} {signal}={value} does not fit the protocol: {err}") from None
     return float(protocol.decode(frame, scaling=True)[1][signal])

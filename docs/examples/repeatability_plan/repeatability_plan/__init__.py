@@ -33,8 +33,7 @@ class Repeatability(Plan):
             results = move_and_wait(ctx, {"X": target})
             ticks, reference = reference_after_dwell(ctx, results)
             stage_ticks += ticks
-            if ("X", index) not in ctx.done:  # a resumed run drives it again but has its row already
-                ctx.record_target(target_row(ctx, self.name, "X", index, target, results["X"], reference["X"]))
+            ctx.record_target(target_row(ctx, self.name, "X", index, target, results["X"], reference["X"]))
             ctx.advance(1)
         return {"stage_ticks": stage_ticks}  # what is not in the rows: extras.json keeps it
 
