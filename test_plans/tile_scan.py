@@ -47,6 +47,16 @@ def tiles(case: str):
     return out
 
 
+def moves(case: str):
+    """(x, y, {axis: target}) per tile of the scan: the axes that move to reach it from the tile
+    before (none for the first: the stage is taken there before the scan starts)."""
+    scan = tiles(case)
+    here = scan[0]
+    for x, y in scan:
+        yield x, y, {axis: t for axis, t, now in (("X", x, here[0]), ("Y", y, here[1])) if t != now}
+        here = (x, y)
+
+
 def case_list(text: str) -> list[str]:
     return [c.strip() for c in str(text).split(",") if c.strip()]
 
@@ -72,17 +82,25 @@ class TileScan(Plan):
     def total_steps(self, options: dict) -> int:
         return sum(len(tiles(c)) for c in self.cases(options))
 
+    def target_of(self, options: dict, seed: int) -> dict[tuple[str, int], float]:
+        tiles_before = 0
+        out = {}
+        for case in self.cases(options):
+            for index, (_, _, wanted) in enumerate(moves(case), start=tiles_before):
+                out.update({(axis, index): float(t) for axis, t in wanted.items()})
+            tiles_before += len(tiles(case))
+        return out
+
     def run(self, ctx: PlanContext) -> dict:
         exposure = int(round(float(ctx.options["exposure_ms"]) * 1e-3 / TS))
         times, index = {}, 0
         for case in self.cases(ctx.options):
-            scan = tiles(case)
-            move_and_wait(ctx, {"X": scan[0][0], "Y": scan[0][1]})
-            here = scan[0]
+            first = tiles(case)[0]
+            move_and_wait(ctx, {"X": first[0], "Y": first[1]})
+            here = first
             ticks = 0
             behind = False  # resumed without replay: tiles skipped, the stage not where the next one starts
-            for x, y in scan:
-                wanted = {axis: t for axis, t, now in (("X", x, here[0]), ("Y", y, here[1])) if t != now}
+            for x, y, wanted in moves(case):
                 if ctx.skips(index, wanted):
                     ticks += max((ctx.done[(axis, index)] for axis in wanted), default=0) + exposure
                     behind, here, index = True, (x, y), index + 1

@@ -15,6 +15,7 @@ import pandas as pd
 import pytest
 
 from drivers import protocol
+from test_plans import find_plan
 from rig.testing import recorded_plant_sim_pid, run_rig, same_results, start_rig, wait_for_rows
 
 pytestmark = pytest.mark.e2e  # every test here starts a simulator process or runs the rig
@@ -163,4 +164,16 @@ def test_tile_scan_case_one_smc_ft_is_a_third_faster_than_pid(tmp_path):
     (case,) = summary["cases"]
     assert case["case"] == "I"
     assert case["time_s"]["smc-ft"] <= 0.67 * case["time_s"]["pid"]
+    # every row's target is the one the plan sets there (a tile an axis moves to); one moved is another run's
+    rows = pd.read_csv(out / "results.csv")
+    expected = find_plan("tile-scan").target_of({"cases": "I"}, 0)
+    for controller in ("pid", "smc-ft"):
+        mine = rows[rows["controller"] == controller]
+        assert {(a, int(i)): round(t, 6) for a, i, t in zip(mine["axis"], mine["index"], mine["target_mm"])} == \
+            {key: round(t * 1e3, 6) for key, t in expected.items()}
+    rows.loc[5, ["target_mm", "encoder_mm", "reference_mm"]] += 1.0
+    rows.to_csv(out / "results.csv", index=False)
+    done = run_rig("report", str(out))
+    lines = done.stderr.strip().splitlines()
+    assert done.returncode == 2 and len(lines) == 1 and "the rows are another run's" in lines[0], done.stderr
 
