@@ -125,12 +125,16 @@ STATION_KEYS: dict[str, object] = {"name": None, "simulated": True, "plant_sim":
 
 
 def parse_pairs(pairs: list[str]) -> dict[str, str]:
-    out = {}
+    out: dict[str, str] = {}
     for pair in pairs:
         a, sep, b = pair.partition("=")
         if not sep or not a.strip() or not b.strip():
             raise CompareError(f"--pair takes A_CONTROLLER=B_CONTROLLER, not {pair!r}")
-        out[a.strip()] = b.strip()
+        a, b = a.strip(), b.strip()
+        if out.get(a, b) != b:
+            raise CompareError(f"--pair {a}={out[a]} and --pair {a}={b}: one pair per controller of the first run "
+                               "(which was meant?)")
+        out[a] = b
     return out
 
 
@@ -209,6 +213,19 @@ def compare_errors(a: np.ndarray, b: np.ndarray, tolerance_um: float = TOLERANCE
             "metrics": metrics, "verdict": overall}
 
 
+def unproven_worsening(result: dict, alpha: float) -> list[str]:
+    """The metrics of a comparison that got worse by at least their margin without the change being
+    significant at alpha: with too few targets a regression reads "no change", and must not pass unsaid."""
+    m = result["metrics"]
+    worse = [("% within", "pct_within", -m["pct_within"]["change"]),
+             ("|mean|", "mean_um", abs(m["mean_um"]["b"]) - abs(m["mean_um"]["a"])), ("std", "std_um", m["std_um"]["change"])]
+    unproven = [label for label, key, change in worse if change >= MARGINS[key] and m[key]["verdict"] == NO_CHANGE]
+    if not unproven:
+        return []
+    return [f"{' and '.join(unproven)} worse by at least the margin but not significant at alpha {alpha:g} with "
+            f"{result['n_a']} / {result['n_b']} targets: 'no change' there is too few targets to tell, not evidence"]
+
+
 def check_alpha(alpha: float) -> float:
     """A significance level: 0 < alpha < 1 (0 or 1 and beyond would call nothing or everything significant)."""
     if not (math.isfinite(alpha) and 0.0 < alpha < 1.0):
@@ -247,10 +264,12 @@ def compare_runs(directories: list[Path], pairs: dict[str, str] | None = None, a
                 ea = rows_a[rows_a["axis"] == axis]["error_um"].to_numpy(dtype=float)
                 eb = rows_b[rows_b["axis"] == axis]["error_um"].to_numpy(dtype=float)
                 result = compare_errors(ea, eb, base.tolerance_um, alpha)
+                name = ca if ca == cb else f"{ca}->{cb}"
+                unproven = [f"{run.plan} {base.name} -> {run.name} {name} {axis}: {n}" for n in unproven_worsening(result, alpha)]
                 out.append({"plan": run.plan, "run_a": base.name, "run_b": run.name, "controller_a": ca,
-                            "controller_b": cb, "controller": ca if ca == cb else f"{ca}->{cb}", "axis": axis,
-                            "errors_a": ea, "errors_b": eb, "tolerance_um": base.tolerance_um, "notes": cautions,
-                            **result})
+                            "controller_b": cb, "controller": name, "axis": axis,
+                            "errors_a": ea, "errors_b": eb, "tolerance_um": base.tolerance_um,
+                            "notes": cautions + unproven, **result})
     if len(baselines) == len(runs):
         raise CompareError("give at least two runs of the same plan (the first is the baseline)")
     alone = [run.name for plan, run in baselines.items() if sum(r.plan == plan for r in runs) == 1]

@@ -19,6 +19,7 @@ from rig.compare import (
     compare_runs,
     parse_pairs,
     proportion_test,
+    unproven_worsening,
 )
 from rig import runner
 from rig.results import ResultsFile, read_json, write_json
@@ -113,6 +114,9 @@ def test_controllers_pair_by_name_by_position_or_as_asked(runs):
     assert [(c["controller_a"], c["controller_b"]) for c in same] == [("smc", "smc"), ("smc-ft", "smc-ft")]
     asked = compare_runs([runs / "base", runs / "only-ft"], parse_pairs(["smc=smc-ft"]))
     assert [(c["controller"], c["verdict"]) for c in asked] == [("smc->smc-ft", IMPROVED)]
+    assert parse_pairs(["smc=smc-ft", " smc = smc-ft"]) == {"smc": "smc-ft"}  # said twice, the same pair
+    with pytest.raises(CompareError, match="--pair smc=smc and --pair smc=smc-ft: one pair per controller"):
+        parse_pairs(["smc=smc", "smc=smc-ft"])  # the later would drop the earlier, and its verdict with it
     by_name = compare_runs([runs / "only-ft", runs / "other-plan", runs / "other-plan-too", runs / "worse"])
     assert [(c["run_b"], c["controller"], c["verdict"]) for c in by_name] == [
         ("other-plan-too", "smc", NO_CHANGE), ("worse", "smc-ft", REGRESSED)]
@@ -225,7 +229,27 @@ def test_runs_of_another_stage_station_or_software_are_compared_with_a_caution(r
     assert "simulator_args [] vs ['--stage', 'stepper']" in notes
     assert "different stagerig versions" in notes and "vs 0.0.9" in notes
     assert "different simulated-stage parameters versions: 2026.12-4 vs 2026.12-stepper-2" in notes
-    assert {n for c in compare_runs([runs / "base", runs / "same"]) for n in c["notes"]} == set()  # alike
+    alike = {n for c in compare_runs([runs / "base", runs / "same"]) for n in c["notes"]}
+    assert {n for n in alike if "not significant at alpha" not in n} == set()  # alike (but for chance)
+
+
+def test_a_worsening_too_few_targets_can_show_is_no_change_with_a_caution(capsys, tmp_path):
+    """Every target failing in B, all in in A: with 2 targets each that is not significant at 0.01.
+    'no change' (exit 0) would pass a CI gate on no evidence: the rig says so."""
+    write_run(tmp_path / "a", {"smc": np.array([0.1, -0.2])})
+    write_run(tmp_path / "b", {"smc": np.array([3.0, -4.0])})
+    (found,) = compare_runs([tmp_path / "a", tmp_path / "b"])
+    assert found["verdict"] == NO_CHANGE and found["failures_b"] == 2
+    (note,) = found["notes"]
+    assert "random a -> b smc X: % within and |mean| and std worse by at least the margin but not significant" in note
+    assert "with 2 / 2 targets" in note
+    from tests.test_cli_inputs import rig_in_process
+
+    code, lines = rig_in_process(capsys, "compare", tmp_path / "a", tmp_path / "b", "--out", tmp_path / "cmp")
+    told = (tmp_path / "cmp" / "compare.md").read_text()
+    assert code == 0 and "Take care:" in told and "with 2 / 2 targets" in told, lines
+    same = compare_errors(np.array([0.1, -0.2, 0.3]), np.array([0.2, -0.1, 0.3]))
+    assert same["verdict"] == NO_CHANGE and unproven_worsening(same, 0.01) == []  # no worse by the margins: nothing to say
 
 
 def test_compare_files_name_the_tolerance_the_runs_were_scored_at(tmp_path):
