@@ -4,7 +4,8 @@
     DIR/results.csv    one row per scored target, appended and flushed as each finishes (controllers
                        run side by side interleave theirs; the file is put in controller order at the end)
     DIR/extras.json    per finished controller what its plan returned besides rows; _aborted if it stopped early;
-                       sealed (_run: run.json's digest, _digest: its own), so a copy or an edit is seen
+                       sealed (_run: run.json's digest, _digest: its own), so a copy or an edit is seen, with
+                       each finished controller's row count and rows' digest (_rows, _rows_sha256)
     DIR/summary.json   the scores per controller and the verdict
     DIR/report.md      the tables laid out like the paper's
     DIR/can-<controller>.asc, .log   the CAN traffic (ASC and candump), per controller and session
@@ -19,6 +20,7 @@ from __future__ import annotations
 import csv
 import fcntl
 import fnmatch
+import hashlib
 import io
 import json
 import math
@@ -178,6 +180,23 @@ def put_in_controller_order(path: Path, controllers: list[str]) -> None:
         f.flush()
         os.fsync(f.fileno())
     os.replace(tmp, path)
+
+
+def rows_digest(directory: Path, controller: str) -> str:
+    """sha256 of one controller's rows of results.csv, as written, in the order measured (what
+    extras.json seals when it finishes: rows copied in from another run are seen). A torn last
+    line, another controller's still being written, is not read."""
+    path = Path(directory) / "results.csv"
+    try:
+        text = path.read_text() if path.exists() else ""
+    except (OSError, UnicodeDecodeError) as err:
+        raise RunDirectoryError(f"{path} cannot be read: {err}") from None
+    where = COLUMNS.index("controller")
+    digest = hashlib.sha256()
+    for record in list(csv.reader(io.StringIO(text[: text.rfind("\n") + 1])))[1:]:
+        if len(record) > where and record[where] == controller:
+            digest.update((json.dumps(record) + "\n").encode())
+    return digest.hexdigest()
 
 
 def _cut_torn_last_line(path: Path) -> None:

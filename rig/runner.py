@@ -35,7 +35,7 @@ from .landing_trace import LandingTrace
 from .paper import measurements_of, overall_paper_verdict, paper_verdict, spec_verdict
 from .report import write_report
 from .results import (LOCK_NAME, ResultsFile, RunFolderLock, json_problem, jsonable, put_in_controller_order, read_json,
-                      read_results, replay_differs, row_problem, write_json)
+                      read_results, replay_differs, row_problem, rows_digest, write_json)
 from .simulator import simulated_params_version
 from .station import Station
 
@@ -387,6 +387,7 @@ def _run(spec, station, directory, rerun, rerun_url, progress, plan, extras, pre
                 with shared:
                     extras[controller] = extra
                     extras.setdefault("_rows", {})[controller] = rows
+                    extras.setdefault("_rows_sha256", {})[controller] = rows_digest(directory, controller)
                     if heard is not None:  # a resumed controller's sessions add up
                         before = extras.setdefault("_telemetry", {}).get(controller, {})
                         extras["_telemetry"][controller] = {k: int(v) + int(before.get(k, 0)) for k, v in heard.items()}
@@ -583,7 +584,7 @@ def read_extras(directory: Path, spec: RunSpec | None = None) -> dict:
     for key in SEAL:
         extras.pop(key, None)
     for key, value in extras.items():
-        kind = {"_wall_time_s": (int, float), "_aborted": (dict,), "_rows": (dict,), "_params_version": (str,),
+        kind = {"_wall_time_s": (int, float), "_aborted": (dict,), "_rows": (dict,), "_rows_sha256": (dict,), "_params_version": (str,),
                 "_telemetry": (dict,), "_sessions": (list,)}.get(
             key, (dict,) if key in CONTROLLERS else None)
         if kind is None or not isinstance(value, kind) or isinstance(value, bool):
@@ -591,6 +592,8 @@ def read_extras(directory: Path, spec: RunSpec | None = None) -> dict:
     counts = extras.get("_rows", {})
     if any(c not in CONTROLLERS or isinstance(n, bool) or not isinstance(n, int) or n < 0 for c, n in counts.items()):
         raise RunDirectoryError(f"{path}: '_rows' is not what the rig writes there")
+    if any(c not in CONTROLLERS or not isinstance(d, str) for c, d in extras.get("_rows_sha256", {}).items()):
+        raise RunDirectoryError(f"{path}: '_rows_sha256' is not what the rig writes there")
     return extras
 
 
@@ -667,6 +670,20 @@ def _check_targets(directory: Path, spec: RunSpec, plan, rows) -> None:
                                     "the rows are another run's")
 
 
+def _check_pass(directory: Path, spec: RunSpec, rows) -> None:
+    """RunDirectoryError if a row's pass is not what its error_um and the run's tolerance give (a
+    hand edit): the verdict is scored from error_um, and results.csv handed on must say the same."""
+    tolerance = float(spec.options.get("tolerance_um", TOLERANCE_UM))
+    size = rows["error_um"].abs()
+    said = rows["pass"].astype(bool)
+    wrong = (said & (size > tolerance + 1e-6)) | (~said & (size < tolerance - 1e-6))  # error_um is rounded to 1e-6
+    if wrong.any():
+        row = rows[wrong].iloc[0]
+        raise RunDirectoryError(f"{Path(directory) / 'results.csv'} line {int(rows.index[wrong.to_numpy().argmax()]) + 2}: "
+                                f"pass is {row['pass']} for error_um {row['error_um']} with tolerance_um {tolerance:g}: "
+                                "the row was changed")
+
+
 def score(directory: Path, spec: RunSpec, extras: dict | None = None) -> dict:
     """The run's summary (outcome, verdicts, measurements) from what its folder holds."""
     directory = Path(directory)
@@ -675,6 +692,7 @@ def score(directory: Path, spec: RunSpec, extras: dict | None = None) -> dict:
     plan = find_plan(spec.plan)
     rows = read_results(directory)
     _check_targets(directory, spec, plan, rows)
+    _check_pass(directory, spec, rows)
     controllers, measurements, verdicts, paper_verdicts = {}, {}, {}, {}
     stage_ticks: int | None = 0
     for controller in spec.controllers:
@@ -683,6 +701,10 @@ def score(directory: Path, spec: RunSpec, extras: dict | None = None) -> dict:
         mine = rows[rows["controller"] == controller]
         if len(mine) < extras.get("_rows", {}).get(controller, 0):
             continue  # it finished with more rows than results.csv now holds: not finished (resume measures the rest)
+        sealed = extras.get("_rows_sha256", {}).get(controller)
+        if sealed is not None and sealed != rows_digest(directory, controller):
+            raise RunDirectoryError(f"{directory / 'results.csv'}: the {controller} rows are not the ones it finished "
+                                    "with (extras.json holds their digest): the rows are another run's, or were edited")
         try:
             controllers[controller] = plan.summarize(mine, extras[controller], spec.options)
             found = measurements_of(plan, controller, controllers[controller], spec.options)

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import datetime as dt
 import json
+import shutil
 import os
 import signal
 import subprocess
@@ -388,7 +389,7 @@ def _unfinished(path: Path, rows: list[str], **extras) -> Path:
     header = (path / "results.csv").read_text().splitlines(keepends=True)[0]
     (path / "results.csv").write_text(header + "".join(rows))
     write_json(path / "extras.json", {k: v for k, v in json.loads((path / "extras.json").read_text()).items()
-                                      if k not in ("smc-ft", "_rows", *runner.SEAL)} | extras)  # (unsealed: as by hand)
+                                      if k not in ("smc-ft", "_rows", "_rows_sha256", *runner.SEAL)} | extras)  # (unsealed: as by hand)
     return path
 
 
@@ -404,6 +405,21 @@ def test_a_resume_refuses_rows_another_stage_measured(tmp_path):
     assert done.returncode == 2 and len(err) == 1 and "smc-ft X target 0 replayed gives encoder_mm" in err[0], done.stderr
     assert "measured on another stage" in err[0]
     assert (mixed / "results.csv").read_text().splitlines(keepends=True) == lines[:3]  # nothing added
+
+
+@pytest.mark.e2e
+def test_a_finished_runs_rows_replaced_by_another_runs_are_refused(tmp_path):
+    """The same targets (seed, plan, options), rows consistent in themselves, measured on a stage of
+    other friction: a results.csv copied in from that run is seen by the digest extras.json keeps."""
+    mine = _run_random(tmp_path / "mine", 2)
+    other = _run_random(tmp_path / "rougher", 2, '--plant-sim-arg=--params-json={"friction.Fc": 1.6}')
+    assert (mine / "results.csv").read_bytes() != (other / "results.csv").read_bytes()
+    shutil.copy(other / "results.csv", mine / "results.csv")
+    for command in ("report", "resume"):
+        done = run_rig(command, str(mine), "--rerun", "off") if command == "resume" else run_rig(command, str(mine))
+        err = done.stderr.strip().splitlines()
+        assert done.returncode == 2 and len(err) == 1, done.stderr
+        assert "the smc-ft rows are not the ones it finished with" in err[0], done.stderr
 
 
 @pytest.mark.e2e
@@ -496,6 +512,21 @@ def test_rows_of_another_seed_in_results_csv_are_refused(capsys, tmp_path):
     code, lines = rig_in_process(capsys, "report", path)
     assert code == 2 and len(lines) == 1 and "X target 0 is" in lines[0], lines
     assert "plan random with seed 0 and the run's options has" in lines[0] and "the rows are another run's" in lines[0]
+
+
+@pytest.mark.parametrize("error, said", [(2.5, "True"), (0.1, "False")])
+def test_a_pass_its_error_and_tolerance_do_not_give_is_refused(capsys, tmp_path, error, said):
+    """The verdict is scored from error_um; a results.csv whose pass says otherwise is not handed on."""
+    path = random_run_dir(tmp_path / "run", errors=[0.1, -0.2, error])
+    text = (path / "results.csv").read_text().splitlines(keepends=True)
+    row = text[3].split(",")
+    column = text[0].strip().split(",").index("pass")
+    assert row[column] != said
+    row[column] = said
+    text[3] = ",".join(row)
+    (path / "results.csv").write_text("".join(text))
+    code, lines = rig_in_process(capsys, "report", path)
+    assert code == 2 and len(lines) == 1 and "line 4: pass is" in lines[0] and "the row was changed" in lines[0], lines
 
 
 def test_a_simulated_station_run_with_added_arguments_resumes_with_or_without_its_station(capsys, tmp_path):
