@@ -182,21 +182,21 @@ def put_in_controller_order(path: Path, controllers: list[str]) -> None:
     os.replace(tmp, path)
 
 
-def rows_digest(directory: Path, controller: str) -> str:
-    """sha256 of one controller's rows of results.csv, as written, in the order measured (what
-    extras.json seals when it finishes: rows copied in from another run are seen). A torn last
-    line, another controller's still being written, is not read."""
+def rows_digests(directory: Path) -> dict[str, str]:
+    """sha256 of each controller's rows of results.csv, as written, in the order measured (what
+    extras.json seals when a controller finishes: rows copied in from another run are seen). A
+    torn last line, another controller's still being written, is not read."""
     path = Path(directory) / "results.csv"
     try:
         text = path.read_text() if path.exists() else ""
     except (OSError, UnicodeDecodeError) as err:
         raise RunDirectoryError(f"{path} cannot be read: {err}") from None
     where = COLUMNS.index("controller")
-    digest = hashlib.sha256()
+    digests: dict[str, hashlib._Hash] = {}
     for record in list(csv.reader(io.StringIO(text[: text.rfind("\n") + 1])))[1:]:
-        if len(record) > where and record[where] == controller:
-            digest.update((json.dumps(record) + "\n").encode())
-    return digest.hexdigest()
+        if len(record) > where:
+            digests.setdefault(record[where], hashlib.sha256()).update((json.dumps(record) + "\n").encode())
+    return {controller: digest.hexdigest() for controller, digest in digests.items()}
 
 
 def _cut_torn_last_line(path: Path) -> None:

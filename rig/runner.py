@@ -35,7 +35,7 @@ from .landing_trace import LandingTrace
 from .paper import measurements_of, overall_paper_verdict, paper_verdict, spec_verdict
 from .report import write_report
 from .results import (LOCK_NAME, ResultsFile, RunFolderLock, json_problem, jsonable, put_in_controller_order, read_json,
-                      read_results, replay_differs, row_problem, rows_digest, write_json)
+                      read_results, replay_differs, row_problem, rows_digests, write_json)
 from .simulator import simulated_params_version
 from .station import Station
 
@@ -387,7 +387,7 @@ def _run(spec, station, directory, rerun, rerun_url, progress, plan, extras, pre
                 with shared:
                     extras[controller] = extra
                     extras.setdefault("_rows", {})[controller] = rows
-                    extras.setdefault("_rows_sha256", {})[controller] = rows_digest(directory, controller)
+                    extras.setdefault("_rows_sha256", {})[controller] = rows_digests(directory).get(controller, "")
                     if heard is not None:  # a resumed controller's sessions add up
                         before = extras.setdefault("_telemetry", {}).get(controller, {})
                         extras["_telemetry"][controller] = {k: int(v) + int(before.get(k, 0)) for k, v in heard.items()}
@@ -694,6 +694,7 @@ def score(directory: Path, spec: RunSpec, extras: dict | None = None) -> dict:
     _check_targets(directory, spec, plan, rows)
     _check_pass(directory, spec, rows)
     controllers, measurements, verdicts, paper_verdicts = {}, {}, {}, {}
+    digests = rows_digests(directory) if extras.get("_rows_sha256") else {}
     stage_ticks: int | None = 0
     for controller in spec.controllers:
         if controller not in extras:
@@ -702,7 +703,7 @@ def score(directory: Path, spec: RunSpec, extras: dict | None = None) -> dict:
         if len(mine) < extras.get("_rows", {}).get(controller, 0):
             continue  # it finished with more rows than results.csv now holds: not finished (resume measures the rest)
         sealed = extras.get("_rows_sha256", {}).get(controller)
-        if sealed is not None and sealed != rows_digest(directory, controller):
+        if sealed is not None and sealed != digests.get(controller, ""):
             raise RunDirectoryError(f"{directory / 'results.csv'}: the {controller} rows are not the ones it finished "
                                     "with (extras.json holds their digest): the rows are another run's, or were edited")
         try:
