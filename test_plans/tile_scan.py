@@ -131,6 +131,8 @@ class TileScan(Plan):
 
     def measurements(self, summary: dict, options: dict) -> list[Measurement]:
         out = [Measurement(f"case {c} scan time", t, "s") for c, t in summary["case_times_s"].items()]
+        moves = len(self.target_of(options, 0))  # a row per axis that moves to a tile
+        out.append(Measurement("tile moves scored", summary["tiles_scored"], "", Limit(moves, moves)))
         out.append(Measurement("tiles within tolerance", summary["pct_within_tol"], "%", Limit(100.0, 100.0)))
         return out
 

@@ -171,6 +171,9 @@ def test_tile_scan_case_one_smc_ft_is_a_third_faster_than_pid(tmp_path):
         mine = rows[rows["controller"] == controller]
         assert {(a, int(i)): round(t, 6) for a, i, t in zip(mine["axis"], mine["index"], mine["target_mm"])} == \
             {key: round(t * 1e3, 6) for key, t in expected.items()}
+    for controller in ("pid", "smc-ft"):  # a row per tile move, or the run is no pass
+        (scored,) = [m for m in summary["measurements"][controller] if m["name"] == "tile moves scored"]
+        assert scored["value"] == len(expected) and scored["passed"]
     rows.loc[5, ["target_mm", "encoder_mm", "reference_mm"]] += 1.0
     rows.to_csv(out / "results.csv", index=False)
     done = run_rig("report", str(out))
