@@ -174,3 +174,25 @@ def test_the_telemetry_port_holds_the_stage_only_past_its_high_water_mark():
         assert decoder.counters.frames + port.dropped_frames == sent
     finally:
         port.close()
+
+
+def test_the_slcan_transport_wakes_when_the_telemetry_pty_has_room_and_not_before():
+    """plant-sim waits on the CAN ports and, while telemetry waits in its backlog, on the
+    telemetry pty's room too: it hands the next piece on as soon as the reader took the last."""
+    from plant_sim.bench.transports import SlcanTransport
+
+    transport, port = SlcanTransport(ports=1), TelemetryPort()
+    try:
+        with serial.Serial(port.path, timeout=0.01) as reader:
+            while port.port.write(b"\x00" * 4096):  # fill the pty: nobody reads it yet
+                pass
+            started = time.monotonic()
+            assert transport.receive(0.3, writable=port.port.fileno()) == []
+            assert time.monotonic() - started >= 0.25  # full: no room, no wake (the CAN ports are quiet)
+            reader.read(1 << 16)  # the reader takes what waits
+            started = time.monotonic()
+            assert transport.receive(5.0, writable=port.port.fileno()) == []
+            assert time.monotonic() - started < 2.0  # room: awake long before the wait is over
+    finally:
+        transport.close()
+        port.close()

@@ -33,7 +33,8 @@ TELEMETRY_FRAMES = 2048  # ... and as soon as this many are due, to stay well wi
 STATUS_EVERY_S = 1e-3  # faster than real time: periodic status at most this often in wall time (a real bus
 # could carry no more); a skipped period shows as a gap in STATUS.cycle
 MAX_WAIT_S = 0.02
-BACKLOG_POLL_S = 0.2e-3  # while telemetry waits for the pty (a landing's frames come in one burst)
+BACKLOG_POLL_S = 0.2e-3  # while telemetry waits for the pty (a landing's frames come in one burst), on a
+# transport that cannot also wake when the pty has room (python-can's buses); over slcan it wakes then
 
 
 class Server:
@@ -87,11 +88,15 @@ class Server:
             wait = 0.0  # the host's answer to an event is due: poll for it (a sleeping server wakes late)
             # (not in lockstep: the clock waits for the host anyway, and a spinning server takes
             # the core the host needs to answer)
-        elif not budget:
+        writable = None  # the telemetry pty, while its backlog waits for room there
+        if not budget and not (now < self._reply_until and not self.lockstep):
             self._send_telemetry(now, force=True)  # before waiting, not once a command has come
             if self.telemetry is not None and self.telemetry.backlog:
-                wait = min(wait, BACKLOG_POLL_S)  # the pty takes ~20 KiB at a time: hand it the rest soon
-        frames = self.transport.receive(0.0 if budget else min(max(wait, 0.0), MAX_WAIT_S))
+                if self.transport.wakes_on_writable:  # the pty takes ~12 KiB at a time: the rest as soon as it can
+                    writable = self.telemetry.port.fileno()
+                else:
+                    wait = min(wait, BACKLOG_POLL_S)
+        frames = self.transport.receive(0.0 if budget else min(max(wait, 0.0), MAX_WAIT_S), writable)
         if frames:
             self.pacer.heard(now)
             self._reply_until = float("-inf")
