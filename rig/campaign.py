@@ -344,7 +344,7 @@ class Task:
 def parse_unit_ref(ref: str) -> tuple[CampaignSpec, int]:
     """'SPEC.toml:N' -> (spec, N)."""
     path, sep, number = ref.rpartition(":")
-    if not sep or not number.isdigit():
+    if not sep or not (number.isascii() and number.isdigit()):  # (isdigit alone takes '²')
         raise CampaignError(f"--unit takes SPEC.toml:N (a campaign spec and a unit number), not {ref!r}")
     spec = CampaignSpec.load(path)
     spec.unit(int(number))  # in range

@@ -112,7 +112,7 @@ def earlier_sessions(directory: pathlib.Path) -> list[pathlib.Path]:
     """The recordings of earlier sessions of a resumed run, oldest first."""
     def number(p: pathlib.Path) -> int:
         return int(p.stem.split("-")[-1])
-    found = [p for p in pathlib.Path(directory).glob("run-*.rrd") if p.stem.split("-")[-1].isdigit()]
+    found = [p for p in pathlib.Path(directory).glob("run-*.rrd") if p.stem.split("-")[-1].isascii() and p.stem.split("-")[-1].isdigit()]
     return sorted(found, key=number)
 
 

@@ -18,7 +18,7 @@ CONNECT_PATH = "/proxy"  # the one path a Rerun viewer's gRPC endpoint has
 
 
 def _port(text: str, what: str) -> int:
-    if not text.isdigit() or not 1 <= int(text) <= 65535:
+    if not (text.isascii() and text.isdigit()) or not 1 <= int(text) <= 65535:
         raise ValueError(f"{what}: the port must be a number in 1..65535, not {text!r}")
     return int(text)
 

@@ -676,7 +676,7 @@ def _check_pass(directory: Path, spec: RunSpec, rows) -> None:
     tolerance = float(spec.options.get("tolerance_um", TOLERANCE_UM))
     size = rows["error_um"].abs()
     said = rows["pass"].astype(bool)
-    wrong = (said & (size > tolerance + 1e-6)) | (~said & (size < tolerance - 1e-6))  # error_um is rounded to 1e-6
+    wrong = said != (size <= tolerance)  # (a row's pass is judged on its error_um as written)
     if wrong.any():
         row = rows[wrong].iloc[0]
         raise RunDirectoryError(f"{Path(directory) / 'results.csv'} line {int(rows.index[wrong.to_numpy().argmax()]) + 2}: "

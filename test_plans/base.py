@@ -276,5 +276,6 @@ def target_row(ctx: PlanContext, plan: str, axis: str, index: int, target_m: flo
         "target_mm": target_m * 1e3, "encoder_mm": result.position_m * 1e3,
         "reference_mm": reference_m * 1e3, "error_um": error_um,
         "settle_time_s": result.settle_time_s, "fine_tune_loops": result.fine_tune_loops,
-        "pass": abs(error_um) <= ctx.options.get("tolerance_um", TOLERANCE_UM), "tick": result.tick,
+        # judged on error_um as results.csv holds it (to 1e-6 um), the number the verdict is scored from
+        "pass": abs(round(error_um, 6)) <= ctx.options.get("tolerance_um", TOLERANCE_UM), "tick": result.tick,
     }

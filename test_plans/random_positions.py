@@ -13,6 +13,7 @@ from .targets import random_targets
 # Table III: failures of 1000 random X targets (count, %)
 PAPER_TABLE3 = {"pid": (12, 1.2), "smc-ft": (0, 0.0), "stepper": (1, 0.1)}  # stepper: the Keyence VHX-6000
 PAPER_TABLE3_N = 1000
+PAPER_SPAN_MM = 38.0  # Table III's targets: uniform in +-38 mm
 TABLE3_BANDS = {"pid": Limit(0.5, 3.0), "smc-ft": Limit(0.0, 0.0), "stepper": Limit(0.0, 0.3)}  # % of targets failed, as close as "reproduces" is
 
 
@@ -21,7 +22,7 @@ class RandomPositions(Plan):
 
     name = "random"
     options = {"count": Option(1000, int, 1, 100_000, help="number of targets"),
-               "span_mm": Option(38.0, float, 0.001, TRAVEL_MM, help="targets uniform in +-span_mm"),
+               "span_mm": Option(PAPER_SPAN_MM, float, 0.001, TRAVEL_MM, help="targets uniform in +-span_mm"),
                "tolerance_um": tolerance()}
 
     def targets(self, options: dict, seed: int):
@@ -65,6 +66,9 @@ class RandomPositions(Plan):
         if int(options.get("count", 0)) != PAPER_TABLE3_N:
             return (f"this run has {options.get('count')} targets; the paper's Table III has {PAPER_TABLE3_N}, "
                     f"so its columns are shown for reference, not compared")
+        if float(options.get("span_mm", PAPER_SPAN_MM)) != PAPER_SPAN_MM:
+            return (f"this run's targets are within +-{options.get('span_mm')} mm; the paper's Table III's are within "
+                    f"+-{PAPER_SPAN_MM:g} mm, so its columns are shown for reference, not compared")
         return None
 
     def paper_measurements(self, controller: str, summary: dict, options: dict) -> list[Measurement]:

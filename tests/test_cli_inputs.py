@@ -88,6 +88,8 @@ BAD_RUNS = {
     "rerun serve port 70000": (["random", "-o", "count=5", "--rerun", "serve=127.0.0.1:70000"], "1..65535"),
     "rerun serve port 0": (["random", "--rerun", "serve=127.0.0.1:0"], "1..65535"),
     "rerun serve port text": (["random", "--rerun", "serve=127.0.0.1:http"], "1..65535"),
+    "rerun serve port a superscript digit": (["random", "--rerun", "serve=127.0.0.1:\u00b2"], "the port must be a number"),
+    "unit number a superscript digit": (["random", "--unit", "campaign.toml:\u00b2"], "--unit takes SPEC.toml:N"),
     "rerun serve, IPv6 port 99999": (["random", "--rerun", "serve=[::1]:99999"], "1..65535"),
     "rerun serve, unclosed IPv6": (["random", "--rerun", "serve=[::1:9876"], "brackets"),
     "rerun serve, no such host": (["random", "--rerun", "serve=rig-no-such-host.invalid:9876"], "does not resolve"),

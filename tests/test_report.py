@@ -204,3 +204,13 @@ def test_a_hand_started_plant_sim_and_a_resume_under_other_software_are_said():
     text = render(summary, {"created": "2026-12-15T10:00:00+00:00", "version": "0.2.0", "git_revision": "abc1234"})
     assert "a plant-sim started by hand, with this run's seed" in text
     assert "software: stagerig 0.2.0 (git abc1234); resumed 2026-12-16T09:00:00+00:00 by stagerig 0.3.0 (git def5678)" in text
+
+
+def test_a_random_run_over_another_span_is_not_compared_with_table3():
+    from test_plans import find_plan
+
+    plan = find_plan("random")
+    paper = runner.plan_options("random", {})
+    assert plan.paper_note(paper) is None  # the paper's 1000 targets in +-38 mm: compared
+    note = plan.paper_note(runner.plan_options("random", {"span_mm": 0.01}))
+    assert note is not None and "+-0.01 mm" in note and "not compared" in note

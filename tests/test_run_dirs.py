@@ -553,3 +553,25 @@ def test_the_report_of_a_run_that_finished_nothing_names_its_controllers(capsys,
     line = next(x for x in about.splitlines() if "controllers:" in x)
     assert line.count("(the simulated firmware's defaults)") == 2, line
     assert "simulated-stage parameters not recorded" in about
+
+
+def test_a_rows_pass_is_judged_on_its_error_as_written(capsys, tmp_path):
+    """error_um is written to 1e-6 um and the verdict is scored from it: a row's pass says the same, to the
+    last digit (an error that rounds up past the tolerance fails), and a pass that it does not give is refused."""
+    from types import SimpleNamespace
+
+    from test_plans.base import target_row
+
+    tolerance = 1.7477349999
+    ctx = SimpleNamespace(client=SimpleNamespace(check_move=lambda axis: None), controller="smc-ft",
+                          options={"tolerance_um": tolerance})
+    result = SimpleNamespace(position_m=0.0, settle_time_s=0.1, fine_tune_loops=0, tick=1)
+    row = target_row(ctx, "random", "X", 0, 0.0, result, 1.74773499985e-6)  # within, but 1.747735 um as written
+    assert round(row["error_um"], 6) == 1.747735 and row["pass"] is False
+    path = random_run_dir(tmp_path / "run", errors=[0.1, 1.747735], tolerance=tolerance)
+    code, summary = report(capsys, path)
+    assert code == 1 and summary["verdict"] == "fail"
+    text = (path / "results.csv").read_text().replace(",False,", ",True,")  # the edge row said to pass
+    (path / "results.csv").write_text(text)
+    code, lines = rig_in_process(capsys, "report", path)
+    assert code == 2 and "line 3: pass is True for error_um 1.747735" in lines[0] and "the row was changed" in lines[0]
