@@ -477,9 +477,10 @@ def prepare(spec: CampaignSpec, directory: Path, note: Callable[[str], None] = l
     from .report import installed_version
 
     running = {"params_version": PARAMS_VERSION, "version": installed_version()}
-    stale = ""
+    stale, sealed = "", True  # sealed: its task files say which task they are (campaigns since stagerig recorded)
     if saved.exists():
         held = read_json(saved)
+        sealed = "version" in held
         if held.get("digest") != spec.digest:
             raise CampaignError(f"{directory} holds a different campaign (see its campaign.json): choose another --out")
         stale = _other_software(directory, held, running)
@@ -492,7 +493,7 @@ def prepare(spec: CampaignSpec, directory: Path, note: Callable[[str], None] = l
     todo = []
     for task in spec.tasks():
         done = (directory / "summary" / task.file).exists()
-        why = _damage(directory, task, spec) if done else ""
+        why = _damage(directory, task, spec, sealed) if done else ""
         if stale and (why or not done):  # a finished campaign can still be reported: nothing is mixed
             raise CampaignError(stale)
         if why:
@@ -516,10 +517,12 @@ def _other_software(directory: Path, held: dict, running: dict) -> str:
     return ""
 
 
-def _damage(directory: Path, task: Task, spec: CampaignSpec) -> str:
+def _damage(directory: Path, task: Task, spec: CampaignSpec, sealed: bool = True) -> str:
     """Why a finished task's files cannot be trusted ("" when they can): its summary must read as
-    one row, its targets file must be Parquet holding the rows that summary counts, and both must
-    be this task's (written for it, their rows of its unit: its index, seed and parameters)."""
+    one row, its targets file must be Parquet holding the rows that summary counts, both must
+    be this task's (written for it, their rows of its unit: its index, seed and parameters), and
+    the summary's verdict and figures must be what its targets give. `sealed`: the campaign was begun by
+    a rig that writes each file's task into it (campaigns before that have files that say nothing)."""
     summary, targets = directory / "summary" / task.file, directory / "targets" / task.file
     try:
         summary_table = pq.read_table(summary)
@@ -536,10 +539,28 @@ def _damage(directory: Path, task: Task, spec: CampaignSpec) -> str:
         return f"{targets} cannot be read ({err})"
     if targets_table.num_rows != rows[0]["targets"]:
         return f"{targets} holds {targets_table.num_rows} rows, its summary {rows[0]['targets']}"
-    return _other_task(summary, summary_table, task, spec) or _other_task(targets, targets_table, task, spec)
+    return _other_task(summary, summary_table, task, spec, sealed) or _other_task(targets, targets_table, task, spec, sealed) \
+        or _rescored(summary, rows[0], targets_table, task, spec)
 
 
-def _other_task(path: Path, table: pa.Table, task: Task, spec: CampaignSpec) -> str:
+RESCORED = ("passed", "pct_within_tol", "worst_error_um", "margin_um", "mean_error_um", "std_error_um",
+            "fine_tune_loops", "measurements")  # what a task's summary row says of its targets
+
+
+def _rescored(path: Path, row: dict, targets_table: pa.Table, task: Task, spec: CampaignSpec) -> str:
+    """Why a task's summary row is not what its targets give ("" when it is): its verdict and figures
+    are scored again from them, as rig report scores a run folder from its results.csv."""
+    targets = targets_table.to_pandas().assign(plan=task.plan, controller=task.controller)
+    again = _summary_row(task, spec.unit(task.unit), spec.plans[task.plan], find_plan(task.plan), targets,
+                         {"stage_ticks": row.get("stage_ticks", 0)}, row.get("error") or "")
+    for key in RESCORED:
+        said, given = row.get(key), again[key]
+        if said != given and not (isinstance(said, float) and isinstance(given, float) and math.isnan(said) and math.isnan(given)):
+            return f"{path} says {key} {said!r}, its targets give {given!r}"
+    return ""
+
+
+def _other_task(path: Path, table: pa.Table, task: Task, spec: CampaignSpec, sealed: bool = True) -> str:
     """Why a task file holds another task's rows ("" when they are this task's): its rows are not
     of this task's unit, or another campaign, plan, controller or unit wrote it (files of rigs
     before that was recorded say nothing)."""
@@ -553,6 +574,8 @@ def _other_task(path: Path, table: pa.Table, task: Task, spec: CampaignSpec) -> 
         if other:
             return f"{path} holds another unit's rows: its {name} is {other[0]!r}, unit {task.unit}'s {want[name]!r}"
     written = (table.schema.metadata or {}).get(TASK_KEY)
+    if written is None and sealed:  # saved again by another program (pandas drops it), or another rig's
+        return f"{path} does not say which task it was written for (its {TASK_KEY.decode()} metadata is gone)"
     if written is not None and written != json.dumps(_written_for(task, spec)).encode():
         return f"{path} is another task's file (written for {written.decode(errors='replace')})"
     return ""

@@ -45,7 +45,7 @@ from .errors import (EXIT_STAGE, EXIT_USAGE, BadInput, BeyondTravel, RigError, R
                      failed_write)
 from .rerun_address import check_can_serve, check_connect_url, serve_address
 from .junit import check_target as check_junit_target, compare_junit, run_junit, stopped_junit, write_junit
-from .report import printable, render, run_info, stage_time, telemetry_losses, verdict_line
+from .report import printable, render, run_info, stage_time, telemetry_losses, unchecked_rows, verdict_line
 from .results import RunFolderLock
 from .simulator import params_inlined, plant_sim_refuses
 from .station import Station
@@ -181,8 +181,9 @@ def _execute(call, directory: Path, discard: bool = False, remove_folder: bool =
                       f"continue with: rig resume {escape(str(directory))}")
         raise typer.Exit(getattr(err, "exit_code", EXIT_STAGE))
     colour = "green" if summary["outcome"] == "pass" else "red"
-    if losses := telemetry_losses(summary):
-        console.print(f"[yellow]{escape(losses)}[/]", highlight=False, soft_wrap=True)
+    for caution in (telemetry_losses(summary), unchecked_rows(summary)):
+        if caution:
+            console.print(f"[yellow]{escape(caution)}[/]", highlight=False, soft_wrap=True)
     console.print(f"[{colour}]{escape(verdict_line(summary))}[/]; {stage_time(summary)}, "
                   f"wall {summary['wall_time_s']:.1f} s -> {escape(str(directory))}/report.html")
     return summary

@@ -124,6 +124,24 @@ def _cautions(a: Run, b: Run) -> list[str]:
 STATION_KEYS: dict[str, object] = {"name": None, "simulated": True, "plant_sim": False, "reference": None, "simulator_args": []}
 
 
+def _left_out(a: Run, b: Run, paired: list[tuple[str, str]], asked: bool) -> list[str]:
+    """Cautions for what either run measured that no comparison covers: a controller without a
+    counterpart (or not --pair'ed), an axis the other run's counterpart has not."""
+    out = []
+    for run, side in ((a, 0), (b, 1)):
+        left = [c for c in run.controllers if c not in {pair[side] for pair in paired}]
+        if left:
+            why = "no --pair names it" if asked else "the other run has none of that name"
+            out.append(f"{', '.join(left)} of {run.name}: not compared ({why}), so not in this comparison's verdict")
+    for ca, cb in paired:
+        axes_a = set(a.rows.loc[a.rows["controller"] == ca, "axis"])
+        axes_b = set(b.rows.loc[b.rows["controller"] == cb, "axis"])
+        if axes_a != axes_b:
+            out.append(f"{ca} {'->' + cb + ' ' if ca != cb else ''}axis {', '.join(sorted(axes_a ^ axes_b))}: measured in one run "
+                       f"only, not compared")
+    return out
+
+
 def parse_pairs(pairs: list[str]) -> dict[str, str]:
     out: dict[str, str] = {}
     for pair in pairs:
@@ -257,8 +275,9 @@ def compare_runs(directories: list[Path], pairs: dict[str, str] | None = None, a
         if base.tolerance_um != run.tolerance_um:
             raise CompareError(f"{base.name} and {run.name} score against different tolerances "
                                f"({base.tolerance_um:g} and {run.tolerance_um:g} um)")
-        cautions = _cautions(base, run)
-        for ca, cb in pairing(base, run, pairs or {}):
+        paired = pairing(base, run, pairs or {})
+        cautions = _cautions(base, run) + _left_out(base, run, paired, bool(pairs))
+        for ca, cb in paired:
             rows_a, rows_b = base.rows[base.rows["controller"] == ca], run.rows[run.rows["controller"] == cb]
             for axis in sorted(set(rows_a["axis"]) & set(rows_b["axis"])):
                 ea = rows_a[rows_a["axis"] == axis]["error_um"].to_numpy(dtype=float)

@@ -138,6 +138,7 @@ def _about(summary: dict, run: dict) -> list[str]:
             f"controllers: {_controllers(summary, run.get('controllers', []))}",
             f"outcome: {outcome}",
             *([f"**{losses}**"] if (losses := telemetry_losses(summary)) else []),
+            *([f"**{unchecked}**"] if (unchecked := unchecked_rows(summary)) else []),
             (f"{stage_time(summary)}, wall time {summary.get('wall_time_s', 0):.1f} s "
             f"(all controllers together): {STAGE_TIME}")]
 
@@ -156,6 +157,18 @@ def telemetry_losses(summary: dict) -> str | None:
                      for c, n in lost.items())
     return (f"telemetry incomplete ({each}): the recording and telemetry file miss those frames; the scores come "
             "from frames that came")
+
+
+def unchecked_rows(summary: dict) -> str | None:
+    """The rows a resumed run took as results.csv held them, if any: measured before an interruption
+    on a stage that cannot replay them (a real one), so nothing checked that they are still what the
+    rig wrote (a simulated stage replays every kept target and refuses one that differs)."""
+    taken = {c: n for c, n in summary.get("unchecked_rows", {}).items() if n}
+    if not taken:
+        return None
+    each = ", ".join(f"{n} of {c}" for c, n in taken.items())
+    return (f"resumed on a real stage: {each} rows measured before the interruption are scored as results.csv "
+            "held them, unchecked (a real stage cannot replay them)")
 
 
 def stage_time(summary: dict) -> str:

@@ -33,7 +33,7 @@ from .figures import draw_figures
 from .html_report import write_html_report
 from .landing_trace import LandingTrace
 from .paper import measurements_of, overall_paper_verdict, paper_verdict, spec_verdict
-from .report import write_report
+from .report import printable, write_report
 from .results import (LOCK_NAME, ResultsFile, RunFolderLock, json_problem, jsonable, put_in_controller_order, read_json,
                       read_results, replay_differs, row_problem, rows_digests, write_json)
 from .simulator import simulated_params_version
@@ -93,19 +93,28 @@ class RunSpec:
                                     f"run.json cannot be trusted") from None
         except (OSError, UnicodeDecodeError) as err:
             raise RunDirectoryError(f"{digest_path} cannot be read: {err}") from None
+        began, _, stamp = began.partition("\n")  # (a folder of a rig before the stamp was sealed has one line)
         if began != spec.digest():
             raise RunDirectoryError(f"{path}: run.json was changed after the run began (it no longer matches {DIGEST_NAME})")
+        if stamp and stamp.strip() != spec.stamp_digest():
+            raise RunDirectoryError(f"{path}: run.json's created, version or git_revision was changed after the run began "
+                                    f"(it no longer matches {DIGEST_NAME})")
         return spec
 
     def save(self, directory: Path) -> None:
         """run.json and its digest, written once when the run begins."""
-        (Path(directory) / DIGEST_NAME).write_text(self.digest() + "\n")
+        (Path(directory) / DIGEST_NAME).write_text(self.digest() + "\n" + self.stamp_digest() + "\n")
         write_json(Path(directory) / "run.json", self.as_dict())
 
     def digest(self) -> str:
         """sha256 of what makes the run (WHAT), as run.json holds it."""
         what = json.dumps({k: getattr(self, k) for k in self.WHAT}, sort_keys=True, default=str)
         return hashlib.sha256(what.encode()).hexdigest()
+
+    def stamp_digest(self) -> str:
+        """sha256 of all that run.json holds, when and with what the run began included: this run, not
+        another of the same plan, seed and options."""
+        return hashlib.sha256(json.dumps(self.as_dict(), sort_keys=True, default=str).encode()).hexdigest()
 
     def as_dict(self) -> dict:
         return {k: getattr(self, k) for k in (*self.WHAT, "created", "version", "git_revision")}
@@ -364,6 +373,10 @@ def _run(spec, station, directory, rerun, rerun_url, progress, plan, extras, pre
                             if len(previous):
                                 _same_params(directory, extras, version)
                             extras["_params_version"] = version
+                    if len(mine) and not conn.deterministic:  # kept as results.csv holds them: said in the summary
+                        with shared:
+                            taken = extras.setdefault("_unchecked", {})
+                            taken[controller] = max(int(taken.get(controller, 0)), len(mine))
                     _send_settings(conn, controller, spec.options)
                     client = LandingTrace(conn.client, int(spec.options.get("landing_trace", 0)),  # sets the rates
                                           int(spec.options["telemetry_divider"]))
@@ -554,7 +567,8 @@ def _connect(stack: contextlib.ExitStack, station: Station, seed: int, directory
                                  f"{str(err).splitlines()[0] if str(err) else type(err).__name__}") from None
 
 
-SEAL = ("_run", "_digest")  # extras.json's: the digest of the run it is of (run.json's), and of its own content
+SEAL = ("_run", "_created", "_digest")  # extras.json's: the digest of the run it is of (run.json's), when that run
+# began (another run of the same spec is another run), and the digest of its own content
 
 
 def _extras_digest(extras: dict) -> str:
@@ -565,7 +579,7 @@ def _extras_digest(extras: dict) -> str:
 def write_extras(directory: Path, spec: RunSpec, extras: dict) -> None:
     """extras.json, sealed: bound to its run and to its content, so that a copy from another run or
     a hand-edited measurement is seen when it is read."""
-    sealed = {k: v for k, v in extras.items() if k not in SEAL} | {"_run": spec.digest()}
+    sealed = {k: v for k, v in extras.items() if k not in SEAL} | {"_run": spec.digest(), "_created": spec.created}
     write_json(Path(directory) / "extras.json", sealed | {"_digest": _extras_digest(sealed)})
 
 
@@ -581,17 +595,23 @@ def read_extras(directory: Path, spec: RunSpec | None = None) -> dict:
     if spec is not None and "_run" in extras and extras["_run"] != spec.digest():
         raise RunDirectoryError(f"{path} is another run's (its run.json differs from this folder's): "
                                 "its measurements are not this run's")
+    if spec is not None and "_created" in extras and extras["_created"] != spec.created:
+        raise RunDirectoryError(f"{path} is another run's (one begun {printable(extras['_created'])}, this folder's run began "
+                                f"{spec.created}): its measurements are not this run's")
     for key in SEAL:
         extras.pop(key, None)
     for key, value in extras.items():
         kind = {"_wall_time_s": (int, float), "_aborted": (dict,), "_rows": (dict,), "_rows_sha256": (dict,), "_params_version": (str,),
-                "_telemetry": (dict,), "_sessions": (list,)}.get(
+                "_telemetry": (dict,), "_sessions": (list,), "_unchecked": (dict,)}.get(
             key, (dict,) if key in CONTROLLERS else None)
         if kind is None or not isinstance(value, kind) or isinstance(value, bool):
             raise RunDirectoryError(f"{path}: {key!r} is not what the rig writes there")
     counts = extras.get("_rows", {})
     if any(c not in CONTROLLERS or isinstance(n, bool) or not isinstance(n, int) or n < 0 for c, n in counts.items()):
         raise RunDirectoryError(f"{path}: '_rows' is not what the rig writes there")
+    if any(c not in CONTROLLERS or isinstance(n, bool) or not isinstance(n, int) or n < 0
+           for c, n in extras.get("_unchecked", {}).items()):
+        raise RunDirectoryError(f"{path}: '_unchecked' is not what the rig writes there")
     if any(c not in CONTROLLERS or not isinstance(d, str) for c, d in extras.get("_rows_sha256", {}).items()):
         raise RunDirectoryError(f"{path}: '_rows_sha256' is not what the rig writes there")
     return extras
@@ -735,6 +755,7 @@ def score(directory: Path, spec: RunSpec, extras: dict | None = None) -> dict:
         "params_version": extras.get("_params_version"), "created": spec.created, "version": spec.version,
         "telemetry": extras.get("_telemetry", {}),  # per controller: the reader's counters (frames, frames_lost, ...)
         "resumed": extras.get("_sessions", []),  # each later session: when, and the software that measured on
+        "unchecked_rows": extras.get("_unchecked", {}),  # per controller: rows a resume on a real stage took unchecked
         "git_revision": spec.git_revision,
         "controllers": controllers, "verdicts": verdicts, "measurements": measurements,
         # a verdict on the paper needs every controller: one from those that finished would read as the run's

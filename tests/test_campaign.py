@@ -183,17 +183,31 @@ def test_a_normal_drawing_out_of_range_is_refused_by_rig_campaign(capsys, tmp_pa
 
 
 # ---- a campaign directory whose files were damaged -------------------------------------------
+def save_task_files(spec: CampaignSpec, directory: Path, task: campaign.Task, passed: bool = True) -> None:
+    """A task's files as `execute` leaves them, without running it: every target of its unit, all within
+    0.3 um (or all 3 um out, when it is to fail), and the summary row they give."""
+    from test_plans import find_plan
+
+    unit, plan, options = spec.unit(task.unit), find_plan(task.plan), spec.plans[task.plan]
+    errors = (0.1, -0.2, 0.3, 0.0) if passed else (3.0,)
+    rows = [{"plan": task.plan, "controller": task.controller, "axis": axis, "index": index, "target_mm": t * 1e3,
+             "encoder_mm": t * 1e3, "reference_mm": t * 1e3 + e * 1e-3, "error_um": e, "settle_time_s": 0.1,
+             "fine_tune_loops": 0, "pass": abs(e) <= 2.0, "tick": 100 * n}
+            for n, ((axis, index), t) in enumerate(sorted(plan.target_of(options, unit["seed"]).items()))
+            for e in [errors[n % len(errors)]]]
+    targets = pd.DataFrame(rows)
+    summary = campaign._summary_row(task, unit, options, plan, targets, {"stage_ticks": 1000}, "")
+    assert summary["passed"] == passed
+    campaign.save_result(directory, spec, task, targets.drop(columns=["plan", "controller"]).assign(unit=task.unit, **unit),
+                         pd.DataFrame([summary]))
+
+
 def fake_campaign(directory: Path, units: int = 3) -> CampaignSpec:
     """A campaign directory as `execute` leaves it, every task done (and passed), without running any."""
     spec = CampaignSpec.load(write_spec(directory.parent, SPEC.replace("units = 2", f"units = {units}")))
     campaign.prepare(spec, directory)
     for task in spec.tasks():
-        unit = spec.unit(task.unit)
-        targets = pd.DataFrame({"axis": ["X"] * 4, "index": range(4), "error_um": [0.1, -0.2, 0.3, 0.0], "unit": task.unit,
-                                **unit})
-        summary = pd.DataFrame([{"unit": task.unit, "passed": True, "error": "", "targets": 4, "pct_within_tol": 100.0,
-                                 "worst_error_um": 0.3, "margin_um": 1.7, **unit}])
-        campaign.save_result(directory, spec, task, targets, summary)
+        save_task_files(spec, directory, task)
     return spec
 
 
@@ -212,7 +226,7 @@ DAMAGE = {
                             "cannot be read"),
     "targets deleted": ("targets", lambda path: path.unlink(), "is missing"),
     "targets of another task": ("targets", lambda path: campaign._write_parquet(pd.DataFrame({"unit": [1]}), path),
-                                "holds 1 rows, its summary 4"),
+                                "holds 1 rows, its summary 3000"),
     "summary empty": ("summary", lambda path: path.write_bytes(b""), "cannot be read"),
 }
 

@@ -3,7 +3,6 @@ refused, and units that happen to be the same stage count once in the yield."""
 
 from __future__ import annotations
 
-import pandas as pd
 
 from rig import campaign
 from rig.campaign import CampaignSpec
@@ -29,13 +28,11 @@ def test_a_spec_whose_units_are_all_one_stage_is_refused_in_one_line_exit_2(caps
 
 def finished(spec: CampaignSpec, directory, passed) -> None:
     """The campaign's directory with every task done, as `execute` leaves it, without running any."""
+    from tests.test_campaign import save_task_files
+
     campaign.prepare(spec, directory)
     for task in spec.tasks():
-        unit = spec.unit(task.unit)
-        targets = pd.DataFrame({"axis": ["X"], "index": [0], "error_um": [0.1], "unit": task.unit, **unit})
-        summary = pd.DataFrame([{"unit": task.unit, "passed": passed(unit), "error": "", "targets": 1,
-                                 "pct_within_tol": 100.0, "worst_error_um": 0.1, "margin_um": 1.9, **unit}])
-        campaign.save_result(directory, spec, task, targets, summary)
+        save_task_files(spec, directory, task, passed(spec.unit(task.unit)))
 
 
 def test_units_that_are_the_same_stage_count_once_in_the_yield(capsys, tmp_path):

@@ -71,9 +71,16 @@ def rewrite(path, frame: pd.DataFrame | None = None, written_for: dict | None = 
     campaign._write_parquet(table.to_pandas() if frame is None else frame, path, written_for)
 
 
+def older_rigs(directory) -> None:
+    """The campaign as a rig before stagerig recorded its version (and each file's task) began it."""
+    held = json.loads((directory / "campaign.json").read_text())
+    (directory / "campaign.json").write_text(json.dumps({k: v for k, v in held.items() if k != "version"}))
+
+
 def test_another_units_file_of_an_older_rig_is_known_by_its_rows(tmp_path):
     directory = tmp_path / "c"
     spec = fake_campaign(directory)
+    older_rigs(directory)
     for part in ("summary", "targets"):
         rewrite(directory / part / Task("fig11", "smc-ft", 2).file)  # no record of the task
         shutil.copy(directory / part / Task("fig11", "smc-ft", 2).file, directory / part / Task("fig11", "smc-ft", 1).file)
@@ -114,3 +121,32 @@ def test_rows_not_of_the_units_parameters_are_run_again(tmp_path, change, says):
         assert len(notes) == 1 and str(path) in notes[0] and says in notes[0], (part, notes)
         fake_campaign(directory)  # whole again
         assert campaign.prepare(spec, directory) == []
+
+
+@pytest.mark.parametrize("part", ["summary", "targets"])
+def test_a_file_saved_again_without_its_task_is_run_again(tmp_path, part):
+    """pandas' to_parquet drops the task a file was written for: then nothing says which controller's
+    or plan's rows it holds (the rows do not), so the task is run again."""
+    directory = tmp_path / "c"
+    spec = fake_campaign(directory)
+    task = Task("fig11", "smc-ft", 1)
+    path = directory / part / task.file
+    pd.read_parquet(path).to_parquet(path, index=False)
+    notes: list[str] = []
+    assert campaign.prepare(spec, directory, notes.append) == [task]
+    assert len(notes) == 1 and f"{path} does not say which task it was written for" in notes[0], notes
+
+
+@pytest.mark.parametrize("key, value", [("passed", False), ("pct_within_tol", 99.0), ("worst_error_um", 0.2),
+                                        ("mean_error_um", 0.0), ("measurements", "[]")])
+def test_a_summary_its_targets_do_not_give_is_run_again(tmp_path, key, value):
+    """A task's verdict and figures are scored again from its targets: a summary row that says
+    otherwise (a hand edit) is not counted."""
+    directory = tmp_path / "c"
+    spec = fake_campaign(directory)
+    task = Task("fig11", "smc-ft", 2)
+    path = directory / "summary" / task.file
+    rewrite(path, pd.read_parquet(path).assign(**{key: value}), campaign._written_for(task, spec))
+    notes: list[str] = []
+    assert campaign.prepare(spec, directory, notes.append) == [task]
+    assert len(notes) == 1 and f"{path} says {key} {value!r}, its targets give" in notes[0], notes

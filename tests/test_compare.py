@@ -308,3 +308,17 @@ def test_a_folder_name_with_control_characters_is_shown_escaped(runs, tmp_path):
     (found,) = compare_runs([runs / "only-ft", forged])
     assert found["run_b"] == "B\\x1b[31mRED\\nrig: no regression"
     assert not any(c in note for note in found["notes"] for c in "\x1b\n")
+
+
+def test_a_controller_or_axis_no_comparison_covers_is_said(tmp_path):
+    """A baseline's controller without a counterpart in the candidate, or one a --pair leaves out, is
+    not in the verdict (a regression there would go unseen): each comparison says so."""
+    write_run(tmp_path / "a", {"smc": errors(1.6, 400, seed=1), "smc-ft": errors(1.0, 400, seed=2)})
+    write_run(tmp_path / "b", {"smc": errors(1.6, 400, seed=3)})
+    (found,) = compare_runs([tmp_path / "a", tmp_path / "b"])
+    assert "smc-ft of a: not compared (the other run has none of that name)" in " | ".join(found["notes"])
+    write_run(tmp_path / "c", {"smc": errors(3.0, 400, seed=4), "smc-ft": errors(1.0, 400, seed=5)})
+    (found,) = compare_runs([tmp_path / "a", tmp_path / "c"], {"smc-ft": "smc-ft"})
+    notes = " | ".join(found["notes"])
+    assert "smc of a: not compared (no --pair names it)" in notes and "smc of c: not compared" in notes
+    assert not any("not compared" in n for c in compare_runs([tmp_path / "a", tmp_path / "c"]) for n in c["notes"])

@@ -190,7 +190,11 @@ def test_resume_on_a_real_stage_goes_straight_to_the_first_unfinished_target(tmp
         lines = (out / "results.csv").read_text().splitlines(keepends=True)
         (out / "results.csv").write_text("".join(lines[:4]))  # as if it died after 3 targets
         (out / "extras.json").unlink()
-        runner.run(spec, station, out, rerun="off")
+        summary = runner.run(spec, station, out, rerun="off")
+    # the 3 kept rows could not be replayed: the summary, the report and the run's last lines say so
+    assert summary["unchecked_rows"] == {"smc-ft": 3}
+    assert "3 of smc-ft rows measured before the interruption are scored as results.csv held them, unchecked" \
+        in (out / "report.md").read_text()
     frames = list(can.LogReader(str(out / "can-smc-ft-2.asc")))  # the resume's own CAN trace
     moves = [protocol.decode(f, scaling=True)[1]["target"] for f in frames
              if f.arbitration_id == protocol.message("MOVE").frame_id and not f.is_rx]

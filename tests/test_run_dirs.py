@@ -575,3 +575,20 @@ def test_a_rows_pass_is_judged_on_its_error_as_written(capsys, tmp_path):
     (path / "results.csv").write_text(text)
     code, lines = rig_in_process(capsys, "report", path)
     assert code == 2 and "line 3: pass is True for error_um 1.747735" in lines[0] and "the row was changed" in lines[0]
+
+
+def test_measurements_of_another_run_of_the_same_plan_seed_and_options_are_refused(capsys, tmp_path):
+    """Two runs of one spec (a bench run twice) are two runs: extras.json and results.csv copied from one
+    into the other's folder are refused, as is an edit of when (or with what) a run began."""
+    a, b = random_run_dir(tmp_path / "a", errors=[0.1, -0.4, 1.9]), random_run_dir(tmp_path / "b", errors=[0.1, -0.4, 2.5])
+    for path in (a, b):  # sealed, as the rig writes it
+        runner.write_extras(path, runner.RunSpec.load(path), json.loads((path / "extras.json").read_text()))
+    assert report(capsys, a)[0] == 0 and report(capsys, b)[0] == 1  # a passes, b fails
+    shutil.copy(b / "extras.json", a / "extras.json")
+    shutil.copy(b / "results.csv", a / "results.csv")
+    code, lines = rig_in_process(capsys, "report", a)
+    assert code == 2 and len(lines) == 1 and "is another run's (one begun" in lines[0], lines
+    held = json.loads((b / "run.json").read_text())
+    (b / "run.json").write_text(json.dumps(held | {"created": "2026-01-01T00:00:00.000000+00:00"}))
+    code, lines = rig_in_process(capsys, "report", b)
+    assert code == 2 and len(lines) == 1 and "created, version or git_revision was changed" in lines[0], lines
