@@ -251,7 +251,8 @@ def run_command(
     plan: str = typer.Argument(..., help=f"one of: {', '.join(plan_names())} (`rig plans` lists their options)"),
     controller: Optional[str] = typer.Option(None, help="pid, smc, smc-ft (the default), stepper (the stepper stage's one, "
                                              "its default), or a comma list: the plan runs once per controller"),
-    seed: int = typer.Option(0, help="seed of the simulated stage and of random targets"),
+    seed: Optional[int] = typer.Option(None, help="seed of the simulated stage and of random targets (default 0; "
+                                       "a --unit's own)"),
     out: Optional[Path] = typer.Option(None, help="run directory (default runs/<time>-<plan>/)"),
     station: Optional[Path] = typer.Option(None, help="station.toml of a real stage or of a simulated one ([simulator] "
                                            "stage = \"stepper\"); default: the simulated DC stage"),
@@ -265,12 +266,17 @@ def run_command(
 ):
     """Run PLAN once per controller and write its results, summary, report, CAN trace and Rerun recording."""
     try:
-        runner.check_seed(seed)
+        if seed is not None:
+            runner.check_seed(seed)
         _check_junit(junit, [out])
         from_campaign: dict = {}
         if unit:
-            seed, from_campaign, unit_args = _campaign_unit(unit, plan)
-            plant_sim_arg = [*plant_sim_arg, *unit_args]
+            units_seed, from_campaign, unit_args = _campaign_unit(unit, plan)
+            if seed is not None and seed != units_seed:
+                raise OptionError(f"--seed {seed} and --unit {unit} (whose stage is drawn from seed {units_seed}) disagree: "
+                                  f"give one of them")
+            seed, plant_sim_arg = units_seed, [*plant_sim_arg, *unit_args]
+        seed = 0 if seed is None else seed
         where = _station_with(Station.load(station) if station else Station(), plant_sim_arg, unit)
         named = where.default_controller if controller is None else controller  # --controller "" names none
         controllers = [c.strip() for c in named.split(",") if c.strip()]
@@ -288,7 +294,12 @@ def run_command(
     except BAD_INPUT as err:
         raise _usage(str(err))
     if not fresh:
-        console.print(f"{escape(str(directory))} holds this same run (begun {spec.created or 'at a time not recorded'}): continuing it")
+        try:
+            finished = all(c in runner.read_extras(directory, spec) for c in spec.controllers)
+        except BAD_INPUT:
+            finished = False  # the run itself says what is wrong with the folder
+        how = "finished then: nothing is measured again, its results are scored as they are" if finished else "continuing it"
+        console.print(f"{escape(str(directory))} holds this same run (begun {spec.created or 'at a time not recorded'}): {how}")
     _run_and_finish(lambda progress: runner.run(spec, where, directory, mode, url, progress, jobs), directory, spec,
                     junit, discard=fresh, remove_folder=made)
 

@@ -85,7 +85,7 @@ def load_run(directory: Path) -> Run:
         raise CompareError(f"{directory} has no scored targets in results.csv")
     controllers = [c for c in run.get("controllers", []) if c in set(rows["controller"])]
     finished = bool(summary.get("complete", False))
-    options = {k: v for k, v in run.get("options", {}).items() if k != "telemetry_divider"}
+    options = dict(run.get("options", {}))  # the telemetry rate too: the reference is read from its frames
     return Run(directory, run.get("plan", "?"), controllers, float(options.get("tolerance_um", TOLERANCE_UM)), rows, options,
                finished, spec.station, spec.version, extras.get("_params_version"), spec.created, spec.seed)
 

@@ -451,3 +451,16 @@ def test_a_name_with_control_characters_cannot_forge_a_line_of_the_rigs(capsys, 
     code, lines = rig_in_process(capsys, "report", forged)
     assert code == 2 and len(lines) == 1, lines
     assert "\\nrig: random: spec pass" in lines[0] and "\\x1b]0;pwned\\x07" in lines[0], lines
+
+
+def test_a_seed_that_disagrees_with_the_units_is_refused(capsys, tmp_path):
+    """--unit replays a campaign's unit, its seed included: another --seed given with it is one of
+    the two mistaken, and which one the rig cannot tell."""
+    from rig.campaign import CampaignSpec
+
+    spec = tmp_path / "campaign.toml"
+    spec.write_text('seed = 1\nunits = 2\n[plans.random]\ncount = 3\n[vary]\n"friction.Fc" = { dist = "tolerance", pct = 10 }\n')
+    seed = CampaignSpec.load(spec).unit(1)["seed"]
+    code, lines = rig_in_process(capsys, "run", "random", "--unit", f"{spec}:1", "--seed", seed + 1, "--out", tmp_path / "out")
+    assert code == 2 and len(lines) == 1 and f"--seed {seed + 1} and --unit" in lines[0] and "disagree" in lines[0], lines
+    assert not (tmp_path / "out").exists()

@@ -77,10 +77,10 @@ def test_too_few_targets_is_bad_input():
 
 
 def write_run(directory, controllers: dict[str, np.ndarray], plan: str = "random", tolerance: float = 2.0,
-              finished: bool = True, seed: int = 0) -> None:
+              finished: bool = True, seed: int = 0, options: dict | None = None) -> None:
     """A run directory with these errors (X axis) per controller."""
     directory.mkdir(parents=True)
-    options = runner.plan_options(plan, {"tolerance_um": tolerance})
+    options = runner.plan_options(plan, {"tolerance_um": tolerance} | (options or {}))
     spec = runner.RunSpec(plan, list(controllers), seed, options).stamped()
     spec.save(directory)
     targets = find_plan(plan).target_of(options, seed)  # the plan's own: rows of other targets are another run's
@@ -322,3 +322,11 @@ def test_a_controller_or_axis_no_comparison_covers_is_said(tmp_path):
     notes = " | ".join(found["notes"])
     assert "smc of a: not compared (no --pair names it)" in notes and "smc of c: not compared" in notes
     assert not any("not compared" in n for c in compare_runs([tmp_path / "a", tmp_path / "c"]) for n in c["notes"])
+
+
+def test_runs_read_at_another_telemetry_rate_are_compared_with_a_caution(runs, tmp_path):
+    """The reference is read from the telemetry frames: another rate reads it at other ticks."""
+    write_run(tmp_path / "rate", {"smc": errors(1.6, 800, seed=12), "smc-ft": errors(1.0, 800, seed=13)},
+              options={"telemetry_divider": 7})
+    for found in compare_runs([runs / "base", tmp_path / "rate"]):
+        assert "differ in plan options: telemetry_divider 490 vs 7" in " | ".join(found["notes"])
