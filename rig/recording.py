@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import os
 import pathlib
+import re
 import signal
 import subprocess
 import sys
@@ -112,7 +113,7 @@ def earlier_sessions(directory: pathlib.Path) -> list[pathlib.Path]:
     """The recordings of earlier sessions of a resumed run, oldest first."""
     def number(p: pathlib.Path) -> int:
         return int(p.stem.split("-")[-1])
-    found = [p for p in pathlib.Path(directory).glob("run-*.rrd") if p.stem.split("-")[-1].isascii() and p.stem.split("-")[-1].isdigit()]
+    found = [p for p in pathlib.Path(directory).glob("run-*.rrd") if re.fullmatch(r"[0-9]+", p.stem.split("-")[-1])]
     return sorted(found, key=number)
 
 
