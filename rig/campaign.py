@@ -477,10 +477,9 @@ def prepare(spec: CampaignSpec, directory: Path, note: Callable[[str], None] = l
     from .report import installed_version
 
     running = {"params_version": PARAMS_VERSION, "version": installed_version()}
-    stale, sealed = "", True  # sealed: its task files say which task they are (campaigns since stagerig recorded)
+    stale = ""
     if saved.exists():
         held = read_json(saved)
-        sealed = "version" in held
         if held.get("digest") != spec.digest:
             raise CampaignError(f"{directory} holds a different campaign (see its campaign.json): choose another --out")
         stale = _other_software(directory, held, running)
@@ -491,9 +490,16 @@ def prepare(spec: CampaignSpec, directory: Path, note: Callable[[str], None] = l
         except OSError as err:
             raise CampaignError(f"cannot make the campaign directory {directory}: {err.strerror or err}") from None
     todo = []
+    ours = {task.file for task in spec.tasks()}
+    for part in ("summary", "targets"):
+        stray = sorted(str(p) for p in (directory / part).rglob("*.parquet")
+                       if not p.name.startswith(".") and p.relative_to(directory / part).as_posix() not in ours)
+        if stray:
+            note(f"{len(stray)} file(s) under {directory / part} are no task of this campaign and are not counted "
+                 f"(the first: {stray[0]})")
     for task in spec.tasks():
         done = (directory / "summary" / task.file).exists()
-        why = _damage(directory, task, spec, sealed) if done else ""
+        why = _damage(directory, task, spec) if done else ""
         if stale and (why or not done):  # a finished campaign can still be reported: nothing is mixed
             raise CampaignError(stale)
         if why:
@@ -517,12 +523,11 @@ def _other_software(directory: Path, held: dict, running: dict) -> str:
     return ""
 
 
-def _damage(directory: Path, task: Task, spec: CampaignSpec, sealed: bool = True) -> str:
+def _damage(directory: Path, task: Task, spec: CampaignSpec) -> str:
     """Why a finished task's files cannot be trusted ("" when they can): its summary must read as
     one row, its targets file must be Parquet holding the rows that summary counts, both must
     be this task's (written for it, their rows of its unit: its index, seed and parameters), and
-    the summary's verdict and figures must be what its targets give. `sealed`: the campaign was begun by
-    a rig that writes each file's task into it (campaigns before that have files that say nothing)."""
+    the summary's verdict and figures must be what its targets give."""
     summary, targets = directory / "summary" / task.file, directory / "targets" / task.file
     try:
         summary_table = pq.read_table(summary)
@@ -539,7 +544,7 @@ def _damage(directory: Path, task: Task, spec: CampaignSpec, sealed: bool = True
         return f"{targets} cannot be read ({err})"
     if targets_table.num_rows != rows[0]["targets"]:
         return f"{targets} holds {targets_table.num_rows} rows, its summary {rows[0]['targets']}"
-    return _other_task(summary, summary_table, task, spec, sealed) or _other_task(targets, targets_table, task, spec, sealed) \
+    return _other_task(summary, summary_table, task, spec) or _other_task(targets, targets_table, task, spec) \
         or _rescored(summary, rows[0], targets_table, task, spec)
 
 
@@ -560,10 +565,10 @@ def _rescored(path: Path, row: dict, targets_table: pa.Table, task: Task, spec: 
     return ""
 
 
-def _other_task(path: Path, table: pa.Table, task: Task, spec: CampaignSpec, sealed: bool = True) -> str:
+def _other_task(path: Path, table: pa.Table, task: Task, spec: CampaignSpec) -> str:
     """Why a task file holds another task's rows ("" when they are this task's): its rows are not
-    of this task's unit, or another campaign, plan, controller or unit wrote it (files of rigs
-    before that was recorded say nothing)."""
+    of this task's unit, or another campaign, plan, controller or unit wrote it, or it does not say
+    which (the rows alone do not tell one controller's from another's)."""
     want = {"unit": task.unit} | spec.unit(task.unit)
     for name in [*want, *sorted(set(_defaults()) & set(table.column_names) - set(want))]:
         if name not in table.column_names:
@@ -574,7 +579,7 @@ def _other_task(path: Path, table: pa.Table, task: Task, spec: CampaignSpec, sea
         if other:
             return f"{path} holds another unit's rows: its {name} is {other[0]!r}, unit {task.unit}'s {want[name]!r}"
     written = (table.schema.metadata or {}).get(TASK_KEY)
-    if written is None and sealed:  # saved again by another program (pandas drops it), or another rig's
+    if written is None:  # saved again by another program (pandas drops it), or by a rig before it was recorded
         return f"{path} does not say which task it was written for (its {TASK_KEY.decode()} metadata is gone)"
     if written is not None and written != json.dumps(_written_for(task, spec)).encode():
         return f"{path} is another task's file (written for {written.decode(errors='replace')})"
@@ -591,12 +596,22 @@ def save_result(directory: Path, spec: CampaignSpec, task: Task, targets: pd.Dat
     _write_parquet(summary, Path(directory) / "summary" / task.file, _written_for(task, spec))
 
 
-def read_summary(directory: Path) -> pd.DataFrame:
+def read_summary(directory: Path, spec: CampaignSpec | None = None) -> pd.DataFrame:
+    """Every task's summary row; with `spec`, of that campaign's tasks only (the files prepare()
+    checked): a file of no task of it (another spec's partition, a copy) is not counted."""
     path = Path(directory) / "summary"
     if not path.exists():
         return pd.DataFrame()
     try:
-        out = pd.read_parquet(path)
+        if spec is None:
+            out = pd.read_parquet(path)
+        else:
+            files = [path / task.file for task in spec.tasks() if (path / task.file).exists()]
+            if not files:
+                return pd.DataFrame()
+            out = pd.concat([pd.read_parquet(f).assign(plan=f.parent.parent.name.split("=", 1)[1],
+                                                       controller=f.parent.name.split("=", 1)[1]) for f in files],
+                            ignore_index=True)
     except (OSError, pa.ArrowException) as err:
         raise CampaignError(f"{path} cannot be read as a Parquet dataset: {err}") from None
     for column in ("plan", "controller"):
@@ -733,7 +748,7 @@ def execute(spec: CampaignSpec, directory: Path, client: Client,
             client.cancel(list(futures))
         if failed:
             raise TaskFailed(f"{len(failed)} task(s) failed, the first: {failed[0]}")
-    return read_summary(directory)
+    return read_summary(directory, spec)
 
 
 # ---- what the campaign says ------------------------------------------------------------
@@ -811,7 +826,7 @@ def main(spec_path: Path, out: Path | None, scheduler: str | None, workers: int 
         client = open_client(scheduler, workers) if todo else None
         if client is None:
             console.print(f"every task of this campaign is in {directory} already")
-            return _conclude(spec, directory, read_summary(directory), console)
+            return _conclude(spec, directory, read_summary(directory, spec), console)
     except BadInput as err:
         console.print(f"[red]{escape(str(err))}[/]", highlight=False)
         return 2

@@ -241,6 +241,10 @@ def _station_with(where: Station, plant_sim_args: list[str], unit: str | None) -
     if unit and stage != "dc":
         raise OptionError(f"--unit {unit}: a campaign unit is a DC stage (its friction, motor and gains); "
                           f"the simulated {stage} stage of station {where.name} cannot take it")
+    params = [a for a in where.simulator_args if a == "--params-json" or a.startswith("--params-json=")]
+    if unit and len(params) > 1:  # plant-sim takes the last: one of the two would be dropped, unsaid
+        raise OptionError(f"--unit {unit} gives the stage its parameters (--params-json): other parameters from "
+                          f"--plant-sim-arg or the station file clash with them; vary them in the campaign spec instead")
     if why := plant_sim_refuses(where.simulator_args):  # before anything is made
         raise OptionError(why)
     return dataclasses.replace(where, simulator_args=params_inlined(where.simulator_args))

@@ -58,6 +58,8 @@ class Run:
     params_version: str | None  # of the simulated stage's parameters (None: not simulated or not recorded)
     created: str = ""  # when the run began, run.json's: two folders that share it are copies of one run
     seed: int = 0
+    unchecked: dict | None = None  # per controller: rows a resume on a real stage scored as results.csv held them
+    verdicts: dict | None = None  # per finished controller: its spec verdict, as rig report scores it
 
     @property
     def name(self) -> str:  # as shown: a control character in a folder's name cannot forge a line
@@ -87,7 +89,8 @@ def load_run(directory: Path) -> Run:
     finished = bool(summary.get("complete", False))
     options = dict(run.get("options", {}))  # the telemetry rate too: the reference is read from its frames
     return Run(directory, run.get("plan", "?"), controllers, float(options.get("tolerance_um", TOLERANCE_UM)), rows, options,
-               finished, spec.station, spec.version, extras.get("_params_version"), spec.created, spec.seed)
+               finished, spec.station, spec.version, extras.get("_params_version"), spec.created, spec.seed,
+               {c: n for c, n in summary.get("unchecked_rows", {}).items() if n}, summary.get("verdicts", {}))
 
 
 def _shown(value) -> str:
@@ -97,6 +100,10 @@ def _shown(value) -> str:
 def _cautions(a: Run, b: Run) -> list[str]:
     """What makes A and B less alike than a firmware change alone would."""
     found = [f"{run.name} is not a finished run: it compares what it holds" for run in (a, b) if not run.finished]
+    for run in (a, b):
+        if run.unchecked:
+            found.append(f"{run.name} was resumed on a real stage: " + ", ".join(f"{n} of {c}" for c, n in run.unchecked.items())
+                         + " rows measured before the interruption are compared as results.csv held them, unchecked")
     if a.created and a.created == b.created:
         found.append(f"{a.name} and {b.name} are copies of one run (begun {a.created}): their likeness is no evidence")
     if a.seed != b.seed:
@@ -285,6 +292,12 @@ def compare_runs(directories: list[Path], pairs: dict[str, str] | None = None, a
                 result = compare_errors(ea, eb, base.tolerance_um, alpha)
                 name = ca if ca == cb else f"{ca}->{cb}"
                 unproven = [f"{run.plan} {base.name} -> {run.name} {name} {axis}: {n}" for n in unproven_worsening(result, alpha)]
+                if (base.verdicts or {}).get(ca) == "pass" and (run.verdicts or {}).get(cb) == "fail" \
+                        and result["verdict"] != REGRESSED:
+                    unproven.append(f"{run.plan} {base.name} -> {run.name} {name} {axis}: {cb} of {run.name} fails its spec "
+                                    f"limits where {ca} of {base.name} passed them ({result['failures_a']} -> "
+                                    f"{result['failures_b']} targets out of tolerance): '{result['verdict']}' is of the "
+                                    "error statistics only")
                 out.append({"plan": run.plan, "run_a": base.name, "run_b": run.name, "controller_a": ca,
                             "controller_b": cb, "controller": name, "axis": axis,
                             "errors_a": ea, "errors_b": eb, "tolerance_um": base.tolerance_um,

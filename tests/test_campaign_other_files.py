@@ -71,23 +71,40 @@ def rewrite(path, frame: pd.DataFrame | None = None, written_for: dict | None = 
     campaign._write_parquet(table.to_pandas() if frame is None else frame, path, written_for)
 
 
-def older_rigs(directory) -> None:
-    """The campaign as a rig before stagerig recorded its version (and each file's task) began it."""
-    held = json.loads((directory / "campaign.json").read_text())
-    (directory / "campaign.json").write_text(json.dumps({k: v for k, v in held.items() if k != "version"}))
-
-
-def test_another_units_file_of_an_older_rig_is_known_by_its_rows(tmp_path):
+def test_another_units_file_saying_nothing_of_its_task_is_run_again(tmp_path):
+    """Files that do not say which task they were written for (a rig before it recorded that, or
+    pandas saving them again) are run again, whatever campaign.json says: the rows alone do not
+    tell one controller's from another's."""
     directory = tmp_path / "c"
     spec = fake_campaign(directory)
-    older_rigs(directory)
+    held = json.loads((directory / "campaign.json").read_text())
+    (directory / "campaign.json").write_text(json.dumps({k: v for k, v in held.items() if k != "version"}))
     for part in ("summary", "targets"):
         rewrite(directory / part / Task("fig11", "smc-ft", 2).file)  # no record of the task
         shutil.copy(directory / part / Task("fig11", "smc-ft", 2).file, directory / part / Task("fig11", "smc-ft", 1).file)
     notes: list[str] = []
-    assert campaign.prepare(spec, directory, notes.append) == [Task("fig11", "smc-ft", 1)]
-    assert len(notes) == 1 and "unit-00001.parquet holds another unit's rows: its unit is 2, unit 1's 1" in notes[0], notes
-    assert list(campaign.read_summary(directory)["unit"]) == [0, 2]
+    assert campaign.prepare(spec, directory, notes.append) == [Task("fig11", "smc-ft", 1), Task("fig11", "smc-ft", 2)]
+    assert "unit-00001.parquet holds another unit's rows: its unit is 2, unit 1's 1" in notes[0], notes
+    assert "unit-00002.parquet does not say which task it was written for" in notes[1], notes
+    assert list(campaign.read_summary(directory)["unit"]) == [0]
+
+
+def test_files_of_no_task_of_the_campaign_are_not_counted_and_said(tmp_path):
+    """Another spec's partition left in the folder, or a file manager's copy of a task file: named in
+    one line, and left out of the yield (read_summary with the spec reads its own tasks' files only)."""
+    directory = tmp_path / "c"
+    spec = fake_campaign(directory)
+    place = directory / "summary" / Task("fig11", "smc-ft", 0).file
+    shutil.copy(place, place.with_name("unit-00000 (copy).parquet"))
+    other = directory / "summary" / "plan=fig11" / "controller=smc"
+    other.mkdir()
+    shutil.copy(place, other / "unit-00000.parquet")
+    notes: list[str] = []
+    assert campaign.prepare(spec, directory, notes.append) == []
+    assert len(notes) == 1 and "2 file(s) under" in notes[0] and "are no task of this campaign and are not counted" in notes[0]
+    counted = campaign.read_summary(directory, spec)
+    assert len(counted) == 3 and set(counted["controller"]) == {"smc-ft"}
+    assert len(campaign.read_summary(directory)) == 5  # the whole folder, as pandas reads it
 
 
 @pytest.mark.parametrize("changed", [{"plan": "random"}, {"controller": "smc"}, {"campaign": "0123456789"}])

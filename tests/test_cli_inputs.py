@@ -464,3 +464,14 @@ def test_a_seed_that_disagrees_with_the_units_is_refused(capsys, tmp_path):
     code, lines = rig_in_process(capsys, "run", "random", "--unit", f"{spec}:1", "--seed", seed + 1, "--out", tmp_path / "out")
     assert code == 2 and len(lines) == 1 and f"--seed {seed + 1} and --unit" in lines[0] and "disagree" in lines[0], lines
     assert not (tmp_path / "out").exists()
+
+
+def test_parameters_beside_a_units_are_refused(capsys, tmp_path):
+    """A unit's parameters reach plant-sim as --params-json: another given with them would be
+    dropped (plant-sim takes the last), so the run would not be on the stage asked for."""
+    spec = tmp_path / "campaign.toml"
+    spec.write_text('seed = 1\nunits = 2\n[plans.random]\ncount = 3\n[vary]\n"friction.Fc" = { dist = "tolerance", pct = 10 }\n')
+    code, lines = rig_in_process(capsys, "run", "random", "--unit", f"{spec}:1", '--plant-sim-arg=--params-json={"friction.Fc": 3.0}',
+                                 "--out", tmp_path / "out")
+    assert code == 2 and len(lines) == 1 and "clash" in lines[0] and "--params-json" in lines[0], lines
+    assert not (tmp_path / "out").exists()

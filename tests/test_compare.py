@@ -330,3 +330,26 @@ def test_runs_read_at_another_telemetry_rate_are_compared_with_a_caution(runs, t
               options={"telemetry_divider": 7})
     for found in compare_runs([runs / "base", tmp_path / "rate"]):
         assert "differ in plan options: telemetry_divider 490 vs 7" in " | ".join(found["notes"])
+
+
+def test_more_failures_in_b_than_the_margin_can_show_are_said(tmp_path):
+    """One target out of tolerance among 300 is under the 1-point margin: 'no change', but B's own
+    run fails its limits (smc-ft: every target within) where A's passed: the comparison says so."""
+    a = np.random.default_rng(1).normal(0, 0.6, 300).clip(-1.9, 1.9)
+    b = a.copy()
+    b[7] = 5.0
+    write_run(tmp_path / "a", {"smc-ft": a}, options={"count": 300})  # every target scored: a passes
+    write_run(tmp_path / "b", {"smc-ft": b}, options={"count": 300})
+    (found,) = compare_runs([tmp_path / "a", tmp_path / "b"])
+    assert found["verdict"] == NO_CHANGE and (found["failures_a"], found["failures_b"]) == (0, 1)
+    assert "smc-ft of b fails its spec limits where smc-ft of a passed them (0 -> 1 targets out of tolerance)" \
+        in " | ".join(found["notes"])
+
+
+def test_rows_a_real_stage_resume_scored_unchecked_are_said(tmp_path):
+    write_run(tmp_path / "a", {"smc": errors(1.6, 400, seed=1)})
+    write_run(tmp_path / "b", {"smc": errors(1.6, 400, seed=2)})
+    extras = json.loads((tmp_path / "b" / "extras.json").read_text())
+    runner.write_extras(tmp_path / "b", runner.RunSpec.load(tmp_path / "b"), extras | {"_unchecked": {"smc": 41}})
+    (found,) = compare_runs([tmp_path / "a", tmp_path / "b"])
+    assert "b was resumed on a real stage: 41 of smc rows measured before the interruption" in " | ".join(found["notes"])
