@@ -606,12 +606,11 @@ def read_summary(directory: Path, spec: CampaignSpec | None = None) -> pd.DataFr
         if spec is None:
             out = pd.read_parquet(path)
         else:
-            files = [path / task.file for task in spec.tasks() if (path / task.file).exists()]
-            if not files:
+            held = [task for task in spec.tasks() if (path / task.file).exists()]
+            if not held:
                 return pd.DataFrame()
-            out = pd.concat([pd.read_parquet(f).assign(plan=f.parent.parent.name.split("=", 1)[1],
-                                                       controller=f.parent.name.split("=", 1)[1]) for f in files],
-                            ignore_index=True)
+            out = pd.concat([pd.read_parquet(path / task.file).assign(plan=task.plan, controller=task.controller)
+                             for task in held], ignore_index=True)
     except (OSError, pa.ArrowException) as err:
         raise CampaignError(f"{path} cannot be read as a Parquet dataset: {err}") from None
     for column in ("plan", "controller"):
