@@ -60,17 +60,19 @@ def main() -> None:
         if "fig9" in parts:
             out["fig9"] = fig9(params=params)
         if "table2" in parts or "step" in parts:
-            cells = [(a, c, args.max_multiple, 2, params) for a in "XY" for c in ("smc", "smc-ft")] if "table2" in parts else []
+            n1 = params.substeps  # the stage's step, and half of it
+            cells = [(a, c, args.max_multiple, n1, params) for a in "XY" for c in ("smc", "smc-ft")] if "table2" in parts else []
             if "step" in parts:
-                cells += [("X", c, args.max_multiple, n, params) for c in ("smc", "smc-ft") for n in (2, 4)
+                cells += [("X", c, args.max_multiple, n, params) for c in ("smc", "smc-ft") for n in (n1, 2 * n1)
                           if (("X", c, args.max_multiple, n, params) not in cells)]
             results = {(a, c, n): s for a, c, n, s in pool.map(_table2_cell, cells)}
             if "table2" in parts:
-                out["table2"] = {f"{c} {a}": results[(a, c, 2)] for a in "XY" for c in ("smc", "smc-ft")}
+                out["table2"] = {f"{c} {a}": results[(a, c, n1)] for a in "XY" for c in ("smc", "smc-ft")}
             if "step" in parts:
                 out["step_halving"] = {
-                    c: {key: abs(results[("X", c, 4)][key] - results[("X", c, 2)][key]) for key in ("mean_um", "std_um")}
+                    c: {key: abs(results[("X", c, 2 * n1)][key] - results[("X", c, n1)][key]) for key in ("mean_um", "std_um")}
                     for c in ("smc", "smc-ft")}
+                out["step_substeps"] = n1
         if "table3" in parts:
             out["table3"] = dict(pool.map(_table3_cell, [("pid", args.count, params), ("smc-ft", args.count, params)]))
         if "stepper" in parts:
@@ -122,7 +124,7 @@ def report(out: dict) -> None:
             lo = -4.5 + 0.5 * i
             print(f"    {lo:+5.1f}..{lo + 0.5:+5.1f} {c:5d} {'#' * round(40 * c / top)}")
     for c, d in out.get("step_halving", {}).items():
-        print(f"Step     [{_check(max(d.values()) < 0.1)}] {c:6s} substeps 2 -> 4 changes mean by {d['mean_um']:.3f} um, std by {d['std_um']:.3f} um (goal < 0.1)")
+        print(f"Step     [{_check(max(d.values()) < 0.1)}] {c:6s} substeps {out['step_substeps']} -> {2 * out['step_substeps']} changes mean by {d['mean_um']:.3f} um, std by {d['std_um']:.3f} um (goal < 0.1)")
     for c, s in out.get("table3", {}).items():
         fails = s["failures"]
         pct = 100.0 * len(fails) / s["n"]

@@ -1,8 +1,8 @@
 """One simulated unit, the way a campaign runs it: fig11 (k = 1..250, X and Y together)
 with smc-ft on the direct Stage API (rig.campaign.run_task: no bus), timed; and its
-Table II figures with the stage's integrator (RK4, 2 sub-steps per Ts, 4 per unit of
-bristle stiffness) and with a faster candidate (1 and 3) against the reference: the
-stage's integrator at twice the sub-steps.
+Table II figures with the stage's integrator (RK4, 1 sub-step per Ts, at least 3 per unit
+of bristle stiffness) and with the one before PARAMS_VERSION 2026.12-5 (2 and 4) against the
+reference: that one at twice the sub-steps (4 and 4).
 
     .venv/bin/python benchmarks/unit_speed.py [--runs 3] [--max-multiple 250] [--before REV]
 
@@ -36,7 +36,8 @@ from rig import campaign, runner
 from test_plans.scoring import error_stats
 
 HERE = Path(__file__).resolve().parents[1]
-FAST = {"substeps": 1, "stiff_substeps": 3.0}
+PREVIOUS = {"substeps": 2, "stiff_substeps": 4.0}  # the integrator before 2026.12-5
+REFERENCE = {"substeps": 4, "stiff_substeps": 4.0}  # it, at twice the sub-steps
 # one unit in a fresh process of either tree (run_task has kept its signature): CPU, wall, rows' hash
 ONE_UNIT = """
 import hashlib, json, sys, time
@@ -121,7 +122,6 @@ def main() -> None:
     if args.before:
         before_after(args.before, args.runs, args.max_multiple)
     stage = StageParams()
-    reference_integrator = {"substeps": 2 * stage.substeps, "stiff_substeps": stage.stiff_substeps}
     print(f"fig11 k = 1..{args.max_multiple}, X and Y, smc-ft, one unit (seed 0) on the direct API; "
           f"load average {os.getloadavg()[0]:.1f} at start")
     load_kernels()
@@ -129,10 +129,11 @@ def main() -> None:
     figures = {
         f"this stage (substeps {stage.substeps}, {stage.stiff_substeps:g} per stiffness)": timed(
             "this stage's integrator", {}, args.runs, args.max_multiple),
-        f"fast (substeps {FAST['substeps']}, {FAST['stiff_substeps']:g} per stiffness)": timed(
-            "fast candidate", FAST, args.runs, args.max_multiple),
+        f"previous (substeps {PREVIOUS['substeps']}, {PREVIOUS['stiff_substeps']:g} per stiffness)": timed(
+            "the integrator before 2026.12-5", PREVIOUS, args.runs, args.max_multiple),
     }
-    reference = timed("reference (twice the sub-steps)", reference_integrator, 1, args.max_multiple)
+    reference = timed(f"reference (substeps {REFERENCE['substeps']}, {REFERENCE['stiff_substeps']:g})", REFERENCE, 1,
+                      args.max_multiple)
     print(f"load average {os.getloadavg()[0]:.1f} at the end")
     for axis in ("X", "Y"):
         ref = reference[axis]

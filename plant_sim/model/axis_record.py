@@ -35,8 +35,9 @@ AXIS_FIELDS = (
     ("resting", "i8", 0), ("u_rest", "f8", 0), ("f_rest", "f8", 0),
     # plant parameters
     ("b", "f8", "motor.accel_per_volt"), ("a_emf", "f8", "motor.emf_rate"), ("mass", "f8", "motor.mass"),
+    ("inv_mass", "f8", "motor.inv_mass"),
     ("u_max", "f8", "motor.u_max"),
-    ("friction_on", "i8", "friction_enabled"), ("vs", "f8", "friction.vs"),
+    ("friction_on", "i8", "friction_enabled"), ("vs", "f8", "friction.vs"), ("inv_vs", "f8", "friction.inv_vs"),
     ("sigma0", "f8", "friction.sigma0"), ("sigma1", "f8", "friction.sigma1"), ("sigma2", "f8", "friction.sigma2"),
     ("sigma1_speed", "f8", "friction.sigma1_speed"), ("bristle_slip", "i8", "friction.bristle_slip"),
     ("substeps", "i8", "substeps"), ("stiff_substeps", "f8", "stiff_substeps"), ("resolution", "f8", "encoder.resolution"),

@@ -13,7 +13,7 @@ from dataclasses import dataclass, field, replace
 
 from drivers.protocol.vocabulary import PROFILE_ACCEL_RANGE, PROFILE_VMAX_RANGE, TICK_S
 
-PARAMS_VERSION = "2026.12-4"
+PARAMS_VERSION = "2026.12-5"
 
 TS = TICK_S  # firmware sample period, s (the MC56F8335's fastest loop): the protocol's tick
 
@@ -43,6 +43,11 @@ class MotorParams:
     def mass(self) -> float:
         """Equivalent mass at the track, J/r^2, kg."""
         return self.J / self.r**2
+
+    @property
+    def inv_mass(self) -> float:
+        """1/mass, for the hot loop (a product, not a division, per derivative)."""
+        return 1.0 / self.mass
 
 
 @dataclass(frozen=True)
@@ -90,6 +95,11 @@ class FrictionParams:
     washboard_force: float = 0.0  # its std, N (at load 1); 0: none, the model of 2026.12-2 exactly
     washboard_correlation: float = 8e-6  # its correlation length (~ the wheel's contact width), m
     washboard_bound: float = 0.7  # at most this fraction of the rod's smooth Coulomb level: slopes within the friction angle
+
+    @property
+    def inv_vs(self) -> float:
+        """1/vs, for the hot loop."""
+        return 1.0 / self.vs
 
 
 @dataclass(frozen=True)
@@ -222,8 +232,10 @@ class StageParams:
     x: AxisMechanics = field(default_factory=lambda: AxisMechanics(load=1.0, cable_drag=0.5, cable_snag_density=600.0,
                                                                      cable_flip_force=4.5))
     y: AxisMechanics = field(default_factory=lambda: AxisMechanics(load=0.9))
-    substeps: int = 2  # RK4 sub-steps per Ts for the physics, at least
-    stiff_substeps: float = 4.0  # and at least this many per unit of Ts*sigma0*|v|/Fc (the bristles' rate)
+    # RK4 sub-steps per Ts for the physics, at least: one (since 2026.12-5; it was 2 with 4 per unit of
+    # stiffness, and the Table II figures moved by less than 0.02 um: benchmarks/unit_speed.py)
+    substeps: int = 1
+    stiff_substeps: float = 3.0  # and at least this many per unit of Ts*sigma0*|v|/Fc (the bristles' rate)
     friction_enabled: bool = True
 
     def mechanics(self, axis: int) -> AxisMechanics:

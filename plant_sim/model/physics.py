@@ -26,20 +26,30 @@ from .params import TS
 
 REST_SPEED = 1e-9  # m/s: below this, and with no net acceleration, the axis is at rest
 REST_ACCEL = 1e-6  # m/s^2
+# |v|/vs past which the Stribeck excess is left out: exp(-20) = 2e-9 of it, far below the
+# rod's own roughness, and the cruise (24 mm/s = 24 vs) then needs no exp at all
+STRIBECK_CUTOFF = 20.0
 MAX_SUBSTEPS = 256
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _level(rec, v, fc, fs_excess):
+    """LuGre's g(v): the friction level at speed v, from stiction down to Coulomb."""
+    q = abs(v) * rec.inv_vs
+    return fc + fs_excess * math.exp(-q) if q < STRIBECK_CUTOFF else fc
 
 
 @njit(cache=True, error_model="numpy", inline="always")
 def _derivatives(rec, x, v, z, u, fc, fs_excess, f_rod):
     if rec.friction_on == 0:
-        return v, rec.b * u - rec.a_emf * v + rec.f_ext / rec.mass, 0.0
-    g = fc + fs_excess * math.exp(-abs(v / rec.vs))
+        return v, rec.b * u - rec.a_emf * v + rec.f_ext * rec.inv_mass, 0.0
+    g = _level(rec, v, fc, fs_excess)
     zdot = v - rec.sigma0 * abs(v) / g * z
     if rec.sigma1_speed > 0.0:  # damped in presliding (where z' ~ v), little once sliding
         force = rec.sigma0 * z + (rec.sigma1 * math.exp(-((v / rec.sigma1_speed) ** 2)) + rec.sigma2) * v
     else:
         force = rec.sigma0 * z + rec.sigma1 * zdot + rec.sigma2 * v
-    return v, rec.b * u - rec.a_emf * v - (force - f_rod - rec.f_ext) / rec.mass, zdot
+    return v, rec.b * u - rec.a_emf * v - (force - f_rod - rec.f_ext) * rec.inv_mass, zdot
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -71,7 +81,7 @@ def _rk4(rec, x, v, z, u, fc, fs_excess, f_rod, h):
     v_end = v + h / 6.0 * (k1v + 2.0 * k2v + 2.0 * k3v + k4v)
     z_end = z + h / 6.0 * (k1z + 2.0 * k2z + 2.0 * k3z + k4z)
     if rec.bristle_slip == 1 and rec.friction_on == 1:  # loaded past the local level: they slip back to it
-        z_max = (fc + fs_excess * math.exp(-abs(v_end / rec.vs))) / rec.sigma0
+        z_max = _level(rec, v_end, fc, fs_excess) / rec.sigma0
         if abs(z_end) > z_max:
             z_end = math.copysign(z_max, z_end)
     return x + h / 6.0 * (k1x + 2.0 * k2x + 2.0 * k3x + k4x), v_end, z_end
