@@ -56,6 +56,9 @@ class RunSpec:
     created: str = ""  # ISO date-time the run was started (to the microsecond: it tells a copy from a rerun)
     version: str = ""  # of stagerig
     git_revision: str = ""  # of the checkout it ran from, if any ("+dirty" when it had changes)
+    # begun by a rig that seals extras.json (run.sha256 has its second line): then an extras.json
+    # without its seal was stripped of it, not written by an older rig
+    seals_extras: bool = field(default=False, compare=False, repr=False)
 
     WHAT = ("plan", "controllers", "seed", "options", "station")  # what makes two runs the same run
 
@@ -99,12 +102,14 @@ class RunSpec:
         if stamp and stamp.strip() != spec.stamp_digest():
             raise RunDirectoryError(f"{path}: run.json's created, version or git_revision was changed after the run began "
                                     f"(it no longer matches {DIGEST_NAME})")
+        spec.seals_extras = bool(stamp)
         return spec
 
     def save(self, directory: Path) -> None:
         """run.json and its digest, written once when the run begins."""
         (Path(directory) / DIGEST_NAME).write_text(self.digest() + "\n" + self.stamp_digest() + "\n")
         write_json(Path(directory) / "run.json", self.as_dict())
+        self.seals_extras = True
 
     def digest(self) -> str:
         """sha256 of what makes the run (WHAT), as run.json holds it."""
@@ -585,11 +590,15 @@ def write_extras(directory: Path, spec: RunSpec, extras: dict) -> None:
 
 def read_extras(directory: Path, spec: RunSpec | None = None) -> dict:
     """extras.json: per finished controller what run() returned, and the run's own _keys; its seal
-    checked (a file without one, written by hand or by an older rig, is read as it is)."""
+    checked. A file without one is read as it is only in a folder an older rig began (run.sha256
+    of one line): this rig seals every extras.json it writes."""
     path = Path(directory) / "extras.json"
     if not path.exists():
         return {}
     extras = read_json(path)
+    if spec is not None and spec.seals_extras and not all(key in extras for key in SEAL):
+        raise RunDirectoryError(f"{path} has lost its seal (the rig that began this run seals every extras.json it "
+                                "writes): its measurements cannot be trusted")
     if "_digest" in extras and extras["_digest"] != _extras_digest(extras):
         raise RunDirectoryError(f"{path} was changed after the rig wrote it: its measurements cannot be trusted")
     if spec is not None and "_run" in extras and extras["_run"] != spec.digest():

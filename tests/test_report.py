@@ -41,8 +41,8 @@ def fig11_run(directory, max_multiple: int, spreads: dict[str, tuple[float, floa
                                     "reference_mm": float(target) * 1e3 + error * 1e-3, "error_um": error,
                                     "settle_time_s": 0.1, "fine_tune_loops": 0, "pass": abs(error) <= tolerance_um,
                                     "tick": index})
-    write_json(directory / "extras.json", {c: {"stage_ticks": 1000 * len(targets)} for c in spreads}
-               | {"_wall_time_s": 3.0, "_params_version": PARAMS_VERSION})  # as a simulated run records it
+    runner.write_extras(directory, spec, {c: {"stage_ticks": 1000 * len(targets)} for c in spreads}
+                        | {"_wall_time_s": 3.0, "_params_version": PARAMS_VERSION})  # as a simulated run records it
     return spec
 
 
@@ -97,8 +97,8 @@ def test_an_aborted_run_has_no_paper_verdict_from_the_controllers_that_finished(
 
     out = tmp_path / "aborted"
     spec = fig11_run(out, 250, {"smc": (1.6, 9.0), "smc-ft": (1.0, 1.9)})
-    write_json(out / "extras.json", {"smc": {"stage_ticks": 1000}, "_rows": {"smc": 2 * 5684}, "_wall_time_s": 3.0,
-                                     "_aborted": {"reason": "StageDied: gone", "at": "2026-12-15T11:00:00+00:00"}})
+    runner.write_extras(out, spec, {"smc": {"stage_ticks": 1000}, "_rows": {"smc": 2 * 5684}, "_wall_time_s": 3.0,
+                                    "_aborted": {"reason": "StageDied: gone", "at": "2026-12-15T11:00:00+00:00"}})
     summary = runner.summarize(out, spec)
     assert summary["outcome"] == "aborted" and summary["paper_verdicts"] == {"smc": "reproduced"}
     assert summary["paper_verdict"] == "not compared"

@@ -45,9 +45,14 @@ def random_run_dir(path, errors=ERRORS, tolerance=2.0, controllers=("smc-ft",), 
                                 "target_mm": t, "encoder_mm": t, "reference_mm": t + e * 1e-3,
                                 "error_um": e, "settle_time_s": 0.1, "fine_tune_loops": 0,
                                 "pass": abs(e) <= tolerance, "tick": 100 * i})
-    write_json(path / "extras.json", {c: {"stage_ticks": 1000} for c in finished}
-               | {"_rows": {c: len(errors) for c in finished}, "_wall_time_s": 1.0})
+    runner.write_extras(path, spec, {c: {"stage_ticks": 1000} for c in finished}
+                        | {"_rows": {c: len(errors) for c in finished}, "_wall_time_s": 1.0})
     return path
+
+
+def rewrite_extras(path: Path, extras: dict) -> None:
+    """extras.json replaced by `extras`, sealed as the rig seals it."""
+    runner.write_extras(path, runner.RunSpec.load(path), extras)
 
 
 def report(capsys, path) -> tuple[int, dict]:
@@ -74,7 +79,7 @@ def test_a_half_written_run_is_incomplete_not_failed(capsys, tmp_path):
 
 def test_an_aborted_run_says_so_and_why(capsys, tmp_path):
     path = random_run_dir(tmp_path / "a", finished=())
-    write_json(path / "extras.json", {"_aborted": {"reason": "StageDied: plant-sim was killed", "at": "now"}})
+    rewrite_extras(path, {"_aborted": {"reason": "StageDied: plant-sim was killed", "at": "now"}})
     code, summary = report(capsys, path)
     assert (code, summary["outcome"], summary["aborted"]) == (4, "aborted", "StageDied: plant-sim was killed")
     assert capsys.readouterr().out == ""  # (the report went to stdout in rig_in_process's capture already)
@@ -83,7 +88,7 @@ def test_an_aborted_run_says_so_and_why(capsys, tmp_path):
 def test_a_plan_that_scored_nothing_never_passes(capsys, tmp_path):
     path = random_run_dir(tmp_path / "a", errors=[0.1])
     (path / "results.csv").unlink()  # finished, but no target was recorded
-    write_json(path / "extras.json", {"smc-ft": {"stage_ticks": 1000}, "_rows": {"smc-ft": 0}})
+    rewrite_extras(path, {"smc-ft": {"stage_ticks": 1000}, "_rows": {"smc-ft": 0}})
     code, summary = report(capsys, path)
     assert (code, summary["outcome"]) == (1, "fail")
 
@@ -110,14 +115,14 @@ def test_telemetry_the_run_lost_is_said_in_the_summary_and_the_report(capsys, tm
     path = random_run_dir(tmp_path / "a")
     extras = json.loads((path / "extras.json").read_text())
     counters = {"frames": 90_000, "crc_errors": 0, "bytes_discarded": 0, "frames_lost": 7574, "ticks_rejected": 0}
-    write_json(path / "extras.json", extras | {"_telemetry": {"smc-ft": counters}})
+    rewrite_extras(path, extras | {"_telemetry": {"smc-ft": counters}})
     code, summary = report(capsys, path)
     assert summary["telemetry"] == {"smc-ft": counters}
     assert "**telemetry incomplete (smc-ft: 7574 frames lost in sequence gaps, 0 damaged, 0 out of order, of 97574 " \
            "sent)" in (path / "report.md").read_text()
     clean = random_run_dir(tmp_path / "b")
     extras = json.loads((clean / "extras.json").read_text())
-    write_json(clean / "extras.json", extras | {"_telemetry": {"smc-ft": counters | {"frames_lost": 0}}})
+    rewrite_extras(clean, extras | {"_telemetry": {"smc-ft": counters | {"frames_lost": 0}}})
     clean_code, clean_summary = report(capsys, clean)
     assert "telemetry incomplete" not in (clean / "report.md").read_text()
     assert (code, summary["verdict"]) == (clean_code, clean_summary["verdict"])  # scored from the frames that came
@@ -388,8 +393,8 @@ def _unfinished(path: Path, rows: list[str], **extras) -> Path:
     """The folder with these results.csv rows and its controller not finished (as an interrupted run leaves it)."""
     header = (path / "results.csv").read_text().splitlines(keepends=True)[0]
     (path / "results.csv").write_text(header + "".join(rows))
-    write_json(path / "extras.json", {k: v for k, v in json.loads((path / "extras.json").read_text()).items()
-                                      if k not in ("smc-ft", "_rows", "_rows_sha256", *runner.SEAL)} | extras)  # (unsealed: as by hand)
+    rewrite_extras(path, {k: v for k, v in json.loads((path / "extras.json").read_text()).items()
+                          if k not in ("smc-ft", "_rows", "_rows_sha256")} | extras)
     return path
 
 
@@ -468,7 +473,7 @@ def test_a_finished_folder_of_another_model_version_is_not_reported_as_todays(ca
     """A CI job with a fixed --out, after the stage model changed: last week's rows are not today's verdict."""
     path = random_run_dir(tmp_path / "old")
     extras = json.loads((path / "extras.json").read_text())
-    write_json(path / "extras.json", extras | {"_params_version": "2025.01-1"})
+    rewrite_extras(path, extras | {"_params_version": "2025.01-1"})
     code, lines = rig_in_process(capsys, "resume", path, "--rerun", "off")  # (rig run --out continues it the same way)
     assert code == 2 and len(lines) == 1 and "measured on simulated-stage parameters 2025.01-1" in lines[0], lines
     assert not (path / "summary.json").exists()  # no verdict of it
@@ -489,6 +494,18 @@ def test_a_hand_edited_measurement_in_extras_json_is_refused(capsys, tmp_path):
     write_json(path / "extras.json", extras)
     code, lines = rig_in_process(capsys, "report", path)
     assert code == 2 and len(lines) == 1 and "extras.json was changed after the rig wrote it" in lines[0], lines
+
+
+def test_extras_json_stripped_of_its_seal_is_refused_unless_an_older_rig_began_the_folder(capsys, tmp_path):
+    path = random_run_dir(tmp_path / "run", errors=[0.1, -0.2])
+    unsealed = {k: v for k, v in json.loads((path / "extras.json").read_text()).items() if k not in runner.SEAL}
+    write_json(path / "extras.json", unsealed)
+    code, lines = rig_in_process(capsys, "report", path)
+    assert code == 2 and len(lines) == 1 and "extras.json has lost its seal" in lines[0], lines
+    assert not (path / "summary.json").exists()
+    began = (path / "run.sha256").read_text().splitlines()
+    (path / "run.sha256").write_text(began[0] + "\n")  # as a rig from before the seal began it: one line
+    assert report(capsys, path)[0] == 0
 
 
 def test_extras_json_of_another_run_is_refused(capsys, tmp_path):
