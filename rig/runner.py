@@ -87,7 +87,8 @@ class RunSpec:
         except (OptionError, TypeError) as err:
             raise RunDirectoryError(f"{path}: {err}") from None
         spec = cls(plan=data["plan"], controllers=list(data["controllers"]), seed=data["seed"], options=options,
-                   station=data["station"], **{k: str(data.get(k, "")) for k in ("created", "version", "git_revision")})
+                   station=data["station"], created=str(data.get("created", "")), version=str(data.get("version", "")),
+                   git_revision=str(data.get("git_revision", "")))
         digest_path = Path(directory) / DIGEST_NAME
         try:
             began = digest_path.read_text().strip()
