@@ -270,11 +270,18 @@ def run(spec: RunSpec, station: Station, directory: Path, rerun: str = "save", r
                    "git_revision": _git_revision()}
         if resumed and any(c not in extras for c in spec.controllers):  # what measured the rest (run.json: what began it)
             extras.setdefault("_sessions", []).append(session)
+            write_extras(directory, spec, extras)  # now: a session killed hard has still measured its rows
         try:
             return _run(spec, station, directory, rerun, rerun_url, progress, plan, extras, previous, jobs)
         except BaseException as err:
             if session in extras.get("_sessions", []) and _measured_nothing(directory, previous):
                 extras["_sessions"].remove(session)  # it measured nothing: no session of the run's
+                if not extras["_sessions"]:
+                    del extras["_sessions"]
+                try:
+                    write_extras(directory, spec, extras)
+                except Exception:
+                    pass  # the run's own error is the one to report
             _record_abort(directory, spec, extras, err)
             raise
 

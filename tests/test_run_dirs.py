@@ -455,6 +455,22 @@ def test_a_resume_with_nothing_left_is_no_session(capsys, tmp_path):
     assert "_sessions" not in json.loads((path / "extras.json").read_text())
 
 
+def test_a_resume_session_is_in_extras_json_before_it_measures(capsys, tmp_path, monkeypatch):
+    """A session killed hard (SIGKILL, the power) leaves the rows it measured in results.csv: the
+    session that measured them is on disk from its start, not only once a controller finishes."""
+    path = random_run_dir(tmp_path / "run", finished=())
+    on_disk = []
+
+    def measuring(spec, station, directory, *args):
+        on_disk.append(json.loads((Path(directory) / "extras.json").read_text()).get("_sessions"))
+        raise KeyboardInterrupt  # (then it measured nothing: the session is taken out again)
+
+    monkeypatch.setattr(runner, "_run", measuring)
+    rig_in_process(capsys, "resume", path, "--rerun", "off")
+    assert [[s["version"] for s in sessions] for sessions in on_disk] == [[metadata.version("stagerig")]]
+    assert "_sessions" not in json.loads((path / "extras.json").read_text())
+
+
 def test_a_resume_on_a_simulated_station_of_other_arguments_is_refused(capsys, tmp_path):
     """The simulated stage's arguments make the stage (its parameters, a --unit's, its faults): a
     resume given a station file without them would measure the rest on another stage."""
