@@ -3,9 +3,11 @@
 # the check that each task file says which task it is (another campaign's smc-ft files passed as smc); H2 files
 # of no task of the spec (another spec's partition, a '(copy)' file) were counted in the yield; M1 --unit with
 # another --params-json dropped one silently; M2 compare said 'no change' for a B failing its limits where A
-# passed; L1 compare did not say rows a real-stage resume scored unchecked. Open: L2 a resume session killed hard
-# is not listed in summary.json 'resumed'; an extras.json stripped of its seal in a folder begun by a sealing rig
-# is still read as an older rig's (a deliberate two-file edit).
+# passed; L1 compare did not say rows a real-stage resume scored unchecked. Fixed since (tests in
+# tests/test_run_dirs.py): L2 a resume session killed hard was not listed in summary.json 'resumed'
+# (test_a_resume_session_is_in_extras_json_before_it_measures); an extras.json stripped of its seal in a
+# folder begun by a sealing rig was read as an older rig's
+# (test_extras_json_stripped_of_its_seal_is_refused_unless_an_older_rig_began_the_folder).
 # Expected now: H1 'does not say which task it was written for ... running random smc unit N again', then
 # 'random smc: 0/2 units pass', rc 1; H2 '... are no task of this campaign and are not counted', rc 0;
 # M1 rc 2 'clash'.
