@@ -549,7 +549,14 @@ def main(argv: list[str] | None = None) -> None:
     except typer.Abort:  # Ctrl-C or SIGTERM before a command started
         console.print("[yellow]rig: interrupted[/]")
         code = EXIT_INTERRUPTED
+    if argv is None:  # the command itself (not called in-process): the verdict is out, a SIGTERM now keeps its code
+        signal.signal(signal.SIGTERM, functools.partial(_exit_now, code or 0))
     sys.exit(code or 0)
+
+
+def _exit_now(code: int, signum, frame) -> None:
+    sys.stdout.flush()
+    os._exit(code)
 
 
 if __name__ == "__main__":

@@ -56,9 +56,6 @@ class RunSpec:
     created: str = ""  # ISO date-time the run was started (to the microsecond: it tells a copy from a rerun)
     version: str = ""  # of stagerig
     git_revision: str = ""  # of the checkout it ran from, if any ("+dirty" when it had changes)
-    # begun by a rig that seals extras.json (run.sha256 has its second line): then an extras.json
-    # without its seal was stripped of it, not written by an older rig
-    seals_extras: bool = field(default=False, compare=False, repr=False)
 
     WHAT = ("plan", "controllers", "seed", "options", "station")  # what makes two runs the same run
 
@@ -97,20 +94,21 @@ class RunSpec:
                                     f"run.json cannot be trusted") from None
         except (OSError, UnicodeDecodeError) as err:
             raise RunDirectoryError(f"{digest_path} cannot be read: {err}") from None
-        began, _, stamp = began.partition("\n")  # (a folder of a rig before the stamp was sealed has one line)
+        began, _, stamp = began.partition("\n")
+        if not stamp.strip():  # an older rig's folder, or one cut to look like it: its extras.json unsealed
+            raise RunDirectoryError(f"{digest_path} holds one digest where the rig writes two (of the spec and of all of "
+                                    "run.json): cut short, or of a rig from before the seal; the folder cannot be trusted")
         if began != spec.digest():
             raise RunDirectoryError(f"{path}: run.json was changed after the run began (it no longer matches {DIGEST_NAME})")
-        if stamp and stamp.strip() != spec.stamp_digest():
+        if stamp.strip() != spec.stamp_digest():
             raise RunDirectoryError(f"{path}: run.json's created, version or git_revision was changed after the run began "
                                     f"(it no longer matches {DIGEST_NAME})")
-        spec.seals_extras = bool(stamp)
         return spec
 
     def save(self, directory: Path) -> None:
         """run.json and its digest, written once when the run begins."""
         (Path(directory) / DIGEST_NAME).write_text(self.digest() + "\n" + self.stamp_digest() + "\n")
         write_json(Path(directory) / "run.json", self.as_dict())
-        self.seals_extras = True
 
     def digest(self) -> str:
         """sha256 of what makes the run (WHAT), as run.json holds it."""
@@ -259,7 +257,8 @@ def run(spec: RunSpec, station: Station, directory: Path, rerun: str = "save", r
         if not (directory / "run.json").exists():
             spec.save(directory)
         previous = read_results(directory)
-        resumed = (directory / "extras.json").exists() or len(previous) > 0  # measured in before
+        # measured in before, or begun to (a session killed before its first row leaves results.csv's header)
+        resumed = (directory / "extras.json").exists() or (directory / "results.csv").exists()
         plan = find_plan(spec.plan)
         extras = read_extras(directory, spec)
         if station.simulated:  # before anything starts: a finished folder starts no stage to ask
@@ -598,15 +597,14 @@ def write_extras(directory: Path, spec: RunSpec, extras: dict) -> None:
 
 def read_extras(directory: Path, spec: RunSpec | None = None) -> dict:
     """extras.json: per finished controller what run() returned, and the run's own _keys; its seal
-    checked. A file without one is read as it is only in a folder an older rig began (run.sha256
-    of one line): this rig seals every extras.json it writes."""
+    checked when `spec` is given (the rig seals every extras.json it writes: one without is refused)."""
     path = Path(directory) / "extras.json"
     if not path.exists():
         return {}
     extras = read_json(path)
-    if spec is not None and spec.seals_extras and not all(key in extras for key in SEAL):
-        raise RunDirectoryError(f"{path} has lost its seal (the rig that began this run seals every extras.json it "
-                                "writes): its measurements cannot be trusted")
+    if spec is not None and not all(key in extras for key in SEAL):
+        raise RunDirectoryError(f"{path} has lost its seal (the rig seals every extras.json it writes): its "
+                                "measurements cannot be trusted")
     if "_digest" in extras and extras["_digest"] != _extras_digest(extras):
         raise RunDirectoryError(f"{path} was changed after the rig wrote it: its measurements cannot be trusted")
     if spec is not None and "_run" in extras and extras["_run"] != spec.digest():
@@ -740,7 +738,10 @@ def score(directory: Path, spec: RunSpec, extras: dict | None = None) -> dict:
         if len(mine) < extras.get("_rows", {}).get(controller, 0):
             continue  # it finished with more rows than results.csv now holds: not finished (resume measures the rest)
         sealed = extras.get("_rows_sha256", {}).get(controller)
-        if sealed is not None and sealed != digests.get(controller, ""):
+        if sealed is None:
+            raise RunDirectoryError(f"{directory / 'extras.json'}: {controller} finished, but the digest of the rows it "
+                                    "finished with is not there (the rig writes it): its rows cannot be trusted")
+        if sealed != digests.get(controller, ""):
             raise RunDirectoryError(f"{directory / 'results.csv'}: the {controller} rows are not the ones it finished "
                                     "with (extras.json holds their digest): the rows are another run's, or were edited")
         try:

@@ -22,7 +22,7 @@ from rig.compare import (
     unproven_worsening,
 )
 from rig import runner
-from rig.results import ResultsFile, read_json, write_json
+from rig.results import ResultsFile, read_json, rows_digests, write_json
 from rig.testing import run_rig
 from test_plans import find_plan
 
@@ -93,7 +93,8 @@ def write_run(directory, controllers: dict[str, np.ndarray], plan: str = "random
                                 "fine_tune_loops": 0, "pass": abs(e) <= tolerance, "tick": i})
     if finished:  # as the runner leaves it: every controller's entry and row count, sealed
         runner.write_extras(directory, spec, {c: {"stage_ticks": 1000} for c in controllers}
-                            | {"_rows": {c: len(e) for c, e in controllers.items()}, "_wall_time_s": 1.0})
+                            | {"_rows": {c: len(e) for c, e in controllers.items()}, "_wall_time_s": 1.0,
+                               "_rows_sha256": rows_digests(directory)})
 
 
 @pytest.fixture(scope="module")

@@ -14,7 +14,7 @@ import pytest
 from plant_sim.model.params import PARAMS_VERSION
 from rig import runner
 from rig.paper import paper_verdict, spec_verdict
-from rig.results import ResultsFile, read_results, write_json
+from rig.results import ResultsFile, read_results, rows_digests, write_json
 from rig.testing import run_rig
 from test_plans import PAPER, Limit, Measurement, find_plan
 from test_plans.targets import fig11_targets
@@ -42,7 +42,8 @@ def fig11_run(directory, max_multiple: int, spreads: dict[str, tuple[float, floa
                                     "settle_time_s": 0.1, "fine_tune_loops": 0, "pass": abs(error) <= tolerance_um,
                                     "tick": index})
     runner.write_extras(directory, spec, {c: {"stage_ticks": 1000 * len(targets)} for c in spreads}
-                        | {"_wall_time_s": 3.0, "_params_version": PARAMS_VERSION})  # as a simulated run records it
+                        | {"_wall_time_s": 3.0, "_params_version": PARAMS_VERSION,  # as a simulated run records it
+                           "_rows_sha256": rows_digests(directory)})
     return spec
 
 
@@ -98,6 +99,7 @@ def test_an_aborted_run_has_no_paper_verdict_from_the_controllers_that_finished(
     out = tmp_path / "aborted"
     spec = fig11_run(out, 250, {"smc": (1.6, 9.0), "smc-ft": (1.0, 1.9)})
     runner.write_extras(out, spec, {"smc": {"stage_ticks": 1000}, "_rows": {"smc": 2 * 5684}, "_wall_time_s": 3.0,
+                                    "_rows_sha256": {"smc": rows_digests(out)["smc"]},
                                     "_aborted": {"reason": "StageDied: gone", "at": "2026-12-15T11:00:00+00:00"}})
     summary = runner.summarize(out, spec)
     assert summary["outcome"] == "aborted" and summary["paper_verdicts"] == {"smc": "reproduced"}

@@ -21,7 +21,7 @@ import pytest
 from drivers import protocol
 from rig import runner
 from rig.report import verdict_line
-from rig.results import ResultsFile, RunDirectoryError, RunFolderLock, read_results, write_json
+from rig.results import ResultsFile, RunDirectoryError, RunFolderLock, read_results, rows_digests, write_json
 from rig.testing import ROOT, run_rig, start_rig, wait_for_rows
 from test_plans import find_plan
 from test_plans.scoring import error_stats
@@ -45,8 +45,10 @@ def random_run_dir(path, errors=ERRORS, tolerance=2.0, controllers=("smc-ft",), 
                                 "target_mm": t, "encoder_mm": t, "reference_mm": t + e * 1e-3,
                                 "error_um": e, "settle_time_s": 0.1, "fine_tune_loops": 0,
                                 "pass": abs(e) <= tolerance, "tick": 100 * i})
+    digests = rows_digests(path)
     runner.write_extras(path, spec, {c: {"stage_ticks": 1000} for c in finished}
-                        | {"_rows": {c: len(errors) for c in finished}, "_wall_time_s": 1.0})
+                        | {"_rows": {c: len(errors) for c in finished}, "_wall_time_s": 1.0,
+                           "_rows_sha256": {c: digests[c] for c in finished}})
     return path
 
 
@@ -88,7 +90,7 @@ def test_an_aborted_run_says_so_and_why(capsys, tmp_path):
 def test_a_plan_that_scored_nothing_never_passes(capsys, tmp_path):
     path = random_run_dir(tmp_path / "a", errors=[0.1])
     (path / "results.csv").unlink()  # finished, but no target was recorded
-    rewrite_extras(path, {"smc-ft": {"stage_ticks": 1000}, "_rows": {"smc-ft": 0}})
+    rewrite_extras(path, {"smc-ft": {"stage_ticks": 1000}, "_rows": {"smc-ft": 0}, "_rows_sha256": {"smc-ft": ""}})
     code, summary = report(capsys, path)
     assert (code, summary["outcome"]) == (1, "fail")
 
@@ -471,6 +473,19 @@ def test_a_resume_session_is_in_extras_json_before_it_measures(capsys, tmp_path,
     assert "_sessions" not in json.loads((path / "extras.json").read_text())
 
 
+@pytest.mark.e2e
+def test_a_resume_of_a_run_killed_before_its_first_row_is_a_session(tmp_path):
+    """Killed before a row (results.csv holds its header only, no extras.json): every row is the resume's,
+    measured by its software, not by the one run.json names."""
+    path = random_run_dir(tmp_path / "run", errors=[0.1, -0.2, 0.3])
+    (path / "results.csv").write_text((path / "results.csv").read_text().splitlines(keepends=True)[0])
+    (path / "extras.json").unlink()
+    done = run_rig("resume", str(path), "--rerun", "off")
+    assert done.returncode in (0, 1), done.stderr
+    summary = json.loads((path / "summary.json").read_text())
+    assert summary["complete"] and [s["version"] for s in summary["resumed"]] == [metadata.version("stagerig")]
+
+
 def test_a_resume_on_a_simulated_station_of_other_arguments_is_refused(capsys, tmp_path):
     """The simulated stage's arguments make the stage (its parameters, a --unit's, its faults): a
     resume given a station file without them would measure the rest on another stage."""
@@ -512,16 +527,25 @@ def test_a_hand_edited_measurement_in_extras_json_is_refused(capsys, tmp_path):
     assert code == 2 and len(lines) == 1 and "extras.json was changed after the rig wrote it" in lines[0], lines
 
 
-def test_extras_json_stripped_of_its_seal_is_refused_unless_an_older_rig_began_the_folder(capsys, tmp_path):
+def test_extras_json_stripped_of_its_seal_or_of_a_rows_digest_is_refused(capsys, tmp_path):
     path = random_run_dir(tmp_path / "run", errors=[0.1, -0.2])
-    unsealed = {k: v for k, v in json.loads((path / "extras.json").read_text()).items() if k not in runner.SEAL}
-    write_json(path / "extras.json", unsealed)
+    extras = json.loads((path / "extras.json").read_text())
+    write_json(path / "extras.json", {k: v for k, v in extras.items() if k not in runner.SEAL})
     code, lines = rig_in_process(capsys, "report", path)
     assert code == 2 and len(lines) == 1 and "extras.json has lost its seal" in lines[0], lines
+    rewrite_extras(path, {k: v for k, v in extras.items() if k != "_rows_sha256"})  # sealed again, without it
+    code, lines = rig_in_process(capsys, "report", path)
+    assert code == 2 and len(lines) == 1 and "the digest of the rows it finished with is not there" in lines[0], lines
     assert not (path / "summary.json").exists()
-    began = (path / "run.sha256").read_text().splitlines()
-    (path / "run.sha256").write_text(began[0] + "\n")  # as a rig from before the seal began it: one line
-    assert report(capsys, path)[0] == 0
+
+
+def test_a_run_sha256_cut_to_its_first_digest_is_refused(capsys, tmp_path):
+    """One line is what a rig from before the seal wrote; cut to it, it would excuse an unsealed extras.json."""
+    path = random_run_dir(tmp_path / "run", errors=[0.1, -0.2])
+    (path / "run.sha256").write_text((path / "run.sha256").read_text().splitlines()[0] + "\n")
+    for command in ("report", "resume"):
+        code, lines = rig_in_process(capsys, command, path, *(["--rerun", "off"] if command == "resume" else []))
+        assert code == 2 and len(lines) == 1 and "run.sha256 holds one digest where the rig writes two" in lines[0], lines
 
 
 def test_extras_json_of_another_run_is_refused(capsys, tmp_path):
