@@ -54,6 +54,7 @@ rows.update(",".join(targets.columns).encode())
 print(json.dumps({"wall": wall, "cpu": cpu, "rows": rows.hexdigest(), "n": len(targets), "error": summary["error"].iloc[0]}))
 """
 GOAL_UM, GOAL_PCT = 0.02, 0.1
+GOAL_S = 6.0  # the full unit's wall time (issue 13)
 
 
 def one_unit(integrator: dict, max_multiple: int, seed: int = 0):
@@ -68,11 +69,12 @@ def one_unit(integrator: dict, max_multiple: int, seed: int = 0):
     return wall, cpu, {axis: error_stats(targets.loc[targets["axis"] == axis, "error_um"]) for axis in ("X", "Y")}
 
 
-def timed(label: str, integrator: dict, runs: int, max_multiple: int) -> dict:
+def timed(label: str, integrator: dict, runs: int, max_multiple: int, goal_s: float | None = None) -> dict:
     results = [one_unit(integrator, max_multiple) for _ in range(runs)]
     walls, cpus = [r[0] for r in results], [r[1] for r in results]
+    goal = "" if goal_s is None else f" (goal <= {goal_s:g} s: {'met' if statistics.median(walls) <= goal_s else 'MISSED'})"
     print(f"{label:34s}: wall median {statistics.median(walls):5.1f} s (runs {', '.join(f'{w:.1f}' for w in walls)}), "
-          f"CPU median {statistics.median(cpus):5.1f} s", flush=True)
+          f"CPU median {statistics.median(cpus):5.1f} s{goal}", flush=True)
     return results[0][2]
 
 
@@ -128,7 +130,7 @@ def main() -> None:
     one_unit({}, 1)  # every kernel loaded (or compiled) before the clock starts
     figures = {
         f"this stage (substeps {stage.substeps}, {stage.stiff_substeps:g} per stiffness)": timed(
-            "this stage's integrator", {}, args.runs, args.max_multiple),
+            "this stage's integrator", {}, args.runs, args.max_multiple, GOAL_S if args.max_multiple == 250 else None),
         f"previous (substeps {PREVIOUS['substeps']}, {PREVIOUS['stiff_substeps']:g} per stiffness)": timed(
             "the integrator before 2026.12-5", PREVIOUS, args.runs, args.max_multiple),
     }
