@@ -6,11 +6,17 @@ Goals: rig run fig11 <= 30 s and its ratio to the direct API <= 1.25; random <= 
 The rig runs its controllers side by side (`--jobs`, by default one per core, as the rig's own default).
 
     python benchmarks/plans.py [--only fig11,random] [--max-multiple K] [--count N] [--seed S] [--jobs N]
+                               [--before REV [--runs N]]
 
 The direct API runs each controller in turn on one core, with the rig's seed and options;
 its rows are the rig's, bit for bit (the same lockstep grants: docs/campaign.md), which
 this checks, so the two times are of the same work. Other load on the machine lowers
 every figure: the load average is printed with them.
+
+With --before REV, only the rig run of each plan, in REV's tree (a temporary git worktree,
+its sources first on PYTHONPATH) and in this one, alternating --runs times so the machine's
+load falls on both alike: wall and CPU (the rig and its plant-sims) medians, after/before,
+and whether the two trees' results.csv are the same bytes.
 """
 
 from __future__ import annotations
@@ -18,6 +24,8 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -31,16 +39,50 @@ GOAL_RATIO = 1.25
 SAME = ["axis", "index", "target_mm", "encoder_mm", "reference_mm", "error_um", "settle_time_s", "fine_tune_loops", "tick"]
 
 
-def run_plan(plan: str, controllers: str, extra: list[str], seed: int, jobs: int) -> tuple[float, Path]:
+HERE = Path(__file__).resolve().parents[1]
+
+
+def run_plan(plan: str, controllers: str, extra: list[str], seed: int, jobs: int,
+             tree: Path | None = None) -> tuple[float, Path, float]:
+    """The rig run (in `tree`'s sources if given): wall time, its folder, CPU seconds of it and its children."""
     out = Path(tempfile.mkdtemp(prefix=f"bench-{plan}-"))
     cmd = [sys.executable, "-m", "rig.cli", "run", plan, "--controller", controllers, "--seed", str(seed),
            "--out", str(out), "--rerun", "save", "--jobs", str(jobs), *extra]
-    start = time.perf_counter()
-    done = subprocess.run(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-    wall = time.perf_counter() - start
+    env = None if tree is None else dict(os.environ, PYTHONPATH=str(tree))
+    before, start = resource.getrusage(resource.RUSAGE_CHILDREN), time.perf_counter()
+    done = subprocess.run(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, env=env, cwd=tree)
+    wall, after = time.perf_counter() - start, resource.getrusage(resource.RUSAGE_CHILDREN)
     if done.returncode not in (0, 1):
         sys.exit(f"{' '.join(cmd)} failed ({done.returncode}):\n{done.stderr[-3000:]}")
-    return wall, out
+    cpu = after.ru_utime - before.ru_utime + after.ru_stime - before.ru_stime
+    return wall, out, cpu
+
+
+def before_after(rev: str, runs: int, work: dict, plans: list[str], seed: int, jobs: int | None) -> None:
+    with tempfile.TemporaryDirectory(prefix="plans-before-") as tmp:
+        old = Path(tmp) / "tree"
+        subprocess.run(["git", "-C", str(HERE), "worktree", "add", "-q", "--detach", str(old), rev], check=True)
+        try:
+            trees = {"before": old, "after": HERE}
+            print(f"before = {rev}, after = this working tree; {runs} runs each, alternating")
+            for plan in plans:
+                controllers, extra = work[plan]
+                n_jobs = jobs or min(len(controllers.split(",")), len(os.sched_getaffinity(0)))
+                got: dict[str, list[tuple[float, float, bytes]]] = {name: [] for name in trees}
+                for n in range(runs):
+                    for name, tree in (trees.items() if n % 2 == 0 else reversed(trees.items())):
+                        wall, out, cpu = run_plan(plan, controllers, extra, seed, n_jobs, tree)
+                        got[name].append((wall, cpu, (out / "results.csv").read_bytes()))
+                same = len({rows for runs_of in got.values() for *_, rows in runs_of}) == 1
+                print(f"rig run {plan} --controller {controllers} --jobs {n_jobs}: results.csv "
+                      f"{'the same bytes in every run of both trees' if same else 'DIFFERS'}; load average now "
+                      f"{os.getloadavg()[0]:.1f}")
+                for i, what in enumerate(("wall", "CPU")):
+                    b, a = (statistics.median(r[i] for r in got[name]) for name in trees)
+                    print(f"    {what:4s} median: before {b:6.1f} s ({', '.join(f'{r[i]:.1f}' for r in got['before'])}), "
+                          f"after {a:6.1f} s ({', '.join(f'{r[i]:.1f}' for r in got['after'])}): after/before {a / b:.2f}")
+        finally:
+            subprocess.run(["git", "-C", str(HERE), "worktree", "remove", "--force", str(old)], check=False)
 
 
 def run_direct(plan: str, controllers: str, options: dict, seed: int) -> tuple[float, dict]:
@@ -79,17 +121,24 @@ def main() -> None:
     parser.add_argument("--count", type=int, default=1000)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--jobs", type=int, default=None, help="controllers the rig runs side by side (default: one per core)")
+    parser.add_argument("--before", metavar="REV", help="only the rig runs, in this git revision's tree and this one, alternating")
+    parser.add_argument("--runs", type=int, default=2, help="with --before: runs of each tree")
     args = parser.parse_args()
     from rig.runner import plan_options
 
     work = {"fig11": ("smc,smc-ft", {"max_multiple": args.max_multiple}),
             "random": ("pid,smc-ft", {"count": args.count})}
     print(f"machine: {len(os.sched_getaffinity(0))} cores, load average {os.getloadavg()[0]:.1f} at start")
+    if args.before:
+        flags = {plan: (controllers, [a for k, v in options.items() for a in ("-o", f"{k}={v}")])
+                 for plan, (controllers, options) in work.items()}
+        before_after(args.before, args.runs, flags, args.only.split(","), args.seed, args.jobs)
+        return
     for plan in args.only.split(","):
         controllers, options = work[plan]
         extra = [a for k, v in options.items() for a in ("-o", f"{k}={v}")]
         jobs = args.jobs or min(len(controllers.split(",")), len(os.sched_getaffinity(0)))
-        wall, out = run_plan(plan, controllers, extra, args.seed, jobs)
+        wall, out, _ = run_plan(plan, controllers, extra, args.seed, jobs)
         direct_wall, direct_rows = run_direct(plan, controllers, plan_options(plan, options), args.seed)
         summary = json.loads((out / "summary.json").read_text())
         full = (args.max_multiple, args.count) == (250, 1000)

@@ -102,6 +102,7 @@ class StageClient:
         self._owns_bus = False
         self._closed = False
         self._clock_read: tuple[int, int] | None = None  # (router arrivals, stage tick) of the last PONG
+        self._busy_read: tuple[int, dict[str, bool]] | None = None  # (router arrivals, axis -> busy): clock_read_otherwise
         self._sent_listeners: dict[can.Listener, _Serialised] = {}
 
     @classmethod
@@ -262,6 +263,21 @@ class StageClient:
             self._clock_read = (self._router.arrivals, tick)
             return tick
 
+    def frames_heard(self) -> int:
+        """How many frames of the stage's protocol were routed so far (orders readings with them)."""
+        return self._router.arrivals
+
+    def clock_read_otherwise(self, tick: int, heard_after: int, busy: dict[str, bool]) -> None:
+        """A reading of the stage that came otherwise than in a PONG or a STATUS, in order with the
+        stage's other frames, after the first `heard_after` of them (a simulator's SIM_CLOCK,
+        rig.lockstep): the clock at `tick` and whether each axis was moving or settling there. It
+        counts as a PONG's for check_move and clock_reaching (as long as no later PONG read further)
+        and as a STATUS of each axis for the confirmation of a MOVE_DONE that came before it."""
+        read = self._clock_read
+        if read is None or tick >= read[1]:
+            self._clock_read = (heard_after, int(tick))
+        self._busy_read = (heard_after, dict(busy))
+
     def clock_reaching(self, tick: int) -> int:
         """The stage's clock: the last PONG's if that had reached `tick` (no round trip), else
         read afresh with a PING."""
@@ -360,11 +376,15 @@ class StageClient:
         done came, whatever it sent before (a second ACK, its own, different, done) is in
         and has been checked. A done while the stage still runs that move is not its own."""
         arrivals = {axis: self._router.done_arrival.get(axis, 0) for axis in dones}
-        for axis, status in self.status_together(list(dones)).items():
-            done = dones[axis]
-            if status.state in _BUSY and self._router.moved.get(axis, 0) <= arrivals[axis]:
+        busy_read = self._busy_read
+        read = {axis: busy_read[1][axis] for axis in dones if busy_read is not None and busy_read[0] >= arrivals[axis]}
+        asked = self.status_together([axis for axis in dones if axis not in read]) if len(read) < len(dones) else {}
+        busy = read | {axis: status.state in _BUSY for axis, status in asked.items()}
+        for axis, done in dones.items():
+            if busy[axis] and self._router.moved.get(axis, 0) <= arrivals[axis]:
+                when = f"stage tick {asked[axis].tick}" if axis in asked else "a later reading"
                 raise self._router.distrust(f"a MOVE_DONE of axis {axis} seq {done.seq} at stage tick {done.tick} "
-                                            f"while the stage still moves it (stage tick {status.tick})")
+                                            f"while the stage still moves it ({when})")
         self._router.settle()
         return dones
 

@@ -17,6 +17,8 @@ import serial
 from can.exceptions import error_check
 from can.interfaces.slcan import slcanBus
 
+from .port_read import read_now
+
 
 class SlcanBus(slcanBus):
     def _read(self, timeout: float | None) -> str | None:
@@ -36,16 +38,12 @@ class SlcanBus(slcanBus):
                 line = self._buffer[:end].decode()
                 del self._buffer[:end]
                 return line
-            waiting = port.in_waiting
-            if waiting:
-                self._buffer.extend(port.read(waiting))
-                continue
             left = deadline.time_left() if timeout is not None else None
-            if left is not None and left <= 0:
-                return None
-            ready, _, _ = select.select([port.fileno()], [], [], left)
+            ready, _, _ = select.select([port.fileno()], [], [], None if left is None else max(0.0, left))
             if ready:
-                self._buffer.extend(port.read(max(1, port.in_waiting)))
+                self._buffer.extend(read_now(port, ready=True))
+            elif left is not None and left <= 0:
+                return None
 
 
 __all__ = ["SlcanBus"]

@@ -39,6 +39,7 @@ import numpy as np
 import serial
 import serial.threaded
 
+from .port_read import read_now
 from .errors import StageError, TelemetryGap, TelemetryTimeout, TelemetryUntrusted
 from .protocol import AXES, TICK_S
 from .protocol.telemetry import TelemetryCounters, TelemetryDecoder, frame_dtype
@@ -438,16 +439,16 @@ class _Frames(serial.threaded.Protocol):
         chunks, size = [data], len(data)
         port = self.port
         while size < BURST_BYTES and port is not None and hasattr(port, "fileno"):
-            waiting = port.in_waiting  # (the read loop's wait ends at the first byte: the rest follows it)
-            if not waiting:
+            more = read_now(port)  # (the read loop's wait ends at the first byte: the rest follows it)
+            if not more:
                 if len(chunks[-1]) < FULL_READ:
                     break
                 ready, _, _ = select.select([port], [], [], BURST_WAIT_S)  # more of the burst on its way?
                 if not ready:
                     break
-                waiting = port.in_waiting or 1
-            chunks.append(port.read(waiting))
-            size += len(chunks[-1])
+                more = read_now(port, ready=True)
+            chunks.append(more)
+            size += len(more)
         self.reader._received(b"".join(chunks) if len(chunks) > 1 else data)
 
     def connection_lost(self, exc: Exception | None) -> None:

@@ -24,7 +24,7 @@ import can
 from drivers import StageClient
 from drivers.client import resend_waits
 from drivers.errors import StageTimeout
-from drivers.protocol import TICK_S
+from drivers.protocol import AXES, TICK_S
 from drivers.router import notifier_failed
 from plant_sim.bench import sim_protocol
 
@@ -103,6 +103,7 @@ class LockstepClock(StageClock, can.Listener):
             return
         fields = sim_protocol.decode(msg)
         if fields is not None:
+            fields["heard_after"] = self.client.frames_heard()  # (the router has routed all that came before it)
             with self._changed:
                 self._answers[fields["seq"]] = fields
                 self._changed.notify_all()
@@ -132,6 +133,10 @@ class LockstepClock(StageClock, can.Listener):
                 answer = self._answers.pop(seq, None)
                 if answer is not None and not answer["running"]:
                     self.tick = answer["tick"]
+                    # sent after all the stage sent before it: the reading a PING and a STATUS_REQUEST would
+                    # give, without round trips of their own
+                    self.client.clock_read_otherwise(self.tick, answer["heard_after"],
+                                                     {axis: bool(answer["busy"] >> i & 1) for i, axis in enumerate(AXES)})
                     return answer
                 if answer is not None:
                     heard = time.monotonic()

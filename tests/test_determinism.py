@@ -258,7 +258,7 @@ def _answer(bus: can.BusABC, seq: int, timeout: float = 10.0, seen: list | None 
 def test_lockstep_holds_the_clock_runs_to_the_grant_or_the_next_event_and_answers_a_retry_again(raw_stage):
     sim, bus = raw_stage
     _control(bus, seq=1, lockstep=1, reset=1, until=0)
-    assert _answer(bus, 1) == {"seq": 1, "lockstep": 1, "event": 0, "running": 0, "tick": 0}
+    assert _answer(bus, 1) == {"seq": 1, "lockstep": 1, "event": 0, "running": 0, "busy": 0, "tick": 0}
     # ten of the server's steps (a call runs between two): free running, each would run the clock
     assert {sim.call(lambda stage: stage.tick) for _ in range(10)} == {0}
     _control(bus, seq=2, lockstep=1, until=1000)
@@ -273,8 +273,18 @@ def test_lockstep_holds_the_clock_runs_to_the_grant_or_the_next_event_and_answer
     bus.send(again)  # a retry: the same answer, the clock not run again
     assert _answer(bus, 3) == answer
     assert sim.call(lambda stage: stage.tick) == answer["tick"]
+    assert answer["busy"] == 0  # the move has ended: no axis busy
     _control(bus, seq=7, lockstep=1, stop_on_event=1, until=10**9)  # no move under way: nothing to run to
     assert _answer(bus, 7) == answer | {"seq": 7, "event": 0}
+    retried = _control(bus, seq=11, lockstep=1, until=answer["tick"] + 10)
+    assert _answer(bus, 11)["busy"] == 0
+    bus.send(protocol.encode("MOVE", axis="Y", seq=10, target=1e-3))  # the clock held: Y starts, and waits
+    wait_for(lambda: sim.call(lambda stage: stage.state("Y")) == protocol.AxisState.MOVING, 5, "Y moving")
+    bus.send(retried)  # a retry's answer says how the axes are now, not as when it was first answered
+    assert _answer(bus, 11) == {"seq": 11, "lockstep": 1, "event": 0, "running": 0, "busy": 0b10,
+                                "tick": answer["tick"] + 10}
+    _control(bus, seq=13, lockstep=1, stop_on_event=1, until=10**9)  # let Y come to its end
+    answer = _answer(bus, 13)
     long = _control(bus, seq=8, lockstep=1, until=answer["tick"] + 10**8)  # hours of stage time
     bus.send(long)  # a retry while it runs: "still running", so a busy simulator is not taken for a frozen one
     running = _answer(bus, 8)

@@ -38,7 +38,7 @@ def test_a_full_disk_mid_run_is_one_line_exit_3_and_resume_finishes(capsys, monk
 
     def fills_up(self, msg):  # the CAN trace's file fills the disk after a few frames
         written.append(msg)
-        if len(written) > 60:
+        if len(written) > 30:
             no_space()
         return original(self, msg)
 

@@ -548,6 +548,30 @@ def test_a_landing_is_traced_at_every_tick_from_the_profile_end_to_move_done():
     assert done.settle_ticks >= last - first
 
 
+def test_a_run_with_a_rows_limit_returns_once_it_has_traced_that_many_and_changes_nothing_else():
+    """plant-sim's lockstep batches: long, but handing on at most so many trace rows at a time."""
+    def run(rows_limit):
+        stage = Stage(seed=3)
+        stage.enable_trace(490, landing=1)
+        stage.move("X", 1e-3)
+        stage.move("Y", -2e-3)
+        rows, events, calls = [], [], 0
+        while stage.tick < 20_000:
+            before = stage.trace_rows
+            events += stage.run(20_000 - stage.tick, rows_limit=rows_limit)
+            rows.append(stage.trace_rows - before)
+            calls += 1
+        return stage.axis_records().tobytes(), events, stage.take_trace(), rows, calls
+
+    records, events, trace, rows, calls = run(None)
+    limited_records, limited_events, limited_trace, limited_rows, limited_calls = run(100)
+    assert calls == 1 and sum(rows) > 1000  # the landings at every tick
+    assert limited_calls > sum(rows) // 100 and max(limited_rows) <= 100  # returned at each hundred
+    assert limited_records == records and limited_events == events
+    for name in trace:
+        np.testing.assert_array_equal(limited_trace[name], trace[name])
+
+
 def test_trace_is_whole_across_full_buffers_takes_and_rate_changes():
     stage = Stage()
     stage.enable_trace(1, buffer_rows=7)  # fills (and is set aside) every 7 ticks

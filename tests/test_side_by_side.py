@@ -23,7 +23,7 @@ from rig.testing import ENV, ROOT, run_rig, wait_for
 from tests.test_cli_inputs import rig_in_process
 
 PLAN = ("random", "-o", "count=16", "--controller", "pid,smc-ft", "--seed", "3", "--rerun", "off")
-LONG = ("random", "-o", "count=100", "--controller", "pid,smc-ft", "--seed", "5", "--rerun", "off")  # cannot finish before a signal lands
+LONG = ("random", "-o", "count=300", "--controller", "pid,smc-ft", "--seed", "5", "--rerun", "off")  # cannot finish before a signal lands
 
 
 def simulator_pids(run_dir: Path) -> list[int]:
@@ -135,7 +135,7 @@ def test_the_first_controllers_stage_dying_stops_both_and_resume_finishes_both(t
     assert len([line for line in err.splitlines() if "the stage died" in line]) == 1
     assert not alive(second)  # the other controller's stage was stopped with it
     rows = _rows_per_controller(cut, ("pid", "smc-ft"))
-    assert all(3 <= n < 100 for n in rows), rows  # neither finished, both kept what they measured
+    assert all(3 <= n < 300 for n in rows), rows  # neither finished, both kept what they measured
     done = run_rig("resume", str(cut))
     assert done.returncode in (0, 1), done.stderr
     assert run_rig("run", *LONG, "--out", str(whole), "--jobs", "1").returncode in (0, 1)
@@ -158,7 +158,7 @@ def test_ctrl_c_stops_every_controller_and_resume_finishes_them(tmp_path):
     done = run_rig("resume", str(cut))
     assert done.returncode in (0, 1), done.stderr
     resumed = read_results(cut)
-    assert len(resumed) == 200
+    assert len(resumed) == 2 * 300
     for controller in ("pid", "smc-ft"):  # nothing finished was lost or changed
         before = kept[kept["controller"] == controller].reset_index(drop=True)
         after = resumed[resumed["controller"] == controller].reset_index(drop=True)

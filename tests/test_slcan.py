@@ -43,3 +43,32 @@ def test_a_quiet_port_times_out_and_sends_still_go(adapter):
 
     bus.send(can.Message(arbitration_id=0x321, data=b"\x01", is_extended_id=False))
     assert os.read(port, 64) == b"t321101\r"
+
+
+def test_read_now_takes_what_waits_says_nothing_when_nothing_does_and_raises_once_the_other_end_hangs_up():
+    import select
+
+    import serial
+
+    from drivers.port_read import read_now
+
+    master, slave = os.openpty()
+    port = serial.Serial(os.ttyname(slave), timeout=0)
+    try:
+        assert read_now(port) == b""
+        os.write(master, b"t1238\r" * 1000)
+        taken = b""
+        while select.select([port.fileno()], [], [], 0.5)[0] and len(taken) < 6000:
+            taken += read_now(port, ready=True)
+        assert taken == b"t1238\r" * 1000
+        os.close(master)
+        os.close(slave)
+        master = slave = -1
+        assert select.select([port.fileno()], [], [], 1.0)[0]
+        with pytest.raises(serial.SerialException):
+            read_now(port, ready=True)
+    finally:
+        port.close()
+        for fd in (master, slave):
+            if fd >= 0:
+                os.close(fd)

@@ -17,6 +17,8 @@ import threading
 import time
 from concurrent.futures import Future
 
+from drivers.protocol import AxisState
+
 from ..model.any_stage import AnyStage
 from ..model.stage import load_kernels
 from . import sim_protocol
@@ -28,6 +30,8 @@ BATCH_TICKS = 1024  # while busy: ~0.3 ms of wall time, the command latency then
 IDLE_BATCH_TICKS = 1024  # while quiescent
 REPLY_BATCH_TICKS = 128  # right after an event, while the host is likely to answer it: ~40 us
 REPLY_WINDOW_S = 1e-3  # ... for at most this long, or until a frame comes (polling meanwhile if idle)
+LOCKSTEP_BATCH_TICKS = 1 << 15  # in lockstep, at most ~10 ms of wall time (both axes moving): frames still
+# heard that often (a retried SIM_CONTROL, an ESTOP), and a batch's trace rows at most TELEMETRY_FRAMES
 TELEMETRY_EVERY_S = 20e-3  # trace rows go out at least this often (each write wakes the reader)
 TELEMETRY_FRAMES = 2048  # ... and as soon as this many are due, to stay well within the port's backlog
 STATUS_EVERY_S = 1e-3  # faster than real time: periodic status at most this often in wall time (a real bus
@@ -55,7 +59,8 @@ class Server:
         self._calls: queue.SimpleQueue = queue.SimpleQueue()
         self.lockstep = False  # the host grants the clock (SIM_CONTROL)
         self._grant: Grant | None = None  # in lockstep: how far it may run now, None when stopped
-        self._last_control: tuple[bytes, list] | None = None  # the last SIM_CONTROL and its answer
+        # the last SIM_CONTROL, the SIM_SEED before its answer, and its answer's event flag (None: still running)
+        self._last_control: tuple[bytes, list, bool | None] | None = None
 
     def serve(self, stop: threading.Event) -> None:
         while not stop.is_set():
@@ -118,13 +123,16 @@ class Server:
             return self.node.handle(frame)
         data = bytes(frame.data)
         if self._last_control is not None and self._last_control[0] == data:  # a retry: the answer again
-            return self._last_control[1] or [sim_protocol.encode(
-                sim_protocol.CLOCK, seq=control["seq"], lockstep=1, running=1, tick=min(self.stage.tick, sim_protocol.UNTIL_MAX))]
-        self._last_control = (data, [])
+            _, seed, event = self._last_control
+            if event is None:  # the clock still runs to it
+                return [sim_protocol.encode(sim_protocol.CLOCK, seq=control["seq"], lockstep=1, running=1,
+                                            tick=min(self.stage.tick, sim_protocol.UNTIL_MAX))]
+            return seed + [self._clock_frame(control["seq"], event)]  # (the clock has not moved since: as then)
         seed = []  # a reset says which seed the stage is drawn from (SIM_SEED), before its SIM_CLOCK
         if control["reset"]:
             self._reset()
             seed = [sim_protocol.encode(sim_protocol.SEED, seed=self.stage.seed & 0xFFFFFFFF)]
+        self._last_control = (data, seed, None)
         self.lockstep = bool(control["lockstep"])
         self._grant = None
         if self.lockstep:
@@ -132,22 +140,23 @@ class Server:
                                       control["trace_rows"], control["seq"])
             if self._grant is not None:
                 return seed
-        answer = seed + self._clock_frames(control["seq"], event=False)
-        self._last_control = (data, answer)  # a retry hears the seed again too
-        return answer
+        self._last_control = (data, seed, False)  # a retry hears the seed again too
+        return seed + [self._clock_frame(control["seq"], event=False)]
 
     def _stopped(self, grant: Grant, event: bool) -> None:
         """The granted time has run (or an event stopped it): the telemetry up to here, then the answer."""
         self._grant = None
         self._send_telemetry(time.monotonic(), force=True)
-        self.transport.send(self._clock_frames(grant.seq, event))
-
-    def _clock_frames(self, seq: int, event: bool) -> list:
-        answer = [sim_protocol.encode(sim_protocol.CLOCK, seq=seq, lockstep=int(self.lockstep), event=int(event),
-                                      tick=min(self.stage.tick, sim_protocol.UNTIL_MAX))]
         if self._last_control is not None:
-            self._last_control = (self._last_control[0], answer)
-        return answer
+            self._last_control = (self._last_control[0], self._last_control[1], event)
+        self.transport.send([self._clock_frame(grant.seq, event)])
+
+    def _clock_frame(self, seq: int, event: bool):
+        """SIM_CLOCK: where the clock stands, and which axes are busy there (each as a STATUS would say)."""
+        busy = sum(1 << i for i, axis in enumerate(self.stage.axis_names)
+                   if self.stage.state(axis) in (AxisState.MOVING, AxisState.SETTLING))
+        return sim_protocol.encode(sim_protocol.CLOCK, seq=seq, lockstep=int(self.lockstep), event=int(event),
+                                   busy=busy, tick=min(self.stage.tick, sim_protocol.UNTIL_MAX))
 
     def _reset(self) -> None:
         """Back to the seed's power-up state: the stage and the firmware's memory, telemetry not yet sent dropped."""
@@ -158,7 +167,11 @@ class Server:
             self.telemetry.discard()
 
     def _run(self, budget: int, now: float) -> list:
-        n = min(budget, REPLY_BATCH_TICKS if now < self._reply_until else BATCH_TICKS if self._busy else IDLE_BATCH_TICKS)
+        if self.lockstep:  # the host waits for the grant's end: no one to answer sooner, so long batches
+            n, rows_limit = min(budget, LOCKSTEP_BATCH_TICKS), TELEMETRY_FRAMES
+        else:
+            n, rows_limit = min(budget, REPLY_BATCH_TICKS if now < self._reply_until else BATCH_TICKS if self._busy
+                                else IDLE_BATCH_TICKS), None
         divider = self.node.status_divider
         status_due = None  # the tick of the next STATUS frames, when they are sent
         if divider:
@@ -166,7 +179,7 @@ class Server:
                 self._status_tick = (self.stage.tick // divider + 1) * divider
             status_due = self._status_tick
             n = min(n, status_due - self.stage.tick)
-        events = self.stage.run(n, stop_on_event=True)
+        events = self.stage.run(n, stop_on_event=True, rows_limit=rows_limit)
         if events:
             self.transport.send(self.node.event_frames(events))
             self._reply_until = time.monotonic() + REPLY_WINDOW_S

@@ -108,18 +108,22 @@ class StageBase:
     _map_inv_dx: float
     _events: np.ndarray
 
-    def run(self, n_ticks: int, stop_on_event: bool = False) -> list[Event]:
-        """Advance the stage clock by up to n_ticks; returns the events, in order."""
+    def run(self, n_ticks: int, stop_on_event: bool = False, rows_limit: int | None = None) -> list[Event]:
+        """Advance the stage clock by up to n_ticks; returns the events, in order. With
+        `rows_limit`, it also returns once that many trace rows have been recorded (a caller
+        streaming them keeps its backlog bounded); where the clock stops changes nothing else."""
         events: list[Event] = []
         remaining = int(n_ticks)
         noise = self.params.encoder.reference_noise
+        rows_left = rows_limit
         while remaining > 0:
             if self._nothing_moves():
                 self.tick += remaining  # only the clock runs
                 break
+            end = len(self._trace_buf) if rows_left is None else min(len(self._trace_buf), self._trace_rows + rows_left)
             ran, n_ev, rows = self.run_ticks(
                 self._axes, self.tick, remaining, self._maps, self._map_x0, self._map_inv_dx, noise,
-                self.seed, self._events, self._trace_buf[self._trace_rows:], self._trace_decimation,
+                self.seed, self._events, self._trace_buf[self._trace_rows:end], self._trace_decimation,
                 self._landing_decimation, stop_on_event)
             self.tick += ran
             remaining -= ran
@@ -129,6 +133,10 @@ class StageBase:
             if n_ev:
                 events.extend(self._decode(self._events[:n_ev]))
                 if stop_on_event:
+                    break
+            if rows_left is not None:
+                rows_left -= rows
+                if rows_left <= 0:
                     break
         return events
 
