@@ -31,7 +31,7 @@ import can
 from cantools.database.errors import EncodeError
 
 from . import protocol
-from .errors import CommandRejected, ForeignCommand, MoveStopped, StageError, StageFault, StageTimeout, TargetOutOfRange
+from .errors import CommandRejected, ForeignCommand, ForeignNode, MoveStopped, StageError, StageFault, StageTimeout, TargetOutOfRange
 from .protocol import AXES, CONTROLLERS, NO_AXIS, PID_PARAMS, SMC_PARAMS, AxisState, ErrorCode
 from .results import AxisStatus, MoveResult
 from .router import FrameRouter
@@ -262,6 +262,11 @@ class StageClient:
             tick = self._exchange(frame, ("PONG", seq), f"PING (seq {seq})")
             self._clock_read = (self._router.arrivals, tick)
             return tick
+
+    def distrust(self, seen: str) -> ForeignNode:
+        """Another node gave itself away (`seen`: how; told by a listener of this bus that knows other
+        frames than the stage's, rig.lockstep's): every call raises ForeignNode from now on."""
+        return self._router.distrust(seen)
 
     def frames_heard(self) -> int:
         """How many frames of the stage's protocol were routed so far (orders readings with them)."""

@@ -23,12 +23,16 @@ import can
 
 from drivers import StageClient
 from drivers.client import resend_waits
-from drivers.errors import StageTimeout
+from drivers.errors import ForeignNode, StageTimeout
 from drivers.protocol import AXES, TICK_S
 from drivers.router import notifier_failed
 from plant_sim.bench import sim_protocol
+from plant_sim.bench.sim_protocol import UNTIL_MAX
 
 SPAN_S = 30.0  # at most this much stage time per grant to the next event
+SLOWEST = 4.0  # x real time: plant-sim in lockstep runs 50-250x here; slower than this for a whole grant is frozen
+TRACE_DIVIDER_MAX = 1 << 16  # ticks between telemetry rows at most (TELEMETRY_RATE's divider is 16 bits)
+GIVEN_KEPT = 64  # answers remembered, to tell a forged second one from a retry's
 
 
 class StageClock:
@@ -86,6 +90,8 @@ class LockstepClock(StageClock, can.Listener):
         self._seq = random.randrange(1 << 16)
         self._answers: dict[int, dict] = {}
         self._bus_error: Exception | None = None  # receiving failed (the bus was shut down, say)
+        self._foreign: ForeignNode | None = None  # another node spoke for the simulator, or to it
+        self._given: dict[int, bytes] = {}  # seq -> the answer returned for it (recent ones): a different second is forged
         self._changed = threading.Condition()
         client.add_listener(self)
 
@@ -94,7 +100,19 @@ class LockstepClock(StageClock, can.Listener):
             self._bus_error = exc
             self._changed.notify_all()
 
+    def _distrust(self, seen: str) -> None:
+        """Another node speaks for the simulator or to it: this and every call of the client raise ForeignNode."""
+        with self._changed:
+            if self._foreign is None:
+                self._foreign = self.client.distrust(seen)
+            self._changed.notify_all()
+
     def on_message_received(self, msg: can.Message) -> None:
+        if msg.arbitration_id == sim_protocol.CONTROL.frame_id:  # never this rig's own: a bus does not hand back its sends
+            fields = sim_protocol.decode(msg)
+            self._distrust(f"another host sent the simulator a SIM_CONTROL ({fields or bytes(msg.data).hex()}): "
+                           "its clock and its reset are this rig's alone")
+            return
         if msg.arbitration_id == sim_protocol.SEED.frame_id:
             if (seed := sim_protocol.decode(msg)) is not None:
                 self.stage_seed = int(seed["seed"])
@@ -103,7 +121,13 @@ class LockstepClock(StageClock, can.Listener):
             return
         fields = sim_protocol.decode(msg)
         if fields is not None:
+            given = self._given.get(fields["seq"])
+            if given is not None and not fields["running"] and given != bytes(msg.data):
+                self._distrust(f"a second, different SIM_CLOCK for seq {fields['seq']} ({fields}): one simulator "
+                               f"answers each SIM_CONTROL once (a retry again with the same answer)")
+                return
             fields["heard_after"] = self.client.frames_heard()  # (the router has routed all that came before it)
+            fields["data"] = bytes(msg.data)
             with self._changed:
                 self._answers[fields["seq"]] = fields
                 self._changed.notify_all()
@@ -117,29 +141,50 @@ class LockstepClock(StageClock, can.Listener):
         seq = self._seq
         frame = sim_protocol.encode(sim_protocol.CONTROL, seq=seq, **fields)
         given_up = self.client.timeout * (1 + self.client.retries)
-        heard = time.monotonic()  # the stage last answered (or the request was first sent)
+        # the furthest the clock can be when it answers, and how long that may take (SLOWEST)
+        furthest = 0 if fields.get("reset") else UNTIL_MAX if not fields.get("lockstep") else \
+            max(self.tick, int(fields.get("until", 0))) + int(fields.get("trace_rows", 0)) * TRACE_DIVIDER_MAX + 1
+        start = time.monotonic()
+        limit = start + given_up + (0.0 if furthest == UNTIL_MAX else (furthest - self.tick) * TICK_S / SLOWEST)
+        heard = start  # the stage last answered (or the request was first sent)
         with self._changed:
             self._answers.pop(seq, None)
             waits = resend_waits(self.client.resend_s, self.client.timeout)
             while True:
+                if self._foreign is not None:
+                    raise self._foreign
                 try:
                     self.client.bus.send(frame)
                 except can.CanError:
                     pass  # as if lost: sent again
-                self._changed.wait_for(lambda: seq in self._answers or self._bus_error,
+                self._changed.wait_for(lambda: seq in self._answers or self._bus_error or self._foreign,
                                        max(0.0, min(next(waits), heard + given_up - time.monotonic())))
+                if self._foreign is not None:
+                    raise self._foreign
                 if self._bus_error is not None and seq not in self._answers:
                     raise notifier_failed(self._bus_error)
                 answer = self._answers.pop(seq, None)
+                if answer is not None and not (self.tick if not fields.get("reset") else 0) <= answer["tick"] <= furthest:
+                    self._distrust(f"a SIM_CLOCK for seq {seq} at stage tick {answer['tick']}, where the simulator's "
+                                   f"clock stood at {self.tick} and could run to {furthest} at most: not the simulator's")
+                    raise self._foreign  # type: ignore[misc]
                 if answer is not None and not answer["running"]:
+                    self._given[seq] = answer["data"]
+                    if len(self._given) > GIVEN_KEPT:
+                        del self._given[next(iter(self._given))]
                     self.tick = answer["tick"]
                     # sent after all the stage sent before it: the reading a PING and a STATUS_REQUEST would
                     # give, without round trips of their own
                     self.client.clock_read_otherwise(self.tick, answer["heard_after"],
                                                      {axis: bool(answer["busy"] >> i & 1) for i, axis in enumerate(AXES)})
                     return answer
+                now = time.monotonic()
                 if answer is not None:
-                    heard = time.monotonic()
-                elif time.monotonic() >= heard + given_up:
+                    heard = now
+                elif now >= heard + given_up:
                     raise StageTimeout(f"no answer from the simulated stage to SIM_CONTROL (seq {seq}) within "
                                        f"{given_up:g} s")
+                if now >= limit:
+                    raise StageTimeout(f"the simulated stage has not run the {(furthest - self.tick) * TICK_S:g} s of "
+                                       f"stage time granted (SIM_CONTROL seq {seq}) in {now - start:.1f} s: it is "
+                                       f"frozen, whatever says it still runs")

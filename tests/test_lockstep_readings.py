@@ -1,15 +1,21 @@
 """In lockstep the simulator's SIM_CLOCK answer (sent after everything the stage sent before
 it) stands in for the PING of check_move and the STATUS_REQUEST that confirms a MOVE_DONE:
 the same evidence, without round trips of their own. Where it does not cover a done (it
-came before the done), the client asks as before; a done it shows to be foreign is refused."""
+came before the done), the client asks as before; a done it shows to be foreign is refused.
+The simulator's own frames are guarded like the stage's: another host's SIM_CONTROL, a SIM_CLOCK
+the simulator cannot have sent, and a frozen simulator that another node says still runs."""
 
 from __future__ import annotations
+
+import time
 
 import can
 import pytest
 
-from drivers import ForeignNode, protocol
-from rig.lockstep import LockstepClock
+from drivers import ForeignNode, StageTimeout, protocol
+from plant_sim.bench import sim_protocol
+from rig.lockstep import SLOWEST, LockstepClock
+from rig.testing.waiting import wait_for
 from rig.testing.virtual import virtual_stage
 from tests.test_bus_trust import assert_foreign, forged_done, pings_sent, wait_for_frame
 
@@ -78,3 +84,70 @@ def test_a_forged_done_that_a_later_clock_reading_shows_busy_is_refused_without_
         client.wait_done("X")
     assert_foreign(err, f"seq {seq}", "while the stage still moves it", "a later reading")
     assert sent(reader, STATUS_REQUEST) == 0
+
+
+# ---- a second node speaking for the simulator, or to it ----------------------------------
+
+class Answering(can.Listener):
+    """A second node that answers each of the rig's SIM_CONTROLs with a SIM_CLOCK of its own."""
+
+    def __init__(self, bus: can.BusABC, **answer):
+        self.bus, self.answer = bus, answer
+
+    def on_message_received(self, msg: can.Message) -> None:
+        if msg.arbitration_id == sim_protocol.CONTROL.frame_id:
+            self.bus.send(sim_protocol.encode(sim_protocol.CLOCK, seq=sim_protocol.decode(msg)["seq"], **self.answer))
+
+
+def answering(forger: can.BusABC, **answer) -> can.Notifier:
+    return can.Notifier(forger, [Answering(forger, **answer)], timeout=0.05)
+
+
+def test_another_hosts_sim_control_is_a_foreign_node(lockstep):
+    _, client, clock, _, forger = lockstep
+    client.move_and_wait("X", 1e-3)
+    forger.send(sim_protocol.encode(sim_protocol.CONTROL, seq=48879, lockstep=1, reset=1, until=0))  # wipes the stage
+    with pytest.raises(ForeignNode) as err:
+        wait_for(lambda: client.move_and_wait("X", 2e-3) and None, 5, "a call that raises")
+    assert_foreign(err, "SIM_CONTROL", "reset")
+    with pytest.raises(ForeignNode):
+        clock.run_to_event(1.0)
+
+
+def test_a_sim_clock_at_a_tick_the_simulator_cannot_be_at_is_a_foreign_node(lockstep):
+    _, client, clock, _, forger = lockstep
+    client.move("X", 1e-3)
+    notifier = answering(forger, lockstep=1, tick=sim_protocol.UNTIL_MAX - 4)  # answers first: it is in-process
+    try:
+        with pytest.raises(ForeignNode) as err:
+            clock.run_to_event(1.0)
+        assert_foreign(err, "SIM_CLOCK", "not the simulator's")
+    finally:
+        notifier.stop()
+
+
+def test_a_second_different_answer_to_one_sim_control_is_a_foreign_node(lockstep):
+    _, client, clock, _, forger = lockstep
+    client.move("X", 1e-3)
+    clock.run_to_event(0.001)  # answered by the simulator
+    forger.send(sim_protocol.encode(sim_protocol.CLOCK, seq=clock._seq, lockstep=1, tick=clock.tick + 5))
+    with pytest.raises(ForeignNode) as err:
+        wait_for(lambda: client.wait_done("X") and None, 5, "a call that raises")
+    assert_foreign(err, "a second, different SIM_CLOCK")
+
+
+def test_a_frozen_simulator_is_a_timeout_though_another_node_says_it_still_runs(lockstep):
+    sim, client, clock, _, forger = lockstep
+    client.timeout, client.retries = 0.2, 1  # (the client's silence limit: 0.4 s)
+    client.move("X", 20e-3)
+    sim._stop.set()
+    sim._thread.join(5)  # frozen: it answers nothing any more
+    notifier = answering(forger, lockstep=1, running=1, tick=clock.tick)  # "still running", to every resend
+    try:
+        start = time.monotonic()
+        with pytest.raises(StageTimeout) as err:
+            clock.run_to_event(2.0)
+        assert "frozen" in str(err.value)
+        assert time.monotonic() - start < 0.4 + 2.0 / SLOWEST + 1.0  # the silence limit, and the grant at the slowest
+    finally:
+        notifier.stop()
