@@ -17,7 +17,7 @@ from plant_sim.bench import sim_protocol
 from rig.lockstep import SLOWEST, LockstepClock
 from rig.testing.waiting import wait_for
 from rig.testing.virtual import virtual_stage
-from tests.test_bus_trust import assert_foreign, forged_done, pings_sent, wait_for_frame
+from tests.test_bus_trust import assert_foreign, forged_done, pings_sent
 
 STATUS_REQUEST = protocol.message("STATUS_REQUEST").frame_id
 
@@ -62,9 +62,10 @@ def test_a_done_that_came_after_the_last_clock_reading_is_confirmed_by_a_status_
     client.set_profile("X", 0.5, 1e-3)  # 30 s of stage time
     seq = client.move("X", 30e-3)
     sent(reader, STATUS_REQUEST)
+    heard = client.frames_heard()
     for m in forged_done(0, seq, 12345, clock.tick, settle_ticks=0):  # here before any grant: the client takes it
         bus.send(m)
-    wait_for_frame(reader, "MOVE_DONE_TIME")
+    wait_for(lambda: client.frames_heard() >= heard + 2, 5, "the forged done routed")
     with pytest.raises(ForeignNode) as err:
         client.wait_done("X")
     assert_foreign(err, f"seq {seq}", "while the stage still moves it", "stage tick")
@@ -75,9 +76,10 @@ def test_a_forged_done_that_a_later_clock_reading_shows_busy_is_refused_without_
     _, client, clock, reader, bus = lockstep
     client.set_profile("X", 0.5, 1e-3)
     seq = client.move("X", 30e-3)
+    heard = client.frames_heard()
     for m in forged_done(0, seq, 12345, clock.tick, settle_ticks=0):
         bus.send(m)
-    wait_for_frame(reader, "MOVE_DONE_TIME")
+    wait_for(lambda: client.frames_heard() >= heard + 2, 5, "the forged done routed")
     clock.run_to_trace_row(clock.tick + 1000)  # its answer comes after the forged done, the axis still moving
     sent(reader, STATUS_REQUEST)
     with pytest.raises(ForeignNode) as err:
@@ -115,9 +117,11 @@ def test_another_hosts_sim_control_is_a_foreign_node(lockstep):
 
 
 def test_a_sim_clock_at_a_tick_the_simulator_cannot_be_at_is_a_foreign_node(lockstep):
-    _, client, clock, _, forger = lockstep
+    sim, client, clock, _, forger = lockstep
     client.move("X", 1e-3)
-    notifier = answering(forger, lockstep=1, tick=sim_protocol.UNTIL_MAX - 4)  # answers first: it is in-process
+    sim._stop.set()
+    sim._thread.join(5)  # the simulator answers nothing more: the forger's answer is the one that comes
+    notifier = answering(forger, lockstep=1, tick=sim_protocol.UNTIL_MAX - 4)
     try:
         with pytest.raises(ForeignNode) as err:
             clock.run_to_event(1.0)
