@@ -1,8 +1,11 @@
 """One simulated unit, the way a campaign runs it: fig11 (k = 1..250, X and Y together)
-with smc-ft on the direct Stage API (rig.campaign.run_task: no bus), timed; and its
-Table II figures with the stage's integrator (RK4, 1 sub-step per Ts, at least 3 per unit
-of bristle stiffness) and with the one before PARAMS_VERSION 2026.12-5 (2 and 4) against the
-reference: that one at twice the sub-steps (4 and 4).
+with smc-ft on the direct Stage API (rig.campaign.run_task: no bus, the campaign's options:
+no landing traced), timed, and once more with rig run's landing traces; and its Table II
+figures with the stage's integrator (RK4, 1 sub-step per Ts, at least 1 per unit of
+bristle stiffness; at rest once the creep left is under 0.1 nm), with the one of
+PARAMS_VERSION 2026.12-5 (1 and 3) and with the one before it (2 and 4), both at rest only
+below 1 nm/s as they were, against the reference: that one at twice the sub-steps (4 and 4),
+its creep integrated to its end too.
 
     .venv/bin/python benchmarks/unit_speed.py [--runs 3] [--max-multiple 250] [--before REV]
 
@@ -36,16 +39,19 @@ from rig import campaign, runner
 from test_plans.scoring import error_stats
 
 HERE = Path(__file__).resolve().parents[1]
-PREVIOUS = {"substeps": 2, "stiff_substeps": 4.0}  # the integrator before 2026.12-5
-REFERENCE = {"substeps": 4, "stiff_substeps": 4.0}  # it, at twice the sub-steps
+STRICT_REST = {"rest_creep": 0.0}  # at rest only below 1 nm/s (before 2026.12-6): the creep integrated to its end
+PREVIOUS = {"substeps": 1, "stiff_substeps": 3.0} | STRICT_REST  # the integrator and rest of 2026.12-5
+BEFORE_IT = {"substeps": 2, "stiff_substeps": 4.0} | STRICT_REST  # those before 2026.12-5
+REFERENCE = {"substeps": 4, "stiff_substeps": 4.0} | STRICT_REST  # it, at twice the sub-steps
 # one unit in a fresh process of either tree (run_task has kept its signature): CPU, wall, rows' hash
 ONE_UNIT = """
 import hashlib, json, sys, time
 import pandas as pd
 from rig import campaign, runner
 task = campaign.Task("fig11", "smc-ft", 0)
-campaign.run_task(task, {"seed": 0}, runner.plan_options("fig11", {"max_multiple": 1}))  # every kernel loaded
-options = runner.plan_options("fig11", {"max_multiple": int(sys.argv[1])})
+as_campaign = getattr(campaign, "CAMPAIGN_OPTIONS", {})  # (a tree from before it: the campaign traced the landings)
+campaign.run_task(task, {"seed": 0}, runner.plan_options("fig11", as_campaign | {"max_multiple": 1}))  # every kernel loaded
+options = runner.plan_options("fig11", as_campaign | {"max_multiple": int(sys.argv[1])})
 wall, cpu = time.perf_counter(), time.process_time()
 targets, summary = campaign.run_task(task, {"seed": 0}, options)
 wall, cpu = time.perf_counter() - wall, time.process_time() - cpu
@@ -57,9 +63,11 @@ GOAL_UM, GOAL_PCT = 0.02, 0.1
 GOAL_S = 6.0  # the full unit's wall time (issue 13)
 
 
-def one_unit(integrator: dict, max_multiple: int, seed: int = 0):
-    """(wall s, CPU s, per-axis Table II figures) of fig11 smc-ft on one unit."""
-    options = runner.plan_options("fig11", {"max_multiple": max_multiple})
+def one_unit(integrator: dict, max_multiple: int, seed: int = 0, landings: bool = False):
+    """(wall s, CPU s, per-axis Table II figures) of fig11 smc-ft on one unit, with the campaign's
+    options (or with rig run's landing traces)."""
+    given = {"max_multiple": max_multiple} | ({} if landings else campaign.CAMPAIGN_OPTIONS)
+    options = runner.plan_options("fig11", given)
     task = campaign.Task("fig11", "smc-ft", 0)
     wall, cpu = time.perf_counter(), time.process_time()
     targets, summary = campaign.run_task(task, {"seed": seed, **integrator}, options)
@@ -69,11 +77,12 @@ def one_unit(integrator: dict, max_multiple: int, seed: int = 0):
     return wall, cpu, {axis: error_stats(targets.loc[targets["axis"] == axis, "error_um"]) for axis in ("X", "Y")}
 
 
-def timed(label: str, integrator: dict, runs: int, max_multiple: int, goal_s: float | None = None) -> dict:
-    results = [one_unit(integrator, max_multiple) for _ in range(runs)]
+def timed(label: str, integrator: dict, runs: int, max_multiple: int, goal_s: float | None = None,
+          landings: bool = False) -> dict:
+    results = [one_unit(integrator, max_multiple, landings=landings) for _ in range(runs)]
     walls, cpus = [r[0] for r in results], [r[1] for r in results]
     goal = "" if goal_s is None else f" (goal <= {goal_s:g} s: {'met' if statistics.median(walls) <= goal_s else 'MISSED'})"
-    print(f"{label:34s}: wall median {statistics.median(walls):5.1f} s (runs {', '.join(f'{w:.1f}' for w in walls)}), "
+    print(f"{label:44s}: wall median {statistics.median(walls):5.1f} s (runs {', '.join(f'{w:.1f}' for w in walls)}), "
           f"CPU median {statistics.median(cpus):5.1f} s{goal}", flush=True)
     return results[0][2]
 
@@ -129,12 +138,16 @@ def main() -> None:
     load_kernels()
     one_unit({}, 1)  # every kernel loaded (or compiled) before the clock starts
     figures = {
-        f"this stage (substeps {stage.substeps}, {stage.stiff_substeps:g} per stiffness)": timed(
-            "this stage's integrator", {}, args.runs, args.max_multiple, GOAL_S if args.max_multiple == 250 else None),
-        f"previous (substeps {PREVIOUS['substeps']}, {PREVIOUS['stiff_substeps']:g} per stiffness)": timed(
-            "the integrator before 2026.12-5", PREVIOUS, args.runs, args.max_multiple),
+        f"this stage (substeps {stage.substeps}, {stage.stiff_substeps:g}, creep to {stage.rest_creep:g} m)": timed(
+            "this stage's integrator, as a campaign runs", {}, args.runs, args.max_multiple,
+            GOAL_S if args.max_multiple == 250 else None),
+        f"2026.12-5 (substeps {PREVIOUS['substeps']}, {PREVIOUS['stiff_substeps']:g}, rest at 1 nm/s)": timed(
+            "the integrator and rest of 2026.12-5", PREVIOUS, args.runs, args.max_multiple),
+        f"before it (substeps {BEFORE_IT['substeps']}, {BEFORE_IT['stiff_substeps']:g}, rest at 1 nm/s)": timed(
+            "those before 2026.12-5", BEFORE_IT, 1, args.max_multiple),
     }
-    reference = timed(f"reference (substeps {REFERENCE['substeps']}, {REFERENCE['stiff_substeps']:g})", REFERENCE, 1,
+    timed("this stage, with rig run's landing traces", {}, args.runs, args.max_multiple, landings=True)
+    reference = timed(f"reference (substeps {REFERENCE['substeps']}, {REFERENCE['stiff_substeps']:g}, rest at 1 nm/s)", REFERENCE, 1,
                       args.max_multiple)
     print(f"load average {os.getloadavg()[0]:.1f} at the end")
     for axis in ("X", "Y"):
@@ -146,7 +159,7 @@ def main() -> None:
             d_mean, d_std = s["mean_um"] - ref["mean_um"], s["std_um"] - ref["std_um"]
             d_pct = s["pct_within_tol"] - ref["pct_within_tol"]
             ok = abs(d_mean) <= GOAL_UM and abs(d_std) <= GOAL_UM and abs(d_pct) <= GOAL_PCT
-            print(f"  [{'ok ' if ok else 'OFF'}] {label:42s}: mean {s['mean_um']:+.4f} ({d_mean:+.4f}), "
+            print(f"  [{'ok ' if ok else 'OFF'}] {label:44s}: mean {s['mean_um']:+.4f} ({d_mean:+.4f}), "
                   f"std {s['std_um']:.4f} ({d_std:+.4f}), within {s['pct_within_tol']:.2f} % ({d_pct:+.2f})")
 
 

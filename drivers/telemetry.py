@@ -75,6 +75,7 @@ class TelemetryHistory:
         self._pull = pull
         self._sinks: list[Sink] = list(sinks)
         self._batches: list[np.ndarray] = []  # as they came
+        self._ticks: list[np.ndarray] = []  # each batch's ticks, contiguous (searched without a copy)
         self._starts: list[int] = []  # stream index of each batch's first frame
         self._last_ticks: list[int] = []  # each batch's last tick (rising: bisect finds a tick's batch)
         self._end = 0  # stream index after the newest frame
@@ -95,14 +96,15 @@ class TelemetryHistory:
             return
         with self._changed:
             self._batches.append(frames)
+            self._ticks.append(np.ascontiguousarray(frames["tick"]))
             self._starts.append(self._end)
-            self._last_ticks.append(int(frames["tick"][-1]))
+            self._last_ticks.append(int(self._ticks[-1][-1]))
             self._end += len(frames)
             self.latest = self._last_ticks[-1]
             old = bisect.bisect_left(self._last_ticks, self.latest - self.keep_ticks, 0, len(self._batches) - 1)
             if old:
                 self._dropped_tick = self._last_ticks[old - 1]
-                del self._batches[:old], self._starts[:old], self._last_ticks[:old]
+                del self._batches[:old], self._ticks[:old], self._starts[:old], self._last_ticks[:old]
             self._changed.notify_all()
         for sink in self._sinks:
             sink(frames)
@@ -158,7 +160,7 @@ class TelemetryHistory:
         j = bisect.bisect_left(self._last_ticks, tick)
         if j == len(self._batches):
             return self._end
-        return self._starts[j] + int(np.searchsorted(self._batches[j]["tick"], tick))
+        return self._starts[j] + int(self._ticks[j].searchsorted(tick))
 
     def _slice(self, start: int, stop: int) -> np.ndarray:
         """The frames kept from stream index start up to stop."""

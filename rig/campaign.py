@@ -49,6 +49,10 @@ DISTRIBUTIONS = ("normal", "uniform", "tolerance")
 AXES = ("X", "Y")
 MAX_UNITS = 100_000  # units x grid points: a task file each, per plan and controller (days of work on a cluster)
 SEED_MAX = 2**32 - 1  # the stage seed, as `rig run --seed`
+# A campaign's defaults where they are not rig run's: no landing traced at a frame a tick (no one
+# views a task's telemetry, and tracing them costs a unit ~15 %; fig11 and random score the same
+# without). A spec's [plans.NAME] may set it; `rig run --unit` replays with the spec's options.
+CAMPAIGN_OPTIONS = {"landing_trace": 0}
 
 
 class CampaignError(BadInput):
@@ -136,7 +140,7 @@ class CampaignSpec:
             if not isinstance(options, dict):
                 raise CampaignError(f"{where}: [plans.{name}] must be a table of the plan's options, not {options!r}")
             try:
-                plans[name] = plan_options(name, dict(options))
+                plans[name] = plan_options(name, CAMPAIGN_OPTIONS | dict(options))
             except (RunError, OptionError) as err:
                 raise CampaignError(f"{where}: {err}") from None
         if not plans or not controllers:

@@ -259,9 +259,15 @@ def wait_until_quiet(ctx: PlanContext, axes, from_tick: int, frames: int = 3, li
     while end <= last:
         trace = ctx.trace(end - span, end)
         if len(trace["tick"]) >= frames and all(
-                np.ptp(trace[f"{a}.encoder"]) == 0 and np.ptp(trace[f"{a}.voltage"]) == 0 for a in axes):
+                _constant(trace[f"{a}.encoder"]) and _constant(trace[f"{a}.voltage"]) for a in axes):
             return
         end += span
+
+
+def _constant(values: np.ndarray) -> bool:
+    """All the same (for the few frames of a quiet check a list is quicker than numpy's reductions)."""
+    listed = values.tolist()
+    return listed.count(listed[0]) == len(listed)
 
 
 def target_row(ctx: PlanContext, plan: str, axis: str, index: int, target_m: float, result, reference_m: float) -> dict:

@@ -10,9 +10,12 @@ from operator import attrgetter
 import numpy as np
 import pytest
 
+from drivers.protocol.vocabulary import AxisState
 from plant_sim.model import Rejected, Stage, StageParams
 from plant_sim.model.axis_record import AXIS_FIELDS, new_axes
 from plant_sim.model.friction_map import coulomb_map
+from plant_sim.model.kernel import all_hold
+from plant_sim.model.stage import MoveDone
 from plant_sim.model.overrides import tunable, with_overrides
 from plant_sim.model.params import AxisMechanics, MotorParams
 from test_plans.impulse import PAPER_TABLE_I, frictionless_final_m
@@ -104,3 +107,58 @@ def test_samples_passed_over_while_every_axis_holds_end_as_if_run(overrides):
     every = Stage(seed=2, params=params)
     every.enable_trace(1, 1 << 14)
     assert _a_session(every) == _a_session(Stage(seed=2, params=params))
+
+
+@pytest.mark.parametrize("controller", ["smc", "pid"])
+def test_a_settling_axis_at_rest_is_passed_over_up_to_the_sample_that_settles_it(controller):
+    """While an axis settles at rest (encoder still, the law's voltage unchanged) the kernel may
+    pass samples over, but never the one that settles it: traced at every tick (nothing passed
+    over), run in one go (passed over) or a sample at a time, the move is done at the same tick
+    with the same count."""
+    params = with_overrides(StageParams(), {"firmware.settle_ticks": 3000})  # long enough to come to rest in
+    traced, batched, stepped = (Stage(seed=1, params=params) for _ in range(3))
+    traced.enable_trace(1, 1 << 15)
+    for stage in (traced, batched, stepped):
+        stage.set_controller("X", controller)
+        stage.move("X", 1.3e-3)
+    rec, bounds, done = stepped._axes[0], [], []
+    while not done:
+        done = [e for e in stepped.run(1) if isinstance(e, MoveDone)]
+        n = all_hold(stepped._axes, stepped.tick)
+        if n and rec["state"] == AxisState.SETTLING:
+            bounds.append((n, int(rec["still"]), int(rec["in_position"])))
+    assert bounds, "the axis never rested while it settled"
+    if controller == "smc":
+        assert all(n == 3000 - 1 - still for n, still, _ in bounds)  # up to, not past, the settling sample
+    else:
+        assert all(0 < n <= params.pid.in_position_ticks - 1 - in_position for n, _, in_position in bounds)
+    assert traced.run_until_done("X") == batched.run_until_done("X") == done[0]
+
+
+def test_an_axis_said_at_rest_creeps_less_than_its_margin_and_changes_no_count():
+    """StageParams.rest_creep: an axis is at rest once the estimate of what is left of its creep
+    is under 0.1 nm, with no count within physics.CREEP_MARGIN times it. Integrated on from there (3000
+    samples, the same voltage and friction), every controller's axis stays within that margin
+    of where it stopped (1 nm, half the interferometer's noise), on the same count."""
+    from plant_sim.model.kernel import interpolate
+    from plant_sim.model.physics import CREEP_MARGIN, physics_step
+
+    targets = np.random.default_rng(5).uniform(-5e-3, 5e-3, 6)
+    for seed, controller in enumerate(("smc", "smc-ft", "pid")):
+        stage = Stage(seed=seed)
+        stage.set_controller("X", controller)
+        for target in targets:
+            stage.move("X", float(target))
+            stage.run_until_done("X")
+            rec = stage._axes[0]
+            while rec["resting"] != 1:
+                stage.run(1)
+            axes = stage._axes.copy()  # integrated on aside: the stage itself is left as it is
+            on, x_rest = axes[0], float(rec["x"])
+            friction = [interpolate(stage._maps[0, j], stage._map_x0, stage._map_inv_dx, x_rest) for j in range(3)]
+            path = []
+            for _ in range(3000):
+                physics_step(on, float(on["u"]), *friction)
+                path.append(float(on["x"]))
+            assert np.abs(np.array(path) - x_rest).max() < CREEP_MARGIN * StageParams().rest_creep, (controller, target)
+            assert (np.floor(np.array(path) / on["resolution"] + 0.5) == int(rec["enc"])).all()

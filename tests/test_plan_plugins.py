@@ -59,10 +59,10 @@ def example_site(tmp_path_factory) -> Path:
 @pytest.mark.e2e  # runs the rig as a process
 def test_a_plan_of_ones_own_runs_with_its_rows_report_section_and_verdict(example_site, tmp_path):
     out = tmp_path / "run"
-    done = rig_with(example_site, "run", "repeatability", "-o", "count=6", "-o", "target_mm=5", "-o", "max_spread_um=3.5",
+    done = rig_with(example_site, "run", "repeatability", "-o", "count=6", "-o", "target_mm=5", "-o", "max_spread_um=2.5",
                     "--controller", "smc,smc-ft", "--rerun", "off", "--out", str(out))
     assert "Traceback" not in done.stderr
-    # SMC alone lands 2 of 6 outside +-2 um (a spread of 4.1 um from the two sides); fine tuning all within (3.1 um)
+    # SMC alone lands 1 of 6 outside +-2 um (a spread of 3.3 um from the two sides); fine tuning all within (1.6 um)
     assert done.returncode == 1, done.stderr
     rows = pd.read_csv(out / "results.csv")
     assert set(rows["plan"]) == {"repeatability"} and len(rows) == 12
@@ -72,7 +72,7 @@ def test_a_plan_of_ones_own_runs_with_its_rows_report_section_and_verdict(exampl
     assert summary["verdicts"] == {"smc": "fail", "smc-ft": "pass"} and summary["outcome"] == "fail"
     assert summary["paper_verdict"] == "not compared"
     spread = {c: s["spread_um"] for c, s in summary["controllers"].items()}
-    assert spread["smc"] > 3.5 >= spread["smc-ft"]
+    assert spread["smc"] > 2.5 >= spread["smc-ft"]
     report = (out / "report.md").read_text()
     assert "## Repeatability" in report and "| controller | landings | mean (um) |" in report
     assert "| SMC + fine tuning | 6 |" in report and "](figures/repeatability.png)" in report

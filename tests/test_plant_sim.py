@@ -303,7 +303,7 @@ def test_falling_bristle_damping_is_off_by_default_and_falls_with_speed():
     """friction.sigma1_speed vd (off by default: sigma1*z'): the damping force is
     sigma1*exp(-(v/vd)^2)*v, all of sigma1 at rest, nearly none at a few vd."""
     from plant_sim.model.axis_record import new_axes
-    from plant_sim.model.physics import _derivatives
+    from plant_sim.model.physics import _derivatives, constants
 
     assert StageParams().friction.sigma1_speed == 0
     params = with_overrides(StageParams(), {"friction.sigma1": 150.0, "friction.sigma1_speed": 2e-5})
@@ -312,7 +312,7 @@ def test_falling_bristle_damping_is_off_by_default_and_falls_with_speed():
     z, u = 1e-6, 0.0
 
     def damping(v):  # the friction force less its spring and viscous parts
-        _, accel, _ = _derivatives(rec, 0.0, v, z, u, f.Fc, 0.0, 0.0)
+        _, accel, _ = _derivatives(constants(rec), 0.0, v, z, u, f.Fc, 0.0, 0.0)
         force = -(accel + rec["a_emf"] * v) * rec["mass"]
         return force - f.sigma0 * z - f.sigma2 * v
 
@@ -324,7 +324,7 @@ def test_bristle_slip_is_off_by_default_and_keeps_the_bristles_within_the_local_
     """friction.bristle_slip: bristles loaded past g/sigma0 (the stage has come onto a spot of
     lower friction) slip back to it at once; without it LuGre leaves them there."""
     from plant_sim.model.axis_record import new_axes
-    from plant_sim.model.physics import _rk4
+    from plant_sim.model.physics import _rk4, constants
 
     assert StageParams().friction.bristle_slip == 0
     f = StageParams().friction
@@ -332,7 +332,7 @@ def test_bristle_slip_is_off_by_default_and_keeps_the_bristles_within_the_local_
     z = f.Fc / f.sigma0  # loaded to the mean level
     for slip, expect_clipped in ((0, False), (1, True)):
         rec = new_axes(with_overrides(StageParams(), {"friction.bristle_slip": slip}), 1)[0]
-        _, _, z_end = _rk4(rec, 0.0, v, z, 0.0, fc, fs_excess, 0.0, TS / 2)
+        _, _, z_end = _rk4(constants(rec), 0.0, v, z, 0.0, fc, fs_excess, 0.0, TS / 2)
         assert (z_end == pytest.approx(fc / f.sigma0, rel=1e-12)) == expect_clipped
         assert abs(z_end) <= z
 

@@ -40,7 +40,8 @@ AXIS_FIELDS = (
     ("friction_on", "i8", "friction_enabled"), ("vs", "f8", "friction.vs"), ("inv_vs", "f8", "friction.inv_vs"),
     ("sigma0", "f8", "friction.sigma0"), ("sigma1", "f8", "friction.sigma1"), ("sigma2", "f8", "friction.sigma2"),
     ("sigma1_speed", "f8", "friction.sigma1_speed"), ("bristle_slip", "i8", "friction.bristle_slip"),
-    ("substeps", "i8", "substeps"), ("stiff_substeps", "f8", "stiff_substeps"), ("resolution", "f8", "encoder.resolution"),
+    ("substeps", "i8", "substeps"), ("stiff_substeps", "f8", "stiff_substeps"), ("rest_creep", "f8", "rest_creep"),
+    ("resolution", "f8", "encoder.resolution"),
     ("hard_limit", "f8", "travel.hard_limit"), ("end_stop", "f8", "travel.end_stop"),
     # firmware state
     ("state", "i8", AxisState.IDLE), ("ctrl", "i8", Controller.SMC_FT), ("faults", "i8", 0),

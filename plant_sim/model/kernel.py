@@ -13,7 +13,7 @@ import numpy as np
 from numba import njit
 
 from .firmware.control import (
-    ESTOP, FAULTED, MANUAL, MOVING, OPEN_LOOP, SETTLING, firmware_step, holds, pass_held_ticks,
+    ESTOP, FAULTED, MANUAL, MOVING, NEVER, OPEN_LOOP, SETTLING, firmware_step, held_ticks, holds, pass_held_ticks,
 )
 from .physics import at_rest, physics_step, physics_step_pair
 
@@ -59,18 +59,20 @@ def interpolate(fmap, x0, inv_dx, x):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def all_hold(axes):
-    """Every axis at rest, unpushed, its encoder and limit switch as they were, and its
-    firmware about to change nothing but counters: the samples until something is
-    asked of the stage are all alike."""
+def all_hold(axes, tick):
+    """How many samples from `tick` are alike (0: this one must run): every axis at rest,
+    unpushed, its encoder and limit switch as they were, and its firmware about to change
+    nothing but counters, until one of them settles or stalls."""
+    n = NEVER
     for i in range(axes.shape[0]):
         rec = axes[i]
         if rec.resting != 1 or rec.push_ticks != 0 or not at_rest(rec, rec.u) \
                 or int(math.floor(rec.x / rec.resolution + 0.5)) != rec.enc or rec.enc_prev != rec.enc \
                 or (abs(rec.x) >= rec.hard_limit and rec.state != FAULTED and rec.state != ESTOP) \
                 or not holds(rec):
-            return False
-    return True
+            return 0
+        n = min(n, held_ticks(rec, tick))
+    return n
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -98,10 +100,14 @@ def run_ticks(axes, tick0, n_ticks, fmaps, x0, inv_dx, ref_noise, seed,
     k = 0
     while k < n_ticks:
         tick = tick0 + k
-        if all_hold(axes):
-            skip = n_ticks - k
+        skip = min(all_hold(axes, tick), n_ticks - k)
+        if skip > 0:
             if decimation > 0:
                 skip = min(skip, (decimation - tick % decimation) % decimation)
+                if landing_decimation > 0:
+                    for i in range(n_axes):
+                        if axes[i].state == SETTLING:
+                            skip = min(skip, (landing_decimation - tick % landing_decimation) % landing_decimation)
             if skip > 0:
                 for i in range(n_axes):
                     pass_held_ticks(axes[i], skip)

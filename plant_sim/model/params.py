@@ -13,7 +13,7 @@ from dataclasses import dataclass, field, replace
 
 from drivers.protocol.vocabulary import PROFILE_ACCEL_RANGE, PROFILE_VMAX_RANGE, TICK_S
 
-PARAMS_VERSION = "2026.12-5"
+PARAMS_VERSION = "2026.12-6"
 
 TS = TICK_S  # firmware sample period, s (the MC56F8335's fastest loop): the protocol's tick
 
@@ -235,7 +235,11 @@ class StageParams:
     # RK4 sub-steps per Ts for the physics, at least: one (since 2026.12-5; it was 2 with 4 per unit of
     # stiffness, and the Table II figures moved by less than 0.02 um: benchmarks/unit_speed.py)
     substeps: int = 1
-    stiff_substeps: float = 3.0  # and at least this many per unit of Ts*sigma0*|v|/Fc (the bristles' rate)
+    # and at least this many per unit of Ts*sigma0*|v|/Fc (the bristles' rate): RK4 is stable up to
+    # 2.8 of it, and at 1 (since 2026.12-6; it was 3) the cruise takes one sub-step, not two
+    stiff_substeps: float = 1.0
+    # at rest once the estimate of the creep left is under this (m; 0: only below 1 nm/s): see physics.CREEP_MARGIN
+    rest_creep: float = 1e-10
     friction_enabled: bool = True
 
     def mechanics(self, axis: int) -> AxisMechanics:

@@ -26,6 +26,13 @@ from .params import TS
 
 REST_SPEED = 1e-9  # m/s: below this, and with no net acceleration, the axis is at rest
 REST_ACCEL = 1e-6  # m/s^2
+# An axis on its bristles rings down to its equilibrium on their spring (omega^2 = sigma0/m,
+# ~1860 rad/s, e-folding in ~80 samples). Once the linear estimate of what is left of that creep
+# is below StageParams.rest_creep (0.1 nm), with no count boundary within CREEP_MARGIN times it,
+# it is at rest too: the rest of the creep is dropped (it would take as long again to ring down
+# to REST_SPEED). The bristles are stiffer one way than the other, so what is left was up to 7x
+# the estimate (0.6 nm, under the interferometer's 2 nm noise): tests/test_kernel.py integrates on.
+CREEP_MARGIN = 10.0
 # |v|/vs past which the Stribeck excess is left out: exp(-20) = 2e-9 of it, far below the
 # rod's own roughness, and the cruise (24 mm/s = 24 vs) then needs no exp at all
 STRIBECK_CUTOFF = 20.0
@@ -33,23 +40,32 @@ MAX_SUBSTEPS = 256
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _level(rec, v, fc, fs_excess):
+def constants(rec):
+    """What the equations read of an axis' record, read once a sample: the integration then
+    works on plain numbers (reading the record at each derivative costs four times the sums)."""
+    return (rec.friction_on, rec.inv_vs, rec.sigma0, rec.sigma1, rec.sigma1_speed, rec.sigma2, rec.b, rec.a_emf,
+            rec.f_ext, rec.inv_mass, rec.bristle_slip)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _level(c, v, fc, fs_excess):
     """LuGre's g(v): the friction level at speed v, from stiction down to Coulomb."""
-    q = abs(v) * rec.inv_vs
+    q = abs(v) * c[1]
     return fc + fs_excess * math.exp(-q) if q < STRIBECK_CUTOFF else fc
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _derivatives(rec, x, v, z, u, fc, fs_excess, f_rod):
-    if rec.friction_on == 0:
-        return v, rec.b * u - rec.a_emf * v + rec.f_ext * rec.inv_mass, 0.0
-    g = _level(rec, v, fc, fs_excess)
-    zdot = v - rec.sigma0 * abs(v) / g * z
-    if rec.sigma1_speed > 0.0:  # damped in presliding (where z' ~ v), little once sliding
-        force = rec.sigma0 * z + (rec.sigma1 * math.exp(-((v / rec.sigma1_speed) ** 2)) + rec.sigma2) * v
+def _derivatives(c, x, v, z, u, fc, fs_excess, f_rod):
+    friction_on, _, sigma0, sigma1, sigma1_speed, sigma2, b, a_emf, f_ext, inv_mass, _ = c
+    if friction_on == 0:
+        return v, b * u - a_emf * v + f_ext * inv_mass, 0.0
+    g = _level(c, v, fc, fs_excess)
+    zdot = v - sigma0 * abs(v) / g * z
+    if sigma1_speed > 0.0:  # damped in presliding (where z' ~ v), little once sliding
+        force = sigma0 * z + (sigma1 * math.exp(-((v / sigma1_speed) ** 2)) + sigma2) * v
     else:
-        force = rec.sigma0 * z + rec.sigma1 * zdot + rec.sigma2 * v
-    return v, rec.b * u - rec.a_emf * v - (force - f_rod - rec.f_ext) * rec.inv_mass, zdot
+        force = sigma0 * z + sigma1 * zdot + sigma2 * v
+    return v, b * u - a_emf * v - (force - f_rod - f_ext) * inv_mass, zdot
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -72,36 +88,51 @@ def _substeps(rec, v, fc):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _rk4(rec, x, v, z, u, fc, fs_excess, f_rod, h):
-    """One classical RK4 sub-step of length h."""
-    k1x, k1v, k1z = _derivatives(rec, x, v, z, u, fc, fs_excess, f_rod)
-    k2x, k2v, k2z = _derivatives(rec, x + 0.5 * h * k1x, v + 0.5 * h * k1v, z + 0.5 * h * k1z, u, fc, fs_excess, f_rod)
-    k3x, k3v, k3z = _derivatives(rec, x + 0.5 * h * k2x, v + 0.5 * h * k2v, z + 0.5 * h * k2z, u, fc, fs_excess, f_rod)
-    k4x, k4v, k4z = _derivatives(rec, x + h * k3x, v + h * k3v, z + h * k3z, u, fc, fs_excess, f_rod)
+def _rk4(c, x, v, z, u, fc, fs_excess, f_rod, h):
+    """One classical RK4 sub-step of length h (c: the axis' constants())."""
+    k1x, k1v, k1z = _derivatives(c, x, v, z, u, fc, fs_excess, f_rod)
+    k2x, k2v, k2z = _derivatives(c, x + 0.5 * h * k1x, v + 0.5 * h * k1v, z + 0.5 * h * k1z, u, fc, fs_excess, f_rod)
+    k3x, k3v, k3z = _derivatives(c, x + 0.5 * h * k2x, v + 0.5 * h * k2v, z + 0.5 * h * k2z, u, fc, fs_excess, f_rod)
+    k4x, k4v, k4z = _derivatives(c, x + h * k3x, v + h * k3v, z + h * k3z, u, fc, fs_excess, f_rod)
     v_end = v + h / 6.0 * (k1v + 2.0 * k2v + 2.0 * k3v + k4v)
     z_end = z + h / 6.0 * (k1z + 2.0 * k2z + 2.0 * k3z + k4z)
-    if rec.bristle_slip == 1 and rec.friction_on == 1:  # loaded past the local level: they slip back to it
-        z_max = _level(rec, v_end, fc, fs_excess) / rec.sigma0
+    if c[10] == 1 and c[0] == 1:  # bristle_slip, friction on: loaded past the local level, they slip back to it
+        z_max = _level(c, v_end, fc, fs_excess) / c[2]
         if abs(z_end) > z_max:
             z_end = math.copysign(z_max, z_end)
     return x + h / 6.0 * (k1x + 2.0 * k2x + 2.0 * k3x + k4x), v_end, z_end
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _end_sample(rec, x, v, z, u, fc, fs_excess, f_rod):
+def _end_sample(rec, c, x, v, z, u, fc, fs_excess, f_rod):
     """Store the sample's end state: stopped at the rod's ends, and at rest if it is."""
     if abs(x) > rec.end_stop:  # mechanical end of the rod
         x = math.copysign(rec.end_stop, x)
         v = 0.0
     rec.x, rec.v, rec.z = x, v, z
     rec.resting = 0
-    if abs(v) < REST_SPEED:  # the acceleration is only needed then
-        _, accel, _ = _derivatives(rec, x, v, z, u, fc, fs_excess, f_rod)
-        if abs(accel) < REST_ACCEL:
+    if abs(v) < REST_SPEED or (c[0] == 1 and abs(v) < 0.5 * rec.rest_creep * math.sqrt(c[2] * c[9])):
+        _, accel, _ = _derivatives(c, x, v, z, u, fc, fs_excess, f_rod)  # only needed then
+        if (abs(v) < REST_SPEED and abs(accel) < REST_ACCEL) or _creep_left(rec, x, v, accel) < rec.rest_creep:
             rec.resting = 1
             rec.u_rest = u
             rec.f_rest = rec.f_ext
     rec.ol_ticks -= 1
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _creep_left(rec, x, v, accel):
+    """The linear estimate of how far the axis still creeps as its bristles ring down (speed
+    over omega, offset from the equilibrium accel/omega^2, the damping's share counted twice
+    over); inf when CREEP_MARGIN times it might reach another encoder count, or without
+    friction (no bristle spring)."""
+    if rec.friction_on == 0:
+        return math.inf
+    w2 = rec.sigma0 * rec.inv_mass
+    left = 2.0 * abs(v) / math.sqrt(w2) + abs(accel) / w2
+    counts = x / rec.resolution
+    to_the_next_count = rec.resolution * (0.5 - abs(counts - math.floor(counts + 0.5)))
+    return left if CREEP_MARGIN * left < to_the_next_count else math.inf
 
 
 @njit(cache=True, error_model="numpy")
@@ -110,11 +141,12 @@ def physics_step(rec, u, fc, fs_excess, f_rod):
     washboard force (N).
     The caller skips it for an axis at_rest()."""
     x, v, z = rec.x, rec.v, rec.z
+    c = constants(rec)
     n = _substeps(rec, v, fc)
     h = TS / n
     for _ in range(n):
-        x, v, z = _rk4(rec, x, v, z, u, fc, fs_excess, f_rod, h)
-    _end_sample(rec, x, v, z, u, fc, fs_excess, f_rod)
+        x, v, z = _rk4(c, x, v, z, u, fc, fs_excess, f_rod, h)
+    _end_sample(rec, c, x, v, z, u, fc, fs_excess, f_rod)
 
 
 @njit(cache=True, error_model="numpy")
@@ -124,12 +156,13 @@ def physics_step_pair(a, ua, fca, fsa, fra, b, ub, fcb, fsb, frb):
     waits on its divisions and exp), so both take little longer than one."""
     xa, va, za = a.x, a.v, a.z
     xb, vb, zb = b.x, b.v, b.z
+    ca, cb = constants(a), constants(b)
     na, nb = _substeps(a, va, fca), _substeps(b, vb, fcb)
     ha, hb = TS / na, TS / nb
     for k in range(max(na, nb)):
         if k < na:
-            xa, va, za = _rk4(a, xa, va, za, ua, fca, fsa, fra, ha)
+            xa, va, za = _rk4(ca, xa, va, za, ua, fca, fsa, fra, ha)
         if k < nb:
-            xb, vb, zb = _rk4(b, xb, vb, zb, ub, fcb, fsb, frb, hb)
-    _end_sample(a, xa, va, za, ua, fca, fsa, fra)
-    _end_sample(b, xb, vb, zb, ub, fcb, fsb, frb)
+            xb, vb, zb = _rk4(cb, xb, vb, zb, ub, fcb, fsb, frb, hb)
+    _end_sample(a, ca, xa, va, za, ua, fca, fsa, fra)
+    _end_sample(b, cb, xb, vb, zb, ub, fcb, fsb, frb)

@@ -302,7 +302,7 @@ class Stage(StageBase):
     # ---- commands (the acceptance rules are the firmware's: firmware/commands.py) -------
 
     def move(self, axis: str, target_m: float) -> None:
-        commands.move(self._rec(axis), axis, target_m, self.params.travel.soft_limit, self.tick)
+        commands.move(self._axes, self._index(axis), axis, target_m, self.params.travel.soft_limit, self.tick)
 
     def stop(self, axis: str | None = None) -> None:
         for name in [axis] if axis else self.axis_names:

@@ -49,7 +49,9 @@ def _not_moving(rec, axis: str) -> None:
         raise Rejected(ErrorCode.BUSY, f"axis {axis} is moving")
 
 
-def move(rec, axis: str, target_m: float, soft_limit_m: float, tick: int) -> None:
+def move(axes, i: int, axis: str, target_m: float, soft_limit_m: float, tick: int) -> None:
+    """MOVE of axis `axis`, row i of the axis records."""
+    rec = axes[i]
     _ready(rec, axis)
     if is_busy(rec):
         raise Rejected(ErrorCode.BUSY, f"axis {axis} is still moving")
@@ -57,7 +59,7 @@ def move(rec, axis: str, target_m: float, soft_limit_m: float, tick: int) -> Non
     if not math.isfinite(physical) or abs(physical) > soft_limit_m:
         raise Rejected(ErrorCode.BEYOND_TRAVEL,
                        f"target {target_m * 1e3:.4f} mm is beyond travel (+-{soft_limit_m * 1e3:g} mm)")
-    control.start_move(rec, physical, tick)
+    control.start_move_of(axes, i, physical, tick)
 
 
 def stop(rec) -> None:

@@ -112,6 +112,12 @@ def start_move(rec, target, tick):
 
 
 @njit(cache=True, error_model="numpy")
+def start_move_of(axes, i, target, tick):
+    """start_move on axis i: called from Python, numba takes the array far quicker than one record of it."""
+    start_move(axes[i], target, tick)
+
+
+@njit(cache=True, error_model="numpy")
 def stop_move(rec):
     if rec.state == MOVING:
         plan_stop(rec)
@@ -264,14 +270,17 @@ def control_law(rec, axis, tick, ev, n_ev):
 
 @njit(cache=True, error_model="numpy", inline="always")
 def holds(rec):
-    """True when the next control period would change nothing but the stillness count
-    (IDLE) or the spent open-loop ticks: the axis holds still with the voltage the control
-    law gives it already, or its drive is off. (The caller checks that the physics is at
-    rest, the encoder unchanged and the limit switch clear.)"""
+    """True when the next control period would change nothing but the stillness and
+    in-position counts (IDLE, SETTLING) or the spent open-loop ticks: the axis holds still
+    with the voltage the control law gives it already, or its drive is off. (The caller
+    checks that the physics is at rest, the encoder unchanged and the limit switch clear,
+    and passes at most held_ticks() periods.)"""
     state = rec.state
     if state == FAULTED or state == ESTOP or state == OPEN_LOOP:
         return rec.u == 0.0 and (state != OPEN_LOOP or rec.ol_ticks <= 0)
-    if state != IDLE or abs(rec.enc - rec.still_at) > rec.still_counts or pushed_away(rec):
+    if state != IDLE and state != SETTLING:
+        return False
+    if abs(rec.enc - rec.still_at) > rec.still_counts or (state == IDLE and pushed_away(rec)):
         return False
     e1 = rec.yr + rec.shift - rec.enc * rec.resolution
     if e1 != rec.e_prev or rearms_hold(rec):
@@ -290,11 +299,35 @@ def holds(rec):
     return sigma == rec.sigma and max(-rec.u_max, min(rec.u_max, u)) == rec.u
 
 
+NEVER = 1 << 62  # no period of a holding IDLE, FAULT or OPEN_LOOP axis changes more than its counts
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def held_ticks(rec, tick):
+    """How many periods from `tick` an axis that holds() may be passed over: all (NEVER) but
+    while SETTLING, where the period that settles it or finds it stalled must run."""
+    if rec.state != SETTLING:
+        return NEVER
+    n = rec.timeout_ticks - (tick - rec.settle_tick) + 1  # the last with tick - settle_tick <= timeout
+    if rec.ctrl == PID:
+        by_time = rec.settle_tick + rec.pid_settle_timeout - tick  # periods before its timeout counts
+        n = min(n, max(by_time, rec.settle_ticks - 1 - rec.still))
+        if abs(round(rec.target / rec.resolution) - rec.enc) <= rec.inpos_counts:
+            n = min(n, rec.inpos_ticks - 1 - rec.in_position)
+    else:
+        n = min(n, settle_time(rec) - 1 - rec.still)
+    return max(n, 0)
+
+
 @njit(cache=True, error_model="numpy", inline="always")
 def pass_held_ticks(rec, n):
     """What n periods do to an axis that holds(): count them."""
     if rec.state == IDLE:
         rec.still += n
+    elif rec.state == SETTLING:
+        rec.still += n
+        if abs(round(rec.target / rec.resolution) - rec.enc) <= rec.inpos_counts:
+            rec.in_position += n
     elif rec.state == OPEN_LOOP:
         rec.ol_ticks -= n
 
