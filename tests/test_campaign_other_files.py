@@ -29,10 +29,10 @@ def put(source, source_unit: int, directory, unit: int) -> None:
 
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory):
-    """The campaign of the two units (one passes), and another campaign (seed 3) of one unit, which passes."""
+    """The campaign of the two units (one passes), and another campaign (seed 5) of one unit, which passes."""
     tmp = tmp_path_factory.mktemp("other-files")
     (tmp / "c1.toml").write_text(SPEC)
-    (tmp / "c2.toml").write_text(SPEC.replace("seed = 1", "seed = 3").replace("units = 2", "units = 1"))
+    (tmp / "c2.toml").write_text(SPEC.replace("seed = 1", "seed = 5").replace("units = 2", "units = 1"))
     client = campaign.open_client(workers=2)
     try:
         summary = campaign.execute(CampaignSpec.load(tmp / "c1.toml"), tmp / "C1", client)

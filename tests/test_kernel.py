@@ -137,28 +137,80 @@ def test_a_settling_axis_at_rest_is_passed_over_up_to_the_sample_that_settles_it
 
 def test_an_axis_said_at_rest_creeps_less_than_its_margin_and_changes_no_count():
     """StageParams.rest_creep: an axis is at rest once the estimate of what is left of its creep
-    is under 0.1 nm, with no count within physics.CREEP_MARGIN times it. Integrated on from there (3000
+    is under 0.1 nm, with no count within physics.CREEP_MARGIN times it. Integrated on from there (8000
     samples, the same voltage and friction), every controller's axis stays within that margin
-    of where it stopped (1 nm, half the interferometer's noise), on the same count."""
-    from plant_sim.model.kernel import interpolate
-    from plant_sim.model.physics import CREEP_MARGIN, physics_step
-
+    of where it stopped (1 nm, half the interferometer's noise), on the same count; so does an
+    axis at rest under a drive test's voltage, its bristles loaded near stiction (hostile round 15)."""
     targets = np.random.default_rng(5).uniform(-5e-3, 5e-3, 6)
+    for volts in (2.3832, 1.5126, 3.9378):  # drive tests: at rest with the bristles loaded near stiction
+        stage = Stage(seed=1)
+        stage.open_loop("Y", volts, 999_999)
+        _integrate_on_from_its_rest(stage, 1, ("open loop", volts))
     for seed, controller in enumerate(("smc", "smc-ft", "pid")):
         stage = Stage(seed=seed)
         stage.set_controller("X", controller)
         for target in targets:
             stage.move("X", float(target))
             stage.run_until_done("X")
-            rec = stage._axes[0]
-            while rec["resting"] != 1:
-                stage.run(1)
-            axes = stage._axes.copy()  # integrated on aside: the stage itself is left as it is
-            on, x_rest = axes[0], float(rec["x"])
-            friction = [interpolate(stage._maps[0, j], stage._map_x0, stage._map_inv_dx, x_rest) for j in range(3)]
-            path = []
-            for _ in range(3000):
-                physics_step(on, float(on["u"]), *friction)
-                path.append(float(on["x"]))
-            assert np.abs(np.array(path) - x_rest).max() < CREEP_MARGIN * StageParams().rest_creep, (controller, target)
-            assert (np.floor(np.array(path) / on["resolution"] + 0.5) == int(rec["enc"])).all()
+            _integrate_on_from_its_rest(stage, 0, (controller, target))
+
+
+def _integrate_on_from_its_rest(stage: Stage, i: int, case) -> None:
+    """Run `stage` to axis i's next rest, then integrate a copy on for 8000 samples."""
+    from plant_sim.model.kernel import interpolate
+    from plant_sim.model.physics import CREEP_MARGIN, physics_step
+
+    rec = stage._axes[i]
+    while rec["resting"] != 1:
+        stage.run(1)
+    axes = stage._axes.copy()  # integrated on aside: the stage itself is left as it is
+    on, x_rest = axes[i], float(rec["x"])
+    friction = [interpolate(stage._maps[i, j], stage._map_x0, stage._map_inv_dx, x_rest) for j in range(3)]
+    path = []
+    for _ in range(8000):
+        physics_step(on, float(on["u"]), *friction)
+        path.append(float(on["x"]))
+    assert np.abs(np.array(path) - x_rest).max() < CREEP_MARGIN * StageParams().rest_creep, case
+    assert (np.floor(np.array(path) / on["resolution"] + 0.5) == int(rec["enc"])).all(), case
+
+
+def test_the_sample_that_arms_the_settled_hold_again_is_not_passed_over():
+    """An SMC axis nudged out of its settled hold's band (under the push threshold) comes to rest
+    before it has been still for the settle time: the sample where it has is the one that arms
+    the hold again (its count and voltage), so a batch must run it, not pass over it. New gains
+    sent while idle show it: armed late, the hold would take them (hostile round 15)."""
+    params = with_overrides(StageParams(), {"smc.hold_band_counts": 1, "firmware.settle_ticks": 2000})
+    seen = []
+    for every_tick in (True, False):
+        stage = Stage(seed=3, params=params)
+        if every_tick:
+            stage.enable_trace(1, 1 << 15)
+        stage.set_controller("X", "smc")
+        stage.move("X", 1.0e-3)
+        stage.run_until_done("X")
+        stage.run(1000)
+        stage.push("X", 1.3, 0.002)  # ~4 counts: out of the 1-count band
+        stage.run(5000)
+        stage.set_smc("X", 1.0, 0.0077, 2.0, 20e-6)
+        stage.run(3000)
+        seen.append((stage.axis_records().tobytes(), stage.true_position_m("X")))
+    assert seen[0] == seen[1]
+
+
+@pytest.mark.parametrize("volts, ticks", [(6.0, 100), (0.5, 10), (12.0, 1)])
+def test_an_open_loop_drive_test_drives_its_volts_for_exactly_its_ticks(volts, ticks):
+    stage = Stage(seed=0)
+    stage.open_loop("X", volts, ticks)
+    driven = []
+    for _ in range(3 * ticks):
+        stage.run(1)
+        driven.append(stage.voltage("X"))
+    assert driven == [volts] * ticks + [0.0] * (2 * ticks)
+
+
+def test_a_frictionless_axis_under_a_voltage_however_small_is_never_at_rest():
+    """Without friction only a zero net force leaves the axis where it is: 50 nV drift it on."""
+    stage = Stage(seed=0, params=StageParams(friction_enabled=False))
+    stage.open_loop("X", 5e-8, 999_999)
+    stage.run(20_000)
+    assert stage._axes[0]["resting"] == 0 and stage._axes[0]["v"] > 0

@@ -28,10 +28,10 @@ REST_SPEED = 1e-9  # m/s: below this, and with no net acceleration, the axis is 
 REST_ACCEL = 1e-6  # m/s^2
 # An axis on its bristles rings down to its equilibrium on their spring (omega^2 = sigma0/m,
 # ~1860 rad/s, e-folding in ~80 samples). Once the linear estimate of what is left of that creep
-# is below StageParams.rest_creep (0.1 nm), with no count boundary within CREEP_MARGIN times it,
-# it is at rest too: the rest of the creep is dropped (it would take as long again to ring down
-# to REST_SPEED). The bristles are stiffer one way than the other, so what is left was up to 7x
-# the estimate (0.6 nm, under the interferometer's 2 nm noise): tests/test_kernel.py integrates on.
+# (_creep_left) is below StageParams.rest_creep (0.1 nm), with no count boundary within
+# CREEP_MARGIN times it, it is at rest too: the rest of the creep is dropped (it would take as
+# long again to ring down to REST_SPEED). What was left, integrated on: up to 6x the estimate,
+# under 0.5 nm (docs/plant-model.md; tests/test_kernel.py integrates on).
 CREEP_MARGIN = 10.0
 # |v|/vs past which the Stribeck excess is left out: exp(-20) = 2e-9 of it, far below the
 # rod's own roughness, and the cruise (24 mm/s = 24 vs) then needs no exp at all
@@ -111,25 +111,32 @@ def _end_sample(rec, c, x, v, z, u, fc, fs_excess, f_rod):
         v = 0.0
     rec.x, rec.v, rec.z = x, v, z
     rec.resting = 0
-    if abs(v) < REST_SPEED or (c[0] == 1 and abs(v) < 0.5 * rec.rest_creep * math.sqrt(c[2] * c[9])):
-        _, accel, _ = _derivatives(c, x, v, z, u, fc, fs_excess, f_rod)  # only needed then
-        if (abs(v) < REST_SPEED and abs(accel) < REST_ACCEL) or _creep_left(rec, x, v, accel) < rec.rest_creep:
+    if c[0] == 0:  # no friction: at rest only where nothing pushes, or it drifts on however slowly
+        if abs(v) < REST_SPEED and c[6] * u + c[8] * c[9] == 0.0:
             rec.resting = 1
-            rec.u_rest = u
-            rec.f_rest = rec.f_ext
-    rec.ol_ticks -= 1
+    elif abs(v) < REST_SPEED or abs(v) < 0.5 * rec.rest_creep * math.sqrt(c[2] * c[9]):
+        _, accel, _ = _derivatives(c, x, v, z, u, fc, fs_excess, f_rod)  # only needed then
+        if (abs(v) < REST_SPEED and abs(accel) < REST_ACCEL) or _creep_left(rec, c, x, v, z, accel, fc + fs_excess) < rec.rest_creep:
+            rec.resting = 1
+    if rec.resting == 1:
+        rec.u_rest = u
+        rec.f_rest = rec.f_ext
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _creep_left(rec, x, v, accel):
-    """The linear estimate of how far the axis still creeps as its bristles ring down (speed
-    over omega, offset from the equilibrium accel/omega^2, the damping's share counted twice
-    over); inf when CREEP_MARGIN times it might reach another encoder count, or without
-    friction (no bristle spring)."""
-    if rec.friction_on == 0:
+def _creep_left(rec, c, x, v, z, accel, stiction):
+    """The linear estimate of how far the axis still creeps as its bristles ring down: the
+    offset from the equilibrium accel/omega^2, and what the speed still carries, as a swing
+    (2|v|/omega) and as an overdamped drift (|v| damping/stiffness: all the damping, the
+    motor's back-EMF, sigma1 and sigma2); omega and the stiffness those of the bristles where
+    they are softest: loaded to a share L of stiction, LuGre's give sigma0*(1 - L) one way (none
+    at stiction, where they slide). inf when CREEP_MARGIN times it might reach another count."""
+    load = c[2] * abs(z) / stiction
+    if load >= 1.0:
         return math.inf
-    w2 = rec.sigma0 * rec.inv_mass
-    left = 2.0 * abs(v) / math.sqrt(w2) + abs(accel) / w2
+    w2 = c[2] * (1.0 - load) * c[9]
+    damping = c[7] + (c[3] + c[5]) * c[9]  # a_emf + (sigma1 + sigma2)/m, per second
+    left = abs(v) * (2.0 / math.sqrt(w2) + damping / w2) + abs(accel) / w2
     counts = x / rec.resolution
     to_the_next_count = rec.resolution * (0.5 - abs(counts - math.floor(counts + 0.5)))
     return left if CREEP_MARGIN * left < to_the_next_count else math.inf

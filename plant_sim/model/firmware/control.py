@@ -305,7 +305,12 @@ NEVER = 1 << 62  # no period of a holding IDLE, FAULT or OPEN_LOOP axis changes 
 @njit(cache=True, error_model="numpy", inline="always")
 def held_ticks(rec, tick):
     """How many periods from `tick` an axis that holds() may be passed over: all (NEVER) but
-    while SETTLING, where the period that settles it or finds it stalled must run."""
+    while SETTLING, where the period that settles it or finds it stalled must run, and for an
+    SMC axis idle outside its settled hold's band, where the one that arms the hold again must."""
+    if rec.state == IDLE:
+        if rec.hold_band > 0.0 and rec.ctrl != PID and abs(rec.enc - rec.hold_enc) > rec.hold_band:
+            return max(rec.settle_ticks - 1 - rec.still, 0)  # rearms_hold() once still reaches settle_ticks
+        return NEVER
     if rec.state != SETTLING:
         return NEVER
     n = rec.timeout_ticks - (tick - rec.settle_tick) + 1  # the last with tick - settle_tick <= timeout
