@@ -42,7 +42,7 @@ MAX_SUBSTEPS = 256
 @njit(cache=True, error_model="numpy", inline="always")
 def constants(rec):
     """What the equations read of an axis' record, read once a sample: the integration then
-    works on plain numbers (reading the record at each derivative costs four times the sums)."""
+    works on plain numbers, the same arithmetic in the same order (results bit for bit)."""
     return (rec.friction_on, rec.inv_vs, rec.sigma0, rec.sigma1, rec.sigma1_speed, rec.sigma2, rec.b, rec.a_emf,
             rec.f_ext, rec.inv_mass, rec.bristle_slip)
 

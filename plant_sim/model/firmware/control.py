@@ -159,6 +159,12 @@ def hold_here(rec):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
+def in_position(rec):
+    """The encoder within the PID's in-position tolerance of the target."""
+    return abs(round(rec.target / rec.resolution) - rec.enc) <= rec.inpos_counts
+
+
+@njit(cache=True, error_model="numpy", inline="always")
 def settle_time(rec):
     """How long the encoder must stay still to count as settled: longer after a fine-tune shift."""
     return rec.settle_ticks if rec.ft_loops == 0 else rec.ft_settle_ticks
@@ -228,7 +234,7 @@ def settle(rec, axis, tick, ev, n_ev):
     """SETTLING: once settled, fine-tune (Fig. 10) or report the move done; a stall fault
     when it does not settle in time (then the axis is FAULTED)."""
     error_counts = round(rec.target / rec.resolution) - rec.enc
-    rec.in_position = rec.in_position + 1 if abs(error_counts) <= rec.inpos_counts else 0
+    rec.in_position = rec.in_position + 1 if in_position(rec) else 0
     if settled(rec, tick):
         if (rec.ctrl == SMC_FT and rec.stopped == 0 and abs(error_counts) > rec.ft_counts
                 and rec.ft_loops < rec.ft_max):
@@ -317,7 +323,7 @@ def held_ticks(rec, tick):
     if rec.ctrl == PID:
         by_time = rec.settle_tick + rec.pid_settle_timeout - tick  # periods before its timeout counts
         n = min(n, max(by_time, rec.settle_ticks - 1 - rec.still))
-        if abs(round(rec.target / rec.resolution) - rec.enc) <= rec.inpos_counts:
+        if in_position(rec):
             n = min(n, rec.inpos_ticks - 1 - rec.in_position)
     else:
         n = min(n, settle_time(rec) - 1 - rec.still)
@@ -331,7 +337,7 @@ def pass_held_ticks(rec, n):
         rec.still += n
     elif rec.state == SETTLING:
         rec.still += n
-        if abs(round(rec.target / rec.resolution) - rec.enc) <= rec.inpos_counts:
+        if in_position(rec):
             rec.in_position += n
     elif rec.state == OPEN_LOOP:
         rec.ol_ticks -= n
