@@ -6,7 +6,7 @@ Goals: rig run fig11 <= 30 s and its ratio to the direct API <= 1.25; random <= 
 The rig runs its controllers side by side (`--jobs`, by default one per core, as the rig's own default).
 
     python benchmarks/plans.py [--only fig11,random] [--max-multiple K] [--count N] [--seed S] [--jobs N]
-                               [--before REV [--runs N]]
+                               [--before REV [--runs N]] [--side-by-side]
 
 The direct API runs each controller in turn on one core, with the rig's seed and options;
 its rows are the rig's, bit for bit (the same lockstep grants: docs/campaign.md), which
@@ -17,6 +17,11 @@ With --before REV, only the rig run of each plan, in REV's tree (a temporary git
 its sources first on PYTHONPATH) and in this one, alternating --runs times so the machine's
 load falls on both alike: wall and CPU (the rig and its plant-sims) medians, after/before,
 and whether the two trees' results.csv are the same bytes.
+
+With --side-by-side, only where the rig's wall time goes when its controllers share the
+machine: each controller alone (one rig run each, one after the other), both in one rig run
+(`--jobs 2`: a thread and a plant-sim each), and two rig runs of one controller each at once
+(a process each), with the speed-up of each over running them one after the other.
 """
 
 from __future__ import annotations
@@ -30,6 +35,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -85,6 +91,22 @@ def before_after(rev: str, runs: int, work: dict, plans: list[str], seed: int, j
             subprocess.run(["git", "-C", str(HERE), "worktree", "remove", "--force", str(old)], check=False)
 
 
+def side_by_side(plan: str, controllers: str, extra: list[str], seed: int) -> None:
+    names = controllers.split(",")
+    alone = {c: run_plan(plan, c, extra, seed, 1)[0] for c in names}
+    serial = sum(alone.values())
+    threads, _, _ = run_plan(plan, controllers, extra, seed, len(names))
+    start = time.perf_counter()
+    with ThreadPoolExecutor(len(names)) as pool:
+        list(pool.map(lambda c: run_plan(plan, c, extra, seed, 1), names))
+    processes = time.perf_counter() - start
+    print(f"rig run {plan}: each controller alone {', '.join(f'{c} {t:.1f} s' for c, t in alone.items())} "
+          f"(one after the other {serial:.1f} s)")
+    print(f"    side by side in one rig (--jobs {len(names)}, threads): {threads:.1f} s, speed-up {serial / threads:.2f}x")
+    print(f"    side by side as {len(names)} rig processes: {processes:.1f} s, speed-up {serial / processes:.2f}x; "
+          f"load average now {os.getloadavg()[0]:.1f}")
+
+
 def run_direct(plan: str, controllers: str, options: dict, seed: int) -> tuple[float, dict]:
     """The same plan and controllers on the direct Stage API in this process, one after the other."""
     from rig import campaign
@@ -123,12 +145,19 @@ def main() -> None:
     parser.add_argument("--jobs", type=int, default=None, help="controllers the rig runs side by side (default: one per core)")
     parser.add_argument("--before", metavar="REV", help="only the rig runs, in this git revision's tree and this one, alternating")
     parser.add_argument("--runs", type=int, default=2, help="with --before: runs of each tree")
+    parser.add_argument("--side-by-side", action="store_true",
+                        help="only: each controller alone, both in one rig, both as two rig processes")
     args = parser.parse_args()
     from rig.runner import plan_options
 
     work = {"fig11": ("smc,smc-ft", {"max_multiple": args.max_multiple}),
             "random": ("pid,smc-ft", {"count": args.count})}
     print(f"machine: {len(os.sched_getaffinity(0))} cores, load average {os.getloadavg()[0]:.1f} at start")
+    if args.side_by_side:
+        for plan in args.only.split(","):
+            controllers, options = work[plan]
+            side_by_side(plan, controllers, [a for k, v in options.items() for a in ("-o", f"{k}={v}")], args.seed)
+        return
     if args.before:
         flags = {plan: (controllers, [a for k, v in options.items() for a in ("-o", f"{k}={v}")])
                  for plan, (controllers, options) in work.items()}

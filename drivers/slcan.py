@@ -11,6 +11,7 @@ errors and everything else are python-can's.
 
 from __future__ import annotations
 
+import os
 import select
 
 import serial
@@ -21,6 +22,27 @@ from .port_read import read_now
 
 
 class SlcanBus(slcanBus):
+    def _write(self, string: str) -> None:
+        """One slcan line out. pyserial's write waits in select() for the port to be writable again
+        after every write (with no write timeout), ~0.1 ms a frame on a pty; this writes and
+        waits only when the port took less than the whole line."""
+        port = self.serialPortOrig
+        if not hasattr(port, "fileno"):
+            return super()._write(string)
+        data = memoryview(string.encode() + self.LINE_TERMINATOR)
+        timeout = serial.Timeout(port.write_timeout)
+        with error_check("Could not write to serial device"):
+            while data:
+                try:
+                    data = data[os.write(port.fileno(), data):]
+                except BlockingIOError:
+                    pass
+                if data:
+                    if timeout.expired():
+                        raise serial.SerialTimeoutException("Write timeout")
+                    select.select([], [port.fileno()], [], timeout.time_left())
+            port.flush()
+
     def _read(self, timeout: float | None) -> str | None:
         """The next slcan line (up to and including its CR or BEL), or None after `timeout` s."""
         if not hasattr(self.serialPortOrig, "fileno"):  # a pyserial URL with no file descriptor

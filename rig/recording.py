@@ -202,6 +202,7 @@ class RunRecording:
         self._controllers: list[str] = []
         self._targets: dict[tuple[str, str], list[tuple[int, int, float, float]]] = {}
         self._n_targets = 0
+        self._targets_lock = threading.Lock()  # the buffer only (the sends hold self._lock)
         self._last: dict[tuple[str, str], tuple[int, float]] = {}  # last frame's (state, profile) per axis
         self._target_span: tuple[int, int] | None = None  # target_index range the tolerance band covers
         if mode == "off":
@@ -425,20 +426,32 @@ class RunRecording:
         self._rec.send_columns(_path("events", controller, axis), indexes=[_stage_time(ticks[list(indices)])],
                                columns=rr.TextLog.columns(text=list(texts), level=list(levels)), strict=True)
 
-    @_one_at_a_time
     def log_target(self, *, controller: str, axis: str, index: int, target_m: float, error_um: float, tick: int) -> None:
-        """One per-target result (error = reference - target); buffered and sent in batches of TARGET_FLUSH."""
+        """One per-target result (error = reference - target); buffered and sent in batches of TARGET_FLUSH.
+        Only the send waits for the recording's lock: the plan's thread does not wait behind a batch of
+        telemetry the sink's thread is sending."""
         if self._rec is None:
             return
-        self._see_target(controller, axis)
-        self._targets.setdefault((controller, axis), []).append((index, tick, target_m, error_um))
-        self._n_targets += 1
-        if self._n_targets >= TARGET_FLUSH:
-            self._flush_targets()
+        if (controller, axis) not in self._scored:
+            with self._lock:
+                if self._rec is None:
+                    return
+                self._see_target(controller, axis)
+        with self._targets_lock:
+            self._targets.setdefault((controller, axis), []).append((index, tick, target_m, error_um))
+            self._n_targets += 1
+            full = self._n_targets >= TARGET_FLUSH
+        if full:
+            with self._lock:
+                if self._rec is not None:
+                    self._flush_targets()
 
     def _flush_targets(self) -> None:
+        """Send the buffered per-target rows (under the recording's lock)."""
         assert self._rec is not None
-        for (controller, axis), rows in self._targets.items():
+        with self._targets_lock:
+            targets, self._targets, self._n_targets = self._targets, {}, 0
+        for (controller, axis), rows in targets.items():
             index, tick, target_m, error_um = (np.array(column) for column in zip(*rows))
             times = [rr.TimeColumn("target_index", sequence=index), _stage_time(tick)]
             for name, values in (("error", error_um), ("target", target_m * 1e3)):
@@ -454,8 +467,6 @@ class RunRecording:
             if span != before:
                 self._target_span = span
                 self._band(rr.TimeColumn("target_index", sequence=span), 2, "target_index")
-        self._targets.clear()
-        self._n_targets = 0
 
     @_one_at_a_time
     def log_histogram(self, controller: str, axis: str, errors_um: np.ndarray, bin_um: float = 0.25) -> None:
@@ -489,8 +500,7 @@ class RunRecording:
         """Send what is buffered, then close every sink: run.rrd is then complete (footer written)."""
         if self._rec is None:
             return
-        if self._targets:
-            self._flush_targets()
+        self._flush_targets()
         # disconnect() flushes every sink and finalizes the file; unlike flush() it does not
         # raise when a live viewer is unreachable, so the file is never lost to the viewer.
         self._rec.disconnect()

@@ -357,3 +357,41 @@ def test_view_without_a_display_says_so(tmp_path, monkeypatch):
     monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
     with pytest.raises(NoDisplay, match="--web"):
         view(tmp_path / "run")
+
+
+def test_a_target_row_does_not_wait_behind_a_telemetry_send_and_every_row_lands(tmp_path, monkeypatch):
+    import threading
+
+    ticks, signals = telemetry(100)
+    sending, release = threading.Event(), threading.Event()
+    with RunRecording("save", tmp_path / "run", plan="p") as recording:
+        recording.log_target(controller="pid", axis="X", index=0, target_m=0.0, error_um=0.0, tick=0)  # its series named
+        real_log = recording.log_telemetry.__wrapped__
+
+        def slow_log_telemetry(self, *args, **kwargs):  # a long telemetry batch, holding the recording
+            sending.set()
+            release.wait(10)
+            return real_log(self, *args, **kwargs)
+
+        monkeypatch.setattr(RunRecording, "log_telemetry", recording_module._one_at_a_time(slow_log_telemetry))
+        sink = threading.Thread(target=recording.log_telemetry, args=("X",), daemon=True,
+                                kwargs=dict(ticks=ticks, **signals, controller="pid"))
+        sink.start()
+        assert sending.wait(10)
+        for i in range(1, recording_module.TARGET_FLUSH - 1):  # below a flush: none waits for the send
+            recording.log_target(controller="pid", axis="X", index=i, target_m=i * 1e-4, error_um=0.5, tick=10 * i)
+        assert sink.is_alive() and not release.is_set()  # they all went while the send still held the recording
+        release.set()
+        sink.join(10)
+        for i in range(recording_module.TARGET_FLUSH - 1, 600):  # past flushes, from two threads at once
+            other = threading.Thread(target=recording.log_target, kwargs=dict(
+                controller="pid", axis="Y", index=i, target_m=0.0, error_um=-0.5, tick=10 * i))
+            other.start()
+            recording.log_target(controller="pid", axis="X", index=i, target_m=i * 1e-4, error_um=0.5, tick=10 * i)
+            other.join()
+    data = read_rrd(tmp_path / "run" / "run.rrd")
+    x = data["/targets/pid/X/error", False]
+    assert sorted(x.column("target_index").to_pylist()) == list(range(600))
+    assert sorted(data["/targets/pid/Y/error", False].column("target_index").to_pylist()) == \
+        list(range(recording_module.TARGET_FLUSH - 1, 600))
+    assert data["/telemetry/pid/X/position", False].num_rows == 100

@@ -72,3 +72,59 @@ def test_read_now_takes_what_waits_says_nothing_when_nothing_does_and_raises_onc
         for fd in (master, slave):
             if fd >= 0:
                 os.close(fd)
+
+
+
+def test_a_send_the_port_cannot_take_at_once_waits_for_room_and_arrives_whole(adapter):
+    import threading
+
+    import can
+
+    bus, port = adapter
+    frame = can.Message(arbitration_id=0x321, data=b"\x01\x02\x03\x04\x05\x06\x07\x08", is_extended_id=False)
+    line = b"t32180102030405060708\r"
+    sent, stop = 0, threading.Event()
+
+    def send_until_full():  # sends block once the pty is full; the reader below drains it later
+        nonlocal sent
+        while not stop.is_set() and sent < 20_000:
+            bus.send(frame)
+            sent += 1
+
+    sender = threading.Thread(target=send_until_full, daemon=True)
+    sender.start()
+    time.sleep(0.5)
+    blocked_at = sent
+    assert sender.is_alive() and blocked_at < 20_000  # the pty took what it holds, and the send waits for room
+    stop.set()
+    got = b""
+    deadline = time.monotonic() + 10
+    while (sender.is_alive() or len(got) < sent * len(line)) and time.monotonic() < deadline:
+        try:
+            got += os.read(port, 1 << 16)
+        except BlockingIOError:
+            time.sleep(0.01)
+    sender.join(5)
+    assert not sender.is_alive()
+    assert got == line * sent  # every frame whole and in order, the one that waited for room too
+
+
+def test_a_send_that_finds_no_room_within_its_timeout_raises(adapter):
+    import can
+
+    import serial
+
+    bus, port = adapter
+    frame = can.Message(arbitration_id=0x321, data=b"\x01\x02\x03\x04\x05\x06\x07\x08", is_extended_id=False)
+    started = time.monotonic()
+    with pytest.raises(can.CanOperationError, match="Could not write to serial device") as raised:
+        for _ in range(100_000):  # nobody reads: the pty fills, then a send times out
+            bus.send(frame, timeout=0.2)
+    assert isinstance(raised.value.__cause__, serial.SerialTimeoutException)
+    assert time.monotonic() - started < 30
+    os.set_blocking(port, False)
+    while True:  # room again for the bus's closing command
+        try:
+            os.read(port, 1 << 16)
+        except BlockingIOError:
+            break
