@@ -272,6 +272,11 @@ class StageClient:
         """How many frames of the stage's protocol were routed so far (orders readings with them)."""
         return self._router.arrivals
 
+    def frame_between(self) -> None:
+        """A frame of another protocol came from the stage's side, in order with the stage's own (told by a
+        listener of this bus that knows it: rig.lockstep's SIM_CLOCK): no two-frame answer spans it."""
+        self._router.break_pairs()
+
     def clock_read_otherwise(self, tick: int, heard_after: int, busy: dict[str, bool]) -> None:
         """A reading of the stage that came otherwise than in a PONG or a STATUS, in order with the
         stage's other frames, after the first `heard_after` of them (a simulator's SIM_CLOCK,

@@ -124,6 +124,13 @@ class FrameRouter(can.Listener):
             if self._half is None or self.error is not None:  # (a first half alone changes nothing waited for)
                 self.changed.notify_all()
 
+    def break_pairs(self) -> None:
+        """A frame of another protocol came from the stage's side (a simulator's SIM_CLOCK, rig.lockstep):
+        the stage sends a pair's halves back to back, so no pair spans it (a second half after it
+        is a lone half, not the end of the one before)."""
+        with self.changed:
+            self._half = None
+
     def on_error(self, exc: Exception) -> None:
         with self.changed:
             self.error = notifier_failed(exc)

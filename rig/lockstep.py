@@ -113,6 +113,10 @@ class LockstepClock(StageClock, can.Listener):
             self._distrust(f"another host sent the simulator a SIM_CONTROL ({fields or bytes(msg.data).hex()}): "
                            "its clock and its reset are this rig's alone")
             return
+        if msg.arbitration_id in (sim_protocol.SEED.frame_id, sim_protocol.CLOCK.frame_id):
+            # the simulator sends it between batches of the stage's frames, never inside a pair: a second half
+            # after it is not the stage's (its own was lost, and another node's came in its place)
+            self.client.frame_between()
         if msg.arbitration_id == sim_protocol.SEED.frame_id:
             if (seed := sim_protocol.decode(msg)) is not None:
                 self.stage_seed = int(seed["seed"])

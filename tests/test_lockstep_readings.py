@@ -11,12 +11,14 @@ import time
 
 import can
 import pytest
+from can.interfaces.virtual import VirtualBus
 
-from drivers import ForeignNode, StageTimeout, protocol
+from drivers import ForeignNode, StageClient, StageTimeout, protocol
+from plant_sim.bench.in_process import InProcessStage
 from plant_sim.bench import sim_protocol
 from rig.lockstep import SLOWEST, LockstepClock
 from rig.testing.waiting import wait_for
-from rig.testing.virtual import virtual_stage
+from rig.testing.virtual import virtual_channel, virtual_stage
 from tests.test_bus_trust import assert_foreign, forged_done, pings_sent
 
 STATUS_REQUEST = protocol.message("STATUS_REQUEST").frame_id
@@ -86,6 +88,50 @@ def test_a_forged_done_that_a_later_clock_reading_shows_busy_is_refused_without_
         client.wait_done("X")
     assert_foreign(err, f"seq {seq}", "while the stage still moves it", "a later reading")
     assert sent(reader, STATUS_REQUEST) == 0
+
+
+class SwapsASecondHalf(VirtualBus):
+    """A link that loses the stage's first MOVE_DONE_TIME, and another node's, with a shorter settle
+    time, that comes right after the simulator's next SIM_CLOCK: a lone second half."""
+
+    def __init__(self, channel: str):
+        super().__init__(channel=channel)
+        self.lost: dict | None = None  # the stage's own second half
+        self._forged: can.Message | None = None
+        self._held: list[can.Message] = []
+
+    def _recv_internal(self, timeout):
+        if self._held:
+            return self._held.pop(0), False
+        msg, filtered = super()._recv_internal(timeout)
+        if msg is not None and msg.arbitration_id == protocol.message("MOVE_DONE_TIME").frame_id and self.lost is None:
+            self.lost = protocol.decode(msg)[1]
+            self._forged = protocol.encode("MOVE_DONE_TIME", scaling=False, seq_low=self.lost["seq_low"],
+                                           settle_ticks=self.lost["settle_ticks"] - 1000, tick=self.lost["tick"])
+            return None, False
+        if msg is not None and msg.arbitration_id == sim_protocol.CLOCK.frame_id and self._forged is not None:
+            self._held, self._forged = [self._forged], None
+        return msg, filtered
+
+
+def test_a_second_half_after_a_sim_clock_pairs_with_no_done_before_it():
+    """A pair's halves come back to back, and the simulator's SIM_CLOCK only between batches of
+    the stage's frames: a second half after it is not the stage's, though no other frame of the
+    stage came between. The done is asked for again, and the stage's own is the one returned."""
+    channel = virtual_channel("swapped-half")
+    with InProcessStage(channel=channel, seed=0):
+        bus = SwapsASecondHalf(channel)
+        client = StageClient(bus, timeout=0.3)
+        try:
+            clock = LockstepClock(client)
+            clock.start()
+            client.before_blocking = clock.run_to_event
+            done = client.move_and_wait("X", 1e-3)
+            assert bus.lost is not None and bus._forged is None  # the stage's half was lost, the forged one came
+            assert done.settle_ticks == bus.lost["settle_ticks"]  # the stage's own, replayed, not the forged one
+        finally:
+            client.close()
+            bus.shutdown()
 
 
 # ---- a second node speaking for the simulator, or to it ----------------------------------
