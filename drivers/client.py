@@ -21,6 +21,7 @@ own and stops it on close().
 
 from __future__ import annotations
 
+import contextlib
 import math
 import random
 import threading
@@ -32,7 +33,7 @@ from cantools.database.errors import EncodeError
 
 from . import protocol
 from .errors import CommandRejected, ForeignCommand, ForeignNode, MoveStopped, StageError, StageFault, StageTimeout, TargetOutOfRange
-from .protocol import AXES, CONTROLLERS, NO_AXIS, PID_PARAMS, SMC_PARAMS, AxisState, ErrorCode
+from .protocol import AXES, COMMAND_RANGE, CONTROLLERS, NO_AXIS, PID_PARAMS, SMC_PARAMS, AxisState, ErrorCode
 from .results import AxisStatus, MoveResult
 from .router import FrameRouter
 
@@ -87,6 +88,12 @@ class StageClient:
         # to end); True when the stage may have said something meanwhile (look again at once).
         # A stage whose clock runs only when told to (a simulator in lockstep) is told here.
         self.before_blocking = before_blocking
+        # (burst, timeout_s) -> frames of another protocol to go out right after a burst of `burst` MOVEs
+        # that are waited for next (move_together's then_wait_s): a simulator's grant to their end
+        # (rig.lockstep), its answer then taken by before_blocking. None: nothing goes with them.
+        self.grant_ahead: Callable[[int, float], list[can.Message]] | None = None
+        self.commands_sent = 0  # stage command frames the bus took (retries too)
+        self._ahead_sent = False  # grant_ahead's frames went out, and before_blocking has not been asked since
         self.travel_limits_m = (-SOFT_LIMIT_M, SOFT_LIMIT_M)  # targets outside are refused before sending
         self._router = FrameRouter()
         if notifier is not None and bus not in (notifier.bus if isinstance(notifier.bus, tuple) else (notifier.bus,)):
@@ -135,10 +142,26 @@ class StageClient:
     def remove_listener(self, listener: can.Listener) -> None:
         self._notifier.remove_listener(self._sent_listeners.pop(listener))
 
-    def _send(self, frame: can.Message) -> None:
-        self._router.sent(frame)  # before: its answer may come at once
-        self.bus.send(frame)
-        if self._sent_listeners:
+    def _send(self, frames: list[can.Message], alongside: list[can.Message] | None = None) -> None:
+        """Commands out together, and `alongside` (another protocol's frames: neither routed nor logged
+        as the client's) right after them: in one write where the bus can (drivers.slcan's send_all),
+        else one by one. A frame the bus would not take is as if lost on the bus (sent again)."""
+        for frame in frames:
+            self._router.sent(frame)  # before: its answer may come at once
+        out = frames + (alongside or [])
+        sent_ok = []
+        if len(out) > 1 and hasattr(self.bus, "send_all"):
+            with contextlib.suppress(can.CanError):
+                self.bus.send_all(out)
+                sent_ok = frames
+        else:
+            for i, frame in enumerate(out):
+                with contextlib.suppress(can.CanError):
+                    self.bus.send(frame)
+                    if i < len(frames):
+                        sent_ok.append(frame)
+        self.commands_sent += sum(frame.arbitration_id in COMMAND_RANGE for frame in sent_ok)
+        for frame in sent_ok if self._sent_listeners else ():
             sent = can.Message(timestamp=time.time(), arbitration_id=frame.arbitration_id, data=frame.data,
                                is_extended_id=frame.is_extended_id, is_rx=False, channel=frame.channel)
             for locked in list(self._sent_listeners.values()):
@@ -185,10 +208,12 @@ class StageClient:
         """Send until the reply `key` comes; returns it."""
         return self._exchange_all([(frame, key, what)])[0]
 
-    def _exchange_all(self, exchanges: list[tuple[can.Message, tuple, str]]) -> list:
+    def _exchange_all(self, exchanges: list[tuple[can.Message, tuple, str]], alongside: list[can.Message] | None = None
+                      ) -> list:
         """Send every (frame, reply key, what) at once, then each again whose reply has not come
         within the timeout (`retries` times): several commands cost one round trip, not one
-        each. Returns the replies in order."""
+        each. `alongside`: frames that go out once, right after the first sends. Returns the
+        replies in order."""
         router = self._router
         keys = [key for _, key, _ in exchanges]
         for key in keys:
@@ -201,11 +226,8 @@ class StageClient:
         deadline, sends = time.monotonic() + given_up, 0
         try:
             for wait_s in resend_waits(self.resend_s, self.timeout):
-                for i in unanswered():
-                    try:
-                        self._send(exchanges[i][0])
-                    except can.CanError:
-                        pass  # like a frame lost on the bus: the retry sends it again
+                self._send([exchanges[i][0] for i in unanswered()], alongside)
+                alongside = None
                 sends += 1
                 router.wait(lambda: None if unanswered() else True, max(0.0, min(wait_s, deadline - time.monotonic())))
                 if not unanswered():
@@ -223,9 +245,11 @@ class StageClient:
         """Send a command and wait for its ACK; CommandRejected on a NACK. Returns its seq."""
         return self._commands([(name, axis_name, frame, fields)])[0]
 
-    def _commands(self, commands: list[tuple[str, str | None, tuple[can.Message, int] | None, dict]]) -> list[int]:
-        """Send several commands (name, axis, frame or None, fields) at once and wait for every
-        ACK; CommandRejected on the first NACK (in their order). Returns their seqs."""
+    def _commands(self, commands: list[tuple[str, str | None, tuple[can.Message, int] | None, dict]],
+                  alongside: list[can.Message] | None = None) -> list[int]:
+        """Send several commands (name, axis, frame or None, fields) at once (and `alongside` after
+        them, once) and wait for every ACK; CommandRejected on the first NACK (in their order).
+        Returns their seqs."""
         with self._lock:
             exchanges, described = [], []
             for name, axis_name, frame, fields in commands:
@@ -235,7 +259,7 @@ class StageClient:
                 what = f"{name}{' ' + axis_name if axis_name else ''} (seq {seq})"
                 exchanges.append((message, ("ACK", message.arbitration_id, seq), what))
                 described.append((name, what, fields, seq))
-            codes = self._exchange_all(exchanges)
+            codes = self._exchange_all(exchanges, alongside)
             for code, (name, what, fields, _) in zip(codes, described):
                 if code != ErrorCode.OK:
                     code = ErrorCode(code) if code in ErrorCode._value2member_map_ else code
@@ -300,10 +324,12 @@ class StageClient:
         """Start a move to an absolute target; returns its seq once the stage has taken it."""
         return self.move_together({axis: target_m})[axis]
 
-    def move_together(self, targets: dict[str, float]) -> dict[str, int]:
+    def move_together(self, targets: dict[str, float], then_wait_s: float | None = None) -> dict[str, int]:
         """move() of several axes at once ({axis: target}): every MOVE goes out before their
         ACKs are waited for, one round trip for all. Every target is checked before any is sent.
-        Returns each axis' move seq once the stage has taken them all."""
+        Returns each axis' move seq once the stage has taken them all. `then_wait_s`: the caller
+        waits for these moves next (wait_together, that timeout) before anything else; where the
+        stage's clock is granted (grant_ahead), the grant to their end goes out with the MOVEs."""
         for axis, target_m in targets.items():
             TargetOutOfRange.check(axis, target_m, self.travel_limits_m)
             self._axis_number(axis)
@@ -315,7 +341,11 @@ class StageClient:
                 self._router.done.pop(axis, None)
                 self._moves[axis] = _Move(frame, seq, target_m, self._router.arrivals)
                 commands.append(("MOVE", axis, (frame, seq), {"target": target_m}))
-            return dict(zip(targets, self._commands(commands)))
+            ahead = self.grant_ahead(len(commands), then_wait_s) \
+                if then_wait_s is not None and self.grant_ahead is not None else []
+            seqs = self._commands(commands, ahead)
+            self._ahead_sent = bool(ahead)  # (a refused MOVE: its answer is taken by the clock's next request)
+            return dict(zip(targets, seqs))
 
     def wait_done(self, axis: str, timeout_s: float = 30.0) -> MoveResult:
         """Wait (wall-clock timeout_s) for the last move of `axis` to end. StageFault if the
@@ -326,6 +356,9 @@ class StageClient:
     def wait_together(self, axes, timeout_s: float = 30.0) -> dict[str, MoveResult]:
         """wait_done() of several axes ({axis: result}, each within timeout_s of its own wait),
         their dones confirmed by one status round trip for all."""
+        if self._ahead_sent and self.before_blocking is not None:  # the grant sent ahead: its answer first,
+            self._ahead_sent = False  # and with it the dones that came before it (and their confirmation)
+            self.before_blocking(timeout_s)
         return self._confirmed({axis: self._ended(axis, timeout_s) for axis in dict.fromkeys(axes)})
 
     def _ended(self, axis: str, timeout_s: float) -> MoveResult:

@@ -14,6 +14,7 @@ from __future__ import annotations
 import os
 import select
 
+import can
 import serial
 from can.exceptions import error_check
 from can.interfaces.slcan import slcanBus
@@ -22,7 +23,24 @@ from .port_read import read_now
 
 
 class SlcanBus(slcanBus):
+    _lines: list[str] | None = None  # while send_all collects them
+
+    def send_all(self, msgs: list[can.Message], timeout: float | None = None) -> None:
+        """Several frames in one write: one wake-up of the adapter, and one batch it answers, not one each."""
+        self._lines = []
+        try:
+            for msg in msgs:
+                self.send(msg, timeout)
+            lines = self._lines
+        finally:
+            self._lines = None
+        if lines:
+            self._write(self.LINE_TERMINATOR.decode().join(lines))
+
     def _write(self, string: str) -> None:
+        if self._lines is not None:
+            self._lines.append(string)
+            return
         """One slcan line out. pyserial's write waits in select() for the port to be writable again
         after every write (with no write timeout), ~0.1 ms a frame on a pty; this writes and
         waits only when the port took less than the whole line."""

@@ -50,7 +50,7 @@ class LandingTrace:
     def move(self, axis: str, target_m: float) -> int:
         return self.move_together({axis: target_m})[axis]
 
-    def move_together(self, targets: dict[str, float]) -> dict[str, int]:
+    def move_together(self, targets: dict[str, float], then_wait_s: float | None = None) -> dict[str, int]:
         if not self._waiting:  # a new step: traced if it is the first landing or an Nth
             self._unscored = set()
             traced = self.every > 0 and self.scored_steps % self.every == 0
@@ -62,7 +62,7 @@ class LandingTrace:
         self._unscored.update(targets)
         for axis in targets:
             self._read_at.pop(axis, None)
-        return self.client.move_together(targets)
+        return self.client.move_together(targets, then_wait_s=then_wait_s)
 
     def wait_done(self, axis: str, timeout_s: float = 30.0):
         return self.wait_together([axis], timeout_s)[axis]

@@ -33,6 +33,7 @@ SPAN_S = 30.0  # at most this much stage time per grant to the next event
 SLOWEST = 4.0  # x real time: plant-sim in lockstep runs 50-250x here; slower than this for a whole grant is frozen
 TRACE_DIVIDER_MAX = 1 << 16  # ticks between telemetry rows at most (TELEMETRY_RATE's divider is 16 bits)
 GIVEN_KEPT = 64  # answers remembered, to tell a forged second one from a retry's
+COMMANDS_MAX = 7  # SIM_CONTROL.commands: 3 bits
 
 
 class StageClock:
@@ -51,8 +52,11 @@ class StageClock:
     def run_to_event(self, timeout_s: float = SPAN_S) -> bool:
         """Let the stage run to its next event that leaves no move under way (at most timeout_s of
         stage time); True if one came."""
+        return bool(self._request(**self._to_event(timeout_s))["event"])
+
+    def _to_event(self, timeout_s: float) -> dict:
         span = int(min(timeout_s, SPAN_S) / TICK_S) + 1
-        return bool(self._request(lockstep=1, stop_on_event=1, until=self.tick + span)["event"])
+        return {"lockstep": 1, "stop_on_event": 1, "until": self.tick + span}
 
     def run_to_trace_row(self, tick: int) -> None:
         """Let the stage run until it has sent the telemetry frame at or after `tick`, and the one
@@ -81,7 +85,13 @@ class DirectClock(StageClock):
 
 
 class LockstepClock(StageClock, can.Listener):
-    """The lockstep of a simulated stage over the bus (SIM_CONTROL / SIM_CLOCK frames)."""
+    """The lockstep of a simulated stage over the bus (SIM_CONTROL / SIM_CLOCK frames).
+
+    A plan's step (StageClient.move_together with then_wait_s) sends the grant to the moves' end
+    in the same burst as its MOVEs (`grant_ahead`), with the number of stage commands sent since the
+    last SIM_CONTROL: the simulator runs it only if just those came (SIM_CONTROL.commands), so a
+    MOVE lost on the way holds the clock (SIM_CLOCK.held) until the client has resent it, and
+    the step lands where it would have without the burst, at one round trip fewer."""
 
     def __init__(self, client: StageClient) -> None:
         self.client = client  # its timeout and retries are ours too
@@ -93,7 +103,10 @@ class LockstepClock(StageClock, can.Listener):
         self._foreign: ForeignNode | None = None  # another node spoke for the simulator, or to it
         self._given: dict[int, bytes] = {}  # seq -> the answer returned for it (recent ones): a different second is forged
         self._changed = threading.Condition()
+        self._commands_at_control = client.commands_sent  # the client's count at the last SIM_CONTROL sent
+        self._ahead: tuple[int, can.Message, dict] | None = None  # a grant sent with a burst: its answer not taken yet
         client.add_listener(self)
+        client.grant_ahead = self.grant_ahead
 
     def on_error(self, exc: Exception) -> None:
         with self._changed:
@@ -136,14 +149,50 @@ class LockstepClock(StageClock, can.Listener):
                 self._answers[fields["seq"]] = fields
                 self._changed.notify_all()
 
-    def _request(self, **fields) -> dict:
-        """Send a SIM_CONTROL until its SIM_CLOCK comes, resending it after each silence as the
-        client resends a command (drivers.client.resend_waits; a retry is answered "still
-        running" while the clock runs to it); returns it. StageTimeout after as long a silence
-        as the client allows a command."""
+    def grant_ahead(self, burst: int, timeout_s: float) -> list[can.Message]:
+        """The SIM_CONTROL of run_to_event(timeout_s), to go out right after `burst` stage commands
+        whose answers the client does not wait for first; [] where the count does not fit the frame.
+        The next run_to_event (or any request) takes its answer."""
+        self._take_ahead()
+        commands = self.client.commands_sent + burst - self._commands_at_control
+        if not 0 < commands <= COMMANDS_MAX:
+            return []
+        fields = self._to_event(timeout_s) | {"commands": commands}
+        seq, frame = self._control(fields)
+        self._commands_at_control += commands
+        self._ahead = (seq, frame, fields)
+        return [frame]
+
+    def run_to_event(self, timeout_s: float = SPAN_S) -> bool:
+        if self._ahead is not None:
+            answer = self._take_ahead()
+            if answer is not None and not answer["held"]:
+                return bool(answer["event"])
+        return super().run_to_event(timeout_s)
+
+    def _take_ahead(self) -> dict | None:
+        """The answer to the grant sent ahead, if one was (None if not)."""
+        ahead, self._ahead = self._ahead, None
+        return None if ahead is None else self._exchange(*ahead, sent=True)
+
+    def _control(self, fields: dict) -> tuple[int, can.Message]:
         self._seq = (self._seq + 1) & 0xFFFF
-        seq = self._seq
-        frame = sim_protocol.encode(sim_protocol.CONTROL, seq=seq, **fields)
+        with self._changed:
+            self._answers.pop(self._seq, None)
+        return self._seq, sim_protocol.encode(sim_protocol.CONTROL, seq=self._seq, **fields)
+
+    def _request(self, **fields) -> dict:
+        """Send a SIM_CONTROL until its SIM_CLOCK comes (see _exchange); returns it."""
+        self._take_ahead()
+        seq, frame = self._control(fields)
+        self._commands_at_control = self.client.commands_sent
+        return self._exchange(seq, frame, fields)
+
+    def _exchange(self, seq: int, frame: can.Message, fields: dict, sent: bool = False) -> dict:
+        """Send a SIM_CONTROL (unless `sent` already) until its SIM_CLOCK comes, resending it after
+        each silence as the client resends a command (drivers.client.resend_waits; a retry is
+        answered "still running" while the clock runs to it); returns it. StageTimeout after as
+        long a silence as the client allows a command."""
         given_up = self.client.timeout * (1 + self.client.retries)
         # the furthest the clock can be when it answers, and how long that may take (SLOWEST)
         furthest = 0 if fields.get("reset") else UNTIL_MAX if not fields.get("lockstep") else \
@@ -152,15 +201,16 @@ class LockstepClock(StageClock, can.Listener):
         limit = start + given_up + (0.0 if furthest == UNTIL_MAX else (furthest - self.tick) * TICK_S / SLOWEST)
         heard = start  # the stage last answered (or the request was first sent)
         with self._changed:
-            self._answers.pop(seq, None)
             waits = resend_waits(self.client.resend_s, self.client.timeout)
             while True:
                 if self._foreign is not None:
                     raise self._foreign
-                try:
-                    self.client.bus.send(frame)
-                except can.CanError:
-                    pass  # as if lost: sent again
+                if not sent:
+                    try:
+                        self.client.bus.send(frame)
+                    except can.CanError:
+                        pass  # as if lost: sent again
+                sent = False
                 self._changed.wait_for(lambda: seq in self._answers or self._bus_error or self._foreign,
                                        max(0.0, min(next(waits), heard + given_up - time.monotonic())))
                 if self._foreign is not None:

@@ -26,6 +26,9 @@ from typing import TextIO
 from .errors import SimulatorError, SimulatorNotStarted
 
 STOP_WAIT_S = 5.0  # for plant-sim to end on SIGTERM before it is killed
+# for plant-sim to report its endpoints (it loads numpy, numba's kernels, cantools): a machine that runs
+# Python many times slower (CI's emulated vcan guest, under load) sets $STAGERIG_SIMULATOR_START_S
+START_S = float(os.environ.get("STAGERIG_SIMULATOR_START_S", "120"))
 ENDPOINTS_PREFIX = "plant-sim endpoints: "  # its endpoints line (with its pid), copied into its log
 
 
@@ -183,7 +186,7 @@ class SimulatorProcess:
         raise SimulatorNotStarted(f"{self.channel} is in use by another simulated run ({self.lock.holder()}): "
                              "two stages on one bus would both answer every command")
 
-    def start(self, timeout_s: float = 120.0) -> SimulatorProcess:
+    def start(self, timeout_s: float = START_S) -> SimulatorProcess:
         self.transport = self.claim_transport()
         # -P: not the plant_sim of the current folder (another checkout's stage under this rig's name)
         cmd = [sys.executable, "-P", "-m", "plant_sim.bench.cli", "--transport", self.transport, "--seed", str(self.seed),

@@ -258,7 +258,7 @@ def _answer(bus: can.BusABC, seq: int, timeout: float = 10.0, seen: list | None 
 def test_lockstep_holds_the_clock_runs_to_the_grant_or_the_next_event_and_answers_a_retry_again(raw_stage):
     sim, bus = raw_stage
     _control(bus, seq=1, lockstep=1, reset=1, until=0)
-    assert _answer(bus, 1) == {"seq": 1, "lockstep": 1, "event": 0, "running": 0, "busy": 0, "tick": 0}
+    assert _answer(bus, 1) == {"seq": 1, "lockstep": 1, "event": 0, "running": 0, "busy": 0, "held": 0, "tick": 0}
     # ten of the server's steps (a call runs between two): free running, each would run the clock
     assert {sim.call(lambda stage: stage.tick) for _ in range(10)} == {0}
     _control(bus, seq=2, lockstep=1, until=1000)
@@ -282,7 +282,7 @@ def test_lockstep_holds_the_clock_runs_to_the_grant_or_the_next_event_and_answer
     wait_for(lambda: sim.call(lambda stage: stage.state("Y")) == protocol.AxisState.MOVING, 5, "Y moving")
     bus.send(retried)  # a retry's answer says how the axes are now, not as when it was first answered
     assert _answer(bus, 11) == {"seq": 11, "lockstep": 1, "event": 0, "running": 0, "busy": 0b10,
-                                "tick": answer["tick"] + 10}
+                                "held": 0, "tick": answer["tick"] + 10}
     _control(bus, seq=13, lockstep=1, stop_on_event=1, until=10**9)  # let Y come to its end
     answer = _answer(bus, 13)
     long = _control(bus, seq=8, lockstep=1, until=answer["tick"] + 10**8)  # hours of stage time

@@ -21,7 +21,7 @@ class FakeClient:
     def __init__(self):
         self.calls = []
 
-    def move_together(self, targets):
+    def move_together(self, targets, then_wait_s=None):
         self.calls += [("move", axis) for axis in targets]
         return dict.fromkeys(targets, 1)
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import select
 import time
 
 import pytest
@@ -15,7 +16,8 @@ def adapter():
     """(the bus on a pty, the fd of the pty's other end: the adapter's side)."""
     ours, theirs = os.openpty()
     bus = SlcanBus(os.ttyname(theirs), bitrate=1_000_000, sleep_after_open=0)
-    os.read(ours, 1024)  # the bus's own opening commands
+    while select.select([ours], [], [], 0.1)[0]:  # the bus's own opening commands, however many writes they took
+        os.read(ours, 1024)
     yield bus, ours
     bus.shutdown()
     os.close(ours)
@@ -75,6 +77,19 @@ def test_read_now_takes_what_waits_says_nothing_when_nothing_does_and_raises_onc
 
 
 
+def test_frames_sent_together_go_in_one_write_in_order_and_a_send_after_goes_alone(adapter, monkeypatch):
+    import can
+
+    bus, port = adapter
+    writes = []
+    real_write = os.write
+    monkeypatch.setattr(os, "write", lambda fd, data: writes.append(bytes(data)) or real_write(fd, data))
+    bus.send_all([can.Message(arbitration_id=0x100 + i, data=bytes([i]), is_extended_id=False) for i in range(3)])
+    bus.send(can.Message(arbitration_id=0x321, data=b"\x01", is_extended_id=False))
+    assert writes == [b"t100100\rt101101\rt102102\r", b"t321101\r"]  # one system call (one wake-up) for the three
+    assert os.read(port, 1024) == b"".join(writes)
+
+
 def test_a_send_the_port_cannot_take_at_once_waits_for_room_and_arrives_whole(adapter):
     import threading
 
@@ -99,6 +114,7 @@ def test_a_send_the_port_cannot_take_at_once_waits_for_room_and_arrives_whole(ad
     stop.set()
     got = b""
     deadline = time.monotonic() + 10
+    os.set_blocking(port, False)  # (the deadline holds even if a frame were lost)
     while (sender.is_alive() or len(got) < sent * len(line)) and time.monotonic() < deadline:
         try:
             got += os.read(port, 1 << 16)

@@ -184,8 +184,12 @@ def test_the_slcan_transport_wakes_when_the_telemetry_pty_has_room_and_not_befor
     transport, port = SlcanTransport(ports=1), TelemetryPort()
     try:
         with serial.Serial(port.path, timeout=0.01) as reader:
-            while port.port.write(b"\x00" * 4096):  # fill the pty: nobody reads it yet
-                pass
+            while True:  # fill the pty: nobody reads it yet (the kernel moves what it took on to the reader's
+                while port.port.write(b"\x00" * 4096):  # side a little later, which makes room once more)
+                    pass
+                time.sleep(0.05)
+                if not port.port.write(b"\x00" * 4096):
+                    break
             started = time.monotonic()
             assert transport.receive(0.3, writable=port.port.fileno()) == []
             assert time.monotonic() - started >= 0.25  # full: no room, no wake (the CAN ports are quiet)

@@ -140,7 +140,8 @@ class DirectClient:
         self._direct.faults.pop(axis, None)
         return self._seq
 
-    def move_together(self, targets: dict[str, float]) -> dict[str, int]:
+    def move_together(self, targets: dict[str, float], then_wait_s: float | None = None) -> dict[str, int]:
+        """(then_wait_s: nothing to send ahead, no bus)"""
         for axis, target_m in targets.items():  # every target checked before any moves, as StageClient does
             TargetOutOfRange.check(axis, target_m, self.travel_limits_m)
             self._axis(axis)
