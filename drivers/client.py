@@ -33,7 +33,7 @@ from cantools.database.errors import EncodeError
 
 from . import protocol
 from .errors import CommandRejected, ForeignCommand, ForeignNode, MoveStopped, StageError, StageFault, StageTimeout, TargetOutOfRange
-from .protocol import AXES, COMMAND_RANGE, CONTROLLERS, NO_AXIS, PID_PARAMS, SMC_PARAMS, AxisState, ErrorCode
+from .protocol import AXES, CONTROLLERS, NO_AXIS, PID_PARAMS, SMC_PARAMS, AxisState, ErrorCode
 from .results import AxisStatus, MoveResult
 from .router import FrameRouter
 
@@ -88,11 +88,10 @@ class StageClient:
         # to end); True when the stage may have said something meanwhile (look again at once).
         # A stage whose clock runs only when told to (a simulator in lockstep) is told here.
         self.before_blocking = before_blocking
-        # (burst, timeout_s) -> frames of another protocol to go out right after a burst of `burst` MOVEs
+        # (MOVE frames, timeout_s) -> frames of another protocol to go out right after a burst of MOVEs
         # that are waited for next (move_together's then_wait_s): a simulator's grant to their end
         # (rig.lockstep), its answer then taken by before_blocking. None: nothing goes with them.
-        self.grant_ahead: Callable[[int, float], list[can.Message]] | None = None
-        self.commands_sent = 0  # stage command frames the bus took (retries too)
+        self.grant_ahead: Callable[[list[can.Message], float], list[can.Message]] | None = None
         self._ahead_sent = False  # grant_ahead's frames went out, and before_blocking has not been asked since
         self.travel_limits_m = (-SOFT_LIMIT_M, SOFT_LIMIT_M)  # targets outside are refused before sending
         self._router = FrameRouter()
@@ -160,7 +159,6 @@ class StageClient:
                     self.bus.send(frame)
                     if i < len(frames):
                         sent_ok.append(frame)
-        self.commands_sent += sum(frame.arbitration_id in COMMAND_RANGE for frame in sent_ok)
         for frame in sent_ok if self._sent_listeners else ():
             sent = can.Message(timestamp=time.time(), arbitration_id=frame.arbitration_id, data=frame.data,
                                is_extended_id=frame.is_extended_id, is_rx=False, channel=frame.channel)
@@ -341,7 +339,7 @@ class StageClient:
                 self._router.done.pop(axis, None)
                 self._moves[axis] = _Move(frame, seq, target_m, self._router.arrivals)
                 commands.append(("MOVE", axis, (frame, seq), {"target": target_m}))
-            ahead = self.grant_ahead(len(commands), then_wait_s) \
+            ahead = self.grant_ahead([move.frame for move in (self._moves[axis] for axis in targets)], then_wait_s) \
                 if then_wait_s is not None and self.grant_ahead is not None else []
             seqs = self._commands(commands, ahead)
             self._ahead_sent = bool(ahead)  # (a refused MOVE: its answer is taken by the clock's next request)

@@ -33,7 +33,6 @@ SPAN_S = 30.0  # at most this much stage time per grant to the next event
 SLOWEST = 4.0  # x real time: plant-sim in lockstep runs 50-250x here; slower than this for a whole grant is frozen
 TRACE_DIVIDER_MAX = 1 << 16  # ticks between telemetry rows at most (TELEMETRY_RATE's divider is 16 bits)
 GIVEN_KEPT = 64  # answers remembered, to tell a forged second one from a retry's
-COMMANDS_MAX = 7  # SIM_CONTROL.commands: 3 bits
 
 
 class StageClock:
@@ -88,10 +87,10 @@ class LockstepClock(StageClock, can.Listener):
     """The lockstep of a simulated stage over the bus (SIM_CONTROL / SIM_CLOCK frames).
 
     A plan's step (StageClient.move_together with then_wait_s) sends the grant to the moves' end
-    in the same burst as its MOVEs (`grant_ahead`), with the number of stage commands sent since the
-    last SIM_CONTROL: the simulator runs it only if just those came (SIM_CONTROL.commands), so a
-    MOVE lost on the way holds the clock (SIM_CLOCK.held) until the client has resent it, and
-    the step lands where it would have without the burst, at one round trip fewer."""
+    in the same burst as its MOVEs (`grant_ahead`), saying which axes they move: the simulator runs
+    it only if it took a new MOVE of just those axes since the last SIM_CONTROL (SIM_CONTROL.moves),
+    so a MOVE lost or refused on the way holds the clock (SIM_CLOCK.held) until the client has
+    resent it, and the step lands where it would have without the burst, at one round trip fewer."""
 
     def __init__(self, client: StageClient) -> None:
         self.client = client  # its timeout and retries are ours too
@@ -103,7 +102,6 @@ class LockstepClock(StageClock, can.Listener):
         self._foreign: ForeignNode | None = None  # another node spoke for the simulator, or to it
         self._given: dict[int, bytes] = {}  # seq -> the answer returned for it (recent ones): a different second is forged
         self._changed = threading.Condition()
-        self._commands_at_control = client.commands_sent  # the client's count at the last SIM_CONTROL sent
         self._ahead: tuple[int, can.Message, dict] | None = None  # a grant sent with a burst: its answer not taken yet
         client.add_listener(self)
         client.grant_ahead = self.grant_ahead
@@ -139,6 +137,9 @@ class LockstepClock(StageClock, can.Listener):
         fields = sim_protocol.decode(msg)
         if fields is not None:
             given = self._given.get(fields["seq"])
+            waiting = self._answers.get(fields["seq"])  # (an answer not taken yet: a grant sent ahead's)
+            if given is None and waiting is not None and not waiting["running"]:
+                given = waiting["data"]
             if given is not None and not fields["running"] and given != bytes(msg.data):
                 self._distrust(f"a second, different SIM_CLOCK for seq {fields['seq']} ({fields}): one simulator "
                                f"answers each SIM_CONTROL once (a retry again with the same answer)")
@@ -149,17 +150,15 @@ class LockstepClock(StageClock, can.Listener):
                 self._answers[fields["seq"]] = fields
                 self._changed.notify_all()
 
-    def grant_ahead(self, burst: int, timeout_s: float) -> list[can.Message]:
-        """The SIM_CONTROL of run_to_event(timeout_s), to go out right after `burst` stage commands
-        whose answers the client does not wait for first; [] where the count does not fit the frame.
-        The next run_to_event (or any request) takes its answer."""
+    def grant_ahead(self, moves: list[can.Message], timeout_s: float) -> list[can.Message]:
+        """The SIM_CONTROL of run_to_event(timeout_s), to go out right after these MOVE frames, whose
+        ACKs the client does not wait for first. The next run_to_event (or any request) takes its answer."""
         self._take_ahead()
-        commands = self.client.commands_sent + burst - self._commands_at_control
-        if not 0 < commands <= COMMANDS_MAX:
-            return []
-        fields = self._to_event(timeout_s) | {"commands": commands}
+        axes = 0
+        for move in moves:
+            axes |= 1 << move.data[0]
+        fields = self._to_event(timeout_s) | {"moves": axes}
         seq, frame = self._control(fields)
-        self._commands_at_control += commands
         self._ahead = (seq, frame, fields)
         return [frame]
 
@@ -185,7 +184,6 @@ class LockstepClock(StageClock, can.Listener):
         """Send a SIM_CONTROL until its SIM_CLOCK comes (see _exchange); returns it."""
         self._take_ahead()
         seq, frame = self._control(fields)
-        self._commands_at_control = self.client.commands_sent
         return self._exchange(seq, frame, fields)
 
     def _exchange(self, seq: int, frame: can.Message, fields: dict, sent: bool = False) -> dict:

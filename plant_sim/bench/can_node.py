@@ -43,6 +43,7 @@ class StageNode:
         self.status_divider = 0
         self.rejected = 0  # command frames refused with a NACK
         self.ignored = 0  # frames with IDs that are not ours
+        self.moves_taken = 0  # bit i: a new MOVE of axis i taken (not a retry, not refused) since the server cleared it
         self._requests = 0  # STATUS_REQUESTs answered while periodic status is off (their cycle)
         self._accepted: dict[tuple[int, int], bytes] = {}  # (command ID, axis byte) -> data of the last frame done
         # axis -> its last accepted MOVE frames (oldest first) -> their MOVE_DONE frames ([] while under way)
@@ -80,6 +81,7 @@ class StageNode:
             log.exception("command %s %s failed", message.name, data.hex())
             return self._nack(frame.arbitration_id, data, ErrorCode.BAD_PARAMETER)
         if frame.arbitration_id == _MOVE:
+            self.moves_taken |= 1 << data[0]
             moves = self._moves[self.stage.axis_names[data[0]]]
             moves[data] = []
             while len(moves) > MOVES_REMEMBERED:

@@ -17,7 +17,7 @@ import threading
 import time
 from concurrent.futures import Future
 
-from drivers.protocol import COMMAND_RANGE, AxisState
+from drivers.protocol import AxisState
 
 from ..model.any_stage import AnyStage
 from ..model.stage import load_kernels
@@ -61,8 +61,7 @@ class Server:
         self._grant: Grant | None = None  # in lockstep: how far it may run now, None when stopped
         # the last SIM_CONTROL, the SIM_SEED before its answer, and its answer's event flag (None: still running)
         self._last_control: tuple[bytes, list, bool | None] | None = None
-        self._held = False  # the last SIM_CONTROL did not come after the commands it said (its answer says so)
-        self._commands_heard = 0  # stage commands since the last SIM_CONTROL (SIM_CONTROL.commands checks them)
+        self._held = False  # the last SIM_CONTROL did not come after the MOVEs it said (its answer says so)
 
     def serve(self, stop: threading.Event) -> None:
         while not stop.is_set():
@@ -122,8 +121,6 @@ class Server:
     def _handle(self, frame) -> list:
         control = sim_protocol.decode(frame)
         if control is None or frame.arbitration_id != sim_protocol.CONTROL.frame_id:
-            if frame.arbitration_id in COMMAND_RANGE and not frame.is_extended_id:
-                self._commands_heard += 1
             return self.node.handle(frame)
         data = bytes(frame.data)
         if self._last_control is not None and self._last_control[0] == data:  # a retry: the answer again
@@ -132,8 +129,8 @@ class Server:
                 return [sim_protocol.encode(sim_protocol.CLOCK, seq=control["seq"], lockstep=1, running=1,
                                             tick=min(self.stage.tick, sim_protocol.UNTIL_MAX))]
             return seed + [self._clock_frame(control["seq"], event)]  # (the clock has not moved since: as then)
-        heard, self._commands_heard = self._commands_heard, 0
-        self._held = bool(control["commands"]) and heard != control["commands"]
+        taken, self.node.moves_taken = self.node.moves_taken, 0
+        self._held = bool(control["moves"]) and taken != control["moves"]
         seed = []  # a reset says which seed the stage is drawn from (SIM_SEED), before its SIM_CLOCK
         if control["reset"] and not self._held:
             self._reset()
