@@ -38,12 +38,13 @@ class SlcanBus(slcanBus):
             self._write(self.LINE_TERMINATOR.decode().join(lines))
 
     def _write(self, string: str) -> None:
+        """One slcan line out (kept for one write while send_all collects them). pyserial's write
+        waits in select() for the port to be writable again after every write (with no write
+        timeout), ~0.1 ms a frame on a pty; this writes and waits only when the port took less
+        than the whole line."""
         if self._lines is not None:
             self._lines.append(string)
             return
-        """One slcan line out. pyserial's write waits in select() for the port to be writable again
-        after every write (with no write timeout), ~0.1 ms a frame on a pty; this writes and
-        waits only when the port took less than the whole line."""
         port = self.serialPortOrig
         if not hasattr(port, "fileno"):
             return super()._write(string)
