@@ -64,3 +64,11 @@ def e2e_marker_is_honest(request, monkeypatch):
         popen_init(self, args, *more, **kwargs)
 
     monkeypatch.setattr(subprocess.Popen, "__init__", refuse_ours)
+
+
+def pytest_collection_modifyitems(items):
+    """CI's qemu guest collects tests/test_vcan.py alone (collecting the suite costs minutes
+    there): a vcan test anywhere else would never run."""
+    stray = [item.nodeid for item in items if item.get_closest_marker("vcan") and item.path.name != "test_vcan.py"]
+    if stray:
+        raise pytest.UsageError(f"vcan tests live in tests/test_vcan.py, the one file CI's guest runs: {stray[0]}")

@@ -1,5 +1,5 @@
 """Same seed, same results.csv, byte for byte (the stage ticks included): over repeated
-runs, with both cores busy, over the virtual bus, slcan and vcan0, with CAN frames lost,
+runs, with both cores busy, over the virtual bus and slcan (vcan0: test_vcan.py), with CAN frames lost,
 on a station's one plant-sim for every controller as on a fresh one per controller, and
 after a kill and `rig resume`. And the lockstep clock itself, frame by frame."""
 
@@ -8,7 +8,6 @@ from __future__ import annotations
 import contextlib
 import filecmp
 import itertools
-import json
 import os
 import signal
 import subprocess
@@ -36,7 +35,6 @@ from rig.testing import (
     wait_for,
     wait_for_rows,
 )
-from tests.test_vcan import vcan0_up
 
 PLAN = ("random", "-o", "count=16", "--controller", "pid,smc-ft", "--seed", "3", "--rerun", "off")
 _channels = itertools.count()
@@ -140,26 +138,6 @@ def test_a_hand_started_plant_sim_of_another_seed_is_refused_before_anything_is_
     lines = done.stderr.strip().splitlines()
     assert done.returncode == 2 and len(lines) == 1 and "draws its stage from --seed 5" in lines[0], done.stderr
     assert not out.exists()
-
-
-@pytest.mark.e2e
-@pytest.mark.vcan
-def test_the_rig_picks_vcan0_and_gives_the_same_bytes_as_the_virtual_bus(tmp_path):
-    if not vcan0_up():
-        if os.environ.get("STAGERIG_REQUIRE_VCAN") == "1":
-            pytest.fail("STAGERIG_REQUIRE_VCAN=1 but vcan0 is not up")
-        pytest.skip("no vcan0 on this kernel")
-    from rig.simulator import best_transport
-
-    assert best_transport() == "socketcan"
-    # small: code in the CI's emulated guest runs 15-50x slower
-    out = tmp_path / "vcan"
-    done = run_rig("run", "random", "-o", "count=4", "--controller", "smc-ft", "--seed", "3", "--rerun", "off",
-                   "--out", str(out), timeout_s=900)
-    assert done.returncode == 0, done.stderr
-    summary = json.loads((out / "summary.json").read_text())
-    assert summary["controllers"]["smc-ft"]["X"]["n"] == 4 and summary["verdict"] == "pass"
-    assert same_bytes(run_on_the_virtual_bus(tmp_path / "virtual", count=4, controllers=("smc-ft",)), out)
 
 
 @pytest.mark.e2e

@@ -31,9 +31,9 @@ jobs:
         run: python -m venv .venv && .venv/bin/pip install -e '.[test]'
 
       - name: Tests
-        run: .venv/bin/python -m pytest
+        run: .venv/bin/python -m pytest -n auto --dist loadfile
 
       - name: End-to-end tests on vcan0
         env:
           STAGERIG_REQUIRE_VCAN: "1"
-        run: .venv/bin/python -m pytest -m vcan
+        run: .venv/bin/python -m pytest -m vcan tests/test_vcan.py
