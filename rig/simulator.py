@@ -26,9 +26,11 @@ from typing import TextIO
 from .errors import SimulatorError, SimulatorNotStarted
 
 STOP_WAIT_S = 5.0  # for plant-sim to end on SIGTERM before it is killed
-# for plant-sim to report its endpoints (it loads numpy, numba's kernels, cantools): a machine that runs
-# Python many times slower (CI's emulated vcan guest, under load) sets $STAGERIG_SIMULATOR_START_S
-START_S = float(os.environ.get("STAGERIG_SIMULATOR_START_S", "120"))
+# for plant-sim to report its endpoints (it loads numpy, numba's kernels, cantools). A first start compiles
+# the kernels (about 35 s of one idle core here; both of a side-by-side run's plant-sims at once, on a busy
+# machine, took over 120 s): a machine that runs Python many times slower (CI's emulated vcan guest)
+# sets $STAGERIG_SIMULATOR_START_S
+START_S = float(os.environ.get("STAGERIG_SIMULATOR_START_S", "300"))
 ENDPOINTS_PREFIX = "plant-sim endpoints: "  # its endpoints line (with its pid), copied into its log
 
 
@@ -224,7 +226,8 @@ class SimulatorProcess:
                 said = [line for line in self.log_tail().splitlines() if line.strip()]
                 raise SimulatorNotStarted(f"plant-sim exited with code {process.returncode} before it was ready"
                                      f"{': ' + said[-1].strip() if said else ''} (its log: {self.log_path})")
-        raise SimulatorNotStarted(f"plant-sim did not report its endpoints within {timeout_s:.0f} s")
+        raise SimulatorNotStarted(f"plant-sim did not report its endpoints within {timeout_s:.0f} s "
+                                  f"(STAGERIG_SIMULATOR_START_S allows it longer; its log: {self.log_path})")
 
     def log_tail(self, chars: int = 2000) -> str:
         try:

@@ -8,6 +8,7 @@ from __future__ import annotations
 import os
 import signal
 import subprocess
+from pathlib import Path
 
 import pytest
 import serial
@@ -24,7 +25,7 @@ pytest_plugins = ["pytester"]  # for testing the stagerig pytest plugin
 if signal.getsignal(signal.SIGINT) == signal.SIG_IGN:
     signal.signal(signal.SIGINT, signal.default_int_handler)
 
-OUR_PROCESSES = ("rig.cli", "plant_sim.bench.cli", "bin/rig")
+OUR_PROCESSES = ("rig.cli", "plant_sim.bench.cli", "bin/rig", "bin/plant-sim")
 
 
 @pytest.fixture
@@ -66,9 +67,15 @@ def e2e_marker_is_honest(request, monkeypatch):
     monkeypatch.setattr(subprocess.Popen, "__init__", refuse_ours)
 
 
+VCAN_TESTS = Path(__file__).with_name("test_vcan.py")
+
+
 def pytest_collection_modifyitems(items):
-    """CI's qemu guest collects tests/test_vcan.py alone (collecting the suite costs minutes
-    there): a vcan test anywhere else would never run."""
-    stray = [item.nodeid for item in items if item.get_closest_marker("vcan") and item.path.name != "test_vcan.py"]
-    if stray:
-        raise pytest.UsageError(f"vcan tests live in tests/test_vcan.py, the one file CI's guest runs: {stray[0]}")
+    """CI's qemu guest runs `-m vcan tests/test_vcan.py` alone (collecting the suite costs minutes
+    there): a vcan test anywhere else, or a test in that file without the mark, would never run."""
+    for item in items:
+        marked, there = item.get_closest_marker("vcan") is not None, Path(item.path) == VCAN_TESTS
+        if marked != there:
+            raise pytest.UsageError(f"{item.nodeid}: " + ("vcan tests live in tests/test_vcan.py, the one file CI's "
+                                    "guest runs" if marked else "every test in tests/test_vcan.py is marked vcan "
+                                    "(the guest runs only those)"))

@@ -31,7 +31,7 @@ jobs:
         run: python -m venv .venv && .venv/bin/pip install -e '.[test]'
 
       - name: Tests
-        run: .venv/bin/python -m pytest -n auto --dist loadfile
+        run: .venv/bin/python -m pytest -n auto --dist loadfile -m "not vcan"  # the next step runs those, alone on vcan0
 
       - name: End-to-end tests on vcan0
         env:
