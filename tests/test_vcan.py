@@ -29,12 +29,17 @@ def vcan0_up() -> bool:
     return True
 
 
-@pytest.mark.vcan
-def test_move_both_axes_over_vcan0():
+@pytest.fixture(autouse=True)
+def vcan0():
+    """Every test here needs vcan0: skipped without it, failed if STAGERIG_REQUIRE_VCAN=1 (CI's guest)."""
     if not vcan0_up():
         if os.environ.get("STAGERIG_REQUIRE_VCAN") == "1":
             pytest.fail("STAGERIG_REQUIRE_VCAN=1 but vcan0 is not up")
         pytest.skip("no vcan0 on this kernel")
+
+
+@pytest.mark.vcan
+def test_move_both_axes_over_vcan0():
     with plant_sim_process("--transport", "socketcan", "--channel", "vcan0", "--speed", "max", timeout_s=600) as endpoints:
         assert endpoints["can"] == ["vcan0"]
         with StageClient.open(interface="socketcan", channel="vcan0") as client:
@@ -49,10 +54,6 @@ def test_move_both_axes_over_vcan0():
 
 @pytest.mark.vcan
 def test_the_rig_picks_vcan0_and_gives_the_same_bytes_as_the_virtual_bus(tmp_path):
-    if not vcan0_up():
-        if os.environ.get("STAGERIG_REQUIRE_VCAN") == "1":
-            pytest.fail("STAGERIG_REQUIRE_VCAN=1 but vcan0 is not up")
-        pytest.skip("no vcan0 on this kernel")
     from rig.simulator import best_transport
 
     assert best_transport() == "socketcan"
